@@ -1,0 +1,388 @@
+"""The one typed parameter set of the controller, with the source of every value.
+
+Each field carries ``source`` ("paper" or "chosen") and a one-line ``reason``; ``describe()``
+renders them (the docs page is generated from it). Defaults live here; ``load_params(path)``
+overrides any subset from a TOML file with the same section/field names. Invalid values raise
+:class:`ParamError` naming the field and the rule it broke.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+
+class ParamError(ValueError):
+    """A parameter value broke a rule; ``field`` is the dotted name (``mss.tau_re``)."""
+
+    def __init__(self, field_name: str, problem: str) -> None:
+        super().__init__(f"{field_name}: {problem}")
+        self.field = field_name
+        self.problem = problem
+
+
+def p(
+    default: Any,
+    source: str,
+    reason: str,
+    *,
+    gt: float | None = None,
+    ge: float | None = None,
+    lt: float | None = None,
+    le: float | None = None,
+    choices: tuple[Any, ...] | None = None,
+) -> Any:
+    """Declare a parameter: default, provenance and simple bound rules."""
+    if source not in ("paper", "chosen"):
+        raise ValueError(f"source must be 'paper' or 'chosen', not {source!r}")
+    rules = {"gt": gt, "ge": ge, "lt": lt, "le": le, "choices": choices}
+    meta = {"source": source, "reason": reason, "rules": rules}
+    if isinstance(default, (list, tuple)):
+        return field(default=tuple(default), metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+def _check_rules(name: str, value: Any, rules: Mapping[str, Any]) -> None:
+    values = value if isinstance(value, tuple) else (value,)
+    if rules.get("choices") is not None:
+        if value not in rules["choices"]:
+            raise ParamError(name, f"must be one of {list(rules['choices'])} (got {value!r})")
+        return
+    for v in values:
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            continue
+        if not math.isfinite(v):
+            raise ParamError(name, f"must be finite (got {v!r})")
+        for key, ok, word in (
+            ("gt", lambda a, b: a > b, ">"),
+            ("ge", lambda a, b: a >= b, ">="),
+            ("lt", lambda a, b: a < b, "<"),
+            ("le", lambda a, b: a <= b, "<="),
+        ):
+            bound = rules.get(key)
+            if bound is not None and not ok(v, bound):
+                raise ParamError(name, f"must be {word} {bound} (got {v!r})")
+
+
+class _Section:
+    """Base of every section: per-field rules on construction, then cross-field ``_rules``."""
+
+    _prefix: str = ""
+
+    def __post_init__(self) -> None:
+        for f in fields(self):  # type: ignore[arg-type]
+            _check_rules(f"{self._prefix}.{f.name}", getattr(self, f.name), f.metadata["rules"])
+        for check, field_name, problem in self._rules():
+            if not check:
+                raise ParamError(f"{self._prefix}.{field_name}", problem)
+
+    def _rules(self) -> Iterator[tuple[bool, str, str]]:
+        return iter(())
+
+
+@dataclass(frozen=True)
+class Timing(_Section):
+    _prefix = "timing"
+    T: float = p(0.05, "paper", "sampling time of the MPC loop (20 Hz)", gt=0.0, le=0.5)
+    P: int = p(10, "paper", "prediction horizon in samples", ge=1, le=50)
+
+
+@dataclass(frozen=True)
+class Powertrain(_Section):
+    """a_x = K_g / (T_g s + 1) * a_x_des (eq. 3)."""
+
+    _prefix = "powertrain"
+    K_g: float = p(1.0, "chosen", "unity gain: the inverse model aims to realise a_x_des", gt=0.0)
+    T_g: float = p(
+        0.45, "chosen", "typical lag of a throttle/brake-by-wire passenger car (0.3-0.6 s)", gt=0.0
+    )
+
+
+@dataclass(frozen=True)
+class Following(_Section):
+    """d_des = tau * v_h + d_safe (eq. 6)."""
+
+    _prefix = "following"
+    tau: float = p(1.5, "chosen", "default time gap; the driver's time-gap setting overrides it",
+                   gt=0.0, le=5.0)
+    d_safe: float = p(5.0, "chosen", "standstill distance, typical of production ACC", ge=0.0)
+
+
+@dataclass(frozen=True)
+class Tracking(_Section):
+    """Tracking index and the driver's desired error range (eq. 9, 10)."""
+
+    _prefix = "tracking"
+    w_dd: float = p(1.0, "chosen", "distance-error weight; speed weight scaled against it", ge=0.0)
+    w_dv: float = p(4.0, "chosen", "1 m/s of speed error weighs like 2 m of distance error",
+                    ge=0.0)
+    w_a: float = p(20.0, "chosen", "comfort weight on a_x_des^2: limits peak accel to ~1 m/s^2 "
+                   "for a 5 m error", ge=0.0)
+    dd_min: float = p(-10.0, "chosen", "driver accepts 10 m closer than d_des", lt=0.0)
+    dd_max: float = p(15.0, "chosen", "driver accepts 15 m farther than d_des", gt=0.0)
+    dv_min: float = p(-3.0, "chosen", "driver accepts the leader 3 m/s faster", lt=0.0)
+    dv_max: float = p(3.0, "chosen", "driver accepts closing at 3 m/s", gt=0.0)
+    S_DE: float = p(1.0, "chosen", "nominal distance-error sensitivity", gt=0.0)
+    S_VE: float = p(1.0, "chosen", "nominal speed-error sensitivity", gt=0.0)
+
+
+@dataclass(frozen=True)
+class Safety(_Section):
+    """Safe THW/TTC per car-following pair (eq. 11, Table II means)."""
+
+    _prefix = "safety"
+    thw_lo: float = p(1.41, "paper", "Table II CSVA mean THW (H-Lo)", gt=0.0)
+    ttc_lo: float = p(8.41, "paper", "Table II CSVA mean TTC (H-Lo)", gt=0.0)
+    thw_ld: float = p(1.39, "paper", "Table II RLVB mean THW (H-Ld)", gt=0.0)
+    ttc_ld: float = p(8.24, "paper", "Table II RLVB mean TTC (H-Ld)", gt=0.0)
+    thw_ro: float = p(1.78, "paper", "Table II cut-in mean THW (Ro-H)", gt=0.0)
+    ttc_ro: float = p(10.67, "paper", "Table II cut-in mean TTC (Ro-H)", gt=0.0)
+    thw_rd: float = p(1.78, "paper", "Table II cut-in mean THW (Rd-H)", gt=0.0)
+    ttc_rd: float = p(10.67, "paper", "Table II cut-in mean TTC (Rd-H)", gt=0.0)
+    w_slack: float = p(1.0e4, "chosen", "quadratic slack weight: constraints hold unless "
+                       "infeasible", gt=0.0)
+    w_slack_lin: float = p(1.0e3, "chosen", "linear slack weight: exact penalty for small "
+                           "violations", ge=0.0)
+
+
+@dataclass(frozen=True)
+class Comfort(_Section):
+    """Acceleration and jerk limits (eq. 12, 13)."""
+
+    _prefix = "comfort"
+    a_min: float = p(-5.0, "chosen", "ISO 15622 low-speed ACC deceleration limit", lt=0.0)
+    a_max: float = p(2.0, "chosen", "ISO 15622 ACC acceleration limit", gt=0.0)
+    j_max: float = p(5.0, "chosen", "ISO 15622 low-speed jerk limit; lets the ACC reach a_min "
+                     "within 1 s", gt=0.0)
+
+    def _rules(self) -> Iterator[tuple[bool, str, str]]:
+        yield self.a_min < self.a_max, "a_min", "must be < comfort.a_max"
+
+
+@dataclass(frozen=True)
+class Mss(_Section):
+    """Lane-change warning: minimum safety spacing (eq. 1, 2)."""
+
+    _prefix = "mss"
+    tau_re: float = p(0.8, "chosen", "driver + brake system reaction time of Rd's driver", ge=0.0)
+    tau_lo: float = p(1.0, "chosen", "minimum safe THW to Lo: below the 1.4 s comfort THW of "
+                      "Table II since the MSS judges safety", gt=0.0)
+    tau_ld: float = p(1.0, "chosen", "minimum safe THW to Ld (as tau_lo)", gt=0.0)
+    tau_ro: float = p(1.0, "chosen", "minimum safe THW of Ro to H (as tau_lo)", gt=0.0)
+    tau_rd: float = p(1.0, "chosen", "minimum safe THW of Rd to H (as tau_lo)", gt=0.0)
+    a_rd: float = p(-3.0, "chosen", "moderate braking Rd's driver applies when H cuts in", lt=0.0)
+    a_max_brake: float = p(-6.0, "chosen", "full braking of a passenger car on dry road "
+                           "(eq. 1 a_max)", lt=0.0)
+    slower_threshold_mps: float = p(5.0 / 3.6, "paper", "Rd 'obviously slower' than H: 5 km/h",
+                                    ge=0.0)
+    style_min: float = p(0.5, "chosen", "most aggressive c_style accepted", gt=0.0)
+    style_max: float = p(2.0, "chosen", "most conservative c_style accepted", gt=0.0)
+
+    def _rules(self) -> Iterator[tuple[bool, str, str]]:
+        yield self.style_min <= 1.0 <= self.style_max, "style_min", "range must contain 1.0"
+
+
+@dataclass(frozen=True)
+class Fuzzy(_Section):
+    """Membership-function breakpoints of the car-following weight system (section 4)."""
+
+    _prefix = "fuzzy"
+    gap_near_m: float = p(20.0, "chosen", "Lo 'near' peak", gt=0.0)
+    gap_medium_m: float = p(45.0, "chosen", "Lo 'medium' peak", gt=0.0)
+    gap_far_m: float = p(80.0, "chosen", "Lo 'far' from here on", gt=0.0)
+    rel_close_m: float = p(10.0, "chosen", "|s_ld - s_lo| below this: Ld 'close' to Lo", gt=0.0)
+    grid_phase: int = p(41, "chosen", "lookup table points over lane progress [0, 1]", ge=5)
+    grid_gap: int = p(41, "chosen", "lookup table points over Lo gap", ge=5)
+    grid_rel: int = p(41, "chosen", "lookup table points over s_ld - s_lo", ge=5)
+
+    def _rules(self) -> Iterator[tuple[bool, str, str]]:
+        yield self.gap_near_m < self.gap_medium_m, "gap_near_m", "must be < fuzzy.gap_medium_m"
+        yield self.gap_medium_m < self.gap_far_m, "gap_medium_m", "must be < fuzzy.gap_far_m"
+
+
+@dataclass(frozen=True)
+class Modes(_Section):
+    """Mode logic thresholds (section 1)."""
+
+    _prefix = "modes"
+    acc_range_m: float = p(120.0, "chosen", "ACC work range: a leader beyond it is not followed "
+                           "(typical radar follow range)", gt=0.0)
+    lane_done_offset_m: float = p(0.3, "chosen", "lane change complete when within this of the "
+                                  "destination lane centre", gt=0.0)
+    min_speed_mps: float = p(30 / 3.6, "chosen", "ACC engages above 30 km/h (ISO 15622 FSRA not "
+                             "claimed)", ge=0.0)
+    v_set_max_mps: float = p(180 / 3.6, "chosen", "largest accepted set speed", gt=0.0)
+
+
+@dataclass(frozen=True)
+class Solver(_Section):
+    """QP backend and tolerances (see shared recipe on QP solvers)."""
+
+    _prefix = "solver"
+    backend: str = p("osqp", "chosen", "OSQP is the required default; DAQP is exact and faster",
+                     choices=("osqp", "daqp"))
+    eps_abs: float = p(1e-4, "chosen", "OSQP absolute tolerance from the recipe", gt=0.0)
+    eps_rel: float = p(0.0, "chosen", "eps_rel 0 cut the first-input error 170x (recipe)", ge=0.0)
+    max_iter: int = p(4000, "chosen", "well above the ~1100 worst case measured", ge=1)
+
+
+@dataclass(frozen=True)
+class Vehicle(_Section):
+    """The ECU's calibration of the host for the inverse longitudinal model."""
+
+    _prefix = "vehicle"
+    mass_kg: float = p(1600.0, "chosen", "mid-size passenger car incl. driver", gt=0.0)
+    cd_a_m2: float = p(0.68, "chosen", "Cd 0.30 x 2.27 m^2 frontal area", ge=0.0)
+    air_density: float = p(1.2, "chosen", "sea level, 20 degC", gt=0.0)
+    f_roll: float = p(0.012, "chosen", "passenger tyre on asphalt", ge=0.0)
+    wheel_radius_m: float = p(0.31, "chosen", "205/55 R16 dynamic radius", gt=0.0)
+    final_drive: float = p(3.9, "chosen", "typical front-drive final ratio", gt=0.0)
+    gear_ratios: tuple[float, ...] = p(
+        (3.6, 2.1, 1.4, 1.05, 0.85, 0.7), "chosen", "six-speed automatic", gt=0.0
+    )
+    driveline_eff: float = p(0.9, "chosen", "gearbox + final drive efficiency", gt=0.0, le=1.0)
+    rot_inertia_factor: float = p(1.05, "chosen", "rotating-mass factor on mass", ge=1.0)
+    engine_rpm: tuple[float, ...] = p(
+        (800, 1500, 2500, 3500, 4500, 5500, 6500), "chosen", "torque-map speed axis", gt=0.0
+    )
+    engine_max_torque_nm: tuple[float, ...] = p(
+        (140, 220, 250, 250, 240, 220, 190), "chosen", "full-throttle torque curve, 2.0 l petrol",
+        ge=0.0,
+    )
+    engine_drag_torque_nm: float = p(25.0, "chosen", "closed-throttle engine braking", ge=0.0)
+    throttle_max_deg: float = p(90.0, "chosen", "throttle plate fully open", gt=0.0)
+    throttle_exponent: float = p(1.5, "chosen", "torque fraction = (angle/max)^exp: progressive "
+                                 "throttle", gt=0.0)
+    brake_gain_n_per_pa: float = p(1.6e-3, "chosen", "total wheel brake force per line pressure: "
+                                   "10 m/s^2 at 100 bar", gt=0.0)
+    brake_max_pa: float = p(1.5e7, "chosen", "150 bar line pressure limit", gt=0.0)
+    switch_hysteresis_mps2: float = p(0.15, "chosen", "throttle/brake switching band around "
+                                      "the coast deceleration", ge=0.0)
+
+    def _rules(self) -> Iterator[tuple[bool, str, str]]:
+        yield (
+            len(self.engine_rpm) == len(self.engine_max_torque_nm),
+            "engine_max_torque_nm",
+            "must have as many points as vehicle.engine_rpm",
+        )
+        yield (
+            list(self.engine_rpm) == sorted(self.engine_rpm),
+            "engine_rpm",
+            "must be increasing",
+        )
+
+
+@dataclass(frozen=True)
+class Params:
+    """All controller parameters; ``controller`` selects LCACC or the conventional-ACC baseline."""
+
+    controller: str = p("lcacc", "chosen", "the paper's system; 'acc' is its section-8 baseline",
+                        choices=("lcacc", "acc"))
+    timing: Timing = field(default_factory=Timing)
+    powertrain: Powertrain = field(default_factory=Powertrain)
+    following: Following = field(default_factory=Following)
+    tracking: Tracking = field(default_factory=Tracking)
+    safety: Safety = field(default_factory=Safety)
+    comfort: Comfort = field(default_factory=Comfort)
+    mss: Mss = field(default_factory=Mss)
+    fuzzy: Fuzzy = field(default_factory=Fuzzy)
+    modes: Modes = field(default_factory=Modes)
+    solver: Solver = field(default_factory=Solver)
+    vehicle: Vehicle = field(default_factory=Vehicle)
+
+    def __post_init__(self) -> None:
+        f = next(f for f in fields(self) if f.name == "controller")
+        _check_rules("controller", self.controller, f.metadata["rules"])
+
+    def replace(self, **changes: Any) -> Params:
+        """Copy with top-level fields or whole sections replaced."""
+        return dataclasses.replace(self, **changes)
+
+
+_SECTION_TYPES: dict[str, type] = {
+    f.name: f.default_factory  # type: ignore[misc]
+    for f in fields(Params)
+    if f.name != "controller"
+}
+
+
+def _coerce(name: str, value: Any, default: Any) -> Any:
+    """TOML value -> the default's type, or a ParamError naming the field."""
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise ParamError(name, f"must be true or false (got {value!r})")
+        return value
+    if isinstance(default, tuple):
+        if not isinstance(value, list) or not value:
+            raise ParamError(name, f"must be a non-empty list of numbers (got {value!r})")
+        return tuple(_coerce(f"{name}[{i}]", v, default[0]) for i, v in enumerate(value))
+    if isinstance(default, int):
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ParamError(name, f"must be an integer (got {value!r})")
+        return value
+    if isinstance(default, float):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ParamError(name, f"must be a number (got {value!r})")
+        return float(value)
+    if isinstance(default, str):
+        if not isinstance(value, str):
+            raise ParamError(name, f"must be a string (got {value!r})")
+        return value
+    raise ParamError(name, "unsupported type")
+
+
+def params_from_dict(data: Mapping[str, Any], base: Params | None = None) -> Params:
+    """Override ``base`` (default: package defaults) with a nested mapping; strict on names."""
+    base = base or Params()
+    changes: dict[str, Any] = {}
+    for key, value in data.items():
+        if key == "controller":
+            changes["controller"] = _coerce("controller", value, base.controller)
+            continue
+        if key not in _SECTION_TYPES:
+            known = ", ".join(["controller", *_SECTION_TYPES])
+            raise ParamError(key, f"unknown section (known: {known})")
+        if not isinstance(value, Mapping):
+            raise ParamError(key, "must be a table of parameters")
+        section = getattr(base, key)
+        known_fields = {f.name for f in fields(section)}
+        sub: dict[str, Any] = {}
+        for fname, fvalue in value.items():
+            if fname not in known_fields:
+                raise ParamError(f"{key}.{fname}", f"unknown parameter (known: "
+                                 f"{', '.join(sorted(known_fields))})")
+            sub[fname] = _coerce(f"{key}.{fname}", fvalue, getattr(section, fname))
+        changes[key] = dataclasses.replace(section, **sub)
+    return dataclasses.replace(base, **changes)
+
+
+def load_params(path: str | Path, base: Params | None = None) -> Params:
+    """Read a TOML override file; errors name the file and the field."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise ParamError(str(path), f"not valid TOML: {exc}") from exc
+    try:
+        return params_from_dict(data, base)
+    except ParamError as exc:
+        raise ParamError(f"{path}: {exc.field}", exc.problem) from exc
+
+
+def describe(params: Params | None = None) -> Iterator[tuple[str, Any, str, str]]:
+    """Yield (dotted name, value, source, reason) for every parameter, for docs and ``--help``."""
+    params = params or Params()
+    cf = next(f for f in fields(params) if f.name == "controller")
+    yield "controller", params.controller, cf.metadata["source"], cf.metadata["reason"]
+    for sname in _SECTION_TYPES:
+        section = getattr(params, sname)
+        for f in fields(section):
+            yield f"{sname}.{f.name}", getattr(section, f.name), f.metadata["source"], \
+                f.metadata["reason"]
+
+

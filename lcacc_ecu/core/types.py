@@ -1,0 +1,156 @@
+"""Plain data crossing the controller boundary: SI units, every input with its validity.
+
+The shell (CAN decode + supervision, or a test) builds an :class:`Inputs` each cycle; the pure
+controller turns it into :class:`Outputs`. Nothing here knows about CAN, clocks or files.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import IntEnum
+
+
+class Mode(IntEnum):
+    """Controller mode (paper section 1, plus OFF and FAULT)."""
+
+    OFF = 0
+    CC = 1
+    ACC = 2
+    LCACC = 3
+    FAULT = 4
+
+
+class TurnSignal(IntEnum):
+    """Driver's lane-change intent."""
+
+    OFF = 0
+    LEFT = 1
+    RIGHT = 2
+
+
+class Lane(IntEnum):
+    """Lane of an object relative to the host's current lane."""
+
+    OWN = 0
+    LEFT = 1
+    RIGHT = 2
+
+
+class Role(IntEnum):
+    """The four surrounding vehicles of the paper; value = bit index in warning masks."""
+
+    LO = 0  # leader, originating lane
+    LD = 1  # leader, destination lane
+    RO = 2  # rear, originating lane
+    RD = 3  # rear, destination lane
+
+
+@dataclass(frozen=True, slots=True)
+class ObjectTrack:
+    """One surrounding vehicle as radar + V2V report it.
+
+    ``gap_m`` is the bumper-to-bumper longitudinal distance, always >= 0 (ahead for leaders,
+    behind for rear vehicles). ``speed_mps`` and ``accel_mps2`` are the object's own values (V2V).
+    An absent object (``present`` False) imposes no constraint anywhere.
+    """
+
+    present: bool = False
+    valid: bool = False
+    age_s: float = float("inf")
+    gap_m: float = 0.0
+    rel_speed_mps: float = 0.0  # v_object - v_host
+    speed_mps: float = 0.0
+    accel_mps2: float = 0.0
+    lane: Lane = Lane.OWN
+    object_id: int = 0
+
+    @property
+    def usable(self) -> bool:
+        """Present and passed supervision: the only tracks the algorithm may use."""
+        return self.present and self.valid
+
+
+@dataclass(frozen=True, slots=True)
+class HostState:
+    """Host vehicle longitudinal state from the vehicle bus."""
+
+    valid: bool = False
+    age_s: float = float("inf")
+    speed_mps: float = 0.0
+    accel_mps2: float = 0.0
+    engine_speed_rpm: float = 0.0
+    gear: int = 0  # 0 = neutral, 1.. = forward gears
+
+
+@dataclass(frozen=True, slots=True)
+class LaneCamera:
+    """Lane camera: lateral offset from the current lane centre (+ left), lane width, lane index.
+
+    ``lane_index`` counts lanes from the right-most (0) leftwards; the lane line is crossed when
+    it changes. Progress of a manoeuvre is derived from offset + index change, see
+    ``lcacc_ecu.core.lane``.
+    """
+
+    valid: bool = False
+    age_s: float = float("inf")
+    lat_offset_m: float = 0.0
+    lane_width_m: float = 3.5
+    lane_index: int = 0
+
+
+@dataclass(frozen=True, slots=True)
+class DriverInputs:
+    """Driver/body inputs: intent, ACC settings, pedals (override)."""
+
+    valid: bool = False
+    age_s: float = float("inf")
+    turn_signal: TurnSignal = TurnSignal.OFF
+    acc_main: bool = False
+    set_speed_mps: float = 0.0
+    time_gap_s: float = 1.5
+    style: float = 1.0  # c_style of eq. 2: > 1 conservative, < 1 aggressive
+    brake_pedal: bool = False
+    gas_pedal: bool = False
+
+
+@dataclass(frozen=True, slots=True)
+class Inputs:
+    """Everything the controller sees in one cycle; ``t_s`` is time as a value."""
+
+    t_s: float
+    host: HostState = field(default_factory=HostState)
+    camera: LaneCamera = field(default_factory=LaneCamera)
+    driver: DriverInputs = field(default_factory=DriverInputs)
+    lo: ObjectTrack = field(default_factory=ObjectTrack)
+    ld: ObjectTrack = field(default_factory=ObjectTrack)
+    ro: ObjectTrack = field(default_factory=ObjectTrack)
+    rd: ObjectTrack = field(default_factory=ObjectTrack)
+
+    def track(self, role: Role) -> ObjectTrack:
+        return (self.lo, self.ld, self.ro, self.rd)[role]
+
+
+@dataclass(frozen=True, slots=True)
+class Outputs:
+    """What the controller commands and reports each cycle.
+
+    Invariant: never ``throttle_deg > 0`` and ``brake_pressure_pa > 0`` together, both within
+    actuator limits. ``solver_time_us`` is the only field that may differ between two runs on
+    the same inputs (it is measured); everything else is bit-identical.
+    """
+
+    mode: Mode
+    a_des_mps2: float
+    throttle_deg: float
+    brake_pressure_pa: float
+    lambda_lo: float
+    lambda_ld: float
+    warning: bool
+    warning_mask: int  # bit Role.X set = that vehicle violates its MSS
+    mss_margin_m: tuple[float, float, float, float]  # per Role; +inf where absent
+    lane_progress: float  # 0 = origin lane centre, 0.5 = on the line, 1 = destination centre
+    solver_ok: bool
+    solver_fallback: bool
+    solver_iterations: int
+    solver_time_us: float
+    valid: bool  # all essential inputs valid and fresh
