@@ -1,0 +1,121 @@
+"""The ECU's two clocks behind one interface: real time on absolute deadlines, or lock-step.
+
+Both turn a bus into a stream of :class:`Tick` s. A tick carries the cycle's time as a value
+and the frames received since the previous tick, so the node loop is the same for both:
+feed frames -> supervise -> controller step -> send.
+
+- :class:`RealTimeClock`: cycle k starts at ``t0 + k*period`` (absolute deadlines, never
+  ``sleep(period)``); frames are received while waiting; lateness and skipped deadlines are
+  reported per tick.
+- :class:`LockstepClock`: the plant is the time master; a tick is one HIL sync frame, carrying
+  the plant's step counter and simulated time. If the master falls silent the clock keeps
+  ticking on wall time (``step=None``) so supervision can time inputs out and the ECU can
+  command its safe state instead of freezing with the last command.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import can
+
+
+@dataclass(slots=True)
+class Tick:
+    """One controller cycle: its time, what arrived since the last one, how late it started."""
+
+    index: int
+    t_s: float
+    frames: list[tuple[can.Message, float]] = field(default_factory=list)  # (frame, rx time)
+    lateness_s: float = 0.0
+    skipped: int = 0  # deadlines passed without a cycle (real time only)
+    step: int | None = None  # lock-step counter of the sync frame; None = free-running
+
+
+class Clock(Protocol):
+    """What the ECU node needs from a clock."""
+
+    def ticks(self, bus: can.BusABC, stop: threading.Event) -> Iterator[Tick]: ...
+
+
+class RealTimeClock:
+    """Cycles on absolute deadlines ``t0 + k*period``; receives frames while it waits."""
+
+    def __init__(self, period_s: float, now: Callable[[], float] = time.monotonic) -> None:
+        if period_s <= 0:
+            raise ValueError("period_s must be > 0")
+        self.period_s = period_s
+        self._now = now
+
+    def ticks(self, bus: can.BusABC, stop: threading.Event) -> Iterator[Tick]:
+        now = self._now
+        t0 = now()
+        k = 1
+        frames: list[tuple[can.Message, float]] = []
+        while not stop.is_set():
+            deadline = t0 + k * self.period_s
+            t = now()
+            if t < deadline:
+                msg = bus.recv(timeout=deadline - t)
+                if msg is not None:
+                    frames.append((msg, now() - t0))
+                continue
+            lateness = t - deadline
+            skipped = int(lateness // self.period_s)
+            yield Tick(k, deadline - t0, frames, lateness, skipped)
+            frames = []
+            k += 1 + skipped
+
+
+class LockstepClock:
+    """One tick per sync frame from the time master; wall-time ticks if the master is silent.
+
+    ``decode_sync`` returns ``(step, sim_time_s)`` for a sync frame and ``None`` for any other
+    frame. Frames before a sync belong to that sync's step (CAN keeps order on one bus).
+    """
+
+    def __init__(
+        self,
+        decode_sync: Callable[[can.Message], tuple[int, float] | None],
+        period_s: float,
+        silence_timeout_s: float = 0.5,
+        now: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self._decode_sync = decode_sync
+        self.period_s = period_s
+        self.silence_timeout_s = silence_timeout_s
+        self._now = now
+
+    def ticks(self, bus: can.BusABC, stop: threading.Event) -> Iterator[Tick]:
+        now = self._now
+        frames: list[tuple[can.Message, float]] = []
+        index = 0
+        last_sim = 0.0
+        last_wall = now()
+        next_free = last_wall + self.silence_timeout_s
+        while not stop.is_set():
+            msg = bus.recv(timeout=max(0.0, min(self.period_s, next_free - now())))
+            if msg is not None:
+                sync = self._decode_sync(msg)
+                if sync is None:
+                    frames.append((msg, last_sim))
+                    continue
+                step, last_sim = sync
+                index += 1
+                last_wall = now()
+                next_free = last_wall + self.silence_timeout_s
+                yield Tick(index, last_sim, [(m, last_sim) for m, _ in frames], step=step)
+                frames = []
+                continue
+            t = now()
+            if t >= next_free:
+                # Master silent: extrapolate simulated time on the wall clock.
+                index += 1
+                sim = last_sim + (t - last_wall)
+                yield Tick(index, sim, [(m, sim) for m, _ in frames])
+                frames = []
+                next_free = t + self.period_s
