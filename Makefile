@@ -1,0 +1,34 @@
+# Two commands get a newcomer everything:  `make demo`  and  `make test`.
+PYTHON ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: setup demo test lint bench clean
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	touch $(STAMP)
+
+setup: $(STAMP)
+
+demo: $(STAMP)  ## set up, then run scenario s1 on the embedded bus (results in out/s1)
+	$(BIN)/lcacc run s1 --out out/s1
+
+test: $(STAMP)  ## set up, then lint and run the whole suite (SocketCAN part on a real vcan0)
+	$(BIN)/ruff check .
+	$(BIN)/python -m pytest -q -p no:cacheprovider --ignore=tests/vcan
+	tools/vcan-run $(BIN)/python -m pytest -q -p no:cacheprovider --color=no tests/vcan
+
+lint: $(STAMP)
+	$(BIN)/ruff check .
+
+bench: $(STAMP)  ## the benchmarks whose figures the README reports
+	$(BIN)/lcacc bench --solver osqp
+	$(BIN)/lcacc bench --solver daqp
+	$(BIN)/lcacc bench-can
+
+clean:
+	rm -rf $(VENV) out

@@ -1,0 +1,124 @@
+"""Run results from the per-cycle trace: the metrics of ``summary.json``.
+
+Pure functions over trace rows (dicts with the plant's truth columns plus the ECU columns),
+so they are tested on synthetic traces and reused by ``lcacc compare``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+Row = Mapping[str, Any]
+ROLES = ("lo", "ld", "ro", "rd")
+
+
+def _column(rows: Sequence[Row], key: str) -> np.ndarray:
+    return np.array([float(r[key]) for r in rows], dtype=float)
+
+
+def _finite_min(values: np.ndarray) -> float | None:
+    finite = values[np.isfinite(values)]
+    return float(finite.min()) if finite.size else None
+
+
+def percentiles_us(samples: Sequence[float]) -> dict[str, float | None]:
+    """median / p99 / max of a sample list (None when empty)."""
+    if not samples:
+        return {"median": None, "p99": None, "max": None}
+    arr = np.asarray(samples, dtype=float)
+    return {
+        "median": round(float(np.median(arr)), 1),
+        "p99": round(float(np.percentile(arr, 99)), 1),
+        "max": round(float(arr.max()), 1),
+    }
+
+
+def max_abs_jerk(t: np.ndarray, a: np.ndarray) -> float:
+    """Largest |da/dt| between consecutive samples."""
+    if len(t) < 2:
+        return 0.0
+    dt = np.diff(t)
+    ok = dt > 0
+    if not ok.any():
+        return 0.0
+    return float(np.max(np.abs(np.diff(a)[ok] / dt[ok])))
+
+
+def mode_transitions(rows: Sequence[Row]) -> list[list[Any]]:
+    """[[t, mode], ...] each time the mode changes, starting with the first row's mode."""
+    out: list[list[Any]] = []
+    for r in rows:
+        if not out or out[-1][1] != r["mode"]:
+            out.append([round(float(r["t_s"]), 3), r["mode"]])
+    return out
+
+
+def _first_time(rows: Sequence[Row], pred) -> float | None:
+    for r in rows:
+        if pred(r):
+            return round(float(r["t_s"]), 3)
+    return None
+
+
+def lane_change_events(rows: Sequence[Row]) -> dict[str, Any]:
+    """Intent, warning, steering start, line crossing and completion of the first manoeuvre."""
+    intent = _first_time(rows, lambda r: int(r["turn_signal"]) != 0)
+    after = [r for r in rows if intent is not None and float(r["t_s"]) >= intent]
+    lane0 = int(rows[0]["lane_index"]) if rows else 0
+    return {
+        "intent_s": intent,
+        "warning": any(int(r["warning"]) for r in after),
+        "start_s": _first_time(after, lambda r: r["lc_phase"] in ("steering", "crossed", "done")),
+        "cross_s": _first_time(after, lambda r: int(r["lane_index"]) != lane0),
+        "done_s": _first_time(after, lambda r: r["lc_phase"] == "done"),
+    }
+
+
+def trace_metrics(rows: Sequence[Row]) -> dict[str, Any]:
+    """The trace-derived part of the summary."""
+    if not rows:
+        return {
+            "collision": False,
+            "min_gap_m": dict.fromkeys(ROLES),
+            "max_accel_mps2": None,
+            "min_accel_mps2": None,
+            "max_abs_jerk_mps3": None,
+            "max_abs_jerk_cmd_mps3": None,
+            "min_speed_kmh": None,
+            "lane_change": lane_change_events(rows),
+            "modes": [],
+        }
+    t = _column(rows, "t_s")
+    a = _column(rows, "a_host_mps2")
+    return {
+        "collision": any(bool(int(r["collision"])) for r in rows),
+        "min_gap_m": {
+            role: (None if (m := _finite_min(_column(rows, f"gap_{role}_m"))) is None
+                   else round(m, 3))
+            for role in ROLES
+        },
+        "max_accel_mps2": round(float(a.max()), 3),
+        "min_accel_mps2": round(float(a.min()), 3),
+        "max_abs_jerk_mps3": round(max_abs_jerk(t, a), 3),
+        "max_abs_jerk_cmd_mps3": round(max_abs_jerk(t, _column(rows, "a_des_mps2")), 3),
+        "min_speed_kmh": round(float(_column(rows, "v_host_mps").min()) * 3.6, 3),
+        "lane_change": lane_change_events(rows),
+        "modes": mode_transitions(rows),
+    }
+
+
+def clean_json(value: Any) -> Any:
+    """NaN/inf -> None recursively, so summary.json is strict JSON."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: clean_json(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [clean_json(v) for v in value]
+    if isinstance(value, np.generic):
+        return clean_json(value.item())
+    return value
