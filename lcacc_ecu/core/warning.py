@@ -1,0 +1,108 @@
+"""Lane-change warning: minimum safety spacing (MSS) of the paper's eq. 1 and 2.
+
+Each surrounding vehicle gets a required gap (its MSS scaled by the driver's style c_style), the
+actual gap and the margin between them. A lane change is safe when no margin is negative. A
+vehicle that is absent (or not usable) imposes nothing: required 0, actual +inf, never at fault.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from lcacc_ecu.core.params import Mss
+from lcacc_ecu.core.types import ObjectTrack, Role
+
+
+@dataclass(frozen=True)
+class Spacing:
+    """Required vs actual gap to one vehicle; ``margin_m = actual_m - required_m``."""
+
+    required_m: float
+    actual_m: float
+    margin_m: float
+
+    @property
+    def at_fault(self) -> bool:
+        """The actual gap is smaller than the required one."""
+        return self.margin_m < 0.0
+
+
+ABSENT = Spacing(required_m=0.0, actual_m=math.inf, margin_m=math.inf)
+
+
+@dataclass(frozen=True)
+class LaneChangeAssessment:
+    """Result of eq. 1-2 for the four vehicles; bit ``Role.X`` of ``mask`` set = X at fault."""
+
+    safe: bool
+    mask: int
+    spacing: tuple[Spacing, Spacing, Spacing, Spacing]  # indexed by Role
+
+
+def mss_rd(v_h: float, v_rd: float, p: Mss) -> float:
+    """Eq. 1, Rd-H: Rd reacts after tau_re, brakes at a_rd and must end tau_rd*v_h behind H.
+
+    When Rd is "obviously slower" (dv < -5 km/h) only the time-headway term tau_rd*v_rd counts.
+    """
+    dv = v_rd - v_h
+    floor = p.tau_rd * v_rd
+    if dv < -p.slower_threshold_mps:
+        return floor
+    closing = p.tau_re * dv - dv * dv / (2.0 * p.a_rd) + p.tau_rd * v_h
+    return max(closing, floor)
+
+
+def mss_ld(v_h: float, v_ld: float, p: Mss) -> float:
+    """Eq. 1, H-Ld: Ld brakes at a_max, H follows after tau_ld at the same rate; both stop apart."""
+    a = p.a_max_brake
+    stopping = p.tau_ld * v_h - v_h * v_h / (2.0 * a) + v_ld * v_ld / (2.0 * a)
+    return max(stopping, p.tau_ld * v_h)
+
+
+def mss_ro(v_ro: float, p: Mss) -> float:
+    """Eq. 1, Ro-H: Ro's safe time headway at its own speed."""
+    return p.tau_ro * v_ro
+
+
+def mss_lo(v_h: float, p: Mss) -> float:
+    """Eq. 1, H-Lo: H's safe time headway to Lo."""
+    return p.tau_lo * v_h
+
+
+def clip_style(style: float, p: Mss) -> float:
+    """c_style of eq. 2 limited to [style_min, style_max]; a non-finite value means nominal 1."""
+    if not math.isfinite(style):
+        return 1.0
+    return min(max(style, p.style_min), p.style_max)
+
+
+def _spacing(track: ObjectTrack, mss_m: float, c_style: float) -> Spacing:
+    if not track.usable:
+        return ABSENT
+    required = c_style * mss_m
+    return Spacing(required_m=required, actual_m=track.gap_m, margin_m=track.gap_m - required)
+
+
+def assess_lane_change(
+    v_h: float,
+    lo: ObjectTrack,
+    ld: ObjectTrack,
+    ro: ObjectTrack,
+    rd: ObjectTrack,
+    style: float,
+    p: Mss,
+) -> LaneChangeAssessment:
+    """Eq. 2: d_c = c_style * d_m per vehicle; safe when no usable vehicle is inside its d_c."""
+    c = clip_style(style, p)
+    spacing = (
+        _spacing(lo, mss_lo(v_h, p), c),
+        _spacing(ld, mss_ld(v_h, ld.speed_mps, p), c),
+        _spacing(ro, mss_ro(ro.speed_mps, p), c),
+        _spacing(rd, mss_rd(v_h, rd.speed_mps, p), c),
+    )
+    mask = 0
+    for role in Role:
+        if spacing[role].at_fault:
+            mask |= 1 << role
+    return LaneChangeAssessment(safe=mask == 0, mask=mask, spacing=spacing)

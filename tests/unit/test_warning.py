@@ -1,0 +1,114 @@
+"""MSS (eq. 1, 2) against hand-computed numbers with the default Mss parameters.
+
+Defaults: tau_re 0.8 s, all tau_xx 1.0 s, a_rd -3 m/s^2, a_max -6 m/s^2, 5 km/h rule.
+"""
+
+import math
+
+import pytest
+
+from lcacc_ecu.core.params import Mss
+from lcacc_ecu.core.types import ObjectTrack, Role
+from lcacc_ecu.core.warning import (
+    assess_lane_change,
+    clip_style,
+    mss_ld,
+    mss_lo,
+    mss_rd,
+    mss_ro,
+)
+
+P = Mss()
+
+
+def track(gap: float, speed: float, *, valid: bool = True) -> ObjectTrack:
+    return ObjectTrack(present=True, valid=valid, age_s=0.0, gap_m=gap, speed_mps=speed)
+
+
+ABSENT = ObjectTrack()
+
+
+def test_mss_rd_faster_rear_uses_closing_term() -> None:
+    # dv = 5: 0.8*5 + 25/6 + 25 = 33.1667 > floor 30
+    assert mss_rd(25.0, 30.0, P) == pytest.approx(4.0 + 25.0 / 6.0 + 25.0)
+
+
+def test_mss_rd_slightly_slower_stays_on_formula_branch() -> None:
+    # dv = -1 >= -5/3.6: -0.8 + 1/6 + 25 = 24.3667 > floor 24
+    assert mss_rd(25.0, 24.0, P) == pytest.approx(-0.8 + 1.0 / 6.0 + 25.0)
+
+
+def test_mss_rd_obviously_slower_uses_headway_only() -> None:
+    # dv = -2 < -5/3.6: tau_rd*v_rd = 23 (the formula would have given 24.0667)
+    assert mss_rd(25.0, 23.0, P) == pytest.approx(23.0)
+
+
+def test_mss_rd_threshold_belongs_to_formula_branch() -> None:
+    # a threshold of exactly 2 m/s keeps the arithmetic exact: dv = -2 is not "< -2"
+    p = Mss(slower_threshold_mps=2.0)
+    assert mss_rd(25.0, 23.0, p) == pytest.approx(-1.6 + 4.0 / 6.0 + 25.0)
+    assert mss_rd(25.0, 22.9, p) == pytest.approx(22.9)
+
+
+def test_mss_ld_slower_leader_adds_stopping_difference() -> None:
+    # 1.0*25 + (25^2 - 20^2)/(2*6) = 25 + 18.75
+    assert mss_ld(25.0, 20.0, P) == pytest.approx(43.75)
+
+
+def test_mss_ld_faster_leader_floors_at_headway() -> None:
+    assert mss_ld(25.0, 30.0, P) == pytest.approx(25.0)
+
+
+def test_mss_ro_and_lo_are_headways() -> None:
+    assert mss_ro(20.0, P) == pytest.approx(20.0)
+    assert mss_lo(25.0, P) == pytest.approx(25.0)
+    other = Mss(tau_lo=1.5, tau_ro=2.0)
+    assert mss_lo(20.0, other) == pytest.approx(30.0)
+    assert mss_ro(20.0, other) == pytest.approx(40.0)
+
+
+@pytest.mark.parametrize(
+    ("style", "expected"), [(1.0, 1.0), (1.5, 1.5), (3.0, 2.0), (0.1, 0.5), (math.nan, 1.0)]
+)
+def test_style_clipped(style: float, expected: float) -> None:
+    assert clip_style(style, P) == expected
+
+
+def test_assessment_flags_only_the_vehicle_inside_its_spacing() -> None:
+    a = assess_lane_change(
+        25.0, track(30.0, 25.0), track(40.0, 20.0), ABSENT, track(40.0, 30.0), 1.0, P
+    )
+    assert not a.safe
+    assert a.mask == 1 << Role.LD
+    assert a.spacing[Role.LO].required_m == pytest.approx(25.0)
+    assert a.spacing[Role.LO].margin_m == pytest.approx(5.0)
+    assert a.spacing[Role.LD].margin_m == pytest.approx(40.0 - 43.75)
+    assert a.spacing[Role.RD].margin_m == pytest.approx(40.0 - (4.0 + 25.0 / 6.0 + 25.0))
+    ro = a.spacing[Role.RO]
+    assert (ro.required_m, ro.actual_m, ro.margin_m) == (0.0, math.inf, math.inf)
+
+
+def test_style_scales_every_required_gap() -> None:
+    # aggressive driver: Ld needs 0.8*43.75 = 35 m < 40 m -> safe
+    a = assess_lane_change(
+        25.0, track(30.0, 25.0), track(40.0, 20.0), ABSENT, track(40.0, 30.0), 0.8, P
+    )
+    assert a.safe and a.mask == 0
+    assert a.spacing[Role.LD].required_m == pytest.approx(35.0)
+    # conservative driver: Lo needs 1.5*25 = 37.5 m > 30 m, Rd 1.5*33.17 = 49.75 > 40
+    b = assess_lane_change(
+        25.0, track(30.0, 25.0), track(80.0, 20.0), ABSENT, track(40.0, 30.0), 1.5, P
+    )
+    assert b.mask == (1 << Role.LO) | (1 << Role.RD)
+    assert b.spacing[Role.LO].required_m == pytest.approx(37.5)
+
+
+def test_absent_and_invalid_vehicles_never_at_fault() -> None:
+    a = assess_lane_change(25.0, ABSENT, track(0.0, 0.0, valid=False), ABSENT, ABSENT, 1.0, P)
+    assert a.safe and a.mask == 0
+    assert all(s.margin_m == math.inf for s in a.spacing)
+
+
+def test_zero_gap_present_vehicle_is_at_fault() -> None:
+    a = assess_lane_change(25.0, ABSENT, ABSENT, track(0.0, 25.0), ABSENT, 1.0, P)
+    assert a.mask == 1 << Role.RO
