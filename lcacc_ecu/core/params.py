@@ -199,10 +199,22 @@ class Fuzzy(_Section):
     grid_phase: int = p(41, "chosen", "lookup table points over lane progress [0, 1]", ge=5)
     grid_gap: int = p(41, "chosen", "lookup table points over Lo gap", ge=5)
     grid_rel: int = p(41, "chosen", "lookup table points over s_ld - s_lo", ge=5)
+    phase_points: tuple[float, ...] = p(
+        (0.05, 0.3, 0.45, 0.55, 0.7, 0.95), "chosen", "progress breakpoints of the phase sets "
+        "start/before/after/finish; before and after overlap symmetrically around the line (0.5)",
+        ge=0.0, le=1.0,
+    )
 
     def _rules(self) -> Iterator[tuple[bool, str, str]]:
         yield self.gap_near_m < self.gap_medium_m, "gap_near_m", "must be < fuzzy.gap_medium_m"
         yield self.gap_medium_m < self.gap_far_m, "gap_medium_m", "must be < fuzzy.gap_far_m"
+        pts = self.phase_points
+        yield len(pts) == 6, "phase_points", "must have 6 points"
+        yield (
+            all(pts[i] < pts[i + 1] for i in range(5)) and pts[2] < 0.5 < pts[3],
+            "phase_points",
+            "must be strictly increasing with the line (0.5) between the 3rd and 4th point",
+        )
 
 
 @dataclass(frozen=True)
@@ -217,6 +229,10 @@ class Modes(_Section):
     min_speed_mps: float = p(30 / 3.6, "chosen", "ACC engages above 30 km/h (ISO 15622 FSRA not "
                              "claimed)", ge=0.0)
     v_set_max_mps: float = p(180 / 3.6, "chosen", "largest accepted set speed", gt=0.0)
+    max_input_age_s: float = p(0.25, "chosen", "essential input older than 5 cycles is stale "
+                               "(FAULT)", gt=0.0)
+    fault_decel_mps2: float = p(-3.0, "chosen", "FAULT ramps the brake to this: firm but "
+                                "controllable for following traffic", lt=0.0)
 
 
 @dataclass(frozen=True)
@@ -263,6 +279,8 @@ class Vehicle(_Section):
     brake_max_pa: float = p(1.5e7, "chosen", "150 bar line pressure limit", gt=0.0)
     switch_hysteresis_mps2: float = p(0.15, "chosen", "throttle/brake switching band around "
                                       "the coast deceleration", ge=0.0)
+    gear_est_min_rpm: float = p(1500.0, "chosen", "gear unknown: assume the highest gear that "
+                                "keeps the engine above this (moderate shift schedule)", gt=0.0)
 
     def _rules(self) -> Iterator[tuple[bool, str, str]]:
         yield (
