@@ -1,0 +1,209 @@
+"""Two QP backends behind one small interface, set up once and warm-started every step.
+
+Problem form shared by both backends::
+
+    minimise   1/2 z' H z + f' z
+    subject to lower[:n] <= z <= upper[:n]            (simple bounds on the n variables)
+               lower[n:] <= A z <= upper[n:]          (m general rows, A constant)
+
+``lower``/``upper`` therefore hold ``n + m`` entries (DAQP's own convention). A bound at or
+beyond :data:`INF` means "no bound"; both solvers treat 1e30 as infinity. ``A`` never changes
+after set-up; ``H`` changes only when the caller passes it (the MPC does so only when the
+car-following weights change), so each step updates ``f`` and the bounds only.
+
+A backend never raises from :meth:`QpBackend.solve`: an exception inside the solver, a status
+other than solved, or a non-finite solution all come back as ``ok=False``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Protocol
+
+import daqp
+import numpy as np
+import osqp
+from scipy import sparse
+
+from lcacc_ecu.core.params import Solver
+
+INF = 1e30  # OSQP_INFTY and DAQP's INF are both 1e30
+
+
+@dataclass(frozen=True, slots=True)
+class QpSolution:
+    """Outcome of one solve: ``x`` is None unless ``ok``."""
+
+    x: np.ndarray | None
+    ok: bool
+    status: str
+    iterations: int
+
+
+class QpBackend(Protocol):
+    """What the MPC needs from a solver: solve with new vectors (and H when it changed)."""
+
+    name: str
+
+    def solve(
+        self, f: np.ndarray, lower: np.ndarray, upper: np.ndarray, H: np.ndarray | None = None
+    ) -> QpSolution:
+        """Solve with the new linear cost and bounds; ``H`` only when it changed."""
+        ...
+
+    def reset(self) -> None:
+        """Return to the freshly set-up state (no warm start, construction-time H)."""
+        ...
+
+
+BackendFactory = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray, Solver], QpBackend]
+
+
+def _failed(status: str) -> QpSolution:
+    return QpSolution(x=None, ok=False, status=status, iterations=0)
+
+
+class OsqpBackend:
+    """OSQP 1.x: set up once, warm-started; q/l/u each step, P values only when H changes.
+
+    P is stored as the upper triangle of H on the fixed pattern ``H != 0`` at set-up (plus the
+    diagonal), so a later H must keep that pattern; values outside it are ignored.
+    """
+
+    name = "osqp"
+
+    def __init__(
+        self, H: np.ndarray, A: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+        solver: Solver,
+    ) -> None:
+        n = H.shape[0]
+        pattern = np.triu((H != 0.0) | np.eye(n, dtype=bool))
+        # CSC order of the upper-triangular pattern: column-major (col, row) traversal.
+        cols, rows = np.nonzero(pattern.T)
+        self._p_rows, self._p_cols = rows, cols
+        self._p_shape = (n, n)
+        self._a_full = sparse.vstack(
+            [sparse.identity(n, format="csc"), sparse.csc_matrix(A)], format="csc"
+        )
+        self._settings = {
+            "eps_abs": solver.eps_abs,
+            "eps_rel": solver.eps_rel,
+            "max_iter": solver.max_iter,
+            "warm_starting": True,
+            "polishing": False,
+            "verbose": False,
+        }
+        self._H0 = H.copy()
+        self._f0 = np.zeros(n)
+        self._lower0 = np.asarray(lower, dtype=float).copy()
+        self._upper0 = np.asarray(upper, dtype=float).copy()
+        self._prob = self._setup()
+
+    def _explicit_p(self, H: np.ndarray) -> sparse.csc_matrix:
+        """Upper triangle of H as CSC with every pattern entry stored, zeros included, so the
+        pattern and the order of ``Px`` stay fixed for later value updates."""
+        n = self._p_shape[0]
+        indptr = np.searchsorted(self._p_cols, np.arange(n + 1))
+        data = H[self._p_rows, self._p_cols]
+        return sparse.csc_matrix((data, self._p_rows.copy(), indptr), shape=self._p_shape)
+
+    def _setup(self) -> osqp.OSQP:
+        prob = osqp.OSQP()
+        prob.setup(self._explicit_p(self._H0), self._f0, self._a_full, self._lower0,
+                   self._upper0, **self._settings)
+        return prob
+
+    def solve(
+        self, f: np.ndarray, lower: np.ndarray, upper: np.ndarray, H: np.ndarray | None = None
+    ) -> QpSolution:
+        try:
+            if H is not None:
+                self._prob.update(Px=H[self._p_rows, self._p_cols])
+            self._prob.update(q=f, l=lower, u=upper)
+            res = self._prob.solve(raise_error=False)
+        except Exception as exc:  # solver trouble must never reach the control loop
+            return _failed(f"osqp error: {exc}")
+        info = res.info
+        iterations = int(info.iter)
+        if info.status_val != osqp.SolverStatus.OSQP_SOLVED:
+            return QpSolution(x=None, ok=False, status=str(info.status), iterations=iterations)
+        x = np.array(res.x, dtype=float)
+        if not np.all(np.isfinite(x)):
+            return QpSolution(x=None, ok=False, status="osqp: non-finite solution",
+                              iterations=iterations)
+        return QpSolution(x=x, ok=True, status=str(info.status), iterations=iterations)
+
+    def reset(self) -> None:
+        self._prob = self._setup()
+
+
+_DAQP_EXIT = {1: "optimal", 2: "soft optimal", -1: "infeasible", -2: "cycling",
+              -3: "unbounded", -4: "iteration limit"}
+
+
+class DaqpBackend:
+    """DAQP through its own ``daqp.Model``: exact dual active set, working set kept as warm
+    start between solves (``update`` without ``sense``)."""
+
+    name = "daqp"
+
+    def __init__(
+        self, H: np.ndarray, A: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+        solver: Solver,
+    ) -> None:
+        self._H0 = np.ascontiguousarray(H, dtype=float).copy()
+        self._A = np.ascontiguousarray(A, dtype=float).copy()
+        self._lower0 = np.asarray(lower, dtype=float).copy()
+        self._upper0 = np.asarray(upper, dtype=float).copy()
+        self._iter_limit = solver.max_iter
+        self._model = self._setup()
+
+    def _setup(self) -> daqp.Model:
+        model = daqp.Model()
+        model.settings = {"iter_limit": self._iter_limit}
+        n = self._H0.shape[0]
+        flag = model.setup(self._H0, np.zeros(n), self._A, self._upper0, self._lower0)
+        flag = flag[0] if isinstance(flag, tuple) else flag
+        if flag < 0:
+            raise ValueError(f"daqp setup failed with exit flag {flag}")
+        return model
+
+    def solve(
+        self, f: np.ndarray, lower: np.ndarray, upper: np.ndarray, H: np.ndarray | None = None
+    ) -> QpSolution:
+        try:
+            if H is None:
+                self._model.update(f=f, bupper=upper, blower=lower)
+            else:
+                self._model.update(H=np.ascontiguousarray(H), f=f, bupper=upper, blower=lower)
+            x, _fval, flag, info = self._model.solve()
+        except Exception as exc:  # solver trouble must never reach the control loop
+            return _failed(f"daqp error: {exc}")
+        iterations = int(info.get("iterations", 0))
+        status = _DAQP_EXIT.get(int(flag), f"exit flag {flag}")
+        if flag != 1:  # 2 (soft optimal) cannot happen: we use no DAQP soft constraints
+            return QpSolution(x=None, ok=False, status=status, iterations=iterations)
+        x = np.array(x, dtype=float)
+        if not np.all(np.isfinite(x)):
+            return QpSolution(x=None, ok=False, status="daqp: non-finite solution",
+                              iterations=iterations)
+        return QpSolution(x=x, ok=True, status=status, iterations=iterations)
+
+    def reset(self) -> None:
+        self._model = self._setup()
+
+
+_BACKENDS: dict[str, BackendFactory] = {"osqp": OsqpBackend, "daqp": DaqpBackend}
+
+
+def make_backend(
+    name: str, H: np.ndarray, A: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+    solver: Solver,
+) -> QpBackend:
+    """The backend called ``name`` ("osqp" or "daqp"), set up on the given problem."""
+    try:
+        factory = _BACKENDS[name]
+    except KeyError:
+        raise ValueError(f"unknown QP backend {name!r} (known: {', '.join(_BACKENDS)})") from None
+    return factory(H, A, lower, upper, solver)
