@@ -118,11 +118,13 @@ class Tracking(_Section):
     """Tracking index and the driver's desired error range (eq. 9, 10)."""
 
     _prefix = "tracking"
-    w_dd: float = p(1.0, "chosen", "distance-error weight; speed weight scaled against it", ge=0.0)
-    w_dv: float = p(4.0, "chosen", "1 m/s of speed error weighs like 2 m of distance error",
+    w_dd: float = p(6.0, "chosen", "with w_a = 1 over the 0.5 s horizon: first-input gain "
+                    "~0.2 m/s^2 per m of distance error", ge=0.0)
+    w_dv: float = p(4.0, "chosen", "with w_a = 1: first-input gain ~0.75 m/s^2 per m/s of "
+                    "speed error (ACC and CC)",
                     ge=0.0)
-    w_a: float = p(20.0, "chosen", "comfort weight on a_x_des^2: limits peak accel to ~1 m/s^2 "
-                   "for a 5 m error", ge=0.0)
+    w_a: float = p(1.0, "chosen", "comfort weight on a_x_des^2, the scale of w_dd/w_dv; larger "
+                   "values made the 10-step MPC too weak to close a gap", ge=0.0)
     dd_min: float = p(-10.0, "chosen", "driver accepts 10 m closer than d_des", lt=0.0)
     dd_max: float = p(15.0, "chosen", "driver accepts 15 m farther than d_des", gt=0.0)
     dv_min: float = p(-3.0, "chosen", "driver accepts the leader 3 m/s faster", lt=0.0)
