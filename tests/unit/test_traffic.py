@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import pytest
 
 from hil.traffic import (
@@ -28,7 +30,7 @@ def run(traffic: Traffic, t_end: float, host_at=None, t0: float = 0.0) -> list[f
         traffic.advance(t, DT, host)
         t += DT
         vs = sorted(traffic.vehicles, key=lambda v: v.x_m)
-        gaps.extend(gap_between(a.body(t), b.body(t)) for b, a in zip(vs, vs[1:], strict=False))
+        gaps.extend(gap_between(a.body(t), b.body(t)) for b, a in itertools.pairwise(vs))
     return gaps
 
 
