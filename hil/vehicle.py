@@ -1,0 +1,427 @@
+"""The plant's host vehicle, longitudinal: the "true" car the ECU's inverse model approximates.
+
+Forces on the car (positive forward), at a fixed internal step (500 Hz by default):
+
+    m_eff dv/dt = F_drive - F_brake - 0.5 rho CdA v^2 - m g cos(th) (f0 + f2 v^2) - m g sin(th)
+
+F_drive comes from a 2-D engine map through a torque converter (open below a lock-up speed,
+so the car can start from rest and creeps at idle) and a six-speed gearbox with a shift
+schedule, shift torque reduction and driveline efficiency; F_brake from line pressure through a
+dead time and a first-order lag. Tyre forces are capped at mu * normal load (driven axle for
+traction, all wheels for braking). Rolling resistance and brakes are friction: they hold the car
+at rest but never push it backwards, so v >= 0 always (the plant has no reverse; on an uphill a
+stopped car is held, like hill-hold). No randomness anywhere. Details: docs/plant-vehicle.md.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from itertools import pairwise
+from typing import Any
+
+from hil.brakes import BrakeActuator, FirstOrderLag
+from hil.powertrain import (
+    DEFAULT_TORQUE_MAP,
+    MAP_RPM,
+    MAP_THROTTLE_DEG,
+    RPM_PER_RAD_S,
+    ShiftSchedule,
+    TorqueConverter,
+    TorqueMap,
+    idle_governor_nm,
+    rev_limit_factor,
+)
+
+
+@dataclass(frozen=True)
+class PlantVehicleParams:
+    """The nominal real car. Each value: "chosen, because ..." (the ECU calibration in brackets)."""
+
+    # Body and tyres
+    mass_kg: float = 1650.0  # mid-size car, driver + 1 passenger + fuel [1600]
+    cd_a_m2: float = 0.70  # Cd 0.31 x 2.25 m^2 frontal area [0.68]
+    air_density: float = 1.2  # sea level, 20 degC [1.2]
+    roll_f0: float = 0.0105  # tyre rolling resistance at low speed [f_roll 0.012, constant]
+    roll_f2_s2pm2: float = 3.0e-6  # speed-squared term: f = 0.0128 at 100 km/h
+    wheel_radius_m: float = 0.312  # 205/55 R16 dynamic radius [0.31]
+    wheel_inertia_kgm2: float = 4.0  # four wheels with tyres and discs, 1.0 each
+    gravity: float = 9.81
+    tyre_mu: float = 1.0  # dry asphalt: braking capped near 1 g
+    driven_axle_share: float = 0.6  # front-wheel drive, static front-axle load share
+    cg_height_m: float = 0.55  # load transfer off the driven front axle when accelerating
+    wheelbase_m: float = 2.70
+    # Engine
+    engine_inertia_kgm2: float = 0.20  # crank, flywheel, converter impeller
+    torque_map_throttle_deg: tuple[float, ...] = MAP_THROTTLE_DEG
+    torque_map_rpm: tuple[float, ...] = MAP_RPM
+    torque_map_nm: tuple[tuple[float, ...], ...] = DEFAULT_TORQUE_MAP  # build_torque_map()
+    throttle_max_deg: float = 90.0  # plate fully open
+    throttle_lag_s: float = 0.05  # electronic throttle body + intake manifold filling
+    idle_rpm: float = 700.0
+    idle_gain_nm_per_rpm: float = 0.5  # idle-air control, proportional
+    idle_max_torque_nm: float = 60.0
+    rev_limit_rpm: float = 6500.0  # fuel cut, faded in over the band below
+    rev_limit_band_rpm: float = 200.0
+    engine_min_rpm: float = 300.0  # floor of the engine speed state (no stall model)
+    # Torque converter with lock-up clutch
+    tc_capacity: float = 2.85e-3  # N m/(rad/s)^2: absorbs ~245 N m at a 2800 rpm stall
+    tc_stall_ratio: float = 2.0  # torque multiplication at stall
+    tc_coupling_sr: float = 0.85  # speed ratio where multiplication ends
+    tc_knee_sr: float = 0.8  # speed ratio where capacity starts falling to 0 at SR = 1
+    lockup_min_gear: int = 2  # lock-up clutch never closes in 1st
+    lockup_on_rpm: float = 1200.0  # closes above this gearbox input speed
+    lockup_off_rpm: float = 1000.0  # opens below this one (hysteresis)
+    # Gearbox
+    final_drive: float = 3.94  # [3.9]
+    gear_ratios: tuple[float, ...] = (3.58, 2.09, 1.39, 1.03, 0.84, 0.69)  # [3.6 ... 0.7]
+    driveline_eff: float = 0.91  # drive: F = T i eta / r; overrun: F = T i / (r eta) [0.9]
+    upshift_light_rpm: float = 2000.0  # shift map, throttle 0
+    upshift_full_rpm: float = 5800.0  # shift map, full throttle
+    downshift_light_rpm: float = 1050.0
+    downshift_full_rpm: float = 2800.0  # kick-down at full throttle
+    shift_time_s: float = 0.35  # torque phase + inertia phase of a clutch-to-clutch shift
+    shift_torque_factor: float = 0.3  # engine torque kept during a shift (positive part)
+    shift_dwell_s: float = 1.0  # minimum time in a gear before the next upshift
+    initial_gear_min_rpm: float = 1500.0  # gear=None: highest gear with at least this rpm
+    # Brakes
+    brake_gain_n_per_pa: float = 1.55e-3  # 100 bar -> 15.5 kN = 9.4 m/s^2 [1.6e-3]
+    brake_max_pa: float = 1.5e7  # 150 bar line-pressure limit
+    brake_lag_s: float = 0.05  # pressure build-up of the brake actuator (first order)
+    brake_dead_time_s: float = 0.02  # transport delay of the brake actuator
+    # Integration
+    internal_dt_s: float = 0.002  # 500 Hz fixed step
+    _map: TorqueMap = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(
+            self,
+            "_map",
+            TorqueMap(self.torque_map_throttle_deg, self.torque_map_rpm, self.torque_map_nm),
+        )
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, float) and not math.isfinite(v):
+                raise ValueError(f"{f.name}: must be finite (got {v!r})")
+        positive = ("mass_kg", "wheel_radius_m", "gravity", "tyre_mu", "final_drive",
+                    "throttle_max_deg", "brake_max_pa", "internal_dt_s", "tc_capacity",
+                    "engine_inertia_kgm2", "brake_gain_n_per_pa", "wheelbase_m")
+        for name in positive:
+            if getattr(self, name) <= 0.0:
+                raise ValueError(f"{name}: must be > 0 (got {getattr(self, name)!r})")
+        if not 0.0 < self.driveline_eff <= 1.0:
+            raise ValueError("driveline_eff: must be in (0, 1]")
+        if not self.gear_ratios or any(r <= 0 for r in self.gear_ratios):
+            raise ValueError("gear_ratios: must be a non-empty tuple of positive ratios")
+        if list(self.gear_ratios) != sorted(self.gear_ratios, reverse=True):
+            raise ValueError("gear_ratios: must be decreasing (1st gear first)")
+        step = max(
+            (a / b for a, b in pairwise(self.gear_ratios)),
+            default=1.0,
+        )
+        for light_full in ("light", "full"):
+            up = getattr(self, f"upshift_{light_full}_rpm")
+            down = getattr(self, f"downshift_{light_full}_rpm")
+            if down * step >= up:
+                raise ValueError(
+                    f"downshift_{light_full}_rpm: times the largest ratio step {step:.3f} must "
+                    f"stay below upshift_{light_full}_rpm, or the gearbox would hunt"
+                )
+        if self.lockup_off_rpm > self.lockup_on_rpm:
+            raise ValueError("lockup_off_rpm: must be <= lockup_on_rpm")
+        for name in ("brake_lag_s", "brake_dead_time_s", "throttle_lag_s", "shift_time_s"):
+            if getattr(self, name) < 0.0:
+                raise ValueError(f"{name}: must be >= 0")
+
+    @property
+    def torque_map(self) -> TorqueMap:
+        """The engine map as a look-up object."""
+        return self._map
+
+    def deviated(
+        self,
+        *,
+        mass_factor: float = 1.0,
+        drag_factor: float = 1.0,
+        roll_factor: float = 1.0,
+        torque_factor: float = 1.0,
+        brake_factor: float = 1.0,
+    ) -> PlantVehicleParams:
+        """A plant that differs from this one: mass, CdA, both rolling-resistance terms, the
+        positive engine-map entries (drag kept) and the brake gain, each times its factor."""
+        for name, f in (("mass_factor", mass_factor), ("drag_factor", drag_factor),
+                        ("roll_factor", roll_factor), ("torque_factor", torque_factor),
+                        ("brake_factor", brake_factor)):
+            if not (math.isfinite(f) and f > 0.0):
+                raise ValueError(f"{name}: must be finite and > 0 (got {f!r})")
+        return dataclasses.replace(
+            self,
+            mass_kg=self.mass_kg * mass_factor,
+            cd_a_m2=self.cd_a_m2 * drag_factor,
+            roll_f0=self.roll_f0 * roll_factor,
+            roll_f2_s2pm2=self.roll_f2_s2pm2 * roll_factor,
+            torque_map_nm=self._map.scaled(torque_factor).table_nm,
+            brake_gain_n_per_pa=self.brake_gain_n_per_pa * brake_factor,
+        )
+
+
+def _finite_or_zero(x: float) -> float:
+    try:
+        x = float(x)
+    except (TypeError, ValueError):
+        return 0.0
+    return x if math.isfinite(x) else 0.0
+
+
+class LongitudinalVehicle:
+    """The host car's longitudinal state, advanced at the fixed internal step.
+
+    Inputs are clamped (throttle 0..throttle_max_deg, brake 0..brake_max_pa); a non-finite (or
+    non-numeric) throttle, brake or grade counts as 0. Time advances in whole internal steps: a
+    ``dt_s`` that is not a multiple of ``internal_dt_s`` leaves its remainder for the next call,
+    so the simulated time never drifts from the sum of the requested ``dt_s`` by more than one
+    internal step.
+    """
+
+    def __init__(
+        self,
+        params: PlantVehicleParams,
+        speed_mps: float = 0.0,
+        position_m: float = 0.0,
+        gear: int | None = None,
+    ) -> None:
+        self.params = params
+        p = params
+        speed_mps = _finite_or_zero(speed_mps)
+        if speed_mps < 0.0:
+            raise ValueError("speed_mps must be >= 0 (the plant has no reverse)")
+        n_gears = len(p.gear_ratios)
+        if gear is not None and not 1 <= gear <= n_gears:
+            raise ValueError(f"gear must be 1..{n_gears} or None")
+        self._dt = p.internal_dt_s
+        self._v = speed_mps
+        self._x = float(position_m)
+        self._a = 0.0
+        self._steps = 0
+        self._carry = 0.0
+        self._gear = gear if gear is not None else self._initial_gear(speed_mps)
+        self._since_shift = p.shift_dwell_s  # may upshift at once
+        self._shift_left = 0.0
+        self._shift_from_ratio = 0.0
+        self._shifts = 0
+        self._throttle = FirstOrderLag(p.throttle_lag_s, self._dt)
+        self._brake = BrakeActuator(p.brake_dead_time_s, p.brake_lag_s, self._dt,
+                                    p.brake_gain_n_per_pa)
+        self._converter = TorqueConverter(p.tc_capacity, p.tc_stall_ratio, p.tc_coupling_sr,
+                                          p.tc_knee_sr)
+        self._schedule = ShiftSchedule(p.upshift_light_rpm, p.upshift_full_rpm,
+                                       p.downshift_light_rpm, p.downshift_full_rpm)
+        w_t = self._turbine_w()
+        self._locked = (self._gear >= p.lockup_min_gear
+                        and w_t * RPM_PER_RAD_S >= p.lockup_on_rpm)
+        self._w_e = w_t if self._locked else max(w_t, p.idle_rpm / RPM_PER_RAD_S)
+        self._t_engine = 0.0
+        self._f_drive = 0.0
+        self._f_brake = 0.0
+        self._f_resist = 0.0
+
+    # ----------------------------------------------------------------- read-only state
+    @property
+    def position_m(self) -> float:
+        return self._x
+
+    @property
+    def speed_mps(self) -> float:
+        return self._v
+
+    @property
+    def accel_mps2(self) -> float:
+        """dv/dt over the last internal step."""
+        return self._a
+
+    @property
+    def engine_rpm(self) -> float:
+        return self._w_e * RPM_PER_RAD_S
+
+    @property
+    def gear(self) -> int:
+        return self._gear
+
+    @property
+    def time_s(self) -> float:
+        """Simulated time since construction (whole internal steps)."""
+        return self._steps * self._dt
+
+    @property
+    def shift_count(self) -> int:
+        """Number of gear changes so far."""
+        return self._shifts
+
+    @property
+    def lockup_closed(self) -> bool:
+        return self._locked
+
+    @property
+    def throttle_deg(self) -> float:
+        """Actual throttle plate angle (after its lag)."""
+        return self._throttle.value
+
+    @property
+    def brake_pressure_pa(self) -> float:
+        """Actual brake line pressure (after dead time and lag)."""
+        return self._brake.pressure_pa
+
+    def snapshot(self) -> dict[str, Any]:
+        """Plain values for traces."""
+        return {
+            "time_s": self.time_s,
+            "position_m": self._x,
+            "speed_mps": self._v,
+            "accel_mps2": self._a,
+            "engine_rpm": self.engine_rpm,
+            "engine_torque_nm": self._t_engine,
+            "gear": self._gear,
+            "shifting": self._shift_left > 0.0,
+            "lockup_closed": self._locked,
+            "throttle_deg": self._throttle.value,
+            "brake_pressure_pa": self._brake.pressure_pa,
+            "drive_force_n": self._f_drive,
+            "brake_force_n": self._f_brake,
+            "resistance_force_n": self._f_resist,
+        }
+
+    # ----------------------------------------------------------------- dynamics
+    def advance(self, throttle_deg: float, brake_pressure_pa: float, dt_s: float,
+                grade_rad: float = 0.0) -> None:
+        """Hold the inputs for ``dt_s`` seconds and integrate in internal steps."""
+        dt_s = _finite_or_zero(dt_s)
+        if dt_s < 0.0:
+            raise ValueError("dt_s must be >= 0")
+        p = self.params
+        thr = min(max(_finite_or_zero(throttle_deg), 0.0), p.throttle_max_deg)
+        brk = min(max(_finite_or_zero(brake_pressure_pa), 0.0), p.brake_max_pa)
+        grade = _finite_or_zero(grade_rad)
+        total = self._carry + dt_s
+        n = math.floor(total / self._dt + 1e-9)
+        self._carry = max(total - n * self._dt, 0.0)
+        for _ in range(n):
+            self._step(thr, brk, grade)
+
+    def _turbine_w(self, gear: int | None = None) -> float:
+        p = self.params
+        g = self._gear if gear is None else gear
+        return self._v / p.wheel_radius_m * p.gear_ratios[g - 1] * p.final_drive
+
+    def _initial_gear(self, v: float) -> int:
+        p = self.params
+        for g in range(len(p.gear_ratios), 0, -1):
+            w = v / p.wheel_radius_m * p.gear_ratios[g - 1] * p.final_drive
+            if w * RPM_PER_RAD_S >= p.initial_gear_min_rpm:
+                return g
+        return 1
+
+    def _update_gear(self, throttle_frac: float) -> None:
+        p = self.params
+        rpm = [self._v / p.wheel_radius_m * r * p.final_drive * RPM_PER_RAD_S
+               for r in p.gear_ratios]
+        may_up = self._shift_left <= 0.0 and self._since_shift >= p.shift_dwell_s
+        new = self._schedule.next_gear(self._gear, rpm, throttle_frac, may_up)
+        if new != self._gear and self._shift_left <= 0.0:
+            self._shift_from_ratio = p.gear_ratios[self._gear - 1] * p.final_drive
+            self._gear = new
+            self._shifts += 1
+            self._since_shift = 0.0
+            self._shift_left = p.shift_time_s
+
+    def _shift_blend(self, ratio: float) -> tuple[float, float]:
+        """(effective overall ratio, combustion-torque factor) now; (ratio, 1) when not shifting.
+
+        During a shift the ratio moves from the old to the new one along a half cosine (the
+        inertia phase) while the combustion torque dips smoothly to ``shift_torque_factor`` at
+        mid-shift and back, so wheel force and engine speed stay continuous.
+        """
+        p = self.params
+        if self._shift_left <= 0.0 or p.shift_time_s <= 0.0:
+            return ratio, 1.0
+        s = 1.0 - self._shift_left / p.shift_time_s
+        blend = 0.5 - 0.5 * math.cos(math.pi * s)
+        dip = 1.0 - (1.0 - p.shift_torque_factor) * math.sin(math.pi * s) ** 2
+        return self._shift_from_ratio + (ratio - self._shift_from_ratio) * blend, dip
+
+    def _update_lockup(self, w_t: float) -> None:
+        """Open below ``lockup_off_rpm`` or in 1st; close above ``lockup_on_rpm`` only outside
+        a shift and once the converter no longer multiplies torque (small slip)."""
+        p = self.params
+        rpm_t = w_t * RPM_PER_RAD_S
+        if self._gear < p.lockup_min_gear:
+            locked = False
+        elif self._locked:
+            locked = rpm_t >= p.lockup_off_rpm
+        else:
+            locked = (rpm_t >= p.lockup_on_rpm and self._shift_left <= 0.0
+                      and w_t >= p.tc_coupling_sr * self._w_e)
+        self._locked = locked
+
+    def _engine_torque(self, thr_deg: float, w_e: float, shift_factor: float) -> float:
+        """Net crank torque incl. idle governor, rev limiter and shift torque reduction."""
+        p = self.params
+        rpm = w_e * RPM_PER_RAD_S
+        t_map = p.torque_map.torque_nm(thr_deg, rpm)
+        t_drag = p.torque_map.torque_nm(0.0, rpm)  # closed-throttle drag (negative)
+        t_comb = (t_map - t_drag) * rev_limit_factor(rpm, p.rev_limit_rpm, p.rev_limit_band_rpm)
+        t_comb *= shift_factor
+        t_idle = idle_governor_nm(rpm, p.idle_rpm, p.idle_gain_nm_per_rpm, p.idle_max_torque_nm)
+        return t_drag + t_comb + t_idle
+
+    def _step(self, thr_cmd: float, brk_cmd: float, grade: float) -> None:
+        p = self.params
+        dt = self._dt
+        thr = self._throttle.step(thr_cmd)
+        f_brake_raw = self._brake.step(brk_cmd)
+        self._update_gear(thr / p.throttle_max_deg)
+        ratio, shift_factor = self._shift_blend(p.gear_ratios[self._gear - 1] * p.final_drive)
+        w_t = self._v / p.wheel_radius_m * ratio
+        was_locked = self._locked
+        self._update_lockup(w_t)
+        m_eff = p.mass_kg + p.wheel_inertia_kgm2 / p.wheel_radius_m ** 2
+        if self._locked:
+            self._w_e = w_t  # rigid coupling (closing jump accepted, see docs)
+            t_e = self._engine_torque(thr, w_t, shift_factor)
+            t_gearbox = t_e
+            m_eff += p.engine_inertia_kgm2 * ratio * ratio / p.wheel_radius_m ** 2
+        else:
+            if was_locked:
+                self._w_e = w_t
+            self._w_e = max(self._w_e, p.engine_min_rpm / RPM_PER_RAD_S)
+            t_e = self._engine_torque(thr, self._w_e, shift_factor)
+            t_imp, t_gearbox = self._converter.torques(self._w_e, w_t)
+        eff = p.driveline_eff if t_gearbox >= 0.0 else 1.0 / p.driveline_eff
+        f_drive = t_gearbox * ratio * eff / p.wheel_radius_m
+        normal = p.mass_kg * p.gravity * math.cos(grade)
+        transfer = p.mass_kg * self._a * p.cg_height_m / p.wheelbase_m  # last step's accel
+        f_trac = p.tyre_mu * max(normal * p.driven_axle_share - transfer, 0.0)
+        f_drive = min(max(f_drive, -f_trac), f_trac)
+        f_brake = min(f_brake_raw, max(p.tyre_mu * normal - max(-f_drive, 0.0), 0.0))
+        v = self._v
+        f_roll = normal * (p.roll_f0 + p.roll_f2_s2pm2 * v * v)
+        f_aero = 0.5 * p.air_density * p.cd_a_m2 * v * v
+        f_grade = p.mass_kg * p.gravity * math.sin(grade)
+        f_active = f_drive - f_aero - f_grade  # forces with a direction of their own
+        f_friction = f_roll + f_brake  # oppose motion; static up to this value at rest
+        moving = v > 0.0 or f_active > f_friction  # else held at rest by friction
+        a = (f_active - f_friction) / m_eff if moving else 0.0
+        v_new = max(v + a * dt, 0.0)
+        self._x += 0.5 * (v + v_new) * dt
+        self._a = (v_new - v) / dt
+        self._v = v_new
+        if not self._locked:
+            self._w_e += dt * (t_e - t_imp) / p.engine_inertia_kgm2
+            self._w_e = max(self._w_e, p.engine_min_rpm / RPM_PER_RAD_S)
+        self._t_engine = t_e
+        self._f_drive = f_drive
+        self._f_brake = f_brake
+        self._f_resist = f_aero + f_roll + f_grade
+        self._steps += 1
+        self._since_shift += dt
+        self._shift_left = max(self._shift_left - dt, 0.0)
