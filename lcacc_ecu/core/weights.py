@@ -1,0 +1,262 @@
+"""Fuzzy car-following weights lambda_lo, lambda_ld (paper section 4, our rule base).
+
+The paper's Table I and Fig. 2 are missing, so the membership functions and rules here are our
+design with the paper's intent: at the start of a lane change H follows Lo only; while crossing
+it follows both (Ld, while avoiding Lo); after crossing it neglects Lo and follows Ld.
+
+Inputs: lane-change progress p in [0, 1] (``lcacc_ecu.core.lane``), the Lo gap and
+s_ld - s_lo. Outputs: seven grades VS..VB with peaks 0, 1/6, ..., 1. Inference is min (AND),
+accumulation max, defuzzification the weighted average of the grade peaks (the paper's choice;
+skfuzzy's own defuzzifiers are area based, so the weighted average is taken over the term
+activations skfuzzy computes).
+
+skfuzzy (``skfuzzy.control``) is the reference (:meth:`FollowingWeights.direct`, milliseconds
+per call). For the 20 Hz loop the same rule base is compiled once into a table over a regular
+grid and interpolated trilinearly in plain Python (:meth:`FollowingWeights.weights`,
+microseconds per call).
+
+Absent vehicles: an absent (or not followed) Lo counts as infinitely far ahead, i.e. gap "far"
+and Ld "behind" it; an absent Ld counts as infinitely far ahead of Lo ("ahead"). See
+:func:`fuzzy_inputs`.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+import skfuzzy as fuzz
+from skfuzzy import control as ctrl
+
+from lcacc_ecu.core.params import Fuzzy
+
+GRADES = ("VS", "S", "MS", "M", "MB", "B", "VB")
+PHASES = ("start", "before", "after", "finish")
+GAPS = ("near", "medium", "far")
+RELS = ("behind", "close", "ahead")
+
+# Rule base: (phase, gap Lo-H, Ld relative to Lo) -> (lambda_lo, lambda_ld). '*' = any.
+# Before the line: weight Lo by its nearness; an Ld ahead of Lo would pull H towards Lo, so Lo
+# gets more weight and Ld less; an Ld behind Lo is the nearer target and safe to follow.
+# After the line: Lo fades out (a little weight only while it is near), Ld dominates.
+_RULE_TEXT = """
+start   *      *       VB  VS
+before  near   behind  MB  MB
+before  near   close   B   M
+before  near   ahead   VB  MS
+before  medium behind  MS  B
+before  medium close   M   MB
+before  medium ahead   MB  M
+before  far    behind  S   VB
+before  far    close   MS  B
+before  far    ahead   M   MB
+after   near   behind  S   B
+after   near   close   S   B
+after   near   ahead   MS  MB
+after   medium behind  VS  VB
+after   medium close   S   B
+after   medium ahead   S   B
+after   far    *       VS  VB
+finish  *      *       VS  VB
+"""
+
+
+def _expand_rules() -> dict[tuple[str, str, str], tuple[str, str]]:
+    rules: dict[tuple[str, str, str], tuple[str, str]] = {}
+    for line in _RULE_TEXT.strip().splitlines():
+        phase, gap, rel, lo, ld = line.split()
+        for g in GAPS if gap == "*" else (gap,):
+            for r in RELS if rel == "*" else (rel,):
+                rules[(phase, g, r)] = (lo, ld)
+    missing = [(a, b, c) for a in PHASES for b in GAPS for c in RELS if (a, b, c) not in rules]
+    if missing:
+        raise ValueError(f"rule table incomplete: {missing}")
+    return rules
+
+
+RULES: dict[tuple[str, str, str], tuple[str, str]] = _expand_rules()
+
+
+def rule_table_markdown() -> str:
+    """The rule base as a Markdown table (for docs/algorithm.md)."""
+    lines = [
+        "| phase | Lo gap | Ld vs Lo | lambda_lo | lambda_ld |",
+        "| --- | --- | --- | --- | --- |",
+    ]
+    for (phase, gap, rel), (lo, ld) in RULES.items():
+        lines.append(f"| {phase} | {gap} | {rel} | {lo} | {ld} |")
+    return "\n".join(lines)
+
+
+def fuzzy_inputs(lo_gap_m: float | None, ld_gap_m: float | None) -> tuple[float, float]:
+    """(gap Lo-H, s_ld - s_lo) from the leader gaps; None = absent or not followed.
+
+    Both gaps are measured from H's front bumper to the leader's rear bumper, so
+    s_ld - s_lo = gap_ld - gap_lo. Absent Lo -> (inf, -inf); absent Ld -> (gap_lo, +inf).
+    """
+    if lo_gap_m is None:
+        return math.inf, -math.inf
+    if ld_gap_m is None:
+        return lo_gap_m, math.inf
+    return lo_gap_m, ld_gap_m - lo_gap_m
+
+
+def acc_baseline_weights(progress: float) -> tuple[float, float]:
+    """Section 8 baseline: follow Lo (1, 0) before the lane line (p < 0.5), then Ld (0, 1)."""
+    return (0.0, 1.0) if progress >= 0.5 else (1.0, 0.0)
+
+
+def _clamp(v: float, lo: float, hi: float) -> float:
+    if v != v:  # NaN: the conservative end (start / near / behind)
+        return lo
+    return lo if v < lo else hi if v > hi else v
+
+
+def _universe(lo: float, hi: float, points: tuple[float, ...]) -> np.ndarray:
+    """Fine universe holding every breakpoint, so the sampled MFs are exactly piecewise linear."""
+    return np.union1d(np.linspace(lo, hi, 401), np.asarray(points, dtype=float))
+
+
+class FollowingWeights:
+    """The fuzzy weight system, built once from :class:`Fuzzy` parameters."""
+
+    def __init__(self, p: Fuzzy) -> None:
+        self.p = p
+        self.gap_range = (0.0, p.gap_far_m)
+        self.rel_range = (-2.0 * p.rel_close_m, 2.0 * p.rel_close_m)
+        self._build_system()
+        self._build_table()
+
+    # --- the skfuzzy system -------------------------------------------------------------
+    def _build_system(self) -> None:
+        p = self.p
+        q = p.phase_points
+        c = p.rel_close_m
+        phase = ctrl.Antecedent(_universe(0.0, 1.0, q), "phase")
+        phase["start"] = fuzz.trapmf(phase.universe, [0.0, 0.0, q[0], q[1]])
+        phase["before"] = fuzz.trimf(phase.universe, [q[0], q[1], q[3]])
+        phase["after"] = fuzz.trimf(phase.universe, [q[2], q[4], q[5]])
+        phase["finish"] = fuzz.trapmf(phase.universe, [q[4], q[5], 1.0, 1.0])
+        near, med, far = p.gap_near_m, p.gap_medium_m, p.gap_far_m
+        gap = ctrl.Antecedent(_universe(0.0, far, (near, med)), "gap")
+        gap["near"] = fuzz.trapmf(gap.universe, [0.0, 0.0, near, med])
+        gap["medium"] = fuzz.trimf(gap.universe, [near, med, far])
+        gap["far"] = fuzz.trapmf(gap.universe, [med, far, far, far])
+        lo_r, hi_r = self.rel_range
+        rel = ctrl.Antecedent(_universe(lo_r, hi_r, (-c, 0.0, c)), "rel")
+        rel["behind"] = fuzz.trapmf(rel.universe, [lo_r, lo_r, -c, 0.0])
+        rel["close"] = fuzz.trimf(rel.universe, [-c, 0.0, c])
+        rel["ahead"] = fuzz.trapmf(rel.universe, [0.0, c, hi_r, hi_r])
+        outs = []
+        step = 1.0 / (len(GRADES) - 1)
+        for label in ("lambda_lo", "lambda_ld"):
+            out = ctrl.Consequent(np.linspace(0.0, 1.0, 61), label)
+            for k, g in enumerate(GRADES):
+                peak = k * step
+                out[g] = fuzz.trimf(out.universe, [max(peak - step, 0.0), peak,
+                                                   min(peak + step, 1.0)])
+            outs.append(out)
+        self._inputs = (phase, gap, rel)
+        self._outputs = tuple(outs)
+        rules = [
+            ctrl.Rule(phase[a] & gap[b] & rel[r], (outs[0][lo], outs[1][ld]))
+            for (a, b, r), (lo, ld) in RULES.items()
+        ]  # '&' is np.fmin: min inference
+        self.system = ctrl.ControlSystem(rules)
+        self._sim = ctrl.ControlSystemSimulation(self.system)
+        # Weighted-average defuzzification uses each grade's peak (mean of maximum).
+        self._peaks = np.array(
+            [fuzz.defuzz(outs[0].universe, outs[0][g].mf, "mom") for g in GRADES]
+        )
+
+    def _clip_inputs(self, progress: float, gap: float, rel: float) -> tuple[float, float, float]:
+        return (
+            _clamp(progress, 0.0, 1.0),
+            _clamp(gap, *self.gap_range),
+            _clamp(rel, *self.rel_range),
+        )
+
+    def direct(self, progress: float, gap_lo_m: float, rel_ld_lo_m: float) -> tuple[float, float]:
+        """Evaluate the skfuzzy control system itself (reference; milliseconds per call)."""
+        x = self._clip_inputs(progress, gap_lo_m, rel_ld_lo_m)
+        sim = self._sim
+        sim.reset()  # fresh state: no cache hit, no flush between compute and read-out
+        for var, value in zip(self._inputs, x, strict=True):
+            sim.input[var.label] = value
+        with warnings.catch_warnings():
+            # skfuzzy 0.5 calls np.maximum(a, b, out) positionally; numpy 2.4 deprecates it
+            warnings.simplefilter("ignore", DeprecationWarning)
+            sim.compute()
+        result = []
+        for out in self._outputs:
+            act = np.array([out[g].membership_value[sim] or 0.0 for g in GRADES])
+            result.append(float(act @ self._peaks / act.sum()))
+        return result[0], result[1]
+
+    # --- the compiled table -------------------------------------------------------------
+    def _build_table(self) -> None:
+        p = self.p
+        axes = (
+            np.linspace(0.0, 1.0, p.grid_phase),
+            np.linspace(*self.gap_range, p.grid_gap),
+            np.linspace(*self.rel_range, p.grid_rel),
+        )
+        mu = [
+            {t: fuzz.interp_membership(var.universe, var[t].mf, ax) for t in var.terms}
+            for var, ax in zip(self._inputs, axes, strict=True)
+        ]
+        shape = tuple(len(a) for a in axes)
+        acc = [{g: np.zeros(shape) for g in GRADES} for _ in range(2)]
+        for (a, b, r), grades in RULES.items():
+            fire = np.minimum(
+                np.minimum(mu[0][a][:, None, None], mu[1][b][None, :, None]),
+                mu[2][r][None, None, :],
+            )
+            for k in range(2):
+                np.maximum(acc[k][grades[k]], fire, out=acc[k][grades[k]])
+        tables = []
+        for k in range(2):
+            num = sum(acc[k][g] * self._peaks[i] for i, g in enumerate(GRADES))
+            den = sum(acc[k][g] for g in GRADES)
+            tables.append(num / den)
+        self.axes = axes
+        self.table_lo, self.table_ld = tables
+        # Flat Python lists: scalar indexing of lists is several times faster than of ndarrays.
+        self._flat = (self.table_lo.ravel().tolist(), self.table_ld.ravel().tolist())
+        self._ax = tuple(
+            (float(ax[0]), (len(ax) - 1) / float(ax[-1] - ax[0]), len(ax) - 1) for ax in axes
+        )
+
+    def weights(self, progress: float, gap_lo_m: float, rel_ld_lo_m: float) -> tuple[float, float]:
+        """(lambda_lo, lambda_ld) by trilinear interpolation of the compiled table.
+
+        Inputs outside the table are clipped to it (the membership functions are flat there);
+        +-inf are accepted (absent vehicles, see :func:`fuzzy_inputs`).
+        """
+        idx = []
+        frac = []
+        for v, (x0, inv, n) in zip(
+            self._clip_inputs(progress, gap_lo_m, rel_ld_lo_m), self._ax, strict=True
+        ):
+            f = (v - x0) * inv
+            i = int(f)
+            if i >= n:
+                i = n - 1
+            idx.append(i)
+            frac.append(f - i)
+        ny, nz = self.p.grid_gap, self.p.grid_rel
+        base = (idx[0] * ny + idx[1]) * nz + idx[2]
+        tx, ty, tz = frac
+        dy, dx = nz, ny * nz
+        out = []
+        for t in self._flat:
+            c00 = t[base] + (t[base + 1] - t[base]) * tz
+            c01 = t[base + dy] + (t[base + dy + 1] - t[base + dy]) * tz
+            c10 = t[base + dx] + (t[base + dx + 1] - t[base + dx]) * tz
+            c11 = t[base + dx + dy] + (t[base + dx + dy + 1] - t[base + dx + dy]) * tz
+            c0 = c00 + (c01 - c00) * ty
+            c1 = c10 + (c11 - c10) * ty
+            w = c0 + (c1 - c0) * tx
+            out.append(0.0 if w < 0.0 else 1.0 if w > 1.0 else w)
+        return out[0], out[1]
