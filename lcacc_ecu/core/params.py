@@ -150,6 +150,10 @@ class Safety(_Section):
                        "infeasible", gt=0.0)
     w_slack_lin: float = p(1.0e3, "chosen", "linear slack weight: exact penalty for small "
                            "violations", ge=0.0)
+    secondary_slack_factor: float = p(0.01, "chosen", "slacks of rear-vehicle, tracking-range "
+                                      "and speed constraints weigh this fraction of the leaders' "
+                                      "safety slacks: a tailgater must not push H into Lo",
+                                      gt=0.0, le=1.0)
 
 
 @dataclass(frozen=True)
