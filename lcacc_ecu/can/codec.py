@@ -1,0 +1,204 @@
+"""Encode and decode frames of the contract: SI values in and out, scaling only here.
+
+Producer side: :class:`Encoder` (one per sending node) encodes a message from physical values,
+fills the 4-bit alive counter (one per message, wrapping 0..15) and the E2E profile 2 CRC.
+
+Consumer side: :func:`message_specs` precomputes, per frame ID, what the receive supervision
+needs (length, E2E, cycle time, raw bounds per signal); :func:`decode_raw`,
+:func:`range_violation` and :func:`to_physical` split decoding so that the range check works on
+raw integers (no float rounding at the bounds: cantools does not range-check on decode).
+:func:`decode` is the unchecked decode of one frame for the bus monitor.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import can
+from cantools.database.can import Database, Message
+
+from lcacc_ecu.can import e2e
+from lcacc_ecu.can.dbc import cycle_time_s, load_database
+
+
+class EncodeError(ValueError):
+    """A message could not be encoded; the text names the message and the offending signal."""
+
+
+@dataclass(frozen=True, slots=True)
+class SignalSpec:
+    """Raw bounds and the linear scaling of one signal."""
+
+    name: str
+    scale: float
+    offset: float
+    raw_min: int | float
+    raw_max: int | float
+    identity: bool  # scale 1, offset 0: keep the raw integer
+
+
+@dataclass(frozen=True, slots=True)
+class MessageSpec:
+    """What receive supervision needs to know about one consumed message."""
+
+    message: Message
+    name: str
+    frame_id: int
+    length: int
+    protected: bool  # E2E profile 2: CRC + alive counter
+    cycle_s: float | None  # None: event message (no timeout, no counter sequence check)
+    signals: Mapping[str, SignalSpec]
+
+
+def _signal_spec(message: Message, name: str) -> SignalSpec:
+    sig = message.get_signal_by_name(name)
+    scale, offset = float(sig.scale), float(sig.offset)
+    if name in (e2e.CRC_SIGNAL, e2e.COUNTER_SIGNAL) or sig.minimum is None:
+        lo: int | float = -math.inf
+    else:
+        lo = round((sig.minimum - offset) / scale)
+    if name in (e2e.CRC_SIGNAL, e2e.COUNTER_SIGNAL) or sig.maximum is None:
+        hi: int | float = math.inf
+    else:
+        hi = round((sig.maximum - offset) / scale)
+    return SignalSpec(name, scale, offset, lo, hi, scale == 1.0 and offset == 0.0)
+
+
+def spec_of(message: Message) -> MessageSpec:
+    """Precompute the :class:`MessageSpec` of a cantools message."""
+    return MessageSpec(
+        message=message,
+        name=message.name,
+        frame_id=message.frame_id,
+        length=message.length,
+        protected=e2e.is_protected(message),
+        cycle_s=cycle_time_s(message),
+        signals={s.name: _signal_spec(message, s.name) for s in message.signals},
+    )
+
+
+@functools.cache
+def _default_specs() -> dict[int, MessageSpec]:
+    return {m.frame_id: spec_of(m) for m in load_database().messages}
+
+
+def message_specs(db: Database | None = None) -> dict[int, MessageSpec]:
+    """Frame ID -> :class:`MessageSpec` for every message of ``db`` (default: the contract)."""
+    if db is None:
+        return _default_specs()
+    return {m.frame_id: spec_of(m) for m in db.messages}
+
+
+def decode_raw(spec: MessageSpec, data: bytes | bytearray) -> dict[str, int]:
+    """Raw integer values of a frame of the right length (raises cantools' DecodeError)."""
+    return spec.message.decode(data, decode_choices=False, scaling=False)  # type: ignore[return-value]
+
+
+def range_violation(spec: MessageSpec, raw: Mapping[str, int]) -> str | None:
+    """Name of the first signal whose raw value lies outside its DBC [min, max], else None."""
+    signals = spec.signals
+    for name, value in raw.items():
+        s = signals[name]
+        if value < s.raw_min or value > s.raw_max:
+            return name
+    return None
+
+
+def to_physical(spec: MessageSpec, raw: Mapping[str, int]) -> dict[str, float]:
+    """Scale raw values to physical (SI) values exactly as cantools does."""
+    signals = spec.signals
+    out: dict[str, float] = {}
+    for name, value in raw.items():
+        s = signals[name]
+        out[name] = value if s.identity else value * s.scale + s.offset
+    return out
+
+
+def decode(
+    msg: can.Message, db: Database | None = None, *, choices: bool = False
+) -> tuple[str, dict[str, object]]:
+    """Unchecked decode for the monitor: (message name, physical values); KeyError if unknown.
+
+    No CRC, counter or range check; a short or long frame decodes as far as it goes.
+    """
+    db = db or load_database()
+    try:
+        message = db.get_message_by_frame_id(msg.arbitration_id)
+    except KeyError:
+        raise KeyError(f"unknown frame ID 0x{msg.arbitration_id:03X}") from None
+    values = message.decode(
+        bytes(msg.data), decode_choices=choices, scaling=True,
+        allow_truncated=True, allow_excess=True,
+    )
+    return message.name, dict(values)  # type: ignore[arg-type]
+
+
+def _plain(name: str, signal: str, value: object) -> int | float:
+    """bool/IntEnum/int/float -> a finite number cantools accepts."""
+    if isinstance(value, bool):
+        return int(value)
+    if isinstance(value, int):
+        return int(value)
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            raise EncodeError(f"{name}.{signal}: value must be finite (got {value!r})")
+        return value
+    raise EncodeError(f"{name}.{signal}: value must be a number (got {value!r})")
+
+
+class Encoder:
+    """Encodes frames of one sending node; keeps that node's alive counter per message."""
+
+    def __init__(self, db: Database | None = None) -> None:
+        self._db = db or load_database()
+        self._counters: dict[str, int] = {}
+
+    @property
+    def db(self) -> Database:
+        return self._db
+
+    @property
+    def counters(self) -> dict[str, int]:
+        """Next alive counter value per message name (copy)."""
+        return dict(self._counters)
+
+    def encode(self, name: str, signals: Mapping[str, object]) -> can.Message:
+        """Encode ``name`` from physical values; fills COUNTER and CRC of protected messages.
+
+        Raises :class:`EncodeError` for a missing, unknown, non-finite or out-of-range signal
+        value, KeyError for an unknown message name.
+        """
+        message = self._db.get_message_by_name(name)
+        protected = e2e.is_protected(message)
+        data = {k: _plain(name, k, v) for k, v in signals.items()}
+        counter = self._counters.get(name, 0)
+        if protected:
+            for reserved in (e2e.CRC_SIGNAL, e2e.COUNTER_SIGNAL):
+                if reserved in data:
+                    raise EncodeError(f"{name}.{reserved} is filled by the Encoder")
+            data[e2e.COUNTER_SIGNAL] = counter
+            data[e2e.CRC_SIGNAL] = 0
+        known = {s.name for s in message.signals}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise EncodeError(f"{name}: unknown signal(s) {', '.join(unknown)}")
+        try:
+            payload = message.encode(data, scaling=True, padding=False, strict=True)
+        except Exception as exc:  # cantools EncodeError and friends: name the message
+            raise EncodeError(f"{name}: {exc}") from exc
+        if protected:
+            payload = e2e.protect(payload, message)
+            self._counters[name] = (counter + 1) % e2e.COUNTER_MODULO
+        return can.Message(
+            arbitration_id=message.frame_id,
+            is_extended_id=False,
+            data=payload,
+            dlc=len(payload),
+        )
+
+    def decode(self, msg: can.Message, *, choices: bool = False) -> tuple[str, dict[str, object]]:
+        """Unchecked decode with this encoder's database (see :func:`decode`)."""
+        return decode(msg, self._db, choices=choices)

@@ -1,0 +1,408 @@
+"""The mapping between frames and the core dataclasses, in both directions.
+
+The plant and the ECU share this one definition of which signal carries which field.
+
+Producer side: :class:`Contract` (holding one :class:`~lcacc_ecu.can.codec.Encoder`, i.e. one
+sending node's alive counters) turns ``core.types`` values into frames. Physical values are
+saturated to the DBC range of their signal, as a real sensor or actuator interface saturates
+(a 300 m gap is sent as 250 m); object IDs wrap modulo 256 and step counters modulo their width.
+An absent object (``present`` False) is sent with PRESENT 0 and every other signal 0.
+Non-finite values raise :class:`~lcacc_ecu.can.codec.EncodeError` (a producer bug).
+
+Consumer side: :func:`inputs_from` (ECU) and :func:`command_from` / :func:`diagnostics_from` /
+:func:`injection_from` (plant) read a :class:`~lcacc_ecu.can.supervision.Supervisor` that was fed
+the node's consumed messages (:data:`ECU_CONSUMED`, :data:`PLANT_CONSUMED`). Every group carries
+``valid`` and ``age_s``: a track is valid only when its OBJ frame is valid and, for a present
+object, its V2V frame is valid and reports the same OBJECT_ID; its age is the older of the two.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from enum import IntEnum
+
+import can
+
+from lcacc_ecu.can.codec import Encoder
+from lcacc_ecu.can.dbc import load_database
+from lcacc_ecu.can.supervision import KINDS, Received, Supervisor
+from lcacc_ecu.core.types import (
+    DriverInputs,
+    HostState,
+    Inputs,
+    Lane,
+    LaneCamera,
+    Mode,
+    ObjectTrack,
+    Outputs,
+    Role,
+    TurnSignal,
+)
+
+OBJ_MESSAGES: dict[Role, str] = {r: f"OBJ_{r.name}" for r in Role}
+V2V_MESSAGES: dict[Role, str] = {r: f"V2V_{r.name}" for r in Role}
+
+#: Messages the ECU reads, in the bit order of ECU_DIAG.INPUT_VALID.
+ECU_CONSUMED: tuple[str, ...] = (
+    *OBJ_MESSAGES.values(),
+    *V2V_MESSAGES.values(),
+    "HOST_STATE",
+    "LANE_CAMERA",
+    "DRIVER_INPUTS",
+    "HIL_SYNC",
+)
+#: Messages the plant (HIL rig) reads.
+PLANT_CONSUMED: tuple[str, ...] = ("ECU_CMD", "ECU_STATUS", "ECU_DIAG", "HIL_INJECT")
+
+
+class SolverStatus(IntEnum):
+    """ECU_STATUS.SOLVER_STATUS."""
+
+    OK = 0
+    FALLBACK = 1  # the QP failed and the fallback law was used
+    FAILED = 2  # not ok and no fallback
+
+
+class InjectCommand(IntEnum):
+    """HIL_INJECT.COMMAND: what the plant's driver model is told to do."""
+
+    TURN_SIGNAL = 0
+    SET_SPEED = 1
+    TIME_GAP = 2
+    STYLE = 3
+    ACC_MAIN = 4
+    PEDAL_BRAKE = 5
+    PEDAL_GAS = 6
+    RELEASE_PEDALS = 7
+    FAULT = 8
+
+
+class FaultKind(IntEnum):
+    """HIL_INJECT.FAULT_KIND: how the plant disturbs the frames of TARGET_ID (4 bits: room)."""
+
+    NONE = 0
+    DROP = 1  # stop sending: the receiver times out
+    CRC = 2
+    COUNTER = 3
+    DLC = 4
+    RANGE = 5
+
+
+class DiagPage(IntEnum):
+    """ECU_DIAG.PAGE (multiplexer)."""
+
+    TIMING = 0
+    REJECTS = 1
+    VALIDITY = 2
+
+
+@dataclass(frozen=True, slots=True)
+class EcuCommand:
+    """What the plant receives from the ECU (ECU_CMD + ECU_STATUS), Outputs field names."""
+
+    throttle_deg: float = 0.0
+    brake_pressure_pa: float = 0.0
+    a_des_mps2: float = 0.0
+    step: int = 0  # low 16 bits of the HIL_SYNC step answered
+    mode: Mode = Mode.OFF
+    warning: bool = False
+    warning_mask: int = 0
+    lambda_lo: float = 0.0
+    lambda_ld: float = 0.0
+    lane_progress: float = 0.0
+    solver_status: SolverStatus = SolverStatus.OK
+    inputs_valid: bool = False  # Outputs.valid as the ECU reported it
+    valid: bool = False  # both frames passed supervision and are fresh
+    age_s: float = math.inf
+
+
+@dataclass(frozen=True, slots=True)
+class EcuDiagnostics:
+    """The ECU's diagnostics (ECU_DIAG); ``rejected`` maps supervision kinds to counts."""
+
+    compute_time_us: float = 0.0
+    lateness_us: float = 0.0
+    deadline_misses: int = 0
+    rejected: Mapping[str, int] = field(default_factory=lambda: dict.fromkeys(KINDS, 0))
+    input_valid_mask: int = 0  # bit n = ECU_CONSUMED[n] valid
+    lost_frames: int = 0
+    valid: bool = False  # set when read from the bus
+    age_s: float = math.inf
+
+    @classmethod
+    def from_supervisor(
+        cls,
+        sup: Supervisor,
+        now_s: float,
+        *,
+        compute_time_us: float,
+        lateness_us: float,
+        deadline_misses: int,
+    ) -> EcuDiagnostics:
+        """The ECU node's own diagnostics from its supervisor and its timing measurements."""
+        return cls(
+            compute_time_us=compute_time_us,
+            lateness_us=lateness_us,
+            deadline_misses=deadline_misses,
+            rejected=sup.totals,
+            input_valid_mask=valid_mask(sup, now_s),
+            lost_frames=sum(sup.lost_frames.values()),
+        )
+
+
+@dataclass(frozen=True, slots=True)
+class SyncFrame:
+    """HIL_SYNC as received."""
+
+    step: int = 0
+    sim_time_s: float = 0.0
+    valid: bool = False
+    age_s: float = math.inf
+
+
+@dataclass(frozen=True, slots=True)
+class Injection:
+    """One HIL_INJECT command (see the VALUE comment in the DBC for the meaning of value)."""
+
+    command: InjectCommand
+    value: float = 0.0
+    fault_kind: FaultKind = FaultKind.NONE
+    target_id: int = 0
+    duration_s: float = 0.0
+
+
+_REJ_SIGNALS = {"crc": "REJ_CRC", "counter": "REJ_COUNTER", "dlc": "REJ_DLC",
+                "range": "REJ_RANGE", "timeout": "REJ_TIMEOUT", "unknown": "REJ_UNKNOWN"}
+
+
+def _enum(enum_type: type[IntEnum], value: object) -> IntEnum:
+    """An enum member from a member, its value or its (case-insensitive) name."""
+    if isinstance(value, str):
+        try:
+            return enum_type[value.upper()]
+        except KeyError:
+            names = ", ".join(m.name.lower() for m in enum_type)
+            raise ValueError(f"unknown {enum_type.__name__} {value!r} (known: {names})") from None
+    return enum_type(int(value))  # type: ignore[call-overload]
+
+
+class Contract:
+    """Producer side: core dataclasses -> frames, with one node's alive counters."""
+
+    def __init__(self, encoder: Encoder | None = None) -> None:
+        self.encoder = encoder or Encoder()
+        db = self.encoder.db
+        self._bounds: dict[tuple[str, str], tuple[float, float]] = {
+            (m.name, s.name): (s.minimum, s.maximum)
+            for m in db.messages
+            for s in m.signals
+            if s.minimum is not None and s.maximum is not None
+        }
+
+    def _sat(self, message: str, values: Mapping[str, float]) -> can.Message:
+        """Saturate each value to its signal's DBC range, then encode."""
+        clamped: dict[str, float] = {}
+        for name, value in values.items():
+            lo, hi = self._bounds[(message, name)]
+            v = float(value)
+            clamped[name] = v if math.isnan(v) else min(max(v, lo), hi)
+        return self.encoder.encode(message, clamped)
+
+    def encode_track(self, role: Role, t: ObjectTrack) -> list[can.Message]:
+        """OBJ_xx (radar) and V2V_xx (speed, acceleration) of one role."""
+        role = Role(role)
+        if not t.present:
+            obj = dict(PRESENT=0, LANE=0, GAP=0.0, REL_SPEED=0.0, OBJECT_ID=0)
+            v2v = dict(SPEED=0.0, ACCEL=0.0, OBJECT_ID=0)
+        else:
+            oid = int(t.object_id) % 256
+            obj = dict(PRESENT=1, LANE=int(t.lane), GAP=t.gap_m, REL_SPEED=t.rel_speed_mps,
+                       OBJECT_ID=oid)
+            v2v = dict(SPEED=t.speed_mps, ACCEL=t.accel_mps2, OBJECT_ID=oid)
+        return [self._sat(OBJ_MESSAGES[role], obj), self._sat(V2V_MESSAGES[role], v2v)]
+
+    def encode_tracks(self, tracks: Mapping[Role, ObjectTrack]) -> list[can.Message]:
+        """All roles in Role order; a role missing from ``tracks`` is sent as absent."""
+        out: list[can.Message] = []
+        for role in Role:
+            out += self.encode_track(role, tracks.get(role, ObjectTrack()))
+        return out
+
+    def encode_host(self, h: HostState) -> can.Message:
+        return self._sat("HOST_STATE", dict(SPEED=h.speed_mps, ACCEL=h.accel_mps2,
+                                            ENGINE_SPEED=h.engine_speed_rpm, GEAR=int(h.gear)))
+
+    def encode_camera(self, c: LaneCamera) -> can.Message:
+        return self._sat("LANE_CAMERA", dict(LAT_OFFSET=c.lat_offset_m,
+                                             LANE_WIDTH=c.lane_width_m,
+                                             LANE_INDEX=int(c.lane_index)))
+
+    def encode_driver(self, d: DriverInputs) -> can.Message:
+        return self._sat("DRIVER_INPUTS", dict(
+            TURN_SIGNAL=int(d.turn_signal), ACC_MAIN=int(d.acc_main),
+            BRAKE_PEDAL=int(d.brake_pedal), GAS_PEDAL=int(d.gas_pedal),
+            SET_SPEED=d.set_speed_mps, TIME_GAP=d.time_gap_s, STYLE=d.style))
+
+    def encode_outputs(self, out: Outputs, step: int) -> list[can.Message]:
+        """ECU_CMD (with the lock-step ``step`` echo, modulo 2**16) and ECU_STATUS."""
+        if out.solver_fallback:
+            status = SolverStatus.FALLBACK
+        elif out.solver_ok:
+            status = SolverStatus.OK
+        else:
+            status = SolverStatus.FAILED
+        cmd = self._sat("ECU_CMD", dict(THROTTLE_ANGLE=out.throttle_deg,
+                                        BRAKE_PRESSURE=out.brake_pressure_pa,
+                                        A_DES=out.a_des_mps2, STEP=int(step) % 65536))
+        st = self._sat("ECU_STATUS", dict(
+            MODE=int(out.mode), WARNING=int(out.warning), WARNING_MASK=out.warning_mask & 0xF,
+            SOLVER_STATUS=int(status), VALID=int(out.valid), LAMBDA_LO=out.lambda_lo,
+            LAMBDA_LD=out.lambda_ld, LANE_PROGRESS=out.lane_progress))
+        return [cmd, st]
+
+    def encode_diag(self, d: EcuDiagnostics) -> list[can.Message]:
+        """The three ECU_DIAG pages (timing, rejects, validity); send them back to back."""
+        timing = self._sat("ECU_DIAG", dict(PAGE=DiagPage.TIMING, COMPUTE_TIME=d.compute_time_us,
+                                            LATENESS=d.lateness_us,
+                                            DEADLINE_MISSES=d.deadline_misses))
+        rej: dict[str, float] = {"PAGE": DiagPage.REJECTS}
+        for kind, sig in _REJ_SIGNALS.items():
+            rej[sig] = d.rejected.get(kind, 0)
+        rejects = self._sat("ECU_DIAG", rej)
+        validity = self._sat("ECU_DIAG", dict(PAGE=DiagPage.VALIDITY,
+                                              INPUT_VALID=d.input_valid_mask & 0xFFFF,
+                                              LOST_FRAMES=d.lost_frames))
+        return [timing, rejects, validity]
+
+    def encode_sync(self, step: int, sim_time_s: float) -> can.Message:
+        """HIL_SYNC: step modulo 2**32, simulated time rounded to 1 ms."""
+        return self.encoder.encode("HIL_SYNC", dict(STEP=int(step) % 2**32,
+                                                    SIM_TIME=round(sim_time_s * 1000) / 1000))
+
+    def encode_inject(
+        self,
+        command: InjectCommand | str | int,
+        value: float = 0.0,
+        *,
+        fault_kind: FaultKind | str | int = FaultKind.NONE,
+        target_id: int | str = 0,
+        duration_s: float = 0.0,
+    ) -> can.Message:
+        """HIL_INJECT; ``command``/``fault_kind`` by member, value or name, ``target_id`` by
+        frame ID or message name. Not saturated: a bad value raises (it is a user's typo)."""
+        if isinstance(target_id, str):
+            target_id = self.encoder.db.get_message_by_name(target_id).frame_id
+        return self.encoder.encode("HIL_INJECT", dict(
+            COMMAND=int(_enum(InjectCommand, command)),
+            FAULT_KIND=int(_enum(FaultKind, fault_kind)),
+            TARGET_ID=int(target_id), DURATION=duration_s, VALUE=value))
+
+
+# -- consumer side ------------------------------------------------------------------------
+
+
+def _both(a: Received, b: Received) -> tuple[bool, float]:
+    return a.valid and b.valid, max(a.age_s, b.age_s)
+
+
+def track_from(sup: Supervisor, role: Role, now_s: float) -> ObjectTrack:
+    """One role's ObjectTrack from OBJ_xx + V2V_xx."""
+    obj = sup.get(OBJ_MESSAGES[role], now_s)
+    if not obj.values:
+        return ObjectTrack()
+    o = obj.values
+    if not o["PRESENT"]:
+        return ObjectTrack(present=False, valid=obj.valid, age_s=obj.age_s)
+    v2v = sup.get(V2V_MESSAGES[role], now_s)
+    w = v2v.values
+    valid, age = _both(obj, v2v)
+    valid = valid and bool(w) and w["OBJECT_ID"] == o["OBJECT_ID"]
+    return ObjectTrack(
+        present=True, valid=valid, age_s=age, gap_m=o["GAP"], rel_speed_mps=o["REL_SPEED"],
+        speed_mps=w.get("SPEED", 0.0), accel_mps2=w.get("ACCEL", 0.0), lane=Lane(int(o["LANE"])),
+        object_id=int(o["OBJECT_ID"]),
+    )
+
+
+def inputs_from(sup: Supervisor, now_s: float) -> Inputs:
+    """The controller's Inputs at ``now_s`` from an ECU supervisor (never-seen groups: defaults
+    with valid False and age inf)."""
+    r = sup.get("HOST_STATE", now_s)
+    v = r.values
+    host = HostState(valid=r.valid, age_s=r.age_s, speed_mps=v["SPEED"], accel_mps2=v["ACCEL"],
+                     engine_speed_rpm=v["ENGINE_SPEED"], gear=int(v["GEAR"])) if v else HostState()
+    r = sup.get("LANE_CAMERA", now_s)
+    v = r.values
+    camera = LaneCamera(valid=r.valid, age_s=r.age_s, lat_offset_m=v["LAT_OFFSET"],
+                        lane_width_m=v["LANE_WIDTH"], lane_index=int(v["LANE_INDEX"])) \
+        if v else LaneCamera()
+    r = sup.get("DRIVER_INPUTS", now_s)
+    v = r.values
+    driver = DriverInputs(
+        valid=r.valid, age_s=r.age_s, turn_signal=TurnSignal(int(v["TURN_SIGNAL"])),
+        acc_main=bool(v["ACC_MAIN"]), set_speed_mps=v["SET_SPEED"], time_gap_s=v["TIME_GAP"],
+        style=v["STYLE"], brake_pedal=bool(v["BRAKE_PEDAL"]), gas_pedal=bool(v["GAS_PEDAL"]),
+    ) if v else DriverInputs()
+    lo, ld, ro, rd = (track_from(sup, role, now_s) for role in Role)
+    return Inputs(t_s=now_s, host=host, camera=camera, driver=driver, lo=lo, ld=ld, ro=ro, rd=rd)
+
+
+def sync_from(sup: Supervisor, now_s: float) -> SyncFrame:
+    """The latest HIL_SYNC."""
+    r = sup.get("HIL_SYNC", now_s)
+    if not r.values:
+        return SyncFrame()
+    return SyncFrame(int(r.values["STEP"]), float(r.values["SIM_TIME"]), r.valid, r.age_s)
+
+
+def valid_mask(sup: Supervisor, now_s: float, names: tuple[str, ...] = ECU_CONSUMED) -> int:
+    """Bit n set = ``names[n]`` valid (ECU_DIAG.INPUT_VALID)."""
+    return sum(1 << i for i, name in enumerate(names) if sup.valid(name, now_s))
+
+
+def command_from(sup: Supervisor, now_s: float) -> EcuCommand:
+    """What the ECU last commanded, from a plant supervisor (ECU_CMD + ECU_STATUS)."""
+    cmd, st = sup.get("ECU_CMD", now_s), sup.get("ECU_STATUS", now_s)
+    if not cmd.values or not st.values:
+        return EcuCommand(age_s=max(cmd.age_s, st.age_s))
+    c, s = cmd.values, st.values
+    valid, age = _both(cmd, st)
+    return EcuCommand(
+        throttle_deg=c["THROTTLE_ANGLE"], brake_pressure_pa=c["BRAKE_PRESSURE"],
+        a_des_mps2=c["A_DES"], step=int(c["STEP"]), mode=Mode(int(s["MODE"])),
+        warning=bool(s["WARNING"]), warning_mask=int(s["WARNING_MASK"]),
+        lambda_lo=s["LAMBDA_LO"], lambda_ld=s["LAMBDA_LD"], lane_progress=s["LANE_PROGRESS"],
+        solver_status=SolverStatus(int(s["SOLVER_STATUS"])), inputs_valid=bool(s["VALID"]),
+        valid=valid, age_s=age,
+    )
+
+
+def diagnostics_from(sup: Supervisor, now_s: float) -> EcuDiagnostics:
+    """The ECU's diagnostics as last received (pages not yet seen read as 0)."""
+    r = sup.get("ECU_DIAG", now_s)
+    v = r.values
+    if not v:
+        return EcuDiagnostics()
+    return EcuDiagnostics(
+        compute_time_us=v.get("COMPUTE_TIME", 0.0), lateness_us=v.get("LATENESS", 0.0),
+        deadline_misses=int(v.get("DEADLINE_MISSES", 0)),
+        rejected={kind: int(v.get(sig, 0)) for kind, sig in _REJ_SIGNALS.items()},
+        input_valid_mask=int(v.get("INPUT_VALID", 0)), lost_frames=int(v.get("LOST_FRAMES", 0)),
+        valid=r.valid, age_s=r.age_s,
+    )
+
+
+def injection_from(values: Mapping[str, float]) -> Injection:
+    """An Injection from the values of an accepted HIL_INJECT frame (``sup.get(...).values``)."""
+    return Injection(
+        command=InjectCommand(int(values["COMMAND"])), value=float(values["VALUE"]),
+        fault_kind=FaultKind(int(values["FAULT_KIND"])), target_id=int(values["TARGET_ID"]),
+        duration_s=float(values["DURATION"]),
+    )
+
+
+def message_id(name: str) -> int:
+    """Frame ID of a message of the contract."""
+    return load_database().get_message_by_name(name).frame_id

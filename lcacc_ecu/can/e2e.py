@@ -1,0 +1,102 @@
+"""AUTOSAR E2E profile 2 protection of frames, on top of cantools' own helpers.
+
+Layout of every protected message of the contract (profile 2): byte 0 is the CRC (CRC-8H2F over
+bytes 1..DLC-1 followed by the data ID), the low nibble of byte 1 is the 4-bit alive counter
+(signal ``COUNTER``). Each protected message has its own data ID, taken from the DBC message
+attribute ``E2EDataID``; the profile's 16-entry DataIDList repeats that one ID, so the CRC
+binds a frame to its message ("a data ID per message") while the counter is checked separately.
+
+The CRC itself is computed by ``cantools.autosar.apply_profile2_crc`` / ``check_profile2_crc``;
+this module only attaches the metadata those functions read and names the signals.
+"""
+
+from __future__ import annotations
+
+from cantools.autosar import apply_profile2_crc, check_profile2_crc
+from cantools.database.can import Database, Message
+from cantools.database.can.formats.arxml import AutosarEnd2EndProperties, AutosarMessageSpecifics
+
+CRC_SIGNAL = "CRC"
+COUNTER_SIGNAL = "COUNTER"
+COUNTER_MODULO = 16  # profile 2 alive counter: 4 bits
+PROFILE_ATTRIBUTE = "E2EProfile"
+DATA_ID_ATTRIBUTE = "E2EDataID"
+PROFILE_2 = "Profile2"
+
+
+def _attribute(message: Message, name: str) -> object | None:
+    """A DBC message attribute value (with the definition's default), or None if undefined."""
+    if message.dbc is None:
+        return None
+    attr = message.dbc.attributes.get(name)
+    if attr is not None:
+        value = attr.value
+        definition = attr.definition
+    else:
+        definitions = message.dbc.attribute_definitions or {}
+        definition = definitions.get(name)
+        if definition is None:
+            return None
+        value = definition.default_value
+    if definition.type_name == "ENUM" and isinstance(value, int):
+        return definition.choices[value]
+    return value
+
+
+def attach_e2e(db: Database) -> None:
+    """Give every message whose ``E2EProfile`` is Profile2 cantools' E2E properties.
+
+    Raises ValueError when a protected message lacks the CRC/COUNTER signals at the profile 2
+    positions or when two messages share a data ID (the CRC would no longer tell them apart).
+    """
+    seen: dict[int, str] = {}
+    for message in db.messages:
+        if _attribute(message, PROFILE_ATTRIBUTE) != PROFILE_2:
+            continue
+        data_id = int(_attribute(message, DATA_ID_ATTRIBUTE) or 0)
+        if data_id in seen:
+            raise ValueError(f"{message.name}: E2EDataID {data_id} already used by {seen[data_id]}")
+        seen[data_id] = message.name
+        crc = message.get_signal_by_name(CRC_SIGNAL)
+        counter = message.get_signal_by_name(COUNTER_SIGNAL)
+        if (crc.start, crc.length, counter.start, counter.length) != (0, 8, 8, 4):
+            raise ValueError(f"{message.name}: profile 2 needs CRC at 0|8 and COUNTER at 8|4")
+        props = AutosarEnd2EndProperties()
+        props.category = PROFILE_2
+        props.data_ids = [data_id] * COUNTER_MODULO
+        props.payload_length = message.length
+        specifics = message.autosar or AutosarMessageSpecifics()
+        specifics.e2e = props
+        message.autosar = specifics
+
+
+def is_protected(message: Message) -> bool:
+    """True when the message carries a profile 2 CRC and alive counter."""
+    return message.autosar is not None and message.autosar.e2e is not None
+
+
+def data_id(message: Message) -> int | None:
+    """The message's E2E data ID, or None if it is not protected."""
+    if not is_protected(message):
+        return None
+    assert message.autosar is not None and message.autosar.e2e is not None
+    ids = message.autosar.e2e.data_ids
+    return ids[0] if ids else None
+
+
+def protect(payload: bytes, message: Message) -> bytes:
+    """Write the profile 2 CRC into byte 0 of an encoded payload (counter already in byte 1)."""
+    result = apply_profile2_crc(payload, message)
+    if result is None:
+        raise ValueError(f"{message.name} is not E2E profile 2 protected")
+    return bytes(result)
+
+
+def crc_ok(payload: bytes, message: Message) -> bool:
+    """Check the profile 2 CRC of a received payload of the right length."""
+    return bool(check_profile2_crc(payload, message))
+
+
+def counter_of(payload: bytes) -> int:
+    """The profile 2 alive counter of a payload (low nibble of byte 1)."""
+    return payload[1] & 0x0F
