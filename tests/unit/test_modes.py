@@ -1,0 +1,139 @@
+"""Mode transitions as a table of cases: (start state, cycle conditions) -> expected state."""
+
+from dataclasses import replace
+from typing import Any
+
+import pytest
+
+from lcacc_ecu.core.modes import ModeConditions, ModeState, next_state
+from lcacc_ecu.core.params import Params
+from lcacc_ecu.core.types import Mode, TurnSignal
+
+P = Params()
+L, R, NO = TurnSignal.LEFT, TurnSignal.RIGHT, TurnSignal.OFF
+
+BASE = ModeConditions(
+    host_ok=True, driver_ok=True, camera_ok=True, activated=True, brake_pedal=False,
+    speed_mps=25.0, turn_signal=NO, lane_index=1, lat_offset_m=0.0, lo_in_range=True,
+    ld_in_range=True, lo_invalid=False, ld_invalid=False, lc_safe=True,
+)
+
+OFF = ModeState()
+CANCELLED = ModeState(cancelled=True)
+ACC = ModeState(mode=Mode.ACC)
+CC = ModeState(mode=Mode.CC)
+FAULT = ModeState(mode=Mode.FAULT)
+LC = ModeState(mode=Mode.LCACC, direction=1, origin_lane=1)  # left change from lane 1
+LC_CROSSED = replace(LC, crossed=True)
+HOLD = ModeState(mode=Mode.ACC, signal_hold=True)
+
+# id, start, changes to BASE, expected fields of the next state
+CASES: list[tuple[str, ModeState, dict[str, Any], dict[str, Any]]] = [
+    ("engage with leader", OFF, {}, {"mode": Mode.ACC}),
+    ("engage without leader", OFF, {"lo_in_range": False}, {"mode": Mode.CC}),
+    ("no engage below min speed", OFF, {"speed_mps": 5.0}, {"mode": Mode.OFF}),
+    ("no engage with bad host", OFF, {"host_ok": False}, {"mode": Mode.OFF}),
+    ("no engage with bad driver inputs", OFF, {"driver_ok": False}, {"mode": Mode.OFF}),
+    ("no engage with faulty Lo", OFF, {"lo_invalid": True}, {"mode": Mode.OFF}),
+    ("no engage while cancelled", CANCELLED, {}, {"mode": Mode.OFF, "cancelled": True}),
+    ("main switch off re-arms", CANCELLED, {"activated": False},
+     {"mode": Mode.OFF, "cancelled": False}),
+    ("brake pedal cancels", ACC, {"brake_pedal": True}, {"mode": Mode.OFF, "cancelled": True}),
+    ("main switch off", ACC, {"activated": False}, {"mode": Mode.OFF, "cancelled": False}),
+    ("leader lost -> CC", ACC, {"lo_in_range": False}, {"mode": Mode.CC}),
+    ("leader found -> ACC", CC, {}, {"mode": Mode.ACC}),
+    ("engaged below min speed stays", ACC, {"speed_mps": 2.0}, {"mode": Mode.ACC}),
+    ("intent safe -> LCACC", ACC, {"turn_signal": L},
+     {"mode": Mode.LCACC, "direction": 1, "origin_lane": 1, "crossed": False, "warning": False}),
+    ("intent right safe -> LCACC", ACC, {"turn_signal": R, "lane_index": 2},
+     {"mode": Mode.LCACC, "direction": -1, "origin_lane": 2}),
+    ("intent unsafe -> warning, keep ACC", ACC, {"turn_signal": L, "lc_safe": False},
+     {"mode": Mode.ACC, "direction": 0, "warning": True}),
+    ("unsafe, no Lo -> warning in CC", CC, {"turn_signal": L, "lc_safe": False,
+                                            "lo_in_range": False},
+     {"mode": Mode.CC, "warning": True}),
+    ("re-assessed: safe now -> LCACC", replace(ACC, warning=True), {"turn_signal": L},
+     {"mode": Mode.LCACC, "warning": False}),
+    ("intent but camera bad -> no manoeuvre", ACC, {"turn_signal": L, "camera_ok": False},
+     {"mode": Mode.ACC, "direction": 0, "warning": False}),
+    ("cancel before the line", LC, {"lat_offset_m": 1.0}, {"mode": Mode.ACC, "direction": 0}),
+    ("reversed signal cancels", LC, {"turn_signal": R, "lat_offset_m": 1.0},
+     {"mode": Mode.ACC, "direction": 0}),
+    ("cancel without Lo -> CC", LC, {"lo_in_range": False}, {"mode": Mode.CC, "direction": 0}),
+    ("signal off after crossing continues", LC, {"lane_index": 2, "lat_offset_m": -1.0},
+     {"mode": Mode.LCACC, "crossed": True, "direction": 1}),
+    ("crossing flagged", LC, {"turn_signal": L, "lane_index": 2, "lat_offset_m": -1.7},
+     {"mode": Mode.LCACC, "crossed": True}),
+    ("completion -> ACC on new leader, signal held", LC_CROSSED,
+     {"turn_signal": L, "lane_index": 2, "lat_offset_m": 0.1},
+     {"mode": Mode.ACC, "direction": 0, "crossed": False, "signal_hold": True}),
+    ("completion without leader -> CC", LC_CROSSED,
+     {"lane_index": 2, "lat_offset_m": -0.2, "lo_in_range": False},
+     {"mode": Mode.CC, "direction": 0, "signal_hold": False}),
+    ("lingering signal ignored", HOLD, {"turn_signal": L},
+     {"mode": Mode.ACC, "direction": 0, "signal_hold": True}),
+    ("signal released re-arms intent", HOLD, {}, {"mode": Mode.ACC, "signal_hold": False}),
+    ("back in origin lane after crossing -> aborted", LC_CROSSED,
+     {"turn_signal": L, "lane_index": 1, "lat_offset_m": 0.5},
+     {"mode": Mode.ACC, "direction": 0, "signal_hold": True}),
+    ("Ld beyond range, Lo ahead before line: LCACC", LC,
+     {"turn_signal": L, "ld_in_range": False, "lat_offset_m": 1.0}, {"mode": Mode.LCACC}),
+    ("Ld beyond range after crossing -> CC", LC_CROSSED,
+     {"ld_in_range": False, "lane_index": 2, "lat_offset_m": -1.0},
+     {"mode": Mode.CC, "direction": 1, "crossed": True}),
+    ("Ld and Lo beyond range -> CC", LC,
+     {"turn_signal": L, "ld_in_range": False, "lo_in_range": False},
+     {"mode": Mode.CC, "direction": 1}),
+    ("unsafe again mid-manoeuvre warns", LC, {"turn_signal": L, "lc_safe": False},
+     {"mode": Mode.LCACC, "warning": True}),
+    ("camera lost in manoeuvre -> FAULT", LC, {"turn_signal": L, "camera_ok": False},
+     {"mode": Mode.FAULT}),
+    ("Ld track invalid in manoeuvre -> FAULT", LC, {"turn_signal": L, "ld_invalid": True},
+     {"mode": Mode.FAULT}),
+    ("Ld track invalid outside manoeuvre is fine", ACC, {"ld_invalid": True},
+     {"mode": Mode.ACC}),
+    ("camera lost outside manoeuvre is fine", ACC, {"camera_ok": False}, {"mode": Mode.ACC}),
+    ("host invalid -> FAULT", ACC, {"host_ok": False}, {"mode": Mode.FAULT}),
+    ("driver inputs invalid -> FAULT", CC, {"driver_ok": False}, {"mode": Mode.FAULT}),
+    ("Lo track invalid -> FAULT", ACC, {"lo_invalid": True}, {"mode": Mode.FAULT}),
+    ("FAULT latched", FAULT, {}, {"mode": Mode.FAULT}),
+    ("FAULT left by main switch", FAULT, {"activated": False}, {"mode": Mode.OFF}),
+    ("FAULT left by brake pedal", FAULT, {"brake_pedal": True},
+     {"mode": Mode.OFF, "cancelled": True}),
+    ("FAULT with driver inputs invalid stays", FAULT, {"driver_ok": False, "activated": False},
+     {"mode": Mode.FAULT}),
+]
+
+
+@pytest.mark.parametrize(("start", "changes", "expected"),
+                         [c[1:] for c in CASES], ids=[c[0] for c in CASES])
+def test_transition(start: ModeState, changes: dict[str, Any], expected: dict[str, Any]) -> None:
+    got = next_state(start, replace(BASE, **changes), P)
+    assert {k: getattr(got, k) for k in expected} == expected
+
+
+def test_full_lane_change_sequence() -> None:
+    """ACC -> unsafe warning -> safe LCACC -> crossing -> completion -> ACC; signal released."""
+    s = ModeState(mode=Mode.ACC)
+    trace = []
+    steps = [
+        {"turn_signal": L, "lc_safe": False},
+        {"turn_signal": L},
+        {"turn_signal": L, "lat_offset_m": 1.2},
+        {"turn_signal": L, "lane_index": 2, "lat_offset_m": -1.6},
+        {"lane_index": 2, "lat_offset_m": -0.8},  # driver released the signal after the line
+        {"lane_index": 2, "lat_offset_m": -0.2},
+        {"lane_index": 2, "lat_offset_m": 0.0},
+    ]
+    for changes in steps:
+        s = next_state(s, replace(BASE, **changes), P)
+        trace.append((s.mode, s.warning, s.crossed))
+    assert trace == [
+        (Mode.ACC, True, False),
+        (Mode.LCACC, False, False),
+        (Mode.LCACC, False, False),
+        (Mode.LCACC, False, True),
+        (Mode.LCACC, False, True),
+        (Mode.ACC, False, False),
+        (Mode.ACC, False, False),
+    ]
