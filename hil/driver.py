@@ -31,7 +31,7 @@ class Phase(StrEnum):
 
 
 OBEDIENCE = ("wait", "abort", "ignore")
-TRIGGERS = ("none", "time", "lo_decelerating")
+TRIGGERS = ("none", "time", "lo_decelerating", "vehicle_decelerating")
 SETTING_KINDS = ("set_speed", "time_gap", "style", "acc_main", "pedal_brake", "pedal_gas")
 
 
@@ -49,6 +49,7 @@ class LaneChangePlan:
     obedience: str = "wait"
     give_up_s: float = 10.0  # "wait": signal off when the warning lasts this long
     cancel_at_s: float | None = None  # scripted cancel (signal off) if not crossed by then
+    watch: str | None = None  # "vehicle_decelerating": name of the vehicle watched
 
 
 @dataclass(frozen=True)
@@ -131,11 +132,14 @@ class Driver:
             self.maneuver = None
 
     # ---- decisions ----------------------------------------------------------------------
-    def decide(self, t_s: float, warning: bool, lo_accel_mps2: float | None) -> None:
-        """One decision step at ``t_s`` given the ECU's warning and Lo's true acceleration."""
+    def decide(self, t_s: float, warning: bool, watched_accel_mps2: float | None) -> None:
+        """One decision step at ``t_s``: the ECU's warning, the watched vehicle's true accel.
+
+        The watched vehicle is Lo (``lo_decelerating``) or ``plan.watch``; None when absent.
+        """
         self._settings(t_s)
         if not self._triggered:
-            self._watch_trigger(t_s, lo_accel_mps2)
+            self._watch_trigger(t_s, watched_accel_mps2)
         cancel = self.plan.cancel_at_s
         if self.phase is Phase.INTENT:
             self._intent(t_s, warning)

@@ -1,0 +1,454 @@
+"""Scenario files: TOML schema, loader and validation (schema reference: docs/scenarios.md).
+
+``load_scenario(name_or_path)`` reads a built-in (``hil/scenarios/<name>.toml``) or a file and
+returns a frozen :class:`Scenario` whose parts are the plant's own spec types (traffic, driver,
+sensors). Every problem raises :class:`ScenarioError` naming the file, the field as a dotted
+path (``vehicles[2].events[0].at_s``) and what is wrong; unknown keys are errors, so a typo
+never silently falls back to a default.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from hil.driver import OBEDIENCE, SETTING_KINDS, TRIGGERS, DriverEvent, DriverSpec, LaneChangePlan
+from hil.sensors import SensorSpec
+from hil.traffic import BrakeEvent, IdmParams, LaneChangeEvent, SpeedEvent, VehicleSpec
+
+ROLE_NAMES = ("lo", "ld", "ro", "rd")
+MODE_NAMES = ("OFF", "CC", "ACC", "LCACC", "FAULT")
+PLANT_FACTORS = ("mass_factor", "drag_factor", "roll_factor", "torque_factor", "brake_factor")
+
+
+class ScenarioError(ValueError):
+    """A scenario file is unusable; the message names the file, the field and the problem."""
+
+    def __init__(self, file: str, field_path: str, problem: str) -> None:
+        where = f"{file}: {field_path}" if field_path else file
+        super().__init__(f"{where}: {problem}")
+        self.file = file
+        self.field = field_path
+        self.problem = problem
+
+
+@dataclass(frozen=True)
+class Expectation:
+    """One pass/fail check of the run; ``params`` as validated for its ``kind``."""
+
+    kind: str
+    name: str
+    params: Mapping[str, Any] = field(default_factory=dict)
+    from_s: float | None = None
+    to_s: float | None = None
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A validated scenario. Host starts at x = 0; vehicle positions are centres."""
+
+    name: str
+    description: str
+    duration_s: float
+    step_s: float
+    seed: int
+    lanes: int
+    lane_width_m: float
+    grade_pct: float
+    host_lane: int
+    host_speed_mps: float
+    host_length_m: float
+    host_width_m: float
+    driver: DriverSpec
+    vehicles: tuple[VehicleSpec, ...]
+    sensors: SensorSpec
+    plant: Mapping[str, float]
+    expectations: tuple[Expectation, ...]
+    source: str = ""
+
+
+# ---------------------------------------------------------------------------- schema reader
+_REQUIRED = object()
+
+
+class _Table:
+    """One TOML table being read: typed getters with bounds; leftover keys are errors."""
+
+    def __init__(self, data: Mapping[str, Any], path: str, file: str) -> None:
+        self.data, self.path, self.file = data, path, file
+        self._used: set[str] = set()
+
+    def at(self, key: str) -> str:
+        return f"{self.path}.{key}" if self.path else key
+
+    def error(self, key: str, problem: str) -> ScenarioError:
+        return ScenarioError(self.file, self.at(key) if key else self.path, problem)
+
+    def has(self, key: str) -> bool:
+        return key in self.data
+
+    def _raw(self, key: str, default: Any) -> Any:
+        self._used.add(key)
+        if key not in self.data:
+            if default is _REQUIRED:
+                raise self.error(key, "is required")
+            return default
+        return self.data[key]
+
+    def num(self, key: str, default: Any = _REQUIRED, *, gt: float | None = None,
+            ge: float | None = None, lt: float | None = None, le: float | None = None) -> Any:
+        v = self._raw(key, default)
+        if key not in self.data:
+            return v
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise self.error(key, f"must be a number (got {v!r})")
+        v = float(v)
+        if not math.isfinite(v):
+            raise self.error(key, f"must be finite (got {v!r})")
+        checks = ((gt, ">", lambda b: v > b), (ge, ">=", lambda b: v >= b),
+                  (lt, "<", lambda b: v < b), (le, "<=", lambda b: v <= b))
+        for bound, word, ok in checks:
+            if bound is not None and not ok(bound):
+                raise self.error(key, f"must be {word} {bound:g} (got {v:g})")
+        return v
+
+    def int_(self, key: str, default: Any = _REQUIRED, *, ge: int | None = None,
+             lt: int | None = None) -> Any:
+        v = self._raw(key, default)
+        if key not in self.data:
+            return v
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise self.error(key, f"must be an integer (got {v!r})")
+        if ge is not None and v < ge:
+            raise self.error(key, f"must be >= {ge} (got {v})")
+        if lt is not None and v >= lt:
+            raise self.error(key, f"must be < {lt} (got {v})")
+        return v
+
+    def bool_(self, key: str, default: Any = _REQUIRED) -> Any:
+        v = self._raw(key, default)
+        if key in self.data and not isinstance(v, bool):
+            raise self.error(key, f"must be true or false (got {v!r})")
+        return v
+
+    def str_(self, key: str, default: Any = _REQUIRED,
+             choices: tuple[str, ...] | None = None) -> Any:
+        v = self._raw(key, default)
+        if key not in self.data:
+            return v
+        if not isinstance(v, str):
+            raise self.error(key, f"must be a string (got {v!r})")
+        if choices is not None and v not in choices:
+            raise self.error(key, f"must be one of {', '.join(choices)} (got {v!r})")
+        return v
+
+    def table(self, key: str, required: bool = False) -> _Table:
+        v = self._raw(key, _REQUIRED if required else {})
+        if not isinstance(v, Mapping):
+            raise self.error(key, "must be a table")
+        return _Table(v, self.at(key), self.file)
+
+    def tables(self, key: str) -> list[_Table]:
+        v = self._raw(key, [])
+        if not isinstance(v, list):
+            raise self.error(key, "must be an array of tables ([[...]])")
+        out = []
+        for i, item in enumerate(v):
+            if not isinstance(item, Mapping):
+                raise ScenarioError(self.file, f"{self.at(key)}[{i}]", "must be a table")
+            out.append(_Table(item, f"{self.at(key)}[{i}]", self.file))
+        return out
+
+    def done(self) -> None:
+        """Reject keys nobody read (typos, unsupported options)."""
+        for key in self.data:
+            if key not in self._used:
+                known = ", ".join(sorted(self._used))
+                raise self.error(key, f"unknown key (known here: {known})")
+
+
+def _direction(t: _Table, key: str, default: str) -> int:
+    return 1 if t.str_(key, default, ("left", "right")) == "left" else -1
+
+
+# ---------------------------------------------------------------------------- sections
+def _vehicle_event(t: _Table, duration_s: float, lanes: int) -> Any:
+    kind = t.str_("kind", choices=("speed", "brake", "lane_change"))
+    at = t.num("at_s", ge=0.0, le=duration_s)
+    if kind == "speed":
+        ev: Any = SpeedEvent(at, t.num("speed_kmh", ge=0.0) / 3.6, t.num("accel_mps2", gt=0.0))
+    elif kind == "brake":
+        ev = BrakeEvent(at, t.num("decel_mps2", gt=0.0, le=12.0), t.num("duration_s", gt=0.0))
+    else:
+        ev = LaneChangeEvent(at, t.int_("to_lane", ge=0, lt=lanes), t.num("duration_s", gt=0.0))
+    t.done()
+    return ev
+
+
+def _idm(t: _Table) -> IdmParams:
+    d = IdmParams()
+    idm = IdmParams(
+        time_gap_s=t.num("time_gap_s", d.time_gap_s, gt=0.0),
+        min_gap_m=t.num("min_gap_m", d.min_gap_m, ge=0.0),
+        accel_mps2=t.num("accel_mps2", d.accel_mps2, gt=0.0),
+        comfort_decel_mps2=t.num("comfort_decel_mps2", d.comfort_decel_mps2, gt=0.0),
+        max_decel_mps2=t.num("max_decel_mps2", d.max_decel_mps2, gt=0.0, le=12.0),
+        speed_gain_s=t.num("speed_gain_s", d.speed_gain_s, gt=0.0),
+    )
+    t.done()
+    return idm
+
+
+def _vehicles(root: _Table, sc: dict[str, Any]) -> tuple[VehicleSpec, ...]:
+    out: list[VehicleSpec] = []
+    names: set[str] = set()
+    for t in root.tables("vehicles"):
+        name = t.str_("name")
+        if not name or name in names:
+            raise t.error("name", f"must be a unique non-empty name (got {name!r})")
+        names.add(name)
+        lane = t.int_("lane", ge=0, lt=sc["lanes"])
+        gap = t.num("gap_m")
+        if gap == 0.0:
+            raise t.error("gap_m", "must be > 0 (ahead of the host) or < 0 (behind), not 0")
+        speed = t.num("speed_kmh", ge=0.0) / 3.6
+        length = t.num("length_m", 4.5, gt=0.0)
+        width = t.num("width_m", 1.8, gt=0.0, le=sc["lane_width_m"])
+        half = (length + sc["host_length_m"]) / 2.0
+        x = half + gap if gap > 0 else -half + gap
+        events = tuple(_vehicle_event(e, sc["duration_s"], sc["lanes"]) for e in t.tables("events"))
+        idm = _idm(t.table("idm"))
+        t.done()
+        out.append(VehicleSpec(name, lane, x, speed, length, width, events, idm))
+    _check_overlaps(root, out, sc)
+    return tuple(out)
+
+
+def _check_overlaps(root: _Table, vehicles: list[VehicleSpec], sc: dict[str, Any]) -> None:
+    """No two bodies (host included, at x = 0) may start overlapping in the same lane."""
+    bodies = [("host", sc["host_lane"], 0.0, sc["host_length_m"])]
+    bodies += [(v.name, v.lane, v.x_m, v.length_m) for v in vehicles]
+    for i, (n1, l1, x1, len1) in enumerate(bodies):
+        for j in range(i + 1, len(bodies)):
+            n2, l2, x2, len2 = bodies[j]
+            if l1 == l2 and abs(x1 - x2) < (len1 + len2) / 2.0:
+                raise ScenarioError(root.file, f"vehicles[{j - 1}].gap_m",
+                                    f"{n2!r} starts overlapping {n1!r} in lane {l1}")
+
+
+def _lane_change(t: _Table, sc: dict[str, Any], vehicle_names: set[str]) -> LaneChangePlan:
+    d = LaneChangePlan()
+    trigger = t.str_("trigger", "none", TRIGGERS)
+    vehicle = None
+    if trigger == "vehicle_decelerating":
+        vehicle = t.str_("vehicle")
+        if vehicle not in vehicle_names:
+            raise t.error("vehicle", f"unknown vehicle {vehicle!r} (known: "
+                          f"{', '.join(sorted(vehicle_names)) or 'none'})")
+    plan = LaneChangePlan(
+        trigger=trigger,
+        at_s=t.num("at_s", 0.0, ge=0.0, le=sc["duration_s"]),
+        direction=_direction(t, "direction", "left"),
+        accel_threshold_mps2=t.num("accel_threshold_mps2", d.accel_threshold_mps2, lt=0.0),
+        reaction_s=t.num("reaction_s", d.reaction_s, ge=0.0),
+        steer_delay_s=t.num("steer_delay_s", d.steer_delay_s, ge=0.0),
+        duration_s=t.num("duration_s", d.duration_s, gt=0.0),
+        obedience=t.str_("obedience", d.obedience, OBEDIENCE),
+        give_up_s=t.num("give_up_s", d.give_up_s, gt=0.0),
+        cancel_at_s=t.num("cancel_at_s", None, ge=0.0, le=sc["duration_s"]),
+        watch=vehicle,
+    )
+    t.done()
+    return plan
+
+
+def _driver(t: _Table, sc: dict[str, Any], vehicle_names: set[str]) -> DriverSpec:
+    events = []
+    for e in t.tables("events"):
+        kind = e.str_("kind", choices=SETTING_KINDS)
+        at = e.num("at_s", ge=0.0, le=sc["duration_s"])
+        value = _setting_value(e, kind)
+        dur = e.num("duration_s", None, gt=0.0) if kind.startswith("pedal_") else None
+        e.done()
+        events.append(DriverEvent(at, kind, value, dur))
+    spec = DriverSpec(
+        acc_main=t.bool_("acc_main", True),
+        set_speed_mps=t.num("set_speed_kmh", sc["host_speed_mps"] * 3.6, ge=0.0, le=250.0) / 3.6,
+        time_gap_s=t.num("time_gap_s", 1.5, gt=0.0, le=5.0),
+        style=t.num("style", 1.0, gt=0.0),
+        events=tuple(events),
+        lane_change=_lane_change(t.table("lane_change"), sc, vehicle_names),
+    )
+    t.done()
+    return spec
+
+
+def _setting_value(e: _Table, kind: str) -> float:
+    if kind == "acc_main":
+        return 1.0 if e.bool_("value") else 0.0
+    if kind == "set_speed":
+        return e.num("value", ge=0.0, le=250.0)
+    if kind.startswith("pedal_"):
+        return e.num("value", ge=0.0, le=1.0)
+    return e.num("value", gt=0.0)
+
+
+def _sensors(t: _Table) -> SensorSpec:
+    d = SensorSpec()
+    spec = SensorSpec(
+        range_m=t.num("range_m", d.range_m, gt=0.0),
+        gap_noise_m=t.num("gap_noise_m", d.gap_noise_m, ge=0.0),
+        speed_noise_mps=t.num("speed_noise_mps", d.speed_noise_mps, ge=0.0),
+        accel_noise_mps2=t.num("accel_noise_mps2", d.accel_noise_mps2, ge=0.0),
+        host_speed_noise_mps=t.num("host_speed_noise_mps", d.host_speed_noise_mps, ge=0.0),
+        host_accel_noise_mps2=t.num("host_accel_noise_mps2", d.host_accel_noise_mps2, ge=0.0),
+        latency_s=t.num("latency_s", d.latency_s, ge=0.0, le=2.0),
+        dropout=t.num("dropout", d.dropout, ge=0.0, lt=1.0),
+        default_side=t.str_("default_side", d.default_side, ("left", "right")),
+    )
+    t.done()
+    return spec
+
+
+def _plant(t: _Table) -> dict[str, float]:
+    out = {k: t.num(k, 1.0, gt=0.0, le=5.0) for k in PLANT_FACTORS}
+    t.done()
+    return out
+
+
+# ---------------------------------------------------------------------------- expectations
+def _exp_params(e: _Table, kind: str) -> dict[str, Any]:
+    """Per-kind parameters (the checks module interprets them)."""
+    if kind == "warning_within_s":
+        return {"within_s": e.num("within_s", gt=0.0)}
+    if kind == "lane_change_completed":
+        return {"within_s": e.num("within_s", None, gt=0.0)}
+    if kind == "mode_sequence":
+        modes = e._raw("modes", _REQUIRED)
+        if not isinstance(modes, list) or not modes:
+            raise e.error("modes", "must be a non-empty list of mode names")
+        for i, m in enumerate(modes):
+            if m not in MODE_NAMES:
+                raise e.error(f"modes[{i}]", f"must be one of {', '.join(MODE_NAMES)} "
+                              f"(got {m!r})")
+        return {"modes": tuple(modes)}
+    if kind == "mode_never":
+        return {"mode": e.str_("mode", choices=MODE_NAMES)}
+    if kind in ("min_gap_ge_safe", "min_gap_m"):
+        p: dict[str, Any] = {"role": e.str_("role", choices=ROLE_NAMES)}
+        if kind == "min_gap_m":
+            p["ge_m"] = e.num("ge_m", ge=0.0)
+        else:
+            p["thw_s"] = e.num("thw_s", None, gt=0.0)
+            p["ttc_s"] = e.num("ttc_s", None, gt=0.0)
+        return p
+    if kind == "max_abs_jerk":
+        return {"limit_mps3": e.num("limit_mps3", gt=0.0),
+                "window_s": e.num("window_s", 0.5, gt=0.0),
+                "signal": e.str_("signal", "a_host", ("a_host", "a_des"))}
+    if kind == "min_speed_kmh":
+        ge, le = e.num("ge", None, ge=0.0), e.num("le", None, ge=0.0)
+        if ge is None and le is None:
+            raise e.error("ge", "give ge, le or both")
+        return {"ge": ge, "le": le}
+    if kind == "speed_within":
+        return {"target_kmh": e.num("target_kmh", ge=0.0), "tol_kmh": e.num("tol_kmh", gt=0.0)}
+    if kind == "max_decel":
+        return {"limit_mps2": e.num("limit_mps2", gt=0.0)}
+    return {}  # no_collision, no_lcacc, no_warning, lane_unchanged
+
+
+EXPECTATION_KINDS = ("no_collision", "warning_within_s", "no_warning", "no_lcacc", "mode_never",
+                     "mode_sequence", "min_gap_ge_safe", "min_gap_m", "max_abs_jerk",
+                     "min_speed_kmh", "speed_within", "lane_change_completed", "lane_unchanged",
+                     "max_decel")
+
+
+def _expectations(root: _Table, duration_s: float) -> tuple[Expectation, ...]:
+    out = []
+    for e in root.tables("expectations"):
+        kind = e.str_("kind", choices=EXPECTATION_KINDS)
+        params = _exp_params(e, kind)
+        from_s = e.num("from_s", None, ge=0.0, le=duration_s)
+        to_s = e.num("to_s", None, ge=0.0, le=duration_s)
+        if from_s is not None and to_s is not None and to_s <= from_s:
+            raise e.error("to_s", f"must be > from_s ({from_s:g})")
+        qualifier = params.get("role") or params.get("mode")
+        default_name = f"{kind}_{qualifier}" if qualifier else kind
+        name = e.str_("name", default_name)
+        e.done()
+        out.append(Expectation(kind, name, params, from_s, to_s))
+    return tuple(out)
+
+
+# ---------------------------------------------------------------------------- entry points
+def scenario_from_dict(data: Mapping[str, Any], file: str = "<scenario>") -> Scenario:
+    """Validate a parsed TOML document into a :class:`Scenario`."""
+    root = _Table(data, "", file)
+    name = root.str_("name")
+    description = root.str_("description", "")
+    duration = root.num("duration_s", gt=0.0, le=3600.0)
+    step = root.num("step_s", 0.05, gt=0.0, le=0.5)
+    seed = root.int_("seed", 0, ge=0)
+    road = root.table("road")
+    lanes = road.int_("lanes", 2, ge=1)
+    sc: dict[str, Any] = {
+        "duration_s": duration,
+        "lanes": lanes,
+        "lane_width_m": road.num("lane_width_m", 3.5, ge=2.0, le=6.0),
+    }
+    grade = road.num("grade_pct", 0.0, ge=-15.0, le=15.0)
+    road.done()
+    host = root.table("host", required=True)
+    sc["host_lane"] = host.int_("lane", 0, ge=0, lt=lanes)
+    sc["host_speed_mps"] = host.num("speed_kmh", ge=0.0, le=250.0) / 3.6
+    sc["host_length_m"] = host.num("length_m", 4.5, gt=0.0)
+    host_width = host.num("width_m", 1.8, gt=0.0, le=sc["lane_width_m"])
+    host.done()
+    vehicles = _vehicles(root, sc)
+    driver = _driver(root.table("driver"), sc, {v.name for v in vehicles})
+    sensors = _sensors(root.table("sensors"))
+    plant = _plant(root.table("plant"))
+    expectations = _expectations(root, duration)
+    root.done()
+    return Scenario(
+        name=name, description=description, duration_s=duration, step_s=step, seed=seed,
+        lanes=lanes, lane_width_m=sc["lane_width_m"], grade_pct=grade,
+        host_lane=sc["host_lane"], host_speed_mps=sc["host_speed_mps"],
+        host_length_m=sc["host_length_m"], host_width_m=host_width, driver=driver,
+        vehicles=vehicles, sensors=sensors, plant=plant, expectations=expectations,
+        source=file,
+    )
+
+
+def _builtin_dir() -> Any:
+    return resources.files("hil") / "scenarios"
+
+
+def builtin_names() -> list[str]:
+    """Names of the shipped scenarios (``hil/scenarios/*.toml``), sorted."""
+    return sorted(p.name[:-5] for p in _builtin_dir().iterdir() if p.name.endswith(".toml"))
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    """A built-in scenario by name, or a scenario file by path."""
+    ref = str(name_or_path)
+    if ref in builtin_names():
+        res = _builtin_dir() / f"{ref}.toml"
+        text, file = res.read_text(encoding="utf-8"), f"{ref}.toml (built-in)"
+    else:
+        path = Path(ref)
+        if not path.is_file():
+            raise ScenarioError(ref, "", "no such built-in scenario or file (built-ins: "
+                                f"{', '.join(builtin_names())})")
+        text, file = path.read_text(encoding="utf-8"), str(path)
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(file, "", f"not valid TOML: {exc}") from exc
+    return scenario_from_dict(data, file)
