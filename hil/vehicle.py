@@ -379,7 +379,7 @@ class LongitudinalVehicle:
         dt = self._dt
         thr = self._throttle.step(thr_cmd)
         f_brake_raw = self._brake.step(brk_cmd)
-        self._update_gear(thr / p.throttle_max_deg)
+        self._update_gear(thr_cmd / p.throttle_max_deg)  # TCU reads the pedal, not the plate
         ratio, shift_factor = self._shift_blend(p.gear_ratios[self._gear - 1] * p.final_drive)
         w_t = self._v / p.wheel_radius_m * ratio
         was_locked = self._locked
