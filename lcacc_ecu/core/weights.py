@@ -125,11 +125,11 @@ class FollowingWeights:
         self.p = p
         self.gap_range = (0.0, p.gap_far_m)
         self.rel_range = (-2.0 * p.rel_close_m, 2.0 * p.rel_close_m)
-        self._build_system()
+        self._build_variables()
         self._build_table()
 
     # --- the skfuzzy system -------------------------------------------------------------
-    def _build_system(self) -> None:
+    def _build_variables(self) -> None:
         p = self.p
         q = p.phase_points
         c = p.rel_close_m
@@ -159,16 +159,23 @@ class FollowingWeights:
             outs.append(out)
         self._inputs = (phase, gap, rel)
         self._outputs = tuple(outs)
-        rules = [
-            ctrl.Rule(phase[a] & gap[b] & rel[r], (outs[0][lo], outs[1][ld]))
-            for (a, b, r), (lo, ld) in RULES.items()
-        ]  # '&' is np.fmin: min inference
-        self.system = ctrl.ControlSystem(rules)
-        self._sim = ctrl.ControlSystemSimulation(self.system)
+        self._sim: ctrl.ControlSystemSimulation | None = None  # built on first direct()
         # Weighted-average defuzzification uses each grade's peak (mean of maximum).
         self._peaks = np.array(
             [fuzz.defuzz(outs[0].universe, outs[0][g].mf, "mom") for g in GRADES]
         )
+
+    def _simulation(self) -> ctrl.ControlSystemSimulation:
+        """The skfuzzy control system, built lazily: it costs ~0.3 s and only direct() needs it."""
+        if self._sim is None:
+            phase, gap, rel = self._inputs
+            lo_out, ld_out = self._outputs
+            rules = [
+                ctrl.Rule(phase[a] & gap[b] & rel[r], (lo_out[lo], ld_out[ld]))
+                for (a, b, r), (lo, ld) in RULES.items()
+            ]  # '&' is np.fmin: min inference
+            self._sim = ctrl.ControlSystemSimulation(ctrl.ControlSystem(rules))
+        return self._sim
 
     def _clip_inputs(self, progress: float, gap: float, rel: float) -> tuple[float, float, float]:
         return (
@@ -180,7 +187,7 @@ class FollowingWeights:
     def direct(self, progress: float, gap_lo_m: float, rel_ld_lo_m: float) -> tuple[float, float]:
         """Evaluate the skfuzzy control system itself (reference; milliseconds per call)."""
         x = self._clip_inputs(progress, gap_lo_m, rel_ld_lo_m)
-        sim = self._sim
+        sim = self._simulation()
         sim.reset()  # fresh state: no cache hit, no flush between compute and read-out
         for var, value in zip(self._inputs, x, strict=True):
             sim.input[var.label] = value
