@@ -1,0 +1,163 @@
+"""Codec: boundary round trips of every message, hand-checked bytes and CRC, encode errors."""
+
+from __future__ import annotations
+
+import math
+
+import can
+import pytest
+from cantools.database.can import Message
+
+from lcacc_ecu.can import e2e
+from lcacc_ecu.can.codec import (
+    EncodeError,
+    Encoder,
+    decode,
+    decode_raw,
+    message_specs,
+    range_violation,
+    to_physical,
+)
+from lcacc_ecu.can.dbc import load_database
+
+DB = load_database()
+
+
+def crc8h2f(data: bytes) -> int:
+    """Independent bitwise CRC-8H2F (AUTOSAR): poly 0x2F, init 0xFF, xor-out 0xFF."""
+    crc = 0xFF
+    for byte in data:
+        crc ^= byte
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x2F) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+    return crc ^ 0xFF
+
+
+def test_reference_crc_has_the_autosar_check_value() -> None:
+    assert crc8h2f(b"123456789") == 0xDF  # AUTOSAR SWS CRC Library, CRC8H2F check value
+
+
+def _pages(m: Message) -> list[int | None]:
+    ids = sorted({i for s in m.signals for i in (s.multiplexer_ids or ())})
+    return ids or [None]
+
+
+def _values(m: Message, page: int | None, pick: str) -> dict[str, float]:
+    out: dict[str, float] = {}
+    for s in m.signals:
+        if e2e.is_protected(m) and s.name in (e2e.CRC_SIGNAL, e2e.COUNTER_SIGNAL):
+            continue
+        if s.multiplexer_ids and page not in s.multiplexer_ids:
+            continue
+        if s.is_multiplexer:
+            out[s.name] = page
+        else:
+            out[s.name] = s.minimum if pick == "min" else s.maximum
+    return out
+
+
+@pytest.mark.parametrize("pick", ["min", "max"])
+@pytest.mark.parametrize("name", sorted(m.name for m in DB.messages))
+def test_round_trip_at_boundaries(name: str, pick: str) -> None:
+    m = DB.get_message_by_name(name)
+    spec = message_specs()[m.frame_id]
+    enc = Encoder()
+    for page in _pages(m):
+        values = _values(m, page, pick)
+        frame = enc.encode(name, values)
+        assert frame.arbitration_id == m.frame_id and not frame.is_extended_id
+        assert frame.dlc == len(frame.data) == 8
+        raw = decode_raw(spec, bytes(frame.data))
+        assert range_violation(spec, raw) is None
+        phys = to_physical(spec, raw)
+        for sig, v in values.items():
+            scale = m.get_signal_by_name(sig).scale
+            assert phys[sig] == pytest.approx(v, abs=scale / 2), sig
+        got_name, unchecked = decode(frame)
+        assert got_name == name
+        assert unchecked == pytest.approx(phys)
+        if e2e.is_protected(m):
+            assert frame.data[0] == crc8h2f(bytes(frame.data[1:]) + bytes([e2e.data_id(m)]))
+
+
+def test_hand_encoded_obj_frame() -> None:
+    frame = Encoder().encode("OBJ_LO", {"PRESENT": 1, "LANE": 0, "GAP": 40.0, "REL_SPEED": 0.0,
+                                        "OBJECT_ID": 0})
+    # GAP 40 m / 0.02 m = 2000 = 0x7D0 at bits 16..29; PRESENT at bit 12; counter 0 in 8..11
+    body = bytes([0x10, 0xD0, 0x07, 0, 0, 0, 0])
+    assert bytes(frame.data[1:]) == body
+    assert frame.data[0] == crc8h2f(body + bytes([32]))  # E2EDataID of OBJ_LO
+
+
+def test_hand_encoded_negative_and_sync() -> None:
+    enc = Encoder()
+    frame = enc.encode("HIL_SYNC", {"STEP": 7, "SIM_TIME": 0.05})
+    assert bytes(frame.data) == bytes([7, 0, 0, 0, 50, 0, 0, 0])  # 0.05 s = 50 ms
+    frame = enc.encode("ECU_CMD", {"THROTTLE_ANGLE": 0.0, "BRAKE_PRESSURE": 0.0,
+                                   "A_DES": -0.01, "STEP": 0})
+    # A_DES -1 raw, 12-bit two's complement 0xFFF at bits 36..47 -> bytes 4 (high nibble), 5
+    assert frame.data[4] == 0xF0 and frame.data[5] == 0xFF
+    assert decode(frame)[1]["A_DES"] == pytest.approx(-0.01)
+
+
+def test_counter_wraps_per_message_and_is_in_byte_1() -> None:
+    enc = Encoder()
+    host = {"SPEED": 20.0, "ACCEL": 0.0, "ENGINE_SPEED": 2000.0, "GEAR": 4}
+    counters = [enc.encode("HOST_STATE", host).data[1] & 0x0F for _ in range(18)]
+    assert counters == [*range(16), 0, 1]
+    cam = enc.encode("LANE_CAMERA", {"LAT_OFFSET": 0.0, "LANE_WIDTH": 3.5, "LANE_INDEX": 1})
+    assert cam.data[1] & 0x0F == 0  # independent counter per message
+    assert enc.counters == {"HOST_STATE": 2, "LANE_CAMERA": 1}
+
+
+def test_enums_and_bools_encode_as_numbers() -> None:
+    from lcacc_ecu.core.types import TurnSignal
+
+    frame = Encoder().encode("DRIVER_INPUTS", {
+        "TURN_SIGNAL": TurnSignal.RIGHT, "ACC_MAIN": True, "BRAKE_PEDAL": False,
+        "GAS_PEDAL": False, "SET_SPEED": 25.0, "TIME_GAP": 1.5, "STYLE": 1.0})
+    values = decode(frame, choices=True)[1]
+    assert values["TURN_SIGNAL"] == "RIGHT" and values["ACC_MAIN"] == "ON"
+
+
+@pytest.mark.parametrize(
+    ("signals", "match"),
+    [
+        ({"SPEED": 70.0, "ACCEL": 0.0, "ENGINE_SPEED": 0.0, "GEAR": 0}, "SPEED"),
+        ({"SPEED": 1.0, "ACCEL": 0.0, "ENGINE_SPEED": 0.0}, "GEAR"),
+        ({"SPEED": 1.0, "ACCEL": 0.0, "ENGINE_SPEED": 0.0, "GEAR": 0, "FOO": 1}, "FOO"),
+        ({"SPEED": math.nan, "ACCEL": 0.0, "ENGINE_SPEED": 0.0, "GEAR": 0}, "finite"),
+        ({"SPEED": "fast", "ACCEL": 0.0, "ENGINE_SPEED": 0.0, "GEAR": 0}, "number"),
+        ({"SPEED": 1.0, "ACCEL": 0.0, "ENGINE_SPEED": 0.0, "GEAR": 0, "COUNTER": 3}, "COUNTER"),
+    ],
+)
+def test_encode_errors_name_the_signal(signals: dict, match: str) -> None:
+    enc = Encoder()
+    with pytest.raises(EncodeError, match=match):
+        enc.encode("HOST_STATE", signals)
+    assert enc.counters == {}  # a failed encode does not consume a counter value
+
+
+def test_unknown_names_and_ids() -> None:
+    with pytest.raises(KeyError):
+        Encoder().encode("NO_SUCH", {})
+    with pytest.raises(KeyError, match="0x7FF"):
+        decode(can.Message(arbitration_id=0x7FF, is_extended_id=False, data=bytes(8)))
+
+
+def test_range_violation_on_raw_values() -> None:
+    spec = message_specs()[DB.get_message_by_name("OBJ_LO").frame_id]
+    ok = {"CRC": 255, "COUNTER": 15, "PRESENT": 1, "LANE": 2, "GAP": 12500, "REL_SPEED": -7000,
+          "OBJECT_ID": 255}
+    assert range_violation(spec, ok) is None
+    assert range_violation(spec, {**ok, "GAP": 12501}) == "GAP"  # 250.02 m
+    assert range_violation(spec, {**ok, "LANE": 3}) == "LANE"  # no such lane
+    assert range_violation(spec, {**ok, "REL_SPEED": -7001}) == "REL_SPEED"
+    assert to_physical(spec, ok)["GAP"] == pytest.approx(250.0)
+
+
+def test_unchecked_decode_tolerates_short_frames() -> None:
+    frame = Encoder().encode("HIL_SYNC", {"STEP": 1, "SIM_TIME": 1.0})
+    name, values = decode(can.Message(arbitration_id=frame.arbitration_id, is_extended_id=False,
+                                      data=frame.data[:4]))
+    assert name == "HIL_SYNC" and values == {"STEP": 1}
