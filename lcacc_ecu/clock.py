@@ -108,6 +108,7 @@ class LockstepClock:
                 index += 1
                 last_wall = now()
                 next_free = last_wall + self.silence_timeout_s
+                frames.append((msg, last_sim))  # the sync frame is supervised like any input
                 yield Tick(index, last_sim, [(m, last_sim) for m, _ in frames], step=step)
                 frames = []
                 continue

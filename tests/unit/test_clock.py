@@ -96,8 +96,10 @@ def test_lockstep_one_tick_per_sync_with_preceding_frames_at_sim_time():
         it = LockstepClock(_decode_sync, 0.05).ticks(ecu, threading.Event())
         a, b = next(it), next(it)
     assert (a.step, a.t_s) == (7, pytest.approx(0.35))
-    assert [(m.arbitration_id, t) for m, t in a.frames] == [(0x100, pytest.approx(0.35))]
-    assert (b.step, b.t_s, b.frames) == (8, pytest.approx(0.40), [])
+    assert [(m.arbitration_id, t) for m, t in a.frames] == [
+        (0x100, pytest.approx(0.35)), (0x7F0, pytest.approx(0.35))]
+    assert (b.step, b.t_s) == (8, pytest.approx(0.40))
+    assert [m.arbitration_id for m, _ in b.frames] == [0x7F0]
 
 
 def test_lockstep_free_runs_on_wall_time_when_master_is_silent():

@@ -1,0 +1,5 @@
+"""`python -m hil ...` = `lcacc ...` (how the launcher starts the plant process)."""
+
+from hil.cli import main
+
+main()

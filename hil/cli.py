@@ -1,0 +1,173 @@
+"""`lcacc`: the HIL rig's command line - run, compare, plant, inject, monitor, scenarios.
+
+A thin layer of subcommands over library calls; the ECU's own commands (`ecu`, `bench`,
+`bench-can`) come from :mod:`lcacc_ecu.cli`. Exit codes: 0 ok / all checks passed,
+1 a check failed or a node died, 2 usage or configuration error.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import click
+
+from lcacc_ecu.can.bus import BusError, BusOptions, open_bus
+from lcacc_ecu.cli import CLOCKS, ECU_COMMANDS, stop_on_signals
+from lcacc_ecu.cli_options import ConfigError, bus_options
+
+
+def _load(ref: str):
+    from hil.scenario import ScenarioError, load_scenario
+
+    try:
+        return load_scenario(ref)
+    except ScenarioError as exc:
+        raise ConfigError(str(exc)) from exc
+
+
+def _open(bus_opts: BusOptions, consumed=None):
+    try:
+        return open_bus(bus_opts, consumed=consumed)
+    except BusError as exc:
+        raise ConfigError(str(exc)) from exc
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(package_name="lcacc-hil")
+def main() -> None:
+    """HIL CAN ECU emulator of the LCACC controller (Dang et al., IEEE T-ITS 2015)."""
+
+
+for _cmd in ECU_COMMANDS:
+    main.add_command(_cmd)
+
+
+@main.command("scenarios")
+def scenarios_command() -> None:
+    """List the built-in scenarios, one line each."""
+    from hil.scenario import builtin_names, load_scenario
+
+    for name in builtin_names():
+        sc = load_scenario(name)
+        click.echo(f"{name:<22} {sc.duration_s:5.0f} s  {sc.description.splitlines()[0]}")
+
+
+@main.command("run")
+@click.argument("scenario")
+@bus_options
+@click.option("--controller", type=click.Choice(["lcacc", "acc"]), default="lcacc",
+              show_default=True, help="LCACC or the paper's conventional-ACC baseline.")
+@click.option("--clock", type=click.Choice(CLOCKS), default="lockstep", show_default=True,
+              help="lockstep: the plant is time master (deterministic, faster than real "
+              "time); realtime: both nodes on the wall clock at 20 Hz.")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path),
+              default=None, help="Results folder (default: out/SCENARIO-CONTROLLER).")
+@click.option("--params", "params_file", type=click.Path(exists=True, dir_okay=False),
+              default=None, help="TOML file overriding ECU parameters.")
+@click.option("--solver", type=click.Choice(["osqp", "daqp"]), default=None,
+              help="QP backend of the ECU (default: osqp).")
+@click.option("--quiet", "-q", is_flag=True, help="No progress line, only the verdict.")
+def run_command(scenario: str, bus_opts: BusOptions, controller: str, clock: str,
+                out_dir: Path | None, params_file: str | None, solver: str | None,
+                quiet: bool) -> None:
+    """Run SCENARIO (a built-in name or a TOML file) with the ECU and plant as processes.
+
+    Writes bus.blf, trace.csv and summary.json to the results folder.
+    """
+    from hil.launcher import RunConfig, run
+
+    sc = _load(scenario)
+    out = out_dir or Path("out") / f"{sc.name}-{controller}"
+    cfg = RunConfig(sc, scenario, controller, clock, bus_opts, out, params_file, solver,
+                    progress=not quiet)
+    result = run(cfg)
+    s = result.summary
+    if result.error:
+        click.echo(f"error: {result.error}", err=True)
+    for check in s["checks"]:
+        mark = "PASS" if check["passed"] else "FAIL"
+        click.echo(f"  {mark} {check['name']}: {check['value']} (limit {check['limit']})")
+    click.echo(f"{s['scenario']} [{controller}, {clock}]: {s['sim_time_s']:.1f} s simulated in "
+               f"{s['wall_time_s']:.1f} s ({s['realtime_factor']}x real time), "
+               f"{'PASSED' if s['passed'] else 'FAILED'} -> {out / 'summary.json'}")
+    sys.exit(result.exit_code)
+
+
+@main.command("plant")
+@click.argument("scenario")
+@bus_options
+@click.option("--clock", type=click.Choice(CLOCKS), default="realtime", show_default=True)
+@click.option("--trace", "trace_path", type=click.Path(dir_okay=False, path_type=Path),
+              default=None, help="Write the per-cycle trace CSV here.")
+@click.option("--result", "result_path", type=click.Path(dir_okay=False, path_type=Path),
+              default=None, help="Write the plant's statistics here as JSON.")
+@click.option("--step-timeout", type=click.FloatRange(min=0.01), default=1.0,
+              show_default=True, help="Lock-step: seconds to wait for the ECU's answer.")
+def plant_command(scenario: str, bus_opts: BusOptions, clock: str, trace_path: Path | None,
+                  result_path: Path | None, step_timeout: float) -> None:
+    """Run the plant simulator for SCENARIO on a bus (time master in lock-step)."""
+    from hil.plant_node import PlantNode
+    from lcacc_ecu.can.contract import PLANT_CONSUMED
+
+    sc = _load(scenario)
+    bus = _open(bus_opts, consumed=PLANT_CONSUMED)
+    stop = stop_on_signals()
+    node = PlantNode(bus, sc, clock=clock, step_timeout_s=step_timeout, trace_path=trace_path)
+    code = 0
+    try:
+        code = node.run(stop)
+    except Exception as exc:  # bus gone: report, keep what we have
+        click.echo(f"plant: bus failure: {type(exc).__name__}: {exc}", err=True)
+        code = 3
+    finally:
+        node.close(result_path)
+        bus.shutdown()
+    sys.exit(code)
+
+
+INJECT_HELP = """Send a driver input to the plant's driver model on a running bus.
+
+\b
+  turn-signal left|right|off     set-speed KMH      time-gap SECONDS
+  style C (0.5..2)               acc on|off         pedal brake|gas|release
+"""
+
+
+@main.command("inject", help=INJECT_HELP)
+@click.argument("what", type=click.Choice(
+    ["turn-signal", "set-speed", "time-gap", "style", "acc", "pedal"]))
+@click.argument("value")
+@bus_options
+def inject_command(what: str, value: str, bus_opts: BusOptions) -> None:
+    from hil.injector import InjectError, inject_frames
+
+    try:
+        frames = inject_frames(what, value)
+    except InjectError as exc:
+        raise click.BadParameter(str(exc), param_hint="VALUE") from exc
+    bus = _open(bus_opts)
+    try:
+        for frame in frames:
+            bus.send(frame)
+    finally:
+        bus.shutdown()
+    click.echo(f"sent {what} {value}", err=True)
+
+
+@main.command("monitor")
+@bus_options
+@click.option("--duration", type=click.FloatRange(min=0.1), default=None,
+              help="Stop after this many seconds (default: until Ctrl-C).")
+@click.option("--interval", type=click.FloatRange(min=0.1), default=1.0, show_default=True,
+              help="Seconds between table refreshes.")
+def monitor_command(bus_opts: BusOptions, duration: float | None, interval: float) -> None:
+    """Decode the live bus with the DBC: per-ID rate, age and latest values."""
+    from hil.monitor import monitor
+
+    bus = _open(bus_opts)
+    try:
+        monitor(bus, stop_on_signals(), duration, interval, click.echo,
+                clear=sys.stdout.isatty())
+    finally:
+        bus.shutdown()

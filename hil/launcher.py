@@ -1,0 +1,212 @@
+"""`lcacc run`: bus + ECU process + plant process, then the run's results.
+
+The launcher owns the bus (an embedded loopback server unless the user names an interface),
+logs every frame on it to ``bus.blf``, starts the two nodes as separate OS processes, shows
+progress from the HIL sync frames, stops everything in order, and turns the plant's trace,
+the ECU's statistics and the scenario's expectations into ``summary.json``.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import sys
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import can
+
+from hil.bus_server import EmbeddedBus
+from hil.checks import evaluate
+from hil.processes import Node, child_env, describe_exit, python_module_argv, wait_any
+from hil.scenario import Scenario
+from hil.summary import clean_json, percentiles_us, trace_metrics
+from lcacc_ecu.can.bus import BusOptions, open_bus
+from lcacc_ecu.can.dbc import load_database
+from lcacc_ecu.cli_options import bus_argv
+
+STRING_COLUMNS = frozenset({"mode", "lc_phase"})
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Everything `lcacc run` was asked for."""
+
+    scenario: Scenario
+    scenario_ref: str  # built-in name or path, passed on to the plant
+    controller: str = "lcacc"
+    clock: str = "lockstep"
+    bus: BusOptions = field(default_factory=lambda: BusOptions(None, None, None))
+    out_dir: Path = Path("out")
+    params_file: str | None = None
+    solver: str | None = None
+    progress: bool = True
+    step_timeout_s: float = 1.0
+
+
+@dataclass
+class RunResult:
+    summary: dict[str, Any]
+    exit_code: int  # 0 passed, 1 a check failed or a node died
+    error: str | None = None
+
+
+class _SyncProgress(can.Listener):
+    """Tracks simulated time from HIL_SYNC frames; counts every frame on the bus."""
+
+    def __init__(self) -> None:
+        self.sim_time_s = 0.0
+        self.frames = 0
+        msg = load_database().get_message_by_name("HIL_SYNC")
+        self._sync = msg
+
+    def on_message_received(self, msg: can.Message) -> None:
+        self.frames += 1
+        if msg.arbitration_id == self._sync.frame_id:
+            try:
+                values = self._sync.decode(msg.data, decode_choices=False)
+            except Exception:  # a malformed sync frame is only not progress
+                return
+            self.sim_time_s = float(values.get("SIM_TIME", self.sim_time_s))
+
+
+def read_trace(path: Path) -> list[dict[str, Any]]:
+    """trace.csv back into rows with floats (strings for mode/phase)."""
+    rows: list[dict[str, Any]] = []
+    with path.open(newline="") as fh:
+        for raw in csv.DictReader(fh):
+            rows.append({k: (v if k in STRING_COLUMNS else float(v)) for k, v in raw.items()})
+    return rows
+
+
+def _read_json(path: Path) -> dict[str, Any]:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return {}
+
+
+def run(cfg: RunConfig) -> RunResult:
+    """Run one scenario end to end; never leaves a node process behind."""
+    out = cfg.out_dir
+    out.mkdir(parents=True, exist_ok=True)
+    for stale in ("trace.csv", "summary.json", "ecu_stats.json", "plant.json", "bus.blf"):
+        (out / stale).unlink(missing_ok=True)
+    started = time.monotonic()
+    embedded = EmbeddedBus().start() if cfg.bus.interface is None else None
+    bus_opts = (
+        replace(cfg.bus, interface="remote", channel=embedded.url) if embedded else cfg.bus
+    )
+    log_bus = embedded.local_bus() if embedded else open_bus(cfg.bus)
+    progress = _SyncProgress()
+    writer = can.BLFWriter(out / "bus.blf")
+    notifier = can.Notifier(log_bus, [writer, progress])
+    common = [*bus_argv(bus_opts), "--clock", cfg.clock]
+    ecu_args = ["ecu", *common, "--controller", cfg.controller,
+                "--stats-out", str(out / "ecu_stats.json")]
+    if cfg.params_file:
+        ecu_args += ["--params", cfg.params_file]
+    if cfg.solver:
+        ecu_args += ["--solver", cfg.solver]
+    ecu = Node("ecu", python_module_argv("lcacc_ecu", *ecu_args), out / "ecu.log")
+    plant = Node(
+        "plant",
+        python_module_argv(
+            "hil", "plant", cfg.scenario_ref, *common,
+            "--trace", str(out / "trace.csv"), "--result", str(out / "plant.json"),
+            "--step-timeout", str(cfg.step_timeout_s),
+        ),
+        out / "plant.log",
+    )
+    error: str | None = None
+    env = child_env()
+    try:
+        ecu.start(env)
+        plant.start(env)
+        error = _supervise(cfg, ecu, plant, progress)
+    finally:
+        ecu_code = ecu.stop()
+        plant.stop()
+        notifier.stop()
+        log_bus.shutdown()
+        if embedded:
+            embedded.close()
+    if error is None and ecu_code not in (0, -15):
+        error = f"ecu: {describe_exit(ecu_code)} at shutdown\n{ecu.tail()}"
+    wall = time.monotonic() - started
+    summary = build_summary(cfg, bus_opts, out, wall, progress.frames, error)
+    (out / "summary.json").write_text(json.dumps(clean_json(summary), indent=2, allow_nan=False))
+    code = 0 if summary["passed"] else 1
+    return RunResult(summary, code, error)
+
+
+def _supervise(cfg: RunConfig, ecu: Node, plant: Node, progress: _SyncProgress) -> str | None:
+    """Wait for the plant to finish; report a node that dies first. Returns an error or None."""
+    duration = cfg.scenario.duration_s
+    show = cfg.progress and sys.stderr.isatty()
+    last_shown = 0.0
+    while True:
+        dead = wait_any([ecu, plant], time.monotonic() + 0.5)
+        if show and time.monotonic() - last_shown > 1.0:
+            pct = 100.0 * min(1.0, progress.sim_time_s / duration) if duration else 100.0
+            print(f"\r{cfg.scenario.name}: {progress.sim_time_s:6.1f} / {duration:.1f} s "
+                  f"simulated ({pct:3.0f} %)", end="", file=sys.stderr, flush=True)
+            last_shown = time.monotonic()
+        if dead is None:
+            continue
+        if show:
+            print(file=sys.stderr)
+        if dead is plant and plant.returncode == 0:
+            return None
+        other = "plant" if dead is ecu else "ecu"
+        return (f"{dead.name} died ({describe_exit(dead.returncode)}); stopped the {other}.\n"
+                f"last lines of {dead.name}.log:\n{dead.tail()}")
+
+
+def build_summary(
+    cfg: RunConfig,
+    bus_opts: BusOptions,
+    out: Path,
+    wall_time_s: float,
+    bus_frames: int,
+    error: str | None,
+) -> dict[str, Any]:
+    """summary.json: scenario, run facts, trace metrics, ECU statistics, checks, verdict."""
+    trace_path = out / "trace.csv"
+    rows = read_trace(trace_path) if trace_path.exists() else []
+    ecu = _read_json(out / "ecu_stats.json")
+    plant = _read_json(out / "plant.json")
+    checks = [vars(c) for c in evaluate(cfg.scenario.expectations, rows)] if rows else []
+    sim_time = float(rows[-1]["t_s"]) + cfg.scenario.step_s if rows else 0.0
+    frames = ecu.get("frames", {})
+    completed = bool(rows) and error is None and plant.get("completed", False)
+    metrics = trace_metrics(rows)
+    return {
+        "scenario": cfg.scenario.name,
+        "controller": cfg.controller,
+        "clock": cfg.clock,
+        "interface": bus_opts.interface,
+        "channel": "embedded" if cfg.bus.interface is None else bus_opts.channel,
+        "sim_time_s": round(sim_time, 3),
+        "wall_time_s": round(wall_time_s, 3),
+        "realtime_factor": round(sim_time / wall_time_s, 2) if wall_time_s > 0 else None,
+        "ecu_cycles": ecu.get("cycles", 0),
+        **metrics,
+        "ecu_compute_us": ecu.get("compute_us", percentiles_us([])),
+        "ecu_lateness_us": ecu.get("lateness_us", percentiles_us([])),
+        "ecu_period_mean_ms": ecu.get("period_mean_ms"),
+        "deadline_misses": ecu.get("deadline_misses", 0),
+        "frames": {
+            "sent": ecu.get("frames_sent", 0),
+            "received": frames.get("accepted", 0),
+            "rejected": frames.get("rejected", 0),
+            "on_bus": bus_frames,
+        },
+        "plant": plant,
+        "checks": checks,
+        "completed": completed,
+        "error": error,
+        "passed": completed and all(c["passed"] for c in checks),
+    }

@@ -1,0 +1,230 @@
+"""The plant process: simulation <-> CAN frames; time master in lock-step.
+
+Every step: the sensors' readings go out as frames (at their DBC cycle times), then a HIL
+sync frame with the step counter and simulated time. In lock-step the plant then waits for
+the ECU's command frame echoing that counter (or declares a timeout after ``step_timeout_s``
+and applies the no-command behaviour: throttle released, no brake); in real time it paces
+itself on absolute deadlines and applies the latest valid command. Each step appends one row
+(truth + the ECU's decoded outputs) to the trace.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+import can
+
+from hil.scenario import Scenario
+from hil.simulation import TRUTH_COLUMNS, ActuatorCommand, SensorReadings, Simulation
+from lcacc_ecu.can.contract import (
+    PLANT_CONSUMED,
+    Contract,
+    EcuCommand,
+    InjectCommand,
+    command_from,
+    injection_from,
+)
+from lcacc_ecu.can.dbc import load_database
+from lcacc_ecu.can.supervision import Supervisor
+from lcacc_ecu.clock import RealTimeClock
+from lcacc_ecu.core.types import Mode, Role
+
+ECU_COLUMNS = ("mode", "a_des_mps2", "throttle_deg", "brake_pa", "lambda_lo", "lambda_ld",
+               "warning", "warning_mask", "ecu_valid")
+TRACE_COLUMNS = (*TRUTH_COLUMNS, *ECU_COLUMNS)
+_ROLE_MESSAGES = {Role.LO: "OBJ_LO", Role.LD: "OBJ_LD", Role.RO: "OBJ_RO", Role.RD: "OBJ_RD"}
+
+
+@dataclass
+class PlantStats:
+    steps: int = 0
+    ecu_timeouts: int = 0
+    frames_sent: int = 0
+    injections: list[list[Any]] = field(default_factory=list)
+    completed: bool = False
+    wait_us: list[float] = field(default_factory=list)
+
+
+def ecu_columns(cmd: EcuCommand) -> dict[str, Any]:
+    """The ECU's outputs as trace columns (as decoded from the bus)."""
+    return {
+        "mode": Mode(cmd.mode).name if cmd.valid else "NONE",
+        "a_des_mps2": cmd.a_des_mps2,
+        "throttle_deg": cmd.throttle_deg,
+        "brake_pa": cmd.brake_pressure_pa,
+        "lambda_lo": cmd.lambda_lo,
+        "lambda_ld": cmd.lambda_ld,
+        "warning": int(cmd.warning),
+        "warning_mask": cmd.warning_mask,
+        "ecu_valid": int(cmd.valid),
+    }
+
+
+class PlantNode:
+    """Runs a scenario's simulation against an ECU on ``bus``."""
+
+    def __init__(
+        self,
+        bus: can.BusABC,
+        scenario: Scenario,
+        clock: str = "lockstep",
+        step_timeout_s: float = 1.0,
+        trace_path: Path | None = None,
+    ) -> None:
+        self.bus = bus
+        self.scenario = scenario
+        self.clock = clock
+        self.step_timeout_s = step_timeout_s
+        self.sim = Simulation(scenario)
+        self.contract = Contract()
+        self.supervisor = Supervisor(PLANT_CONSUMED)
+        self.stats = PlantStats()
+        db = load_database()
+        self._cmd_id = db.get_message_by_name("ECU_CMD").frame_id
+        self._inject_id = db.get_message_by_name("HIL_INJECT").frame_id
+        step = scenario.step_s
+        self._every = {
+            name: max(1, round((db.get_message_by_name(name).cycle_time or 50) / 1e3 / step))
+            for name in (*_ROLE_MESSAGES.values(), "HOST_STATE", "LANE_CAMERA", "DRIVER_INPUTS")
+        }
+        self._trace_file: IO[str] | None = None
+        self._trace: csv.DictWriter | None = None
+        if trace_path is not None:
+            self._trace_file = trace_path.open("w", newline="")
+            self._trace = csv.DictWriter(self._trace_file, fieldnames=TRACE_COLUMNS,
+                                         extrasaction="ignore")
+            self._trace.writeheader()
+
+    # -- frames ---------------------------------------------------------------------------
+    def sensor_frames(self, readings: SensorReadings, step: int) -> list[can.Message]:
+        """The frames due at ``step``; a dropped track (None) is not sent."""
+        c, every = self.contract, self._every
+        frames: list[can.Message] = []
+        for role, name in _ROLE_MESSAGES.items():
+            track = readings.tracks.get(role)
+            if track is not None and step % every[name] == 0:
+                frames += c.encode_track(role, track)
+        if step % every["HOST_STATE"] == 0:
+            frames.append(c.encode_host(readings.host))
+        if step % every["LANE_CAMERA"] == 0:
+            frames.append(c.encode_camera(readings.camera))
+        if step % every["DRIVER_INPUTS"] == 0:
+            frames.append(c.encode_driver(readings.driver))
+        return frames
+
+    def _receive(self, msg: can.Message, now_s: float) -> None:
+        accepted = self.supervisor.feed(msg, now_s)
+        if accepted and msg.arbitration_id == self._inject_id:
+            inj = injection_from(self.supervisor.get("HIL_INJECT", now_s).values)
+            if inj.command is not InjectCommand.FAULT:
+                command = inj.command.name.lower()
+                self.sim.inject(command, inj.value)
+                self.stats.injections.append([round(now_s, 3), command, inj.value])
+
+    # -- loops ----------------------------------------------------------------------------
+    def run(self, stop: threading.Event) -> int:
+        """Run to the end of the scenario (0), or until stopped (4)."""
+        if self.clock == "lockstep":
+            self._run_lockstep(stop)
+        else:
+            self._run_realtime(stop)
+        self.stats.completed = self.sim.done
+        return 0 if self.sim.done else 4
+
+    def _step(self, step: int, cmd: EcuCommand) -> None:
+        row = {**self.sim.truth(), **ecu_columns(cmd)}
+        if self._trace is not None:
+            self._trace.writerow(row)
+        self.sim.advance(ActuatorCommand(
+            throttle_deg=cmd.throttle_deg if cmd.valid else 0.0,
+            brake_pressure_pa=cmd.brake_pressure_pa if cmd.valid else 0.0,
+            warning=cmd.warning and cmd.valid,
+            mode=cmd.mode if cmd.valid else 0,
+            valid=cmd.valid,
+        ))
+        self.stats.steps = step + 1
+
+    def _send(self, frames: list[can.Message]) -> None:
+        for frame in frames:
+            self.bus.send(frame)
+        self.stats.frames_sent += len(frames)
+
+    def _wait_for_ecu(self, stop: threading.Event, timeout_s: float = 20.0) -> None:
+        """Lock-step start: wait until the ECU is on the bus (its command frames appear)."""
+        end = time.monotonic() + timeout_s
+        while not stop.is_set() and time.monotonic() < end:
+            msg = self.bus.recv(timeout=0.1)
+            if msg is not None and msg.arbitration_id == self._cmd_id:
+                return
+
+    def _run_lockstep(self, stop: threading.Event) -> None:
+        self._wait_for_ecu(stop)
+        step = 0
+        while not self.sim.done and not stop.is_set():
+            t = self.sim.t_s
+            frames = self.sensor_frames(self.sim.readings(), step)
+            frames.append(self.contract.encode_sync(step, t))
+            self._send(frames)
+            started = time.perf_counter()
+            if not self._await_command(step, t, stop):
+                self.stats.ecu_timeouts += 1
+            self.stats.wait_us.append((time.perf_counter() - started) * 1e6)
+            self._step(step, command_from(self.supervisor, t))
+            step += 1
+
+    def _await_command(self, step: int, t: float, stop: threading.Event) -> bool:
+        """Receive until ECU_CMD echoes ``step``; False on timeout."""
+        end = time.monotonic() + self.step_timeout_s
+        want = step & 0xFFFF
+        while not stop.is_set():
+            remaining = end - time.monotonic()
+            if remaining <= 0:
+                return False
+            msg = self.bus.recv(timeout=remaining)
+            if msg is None:
+                continue
+            self._receive(msg, t)
+            if msg.arbitration_id == self._cmd_id:
+                cmd = command_from(self.supervisor, t)
+                if cmd.valid and cmd.step == want:
+                    return True
+        return False
+
+    def _run_realtime(self, stop: threading.Event) -> None:
+        clock = RealTimeClock(self.scenario.step_s)
+        step = 0
+        self._send([*self.sensor_frames(self.sim.readings(), step),
+                    self.contract.encode_sync(step, self.sim.t_s)])
+        for tick in clock.ticks(self.bus, stop):
+            t = self.sim.t_s
+            for msg, _rx in tick.frames:
+                self._receive(msg, t)
+            self._step(step, command_from(self.supervisor, t))
+            step += 1
+            if self.sim.done:
+                break
+            self._send([*self.sensor_frames(self.sim.readings(), step),
+                        self.contract.encode_sync(step, self.sim.t_s)])
+
+    def close(self, result_path: Path | None) -> None:
+        """Flush the trace and write the plant's statistics."""
+        if self._trace_file is not None:
+            self._trace_file.close()
+        if result_path is not None:
+            wait = sorted(self.stats.wait_us)
+            result = {
+                "steps": self.stats.steps,
+                "completed": self.stats.completed,
+                "ecu_timeouts": self.stats.ecu_timeouts,
+                "frames_sent": self.stats.frames_sent,
+                "injections": self.stats.injections,
+                "ecu_answer_us_median": wait[len(wait) // 2] if wait else None,
+                "collision": bool(self.sim.collision),
+            }
+            result_path.write_text(json.dumps(result, indent=1))

@@ -1,0 +1,107 @@
+"""Child node processes: start them so none outlives the launcher, stop them in order.
+
+Each node is a separate OS process (``python -m lcacc_ecu ...`` / ``python -m hil ...``)
+whose output goes to a log file in the run folder. On Linux the child gets
+``PR_SET_PDEATHSIG`` = SIGTERM, so even a launcher killed with SIGKILL leaves no orphan.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO
+
+_PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent() -> None:  # runs in the child between fork and exec
+    with contextlib.suppress(OSError, AttributeError):
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+
+
+@dataclass
+class Node:
+    """A running node: name, process and its log file."""
+
+    name: str
+    argv: list[str]
+    log_path: Path
+    process: subprocess.Popen[bytes] = field(init=False)
+    _log: IO[bytes] = field(init=False, repr=False)
+
+    def start(self, env: dict[str, str] | None = None) -> Node:
+        self._log = self.log_path.open("wb")
+        preexec = _die_with_parent if sys.platform.startswith("linux") else None
+        self.process = subprocess.Popen(  # our own interpreter and module
+            self.argv,
+            stdin=subprocess.DEVNULL,
+            stdout=self._log,
+            stderr=subprocess.STDOUT,
+            env=env,
+            preexec_fn=preexec,  # only prctl
+        )
+        return self
+
+    @property
+    def returncode(self) -> int | None:
+        return self.process.poll()
+
+    def stop(self, timeout_s: float = 5.0) -> int:
+        """SIGTERM, wait, then SIGKILL; returns the exit status."""
+        if self.process.poll() is None:
+            self.process.send_signal(signal.SIGTERM)
+            try:
+                self.process.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait()
+        self._log.close()
+        return self.process.returncode
+
+    def tail(self, lines: int = 15) -> str:
+        """Last lines of the node's log, for error reports."""
+        self._log.flush()
+        text = self.log_path.read_text(encoding="utf-8", errors="replace").splitlines()
+        return "\n".join(text[-lines:])
+
+
+def python_module_argv(module: str, *args: str) -> list[str]:
+    """argv running ``module`` with this interpreter (same venv as the launcher)."""
+    return [sys.executable, "-m", module, *args]
+
+
+def describe_exit(code: int | None) -> str:
+    """'exit status 3' or 'killed by SIGKILL'."""
+    if code is None:
+        return "still running"
+    if code < 0:
+        try:
+            return f"killed by {signal.Signals(-code).name}"
+        except ValueError:
+            return f"killed by signal {-code}"
+    return f"exit status {code}"
+
+
+def wait_any(nodes: list[Node], until: float, poll_s: float = 0.05) -> Node | None:
+    """Block until one node exits (return it) or the monotonic deadline passes (None)."""
+    while time.monotonic() < until:
+        for node in nodes:
+            if node.returncode is not None:
+                return node
+        time.sleep(poll_s)
+    return None
+
+
+def child_env() -> dict[str, str]:
+    """Environment for nodes: ours, with unbuffered output so logs are complete on a crash."""
+    env = dict(os.environ)
+    env["PYTHONUNBUFFERED"] = "1"
+    return env

@@ -1,0 +1,5 @@
+"""`python -m lcacc_ecu ...` = `lcacc-ecu ...` (how the launcher starts the ECU process)."""
+
+from lcacc_ecu.cli import main
+
+main()

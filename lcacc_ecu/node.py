@@ -1,0 +1,153 @@
+"""The ECU process: clock -> receive supervision -> controller step -> command frames.
+
+A thin imperative shell around the pure controller. Every cycle, in one direction:
+frames -> decode + supervise -> Inputs -> Controller.step -> Outputs -> encode -> frames.
+Diagnostics (compute time, lateness, deadline misses, rejected frames, input validity) go out
+on ECU_DIAG at its DBC cycle time and, at exit, into a JSON stats file for the launcher.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import can
+
+from lcacc_ecu.can.contract import ECU_CONSUMED, Contract, EcuDiagnostics, inputs_from
+from lcacc_ecu.can.dbc import load_database
+from lcacc_ecu.can.supervision import Supervisor
+from lcacc_ecu.clock import Clock, Tick
+from lcacc_ecu.core.controller import Controller
+from lcacc_ecu.core.params import Params
+
+
+@dataclass
+class EcuStats:
+    """What the node measured about itself; summarised into the run's summary.json."""
+
+    cycles: int = 0
+    lockstep_cycles: int = 0
+    frames_sent: int = 0
+    frames_received: int = 0
+    frames_accepted: int = 0
+    deadline_misses: int = 0
+    compute_us: list[float] = field(default_factory=list)
+    lateness_us: list[float] = field(default_factory=list)
+    tick_times_s: list[float] = field(default_factory=list)
+    modes: dict[str, int] = field(default_factory=dict)
+
+    def as_dict(self, supervisor: Supervisor) -> dict[str, Any]:
+        from statistics import median
+
+        def pct(values: list[float], q: float) -> float | None:
+            if not values:
+                return None
+            ordered = sorted(values)
+            return ordered[min(len(ordered) - 1, round(q * (len(ordered) - 1)))]
+
+        periods = [b - a for a, b in zip(self.tick_times_s, self.tick_times_s[1:], strict=False)]
+        return {
+            "cycles": self.cycles,
+            "lockstep_cycles": self.lockstep_cycles,
+            "frames_sent": self.frames_sent,
+            "deadline_misses": self.deadline_misses,
+            "compute_us": {
+                "median": pct(self.compute_us, 0.5),
+                "p99": pct(self.compute_us, 0.99),
+                "max": max(self.compute_us, default=None),
+            },
+            "lateness_us": {
+                "median": pct(self.lateness_us, 0.5),
+                "p99": pct(self.lateness_us, 0.99),
+                "max": max(self.lateness_us, default=None),
+            },
+            "period_mean_ms": (1e3 * sum(periods) / len(periods)) if periods else None,
+            "period_median_ms": (1e3 * median(periods)) if periods else None,
+            "modes": self.modes,
+            "frames": {
+                "received": self.frames_received,
+                "accepted": self.frames_accepted,
+                "rejected": self.frames_received - self.frames_accepted
+                - supervisor.totals["unknown"],
+            },
+            "rejected_by_kind": supervisor.totals,
+            "rejected_by_message": supervisor.counters,
+        }
+
+
+class EcuNode:
+    """Runs the controller on a bus with a given clock until ``stop`` is set."""
+
+    def __init__(self, bus: can.BusABC, params: Params, clock: Clock) -> None:
+        self.bus = bus
+        self.clock = clock
+        self.params = params
+        self.controller = Controller(params)
+        self.contract = Contract()
+        self.supervisor = Supervisor(ECU_CONSUMED)
+        self.stats = EcuStats()
+        diag = load_database().get_message_by_name("ECU_DIAG")
+        self._diag_every = max(1, round((diag.cycle_time or 100) / 1e3 / params.timing.T))
+
+    def run(self, stop: threading.Event, max_cycles: int | None = None) -> EcuStats:
+        for tick in self.clock.ticks(self.bus, stop):
+            self.cycle(tick)
+            if max_cycles is not None and self.stats.cycles >= max_cycles:
+                break
+        return self.stats
+
+    def cycle(self, tick: Tick) -> None:
+        """One controller cycle on the frames of ``tick``."""
+        started = time.perf_counter_ns()
+        stats = self.stats
+        for msg, rx_t in tick.frames:
+            stats.frames_accepted += self.supervisor.feed(msg, rx_t)
+            stats.frames_received += 1
+        inputs = inputs_from(self.supervisor, tick.t_s)
+        outputs = self.controller.step(inputs)
+        frames = self.contract.encode_outputs(outputs, tick.step if tick.step is not None else 0)
+        compute_us = (time.perf_counter_ns() - started) / 1e3
+        if stats.cycles % self._diag_every == 0:
+            frames += self.contract.encode_diag(
+                EcuDiagnostics.from_supervisor(
+                    self.supervisor,
+                    tick.t_s,
+                    compute_time_us=compute_us,
+                    lateness_us=tick.lateness_s * 1e6,
+                    deadline_misses=stats.deadline_misses + tick.skipped,
+                )
+            )
+        for frame in frames:
+            self.bus.send(frame)
+        stats.cycles += 1
+        stats.lockstep_cycles += tick.step is not None
+        stats.frames_sent += len(frames)
+        stats.deadline_misses += tick.skipped
+        stats.compute_us.append(compute_us)
+        stats.lateness_us.append(tick.lateness_s * 1e6)
+        stats.tick_times_s.append(time.monotonic())
+        stats.modes[outputs.mode.name] = stats.modes.get(outputs.mode.name, 0) + 1
+
+    def write_stats(self, path: Path) -> None:
+        path.write_text(json.dumps(self.stats.as_dict(self.supervisor), indent=1))
+
+
+def sync_decoder() -> Callable[[can.Message], tuple[int, float] | None]:
+    """For the lock-step clock: (step, simulated time) of a well-formed HIL_SYNC frame."""
+    sync = load_database().get_message_by_name("HIL_SYNC")
+
+    def decode(msg: can.Message) -> tuple[int, float] | None:
+        if msg.arbitration_id != sync.frame_id or len(msg.data) != sync.length:
+            return None
+        try:
+            values = sync.decode(bytes(msg.data), decode_choices=False)
+        except Exception:  # a malformed sync is no sync
+            return None
+        return int(values["STEP"]), float(values["SIM_TIME"])
+
+    return decode
