@@ -179,9 +179,9 @@ class FollowingWeights:
 
     def _clip_inputs(self, progress: float, gap: float, rel: float) -> tuple[float, float, float]:
         return (
-            _clamp(progress, 0.0, 1.0),
-            _clamp(gap, *self.gap_range),
-            _clamp(rel, *self.rel_range),
+            _clamp(float(progress), 0.0, 1.0),
+            _clamp(float(gap), *self.gap_range),
+            _clamp(float(rel), *self.rel_range),
         )
 
     def direct(self, progress: float, gap_lo_m: float, rel_ld_lo_m: float) -> tuple[float, float]:

@@ -1,0 +1,216 @@
+"""One controller cycle: Inputs -> lane progress -> warning -> modes -> weights -> MPC -> inverse.
+
+Pure apart from its own memory (mode state, the last a_x_des, the MPC warm start and the
+inverse model's last actuator); time enters only as ``Inputs.t_s``. Same sequence of inputs ->
+bit-identical outputs, except ``solver_time_us``.
+
+What each mode commands:
+
+- OFF: zero throttle and brake; a_x_des is reported as 0 and the jerk-limit memory follows the
+  measured acceleration, so engaging is bumpless.
+- FAULT: zero throttle; a_x_des ramps from its last value to ``modes.fault_decel_mps2`` within
+  the jerk limit and is realised by the brake alone (held at standstill).
+- CC / ACC / LCACC: the MPC. ACC follows Lo only (weights 1/0, Lo's safety constraint). CC
+  follows nobody (weights 0/0: the MPC tracks the set speed) but a present Lo still constrains.
+  During a manoeuvre (LCACC, or CC inside a manoeuvre) Ld, Ro and Rd are passed too, so their
+  safety constraints apply; outside a manoeuvre they are not (rear vehicles constrain only in
+  LCACC). A leader beyond the ACC work range gets weight 0. With ``controller = "acc"`` (the
+  section-8 baseline) the weights are 0/1 around the line and the safety index is off.
+- Gas pedal pressed (driver override, any mode): the brake request is forced to 0; the throttle
+  request stays (the engine controller applies the larger of pedal and request).
+"""
+
+from __future__ import annotations
+
+import math
+
+from lcacc_ecu.core import lane
+from lcacc_ecu.core.inverse import InverseModel
+from lcacc_ecu.core.modes import ModeConditions, ModeState, next_state
+from lcacc_ecu.core.mpc import Mpc, MpcRequest, MpcResult, VehiclePrediction
+from lcacc_ecu.core.params import Params
+from lcacc_ecu.core.types import Inputs, Mode, ObjectTrack, Outputs
+from lcacc_ecu.core.warning import LaneChangeAssessment, assess_lane_change
+from lcacc_ecu.core.weights import FollowingWeights, acc_baseline_weights, fuzzy_inputs
+
+
+def _finite(*values: float) -> bool:
+    return all(math.isfinite(v) for v in values)
+
+
+def _fresh(valid: bool, age_s: float, p: Params) -> bool:
+    return valid and age_s <= p.modes.max_input_age_s
+
+
+def prediction(track: ObjectTrack) -> VehiclePrediction | None:
+    """ObjectTrack -> MPC vehicle (None when not usable)."""
+    if not track.usable:
+        return None
+    return VehiclePrediction(gap_m=track.gap_m, speed_mps=track.speed_mps,
+                             accel_mps2=track.accel_mps2)
+
+
+def in_range(track: ObjectTrack, p: Params) -> bool:
+    """Usable and within the ACC work range (a leader the ACC may follow)."""
+    return track.usable and track.gap_m <= p.modes.acc_range_m
+
+
+def mode_conditions(
+    inputs: Inputs, assessment: LaneChangeAssessment, p: Params
+) -> ModeConditions:
+    """The facts of this cycle the mode logic needs (validity, intent, leaders, safety)."""
+    h, d, c = inputs.host, inputs.driver, inputs.camera
+    tracks = (inputs.lo, inputs.ld, inputs.ro, inputs.rd)
+    return ModeConditions(
+        host_ok=_fresh(h.valid, h.age_s, p) and _finite(h.speed_mps, h.accel_mps2),
+        driver_ok=_fresh(d.valid, d.age_s, p),
+        camera_ok=_fresh(c.valid, c.age_s, p) and _finite(c.lat_offset_m, c.lane_width_m)
+        and c.lane_width_m > 0.0,
+        activated=d.acc_main and math.isfinite(d.set_speed_mps) and d.set_speed_mps > 0.0,
+        brake_pedal=d.brake_pedal,
+        speed_mps=h.speed_mps,
+        turn_signal=d.turn_signal,
+        lane_index=c.lane_index,
+        lat_offset_m=c.lat_offset_m,
+        lo_in_range=in_range(inputs.lo, p),
+        ld_in_range=in_range(inputs.ld, p),
+        lo_invalid=inputs.lo.present and not inputs.lo.valid,
+        ld_invalid=inputs.ld.present and not inputs.ld.valid,
+        lc_safe=assessment.safe and all(t.valid for t in tracks if t.present),
+    )
+
+
+class Controller:
+    """The LCACC ECU's algorithm: ``step`` once per cycle (T = params.timing.T)."""
+
+    def __init__(self, params: Params) -> None:
+        self.params = params
+        self._mpc = Mpc(params)
+        self._weights = FollowingWeights(params.fuzzy)
+        self._inverse = InverseModel(params.vehicle)
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to the freshly built state: OFF, no plan, no memory."""
+        self._state = ModeState()
+        self._u_prev = 0.0
+        self._last_speed = 0.0
+        self._last_gear = 0
+        self._mpc.reset()
+        self._inverse.reset()
+
+    @property
+    def state(self) -> ModeState:
+        return self._state
+
+    # --- the pieces ---------------------------------------------------------------------
+    def _progress(self, s: ModeState, inputs: Inputs) -> float:
+        if not s.manoeuvre:
+            return 0.0
+        c = inputs.camera
+        return lane.progress(c.lat_offset_m, c.lane_width_m, c.lane_index, s.origin_lane,
+                             s.direction)
+
+    def _lambdas(self, s: ModeState, inputs: Inputs, progress: float) -> tuple[float, float]:
+        p = self.params
+        lo_ok, ld_ok = in_range(inputs.lo, p), in_range(inputs.ld, p)
+        if s.mode == Mode.ACC:
+            lam = (1.0, 0.0)
+        elif s.mode != Mode.LCACC:
+            lam = (0.0, 0.0)
+        elif p.controller == "acc":
+            lam = acc_baseline_weights(progress)
+        else:
+            gap, rel = fuzzy_inputs(inputs.lo.gap_m if lo_ok else None,
+                                    inputs.ld.gap_m if ld_ok else None)
+            lam = self._weights.weights(progress, gap, rel)
+        return (lam[0] if lo_ok else 0.0, lam[1] if ld_ok else 0.0)
+
+    def request(self, s: ModeState, inputs: Inputs, progress: float) -> MpcRequest:
+        """The MPC request for an engaged mode (pure given the controller's memory)."""
+        p, d = self.params, inputs.driver
+        lam_lo, lam_ld = self._lambdas(s, inputs, progress)
+        tg = d.time_gap_s
+        time_gap = tg if math.isfinite(tg) and 0.0 < tg <= 5.0 else p.following.tau
+        v_set = min(d.set_speed_mps, p.modes.v_set_max_mps)
+        m = s.manoeuvre
+        return MpcRequest(
+            v_h=inputs.host.speed_mps,
+            a_h=inputs.host.accel_mps2,
+            u_prev=self._u_prev,
+            v_set=v_set,
+            time_gap_s=time_gap,
+            lo=prediction(inputs.lo),
+            ld=prediction(inputs.ld) if m else None,
+            ro=prediction(inputs.ro) if m else None,
+            rd=prediction(inputs.rd) if m else None,
+            lambda_lo=lam_lo,
+            lambda_ld=lam_ld,
+            safety=p.controller == "lcacc",
+        )
+
+    def _fault_command(self) -> tuple[float, float, float]:
+        p = self.params
+        du = p.comfort.j_max * p.timing.T
+        target = p.modes.fault_decel_mps2
+        a = self._u_prev + min(max(target - self._u_prev, -du), du)
+        brake = self._inverse.brake_only(a, self._last_speed, self._last_gear)
+        return a, 0.0, brake
+
+    # --- the cycle ----------------------------------------------------------------------
+    def step(self, inputs: Inputs) -> Outputs:
+        """One control cycle."""
+        p = self.params
+        host = inputs.host
+        assessment = assess_lane_change(
+            host.speed_mps if _finite(host.speed_mps) else 0.0,
+            inputs.lo, inputs.ld, inputs.ro, inputs.rd, inputs.driver.style, p.mss,
+        )
+        cond = mode_conditions(inputs, assessment, p)
+        prev, s = self._state, next_state(self._state, cond, p)
+        self._state = s
+        if cond.host_ok:
+            self._last_speed, self._last_gear = host.speed_mps, host.gear
+        if s.mode != prev.mode and s.mode in (Mode.OFF, Mode.FAULT):
+            self._mpc.reset()
+            self._inverse.reset()
+
+        progress = self._progress(s, inputs)
+        lam = (0.0, 0.0)
+        result: MpcResult | None = None
+        if s.mode == Mode.OFF:
+            a_des, throttle, brake = 0.0, 0.0, 0.0
+            self._u_prev = host.accel_mps2 if cond.host_ok else 0.0
+        elif s.mode == Mode.FAULT:
+            a_des, throttle, brake = self._fault_command()
+            self._u_prev = a_des
+        else:
+            req = self.request(s, inputs, progress)
+            lam = (req.lambda_lo, req.lambda_ld)
+            result = self._mpc.solve(req)
+            a_des = result.a_des
+            throttle, brake = self._inverse.command(a_des, host.speed_mps, host.gear,
+                                                    host.engine_speed_rpm)
+            self._u_prev = a_des
+        if cond.driver_ok and inputs.driver.gas_pedal:
+            brake = 0.0  # driver override, also over the FAULT ramp
+
+        sp = assessment.spacing
+        return Outputs(
+            mode=s.mode,
+            a_des_mps2=a_des,
+            throttle_deg=throttle,
+            brake_pressure_pa=brake,
+            lambda_lo=lam[0],
+            lambda_ld=lam[1],
+            warning=s.warning,
+            warning_mask=assessment.mask,
+            mss_margin_m=(sp[0].margin_m, sp[1].margin_m, sp[2].margin_m, sp[3].margin_m),
+            lane_progress=progress,
+            solver_ok=result.ok if result else True,
+            solver_fallback=result.fallback if result else False,
+            solver_iterations=result.iterations if result else 0,
+            solver_time_us=result.solve_time_us if result else 0.0,
+            valid=cond.host_ok and cond.driver_ok and not cond.lo_invalid
+            and (cond.camera_ok or not s.manoeuvre),
+        )

@@ -1,0 +1,225 @@
+"""The composed controller: closed loop against a braking leader, modes, requests, determinism."""
+
+import dataclasses
+import math
+
+import pytest
+
+from lcacc_ecu.core.controller import Controller
+from lcacc_ecu.core.inverse import forward_accel
+from lcacc_ecu.core.params import Params
+from lcacc_ecu.core.types import (
+    DriverInputs,
+    HostState,
+    Inputs,
+    LaneCamera,
+    Mode,
+    ObjectTrack,
+    Outputs,
+    Role,
+    TurnSignal,
+)
+
+P = Params()
+V0 = 100 / 3.6
+
+
+def host(v: float, a: float = 0.0, *, valid: bool = True) -> HostState:
+    return HostState(valid=valid, age_s=0.0, speed_mps=v, accel_mps2=a, gear=0)
+
+
+def driver(**kw: object) -> DriverInputs:
+    base = {"valid": True, "age_s": 0.0, "acc_main": True, "set_speed_mps": V0}
+    base.update(kw)
+    return DriverInputs(**base)  # type: ignore[arg-type]
+
+
+def camera(offset: float = 0.0, index: int = 1) -> LaneCamera:
+    return LaneCamera(valid=True, age_s=0.0, lat_offset_m=offset, lane_index=index)
+
+
+def obj(gap: float, speed: float, accel: float = 0.0) -> ObjectTrack:
+    return ObjectTrack(present=True, valid=True, age_s=0.0, gap_m=gap, speed_mps=speed,
+                       accel_mps2=accel)
+
+
+def run_braking_leader(params: Params, steps: int = 400) -> list[Outputs]:
+    """Leader at 100 km/h brakes at 3 m/s^2 to a stop from t = 2 s; host starts at d_des.
+
+    Plant: the inverse model's forward counterpart (same calibration) turns throttle/brake into
+    an acceleration, realised through the first-order lag K_g/(T_g s + 1) (exact ZOH per step).
+    """
+    T, T_g, K_g = params.timing.T, params.powertrain.T_g, params.powertrain.K_g
+    alpha = 1.0 - math.exp(-T / T_g)
+    ctrl = Controller(params)
+    v_h, a_h, v_l = V0, 0.0, V0
+    gap = 1.5 * V0 + params.following.d_safe
+    outs = []
+    for k in range(steps):
+        t = k * T
+        a_l = -3.0 if t >= 2.0 and v_l > 0.0 else 0.0
+        out = ctrl.step(Inputs(t_s=t, host=host(v_h, a_h), camera=camera(), driver=driver(),
+                               lo=obj(gap, v_l, a_l)))
+        outs.append(out)
+        a_cmd = forward_accel(params.vehicle, out.throttle_deg, out.brake_pressure_pa, v_h, 0, 0)
+        a_h += alpha * (K_g * a_cmd - a_h)
+        if v_h <= 0.0 and a_h < 0.0:
+            a_h = 0.0  # standstill: the brake holds, nothing pulls backwards
+        v_h_new = max(v_h + a_h * T, 0.0)
+        v_l_new = max(v_l + a_l * T, 0.0)
+        gap += 0.5 * (v_l + v_l_new) * T - 0.5 * (v_h + v_h_new) * T
+        v_h, v_l = v_h_new, v_l_new
+        assert gap > 0.0, f"collision at t = {t:.2f} s"
+    return outs
+
+
+@pytest.fixture(scope="module")
+def braking_run() -> list[Outputs]:
+    return run_braking_leader(P)
+
+
+def test_braking_leader_no_collision_within_limits(braking_run: list[Outputs]) -> None:
+    a = [o.a_des_mps2 for o in braking_run]
+    assert all(o.mode == Mode.ACC for o in braking_run)
+    assert all(P.comfort.a_min - 1e-9 <= x <= P.comfort.a_max + 1e-9 for x in a)
+    du = P.comfort.j_max * P.timing.T
+    steps = [abs(b - x) for x, b in zip([0.0, *a[:-1]], a, strict=True)]
+    assert max(steps) <= du + 1e-9
+    assert min(a) < -2.5  # it really had to brake hard
+    assert all(not (o.throttle_deg > 0 and o.brake_pressure_pa > 0) for o in braking_run)
+    assert all(o.valid and not o.solver_fallback for o in braking_run)
+
+
+def test_closed_loop_deterministic(braking_run: list[Outputs]) -> None:
+    again = run_braking_leader(P)
+    strip = [dataclasses.replace(o, solver_time_us=0.0) for o in braking_run]
+    assert strip == [dataclasses.replace(o, solver_time_us=0.0) for o in again]
+
+
+def test_reset_replays_identically() -> None:
+    ctrl = Controller(P)
+    seq = [Inputs(t_s=0.05 * k, host=host(25.0), camera=camera(), driver=driver(),
+                  lo=obj(30.0 - 0.1 * k, 24.0)) for k in range(30)]
+    first = [dataclasses.replace(ctrl.step(i), solver_time_us=0.0) for i in seq]
+    ctrl.reset()
+    second = [dataclasses.replace(ctrl.step(i), solver_time_us=0.0) for i in seq]
+    assert first == second
+
+
+def test_off_commands_nothing() -> None:
+    ctrl = Controller(P)
+    out = ctrl.step(Inputs(t_s=0.0, host=host(25.0, 0.5), camera=camera(),
+                           driver=driver(acc_main=False), lo=obj(10.0, 10.0)))
+    assert out.mode == Mode.OFF
+    assert (out.a_des_mps2, out.throttle_deg, out.brake_pressure_pa) == (0.0, 0.0, 0.0)
+    assert (out.lambda_lo, out.lambda_ld) == (0.0, 0.0)
+
+
+def test_fault_ramps_brake_within_jerk_limit_and_latches() -> None:
+    ctrl = Controller(P)
+    ok = Inputs(t_s=0.0, host=host(25.0), camera=camera(), driver=driver(), lo=obj(60.0, 25.0))
+    for _ in range(5):
+        assert ctrl.step(ok).mode == Mode.ACC
+    bad = dataclasses.replace(ok, host=host(25.0, valid=False))
+    du = P.comfort.j_max * P.timing.T
+    a_prev = ctrl.step(ok).a_des_mps2
+    outs = [ctrl.step(bad) for _ in range(40)]
+    assert all(o.mode == Mode.FAULT and not o.valid for o in outs)
+    a = [o.a_des_mps2 for o in outs]
+    assert max(abs(y - x) for x, y in zip([a_prev, *a[:-1]], a, strict=True)) <= du + 1e-9
+    assert a[-1] == pytest.approx(P.modes.fault_decel_mps2)
+    assert all(o.throttle_deg == 0.0 for o in outs)
+    assert outs[-1].brake_pressure_pa > 0.0
+    back = ctrl.step(ok)  # inputs good again: FAULT stays latched
+    assert back.mode == Mode.FAULT and back.valid
+    off = ctrl.step(dataclasses.replace(ok, driver=driver(acc_main=False)))
+    assert off.mode == Mode.OFF and off.brake_pressure_pa == 0.0
+
+
+def test_stale_host_is_a_fault() -> None:
+    ctrl = Controller(P)
+    ok = Inputs(t_s=0.0, host=host(25.0), camera=camera(), driver=driver(), lo=obj(60.0, 25.0))
+    ctrl.step(ok)
+    stale = dataclasses.replace(ok, host=dataclasses.replace(ok.host, age_s=1.0))
+    assert ctrl.step(stale).mode == Mode.FAULT
+
+
+def surround(v: float = 25.0) -> dict[str, ObjectTrack]:
+    return {"lo": obj(40.0, v - 2.0), "ld": obj(60.0, v), "ro": obj(40.0, v), "rd": obj(45.0, v)}
+
+
+def test_acc_mode_ignores_other_lanes() -> None:
+    ctrl = Controller(P)
+    inp = Inputs(t_s=0.0, host=host(25.0), camera=camera(), driver=driver(), **surround())
+    ctrl.step(inp)
+    req = ctrl.request(ctrl.state, inp, 0.0)
+    assert ctrl.state.mode == Mode.ACC
+    assert req.ld is None and req.ro is None and req.rd is None
+    assert req.lo is not None and req.lo.gap_m == 40.0
+    assert (req.lambda_lo, req.lambda_ld, req.safety) == (1.0, 0.0, True)
+
+
+def test_lcacc_passes_all_four_with_fuzzy_weights() -> None:
+    ctrl = Controller(P)
+    base = Inputs(t_s=0.0, host=host(25.0), camera=camera(), driver=driver(), **surround())
+    ctrl.step(base)
+    inp = dataclasses.replace(base, driver=driver(turn_signal=TurnSignal.LEFT))
+    out = ctrl.step(inp)
+    assert out.mode == Mode.LCACC and not out.warning
+    assert out.lambda_lo == pytest.approx(1.0) and out.lambda_ld == pytest.approx(0.0)
+    req = ctrl.request(ctrl.state, inp, 0.6)
+    assert None not in (req.lo, req.ld, req.ro, req.rd)
+    assert 0.0 < req.lambda_lo < 0.5 < req.lambda_ld < 1.0
+
+
+def test_acc_baseline_switches_weights_and_drops_safety() -> None:
+    params = P.replace(controller="acc")
+    ctrl = Controller(params)
+    base = Inputs(t_s=0.0, host=host(25.0), camera=camera(), driver=driver(), **surround())
+    ctrl.step(base)
+    ctrl.step(dataclasses.replace(base, driver=driver(turn_signal=TurnSignal.LEFT)))
+    assert ctrl.state.mode == Mode.LCACC
+    before = ctrl.request(ctrl.state, base, 0.3)
+    after = ctrl.request(ctrl.state, base, 0.7)
+    assert (before.lambda_lo, before.lambda_ld, before.safety) == (1.0, 0.0, False)
+    assert (after.lambda_lo, after.lambda_ld) == (0.0, 1.0)
+
+
+def test_lane_change_weights_follow_progress_to_completion() -> None:
+    ctrl = Controller(P)
+    sig = driver(turn_signal=TurnSignal.LEFT)
+    ctrl.step(Inputs(t_s=0.0, host=host(25.0), camera=camera(), driver=driver(), **surround()))
+    path = [(0.0, 1), (0.9, 1), (1.6, 1), (-1.6, 2), (-0.9, 2), (-0.35, 2), (-0.1, 2)]
+    outs = [ctrl.step(Inputs(t_s=0.05 * (k + 1), host=host(25.0), camera=camera(off, idx),
+                             driver=sig, **surround()))
+            for k, (off, idx) in enumerate(path)]
+    modes = [o.mode for o in outs]
+    assert modes == [Mode.LCACC] * 6 + [Mode.ACC]
+    prog = [o.lane_progress for o in outs[:6]]
+    assert prog == pytest.approx([0.0, 0.9 / 3.5, 1.6 / 3.5, 1.9 / 3.5, 2.6 / 3.5, 3.15 / 3.5])
+    lam_lo = [o.lambda_lo for o in outs[:6]]
+    assert lam_lo[0] == pytest.approx(1.0) and outs[0].lambda_ld == pytest.approx(0.0)
+    assert max(lam_lo[3:]) < min(lam_lo[:3])  # Lo loses weight once the line is crossed
+    assert outs[5].lambda_ld > 0.8 and outs[5].lambda_lo < 0.2
+    assert (outs[6].lambda_lo, outs[6].lambda_ld) == (1.0, 0.0)  # ACC on the (new) Lo
+
+
+def test_unsafe_intent_warns_with_the_offending_vehicle() -> None:
+    ctrl = Controller(P)
+    tracks = surround() | {"rd": obj(8.0, 28.0)}
+    inp = Inputs(t_s=0.0, host=host(25.0), camera=camera(), driver=driver(), **tracks)
+    ctrl.step(inp)
+    out = ctrl.step(dataclasses.replace(inp, driver=driver(turn_signal=TurnSignal.LEFT)))
+    assert out.mode == Mode.ACC and out.warning
+    assert out.warning_mask == 1 << Role.RD
+    assert out.mss_margin_m[Role.RD] < 0.0 < out.mss_margin_m[Role.LD]
+
+
+def test_gas_pedal_suppresses_braking() -> None:
+    ctrl = Controller(P)
+    close = Inputs(t_s=0.0, host=host(25.0), camera=camera(), driver=driver(),
+                   lo=obj(15.0, 18.0))
+    outs = [ctrl.step(close) for _ in range(20)]
+    assert outs[-1].brake_pressure_pa > 0.0
+    pressed = ctrl.step(dataclasses.replace(close, driver=driver(gas_pedal=True)))
+    assert pressed.brake_pressure_pa == 0.0 and pressed.mode == Mode.ACC
