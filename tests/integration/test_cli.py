@@ -1,0 +1,37 @@
+"""CLI behaviour a user relies on: exit codes and hints for bad input."""
+
+from __future__ import annotations
+
+
+def test_bad_option_exits_2_with_a_hint(cli):
+    proc = cli("run", "s1", "--clock", "sometimes")
+    assert proc.returncode == 2
+    assert "Invalid value for '--clock'" in proc.stderr and "--help" in proc.stderr
+
+
+def test_unknown_scenario_exits_2_naming_it(cli):
+    proc = cli("run", "no_such_scenario")
+    assert proc.returncode == 2
+    assert "no_such_scenario" in proc.stderr
+
+
+def test_bad_scenario_file_names_field_and_problem(cli, tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "bad"\nduration_s = -3\n')
+    proc = cli("run", str(bad))
+    assert proc.returncode == 2
+    assert "duration_s" in proc.stderr and str(bad) in proc.stderr
+
+
+def test_inject_rejects_bad_values_with_exit_2(cli):
+    proc = cli("inject", "turn-signal", "up")
+    assert proc.returncode == 2
+    assert "left, right or off" in proc.stderr
+
+
+def test_scenarios_lists_the_builtins(cli):
+    proc = cli("scenarios")
+    assert proc.returncode == 0
+    names = [line.split()[0] for line in proc.stdout.splitlines()]
+    assert {"s1", "s2", "cruise", "unsafe_lane_change", "aborted_lane_change",
+            "lead_emergency_brake", "cut_in"} <= set(names)
