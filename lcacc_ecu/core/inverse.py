@@ -22,9 +22,8 @@ computed from speed and gear.
 
 from __future__ import annotations
 
+import bisect
 import math
-
-import numpy as np
 
 from lcacc_ecu.core.params import Vehicle
 
@@ -40,8 +39,8 @@ class _Calibration:
         self.m_eff = p.mass_kg * p.rot_inertia_factor
         self.f_roll = p.f_roll * p.mass_kg * GRAVITY
         self.k_aero = 0.5 * p.air_density * p.cd_a_m2
-        self.rpm_axis = np.asarray(p.engine_rpm, dtype=float)
-        self.tmax_axis = np.asarray(p.engine_max_torque_nm, dtype=float)
+        self.rpm_axis = [float(x) for x in p.engine_rpm]
+        self.tmax_axis = [float(x) for x in p.engine_max_torque_nm]
 
     def gear(self, speed_mps: float, gear: int) -> int:
         """The reported gear if calibrated, else the estimate from speed."""
@@ -67,7 +66,7 @@ class _Calibration:
         rpm = engine_rpm
         if not (math.isfinite(rpm) and rpm > 0.0):
             rpm = self.rpm_from_speed(speed_mps, gear)
-        return float(np.interp(rpm, self.rpm_axis, self.tmax_axis))
+        return _interp(rpm, self.rpm_axis, self.tmax_axis)
 
     def resistance(self, speed_mps: float) -> float:
         return self.k_aero * speed_mps * speed_mps + self.f_roll
@@ -75,6 +74,17 @@ class _Calibration:
     def coast_accel(self, speed_mps: float, gear: int) -> float:
         return (-self.p.engine_drag_torque_nm * self.ratio(gear) - self.resistance(speed_mps)) \
             / self.m_eff
+
+
+def _interp(x: float, xs: list[float], ys: list[float]) -> float:
+    """Piecewise-linear interpolation, flat beyond the ends (numpy.interp without the call cost)."""
+    if x <= xs[0]:
+        return ys[0]
+    if x >= xs[-1]:
+        return ys[-1]
+    i = bisect.bisect_right(xs, x)
+    x0, x1 = xs[i - 1], xs[i]
+    return ys[i - 1] + (ys[i] - ys[i - 1]) * (x - x0) / (x1 - x0)
 
 
 def _clean_speed(speed_mps: float) -> float:

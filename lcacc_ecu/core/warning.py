@@ -28,6 +28,7 @@ class Spacing:
         return self.margin_m < 0.0
 
 
+_BITS = tuple(1 << int(role) for role in Role)
 ABSENT = Spacing(required_m=0.0, actual_m=math.inf, margin_m=math.inf)
 
 
@@ -102,7 +103,7 @@ def assess_lane_change(
         _spacing(rd, mss_rd(v_h, rd.speed_mps, p), c),
     )
     mask = 0
-    for role in Role:
-        if spacing[role].at_fault:
-            mask |= 1 << role
+    for bit, sp in zip(_BITS, spacing, strict=True):
+        if sp.margin_m < 0.0:
+            mask |= bit
     return LaneChangeAssessment(safe=mask == 0, mask=mask, spacing=spacing)

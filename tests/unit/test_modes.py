@@ -108,7 +108,7 @@ CASES: list[tuple[str, ModeState, dict[str, Any], dict[str, Any]]] = [
 @pytest.mark.parametrize(("start", "changes", "expected"),
                          [c[1:] for c in CASES], ids=[c[0] for c in CASES])
 def test_transition(start: ModeState, changes: dict[str, Any], expected: dict[str, Any]) -> None:
-    got = next_state(start, replace(BASE, **changes), P)
+    got = next_state(start, BASE._replace(**changes), P)
     assert {k: getattr(got, k) for k in expected} == expected
 
 
@@ -126,7 +126,7 @@ def test_full_lane_change_sequence() -> None:
         {"lane_index": 2, "lat_offset_m": 0.0},
     ]
     for changes in steps:
-        s = next_state(s, replace(BASE, **changes), P)
+        s = next_state(s, BASE._replace(**changes), P)
         trace.append((s.mode, s.warning, s.crossed))
     assert trace == [
         (Mode.ACC, True, False),
