@@ -217,3 +217,14 @@ def test_every_single_bit_error_is_caught(bit: int, speed: float) -> None:
     data[bit // 8] ^= 1 << (bit % 8)
     assert not sup.feed(with_data(frame, bytes(data)), 0.0)
     assert sup.totals["crc"] == 1
+
+
+def test_bench_feeds_only_good_frames(capsys: pytest.CaptureFixture[str]) -> None:
+    import json
+
+    from lcacc_ecu.can.bench import main, run_decode_bench
+
+    result = run_decode_bench(frames=500)
+    assert result["frames"] == result["accepted"] == 500 and result["messages"] == 12
+    assert main(["--frames", "300", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["accepted"] == 300
