@@ -11,7 +11,11 @@ Decision vector z = [u_0 .. u_{P-1}, e_0 .. e_5]: the inputs and one slack per c
 
     sum_l lambda_l (w_dd (s_l,i - s_i - d_des)^2 + w_dv (v_i - v_l,i)^2)
       + lambda_cc w_dv (v_i - v_set)^2 + w_a u_{i-1}^2,   lambda_cc = max(0, 1 - sum_l lambda_l)
-    + sum_k (w_slack e_k^2 + w_slack_lin e_k)
+    + sum_k c_k (w_slack e_k^2 + w_slack_lin e_k)
+
+with c_k = 1 for the leaders' safety slacks and ``safety.secondary_slack_factor`` for the others
+(rear vehicles, tracking range, speed), so a tailgater or a tracking wish never pushes H into
+its leader.
 
 Rows, 13 families of P rows each (eq. 10, 11, 13), A constant, absent ones at +-INF:
 
@@ -169,7 +173,9 @@ class Mpc:
         self._sign = np.array([1.0, 1.0, -1.0, -1.0])
         self.A, self._Phi_rows = self._constraint_matrix()
         self._GsvT = np.hstack([self.G_s.T, self.G_v.T])  # f_U = 2 [G_s' G_v'] r
-        self._f_slack = np.full(N_SLACK, sf.w_slack_lin)
+        # Leaders' safety slacks at full weight; rear, tracking and speed ones yield to them.
+        self._slack_scale = np.array([1.0, 1.0] + [sf.secondary_slack_factor] * 4)
+        self._f_slack = sf.w_slack_lin * self._slack_scale
         self._key: tuple[float, float] | None = None
         self._H0 = self.hessian(0.0, 0.0)
         self._lower0, self._upper0 = self._static_bounds()
@@ -233,7 +239,7 @@ class Mpc:
         H[:P, :P] = 2.0 * (self._w_dd * lam_s * (self.G_s.T @ self.G_s)
                            + self._w_dv * lam_v * (self.G_v.T @ self.G_v)
                            + self._w_a * np.eye(P))
-        H[P:, P:] = 2.0 * self._params.safety.w_slack * np.eye(N_SLACK)
+        H[P:, P:] = 2.0 * self._params.safety.w_slack * np.diag(self._slack_scale)
         return H
 
     # --- per-step ---------------------------------------------------------------------------
