@@ -79,13 +79,15 @@ RULES: dict[tuple[str, str, str], tuple[str, str]] = _expand_rules()
 
 
 def rule_table_markdown() -> str:
-    """The rule base as a Markdown table (for docs/algorithm.md)."""
+    """The rule base as a Markdown grid (for docs/algorithm.md): cells are lambda_lo / lambda_ld."""
     lines = [
-        "| phase | Lo gap | Ld vs Lo | lambda_lo | lambda_ld |",
+        "| phase | Lo gap | Ld behind Lo | Ld close to Lo | Ld ahead of Lo |",
         "| --- | --- | --- | --- | --- |",
     ]
-    for (phase, gap, rel), (lo, ld) in RULES.items():
-        lines.append(f"| {phase} | {gap} | {rel} | {lo} | {ld} |")
+    for phase in PHASES:
+        for gap in GAPS:
+            cells = " | ".join(" / ".join(RULES[(phase, gap, rel)]) for rel in RELS)
+            lines.append(f"| {phase} | {gap} | {cells} |")
     return "\n".join(lines)
 
 
@@ -118,6 +120,37 @@ def _universe(lo: float, hi: float, points: tuple[float, ...]) -> np.ndarray:
     return np.union1d(np.linspace(lo, hi, 401), np.asarray(points, dtype=float))
 
 
+Trapezoid = tuple[float, float, float, float]
+
+
+def membership_sets(p: Fuzzy) -> dict[str, tuple[tuple[str, Trapezoid], ...]]:
+    """Input membership functions as trapezoids (a, b, c, d); b == c is a triangle.
+
+    The single source of the sets: the skfuzzy antecedents and the docs table use it.
+    """
+    q, c = p.phase_points, p.rel_close_m
+    near, med, far = p.gap_near_m, p.gap_medium_m, p.gap_far_m
+    r = 2.0 * c
+    return {
+        "phase": (
+            ("start", (0.0, 0.0, q[0], q[1])),
+            ("before", (q[0], q[1], q[1], q[3])),
+            ("after", (q[2], q[4], q[4], q[5])),
+            ("finish", (q[4], q[5], 1.0, 1.0)),
+        ),
+        "gap": (
+            ("near", (0.0, 0.0, near, med)),
+            ("medium", (near, med, med, far)),
+            ("far", (med, far, far, far)),
+        ),
+        "rel": (
+            ("behind", (-r, -r, -c, 0.0)),
+            ("close", (-c, 0.0, 0.0, c)),
+            ("ahead", (0.0, c, r, r)),
+        ),
+    }
+
+
 class FollowingWeights:
     """The fuzzy weight system, built once from :class:`Fuzzy` parameters."""
 
@@ -130,24 +163,16 @@ class FollowingWeights:
 
     # --- the skfuzzy system -------------------------------------------------------------
     def _build_variables(self) -> None:
-        p = self.p
-        q = p.phase_points
-        c = p.rel_close_m
-        phase = ctrl.Antecedent(_universe(0.0, 1.0, q), "phase")
-        phase["start"] = fuzz.trapmf(phase.universe, [0.0, 0.0, q[0], q[1]])
-        phase["before"] = fuzz.trimf(phase.universe, [q[0], q[1], q[3]])
-        phase["after"] = fuzz.trimf(phase.universe, [q[2], q[4], q[5]])
-        phase["finish"] = fuzz.trapmf(phase.universe, [q[4], q[5], 1.0, 1.0])
-        near, med, far = p.gap_near_m, p.gap_medium_m, p.gap_far_m
-        gap = ctrl.Antecedent(_universe(0.0, far, (near, med)), "gap")
-        gap["near"] = fuzz.trapmf(gap.universe, [0.0, 0.0, near, med])
-        gap["medium"] = fuzz.trimf(gap.universe, [near, med, far])
-        gap["far"] = fuzz.trapmf(gap.universe, [med, far, far, far])
-        lo_r, hi_r = self.rel_range
-        rel = ctrl.Antecedent(_universe(lo_r, hi_r, (-c, 0.0, c)), "rel")
-        rel["behind"] = fuzz.trapmf(rel.universe, [lo_r, lo_r, -c, 0.0])
-        rel["close"] = fuzz.trimf(rel.universe, [-c, 0.0, c])
-        rel["ahead"] = fuzz.trapmf(rel.universe, [0.0, c, hi_r, hi_r])
+        sets = membership_sets(self.p)
+        ranges = {"phase": (0.0, 1.0), "gap": self.gap_range, "rel": self.rel_range}
+        inputs = []
+        for name, terms in sets.items():
+            points = tuple(x for _, pts in terms for x in pts)
+            var = ctrl.Antecedent(_universe(*ranges[name], points), name)
+            for label, pts in terms:
+                var[label] = fuzz.trapmf(var.universe, list(pts))
+            inputs.append(var)
+        phase, gap, rel = inputs
         outs = []
         step = 1.0 / (len(GRADES) - 1)
         for label in ("lambda_lo", "lambda_ld"):

@@ -1,6 +1,8 @@
 """Fuzzy car-following weights: compiled table vs direct skfuzzy, and the rule base's intent."""
 
+import importlib.util
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -28,7 +30,8 @@ def fw() -> FollowingWeights:
 def test_rule_table_complete_and_documented() -> None:
     assert len(RULES) == len(PHASES) * len(GAPS) * len(RELS)
     md = rule_table_markdown()
-    assert md.count("\n") == len(RULES) + 1
+    assert md.count("\n") == len(PHASES) * len(GAPS) + 1
+    assert "| before | near | MB / MB | B / M | VB / MS |" in md
 
 
 def test_table_matches_direct_skfuzzy(fw: FollowingWeights) -> None:
@@ -108,3 +111,16 @@ def test_fuzzy_inputs_for_absent_vehicles() -> None:
 )
 def test_acc_baseline_weights(progress: float, expected: tuple[float, float]) -> None:
     assert acc_baseline_weights(progress) == expected
+
+
+def test_docs_tables_up_to_date() -> None:
+    """docs/algorithm.md's generated tables match params.describe() and the rule base."""
+    root = Path(__file__).resolve().parents[2]
+    spec = importlib.util.spec_from_file_location("gen_param_table",
+                                                  root / "tools" / "gen_param_table.py")
+    assert spec is not None and spec.loader is not None
+    gen = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(gen)
+    text = (root / "docs" / "algorithm.md").read_text(encoding="utf-8")
+    assert gen.render(text) == text, "stale: run tools/gen_param_table.py --write docs/algorithm.md"
+    assert "| `mss.tau_re` |" in text and "| before | near | MB / MB |" in text

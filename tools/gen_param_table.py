@@ -1,0 +1,101 @@
+#!/usr/bin/env python3
+"""Generate the tables of docs/algorithm.md: parameters (from params.describe()), fuzzy
+membership functions and the fuzzy rule base (from lcacc_ecu.core.weights).
+
+    python tools/gen_param_table.py                          # print the three tables
+    python tools/gen_param_table.py --check docs/algorithm.md  # exit 1 if a region is stale
+    python tools/gen_param_table.py --write docs/algorithm.md  # rewrite the regions
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from lcacc_ecu.core.params import Fuzzy, Params, describe
+from lcacc_ecu.core.weights import membership_sets, rule_table_markdown
+
+
+def _fmt(value: Any) -> str:
+    if isinstance(value, tuple):
+        return ", ".join(_fmt(v) for v in value)
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    return str(value)
+
+
+def param_table(params: Params | None = None) -> str:
+    """Every parameter: dotted name, default, source, reason."""
+    lines = ["| parameter | value | source | reason |", "| --- | --- | --- | --- |"]
+    for name, value, source, reason in describe(params):
+        cell = reason.replace("|", "\\|")  # a literal | would end the Markdown cell
+        lines.append(f"| `{name}` | {_fmt(value)} | {source} | {cell} |")
+    return "\n".join(lines)
+
+
+def membership_table(p: Fuzzy | None = None) -> str:
+    """The input membership functions with their breakpoints (trapezoids a, b, c, d)."""
+    p = p or Fuzzy()
+    titles = {
+        "phase": "phase (lane progress, 0..1)",
+        "gap": f"gap Lo-H (m, clipped to 0..{p.gap_far_m:g})",
+        "rel": f"s_ld - s_lo (m, clipped to +-{2 * p.rel_close_m:g})",
+    }
+    lines = ["| input | set | a | b | c | d |", "| --- | --- | --- | --- | --- | --- |"]
+    for var, sets in membership_sets(p).items():
+        for label, pts in sets:
+            lines.append(f"| {titles[var]} | {label} | " + " | ".join(f"{x:g}" for x in pts)
+                         + " |")
+    return "\n".join(lines)
+
+
+REGIONS: dict[str, Callable[[], str]] = {
+    "PARAM TABLE": param_table,
+    "MEMBERSHIP TABLE": membership_table,
+    "RULE TABLE": rule_table_markdown,
+}
+
+
+def _pattern(name: str) -> re.Pattern[str]:
+    return re.compile(rf"(<!-- BEGIN {name} -->\n)(.*?)(<!-- END {name} -->)", re.S)
+
+
+def render(text: str) -> str:
+    """``text`` with every generated region replaced by the current table."""
+    for name, make in REGIONS.items():
+        pat = _pattern(name)
+        if not pat.search(text):
+            raise ValueError(f"region {name!r} markers not found")
+        table = make()
+        text = pat.sub(lambda m, t=table: m.group(1) + t + "\n" + m.group(3), text)
+    return text
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument("--check", metavar="FILE", help="exit 1 if FILE's tables are stale")
+    group.add_argument("--write", metavar="FILE", help="rewrite FILE's table regions")
+    args = parser.parse_args(argv)
+    if args.check:
+        text = Path(args.check).read_text(encoding="utf-8")
+        if render(text) == text:
+            return 0
+        print(f"{args.check}: tables out of date; run python tools/gen_param_table.py "
+              f"--write {args.check}", file=sys.stderr)
+        return 1
+    if args.write:
+        path = Path(args.write)
+        path.write_text(render(path.read_text(encoding="utf-8")), encoding="utf-8")
+        return 0
+    for name, make in REGIONS.items():
+        print(f"## {name.lower()}\n\n{make()}\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
