@@ -90,6 +90,14 @@ def test_braking_leader_no_collision_within_limits(braking_run: list[Outputs]) -
     assert all(o.valid and not o.solver_fallback for o in braking_run)
 
 
+def test_acc_baseline_also_stops_behind_the_braking_leader() -> None:
+    outs = run_braking_leader(P.replace(controller="acc"))  # asserts gap > 0 every step
+    a = [o.a_des_mps2 for o in outs]
+    assert all(P.comfort.a_min - 1e-9 <= x <= P.comfort.a_max + 1e-9 for x in a)
+    du = P.comfort.j_max * P.timing.T
+    assert max(abs(b - x) for x, b in zip([0.0, *a[:-1]], a, strict=True)) <= du + 1e-9
+
+
 def test_closed_loop_deterministic(braking_run: list[Outputs]) -> None:
     again = run_braking_leader(P)
     strip = [dataclasses.replace(o, solver_time_us=0.0) for o in braking_run]
