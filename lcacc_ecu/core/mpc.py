@@ -93,6 +93,17 @@ class MpcResult:
     solve_time_us: float  # backend update + solve, measured: the only non-deterministic field
 
 
+@dataclass(frozen=True, slots=True)
+class QpProblem:
+    """min 1/2 z'Hz + f'z  s.t.  lower <= [I; A] z <= upper (first n entries bound z)."""
+
+    H: np.ndarray
+    f: np.ndarray
+    A: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+
+
 def discretise(K_g: float, T_g: float, T: float) -> tuple[np.ndarray, np.ndarray]:
     """Zero-order-hold (Ad, Bd) of the host model of eq. 4-5, via the augmented expm."""
     A = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, -1.0 / T_g]])
@@ -126,10 +137,10 @@ def predict_vehicles(
 
     A vehicle braking to a stop stays stopped (no reversing): its time is frozen at the stop.
     """
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t_stop = np.where(a0 < 0.0, v0 / -a0, np.inf)
+    t_stop = np.array([v / -a if a < 0.0 else math.inf for v, a in zip(v0.tolist(), a0.tolist(),
+                                                                      strict=True)])
     te = np.minimum(t[None, :], t_stop[:, None])
-    s = s0[:, None] + v0[:, None] * te + 0.5 * a0[:, None] * te * te
+    s = s0[:, None] + te * (v0[:, None] + 0.5 * a0[:, None] * te)
     v = v0[:, None] + a0[:, None] * te
     return s, v
 
@@ -171,6 +182,11 @@ class Mpc:
         self._thw = np.array([sf.thw_lo, sf.thw_ld, sf.thw_ro, sf.thw_rd])
         self._ttc = np.array([sf.ttc_lo, sf.ttc_ld, sf.ttc_ro, sf.ttc_rd])
         self._sign = np.array([1.0, 1.0, -1.0, -1.0])
+        # Safety bound of family k (rows 0..7) = s_veh[veh[k]] + coef[k] * v_veh[veh[k]];
+        # leaders' rows (0..3) are upper bounds, rear vehicles' rows (4..7) lower bounds.
+        self._safe_veh = np.array([0, 0, 1, 1, 2, 2, 3, 3])
+        self._safe_coef = np.array([0.0, sf.ttc_lo, 0.0, sf.ttc_ld,
+                                    sf.thw_ro, sf.ttc_ro, sf.thw_rd, sf.ttc_rd])[:, None]
         self.A, self._Phi_rows = self._constraint_matrix()
         self._GsvT = np.hstack([self.G_s.T, self.G_v.T])  # f_U = 2 [G_s' G_v'] r
         # Leaders' safety slacks at full weight; rear, tracking and speed ones yield to them.
@@ -254,9 +270,13 @@ class Mpc:
         u_prev = min(max(req.u_prev, self._a_min), self._a_max) if math.isfinite(
             req.u_prev) else 0.0
         try:
-            f, lower, upper, H = self._assemble(req, u_prev)
+            f, lower, upper, key = self._assemble(req, u_prev)
         except ValueError as exc:
             return self._fallback(u_prev, f"invalid request: {exc}", 0, 0.0)
+        H = None
+        if key != self._key:  # exact comparison: H changes only with the weights
+            H = self.hessian(*key)
+            self._key = key
         t0 = time.perf_counter_ns()
         try:
             sol = self._backend.solve(f, lower, upper, H)
@@ -273,6 +293,14 @@ class Mpc:
         return MpcResult(a_des=plan[0], plan=tuple(plan), ok=True, fallback=False,
                          status=sol.status, iterations=sol.iterations, solve_time_us=dt)
 
+    def problem(self, req: MpcRequest) -> QpProblem:
+        """The QP this request poses (for inspection and tests; does not touch solver state).
+
+        Raises ValueError on a non-finite request (``solve`` turns that into a fallback)."""
+        u_prev = min(max(req.u_prev, self._a_min), self._a_max)
+        f, lower, upper, key = self._assemble(req, u_prev)
+        return QpProblem(H=self.hessian(*key), f=f, A=self.A, lower=lower, upper=upper)
+
     def _fallback(self, u_prev: float, status: str, iterations: int, dt: float) -> MpcResult:
         """Previous plan shifted by one (last repeated), or u_prev held, clipped."""
         prev = self._plan
@@ -284,30 +312,34 @@ class Mpc:
 
     def _assemble(
         self, req: MpcRequest, u_prev: float
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
-        """f, lower, upper for this request, and H if the weights changed (else None)."""
-        P = self.P
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[float, float]]:
+        """f, lower, upper for this request and the effective weights (the key of H)."""
+        P, n = self.P, self.n
         vehicles = (req.lo, req.ld, req.ro, req.rd)
-        present = np.array([veh is not None for veh in vehicles])
-        data = np.array([(veh.gap_m, veh.speed_mps, veh.accel_mps2) if veh is not None
-                         else (0.0, 0.0, 0.0) for veh in vehicles])
-        scalars = (req.v_h, req.a_h, req.v_set, req.time_gap_s, req.lambda_lo, req.lambda_ld)
-        if not (np.all(np.isfinite(data)) and all(math.isfinite(x) for x in scalars)):
+        present = [veh is not None for veh in vehicles]
+        gaps, speeds, accels = [0.0] * 4, [0.0] * 4, [0.0] * 4
+        for k, veh in enumerate(vehicles):
+            if veh is not None:
+                gaps[k], speeds[k], accels[k] = veh.gap_m, max(veh.speed_mps, 0.0), veh.accel_mps2
+        scalars = (req.v_h, req.a_h, req.v_set, req.time_gap_s, req.lambda_lo, req.lambda_ld,
+                   *gaps, *speeds, *accels)
+        if not all(math.isfinite(x) for x in scalars):
             raise ValueError("non-finite value")
         v_h = max(req.v_h, 0.0)
         x0 = np.array([0.0, v_h, req.a_h])
-        s_veh, v_veh = predict_vehicles(self._sign * data[:, 0], np.maximum(data[:, 1], 0.0),
-                                        data[:, 2], self._t)
+        s_veh, v_veh = predict_vehicles(self._sign * np.array(gaps, dtype=float),
+                                        np.array(speeds, dtype=float),
+                                        np.array(accels, dtype=float), self._t)
         lam_lo = min(max(req.lambda_lo, 0.0), 1.0) if present[0] else 0.0
         lam_ld = min(max(req.lambda_ld, 0.0), 1.0) if present[1] else 0.0
         lam_s = lam_lo + lam_ld
         lam_cc = max(0.0, 1.0 - lam_s)
         d_des = req.time_gap_s * (v_h + self._T * req.a_h) + self._d_safe
 
-        # Linear cost: f_U = 2 G_s'(w_dd (lam_s s_free - ms)) + 2 G_v'(w_dv (lam_v v_free - mv)).
-        free = self._Phi_rows @ x0  # free response of every row (position/speed parts)
-        s_free = self.Phi_s @ x0
-        v_free = self.Phi_v @ x0
+        # Linear cost: f_U = 2 G_s' w_dd (lam_s s_free - ms) + 2 G_v' w_dv (lam_v v_free - mv).
+        free = self._Phi_rows @ x0  # free response of every row
+        s_free = free[ROW_TRK_HI * P:(ROW_TRK_HI + 1) * P]  # tracking rows: s alone
+        v_free = free[ROW_V_HI * P:(ROW_V_HI + 1) * P]  # speed rows: v alone
         ms = lam_lo * (s_veh[0] - d_des) + lam_ld * (s_veh[1] - d_des)
         mv = lam_lo * v_veh[0] + lam_ld * v_veh[1] + lam_cc * req.v_set
         r = np.concatenate((self._w_dd * (lam_s * s_free - ms),
@@ -316,18 +348,15 @@ class Mpc:
 
         lower = self._lower0.copy()
         upper = self._upper0.copy()
-        rows_lo = lower[self.n:].reshape(N_FAMILIES, P)  # views into lower/upper
-        rows_hi = upper[self.n:].reshape(N_FAMILIES, P)
-        if req.safety:
-            for k, fam in ((0, ROW_LO_THW), (1, ROW_LD_THW)):
-                if present[k]:
-                    rows_hi[fam] = s_veh[k]
-                    rows_hi[fam + 1] = s_veh[k] + self._ttc[k] * v_veh[k]
-            for k, fam in ((2, ROW_RO_THW), (3, ROW_RD_THW)):
-                if present[k]:
-                    rows_lo[fam] = s_veh[k] + self._thw[k] * v_veh[k]
-                    rows_lo[fam + 1] = s_veh[k] + self._ttc[k] * v_veh[k]
-        v_hi = np.full(P, req.v_set)
+        rows_lo = lower[n:].reshape(N_FAMILIES, P)  # views into lower/upper
+        rows_hi = upper[n:].reshape(N_FAMILIES, P)
+        if req.safety and any(present):
+            idx = self._safe_veh
+            bound = s_veh[idx] + self._safe_coef * v_veh[idx]
+            on = np.repeat(present, 2)[:, None]
+            rows_hi[:4] = np.where(on[:4], bound[:4], INF)
+            rows_lo[4:8] = np.where(on[4:], bound[4:], -INF)
+        v_hi = np.full(P, float(req.v_set))
         v_lo = np.zeros(P)
         if req.tracking_limits:
             for k, lam in ((0, lam_lo), (1, lam_ld)):
@@ -339,20 +368,13 @@ class Mpc:
                     np.maximum(v_lo, v_veh[k] + self._dv_lo, out=v_lo)
         rows_hi[ROW_V_HI] = v_hi
         rows_lo[ROW_V_LO] = v_lo
-        # Shift the state rows by their free response (open rows stay at +-INF).
+        # Shift the state rows by their free response. Open rows stay open: INF - x == INF in
+        # floating point for any |x| < 1e13.
         m_state = ROW_JERK * P
-        lo_state = lower[self.n:self.n + m_state]
-        hi_state = upper[self.n:self.n + m_state]
-        shift = free[:m_state]
-        np.subtract(lo_state, shift, out=lo_state, where=lo_state > -INF)
-        np.subtract(hi_state, shift, out=hi_state, where=hi_state < INF)
-        j = self.n + ROW_JERK * P
+        lower[n:n + m_state] -= free[:m_state]
+        upper[n:n + m_state] -= free[:m_state]
+        j = n + ROW_JERK * P
         lower[j] += u_prev
         upper[j] += u_prev
 
-        key = (lam_lo, lam_ld)
-        H = None
-        if key != self._key:
-            H = self.hessian(lam_lo, lam_ld)
-            self._key = key
-        return f, lower, upper, H
+        return f, lower, upper, (lam_lo, lam_ld)
