@@ -64,6 +64,16 @@ def _failed(status: str) -> QpSolution:
     return QpSolution(x=None, ok=False, status=status, iterations=0)
 
 
+def _check_data(f: np.ndarray, lower: np.ndarray, upper: np.ndarray, n: int, m: int) -> str:
+    """Why the step data cannot be handed to a solver ("" when it can): solvers reject or
+    misread wrong shapes and crossed bounds, sometimes silently."""
+    if f.shape != (n,) or lower.shape != (n + m,) or upper.shape != (n + m,):
+        return f"bad shapes f {f.shape}, lower {lower.shape}, upper {upper.shape}"
+    if np.any(lower > upper):
+        return "invalid bounds: lower > upper"
+    return ""
+
+
 class OsqpBackend:
     """OSQP 1.x: set up once, warm-started; q/l/u each step, P values only when H changes.
 
@@ -94,6 +104,7 @@ class OsqpBackend:
             "polishing": False,
             "verbose": False,
         }
+        self._dims = (n, A.shape[0])
         self._H0 = H.copy()
         self._f0 = np.zeros(n)
         self._lower0 = np.asarray(lower, dtype=float).copy()
@@ -117,6 +128,9 @@ class OsqpBackend:
     def solve(
         self, f: np.ndarray, lower: np.ndarray, upper: np.ndarray, H: np.ndarray | None = None
     ) -> QpSolution:
+        problem = _check_data(f, lower, upper, *self._dims)
+        if problem:
+            return _failed(f"osqp: {problem}")
         try:
             if H is not None:
                 self._prob.update(Px=H[self._p_rows, self._p_cols])
@@ -172,11 +186,17 @@ class DaqpBackend:
     def solve(
         self, f: np.ndarray, lower: np.ndarray, upper: np.ndarray, H: np.ndarray | None = None
     ) -> QpSolution:
+        problem = _check_data(f, lower, upper, *self._A.shape[::-1])
+        if problem:
+            return _failed(f"daqp: {problem}")
         try:
             if H is None:
-                self._model.update(f=f, bupper=upper, blower=lower)
+                code = self._model.update(f=f, bupper=upper, blower=lower)
             else:
-                self._model.update(H=np.ascontiguousarray(H), f=f, bupper=upper, blower=lower)
+                code = self._model.update(H=np.ascontiguousarray(H), f=f, bupper=upper,
+                                          blower=lower)
+            if code < 0:
+                return _failed(f"daqp error: update rejected the data (code {code})")
             x, _fval, flag, info = self._model.solve()
         except Exception as exc:  # solver trouble must never reach the control loop
             return _failed(f"daqp error: {exc}")
