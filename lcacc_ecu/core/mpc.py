@@ -5,19 +5,19 @@ hold at T. Prediction over P steps is condensed once: s = Phi_s x0 + G_s U, v = 
 Surrounding vehicles move with constant acceleration (eq. 7), a braking one stopping at v = 0.
 Positions are gap-based, the host at s = 0 now: a leader at +gap, a rear vehicle at -gap.
 
-Decision vector z = [u_0 .. u_{P-1}, e_0 .. e_5]: the inputs and one slack per constraint family
-(Lo, Ld, Ro, Rd safety; tracking range in distance; speed). Cost per predicted step i = 1..P
-(eq. 9, 12), with d_des = tau (v_h + T a_h) + d_safe (eq. 6)::
+Decision vector z = [u_0 .. u_{P-1}, e_0 .. e_6]: the inputs and one slack per constraint
+family (Lo, Ld, Ro, Rd safety; set speed; tracking range in distance; speed range). Cost per
+predicted step i = 1..P (eq. 9, 12), with d_des = tau (v_h + T a_h) + d_safe (eq. 6)::
 
     sum_l lambda_l (w_dd (s_l,i - s_i - d_des)^2 + w_dv (v_i - v_l,i)^2)
       + lambda_cc w_dv (v_i - v_set)^2 + w_a u_{i-1}^2,   lambda_cc = max(0, 1 - sum_l lambda_l)
     + sum_k c_k (w_slack e_k^2 + w_slack_lin e_k)
 
-with c_k = 1 for the leaders' safety slacks and ``safety.secondary_slack_factor`` for the others
-(rear vehicles, tracking range, speed), so a tailgater or a tracking wish never pushes H into
-its leader.
+with c_k = 1 for the leaders' safety slacks and the set speed, ``safety.secondary_slack_factor``
+for the others (rear vehicles, tracking range, speed range), so a tailgater or a tracking wish
+never pushes H into its leader or far beyond the set speed.
 
-Rows, 13 families of P rows each (eq. 10, 11, 13), A constant, absent ones at +-INF:
+Rows, 14 families of P rows each (eq. 10, 11, 13), A constant, absent ones at +-INF:
 
 - safety of a leader l (eq. 11, linear in the predicted host state, exact):
   s_i + THW_l v_i - e_l <= s_l,i  and  s_i + TTC_l v_i - e_l <= s_l,i + TTC_l v_l,i
@@ -25,7 +25,8 @@ Rows, 13 families of P rows each (eq. 10, 11, 13), A constant, absent ones at +-
   s_i + TTC_r v_i + e_r >= s_r,i + TTC_r v_r,i
 - tracking range (eq. 10) of the followed leaders, the tightest of them:
   max_l(s_l,i - d_des - dd_max/S_DE) <= s_i (+-e_T) <= min_l(s_l,i - d_des - dd_min/S_DE)
-- speed: max(0, v_l,i + dv_min/S_VE) <= v_i (+-e_V) <= min(v_set, v_l,i + dv_max/S_VE)
+- set speed: v_i - e_S <= v_set
+- speed range: max(0, v_l,i + dv_min/S_VE) <= v_i (+-e_V) <= min_l(v_l,i + dv_max/S_VE)
 - jerk (hard): |u_k - u_{k-1}| <= j_max T with u_{-1} = u_prev; inputs a_min..a_max (hard).
 
 Per step only f, lower and upper are assembled (a few small matrix products); H is rebuilt
@@ -44,12 +45,13 @@ from scipy.linalg import expm
 from lcacc_ecu.core.params import Params
 from lcacc_ecu.core.qp import INF, BackendFactory, QpBackend, make_backend
 
-N_SLACK = 6
-SLACK_LO, SLACK_LD, SLACK_RO, SLACK_RD, SLACK_TRK, SLACK_SPD = range(N_SLACK)
+N_SLACK = 7
+SLACK_LO, SLACK_LD, SLACK_RO, SLACK_RD, SLACK_VSET, SLACK_TRK, SLACK_SPD = range(N_SLACK)
 # Row families, each P rows, in this order.
 (ROW_LO_THW, ROW_LO_TTC, ROW_LD_THW, ROW_LD_TTC, ROW_RO_THW, ROW_RO_TTC, ROW_RD_THW,
- ROW_RD_TTC, ROW_TRK_HI, ROW_TRK_LO, ROW_V_HI, ROW_V_LO, ROW_JERK) = range(13)
-N_FAMILIES = 13
+ ROW_RD_TTC, ROW_VSET, ROW_TRK_HI, ROW_TRK_LO, ROW_V_HI, ROW_V_LO, ROW_JERK) = range(14)
+N_FAMILIES = 14
+_SPEED_ROWS = (ROW_VSET, ROW_V_HI, ROW_V_LO)
 
 
 @dataclass(frozen=True, slots=True)
@@ -190,7 +192,9 @@ class Mpc:
         self.A, self._Phi_rows = self._constraint_matrix()
         self._GsvT = np.hstack([self.G_s.T, self.G_v.T])  # f_U = 2 [G_s' G_v'] r
         # Leaders' safety slacks at full weight; rear, tracking and speed ones yield to them.
-        self._slack_scale = np.array([1.0, 1.0] + [sf.secondary_slack_factor] * 4)
+        self._slack_scale = np.array([1.0, 1.0, sf.secondary_slack_factor,
+                                      sf.secondary_slack_factor, 1.0,
+                                      sf.secondary_slack_factor, sf.secondary_slack_factor])
         self._f_slack = sf.w_slack_lin * self._slack_scale
         self._key: tuple[float, float] | None = None
         self._H0 = self.hessian(0.0, 0.0)
@@ -213,8 +217,8 @@ class Mpc:
 
         def put(fam: int, c_v: float, slack: int | None, sign: float) -> None:
             r = slice(fam * P, (fam + 1) * P)
-            A[r, :P] = Gs + c_v * Gv if fam not in (ROW_V_HI, ROW_V_LO) else Gv
-            Phi_rows[r] = Ps + c_v * Pv if fam not in (ROW_V_HI, ROW_V_LO) else Pv
+            A[r, :P] = Gv if fam in _SPEED_ROWS else Gs + c_v * Gv
+            Phi_rows[r] = Pv if fam in _SPEED_ROWS else Ps + c_v * Pv
             if slack is not None:
                 A[r, P + slack] = sign
 
@@ -227,6 +231,7 @@ class Mpc:
         put(ROW_RO_TTC, tt[2], SLACK_RO, 1.0)
         put(ROW_RD_THW, 0.0, SLACK_RD, 1.0)
         put(ROW_RD_TTC, tt[3], SLACK_RD, 1.0)
+        put(ROW_VSET, 0.0, SLACK_VSET, -1.0)
         put(ROW_TRK_HI, 0.0, SLACK_TRK, -1.0)
         put(ROW_TRK_LO, 0.0, SLACK_TRK, 1.0)
         put(ROW_V_HI, 0.0, SLACK_SPD, -1.0)
@@ -356,7 +361,8 @@ class Mpc:
             on = np.repeat(present, 2)[:, None]
             rows_hi[:4] = np.where(on[:4], bound[:4], INF)
             rows_lo[4:8] = np.where(on[4:], bound[4:], -INF)
-        v_hi = np.full(P, float(req.v_set))
+        rows_hi[ROW_VSET] = req.v_set
+        v_hi = rows_hi[ROW_V_HI]  # view: open unless a followed leader limits it
         v_lo = np.zeros(P)
         if req.tracking_limits:
             for k, lam in ((0, lam_lo), (1, lam_ld)):
@@ -366,7 +372,6 @@ class Mpc:
                     np.maximum(rows_lo[ROW_TRK_LO], base - self._dd_hi, out=rows_lo[ROW_TRK_LO])
                     np.minimum(v_hi, v_veh[k] + self._dv_hi, out=v_hi)
                     np.maximum(v_lo, v_veh[k] + self._dv_lo, out=v_lo)
-        rows_hi[ROW_V_HI] = v_hi
         rows_lo[ROW_V_LO] = v_lo
         # Shift the state rows by their free response. Open rows stay open: INF - x == INF in
         # floating point for any |x| < 1e13.

@@ -1,0 +1,420 @@
+"""MPC: discretisation, condensing, predictions, QP assembly, both backends, fallback."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+from scipy.linalg import expm
+
+from lcacc_ecu.core.mpc import (
+    N_SLACK,
+    Mpc,
+    MpcRequest,
+    VehiclePrediction,
+    clip_plan,
+    condense,
+    discretise,
+    predict_vehicles,
+)
+from lcacc_ecu.core.params import Params
+from lcacc_ecu.core.qp import QpSolution, make_backend
+
+P0 = Params()
+T, NP = P0.timing.T, P0.timing.P
+DU = P0.comfort.j_max * T
+A_MIN, A_MAX = P0.comfort.a_min, P0.comfort.a_max
+
+
+def params(backend: str = "daqp", **solver: object) -> Params:
+    return P0.replace(solver=dataclasses.replace(P0.solver, backend=backend, **solver))
+
+
+def request(**kw: object) -> MpcRequest:
+    base: dict[str, object] = {
+        "v_h": 25.0, "a_h": 0.0, "u_prev": 0.0, "v_set": 30.0, "time_gap_s": 1.5,
+        "lo": None, "ld": None, "ro": None, "rd": None,
+        "lambda_lo": 0.0, "lambda_ld": 0.0, "safety": True,
+    }
+    base.update(kw)
+    return MpcRequest(**base)  # type: ignore[arg-type]
+
+
+# --- model -------------------------------------------------------------------------------
+def test_discretisation_matches_expm_and_hand_values() -> None:
+    K_g, T_g = 1.3, 0.45
+    Ad, Bd = discretise(K_g, T_g, T)
+    Ac = np.array([[0, 1, 0], [0, 0, 1], [0, 0, -1 / T_g]])
+    np.testing.assert_allclose(Ad, expm(Ac * T), rtol=1e-12, atol=1e-15)
+    e = math.exp(-T / T_g)
+    assert Ad[2, 2] == pytest.approx(e, rel=1e-12)
+    assert Ad[0, 1] == pytest.approx(T, rel=1e-12)
+    assert Ad[1, 2] == pytest.approx(T_g * (1 - e), rel=1e-12)
+    assert Bd[2] == pytest.approx(K_g * (1 - e), rel=1e-12)
+    assert Bd[1] == pytest.approx(K_g * (T - T_g * (1 - e)), rel=1e-10)
+
+
+def test_condensed_prediction_equals_step_by_step() -> None:
+    rng = np.random.default_rng(3)
+    Ad, Bd = discretise(1.0, 0.45, T)
+    Phi, Gamma = condense(Ad, Bd, NP)
+    for _ in range(20):
+        x0 = rng.normal(size=3) * [5, 10, 1]
+        U = rng.uniform(-5, 2, size=NP)
+        x, states = x0.copy(), []
+        for u in U:
+            x = Ad @ x + Bd * u
+            states.append(x)
+        np.testing.assert_allclose(Phi @ x0 + Gamma @ U, np.concatenate(states), atol=1e-10)
+
+
+def test_vehicle_prediction_constant_accel_and_stop() -> None:
+    t = np.array([0.5, 1.0, 1.5])
+    s, v = predict_vehicles(np.array([10.0, -20.0]), np.array([10.0, 20.0]),
+                            np.array([-10.0, 2.0]), t)
+    # Braking at 10 m/s^2 from 10 m/s stops at t = 1 s after 5 m; it never reverses.
+    np.testing.assert_allclose(s[0], [10 + 5 - 1.25, 15.0, 15.0])
+    np.testing.assert_allclose(v[0], [5.0, 0.0, 0.0])
+    # Accelerating rear vehicle: s = -20 + 20 t + t^2.
+    np.testing.assert_allclose(s[1], [-20 + 10 + 0.25, 1.0, -20 + 30 + 2.25])
+    np.testing.assert_allclose(v[1], [21.0, 22.0, 23.0])
+
+
+def test_clip_plan_bounds_and_jerk() -> None:
+    out = clip_plan([3.0, 3.0, -6.0, -6.0], u_prev=1.9, a_min=-5.0, a_max=2.0, du_max=0.25)
+    assert out == pytest.approx([2.0, 2.0, 1.75, 1.5])
+
+
+# --- QP assembly ---------------------------------------------------------------------------
+def test_cost_matches_hand_expansion() -> None:
+    """1/2 U'HU + f'U equals the stage costs of eq. 9/12 evaluated on the prediction."""
+    mpc = Mpc(params())
+    req = request(v_h=20.0, a_h=0.3, lo=VehiclePrediction(40.0, 18.0, -0.5),
+                  ld=VehiclePrediction(55.0, 22.0, 0.2), lambda_lo=0.6, lambda_ld=0.3)
+    qp = mpc.problem(req)
+    U = np.linspace(-1.0, 0.5, NP)
+    x0 = np.array([0.0, 20.0, 0.3])
+    s = mpc.Phi_s @ x0 + mpc.G_s @ U
+    v = mpc.Phi_v @ x0 + mpc.G_v @ U
+    t = T * np.arange(1, NP + 1)
+    s_lo, v_lo = 40 + 18 * t - 0.25 * t**2, 18 - 0.5 * t
+    s_ld, v_ld = 55 + 22 * t + 0.1 * t**2, 22 + 0.2 * t
+    d_des = 1.5 * (20.0 + T * 0.3) + P0.following.d_safe
+    tr = P0.tracking
+    cost = (0.6 * (tr.w_dd * (s_lo - s - d_des) ** 2 + tr.w_dv * (v - v_lo) ** 2)
+            + 0.3 * (tr.w_dd * (s_ld - s - d_des) ** 2 + tr.w_dv * (v - v_ld) ** 2)
+            + 0.1 * tr.w_dv * (v - 30.0) ** 2).sum() + tr.w_a * (U**2).sum()
+    z = np.concatenate([U, np.zeros(N_SLACK)])
+    quad = 0.5 * z @ qp.H @ z + qp.f @ z
+    z0 = np.zeros_like(z)
+    const = cost - (quad - (0.5 * z0 @ qp.H @ z0 + qp.f @ z0))
+    # The difference must be the same constant for another U (the cost's U-free part).
+    U2 = -U
+    s2, v2 = mpc.Phi_s @ x0 + mpc.G_s @ U2, mpc.Phi_v @ x0 + mpc.G_v @ U2
+    cost2 = (0.6 * (tr.w_dd * (s_lo - s2 - d_des) ** 2 + tr.w_dv * (v2 - v_lo) ** 2)
+             + 0.3 * (tr.w_dd * (s_ld - s2 - d_des) ** 2 + tr.w_dv * (v2 - v_ld) ** 2)
+             + 0.1 * tr.w_dv * (v2 - 30.0) ** 2).sum() + tr.w_a * (U2**2).sum()
+    z2 = np.concatenate([U2, np.zeros(N_SLACK)])
+    assert cost2 - (0.5 * z2 @ qp.H @ z2 + qp.f @ z2) == pytest.approx(const, rel=1e-9)
+
+
+def test_absent_vehicles_open_their_rows() -> None:
+    mpc = Mpc(params())
+    qp = mpc.problem(request(lo=VehiclePrediction(40.0, 25.0, 0.0), lambda_lo=1.0))
+    m_state = 13 * NP  # every state row family except jerk
+    lo_rows, hi_rows = qp.lower[mpc.n:mpc.n + m_state], qp.upper[mpc.n:mpc.n + m_state]
+    finite = (np.abs(lo_rows) < 1e20) | (np.abs(hi_rows) < 1e20)
+    # Lo: THW + TTC (2 families), set speed (1), tracking hi/lo (2), speed hi/lo (2).
+    assert finite.sum() == 7 * NP
+    qp_off = mpc.problem(request(lo=VehiclePrediction(40.0, 25.0, 0.0), lambda_lo=1.0,
+                                 safety=False, tracking_limits=False))
+    lo_rows, hi_rows = qp_off.lower[mpc.n:mpc.n + m_state], qp_off.upper[mpc.n:mpc.n + m_state]
+    # Left: set speed and v >= 0.
+    assert ((np.abs(lo_rows) < 1e20) | (np.abs(hi_rows) < 1e20)).sum() == 2 * NP
+
+
+def random_feasible(rng: np.random.Generator) -> MpcRequest:
+    """A request for which U = 0 (hold speed) meets every constraint without slack."""
+    tr, sf = P0.tracking, P0.safety
+    v_h = float(rng.uniform(10.0, 30.0))
+    d_des = 1.5 * v_h + P0.following.d_safe
+    lo_gap_min = max(sf.thw_lo * v_h, d_des + tr.dd_min) + 2.0
+    gap = float(rng.uniform(lo_gap_min, d_des + tr.dd_max - 2.0))
+    lo = VehiclePrediction(gap, v_h + float(rng.uniform(0.0, 2.0)), 0.0)
+    ld = None
+    lam_ld = 0.0
+    if rng.random() < 0.5:
+        ld_gap = float(rng.uniform(max(sf.thw_ld * v_h, d_des + tr.dd_min) + 2.0,
+                                   d_des + tr.dd_max - 2.0))
+        ld = VehiclePrediction(ld_gap, v_h + float(rng.uniform(0.0, 2.0)), 0.0)
+        lam_ld = float(rng.uniform(0.0, 1.0))
+    rear = []
+    for thw in (sf.thw_ro, sf.thw_rd):
+        v_r = v_h - float(rng.uniform(0.0, 2.0))
+        rear.append(VehiclePrediction(thw * v_r + float(rng.uniform(2.0, 20.0)), v_r, 0.0)
+                    if rng.random() < 0.7 else None)
+    return request(v_h=v_h, u_prev=float(rng.uniform(-0.2, 0.2)),
+                   v_set=v_h + float(rng.uniform(0.5, 5.0)), lo=lo, ld=ld, ro=rear[0],
+                   rd=rear[1], lambda_lo=float(rng.uniform(0.0, 1.0)), lambda_ld=lam_ld)
+
+
+def rows_of(qp: object, z: np.ndarray) -> np.ndarray:
+    return np.concatenate([z, qp.A @ z])  # type: ignore[attr-defined]
+
+
+@pytest.fixture(scope="module")
+def feasible_set() -> list[MpcRequest]:
+    rng = np.random.default_rng(2024)
+    mpc = Mpc(params())
+    out = []
+    while len(out) < 300:
+        req = random_feasible(rng)
+        qp = mpc.problem(req)
+        z0 = np.zeros(mpc.n)
+        r = rows_of(qp, z0)
+        assert np.all(r >= qp.lower - 1e-9) and np.all(r <= qp.upper + 1e-9)
+        out.append(req)
+    return out
+
+
+def test_backends_agree_and_constraints_hold(feasible_set: list[MpcRequest]) -> None:
+    """OSQP and DAQP on 300 random slack-free-feasible problems: first inputs within 2e-3
+    m/s^2, plans within 5e-3, every row within 1e-3 of its bounds, slacks ~0."""
+    mpc = Mpc(params())
+    worst_u0 = worst_plan = 0.0
+    for req in feasible_set:
+        qp = mpc.problem(req)
+        sols = {}
+        for name in ("daqp", "osqp"):
+            be = make_backend(name, qp.H, qp.A, qp.lower, qp.upper, P0.solver)
+            sol = be.solve(qp.f, qp.lower, qp.upper)
+            assert sol.ok, (name, sol.status)
+            assert sol.x is not None
+            r = rows_of(qp, sol.x)
+            tol = 1e-7 if name == "daqp" else 1e-3
+            assert np.all(r >= qp.lower - tol) and np.all(r <= qp.upper + tol), name
+            assert np.all(sol.x[NP:] <= tol), (name, sol.x[NP:])  # no slack needed
+            sols[name] = sol.x
+        worst_u0 = max(worst_u0, abs(sols["daqp"][0] - sols["osqp"][0]))
+        worst_plan = max(worst_plan, float(np.abs(sols["daqp"][:NP] - sols["osqp"][:NP]).max()))
+    assert worst_u0 <= 2e-3
+    assert worst_plan <= 5e-3
+
+
+@pytest.mark.parametrize("backend", ["osqp", "daqp"])
+def test_results_respect_input_bounds_and_jerk(backend: str) -> None:
+    rng = np.random.default_rng(11)
+    mpc = Mpc(params(backend))
+    u_prev = 0.0
+    for _ in range(60):
+        req = request(v_h=float(rng.uniform(0, 35)), a_h=float(rng.uniform(-3, 2)),
+                      u_prev=u_prev,
+                      lo=VehiclePrediction(float(rng.uniform(2, 120)), float(rng.uniform(0, 35)),
+                                           float(rng.uniform(-4, 2))),
+                      rd=VehiclePrediction(float(rng.uniform(2, 60)), float(rng.uniform(0, 35)),
+                                           0.0),
+                      lambda_lo=float(rng.uniform(0, 1)))
+        res = mpc.solve(req)
+        plan = np.array(res.plan)
+        assert len(plan) == NP and res.a_des == plan[0]
+        assert np.all(plan >= A_MIN) and np.all(plan <= A_MAX)
+        assert np.all(np.abs(np.diff(np.concatenate([[u_prev], plan]))) <= DU + 1e-12)
+        u_prev = res.a_des
+
+
+# --- behaviour -------------------------------------------------------------------------------
+def closed_loop(mpc: Mpc, make_req, steps: int) -> list[tuple[float, float, float]]:
+    """Lag plant of eq. 3 driven by the MPC; returns (v, a_des, gap) per step."""
+    pt = P0.powertrain
+    v, a, u, x_h = 20.0, 0.0, 0.0, 0.0
+    out = []
+    for k in range(steps):
+        res = mpc.solve(make_req(k, v, a, u, x_h))
+        u = res.a_des
+        a += (pt.K_g * u - a) * T / pt.T_g
+        v = max(v + a * T, 0.0)
+        x_h += v * T
+        out.append((v, u, x_h))
+    return out
+
+
+@pytest.mark.parametrize(("lam", "gap0"), [(0.0, 400.0), (1.0, 110.0)])
+def test_far_leader_and_higher_set_speed_reaches_set_speed(lam: float, gap0: float) -> None:
+    """CC past a far leader (weight 0), and following one at the edge of the ACC range that
+    drives faster than the set speed: the set speed wins either way."""
+    mpc = Mpc(params())
+
+    def req(k: int, v: float, a: float, u: float, x_h: float) -> MpcRequest:
+        gap = gap0 + 30.0 * k * T - x_h  # leader at 30 m/s, far ahead
+        return request(v_h=v, a_h=a, u_prev=u, v_set=27.0, lo=VehiclePrediction(gap, 30.0, 0.0),
+                       lambda_lo=lam, tracking_limits=False)
+
+    out = closed_loop(mpc, req, 600)
+    assert out[40][1] > 1.0  # accelerating firmly early on
+    assert out[-1][0] == pytest.approx(27.0, abs=0.3)
+    assert max(v for v, _, _ in out) < 27.0 + 0.5  # the soft set-speed bound holds
+
+
+def test_closing_fast_on_slow_leader_brakes() -> None:
+    mpc = Mpc(params())
+    res = mpc.solve(request(v_h=30.0, lo=VehiclePrediction(45.0, 15.0, 0.0), lambda_lo=1.0))
+    assert res.ok
+    assert res.a_des == pytest.approx(-DU, abs=1e-9)  # as hard as the jerk limit allows
+    assert all(b < a for a, b in zip(res.plan, res.plan[1:], strict=False))  # ramping down
+
+
+def test_braking_leader_is_not_hit() -> None:
+    """Leader brakes at 3 m/s^2 from 100 km/h to a stop: the host stops behind it."""
+    mpc = Mpc(params())
+    v0 = 100 / 3.6
+    state = {"x_l": 1.5 * v0 + 5.0, "v_l": v0}
+
+    def req(k: int, v: float, a: float, u: float, x_h: float) -> MpcRequest:
+        a_l = -3.0 if k >= 20 and state["v_l"] > 0 else 0.0
+        if k > 0:
+            state["v_l"] = max(state["v_l"] + a_l * T, 0.0)
+            state["x_l"] += state["v_l"] * T
+        gap = state["x_l"] - x_h
+        assert gap > 0.0
+        return request(v_h=v, a_h=a, u_prev=u, lo=VehiclePrediction(gap, state["v_l"], a_l),
+                       lambda_lo=1.0)
+
+    mpc_v0 = request(v_h=v0)
+    assert mpc_v0.v_h == v0
+    pt = P0.powertrain
+    v, a, u, x_h = v0, 0.0, 0.0, 0.0
+    gaps = []
+    for k in range(500):
+        r = req(k, v, a, u, x_h)
+        gaps.append(r.lo.gap_m)  # type: ignore[union-attr]
+        u = mpc.solve(r).a_des
+        a += (pt.K_g * u - a) * T / pt.T_g
+        v = max(v + a * T, 0.0)
+        x_h += v * T
+    assert v < 0.5  # stopped or creeping up to the standstill distance
+    assert min(gaps) > 3.0
+
+
+# --- weights, determinism, failures -------------------------------------------------------
+class Spy:
+    """Backend double recording whether H was handed over; delegates to DAQP."""
+
+    name = "spy"
+
+    def __init__(self, H, A, lower, upper, solver) -> None:  # type: ignore[no-untyped-def]
+        self.inner = make_backend("daqp", H, A, lower, upper, solver)
+        self.h_given: list[bool] = []
+
+    def solve(self, f, lower, upper, H=None) -> QpSolution:  # type: ignore[no-untyped-def]
+        self.h_given.append(H is not None)
+        return self.inner.solve(f, lower, upper, H)
+
+    def reset(self) -> None:
+        self.inner.reset()
+
+
+def test_hessian_rebuilt_exactly_when_weights_change() -> None:
+    spies: list[Spy] = []
+
+    def factory(*args):  # type: ignore[no-untyped-def]
+        spies.append(Spy(*args))
+        return spies[-1]
+
+    mpc = Mpc(params(), backend_factory=factory)
+    lo = VehiclePrediction(40.0, 25.0, 0.0)
+    ld = VehiclePrediction(60.0, 25.0, 0.0)
+    seq = [
+        request(lo=lo, lambda_lo=1.0),
+        request(lo=lo, lambda_lo=1.0, v_h=24.0),  # same weights, other data
+        request(lo=lo, ld=ld, lambda_lo=0.7, lambda_ld=0.3),
+        request(lo=lo, ld=ld, lambda_lo=0.7, lambda_ld=0.3),
+        request(lo=lo, lambda_lo=0.7, lambda_ld=0.3),  # Ld absent: effective weight 0
+        request(lo=lo, lambda_lo=0.7, lambda_ld=0.9),  # still absent: no change
+        request(lo=lo, ld=ld, lambda_lo=0.7, lambda_ld=0.3 + 1e-15),  # any change counts
+    ]
+    for r in seq:
+        assert mpc.solve(r).ok
+    assert spies[0].h_given == [True, False, True, False, True, False, True]
+    mpc.reset()
+    mpc.solve(seq[0])
+    assert spies[0].h_given[-1] is True  # after reset H is handed over again
+
+
+@pytest.mark.parametrize("backend", ["osqp", "daqp"])
+def test_deterministic_and_reset_replays(backend: str, feasible_set: list[MpcRequest]) -> None:
+    seq = feasible_set[:40]
+    a, b = Mpc(params(backend)), Mpc(params(backend))
+    ra = [a.solve(r) for r in seq]
+    rb = [b.solve(r) for r in seq]
+    a.reset()
+    rc = [a.solve(r) for r in seq]
+    for x, y, z in zip(ra, rb, rc, strict=True):
+        assert x.plan == y.plan == z.plan
+        assert (x.status, x.iterations) == (y.status, y.iterations) == (z.status, z.iterations)
+
+
+class Broken:
+    """Backend double: raises, or returns a failure, from the n-th solve on."""
+
+    name = "broken"
+
+    def __init__(self, after: int, mode: str) -> None:
+        self.after, self.mode, self.calls = after, mode, 0
+        self.inner = None
+
+    def __call__(self, H, A, lower, upper, solver):  # type: ignore[no-untyped-def]
+        self.inner = make_backend("daqp", H, A, lower, upper, solver)
+        return self
+
+    def solve(self, f, lower, upper, H=None) -> QpSolution:  # type: ignore[no-untyped-def]
+        self.calls += 1
+        if self.calls > self.after:
+            if self.mode == "raise":
+                raise RuntimeError("boom")
+            return QpSolution(x=None, ok=False, status="max iter reached", iterations=7)
+        return self.inner.solve(f, lower, upper, H)  # type: ignore[union-attr]
+
+    def reset(self) -> None:
+        self.calls = 0
+
+
+@pytest.mark.parametrize("mode", ["raise", "fail"])
+def test_fallback_shifts_previous_plan(mode: str) -> None:
+    mpc = Mpc(params(), backend_factory=Broken(1, mode))
+    req = request(v_h=30.0, lo=VehiclePrediction(45.0, 15.0, 0.0), lambda_lo=1.0)
+    good = mpc.solve(req)
+    assert good.ok and not good.fallback
+    bad = mpc.solve(dataclasses.replace(req, u_prev=good.a_des))
+    assert bad.fallback and not bad.ok
+    assert ("boom" in bad.status) if mode == "raise" else (bad.status == "max iter reached")
+    expected = clip_plan([*good.plan[1:], good.plan[-1]], good.a_des, A_MIN, A_MAX, DU)
+    assert bad.plan == pytest.approx(tuple(expected), abs=0.0)
+    assert bad.a_des == good.plan[1]  # already within the jerk limit of the applied input
+    again = mpc.solve(dataclasses.replace(req, u_prev=bad.a_des))  # keeps shifting
+    assert again.plan[:-1] == bad.plan[1:]
+
+
+def test_fallback_without_plan_holds_previous_input() -> None:
+    mpc = Mpc(params(), backend_factory=Broken(0, "fail"))
+    res = mpc.solve(request(u_prev=-7.0))  # out of bounds: clipped to a_min first
+    assert res.fallback
+    assert res.plan == (A_MIN,) * NP
+
+
+def test_osqp_iteration_cap_falls_back() -> None:
+    mpc = Mpc(params("osqp", max_iter=1))
+    res = mpc.solve(request(v_h=30.0, lo=VehiclePrediction(45.0, 15.0, 0.0), lambda_lo=1.0,
+                            u_prev=0.5))
+    assert res.fallback and not res.ok
+    assert res.plan == (0.5,) * NP
+
+
+def test_non_finite_request_falls_back() -> None:
+    mpc = Mpc(params())
+    res = mpc.solve(request(v_h=float("nan"), u_prev=0.1))
+    assert res.fallback and res.status.startswith("invalid request")
+    assert res.a_des == 0.1
+    with pytest.raises(ValueError):
+        mpc.problem(request(lo=VehiclePrediction(float("inf"), 1.0, 0.0)))
