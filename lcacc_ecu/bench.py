@@ -238,16 +238,16 @@ def _stats(samples_ns: Sequence[int]) -> dict[str, float]:
             "max": float(us.max())}
 
 
-Stepper = Callable[[World, WorldView, float], tuple[float, float]]
+Stepper = Callable[[World, WorldView, float], tuple[float, float, bool]]
 
 
 def _mpc_stepper(params: Params) -> Stepper:
     """Step over :class:`Mpc` alone: returns (a_des, solver time in us)."""
     mpc = Mpc(params)
 
-    def step(world: World, view: WorldView, u_prev: float) -> tuple[float, float]:
+    def step(world: World, view: WorldView, u_prev: float) -> tuple[float, float, bool]:
         res = mpc.solve(replace(mpc_request(view), u_prev=u_prev))
-        return res.a_des, res.solve_time_us
+        return res.a_des, res.solve_time_us, res.fallback
 
     return step
 
@@ -257,12 +257,12 @@ def _controller_stepper(params: Params) -> Stepper:
     model); the Inputs are built before the timed call."""
     ctrl = Controller(params)
 
-    def step(world: World, view: WorldView, u_prev: float) -> tuple[float, float]:
+    def step(world: World, view: WorldView, u_prev: float) -> tuple[float, float, bool]:
         inputs = controller_inputs(world, view, params)
         t0 = time.perf_counter_ns()
         out = ctrl.step(inputs)
         step.elapsed_ns = time.perf_counter_ns() - t0  # type: ignore[attr-defined]
-        return out.a_des_mps2, out.solver_time_us
+        return out.a_des_mps2, out.solver_time_us, out.solver_fallback
 
     return step
 
@@ -287,10 +287,12 @@ def run_bench(solver: str = "osqp", steps: int = 2000, seed: int = 0, *,
     step_ns: list[int] = []
     solver_us: list[float] = []
     u = 0.0
+    fallbacks = 0
     for _ in range(steps):
         view = world.view()
         t0 = time.perf_counter_ns()
-        u, s_us = step(world, view, u)
+        u, s_us, fell_back = step(world, view, u)
+        fallbacks += fell_back
         elapsed = getattr(step, "elapsed_ns", None)
         step_ns.append(elapsed if elapsed is not None else time.perf_counter_ns() - t0)
         solver_us.append(s_us)
@@ -303,6 +305,7 @@ def run_bench(solver: str = "osqp", steps: int = 2000, seed: int = 0, *,
         "step_us": _stats(step_ns),
         "solver_us": _stats(solver_ns),
         "solver_share": float(sum(solver_us) * 1000.0 / max(sum(step_ns), 1)),
+        "fallbacks": fallbacks,
         "min_lead_gap_m": world.min_lead_gap_m,
         "respawns": world.respawns,
     }
@@ -316,7 +319,8 @@ def format_table(result: dict) -> str:
     for key, label in (("step_us", "step"), ("solver_us", "solver")):
         s = result[key]
         lines.append(f"{label:12}{s['median']:10.1f}{s['p99']:10.1f}{s['max']:10.1f}")
-    lines.append(f"solver share of step time: {100.0 * result['solver_share']:.0f} %")
+    lines.append(f"solver share of step time: {100.0 * result['solver_share']:.0f} %; "
+                 f"fallbacks (solver failed): {result['fallbacks']}")
     return "\n".join(lines)
 
 

@@ -418,3 +418,28 @@ def test_non_finite_request_falls_back() -> None:
     assert res.a_des == 0.1
     with pytest.raises(ValueError):
         mpc.problem(request(lo=VehiclePrediction(float("inf"), 1.0, 0.0)))
+
+
+# --- benchmark plumbing (no timing asserted) ------------------------------------------------
+@pytest.mark.parametrize("target", ["controller", "mpc"])
+def test_bench_result_shape(target: str) -> None:
+    from lcacc_ecu.bench import run_bench
+
+    res = run_bench("daqp", steps=40, seed=1, target=target)
+    assert res["solver"] == "daqp" and res["steps"] == 40
+    for key in ("step_us", "solver_us"):
+        assert set(res[key]) == {"median", "p99", "max"}
+        assert 0.0 < res[key]["median"] <= res[key]["p99"] <= res[key]["max"]
+    assert 0.0 < res["solver_share"] < 1.0
+    assert res["fallbacks"] == 0
+    assert res["min_lead_gap_m"] > 5.0
+
+
+def test_bench_main_json(capsys: pytest.CaptureFixture[str]) -> None:
+    import json
+
+    from lcacc_ecu.bench import main
+
+    assert main(["--solver", "daqp", "--steps", "20", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["steps"] == 20 and data["target"] == "Controller.step"
