@@ -16,6 +16,12 @@ What each mode commands:
   safety constraints apply; outside a manoeuvre they are not (rear vehicles constrain only in
   LCACC). A leader beyond the ACC work range gets weight 0. With ``controller = "acc"`` (the
   section-8 baseline) the weights are 0/1 around the line and the safety index is off.
+- The MPC's host acceleration a_h is the state of the lag model a_x = K_g/(T_g s + 1) a_x_des
+  driven by the applied a_x_des (exact ZOH per cycle), started from the measured acceleration
+  when the system engages. Feeding back the *measured* acceleration instead, with the one-cycle
+  transport delay of the bus and the real powertrain's shifts, made the MPC limit-cycle at the
+  jerk limit in the HIL runs (a_des swinging +-0.4 m/s^2 at ~3 Hz); speed and gaps are still
+  measured every cycle, so model errors are corrected through them.
 - Gas pedal pressed (driver override, any mode): the brake request is forced to 0; the throttle
   request stays (the engine controller applies the larger of pedal and request).
 """
@@ -88,12 +94,14 @@ class Controller:
         self._mpc = Mpc(params)
         self._weights = FollowingWeights(params.fuzzy)
         self._inverse = InverseModel(params.vehicle)
+        self._lag = 1.0 - math.exp(-params.timing.T / params.powertrain.T_g)  # ZOH of the lag
         self.reset()
 
     def reset(self) -> None:
         """Back to the freshly built state: OFF, no plan, no memory."""
         self._state = ModeState()
         self._u_prev = 0.0
+        self._a_model = 0.0  # state of the lag model a_x = K_g/(T_g s + 1) a_x_des
         self._last_speed = 0.0
         self._last_gear = 0
         self._mpc.reset()
@@ -136,7 +144,7 @@ class Controller:
         m = s.manoeuvre
         return MpcRequest(
             v_h=inputs.host.speed_mps,
-            a_h=inputs.host.accel_mps2,
+            a_h=self._a_model,
             u_prev=self._u_prev,
             v_set=v_set,
             time_gap_s=time_gap,
@@ -174,6 +182,8 @@ class Controller:
         if s.mode != prev.mode and s.mode in (Mode.OFF, Mode.FAULT):
             self._mpc.reset()
             self._inverse.reset()
+        if prev.mode == Mode.OFF and s.mode != Mode.OFF:  # engaging (host_ok is guaranteed)
+            self._u_prev = self._a_model = host.accel_mps2
 
         progress = self._progress(s, inputs)
         lam = (0.0, 0.0)
@@ -181,6 +191,7 @@ class Controller:
         if s.mode == Mode.OFF:
             a_des, throttle, brake = 0.0, 0.0, 0.0
             self._u_prev = host.accel_mps2 if cond.host_ok else 0.0
+            self._a_model = self._u_prev
         elif s.mode == Mode.FAULT:
             a_des, throttle, brake = self._fault_command()
             self._u_prev = a_des
@@ -189,6 +200,8 @@ class Controller:
             lam = (req.lambda_lo, req.lambda_ld)
             result = self._mpc.solve(req)
             a_des = result.a_des
+            pt = p.powertrain
+            self._a_model += self._lag * (pt.K_g * a_des - self._a_model)
             throttle, brake = self._inverse.command(a_des, host.speed_mps, host.gear,
                                                     host.engine_speed_rpm)
             self._u_prev = a_des

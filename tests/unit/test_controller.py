@@ -114,6 +114,20 @@ def test_reset_replays_identically() -> None:
     assert first == second
 
 
+def test_mpc_acceleration_state_is_the_lag_model() -> None:
+    ctrl = Controller(P)
+    alpha = 1.0 - math.exp(-P.timing.T / P.powertrain.T_g)
+    a_meas = 0.4
+    inp = Inputs(t_s=0.0, host=host(25.0, a_meas), camera=camera(), driver=driver(),
+                 lo=obj(20.0, 20.0))
+    outs = [ctrl.step(inp) for _ in range(6)]
+    a_model = a_meas  # engaged on the first cycle, starting from the measurement
+    assert ctrl.request(ctrl.state, inp, 0.0).a_h != a_meas
+    for o in outs:
+        a_model += alpha * (P.powertrain.K_g * o.a_des_mps2 - a_model)
+    assert ctrl.request(ctrl.state, inp, 0.0).a_h == pytest.approx(a_model, abs=1e-12)
+
+
 def test_off_commands_nothing() -> None:
     ctrl = Controller(P)
     out = ctrl.step(Inputs(t_s=0.0, host=host(25.0, 0.5), camera=camera(),
