@@ -225,5 +225,5 @@ class Controller:
             solver_iterations=result.iterations if result else 0,
             solver_time_us=result.solve_time_us if result else 0.0,
             valid=cond.host_ok and cond.driver_ok and not cond.lo_invalid
-            and (cond.camera_ok or not s.manoeuvre),
+            and (cond.camera_ok or not (s.manoeuvre or prev.manoeuvre)),
         )

@@ -226,6 +226,17 @@ def test_lane_change_weights_follow_progress_to_completion() -> None:
     assert (outs[6].lambda_lo, outs[6].lambda_ld) == (1.0, 0.0)  # ACC on the (new) Lo
 
 
+def test_camera_lost_mid_manoeuvre_faults_and_reports_invalid() -> None:
+    ctrl = Controller(P)
+    sig = driver(turn_signal=TurnSignal.LEFT)
+    ctrl.step(Inputs(t_s=0.0, host=host(25.0), camera=camera(), driver=driver(), **surround()))
+    assert ctrl.step(Inputs(t_s=0.05, host=host(25.0), camera=camera(0.5), driver=sig,
+                            **surround())).mode == Mode.LCACC
+    out = ctrl.step(Inputs(t_s=0.1, host=host(25.0), camera=LaneCamera(), driver=sig,
+                           **surround()))
+    assert out.mode == Mode.FAULT and not out.valid and out.throttle_deg == 0.0
+
+
 def test_unsafe_intent_warns_with_the_offending_vehicle() -> None:
     ctrl = Controller(P)
     tracks = surround() | {"rd": obj(8.0, 28.0)}
