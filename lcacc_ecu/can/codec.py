@@ -2,11 +2,16 @@
 
 Producer side: :class:`Encoder` (one per sending node) encodes a message from physical values,
 fills the 4-bit alive counter (one per message, wrapping 0..15) and the E2E profile 2 CRC.
+:meth:`Encoder.encode` validates everything (cantools' strict mode: ranges, missing and unknown
+signals); :meth:`Encoder.encode_in_range` is the per-frame fast path for callers that already
+saturated every value to its DBC range (the contract's producers), so cantools' per-call range
+validation would only re-check what is known; both give the same bytes.
 
 Consumer side: :func:`message_specs` precomputes, per frame ID, what the receive supervision
 needs (length, E2E, cycle time, raw bounds per signal); :func:`decode_raw`,
 :func:`range_violation` and :func:`to_physical` split decoding so that the range check works on
-raw integers (no float rounding at the bounds: cantools does not range-check on decode).
+raw integers (no float rounding at the bounds: cantools does not range-check on decode);
+:func:`checked_physical` does the range check and the scaling in one pass.
 :func:`decode` is the unchecked decode of one frame for the bus monitor.
 """
 
@@ -51,6 +56,7 @@ class MessageSpec:
     protected: bool  # E2E profile 2: CRC + alive counter
     cycle_s: float | None  # None: event message (no timeout, no counter sequence check)
     signals: Mapping[str, SignalSpec]
+    data_id: int | None = None  # e2e.fixed_data_id: CRC from the ID alone (None: use message)
 
 
 def _signal_spec(message: Message, name: str) -> SignalSpec:
@@ -77,6 +83,7 @@ def spec_of(message: Message) -> MessageSpec:
         protected=e2e.is_protected(message),
         cycle_s=cycle_time_s(message),
         signals={s.name: _signal_spec(message, s.name) for s in message.signals},
+        data_id=e2e.fixed_data_id(message),
     )
 
 
@@ -105,6 +112,18 @@ def range_violation(spec: MessageSpec, raw: Mapping[str, int]) -> str | None:
         if value < s.raw_min or value > s.raw_max:
             return name
     return None
+
+
+def checked_physical(spec: MessageSpec, raw: Mapping[str, int]) -> dict[str, float] | None:
+    """:func:`to_physical` if :func:`range_violation` finds nothing, else None (one pass)."""
+    signals = spec.signals
+    out: dict[str, float] = {}
+    for name, value in raw.items():
+        s = signals[name]
+        if value < s.raw_min or value > s.raw_max:
+            return None
+        out[name] = value if s.identity else value * s.scale + s.offset
+    return out
 
 
 def to_physical(spec: MessageSpec, raw: Mapping[str, int]) -> dict[str, float]:
@@ -149,12 +168,29 @@ def _plain(name: str, signal: str, value: object) -> int | float:
     raise EncodeError(f"{name}.{signal}: value must be a number (got {value!r})")
 
 
+@dataclass(frozen=True, slots=True)
+class _Plan:
+    """What the encoder needs of one message, looked up once instead of on every frame."""
+
+    message: Message
+    frame_id: int
+    protected: bool
+    data_id: int | None  # e2e.fixed_data_id
+    known: frozenset[str]
+
+
+def _plan_of(message: Message) -> _Plan:
+    return _Plan(message, message.frame_id, e2e.is_protected(message),
+                 e2e.fixed_data_id(message), frozenset(s.name for s in message.signals))
+
+
 class Encoder:
     """Encodes frames of one sending node; keeps that node's alive counter per message."""
 
     def __init__(self, db: Database | None = None) -> None:
         self._db = db or load_database()
         self._counters: dict[str, int] = {}
+        self._plans: dict[str, _Plan] = {}
 
     @property
     def db(self) -> Database:
@@ -165,35 +201,61 @@ class Encoder:
         """Next alive counter value per message name (copy)."""
         return dict(self._counters)
 
+    def _plan(self, name: str) -> _Plan:
+        plan = self._plans.get(name)
+        if plan is None:  # KeyError for an unknown name, as get_message_by_name raises it
+            plan = self._plans[name] = _plan_of(self._db.get_message_by_name(name))
+        return plan
+
     def encode(self, name: str, signals: Mapping[str, object]) -> can.Message:
         """Encode ``name`` from physical values; fills COUNTER and CRC of protected messages.
 
         Raises :class:`EncodeError` for a missing, unknown, non-finite or out-of-range signal
         value, KeyError for an unknown message name.
         """
-        message = self._db.get_message_by_name(name)
-        protected = e2e.is_protected(message)
+        plan = self._plan(name)
         data = {k: _plain(name, k, v) for k, v in signals.items()}
+        return self._encode(plan, name, data, strict=True)
+
+    def encode_in_range(self, name: str, values: Mapping[str, float]) -> can.Message:
+        """:meth:`encode` for numbers the caller already saturated to their DBC ranges.
+
+        Skips cantools' per-call range validation (the saturation guarantees it) but still
+        rejects NaN, unknown, missing and reserved (COUNTER/CRC) signals with
+        :class:`EncodeError`. A value outside its range is the caller's bug: it is not
+        detected here (cantools then encodes it, or fails if it does not fit the bits).
+        """
+        plan = self._plan(name)
+        for k, v in values.items():
+            if v != v:  # NaN: saturation passes it through, it must not reach the bus
+                raise EncodeError(f"{name}.{k}: value must be finite (got {v!r})")
+        return self._encode(plan, name, dict(values), strict=False)
+
+    def _encode(self, plan: _Plan, name: str, data: dict[str, int | float], *,
+                strict: bool) -> can.Message:
         counter = self._counters.get(name, 0)
-        if protected:
+        if plan.protected:
             for reserved in (e2e.CRC_SIGNAL, e2e.COUNTER_SIGNAL):
                 if reserved in data:
                     raise EncodeError(f"{name}.{reserved} is filled by the Encoder")
             data[e2e.COUNTER_SIGNAL] = counter
             data[e2e.CRC_SIGNAL] = 0
-        known = {s.name for s in message.signals}
-        unknown = sorted(set(data) - known)
-        if unknown:
+        if not plan.known.issuperset(data):
+            unknown = sorted(set(data) - plan.known)
             raise EncodeError(f"{name}: unknown signal(s) {', '.join(unknown)}")
+        message = plan.message
         try:
-            payload = message.encode(data, scaling=True, padding=False, strict=True)
+            payload = message.encode(data, scaling=True, padding=False, strict=strict)
         except Exception as exc:  # cantools EncodeError and friends: name the message
             raise EncodeError(f"{name}: {exc}") from exc
-        if protected:
-            payload = e2e.protect(payload, message)
+        if plan.protected:
+            if plan.data_id is not None:
+                payload = e2e.protect_id(payload, plan.data_id)
+            else:
+                payload = e2e.protect(payload, message)
             self._counters[name] = (counter + 1) % e2e.COUNTER_MODULO
         return can.Message(
-            arbitration_id=message.frame_id,
+            arbitration_id=plan.frame_id,
             is_extended_id=False,
             data=payload,
             dlc=len(payload),

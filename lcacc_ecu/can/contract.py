@@ -194,21 +194,24 @@ class Contract:
     def __init__(self, encoder: Encoder | None = None) -> None:
         self.encoder = encoder or Encoder()
         db = self.encoder.db
-        self._bounds: dict[tuple[str, str], tuple[float, float]] = {
-            (m.name, s.name): (s.minimum, s.maximum)
+        # message name -> signal name -> (min, max): one dict lookup per message and signal.
+        self._bounds: dict[str, dict[str, tuple[float, float]]] = {
+            m.name: {s.name: (s.minimum, s.maximum) for s in m.signals
+                     if s.minimum is not None and s.maximum is not None}
             for m in db.messages
-            for s in m.signals
-            if s.minimum is not None and s.maximum is not None
         }
 
     def _sat(self, message: str, values: Mapping[str, float]) -> can.Message:
-        """Saturate each value to its signal's DBC range, then encode."""
+        """Saturate each value to its signal's DBC range, then encode (a NaN stays NaN and is
+        rejected by the encoder). Equal to ``min(max(v, lo), hi)``, written out because this
+        runs for every signal of every frame."""
+        bounds = self._bounds[message]
         clamped: dict[str, float] = {}
         for name, value in values.items():
-            lo, hi = self._bounds[(message, name)]
+            lo, hi = bounds[name]
             v = float(value)
-            clamped[name] = v if math.isnan(v) else min(max(v, lo), hi)
-        return self.encoder.encode(message, clamped)
+            clamped[name] = lo if v < lo else (hi if v > hi else v)
+        return self.encoder.encode_in_range(message, clamped)
 
     def encode_track(self, role: Role, t: ObjectTrack) -> list[can.Message]:
         """OBJ_xx (radar) and V2V_xx (speed, acceleration) of one role."""

@@ -7,12 +7,16 @@ attribute ``E2EDataID``; the profile's 16-entry DataIDList repeats that one ID, 
 binds a frame to its message ("a data ID per message") while the counter is checked separately.
 
 The CRC itself is computed by ``cantools.autosar.apply_profile2_crc`` / ``check_profile2_crc``;
-this module only attaches the metadata those functions read and names the signals.
+this module only attaches the metadata those functions read and names the signals. The per-frame
+hot paths (:func:`protect_id`, :func:`crc_ok_id`) call cantools' ``compute_profile2_crc`` with
+the message's data ID looked up once (:func:`fixed_data_id`) instead of the message object: the
+same CRC over the same bytes, without re-reading the E2E metadata on every frame.
 """
 
 from __future__ import annotations
 
 from cantools.autosar import apply_profile2_crc, check_profile2_crc
+from cantools.autosar.end_to_end import compute_profile2_crc
 from cantools.database.can import Database, Message
 from cantools.database.can.formats.arxml import AutosarEnd2EndProperties, AutosarMessageSpecifics
 
@@ -84,6 +88,26 @@ def data_id(message: Message) -> int | None:
     return ids[0] if ids else None
 
 
+def fixed_data_id(message: Message) -> int | None:
+    """The one data ID of a protected message whose CRC may be computed from the ID alone.
+
+    That holds when all 16 DataIDList entries are equal (as :func:`attach_e2e` sets them) and
+    the protected length is the whole frame; then ``compute_profile2_crc(payload, id)`` equals
+    ``compute_profile2_crc(payload, message)`` for every payload of the message's length.
+    None otherwise (not protected, or a per-counter ID list from some other database).
+    """
+    if not is_protected(message):
+        return None
+    assert message.autosar is not None and message.autosar.e2e is not None
+    props = message.autosar.e2e
+    ids = props.data_ids
+    if not ids or len(ids) != COUNTER_MODULO or len(set(ids)) != 1:
+        return None
+    if props.payload_length != message.length or message.length < 2:
+        return None
+    return ids[0]
+
+
 def protect(payload: bytes, message: Message) -> bytes:
     """Write the profile 2 CRC into byte 0 of an encoded payload (counter already in byte 1)."""
     result = apply_profile2_crc(payload, message)
@@ -92,9 +116,19 @@ def protect(payload: bytes, message: Message) -> bytes:
     return bytes(result)
 
 
+def protect_id(payload: bytes, data_id: int) -> bytes:
+    """:func:`protect` for a payload of the message's length, with its :func:`fixed_data_id`."""
+    return bytes((compute_profile2_crc(payload, data_id),)) + payload[1:]
+
+
 def crc_ok(payload: bytes, message: Message) -> bool:
     """Check the profile 2 CRC of a received payload of the right length."""
     return bool(check_profile2_crc(payload, message))
+
+
+def crc_ok_id(payload: bytes, data_id: int) -> bool:
+    """:func:`crc_ok` for a payload of the message's length, with its :func:`fixed_data_id`."""
+    return compute_profile2_crc(payload, data_id) == payload[0]
 
 
 def counter_of(payload: bytes) -> int:

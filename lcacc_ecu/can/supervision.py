@@ -40,13 +40,7 @@ import can
 from cantools.database.can import Database
 
 from lcacc_ecu.can import e2e
-from lcacc_ecu.can.codec import (
-    MessageSpec,
-    decode_raw,
-    message_specs,
-    range_violation,
-    to_physical,
-)
+from lcacc_ecu.can.codec import MessageSpec, checked_physical, decode_raw, message_specs
 
 KINDS: tuple[str, ...] = ("crc", "counter", "dlc", "range", "timeout", "unknown")
 
@@ -126,14 +120,19 @@ class Supervisor:
         if state is None or msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame:
             self._unknown[msg.arbitration_id] = self._unknown.get(msg.arbitration_id, 0) + 1
             return False
-        self._check_timeout(state, now_s)
+        if state.timeout_s is not None and state.last_rx_s is not None and not state.timed_out:
+            self._check_timeout(state, now_s)  # (the guard is _check_timeout's own, inlined)
         spec = state.spec
         data = msg.data
         if len(data) != spec.length:
             return self._reject(state, "dlc")
         data = bytes(data)
         if spec.protected:
-            if not e2e.crc_ok(data, spec.message):
+            if spec.data_id is not None:
+                crc_ok = e2e.crc_ok_id(data, spec.data_id)
+            else:
+                crc_ok = e2e.crc_ok(data, spec.message)
+            if not crc_ok:
                 return self._reject(state, "crc")
             if spec.cycle_s is not None and not self._counter_ok(state, e2e.counter_of(data)):
                 return False
@@ -141,9 +140,10 @@ class Supervisor:
             raw = decode_raw(spec, data)
         except Exception:  # an undefined multiplexer value: the frame carries nothing we know
             return self._reject(state, "range")
-        if range_violation(spec, raw) is not None:
+        physical = checked_physical(spec, raw)
+        if physical is None:
             return self._reject(state, "range")
-        state.values.update(to_physical(spec, raw))  # update: pages of a multiplexed message
+        state.values.update(physical)  # update: pages of a multiplexed message
         state.last_rx_s = now_s
         state.timed_out = False
         state.streak += 1
