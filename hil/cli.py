@@ -50,7 +50,8 @@ def scenarios_command() -> None:
 
     for name in builtin_names():
         sc = load_scenario(name)
-        click.echo(f"{name:<22} {sc.duration_s:5.0f} s  {sc.description.splitlines()[0]}")
+        summary = " ".join(sc.description.split()).split(": ")[0].split(". ")[0].rstrip(".")
+        click.echo(f"{name:<22} {sc.duration_s:5.0f} s  {summary}")
 
 
 @main.command("run")

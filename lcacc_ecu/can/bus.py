@@ -18,6 +18,7 @@ The ``remote`` interface (python-can-remote) works as any other: ``BusOptions("r
 
 from __future__ import annotations
 
+import socket
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -121,8 +122,31 @@ def open_bus(
         cfg["can_filters"] = filters_for(consumed)
     cfg["receive_own_messages"] = receive_own_messages
     try:
-        return can.Bus(ignore_config=True, **cfg)
+        bus = can.Bus(ignore_config=True, **cfg)
     except can.CanInterfaceNotImplementedError as exc:
         raise BusError(f"CAN interface {cfg['interface']!r} is not usable here: {exc}") from exc
     except TypeError as exc:
         raise BusError(f"interface {cfg['interface']!r} rejected the options: {exc}") from exc
+    _enlarge_socket_buffer(bus)
+    return bus
+
+
+#: Receive queue for SocketCAN sockets. The kernel default (~200 KB, about 250 frames once
+#: its per-frame overhead is counted) overflows when a busy node reads a lock-step burst late;
+#: a lost frame would make the run differ from the same run on another bus.
+SOCKET_RCVBUF_BYTES = 4 << 20
+
+
+def _enlarge_socket_buffer(bus: can.BusABC) -> None:
+    """Give a SocketCAN socket a deep receive queue (forced as root, else up to rmem_max)."""
+    sock = getattr(bus, "socket", None)
+    if not isinstance(sock, socket.socket):
+        return
+    for option in (getattr(socket, "SO_RCVBUFFORCE", None), socket.SO_RCVBUF):
+        if option is None:
+            continue
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, option, SOCKET_RCVBUF_BYTES)
+            return
+        except OSError:
+            continue
