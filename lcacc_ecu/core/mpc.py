@@ -159,6 +159,164 @@ def clip_plan(plan: np.ndarray | list[float], u_prev: float, a_min: float, a_max
     return out
 
 
+# Per-step data vector d of the linear maps (no vehicle stops within the horizon).
+D_VH, D_AH, D_VEH, D_VSET, D_DDES, D_UPREV, D_ONE = 0, 1, 2, 14, 15, 16, 17
+N_D = 18
+# Candidate bound families (P rows each): row bound minus the row's free response.
+(C_LO_THW, C_LO_TTC, C_LD_THW, C_LD_TTC, C_RO_THW, C_RO_TTC, C_RD_THW, C_RD_TTC, C_VSET,
+ C_TRK_HI_LO, C_TRK_HI_LD, C_TRK_LO_LO, C_TRK_LO_LD, C_V_HI_LO, C_V_HI_LD, C_V_LO_LO,
+ C_V_LO_LD, C_V_LO_ZERO, C_JERK_HI, C_JERK_LO) = range(20)
+N_CAND = 20
+# Weighted data of the linear cost: [lam_s v_h, lam_s a_h, lam_v v_h, lam_v a_h,
+# lam_lo (s0, v0, a0)_lo, lam_ld (s0, v0, a0)_ld, lam_s d_des, lam_cc v_set].
+N_DW = 12
+
+
+class StepMaps:
+    """Precomputed linear maps from one step's data to the QP's f and row bounds.
+
+    Everything per step that is linear in the request is folded into two matrices built
+    once: ``Y = M d`` gives every candidate row bound (bound minus free response), and
+    ``f_U = K dw`` the linear cost, with ``d``/``dw`` short data vectors (18 and 12 floats).
+    The bounds are then gathered from ``Y`` by per-pattern index arrays (absent rows point at
+    a +-INF entry; the tracking and speed ranges of two followed leaders take the tighter
+    candidate). A vehicle that stops within the horizon makes its trajectory non-linear in
+    (s0, v0, a0): those steps use the same maps over the explicit trajectories instead.
+    """
+
+    def __init__(self, mpc: Mpc, Phi_rows: np.ndarray) -> None:
+        P = mpc.P
+        t = mpc._t
+        # Full data layout: [v_h, a_h, S (4P), V (4P), v_set, d_des, u_prev, 1].
+        fs, fv = 2, 2 + 4 * P
+        f_vset, f_ddes, f_uprev, f_one = fv + 4 * P, fv + 4 * P + 1, fv + 4 * P + 2, fv + 4 * P + 3
+        self.n_full = f_one + 1
+        M = np.zeros((N_CAND * P, self.n_full))
+        eye = np.eye(P)
+
+        def blk(c: int) -> slice:
+            return slice(c * P, (c + 1) * P)
+
+        def s_of(k: int) -> slice:
+            return slice(fs + k * P, fs + (k + 1) * P)
+
+        def v_of(k: int) -> slice:
+            return slice(fv + k * P, fv + (k + 1) * P)
+
+        def minus_free(c: int, fam: int) -> None:
+            rows = Phi_rows[fam * P:(fam + 1) * P]
+            M[blk(c), 0] -= rows[:, 1]  # the host starts at s = 0: only v_h and a_h act
+            M[blk(c), 1] -= rows[:, 2]
+
+        sf = mpc._params.safety
+        safety = ((C_LO_THW, ROW_LO_THW, 0, 0.0), (C_LO_TTC, ROW_LO_TTC, 0, sf.ttc_lo),
+                  (C_LD_THW, ROW_LD_THW, 1, 0.0), (C_LD_TTC, ROW_LD_TTC, 1, sf.ttc_ld),
+                  (C_RO_THW, ROW_RO_THW, 2, sf.thw_ro), (C_RO_TTC, ROW_RO_TTC, 2, sf.ttc_ro),
+                  (C_RD_THW, ROW_RD_THW, 3, sf.thw_rd), (C_RD_TTC, ROW_RD_TTC, 3, sf.ttc_rd))
+        for c, fam, k, coef in safety:  # s_k + coef v_k
+            M[blk(c), s_of(k)] += eye
+            M[blk(c), v_of(k)] += coef * eye
+            minus_free(c, fam)
+        M[blk(C_VSET), f_vset] = 1.0
+        minus_free(C_VSET, ROW_VSET)
+        for k, (c_hi, c_lo) in enumerate(((C_TRK_HI_LO, C_TRK_LO_LO), (C_TRK_HI_LD, C_TRK_LO_LD))):
+            for c, fam, off in ((c_hi, ROW_TRK_HI, mpc._dd_lo), (c_lo, ROW_TRK_LO, mpc._dd_hi)):
+                M[blk(c), s_of(k)] += eye  # s_k - d_des - dd
+                M[blk(c), f_ddes] = -1.0
+                M[blk(c), f_one] = -off
+                minus_free(c, fam)
+        for k, (c_hi, c_lo) in enumerate(((C_V_HI_LO, C_V_LO_LO), (C_V_HI_LD, C_V_LO_LD))):
+            for c, fam, off in ((c_hi, ROW_V_HI, mpc._dv_hi), (c_lo, ROW_V_LO, mpc._dv_lo)):
+                M[blk(c), v_of(k)] += eye  # v_k + dv
+                M[blk(c), f_one] = off
+                minus_free(c, fam)
+        minus_free(C_V_LO_ZERO, ROW_V_LO)  # v >= 0
+        M[blk(C_JERK_HI), f_one] = mpc._du
+        M[blk(C_JERK_LO), f_one] = -mpc._du
+        M[C_JERK_HI * P, f_uprev] = M[C_JERK_LO * P, f_uprev] = 1.0  # u_0 - u_prev
+        self.M_full = M
+
+        # Linear cost over the weighted full data [lam_s v_h, lam_s a_h, lam_v v_h, lam_v a_h,
+        # lam_lo S_lo, lam_lo V_lo, lam_ld S_ld, lam_ld V_ld, lam_s d_des, lam_cc v_set]:
+        # f_U = 2 G_s' w_dd (lam_s s_free - ms) + 2 G_v' w_dv (lam_v v_free - mv).
+        gs = 2.0 * mpc._w_dd * mpc.G_s.T
+        gv = 2.0 * mpc._w_dv * mpc.G_v.T
+        K = np.zeros((P, 4 + 4 * P + 2))
+        K[:, 0], K[:, 1] = gs @ mpc.Phi_s[:, 1], gs @ mpc.Phi_s[:, 2]
+        K[:, 2], K[:, 3] = gv @ mpc.Phi_v[:, 1], gv @ mpc.Phi_v[:, 2]
+        for k in range(2):
+            K[:, 4 + 2 * k * P:4 + (2 * k + 1) * P] = -gs
+            K[:, 4 + (2 * k + 1) * P:4 + (2 * k + 2) * P] = -gv
+        K[:, -2] = gs.sum(axis=1)
+        K[:, -1] = -gv.sum(axis=1)
+        self.K_full = K
+
+        # Trajectories linear in (s0, v0, a0) while no vehicle stops: S = s0 + t v0 + t^2/2 a0.
+        L = np.zeros((self.n_full, N_D))
+        L[0, D_VH] = L[1, D_AH] = 1.0
+        for k in range(4):
+            j = D_VEH + 3 * k
+            L[s_of(k), j], L[s_of(k), j + 1], L[s_of(k), j + 2] = 1.0, t, 0.5 * t * t
+            L[v_of(k), j + 1], L[v_of(k), j + 2] = 1.0, t
+        L[f_vset, D_VSET] = L[f_ddes, D_DDES] = L[f_uprev, D_UPREV] = L[f_one, D_ONE] = 1.0
+        self.M = np.ascontiguousarray(M @ L)
+        Lf = np.zeros((K.shape[1], N_DW))
+        Lf[:4, :4] = np.eye(4)
+        for k in range(2):
+            base = 4 + 2 * k * P
+            Lf[base:base + P, 4 + 3 * k], Lf[base:base + P, 5 + 3 * k] = 1.0, t
+            Lf[base:base + P, 6 + 3 * k] = 0.5 * t * t
+            Lf[base + P:base + 2 * P, 5 + 3 * k], Lf[base + P:base + 2 * P, 6 + 3 * k] = 1.0, t
+        Lf[-2, 10] = Lf[-1, 11] = 1.0
+        self.K = np.ascontiguousarray(K @ Lf)
+        self._P = P
+        self._patterns: dict[tuple[bool, ...], tuple[np.ndarray, ...]] = {}
+
+    def indices(self, key: tuple[bool, ...]) -> tuple[np.ndarray, ...]:
+        """Gather indices (upper: 2 candidates, lower: 3) into ``[Y, +INF, -INF]`` for a
+        pattern (Lo, Ld, Ro, Rd constrained; Lo, Ld followed with tracking limits)."""
+        got = self._patterns.get(key)
+        if got is None:
+            got = self._patterns[key] = self._build_indices(*key)
+        return got
+
+    def _build_indices(self, c_lo: bool, c_ld: bool, c_ro: bool, c_rd: bool, f_lo: bool,
+                       f_ld: bool) -> tuple[np.ndarray, ...]:
+        P = self._P
+        pos_inf, neg_inf = N_CAND * P, N_CAND * P + 1
+        up: list[list[int | None]] = [[None] for _ in range(N_FAMILIES)]
+        lo: list[list[int | None]] = [[None] for _ in range(N_FAMILIES)]
+        for on, fams in ((c_lo, ((ROW_LO_THW, C_LO_THW), (ROW_LO_TTC, C_LO_TTC))),
+                         (c_ld, ((ROW_LD_THW, C_LD_THW), (ROW_LD_TTC, C_LD_TTC)))):
+            for fam, c in fams:
+                up[fam] = [c if on else None]
+        for on, fams in ((c_ro, ((ROW_RO_THW, C_RO_THW), (ROW_RO_TTC, C_RO_TTC))),
+                         (c_rd, ((ROW_RD_THW, C_RD_THW), (ROW_RD_TTC, C_RD_TTC)))):
+            for fam, c in fams:
+                lo[fam] = [c if on else None]
+        up[ROW_VSET] = [C_VSET]
+        followed = [k for k, on in enumerate((f_lo, f_ld)) if on]
+        if followed:
+            up[ROW_TRK_HI] = [(C_TRK_HI_LO, C_TRK_HI_LD)[k] for k in followed]
+            lo[ROW_TRK_LO] = [(C_TRK_LO_LO, C_TRK_LO_LD)[k] for k in followed]
+            up[ROW_V_HI] = [(C_V_HI_LO, C_V_HI_LD)[k] for k in followed]
+        lo[ROW_V_LO] = [C_V_LO_ZERO] + [(C_V_LO_LO, C_V_LO_LD)[k] for k in followed]
+        up[ROW_JERK], lo[ROW_JERK] = [C_JERK_HI], [C_JERK_LO]
+
+        def gather(fams: list[list[int | None]], count: int, open_end: int) -> list[np.ndarray]:
+            out = []
+            for j in range(count):
+                idx = np.empty(N_FAMILIES * P, dtype=np.intp)
+                for fam, cands in enumerate(fams):
+                    c = cands[min(j, len(cands) - 1)]  # repeat the last: min/max unchanged
+                    rows = slice(fam * P, (fam + 1) * P)
+                    idx[rows] = open_end if c is None else c * P + np.arange(P)
+                out.append(idx)
+            return out
+
+        return (*gather(up, 2, pos_inf), *gather(lo, 3, neg_inf))
+
+
 class Mpc:
     """The dual-target MPC: build once, then :meth:`solve` each cycle; never raises."""
 
@@ -172,6 +330,7 @@ class Mpc:
         self.Phi_s, self.Phi_v = Phi[0::3], Phi[1::3]
         self.G_s, self.G_v = Gamma[0::3], Gamma[1::3]
         self._t = T * np.arange(1, P + 1)
+        self._t_end = float(self._t[-1])
         self._T = T
         self._a_min, self._a_max = cf.a_min, cf.a_max
         self._du = cf.j_max * T
@@ -183,22 +342,36 @@ class Mpc:
         # Per-vehicle constraint coefficients on the host speed, order [lo, ld, ro, rd].
         self._thw = np.array([sf.thw_lo, sf.thw_ld, sf.thw_ro, sf.thw_rd])
         self._ttc = np.array([sf.ttc_lo, sf.ttc_ld, sf.ttc_ro, sf.ttc_rd])
-        self._sign = np.array([1.0, 1.0, -1.0, -1.0])
-        # Safety bound of family k (rows 0..7) = s_veh[veh[k]] + coef[k] * v_veh[veh[k]];
-        # leaders' rows (0..3) are upper bounds, rear vehicles' rows (4..7) lower bounds.
-        self._safe_veh = np.array([0, 0, 1, 1, 2, 2, 3, 3])
-        self._safe_coef = np.array([0.0, sf.ttc_lo, 0.0, sf.ttc_ld,
-                                    sf.thw_ro, sf.ttc_ro, sf.thw_rd, sf.ttc_rd])[:, None]
-        self.A, self._Phi_rows = self._constraint_matrix()
-        self._GsvT = np.hstack([self.G_s.T, self.G_v.T])  # f_U = 2 [G_s' G_v'] r
+        self._sign = (1.0, 1.0, -1.0, -1.0)
+        self.A, Phi_rows = self._constraint_matrix()
         # Leaders' safety slacks at full weight; rear, tracking and speed ones yield to them.
         self._slack_scale = np.array([1.0, 1.0, sf.secondary_slack_factor,
                                       sf.secondary_slack_factor, 1.0,
                                       sf.secondary_slack_factor, sf.secondary_slack_factor])
-        self._f_slack = sf.w_slack_lin * self._slack_scale
+        n = self.n
+        self._H_s = np.zeros((n, n))
+        self._H_v = np.zeros((n, n))
+        self._H_c = np.zeros((n, n))
+        self._H_s[:P, :P] = 2.0 * self._w_dd * (self.G_s.T @ self.G_s)
+        self._H_v[:P, :P] = 2.0 * self._w_dv * (self.G_v.T @ self.G_v)
+        self._H_c[:P, :P] = 2.0 * self._w_a * np.eye(P)
+        self._H_c[P:, P:] = 2.0 * sf.w_slack * np.diag(self._slack_scale)
+        self._maps = StepMaps(self, Phi_rows)
+        # Per-step buffers, written in place by _assemble (never handed out: see problem()).
+        self._d = np.zeros(N_D)
+        self._d[D_ONE] = 1.0
+        self._dw = np.zeros(N_DW)
+        self._y = np.empty(N_CAND * P + 2)
+        self._y[-2:] = INF, -INF
+        m = N_FAMILIES * P
+        self._tmp = (np.empty(m), np.empty(m))
+        self._f = np.zeros(n)
+        self._f[P:] = sf.w_slack_lin * self._slack_scale
+        self._lower0, self._upper0 = self._static_bounds()
+        self._lower = self._lower0.copy()
+        self._upper = self._upper0.copy()
         self._key: tuple[float, float] | None = None
         self._H0 = self.hessian(0.0, 0.0)
-        self._lower0, self._upper0 = self._static_bounds()
         factory = backend_factory or (
             lambda H, A, lo, up, s: make_backend(s.backend, H, A, lo, up, s)
         )
@@ -252,16 +425,10 @@ class Mpc:
         return lower, upper
 
     def hessian(self, lam_lo: float, lam_ld: float) -> np.ndarray:
-        """H of 1/2 z'Hz for effective weights (absent leaders already at 0)."""
-        P = self.P
+        """H of 1/2 z'Hz for effective weights (absent leaders already at 0); a new array."""
         lam_s = lam_lo + lam_ld
         lam_v = lam_s + max(0.0, 1.0 - lam_s)
-        H = np.zeros((self.n, self.n))
-        H[:P, :P] = 2.0 * (self._w_dd * lam_s * (self.G_s.T @ self.G_s)
-                           + self._w_dv * lam_v * (self.G_v.T @ self.G_v)
-                           + self._w_a * np.eye(P))
-        H[P:, P:] = 2.0 * self._params.safety.w_slack * np.diag(self._slack_scale)
-        return H
+        return self._H_c + lam_s * self._H_s + lam_v * self._H_v
 
     # --- per-step ---------------------------------------------------------------------------
     def reset(self) -> None:
@@ -275,7 +442,7 @@ class Mpc:
         u_prev = min(max(req.u_prev, self._a_min), self._a_max) if math.isfinite(
             req.u_prev) else 0.0
         try:
-            f, lower, upper, key = self._assemble(req, u_prev)
+            key = self._assemble(req, u_prev)
         except ValueError as exc:
             return self._fallback(u_prev, f"invalid request: {exc}", 0, 0.0)
         H = None
@@ -284,7 +451,7 @@ class Mpc:
             self._key = key
         t0 = time.perf_counter_ns()
         try:
-            sol = self._backend.solve(f, lower, upper, H)
+            sol = self._backend.solve(self._f, self._lower, self._upper, H)
         except Exception as exc:  # a backend must not raise, but the loop must survive one
             dt = (time.perf_counter_ns() - t0) / 1000.0
             self._key = None
@@ -293,7 +460,7 @@ class Mpc:
         if not sol.ok or sol.x is None:
             self._key = None  # hand H over again next time, whatever the failure left behind
             return self._fallback(u_prev, sol.status, sol.iterations, dt)
-        plan = clip_plan(sol.x[:self.P], u_prev, self._a_min, self._a_max, self._du)
+        plan = clip_plan(sol.x[:self.P].tolist(), u_prev, self._a_min, self._a_max, self._du)
         self._plan = plan
         return MpcResult(a_des=plan[0], plan=tuple(plan), ok=True, fallback=False,
                          status=sol.status, iterations=sol.iterations, solve_time_us=dt)
@@ -303,8 +470,9 @@ class Mpc:
 
         Raises ValueError on a non-finite request (``solve`` turns that into a fallback)."""
         u_prev = min(max(req.u_prev, self._a_min), self._a_max)
-        f, lower, upper, key = self._assemble(req, u_prev)
-        return QpProblem(H=self.hessian(*key), f=f, A=self.A, lower=lower, upper=upper)
+        key = self._assemble(req, u_prev)
+        return QpProblem(H=self.hessian(*key), f=self._f.copy(), A=self.A,
+                         lower=self._lower.copy(), upper=self._upper.copy())
 
     def _fallback(self, u_prev: float, status: str, iterations: int, dt: float) -> MpcResult:
         """Previous plan shifted by one (last repeated), or u_prev held, clipped."""
@@ -315,71 +483,71 @@ class Mpc:
         return MpcResult(a_des=plan[0], plan=tuple(plan), ok=False, fallback=True,
                          status=status, iterations=iterations, solve_time_us=dt)
 
-    def _assemble(
-        self, req: MpcRequest, u_prev: float
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[float, float]]:
-        """f, lower, upper for this request and the effective weights (the key of H)."""
-        P, n = self.P, self.n
+    def _assemble(self, req: MpcRequest, u_prev: float) -> tuple[float, float]:
+        """Write f, lower, upper of this request into the step buffers; return the effective
+        weights (the key of H). Two matrix-vector products and a few gathers."""
         vehicles = (req.lo, req.ld, req.ro, req.rd)
-        present = [veh is not None for veh in vehicles]
-        gaps, speeds, accels = [0.0] * 4, [0.0] * 4, [0.0] * 4
-        for k, veh in enumerate(vehicles):
-            if veh is not None:
-                gaps[k], speeds[k], accels[k] = veh.gap_m, max(veh.speed_mps, 0.0), veh.accel_mps2
-        scalars = (req.v_h, req.a_h, req.v_set, req.time_gap_s, req.lambda_lo, req.lambda_ld,
-                   *gaps, *speeds, *accels)
-        if not all(math.isfinite(x) for x in scalars):
+        d = [max(req.v_h, 0.0), req.a_h]
+        stops = False
+        for sign, veh in zip(self._sign, vehicles, strict=True):
+            if veh is None:
+                d += (0.0, 0.0, 0.0)
+                continue
+            v0, a0 = max(veh.speed_mps, 0.0), veh.accel_mps2
+            d += (sign * veh.gap_m, v0, a0)
+            stops = stops or (a0 < 0.0 and v0 < -a0 * self._t_end)
+        v_h, a_h = d[0], req.a_h
+        d_des = req.time_gap_s * (v_h + self._T * a_h) + self._d_safe
+        d += (req.v_set, d_des, u_prev, 1.0)
+        if not math.isfinite(sum(d) + req.v_h + req.lambda_lo + req.lambda_ld):
             raise ValueError("non-finite value")
-        v_h = max(req.v_h, 0.0)
-        x0 = np.array([0.0, v_h, req.a_h])
-        s_veh, v_veh = predict_vehicles(self._sign * np.array(gaps, dtype=float),
-                                        np.array(speeds, dtype=float),
-                                        np.array(accels, dtype=float), self._t)
-        lam_lo = min(max(req.lambda_lo, 0.0), 1.0) if present[0] else 0.0
-        lam_ld = min(max(req.lambda_ld, 0.0), 1.0) if present[1] else 0.0
+        lo_on, ld_on = req.lo is not None, req.ld is not None
+        lam_lo = min(max(req.lambda_lo, 0.0), 1.0) if lo_on else 0.0
+        lam_ld = min(max(req.lambda_ld, 0.0), 1.0) if ld_on else 0.0
         lam_s = lam_lo + lam_ld
         lam_cc = max(0.0, 1.0 - lam_s)
-        d_des = req.time_gap_s * (v_h + self._T * req.a_h) + self._d_safe
+        lam_v = lam_s + lam_cc
+        maps, y, P = self._maps, self._y, self.P
+        f_u = self._f[:P]
+        if not stops:
+            self._d[:] = d
+            self._dw[:] = (lam_s * v_h, lam_s * a_h, lam_v * v_h, lam_v * a_h,
+                           lam_lo * d[2], lam_lo * d[3], lam_lo * d[4],
+                           lam_ld * d[5], lam_ld * d[6], lam_ld * d[7],
+                           lam_s * d_des, lam_cc * req.v_set)
+            np.dot(maps.M, self._d, out=y[:-2])
+            np.dot(maps.K, self._dw, out=f_u)
+        else:
+            self._assemble_explicit(d, lam_lo, lam_ld, lam_s, lam_v, lam_cc)
+        safety, trk = req.safety, req.tracking_limits
+        iu1, iu2, jl1, jl2, jl3 = maps.indices((
+            safety and lo_on, safety and ld_on, safety and req.ro is not None,
+            safety and req.rd is not None, trk and lam_lo > 0.0, trk and lam_ld > 0.0))
+        t1, t2 = self._tmp
+        n = self.n
+        np.take(y, iu1, out=t1)
+        np.take(y, iu2, out=t2)
+        np.minimum(t1, t2, out=self._upper[n:])
+        np.take(y, jl1, out=t1)
+        np.take(y, jl2, out=t2)
+        np.maximum(t1, t2, out=t1)
+        np.take(y, jl3, out=t2)
+        np.maximum(t1, t2, out=self._lower[n:])
+        return (lam_lo, lam_ld)
 
-        # Linear cost: f_U = 2 G_s' w_dd (lam_s s_free - ms) + 2 G_v' w_dv (lam_v v_free - mv).
-        free = self._Phi_rows @ x0  # free response of every row
-        s_free = free[ROW_TRK_HI * P:(ROW_TRK_HI + 1) * P]  # tracking rows: s alone
-        v_free = free[ROW_V_HI * P:(ROW_V_HI + 1) * P]  # speed rows: v alone
-        ms = lam_lo * (s_veh[0] - d_des) + lam_ld * (s_veh[1] - d_des)
-        mv = lam_lo * v_veh[0] + lam_ld * v_veh[1] + lam_cc * req.v_set
-        r = np.concatenate((self._w_dd * (lam_s * s_free - ms),
-                            self._w_dv * ((lam_s + lam_cc) * v_free - mv)))
-        f = np.concatenate((2.0 * (self._GsvT @ r), self._f_slack))
-
-        lower = self._lower0.copy()
-        upper = self._upper0.copy()
-        rows_lo = lower[n:].reshape(N_FAMILIES, P)  # views into lower/upper
-        rows_hi = upper[n:].reshape(N_FAMILIES, P)
-        if req.safety and any(present):
-            idx = self._safe_veh
-            bound = s_veh[idx] + self._safe_coef * v_veh[idx]
-            on = np.repeat(present, 2)[:, None]
-            rows_hi[:4] = np.where(on[:4], bound[:4], INF)
-            rows_lo[4:8] = np.where(on[4:], bound[4:], -INF)
-        rows_hi[ROW_VSET] = req.v_set
-        v_hi = rows_hi[ROW_V_HI]  # view: open unless a followed leader limits it
-        v_lo = np.zeros(P)
-        if req.tracking_limits:
-            for k, lam in ((0, lam_lo), (1, lam_ld)):
-                if lam > 0.0:
-                    base = s_veh[k] - d_des
-                    np.minimum(rows_hi[ROW_TRK_HI], base - self._dd_lo, out=rows_hi[ROW_TRK_HI])
-                    np.maximum(rows_lo[ROW_TRK_LO], base - self._dd_hi, out=rows_lo[ROW_TRK_LO])
-                    np.minimum(v_hi, v_veh[k] + self._dv_hi, out=v_hi)
-                    np.maximum(v_lo, v_veh[k] + self._dv_lo, out=v_lo)
-        rows_lo[ROW_V_LO] = v_lo
-        # Shift the state rows by their free response. Open rows stay open: INF - x == INF in
-        # floating point for any |x| < 1e13.
-        m_state = ROW_JERK * P
-        lower[n:n + m_state] -= free[:m_state]
-        upper[n:n + m_state] -= free[:m_state]
-        j = n + ROW_JERK * P
-        lower[j] += u_prev
-        upper[j] += u_prev
-
-        return f, lower, upper, (lam_lo, lam_ld)
+    def _assemble_explicit(self, d: list[float], lam_lo: float, lam_ld: float, lam_s: float,
+                           lam_v: float, lam_cc: float) -> None:
+        """Y and f_U over the explicit vehicle trajectories (a vehicle stops in the horizon)."""
+        P, maps = self.P, self._maps
+        s0 = np.array(d[D_VEH:D_VEH + 12:3])
+        v0 = np.array(d[D_VEH + 1:D_VEH + 12:3])
+        a0 = np.array(d[D_VEH + 2:D_VEH + 12:3])
+        s_veh, v_veh = predict_vehicles(s0, v0, a0, self._t)
+        full = np.concatenate(([d[D_VH], d[D_AH]], s_veh.ravel(), v_veh.ravel(),
+                               d[D_VSET:D_ONE + 1]))
+        np.dot(maps.M_full, full, out=self._y[:-2])
+        dw = np.concatenate(([lam_s * d[D_VH], lam_s * d[D_AH], lam_v * d[D_VH],
+                              lam_v * d[D_AH]], lam_lo * s_veh[0], lam_lo * v_veh[0],
+                             lam_ld * s_veh[1], lam_ld * v_veh[1],
+                             [lam_s * d[D_DDES], lam_cc * d[D_VSET]]))
+        np.dot(maps.K_full, dw, out=self._f[:P])

@@ -443,3 +443,117 @@ def test_bench_main_json(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["--solver", "daqp", "--steps", "20", "--json"]) == 0
     data = json.loads(capsys.readouterr().out)
     assert data["steps"] == 20 and data["target"] == "Controller.step"
+
+
+# --- the precomputed step maps against a direct construction --------------------------------
+def reference_qp(mpc: Mpc, req: MpcRequest) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """f, lower, upper written out family by family from the module docstring, with explicit
+    vehicle trajectories: the slow, obvious construction the step maps must reproduce."""
+    sf, tr = P0.safety, P0.tracking
+    v_h = max(req.v_h, 0.0)
+    x0 = np.array([0.0, v_h, req.a_h])
+    s_free, v_free = mpc.Phi_s @ x0, mpc.Phi_v @ x0
+    t = T * np.arange(1, NP + 1)
+    traj = []
+    for sign, veh in zip((1, 1, -1, -1), (req.lo, req.ld, req.ro, req.rd), strict=True):
+        if veh is None:
+            traj.append(None)
+            continue
+        s, v = predict_vehicles(np.array([sign * veh.gap_m]), np.array([max(veh.speed_mps, 0)]),
+                                np.array([veh.accel_mps2]), t)
+        traj.append((s[0], v[0]))
+    lam = [min(max(x, 0.0), 1.0) if traj[k] is not None else 0.0
+           for k, x in enumerate((req.lambda_lo, req.lambda_ld))]
+    lam_cc = max(0.0, 1.0 - sum(lam))
+    d_des = req.time_gap_s * (v_h + T * req.a_h) + P0.following.d_safe
+    # Gradient of the stage costs at U = 0, term by term.
+    g = np.zeros(NP)
+    for k in (0, 1):
+        if lam[k] > 0.0:
+            s_l, v_l = traj[k]  # type: ignore[misc]
+            g += 2 * lam[k] * (tr.w_dd * mpc.G_s.T @ (s_free - s_l + d_des)
+                               + tr.w_dv * mpc.G_v.T @ (v_free - v_l))
+    g += 2 * lam_cc * tr.w_dv * mpc.G_v.T @ (v_free - req.v_set)
+    scale = [1, 1, sf.secondary_slack_factor, sf.secondary_slack_factor, 1,
+             sf.secondary_slack_factor, sf.secondary_slack_factor]
+    f = np.concatenate([g, sf.w_slack_lin * np.array(scale)])
+    INF_ = 1e30
+    lo_b = np.full((14, NP), -INF_)
+    hi_b = np.full((14, NP), INF_)
+    coefs = [(sf.thw_lo, sf.ttc_lo), (sf.thw_ld, sf.ttc_ld), (sf.thw_ro, sf.ttc_ro),
+             (sf.thw_rd, sf.ttc_rd)]
+    for k in range(4):
+        if traj[k] is None or not req.safety:
+            continue
+        s_k, v_k = traj[k]  # type: ignore[misc]
+        thw, ttc = coefs[k]
+        if k < 2:  # s + THW v <= s_l ;  s + TTC v <= s_l + TTC v_l
+            hi_b[2 * k] = s_k - (s_free + thw * v_free)
+            hi_b[2 * k + 1] = s_k + ttc * v_k - (s_free + ttc * v_free)
+        else:  # s >= s_r + THW v_r ;  s + TTC v >= s_r + TTC v_r
+            lo_b[2 * k] = s_k + thw * v_k - s_free
+            lo_b[2 * k + 1] = s_k + ttc * v_k - (s_free + ttc * v_free)
+    hi_b[8] = req.v_set - v_free
+    v_low = np.zeros(NP)
+    for k in (0, 1):
+        if lam[k] > 0.0 and req.tracking_limits:
+            s_l, v_l = traj[k]  # type: ignore[misc]
+            hi_b[9] = np.minimum(hi_b[9], s_l - d_des - tr.dd_min - s_free)
+            lo_b[10] = np.maximum(lo_b[10], s_l - d_des - tr.dd_max - s_free)
+            hi_b[11] = np.minimum(hi_b[11], v_l + tr.dv_max - v_free)
+            v_low = np.maximum(v_low, v_l + tr.dv_min)
+    lo_b[12] = v_low - v_free
+    u_prev = min(max(req.u_prev, A_MIN), A_MAX)
+    lo_b[13], hi_b[13] = -DU, DU
+    lo_b[13, 0] += u_prev
+    hi_b[13, 0] += u_prev
+    var_lo = np.concatenate([np.full(NP, A_MIN), np.zeros(N_SLACK)])
+    var_hi = np.concatenate([np.full(NP, A_MAX), np.full(N_SLACK, INF_)])
+    return f, np.concatenate([var_lo, lo_b.ravel()]), np.concatenate([var_hi, hi_b.ravel()])
+
+
+def random_request(rng: np.random.Generator) -> MpcRequest:
+    """Any mix of vehicles, weights and switches; about a third of the vehicles brake hard
+    enough to stop within the horizon (the explicit-trajectory path)."""
+
+    def veh(ahead: bool) -> VehiclePrediction | None:
+        if rng.random() < 0.3:
+            return None
+        v = float(rng.uniform(0.0, 30.0))
+        a = float(rng.uniform(-4.0, 2.0))
+        if rng.random() < 0.3:
+            v, a = float(rng.uniform(0.0, 1.5)), float(rng.uniform(-8.0, -3.5))
+        return VehiclePrediction(float(rng.uniform(0.0, 120.0 if ahead else 60.0)), v, a)
+
+    return request(v_h=float(rng.uniform(-1.0, 35.0)), a_h=float(rng.uniform(-4, 2)),
+                   u_prev=float(rng.uniform(-6, 3)), v_set=float(rng.uniform(5, 35)),
+                   time_gap_s=float(rng.uniform(0.8, 2.5)), lo=veh(True), ld=veh(True),
+                   ro=veh(False), rd=veh(False), lambda_lo=float(rng.uniform(-0.2, 1.2)),
+                   lambda_ld=float(rng.choice([0.0, rng.uniform(0.0, 1.0)])),
+                   safety=bool(rng.random() < 0.8), tracking_limits=bool(rng.random() < 0.8))
+
+
+def test_step_maps_equal_direct_construction() -> None:
+    mpc = Mpc(params())
+    rng = np.random.default_rng(7)
+    stopping = 0
+    for _ in range(300):
+        req = random_request(rng)
+        stopping += any(v is not None and v.accel_mps2 < 0 and v.speed_mps < -v.accel_mps2 * 0.5
+                        for v in (req.lo, req.ld, req.ro, req.rd))
+        qp = mpc.problem(req)
+        f, lower, upper = reference_qp(mpc, req)
+        np.testing.assert_allclose(qp.f, f, rtol=1e-10, atol=1e-9)
+        np.testing.assert_allclose(qp.lower, lower, rtol=1e-10, atol=1e-9)
+        np.testing.assert_allclose(qp.upper, upper, rtol=1e-10, atol=1e-9)
+    assert stopping > 50  # both paths exercised
+
+
+def test_problem_returns_copies_not_step_buffers() -> None:
+    mpc = Mpc(params())
+    first = mpc.problem(request(lo=VehiclePrediction(40.0, 20.0, 0.0), lambda_lo=1.0))
+    kept = (first.f.copy(), first.lower.copy(), first.upper.copy())
+    mpc.problem(request(v_h=10.0, lo=VehiclePrediction(20.0, 5.0, -1.0), lambda_lo=0.5))
+    mpc.solve(request(v_h=12.0))
+    for a, b in zip((first.f, first.lower, first.upper), kept, strict=True):
+        assert np.array_equal(a, b)
