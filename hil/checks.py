@@ -177,10 +177,16 @@ _CHECKS: dict[str, Callable[[Sequence[Row], Mapping[str, Any]], tuple[bool, Any,
 }
 
 
+MANOEUVRE_PHASES = frozenset({"intent", "steering", "crossed"})
+
+
 def _window(rows: Sequence[Row], e: Expectation) -> list[Row]:
+    """Rows within [from_s, to_s]; with ``during = "manoeuvre"`` only those of a lane change
+    in progress (signal on until completion or abort), when the roles mean what eq. 11 says."""
     lo = -math.inf if e.from_s is None else e.from_s - 1e-9
     hi = math.inf if e.to_s is None else e.to_s + 1e-9
-    return [r for r in rows if lo <= _f(r, "t_s") <= hi]
+    return [r for r in rows if lo <= _f(r, "t_s") <= hi
+            and (e.during is None or r["lc_phase"] in MANOEUVRE_PHASES)]
 
 
 def evaluate(expectations: Sequence[Expectation], rows: Sequence[Row]) -> list[CheckResult]:

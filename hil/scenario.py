@@ -46,6 +46,7 @@ class Expectation:
     params: Mapping[str, Any] = field(default_factory=dict)
     from_s: float | None = None
     to_s: float | None = None
+    during: str | None = None  # "manoeuvre": only rows of a lane change in progress
 
 
 @dataclass(frozen=True)
@@ -378,11 +379,12 @@ def _expectations(root: _Table, duration_s: float) -> tuple[Expectation, ...]:
         to_s = e.num("to_s", None, ge=0.0, le=duration_s)
         if from_s is not None and to_s is not None and to_s <= from_s:
             raise e.error("to_s", f"must be > from_s ({from_s:g})")
+        during = e.str_("during", None, choices=("manoeuvre",))
         qualifier = params.get("role") or params.get("mode")
         default_name = f"{kind}_{qualifier}" if qualifier else kind
         name = e.str_("name", default_name)
         e.done()
-        out.append(Expectation(kind, name, params, from_s, to_s))
+        out.append(Expectation(kind, name, params, from_s, to_s, during))
     return tuple(out)
 
 

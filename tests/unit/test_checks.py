@@ -125,3 +125,18 @@ def test_max_decel_and_empty_windows() -> None:
     assert not r.passed and r.value == 4.0
     r = one("no_collision", rows(), from_s=5.0)  # no rows at all: cannot pass
     assert not r.passed and r.value is None
+
+
+def test_during_manoeuvre_keeps_only_rows_of_a_lane_change_in_progress():
+    from hil.checks import evaluate
+    from hil.scenario import Expectation
+
+    rows = []
+    for i, (phase, gap) in enumerate([("none", 1.0), ("intent", 40.0), ("steering", 35.0),
+                                      ("crossed", 30.0), ("done", 0.0)]):
+        rows.append({"t_s": i * 0.05, "lc_phase": phase, "gap_rd_m": gap, "v_rd_mps": 20.0})
+    e = Expectation("min_gap_m", "rd", {"role": "rd", "ge_m": 25.0}, during="manoeuvre")
+    (result,) = evaluate([e], rows)
+    assert result.passed and result.value == 30.0  # the 1 m before and 0 m after are outside
+    (everything,) = evaluate([Expectation("min_gap_m", "rd", {"role": "rd", "ge_m": 25.0})], rows)
+    assert not everything.passed and everything.value == 0.0
