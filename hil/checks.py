@@ -123,7 +123,7 @@ def _max_abs_jerk(rows: Sequence[Row], p: Mapping[str, Any]) -> tuple[bool, Any,
     if len(t) <= k:
         k = len(t) - 1
     jerk = float(np.max(np.abs((a[k:] - a[:-k]) / (t[k:] - t[:-k]))))
-    return jerk <= p["limit_mps3"], jerk, p["limit_mps3"]
+    return jerk <= p["limit_mps3"] + 1e-9, jerk, p["limit_mps3"]  # command sits on the limit
 
 
 def _min_speed(rows: Sequence[Row], p: Mapping[str, Any]) -> tuple[bool, Any, Any]:
