@@ -153,9 +153,11 @@ def clip_plan(plan: np.ndarray | list[float], u_prev: float, a_min: float, a_max
     out: list[float] = []
     last = u_prev
     for u in plan:
-        u = min(max(float(u), last - du_max, a_min), last + du_max, a_max)
-        out.append(u)
-        last = u
+        lo, hi = last - du_max, last + du_max
+        lo, hi = (lo if lo > a_min else a_min), (hi if hi < a_max else a_max)
+        u = float(u)
+        last = lo if u < lo else (hi if u > hi else u)  # min/max calls cost more than this
+        out.append(last)
     return out
 
 
@@ -370,6 +372,7 @@ class Mpc:
         self._lower0, self._upper0 = self._static_bounds()
         self._lower = self._lower0.copy()
         self._upper = self._upper0.copy()
+        self._lower_rows, self._upper_rows = self._lower[n:], self._upper[n:]  # views
         self._key: tuple[float, float] | None = None
         self._H0 = self.hessian(0.0, 0.0)
         factory = backend_factory or (
@@ -524,15 +527,14 @@ class Mpc:
             safety and lo_on, safety and ld_on, safety and req.ro is not None,
             safety and req.rd is not None, trk and lam_lo > 0.0, trk and lam_ld > 0.0))
         t1, t2 = self._tmp
-        n = self.n
-        np.take(y, iu1, out=t1)
-        np.take(y, iu2, out=t2)
-        np.minimum(t1, t2, out=self._upper[n:])
-        np.take(y, jl1, out=t1)
-        np.take(y, jl2, out=t2)
+        y.take(iu1, out=t1)  # ndarray methods: no Python-level dispatch wrapper
+        y.take(iu2, out=t2)
+        np.minimum(t1, t2, out=self._upper_rows)
+        y.take(jl1, out=t1)
+        y.take(jl2, out=t2)
         np.maximum(t1, t2, out=t1)
-        np.take(y, jl3, out=t2)
-        np.maximum(t1, t2, out=self._lower[n:])
+        y.take(jl3, out=t2)
+        np.maximum(t1, t2, out=self._lower_rows)
         return (lam_lo, lam_ld)
 
     def _assemble_explicit(self, d: list[float], lam_lo: float, lam_ld: float, lam_s: float,

@@ -17,6 +17,7 @@ other than solved, or a non-finite solution all come back as ``ok=False``.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
@@ -69,7 +70,7 @@ def _check_data(f: np.ndarray, lower: np.ndarray, upper: np.ndarray, n: int, m: 
     misread wrong shapes and crossed bounds, sometimes silently."""
     if f.shape != (n,) or lower.shape != (n + m,) or upper.shape != (n + m,):
         return f"bad shapes f {f.shape}, lower {lower.shape}, upper {upper.shape}"
-    if np.any(lower > upper):
+    if (lower > upper).any():  # the ndarray method skips numpy's Python-level wrapper
         return "invalid bounds: lower > upper"
     return ""
 
@@ -143,7 +144,7 @@ class OsqpBackend:
         if info.status_val != osqp.SolverStatus.OSQP_SOLVED:
             return QpSolution(x=None, ok=False, status=str(info.status), iterations=iterations)
         x = np.array(res.x, dtype=float)
-        if not np.all(np.isfinite(x)):
+        if not math.isfinite(x.sum()):
             return QpSolution(x=None, ok=False, status="osqp: non-finite solution",
                               iterations=iterations)
         return QpSolution(x=x, ok=True, status=str(info.status), iterations=iterations)
@@ -204,8 +205,7 @@ class DaqpBackend:
         status = _DAQP_EXIT.get(int(flag), f"exit flag {flag}")
         if flag != 1:  # 2 (soft optimal) cannot happen: we use no DAQP soft constraints
             return QpSolution(x=None, ok=False, status=status, iterations=iterations)
-        x = np.array(x, dtype=float)
-        if not np.all(np.isfinite(x)):
+        if not math.isfinite(x.sum()):  # one reduction; NaN and +-inf propagate into the sum
             return QpSolution(x=None, ok=False, status="daqp: non-finite solution",
                               iterations=iterations)
         return QpSolution(x=x, ok=True, status=status, iterations=iterations)
