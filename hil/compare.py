@@ -1,0 +1,114 @@
+"""`lcacc compare`: run a scenario with LCACC and with conventional ACC, then judge the claims.
+
+Orchestration only: two :func:`hil.launcher.run` calls one after the other (each owns its
+bus; on a shared real bus they must not overlap) into ``DIR/lcacc`` and ``DIR/acc``, then
+:mod:`hil.metrics` -> :mod:`hil.claims` -> ``DIR/comparison.json``, PNG figures
+(:mod:`hil.figures`) and ``DIR/report.md`` (:mod:`hil.report`).
+:func:`compare_runs` does the second half alone on stored run folders.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from hil.claims import evaluate_claims
+from hil.figures import write_figures
+from hil.launcher import RunConfig, read_trace, run
+from hil.metrics import RunAnalysis, analyse_run
+from hil.report import render_report
+from hil.scenario import Scenario
+from hil.summary import clean_json
+from lcacc_ecu.can.bus import BusOptions
+from lcacc_ecu.core.params import Params, load_params
+
+CONTROLLERS = ("lcacc", "acc")
+
+
+@dataclass(frozen=True)
+class CompareConfig:
+    """What `lcacc compare` was asked for; bus/clock/params/solver apply to both runs."""
+
+    scenario: Scenario
+    scenario_ref: str
+    out_dir: Path
+    bus: BusOptions = field(default_factory=lambda: BusOptions(None, None, None))
+    clock: str = "lockstep"
+    params_file: str | None = None
+    solver: str | None = None
+    progress: bool = True
+    command: str = ""  # the command line, for the report
+
+
+@dataclass
+class CompareResult:
+    comparison: dict[str, Any]
+    exit_code: int  # 0 both runs completed, 1 a run failed
+    errors: dict[str, str | None]
+
+
+def _params(params_file: str | None) -> Params:
+    return load_params(params_file) if params_file else Params()
+
+
+def _window_facts(a: RunAnalysis) -> dict[str, Any]:
+    return {"window_s": [round(a.window[0], 3), round(a.window[1], 3)],
+            "trigger_s": round(a.t_trigger_s, 3),
+            "lane_change_start_s": None if a.t_lc_s is None else round(a.t_lc_s, 3)}
+
+
+def compare_runs(scenario: Scenario, run_dirs: dict[str, Path], out_dir: Path,
+                 params: Params | None = None, commands: Sequence[str] = ()) -> dict[str, Any]:
+    """Claims, figures, comparison.json and report.md from two finished run folders.
+
+    ``run_dirs`` maps "lcacc" and "acc" to folders with ``trace.csv`` and ``summary.json``.
+    Claims need both traces; with one missing the claim list is empty.
+    """
+    params = params or Params()
+    summaries: dict[str, Any] = {}
+    analyses: dict[str, RunAnalysis] = {}
+    for name in CONTROLLERS:
+        d = run_dirs[name]
+        summary_path, trace_path = d / "summary.json", d / "trace.csv"
+        summaries[name] = json.loads(summary_path.read_text()) if summary_path.exists() else {}
+        rows = read_trace(trace_path) if trace_path.exists() else []
+        if rows:
+            analyses[name] = analyse_run(rows, scenario, params)
+    complete = len(analyses) == len(CONTROLLERS)
+    claims = evaluate_claims(scenario.name, analyses["lcacc"], analyses["acc"]) if complete \
+        else []
+    comparison = {
+        "scenario": scenario.name,
+        "claims": claims,
+        "runs": summaries,
+        "analysis": {name: _window_facts(a) for name, a in analyses.items()},
+    }
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "comparison.json").write_text(
+        json.dumps(clean_json(comparison), indent=2, allow_nan=False))
+    figures = write_figures(scenario.name, analyses, out_dir) if complete else []
+    notes = [] if complete else ["A run left no trace: no claims, no figures."]
+    rel = [p.relative_to(out_dir).as_posix() for p in figures]
+    (out_dir / "report.md").write_text(render_report(comparison, rel, commands, notes))
+    return comparison
+
+
+def compare(cfg: CompareConfig) -> CompareResult:
+    """Run both controllers, then :func:`compare_runs`; never raises for a failed run."""
+    errors: dict[str, str | None] = {}
+    run_dirs: dict[str, Path] = {}
+    completed = True
+    for name in CONTROLLERS:
+        run_dirs[name] = cfg.out_dir / name
+        result = run(RunConfig(cfg.scenario, cfg.scenario_ref, name, cfg.clock, cfg.bus,
+                               run_dirs[name], cfg.params_file, cfg.solver,
+                               progress=cfg.progress))
+        errors[name] = result.error
+        completed = completed and bool(result.summary.get("completed"))
+    commands = [cfg.command] if cfg.command else []
+    comparison = compare_runs(cfg.scenario, run_dirs, cfg.out_dir, _params(cfg.params_file),
+                              commands)
+    return CompareResult(comparison, 0 if completed else 1, errors)

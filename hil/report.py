@@ -1,0 +1,82 @@
+"""``report.md`` of a comparison: the claim table, the run facts, the figures, the commands.
+
+Pure rendering: ``comparison.json``'s dict in, markdown text out, so a stored run renders
+the same report without running anything.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+HOLDS = {True: "yes", False: "**no**", None: "n/a"}
+
+
+def fmt_value(value: Any) -> str:
+    """A claim value for a table cell: numbers as given, None as 'not in window'."""
+    if value is None:
+        return "not in window"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, float):
+        return f"{value:g}"
+    return str(value)
+
+
+def _cell(text: str) -> str:
+    return text.replace("|", "\\|")
+
+
+def claims_table(claims: Sequence[Mapping[str, Any]]) -> str:
+    """The markdown table with a row per claim: paper, LCACC, ACC, holds."""
+    lines = ["| claim | paper | LCACC | ACC | holds |", "| --- | --- | --- | --- | --- |"]
+    for c in claims:
+        lines.append(
+            f"| {_cell(c['claim'])} | {_cell(str(c['paper']))} | {_cell(fmt_value(c['lcacc']))}"
+            f" | {_cell(fmt_value(c['acc']))} | {HOLDS.get(c['holds'], str(c['holds']))} |"
+        )
+    return "\n".join(lines)
+
+
+def _runs_table(runs: Mapping[str, Mapping[str, Any]]) -> str:
+    lines = ["| run | completed | checks passed | simulated (s) | wall (s) | lane change "
+             "start (s) | modes |", "| --- | --- | --- | --- | --- | --- | --- |"]
+    for name, s in runs.items():
+        checks = s.get("checks", [])
+        passed = sum(1 for c in checks if c.get("passed"))
+        modes = "->".join(m[1] for m in s.get("modes", []))
+        lc = (s.get("lane_change") or {}).get("start_s")
+        lines.append(f"| {name} | {s.get('completed')} | {passed}/{len(checks)} | "
+                     f"{s.get('sim_time_s')} | {s.get('wall_time_s')} | {fmt_value(lc)} | "
+                     f"{modes} |")
+    return "\n".join(lines)
+
+
+def render_report(comparison: Mapping[str, Any], figures: Sequence[str],
+                  commands: Sequence[str], notes: Sequence[str] = ()) -> str:
+    """The whole report; ``figures`` are paths relative to the report's folder."""
+    sc = comparison["scenario"]
+    claims = comparison["claims"]
+    counted = [c for c in claims if c["holds"] is not None]
+    held = sum(1 for c in counted if c["holds"])
+    parts = [
+        f"# {sc}: LCACC vs conventional ACC",
+        "",
+        f"Claims of the paper (spec section 9) that hold here: **{held} of {len(counted)}** "
+        "decidable. *holds* tests the paper's direction (LCACC earlier / smaller / higher "
+        "than ACC); the paper's magnitudes are listed for comparison. Definitions: "
+        "`hil/metrics.py`, `hil/claims.py`.",
+        "",
+        claims_table(claims),
+        "",
+        "## Runs",
+        "",
+        _runs_table(comparison.get("runs", {})),
+    ]
+    if notes:
+        parts += ["", "## Notes", "", *[f"- {n}" for n in notes]]
+    if figures:
+        parts += ["", "## Figures", ""]
+        parts += [f"![{f}]({f})" for f in figures]
+    parts += ["", "## Produced by", "", "```", *commands, "```", ""]
+    return "\n".join(parts)
