@@ -172,3 +172,48 @@ def monitor_command(bus_opts: BusOptions, duration: float | None, interval: floa
                 clear=sys.stdout.isatty())
     finally:
         bus.shutdown()
+
+
+@main.command("compare")
+@click.argument("scenario")
+@bus_options
+@click.option("--clock", type=click.Choice(CLOCKS), default="lockstep", show_default=True,
+              help="Clock of both runs (see `lcacc run`).")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path),
+              default=None, help="Results folder (default: out/compare-SCENARIO).")
+@click.option("--params", "params_file", type=click.Path(exists=True, dir_okay=False),
+              default=None, help="TOML file overriding ECU parameters (both runs).")
+@click.option("--solver", type=click.Choice(["osqp", "daqp"]), default=None,
+              help="QP backend of the ECU (default: osqp).")
+@click.option("--quiet", "-q", is_flag=True, help="No progress line, only the claim table.")
+def compare_command(scenario: str, bus_opts: BusOptions, clock: str, out_dir: Path | None,
+                    params_file: str | None, solver: str | None, quiet: bool) -> None:
+    """Run SCENARIO with LCACC and with conventional ACC and judge the paper's claims.
+
+    Writes DIR/lcacc and DIR/acc (as `lcacc run`), DIR/comparison.json, DIR/report.md and
+    PNG figures. Exit 0 when both runs completed (whatever the claims say), 1 when a run
+    failed.
+    """
+    import shlex
+
+    from hil.compare import CompareConfig, compare
+    from hil.report import claims_table
+    from lcacc_ecu.core.params import ParamError, load_params
+
+    sc = _load(scenario)
+    if params_file:
+        try:
+            load_params(params_file)
+        except ParamError as exc:
+            raise ConfigError(str(exc)) from exc
+    out = out_dir or Path("out") / f"compare-{sc.name}"
+    command = shlex.join(["lcacc", *sys.argv[1:]])
+    cfg = CompareConfig(sc, scenario, out, bus_opts, clock, params_file, solver,
+                        progress=not quiet, command=command)
+    result = compare(cfg)
+    for name, error in result.errors.items():
+        if error:
+            click.echo(f"error ({name}): {error}", err=True)
+    click.echo(claims_table(result.comparison["claims"]))
+    click.echo(f"{sc.name}: comparison -> {out / 'report.md'}")
+    sys.exit(result.exit_code)
