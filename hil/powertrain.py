@@ -112,6 +112,21 @@ class TorqueMap:
         hi = r1[j] + w * (r1[j + 1] - r1[j])
         return lo + u * (hi - lo)
 
+    def torque_and_drag_nm(self, throttle_deg: float, rpm: float) -> tuple[float, float]:
+        """(``torque_nm(throttle_deg, rpm)``, ``torque_nm(0.0, rpm)``) with one rpm look-up:
+        the plant needs both at 500 Hz (the drag is the closed-throttle torque)."""
+        j, w = self._locate(self.rpm, rpm)
+        table = self.table_nm
+        i, u = self._locate(self.throttle_deg, throttle_deg)
+        r0, r1 = table[i], table[i + 1]
+        lo = r0[j] + w * (r0[j + 1] - r0[j])
+        hi = r1[j] + w * (r1[j + 1] - r1[j])
+        i0, u0 = self._locate(self.throttle_deg, 0.0)
+        d0, d1 = table[i0], table[i0 + 1]
+        lo0 = d0[j] + w * (d0[j + 1] - d0[j])
+        hi0 = d1[j] + w * (d1[j + 1] - d1[j])
+        return lo + u * (hi - lo), lo0 + u0 * (hi0 - lo0)
+
     def scaled(self, factor: float) -> TorqueMap:
         """Same map with the positive (combustion-dominated) entries scaled; drag unchanged."""
         table = tuple(
@@ -194,6 +209,14 @@ class ShiftSchedule:
     ) -> int:
         """Gear (1-based) to select, from the gearbox input rpm each gear would have now."""
         up, down = self.thresholds(throttle_frac)
+        return self.next_gear_between(gear, rpm_per_gear, up, down, may_upshift)
+
+    @staticmethod
+    def next_gear_between(
+        gear: int, rpm_per_gear: list[float], up: float, down: float, may_upshift: bool
+    ) -> int:
+        """:meth:`next_gear` with the :meth:`thresholds` already computed (``up``, ``down``):
+        the plant holds the throttle over many internal steps and computes them once."""
         if gear > 1 and rpm_per_gear[gear - 1] < down:
             for g in range(gear - 1, 0, -1):
                 if rpm_per_gear[g - 1] >= down:

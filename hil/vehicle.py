@@ -225,6 +225,14 @@ class LongitudinalVehicle:
         self._f_drive = 0.0
         self._f_brake = 0.0
         self._f_resist = 0.0
+        # Constant subexpressions of _step, evaluated once with the very same operations (so
+        # the 500 Hz loop gives bit-identical results); params are fixed from here on.
+        self._r2 = p.wheel_radius_m ** 2
+        self._m_eff0 = p.mass_kg + p.wheel_inertia_kgm2 / self._r2
+        self._mg = p.mass_kg * p.gravity
+        self._k_aero = 0.5 * p.air_density * p.cd_a_m2
+        self._w_e_min = p.engine_min_rpm / RPM_PER_RAD_S
+        self._eff_overrun = 1.0 / p.driveline_eff
 
     # ----------------------------------------------------------------- read-only state
     @property
@@ -305,8 +313,14 @@ class LongitudinalVehicle:
         total = self._carry + dt_s
         n = math.floor(total / self._dt + 1e-9)
         self._carry = max(total - n * self._dt, 0.0)
+        if n <= 0:
+            return
+        # Everything below is constant while the inputs are held.
+        normal = self._mg * math.cos(grade)
+        f_grade = self._mg * math.sin(grade)
+        up, down = self._schedule.thresholds(thr / p.throttle_max_deg)  # TCU reads the pedal
         for _ in range(n):
-            self._step(thr, brk, grade)
+            self._step(thr, brk, normal, f_grade, up, down)
 
     def _turbine_w(self, gear: int | None = None) -> float:
         p = self.params
@@ -321,12 +335,14 @@ class LongitudinalVehicle:
                 return g
         return 1
 
-    def _update_gear(self, throttle_frac: float) -> None:
+    def _update_gear(self, up_rpm: float, down_rpm: float) -> None:
+        """Shift map at the thresholds of the held throttle (ShiftSchedule.thresholds)."""
         p = self.params
-        rpm = [self._v / p.wheel_radius_m * r * p.final_drive * RPM_PER_RAD_S
-               for r in p.gear_ratios]
+        base = self._v / p.wheel_radius_m
+        fd = p.final_drive
+        rpm = [base * r * fd * RPM_PER_RAD_S for r in p.gear_ratios]
         may_up = self._shift_left <= 0.0 and self._since_shift >= p.shift_dwell_s
-        new = self._schedule.next_gear(self._gear, rpm, throttle_frac, may_up)
+        new = self._schedule.next_gear_between(self._gear, rpm, up_rpm, down_rpm, may_up)
         if new != self._gear and self._shift_left <= 0.0:
             self._shift_from_ratio = p.gear_ratios[self._gear - 1] * p.final_drive
             self._gear = new
@@ -367,46 +383,46 @@ class LongitudinalVehicle:
         """Net crank torque incl. idle governor, rev limiter and shift torque reduction."""
         p = self.params
         rpm = w_e * RPM_PER_RAD_S
-        t_map = p.torque_map.torque_nm(thr_deg, rpm)
-        t_drag = p.torque_map.torque_nm(0.0, rpm)  # closed-throttle drag (negative)
+        # t_drag: closed-throttle drag (negative), the map at 0 deg
+        t_map, t_drag = p.torque_map.torque_and_drag_nm(thr_deg, rpm)
         t_comb = (t_map - t_drag) * rev_limit_factor(rpm, p.rev_limit_rpm, p.rev_limit_band_rpm)
         t_comb *= shift_factor
         t_idle = idle_governor_nm(rpm, p.idle_rpm, p.idle_gain_nm_per_rpm, p.idle_max_torque_nm)
         return t_drag + t_comb + t_idle
 
-    def _step(self, thr_cmd: float, brk_cmd: float, grade: float) -> None:
+    def _step(self, thr_cmd: float, brk_cmd: float, normal: float, f_grade: float,
+              up_rpm: float, down_rpm: float) -> None:
+        """One internal step; ``normal``, ``f_grade`` and the shift thresholds are the held
+        inputs' constants from :meth:`advance`."""
         p = self.params
         dt = self._dt
         thr = self._throttle.step(thr_cmd)
         f_brake_raw = self._brake.step(brk_cmd)
-        self._update_gear(thr_cmd / p.throttle_max_deg)  # TCU reads the pedal, not the plate
+        self._update_gear(up_rpm, down_rpm)
         ratio, shift_factor = self._shift_blend(p.gear_ratios[self._gear - 1] * p.final_drive)
-        w_t = self._v / p.wheel_radius_m * ratio
+        v = self._v
+        w_t = v / p.wheel_radius_m * ratio
         was_locked = self._locked
         self._update_lockup(w_t)
-        m_eff = p.mass_kg + p.wheel_inertia_kgm2 / p.wheel_radius_m ** 2
+        m_eff = self._m_eff0
         if self._locked:
             self._w_e = w_t  # rigid coupling (closing jump accepted, see docs)
             t_e = self._engine_torque(thr, w_t, shift_factor)
             t_gearbox = t_e
-            m_eff += p.engine_inertia_kgm2 * ratio * ratio / p.wheel_radius_m ** 2
+            m_eff += p.engine_inertia_kgm2 * ratio * ratio / self._r2
         else:
-            if was_locked:
-                self._w_e = w_t
-            self._w_e = max(self._w_e, p.engine_min_rpm / RPM_PER_RAD_S)
-            t_e = self._engine_torque(thr, self._w_e, shift_factor)
-            t_imp, t_gearbox = self._converter.torques(self._w_e, w_t)
-        eff = p.driveline_eff if t_gearbox >= 0.0 else 1.0 / p.driveline_eff
+            w_e = w_t if was_locked else self._w_e
+            w_e = self._w_e = max(w_e, self._w_e_min)
+            t_e = self._engine_torque(thr, w_e, shift_factor)
+            t_imp, t_gearbox = self._converter.torques(w_e, w_t)
+        eff = p.driveline_eff if t_gearbox >= 0.0 else self._eff_overrun
         f_drive = t_gearbox * ratio * eff / p.wheel_radius_m
-        normal = p.mass_kg * p.gravity * math.cos(grade)
         transfer = p.mass_kg * self._a * p.cg_height_m / p.wheelbase_m  # last step's accel
         f_trac = p.tyre_mu * max(normal * p.driven_axle_share - transfer, 0.0)
         f_drive = min(max(f_drive, -f_trac), f_trac)
         f_brake = min(f_brake_raw, max(p.tyre_mu * normal - max(-f_drive, 0.0), 0.0))
-        v = self._v
         f_roll = normal * (p.roll_f0 + p.roll_f2_s2pm2 * v * v)
-        f_aero = 0.5 * p.air_density * p.cd_a_m2 * v * v
-        f_grade = p.mass_kg * p.gravity * math.sin(grade)
+        f_aero = self._k_aero * v * v
         f_active = f_drive - f_aero - f_grade  # forces with a direction of their own
         f_friction = f_roll + f_brake  # oppose motion; static up to this value at rest
         moving = v > 0.0 or f_active > f_friction  # else held at rest by friction
@@ -416,8 +432,8 @@ class LongitudinalVehicle:
         self._a = (v_new - v) / dt
         self._v = v_new
         if not self._locked:
-            self._w_e += dt * (t_e - t_imp) / p.engine_inertia_kgm2
-            self._w_e = max(self._w_e, p.engine_min_rpm / RPM_PER_RAD_S)
+            w_e = self._w_e + dt * (t_e - t_imp) / p.engine_inertia_kgm2
+            self._w_e = max(w_e, self._w_e_min)
         self._t_engine = t_e
         self._f_drive = f_drive
         self._f_brake = f_brake
