@@ -1,0 +1,64 @@
+"""The report renders from a stored small run (tests/data/compare_small), no processes."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from hil.claims import S1_CLAIMS
+from hil.compare import compare_runs
+from hil.report import claims_table, fmt_value, render_report
+from hil.scenario import load_scenario
+
+DATA = Path(__file__).resolve().parents[1] / "data" / "compare_small"
+
+
+def test_report_from_stored_run(tmp_path: Path) -> None:
+    runs = {"lcacc": DATA / "lcacc", "acc": DATA / "acc"}
+    comparison = compare_runs(load_scenario("s1"), runs, tmp_path,
+                              commands=["lcacc compare s1 --out out/compare-s1"])
+    stored = json.loads((tmp_path / "comparison.json").read_text())
+    assert stored["scenario"] == "s1"
+    assert set(stored["runs"]) == {"lcacc", "acc"}
+    assert stored["runs"]["lcacc"]["controller"] == "lcacc"
+    assert len(stored["claims"]) == len(S1_CLAIMS) == len(comparison["claims"])
+    for claim in stored["claims"]:
+        assert set(claim) == {"claim", "paper", "lcacc", "acc", "holds"}
+    # the 12 s trace holds Lo's speed change (5 s) and the lane change (7-11 s)
+    assert stored["analysis"]["lcacc"]["trigger_s"] == 5.0
+    assert 6.0 < stored["analysis"]["lcacc"]["lane_change_start_s"] < 9.0
+    report = (tmp_path / "report.md").read_text()
+    headers = ("| claim |", "| run |", "| --- |")
+    table_rows = [ln for ln in report.splitlines()
+                  if ln.startswith("| ") and not ln.startswith(headers)]
+    assert len(table_rows) == len(S1_CLAIMS) + len(runs)  # claim rows + run rows
+    for png in ("motion.png", "tracking.png", "safety_modes.png"):
+        assert f"]({png})" in report
+        assert (tmp_path / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "lcacc compare s1 --out out/compare-s1" in report
+
+
+def test_missing_trace_gives_an_empty_claim_list(tmp_path: Path) -> None:
+    runs = {"lcacc": DATA / "lcacc", "acc": tmp_path / "nothing"}
+    comparison = compare_runs(load_scenario("s1"), runs, tmp_path / "out")
+    assert comparison["claims"] == []
+    assert "left no trace" in (tmp_path / "out" / "report.md").read_text()
+
+
+def test_table_cells() -> None:
+    rows = [{"claim": "a|b", "paper": "p", "lcacc": 1.5, "acc": None, "holds": False},
+            {"claim": "c", "paper": "q", "lcacc": "LCACC->ACC", "acc": 2.0, "holds": None}]
+    table = claims_table(rows).splitlines()
+    assert table[2] == "| a\\|b | p | 1.5 | not in window | **no** |"
+    assert table[3] == "| c | q | LCACC->ACC | 2 | n/a |"
+    assert fmt_value(True) == "yes"
+
+
+def test_render_counts_decidable_claims() -> None:
+    comparison = {"scenario": "s2", "runs": {}, "claims": [
+        {"claim": "x", "paper": "p", "lcacc": 1.0, "acc": 2.0, "holds": True},
+        {"claim": "y", "paper": "p", "lcacc": 1.0, "acc": 2.0, "holds": False},
+        {"claim": "z", "paper": "p", "lcacc": None, "acc": None, "holds": None}]}
+    text = render_report(comparison, [], ["lcacc compare s2"])
+    assert "**1 of 2**" in text
+    assert text.startswith("# s2: LCACC vs conventional ACC")
