@@ -26,7 +26,8 @@ def lane_centre(lane: int, lane_width_m: float) -> float:
 
 def lane_of(y_m: float, lane_width_m: float, n_lanes: int) -> int:
     """Lane the point ``y_m`` is in (a point exactly on a line belongs to the left lane)."""
-    return min(max(math.floor(y_m / lane_width_m + 0.5), 0), n_lanes - 1)
+    lane = math.floor(y_m / lane_width_m + 0.5)  # an int: same as min(max(lane, 0), n - 1)
+    return 0 if lane < 0 else (n_lanes - 1 if lane > n_lanes - 1 else lane)
 
 
 def camera(y_m: float, lane_width_m: float, n_lanes: int) -> tuple[int, float]:
@@ -79,6 +80,16 @@ class QuinticProfile:
         c3, c4, c5 = np.linalg.solve(m, rhs)
         return np.array([c0, c1, c2, c3, c4, c5])
 
+    @cached_property
+    def _coeff_floats(self) -> tuple[float, ...]:
+        """:attr:`_coeffs` as plain floats: the same IEEE products and sums in :meth:`state`
+        as with numpy scalars, without numpy's per-operation overhead."""
+        return tuple(float(c) for c in self._coeffs)
+
+    @cached_property
+    def _end_state(self) -> LateralState:
+        return LateralState(self.y_end_m)
+
     @property
     def end_s(self) -> float:
         return self.t0_s + self.duration_s
@@ -88,13 +99,13 @@ class QuinticProfile:
         if t_s <= self.t0_s:
             return self.start
         if t_s >= self.end_s:
-            return LateralState(self.y_end_m)
-        c = self._coeffs
+            return self._end_state
+        c0, c1, c2, c3, c4, c5 = self._coeff_floats
         tau = t_s - self.t0_s
-        y = c[0] + tau * (c[1] + tau * (c[2] + tau * (c[3] + tau * (c[4] + tau * c[5]))))
-        vy = c[1] + tau * (2 * c[2] + tau * (3 * c[3] + tau * (4 * c[4] + tau * 5 * c[5])))
-        ay = 2 * c[2] + tau * (6 * c[3] + tau * (12 * c[4] + tau * 20 * c[5]))
-        return LateralState(float(y), float(vy), float(ay))
+        y = c0 + tau * (c1 + tau * (c2 + tau * (c3 + tau * (c4 + tau * c5))))
+        vy = c1 + tau * (2 * c2 + tau * (3 * c3 + tau * (4 * c4 + tau * 5 * c5)))
+        ay = 2 * c2 + tau * (6 * c3 + tau * (12 * c4 + tau * 20 * c5))
+        return LateralState(y, vy, ay)
 
     def crossing_time(self, y_line_m: float) -> float | None:
         """First time the path reaches ``y_line_m`` (a lane line), or None if it never does."""

@@ -94,10 +94,16 @@ def gap_between(ahead: Body, behind: Body) -> float:
 
 def lanes_occupied(y_m: float, width_m: float, lane_width_m: float, n_lanes: int) -> set[int]:
     """Lanes whose strip the body (centre ``y_m``, ``width_m`` wide) overlaps."""
-    half = width_m / 2.0
-    lo = lane_of(y_m - half, lane_width_m, n_lanes)
-    hi = lane_of(y_m + half, lane_width_m, n_lanes)
+    lo, hi = lane_span(y_m, width_m, lane_width_m, n_lanes)
     return set(range(lo, hi + 1))
+
+
+def lane_span(y_m: float, width_m: float, lane_width_m: float, n_lanes: int) -> tuple[int, int]:
+    """(lowest, highest) lane of :func:`lanes_occupied`: the lanes form one contiguous range,
+    so two bodies share a lane exactly when their spans overlap (cheaper than sets)."""
+    half = width_m / 2.0
+    return (lane_of(y_m - half, lane_width_m, n_lanes),
+            lane_of(y_m + half, lane_width_m, n_lanes))
 
 
 def overlaps(a: Body, b: Body) -> bool:
@@ -192,14 +198,21 @@ class Traffic:
         """Lane the vehicle's centre is in."""
         return lane_of(vehicle.y_m(t_s), self.lane_width_m, self.n_lanes)
 
-    def _leader_term(self, me: Body, others: Sequence[Body], idm: IdmParams) -> float:
-        """IDM interaction with the nearest overlapping-lane body ahead (0 when none)."""
-        mine = lanes_occupied(me.y_m, me.width_m, self.lane_width_m, self.n_lanes)
+    def _span(self, b: Body) -> tuple[int, int]:
+        return lane_span(b.y_m, b.width_m, self.lane_width_m, self.n_lanes)
+
+    @staticmethod
+    def _leader_term(me: Body, mine: tuple[int, int], others: Sequence[Body],
+                     spans: Sequence[tuple[int, int]], idm: IdmParams) -> float:
+        """IDM interaction with the nearest body ahead sharing a lane (0 when none); ``mine``
+        and ``spans`` are the bodies' :func:`lane_span`, computed once per substep."""
+        lo, hi = mine
+        x = me.x_m
         best: Body | None = None
-        for o in others:
-            if o.x_m <= me.x_m:
+        for o, (o_lo, o_hi) in zip(others, spans, strict=True):
+            if o.x_m <= x:
                 continue
-            if not mine & lanes_occupied(o.y_m, o.width_m, self.lane_width_m, self.n_lanes):
+            if o_lo > hi or lo > o_hi:  # no lane in common
                 continue
             if best is None or o.x_m < best.x_m:
                 best = o
@@ -212,12 +225,18 @@ class Traffic:
         for v in self.vehicles:
             v.fire_events(t_s)
         bodies = [v.body(t_s) for v in self.vehicles]
+        spans = [self._span(b) for b in bodies]  # once per body, not once per pair
+        if host is not None:
+            host_span = self._span(host)
         accels = []
         for i, v in enumerate(self.vehicles):
-            others = [b for j, b in enumerate(bodies) if j != i]
+            others = bodies[:i] + bodies[i + 1:]
+            other_spans = spans[:i] + spans[i + 1:]
             if host is not None:
                 others.append(host)
-            a = v.free_accel(t_s, dt_s) + self._leader_term(bodies[i], others, v.spec.idm)
+                other_spans.append(host_span)
+            a = v.free_accel(t_s, dt_s) + self._leader_term(
+                bodies[i], spans[i], others, other_spans, v.spec.idm)
             accels.append(max(a, -v.spec.idm.max_decel_mps2))
         for v, a in zip(self.vehicles, accels, strict=True):
             _integrate(v, a, dt_s)
@@ -247,10 +266,10 @@ def assign_roles(
     slots = [(origin_lane, Role.LO, Role.RO)]
     if dest_lane is not None:
         slots.append((dest_lane, Role.LD, Role.RD))
+    lanes = [(v, traffic.lane(v, t_s)) for v in traffic.vehicles]  # once per vehicle
     for lane, lead_role, rear_role in slots:
-        ahead = [v for v in traffic.vehicles if traffic.lane(v, t_s) == lane and v.x_m > host.x_m]
-        behind = [v for v in traffic.vehicles
-                  if traffic.lane(v, t_s) == lane and v.x_m <= host.x_m]
+        ahead = [v for v, v_lane in lanes if v_lane == lane and v.x_m > host.x_m]
+        behind = [v for v, v_lane in lanes if v_lane == lane and v.x_m <= host.x_m]
         roles[lead_role] = min(ahead, key=lambda v: v.x_m, default=None)
         roles[rear_role] = max(behind, key=lambda v: v.x_m, default=None)
     return roles

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import pytest
 
+from hil.lateral import LateralState, QuinticProfile, lane_of
 from hil.powertrain import DEFAULT_TORQUE_MAP, MAP_RPM, MAP_THROTTLE_DEG, ShiftSchedule, TorqueMap
+from hil.traffic import lane_span, lanes_occupied
 
 MAP = TorqueMap(MAP_THROTTLE_DEG, MAP_RPM, DEFAULT_TORQUE_MAP)
 
@@ -34,3 +36,28 @@ def test_next_gear_between_equals_next_gear(frac: float, gear: int, may_up: bool
         assert got == sched.next_gear(gear, rpm, frac, may_up)
     # by hand: light throttle, 2nd gear at 900 rpm is below 1050 -> down to 1st
     assert ShiftSchedule.next_gear_between(2, [1500.0, 900.0], 2000.0, 1050.0, True) == 1
+
+
+@pytest.mark.parametrize("y", [-4.0, -1.75, 0.0, 1.0, 1.75, 3.4, 5.25, 7.0, 12.0])
+@pytest.mark.parametrize("width", [0.5, 1.8, 4.0])
+def test_lane_span_is_the_range_of_lanes_occupied(y: float, width: float) -> None:
+    lo, hi = lane_span(y, width, 3.5, 3)
+    assert set(range(lo, hi + 1)) == lanes_occupied(y, width, 3.5, 3)
+
+
+def test_lane_of_clamps_to_the_road() -> None:
+    assert [lane_of(y, 3.5, 3) for y in (-9.0, -1.75, 1.74, 1.75, 5.25, 99.0)] == [0, 0, 0, 1, 2, 2]
+
+
+def test_quintic_state_equals_the_numpy_evaluation_bit_for_bit() -> None:
+    prof = QuinticProfile(2.0, 5.0, LateralState(0.3, 0.2, -0.1), 3.5)
+    c = prof._coeffs  # numpy float64 coefficients, evaluated as before the fast path
+    for k in range(1, 100):
+        t = 2.0 + k * 0.05
+        tau = t - 2.0
+        y = c[0] + tau * (c[1] + tau * (c[2] + tau * (c[3] + tau * (c[4] + tau * c[5]))))
+        vy = c[1] + tau * (2 * c[2] + tau * (3 * c[3] + tau * (4 * c[4] + tau * 5 * c[5])))
+        ay = 2 * c[2] + tau * (6 * c[3] + tau * (12 * c[4] + tau * 20 * c[5]))
+        assert prof.state(t) == LateralState(float(y), float(vy), float(ay))
+    assert prof.state(7.0) == prof.state(9.0) == LateralState(3.5)
+    assert prof.state(1.0) is prof.start
