@@ -108,7 +108,7 @@ def run_command(scenario: str, bus_opts: BusOptions, controller: str, clock: str
 def plant_command(scenario: str, bus_opts: BusOptions, clock: str, trace_path: Path | None,
                   result_path: Path | None, step_timeout: float) -> None:
     """Run the plant simulator for SCENARIO on a bus (time master in lock-step)."""
-    from hil.plant_node import PlantNode
+    from hil.plant_node import EcuMissing, PlantNode
     from lcacc_ecu.can.contract import PLANT_CONSUMED
 
     sc = _load(scenario)
@@ -118,6 +118,9 @@ def plant_command(scenario: str, bus_opts: BusOptions, clock: str, trace_path: P
     code = 0
     try:
         code = node.run(stop)
+    except EcuMissing as exc:
+        click.echo(f"plant: {exc}", err=True)
+        code = 5
     except Exception as exc:  # bus gone: report, keep what we have
         click.echo(f"plant: bus failure: {type(exc).__name__}: {exc}", err=True)
         code = 3

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import sys
 import time
 from dataclasses import dataclass, field, replace
@@ -23,7 +24,7 @@ from hil.checks import evaluate
 from hil.processes import Node, child_env, describe_exit, python_module_argv, wait_any
 from hil.scenario import Scenario
 from hil.summary import clean_json, percentiles_us, trace_metrics
-from lcacc_ecu.can.bus import BusOptions, open_bus
+from lcacc_ecu.can.bus import BusOptions, open_bus, resolve_config
 from lcacc_ecu.can.dbc import load_database
 from lcacc_ecu.cli_options import bus_argv
 
@@ -95,10 +96,13 @@ def run(cfg: RunConfig) -> RunResult:
     for stale in ("trace.csv", "summary.json", "ecu_stats.json", "plant.json", "bus.blf"):
         (out / stale).unlink(missing_ok=True)
     started = time.monotonic()
-    embedded = EmbeddedBus().start() if cfg.bus.interface is None else None
-    bus_opts = (
-        replace(cfg.bus, interface="remote", channel=embedded.url) if embedded else cfg.bus
-    )
+    embedded = EmbeddedBus().start() if wants_embedded_bus(cfg.bus) else None
+    if embedded:
+        bus_opts = replace(cfg.bus, interface="remote", channel=embedded.url)
+    else:  # what python-can resolves from the options, its config file and CAN_* variables
+        resolved = resolve_config(cfg.bus)
+        bus_opts = replace(cfg.bus, interface=resolved.get("interface"),
+                           channel=resolved.get("channel"))
     log_bus = embedded.local_bus() if embedded else open_bus(cfg.bus)
     progress = _SyncProgress()
     writer = can.BLFWriter(out / "bus.blf")
@@ -140,6 +144,11 @@ def run(cfg: RunConfig) -> RunResult:
     (out / "summary.json").write_text(json.dumps(clean_json(summary), indent=2, allow_nan=False))
     code = 0 if summary["passed"] else 1
     return RunResult(summary, code, error)
+
+
+def wants_embedded_bus(opts: BusOptions) -> bool:
+    """No interface named anywhere python-can looks (option, config file, CAN_INTERFACE)."""
+    return opts.interface is None and opts.config is None and not os.environ.get("CAN_INTERFACE")
 
 
 def _supervise(cfg: RunConfig, ecu: Node, plant: Node, progress: _SyncProgress) -> str | None:
@@ -188,7 +197,7 @@ def build_summary(
         "controller": cfg.controller,
         "clock": cfg.clock,
         "interface": bus_opts.interface,
-        "channel": "embedded" if cfg.bus.interface is None else bus_opts.channel,
+        "channel": "embedded" if wants_embedded_bus(cfg.bus) else bus_opts.channel,
         "sim_time_s": round(sim_time, 3),
         "wall_time_s": round(wall_time_s, 3),
         "realtime_factor": round(sim_time / wall_time_s, 2) if wall_time_s > 0 else None,

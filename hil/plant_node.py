@@ -38,6 +38,14 @@ from lcacc_ecu.core.types import Mode, Role
 ECU_COLUMNS = ("mode", "a_des_mps2", "throttle_deg", "brake_pa", "lambda_lo", "lambda_ld",
                "warning", "warning_mask", "ecu_valid")
 TRACE_COLUMNS = (*TRUTH_COLUMNS, *ECU_COLUMNS)
+ECU_START_TIMEOUT_S = 20.0  # lock-step: an ECU process needs ~2 s to import and join
+ECU_LOST_AFTER_S = 30.0  # lock-step: give up on an ECU silent this long (a restart takes ~3 s)
+
+
+class EcuMissing(RuntimeError):
+    """Lock-step cannot go on: no ECU answers on the bus."""
+
+
 _ROLE_MESSAGES = {Role.LO: "OBJ_LO", Role.LD: "OBJ_LD", Role.RO: "OBJ_RO", Role.RD: "OBJ_RD"}
 
 
@@ -155,25 +163,36 @@ class PlantNode:
             self.bus.send(frame)
         self.stats.frames_sent += len(frames)
 
-    def _wait_for_ecu(self, stop: threading.Event, timeout_s: float = 20.0) -> None:
+    def _wait_for_ecu(self, stop: threading.Event, timeout_s: float = ECU_START_TIMEOUT_S) -> bool:
         """Lock-step start: wait until the ECU is on the bus (its command frames appear)."""
         end = time.monotonic() + timeout_s
         while not stop.is_set() and time.monotonic() < end:
             msg = self.bus.recv(timeout=0.1)
             if msg is not None and msg.arbitration_id == self._cmd_id:
-                return
+                return True
+        return False
 
     def _run_lockstep(self, stop: threading.Event) -> None:
-        self._wait_for_ecu(stop)
+        if not self._wait_for_ecu(stop):
+            raise EcuMissing(f"no ECU frame on the bus within {ECU_START_TIMEOUT_S:.0f} s: is the "
+                             "ECU on the same bus? (python-can's 'virtual' interface does not "
+                             "span processes)")
         step = 0
+        silent = 0
         while not self.sim.done and not stop.is_set():
             t = self.sim.t_s
             frames = self.sensor_frames(self.sim.readings(), step)
             frames.append(self.contract.encode_sync(step, t))
             self._send(frames)
             started = time.perf_counter()
-            if not self._await_command(step, t, stop):
+            if self._await_command(step, t, stop):
+                silent = 0
+            else:
                 self.stats.ecu_timeouts += 1
+                silent += 1
+                if silent * self.step_timeout_s >= ECU_LOST_AFTER_S:
+                    raise EcuMissing(f"the ECU has not answered for {ECU_LOST_AFTER_S:.0f} s "
+                                     f"(since step {step - silent + 1})")
             self.stats.wait_us.append((time.perf_counter() - started) * 1e6)
             self._step(step, command_from(self.supervisor, t))
             step += 1
