@@ -104,6 +104,9 @@ def run(cfg: RunConfig) -> RunResult:
         bus_opts = replace(cfg.bus, interface=resolved.get("interface"),
                            channel=resolved.get("channel"))
     log_bus = embedded.local_bus() if embedded else open_bus(cfg.bus)
+    if cfg.progress:
+        join = f"-i {bus_opts.interface} -c {bus_opts.channel}"
+        print(f"bus: {join} (lcacc monitor {join}; lcacc inject {join} ...)", file=sys.stderr)
     progress = _SyncProgress()
     writer = can.BLFWriter(out / "bus.blf")
     notifier = can.Notifier(log_bus, [writer, progress])
