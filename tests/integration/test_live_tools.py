@@ -1,0 +1,54 @@
+"""Live tools on a running bus: `lcacc inject` reaches the plant's driver, `monitor` decodes."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from hil.bus_server import EmbeddedBus
+from lcacc_ecu.can.supervision import Supervisor
+
+
+def _start(*args: str) -> subprocess.Popen[bytes]:
+    return subprocess.Popen([sys.executable, "-m", *args], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE)
+
+
+def test_injected_set_speed_reaches_the_driver_inputs_on_the_bus(cli, tmp_path):
+    result = tmp_path / "plant.json"
+    with EmbeddedBus() as eb:
+        bus = eb.local_bus()
+        join = ("-i", "remote", "-c", eb.url)
+        ecu = _start("lcacc_ecu", "ecu", *join)
+        plant = _start("hil", "plant", "cruise", *join, "--result", str(result))
+        sup = Supervisor(["DRIVER_INPUTS"])
+        try:
+            def set_speed_kmh(wait_s: float) -> float | None:
+                end = time.monotonic() + wait_s
+                value = None
+                while time.monotonic() < end:
+                    msg = bus.recv(0.2)
+                    if msg is not None and sup.feed(msg, time.monotonic()):
+                        value = sup.get("DRIVER_INPUTS", time.monotonic()).values["SET_SPEED"]
+                return None if value is None else value * 3.6
+
+            assert set_speed_kmh(4.0) == pytest.approx(80.0, abs=0.1)  # the scenario's start
+            proc = cli("inject", *join, "set-speed", "110")
+            assert proc.returncode == 0, proc.stderr
+            assert set_speed_kmh(1.5) == pytest.approx(110.0, abs=0.1)
+            mon = cli("monitor", *join, "--duration", "1.2", "--interval", "1.0")
+            assert mon.returncode == 0
+            assert "DRIVER_INPUTS" in mon.stdout and "ECU_CMD" in mon.stdout
+        finally:
+            plant.send_signal(signal.SIGTERM)
+            ecu.send_signal(signal.SIGTERM)
+            plant.wait(10)
+            ecu.wait(10)
+            bus.shutdown()
+    injections = json.loads(result.read_text())["injections"]
+    assert [i[1:] for i in injections] == [["set_speed", 110.0]]
