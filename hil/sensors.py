@@ -72,7 +72,7 @@ class Sensors:
         self._drop = np.random.default_rng(drop_seq)
         self._line: deque[dict[Role, ObjectTrack]] = deque(maxlen=self.latency_steps + 1)
 
-    def _track(self, truth: TrackTruth | None, v_host: float, n: np.ndarray) -> ObjectTrack:
+    def _track(self, truth: TrackTruth | None, v_host: float, n: list[float]) -> ObjectTrack:
         s = self.spec
         age = self.latency_steps * self.step_s  # data age when the frame leaves
         if truth is None or truth.gap_m > s.range_m:
@@ -99,8 +99,9 @@ class Sensors:
     ) -> SensorReadings:
         """Readings for this step; call exactly once per step."""
         s = self.spec
-        n = self._noise.standard_normal((len(Role) + 1, 4))
-        drops = self._drop.random(len(Role))
+        # Plain floats (tolist): the same values and IEEE arithmetic as numpy scalars, cheaper.
+        n = self._noise.standard_normal((len(Role) + 1, 4)).tolist()
+        drops = self._drop.random(len(Role)).tolist()
         self._line.append({r: self._track(tracks.get(r), host.speed_mps, n[r]) for r in Role})
         delayed = self._line[0]  # oldest: latency_steps old once the line has filled
         out: dict[Role, ObjectTrack | None] = {

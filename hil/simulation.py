@@ -72,6 +72,8 @@ class Simulation:
         self.sensors = Sensors(sc.sensors, sc.step_s, sc.seed)
         self._applied = (0.0, 0.0)
         self._ids = {v.name: i + 1 for i, v in enumerate(self.traffic.vehicles)}
+        self._roles_cache: tuple[tuple[int, int, int | None], dict[Role, TrafficVehicle | None]] \
+            | None = None
         self._drive(warning=False)
         self._readings = self._measure()
 
@@ -94,8 +96,15 @@ class Simulation:
         return own, None
 
     def _roles(self) -> dict[Role, TrafficVehicle | None]:
+        """Role vehicles now (read-only). Cached per step and (origin, destination): traffic
+        and the host's position change only in :meth:`advance`, the lanes with the driver's
+        decisions and injections, so driver, sensors and truth share one assignment."""
         origin, dest = self._lanes()
-        return assign_roles(self.traffic, self.t_s, self._host_body(self.t_s), origin, dest)
+        key = (self._steps, origin, dest)
+        if self._roles_cache is None or self._roles_cache[0] != key:
+            roles = assign_roles(self.traffic, self.t_s, self._host_body(self.t_s), origin, dest)
+            self._roles_cache = (key, roles)
+        return self._roles_cache[1]
 
     def _watched_accel(self, roles: dict[Role, TrafficVehicle | None]) -> float | None:
         watch = self.driver.plan.watch
