@@ -22,6 +22,9 @@ def _node(*args: str) -> subprocess.Popen[bytes]:
                             stderr=subprocess.DEVNULL)
 
 
+# Killing the plant leaves the in-process bus server's sender thread for that client with a
+# BrokenPipeError inside python-can-remote: the expected consequence, not a failure.
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnhandledThreadExceptionWarning")
 def test_ecu_times_out_inputs_and_drops_throttle_when_the_plant_dies():
     with EmbeddedBus() as eb:
         bus = eb.local_bus()
