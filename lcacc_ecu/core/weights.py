@@ -24,10 +24,10 @@ from __future__ import annotations
 
 import math
 import warnings
+from typing import Any
 
 import numpy as np
 import skfuzzy as fuzz
-from skfuzzy import control as ctrl
 
 from lcacc_ecu.core.params import Fuzzy
 
@@ -163,43 +163,56 @@ class FollowingWeights:
 
     # --- the skfuzzy system -------------------------------------------------------------
     def _build_variables(self) -> None:
+        """Membership functions as skfuzzy arrays (skfuzzy.membership only: importing
+        skfuzzy.control pulls in matplotlib, ~1.2 s of ECU start-up the table does not need)."""
         sets = membership_sets(self.p)
         ranges = {"phase": (0.0, 1.0), "gap": self.gap_range, "rel": self.rel_range}
         inputs = []
         for name, terms in sets.items():
             points = tuple(x for _, pts in terms for x in pts)
-            var = ctrl.Antecedent(_universe(*ranges[name], points), name)
-            for label, pts in terms:
-                var[label] = fuzz.trapmf(var.universe, list(pts))
-            inputs.append(var)
-        phase, gap, rel = inputs
-        outs = []
+            universe = _universe(*ranges[name], points)
+            mfs = {label: fuzz.trapmf(universe, list(pts)) for label, pts in terms}
+            inputs.append((name, universe, mfs))
         step = 1.0 / (len(GRADES) - 1)
-        for label in ("lambda_lo", "lambda_ld"):
-            out = ctrl.Consequent(np.linspace(0.0, 1.0, 61), label)
-            for k, g in enumerate(GRADES):
-                peak = k * step
-                out[g] = fuzz.trimf(out.universe, [max(peak - step, 0.0), peak,
-                                                   min(peak + step, 1.0)])
-            outs.append(out)
-        self._inputs = (phase, gap, rel)
-        self._outputs = tuple(outs)
-        self._sim: ctrl.ControlSystemSimulation | None = None  # built on first direct()
+        out_universe = np.linspace(0.0, 1.0, 61)
+        out_mfs = {
+            g: fuzz.trimf(out_universe, [max(k * step - step, 0.0), k * step,
+                                         min(k * step + step, 1.0)])
+            for k, g in enumerate(GRADES)
+        }
+        self._inputs = tuple(inputs)
+        self._output = (out_universe, out_mfs)
+        self._sim: Any = None  # skfuzzy ControlSystemSimulation, built on first direct()
+        self._sim_vars: tuple[Any, ...] = ()
         # Weighted-average defuzzification uses each grade's peak (mean of maximum).
-        self._peaks = np.array(
-            [fuzz.defuzz(outs[0].universe, outs[0][g].mf, "mom") for g in GRADES]
-        )
+        self._peaks = np.array([fuzz.defuzz(out_universe, out_mfs[g], "mom") for g in GRADES])
 
-    def _simulation(self) -> ctrl.ControlSystemSimulation:
-        """The skfuzzy control system, built lazily: it costs ~0.3 s and only direct() needs it."""
+    def _simulation(self) -> Any:
+        """The skfuzzy control system, built lazily: it costs ~0.3 s (plus the import of
+        skfuzzy.control) and only direct() needs it."""
         if self._sim is None:
-            phase, gap, rel = self._inputs
-            lo_out, ld_out = self._outputs
+            from skfuzzy import control as ctrl
+
+            variables = []
+            for name, universe, mfs in self._inputs:
+                var = ctrl.Antecedent(universe, name)
+                for label, mf in mfs.items():
+                    var[label] = mf
+                variables.append(var)
+            phase, gap, rel = variables
+            outs = []
+            for label in ("lambda_lo", "lambda_ld"):
+                out = ctrl.Consequent(self._output[0], label)
+                for g, mf in self._output[1].items():
+                    out[g] = mf
+                outs.append(out)
+            lo_out, ld_out = outs
             rules = [
                 ctrl.Rule(phase[a] & gap[b] & rel[r], (lo_out[lo], ld_out[ld]))
                 for (a, b, r), (lo, ld) in RULES.items()
             ]  # '&' is np.fmin: min inference
             self._sim = ctrl.ControlSystemSimulation(ctrl.ControlSystem(rules))
+            self._sim_vars = (tuple(variables), tuple(outs))
         return self._sim
 
     def _clip_inputs(self, progress: float, gap: float, rel: float) -> tuple[float, float, float]:
@@ -214,14 +227,15 @@ class FollowingWeights:
         x = self._clip_inputs(progress, gap_lo_m, rel_ld_lo_m)
         sim = self._simulation()
         sim.reset()  # fresh state: no cache hit, no flush between compute and read-out
-        for var, value in zip(self._inputs, x, strict=True):
+        inputs, outputs = self._sim_vars
+        for var, value in zip(inputs, x, strict=True):
             sim.input[var.label] = value
         with warnings.catch_warnings():
             # skfuzzy 0.5 calls np.maximum(a, b, out) positionally; numpy 2.4 deprecates it
             warnings.simplefilter("ignore", DeprecationWarning)
             sim.compute()
         result = []
-        for out in self._outputs:
+        for out in outputs:
             act = np.array([out[g].membership_value[sim] or 0.0 for g in GRADES])
             result.append(float(act @ self._peaks / act.sum()))
         return result[0], result[1]
@@ -235,8 +249,8 @@ class FollowingWeights:
             np.linspace(*self.rel_range, p.grid_rel),
         )
         mu = [
-            {t: fuzz.interp_membership(var.universe, var[t].mf, ax) for t in var.terms}
-            for var, ax in zip(self._inputs, axes, strict=True)
+            {t: fuzz.interp_membership(universe, mf, ax) for t, mf in mfs.items()}
+            for (_, universe, mfs), ax in zip(self._inputs, axes, strict=True)
         ]
         shape = tuple(len(a) for a in axes)
         acc = [{g: np.zeros(shape) for g in GRADES} for _ in range(2)]
