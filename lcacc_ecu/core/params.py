@@ -248,9 +248,17 @@ class Solver(_Section):
     _prefix = "solver"
     backend: str = p("osqp", "chosen", "OSQP is the required default; DAQP is exact and faster",
                      choices=("osqp", "daqp"))
-    eps_abs: float = p(1e-4, "chosen", "OSQP absolute tolerance from the recipe", gt=0.0)
-    eps_rel: float = p(0.0, "chosen", "eps_rel 0 cut the first-input error 170x (recipe)", ge=0.0)
-    max_iter: int = p(4000, "chosen", "well above the ~1100 worst case measured", ge=1)
+    eps_abs: float = p(1e-3, "chosen", "OSQP's first, coarse ADMM solve: enough for polishing "
+                       "to find the active set on ~90 % of the benchmark's steps", gt=0.0)
+    eps_rel: float = p(1e-3, "chosen", "relative tolerance of that first solve", ge=0.0)
+    max_iter: int = p(4000, "chosen", "OSQP iteration budget per step, refinements included "
+                      "(~8 ms); DAQP's iteration limit", ge=1)
+    refine_eps: tuple[float, ...] = p(
+        (1e-4, 1e-5, 1e-6), "chosen", "OSQP eps_abs (eps_rel 0) of the continued ADMM solves "
+        "tried in turn while a polished solution fails its KKT certificate", gt=0.0)
+    certificate_tol: float = p(1e-6, "chosen", "largest KKT residual (primal, dual, "
+                               "complementarity) of an accepted OSQP solution: polished ones "
+                               "reach ~1e-9, a wrong active set ~1e-2", gt=0.0)
 
 
 @dataclass(frozen=True)

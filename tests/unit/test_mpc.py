@@ -180,8 +180,9 @@ def feasible_set() -> list[MpcRequest]:
 
 
 def test_backends_agree_and_constraints_hold(feasible_set: list[MpcRequest]) -> None:
-    """OSQP and DAQP on 300 random slack-free-feasible problems: first inputs within 2e-3
-    m/s^2, plans within 5e-3, every row within 1e-3 of its bounds, slacks ~0."""
+    """OSQP and DAQP on 300 random slack-free-feasible problems: first inputs within 1e-6
+    m/s^2, plans within 1e-5, every row within 1e-6 of its bounds, slacks ~0 (OSQP's answers
+    are polished and KKT-certified; measured: 4e-15, 4e-7, 4e-16)."""
     mpc = Mpc(params())
     worst_u0 = worst_plan = 0.0
     for req in feasible_set:
@@ -193,14 +194,14 @@ def test_backends_agree_and_constraints_hold(feasible_set: list[MpcRequest]) -> 
             assert sol.ok, (name, sol.status)
             assert sol.x is not None
             r = rows_of(qp, sol.x)
-            tol = 1e-7 if name == "daqp" else 1e-3
+            tol = 1e-7 if name == "daqp" else 1e-6
             assert np.all(r >= qp.lower - tol) and np.all(r <= qp.upper + tol), name
             assert np.all(sol.x[NP:] <= tol), (name, sol.x[NP:])  # no slack needed
             sols[name] = sol.x
         worst_u0 = max(worst_u0, abs(sols["daqp"][0] - sols["osqp"][0]))
         worst_plan = max(worst_plan, float(np.abs(sols["daqp"][:NP] - sols["osqp"][:NP]).max()))
-    assert worst_u0 <= 2e-3
-    assert worst_plan <= 5e-3
+    assert worst_u0 <= 1e-6
+    assert worst_plan <= 1e-5
 
 
 @pytest.mark.parametrize("backend", ["osqp", "daqp"])
