@@ -20,8 +20,9 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from lcacc_ecu.core.controller import Controller
-from lcacc_ecu.core.mpc import Mpc, MpcRequest, VehiclePrediction
+from lcacc_ecu.core.mpc import Mpc, MpcRequest, QpProblem, VehiclePrediction
 from lcacc_ecu.core.params import Params
+from lcacc_ecu.core.qp import make_backend
 from lcacc_ecu.core.types import (
     DriverInputs,
     HostState,
@@ -311,6 +312,85 @@ def run_bench(solver: str = "osqp", steps: int = 2000, seed: int = 0, *,
     }
 
 
+def _recording(mpc: Mpc, sink: list[QpProblem]) -> None:
+    """Make ``mpc`` append the QP of every request it solves to ``sink`` (instance patch)."""
+    solve = mpc.solve
+
+    def recorded(req: MpcRequest):  # type: ignore[no-untyped-def]
+        sink.append(mpc.problem(req))
+        return solve(req)
+
+    mpc.solve = recorded  # type: ignore[method-assign]
+
+
+def record_problems(steps: int = 2000, seed: int = 0, *, target: str = "controller"
+                    ) -> list[QpProblem]:
+    """The QPs the benchmark's closed loop poses, in order (driven by DAQP, the exact one)."""
+    params = Params()
+    params = params.replace(solver=replace(params.solver, backend="daqp"))
+    world = World(params, seed)
+    sink: list[QpProblem] = []
+    if target == "controller":
+        ctrl = Controller(params)
+        _recording(ctrl._mpc, sink)  # the benchmark may look inside: it is test equipment
+    else:
+        mpc = Mpc(params)
+        _recording(mpc, sink)
+    u = 0.0
+    for _ in range(steps):
+        view = world.view()
+        if target == "controller":
+            u = ctrl.step(controller_inputs(world, view, params)).a_des_mps2
+        else:
+            u = mpc.solve(replace(mpc_request(view), u_prev=u)).a_des
+        world.advance(u)
+    return sink
+
+
+def _replay(name: str, problems: Sequence[QpProblem]) -> tuple[list, list[int], list[int]]:
+    """Solve ``problems`` in order on one warm-started backend, H handed over only when it
+    changed (as :class:`Mpc` does): solutions (None on failure), iterations, times in ns."""
+    first = problems[0]
+    solver = replace(Params().solver, backend=name)
+    be = make_backend(name, first.H, first.A, first.lower, first.upper, solver)
+    xs, its, ns = [], [], []
+    last_H = None
+    for qp in problems:
+        H = None if last_H is not None and np.array_equal(qp.H, last_H) else qp.H
+        last_H = qp.H
+        t0 = time.perf_counter_ns()
+        sol = be.solve(qp.f, qp.lower, qp.upper, H)
+        ns.append(time.perf_counter_ns() - t0)
+        xs.append(sol.x if sol.ok else None)
+        its.append(sol.iterations)
+        if not sol.ok:
+            last_H = None  # as Mpc: hand H over again after a failure
+    return xs, its, ns
+
+
+def compare_backends(solver: str = "osqp", steps: int = 2000, seed: int = 0, *,
+                     target: str = "controller") -> dict:
+    """Replay the benchmark's recorded QPs through ``solver`` and DAQP (exact): failures and
+    the first input's error against DAQP, iterations and backend time (microseconds)."""
+    problems = record_problems(steps, seed, target=target)
+    ref, _, _ = _replay("daqp", problems)
+    xs, its, ns = _replay(solver, problems)
+    errs = [abs(float(x[0]) - float(r[0])) for x, r in zip(xs, ref, strict=True)
+            if x is not None and r is not None]
+    e = np.asarray(errs if errs else [0.0])
+    return {
+        "solver": solver,
+        "steps": len(problems),
+        "target": "Controller.step" if target == "controller" else "Mpc.solve",
+        "failures": sum(x is None for x in xs),
+        "u0_err": {"median": float(np.median(e)), "p99": float(np.percentile(e, 99)),
+                   "max": float(e.max())},
+        "u0_err_over_1e-3": int((e > 1e-3).sum()),
+        "iterations": {"median": float(np.median(its)), "max": int(max(its))},
+        "solve_us": _stats(ns),
+    }
+
+
 def format_table(result: dict) -> str:
     """Human-readable summary of one :func:`run_bench` result."""
     lines = [f"controller benchmark: {result['target']}, solver {result['solver']}, "
@@ -324,8 +404,23 @@ def format_table(result: dict) -> str:
     return "\n".join(lines)
 
 
+def format_compare(result: dict) -> str:
+    """Human-readable summary of one :func:`compare_backends` result."""
+    e, t = result["u0_err"], result["solve_us"]
+    return "\n".join([
+        f"replay of {result['steps']} recorded QPs ({result['target']}): {result['solver']} "
+        "against DAQP (exact)",
+        f"failures: {result['failures']}; first-input error median {e['median']:.1e}, "
+        f"p99 {e['p99']:.1e}, max {e['max']:.1e} m/s^2 ({result['u0_err_over_1e-3']} over 1e-3)",
+        f"iterations median {result['iterations']['median']:.0f}, max "
+        f"{result['iterations']['max']}; backend time median {t['median']:.1f}, "
+        f"p99 {t['p99']:.1f}, max {t['max']:.1f} us",
+    ])
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """``lcacc bench [--solver osqp|daqp] [--steps N] [--seed S] [--target T] [--json]``."""
+    """``lcacc bench [--solver osqp|daqp] [--steps N] [--seed S] [--target T] [--json]
+    [--compare]``."""
     ap = argparse.ArgumentParser(prog="lcacc bench", description=__doc__.splitlines()[0])
     ap.add_argument("--solver", choices=("osqp", "daqp"), default="osqp")
     ap.add_argument("--steps", type=int, default=2000)
@@ -333,9 +428,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--target", choices=sorted(_STEPPERS), default="controller",
                     help="time the whole controller cycle (default) or the MPC alone")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
+    ap.add_argument("--compare", action="store_true",
+                    help="replay the recorded QPs through the solver and DAQP: failures and "
+                    "first-input error against DAQP")
     args = ap.parse_args(argv)
     if args.steps < 1:
         ap.error("--steps must be >= 1")
+    if args.compare:
+        result = compare_backends(args.solver, args.steps, args.seed, target=args.target)
+        print(json.dumps(result) if args.json else format_compare(result))
+        return 0
     result = run_bench(args.solver, args.steps, args.seed, target=args.target)
     print(json.dumps(result) if args.json else format_table(result))
     return 0

@@ -558,3 +558,30 @@ def test_problem_returns_copies_not_step_buffers() -> None:
     mpc.solve(request(v_h=12.0))
     for a, b in zip((first.f, first.lower, first.upper), kept, strict=True):
         assert np.array_equal(a, b)
+
+
+def test_bench_compare_replays_recorded_problems() -> None:
+    from lcacc_ecu.bench import compare_backends, record_problems
+
+    problems = record_problems(30, seed=2, target="mpc")
+    assert len(problems) == 30
+    # Recorded in closed-loop order: the host's state moves, so the data differ step to step.
+    assert not np.array_equal(problems[0].f, problems[-1].f)
+    res = compare_backends("daqp", steps=30, seed=2, target="mpc")
+    assert res["failures"] == 0 and res["steps"] == 30
+    assert res["u0_err"]["max"] == 0.0  # DAQP against itself: bit-identical replays
+    res = compare_backends("osqp", steps=30, seed=2, target="controller")
+    assert res["target"] == "Controller.step"
+    assert res["failures"] == 0  # the first 1.5 s: no tailgater yet, every answer certified
+    assert res["u0_err"]["max"] <= 1e-9 and res["u0_err_over_1e-3"] == 0
+
+
+def test_bench_main_compare_json(capsys: pytest.CaptureFixture[str]) -> None:
+    import json
+
+    from lcacc_ecu.bench import main
+
+    assert main(["--solver", "osqp", "--steps", "15", "--compare", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["solver"] == "osqp" and data["steps"] == 15
+    assert set(data["u0_err"]) == {"median", "p99", "max"}
