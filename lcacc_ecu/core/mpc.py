@@ -29,8 +29,12 @@ Rows, 14 families of P rows each (eq. 10, 11, 13), A constant, absent ones at +-
 - speed range: max(0, v_l,i + dv_min/S_VE) <= v_i (+-e_V) <= min_l(v_l,i + dv_max/S_VE)
 - jerk (hard): |u_k - u_{k-1}| <= j_max T with u_{-1} = u_prev; inputs a_min..a_max (hard).
 
-Per step only f, lower and upper are assembled (a few small matrix products); H is rebuilt
-only when the effective weights change (exact comparison).
+Per step only f, lower and upper change, and they are linear in the request: :class:`StepMaps`
+folds the free response, the vehicle predictions and every bound family into two precomputed
+matrices, so a step is two matrix-vector products into preallocated buffers plus a few index
+gathers (no loop over the horizon); H is rebuilt only when the effective weights change (exact
+comparison). A vehicle stopping within the horizon (non-linear prediction) takes the same maps
+over explicit trajectories.
 """
 
 from __future__ import annotations
