@@ -53,6 +53,11 @@ ECU_CONSUMED: tuple[str, ...] = (
     "DRIVER_INPUTS",
     "HIL_SYNC",
 )
+#: Messages the ECU sends. Any received frame with one of these IDs is foreign (neither
+#: SocketCAN nor the embedded bus loops a node's own frames back): a spoofing attempt.
+ECU_TRANSMITTED: tuple[str, ...] = ("ECU_CMD", "ECU_STATUS", "ECU_DIAG")
+#: The ECU's receive filter: what it consumes plus its own IDs, to detect spoofing.
+ECU_RECEIVE: tuple[str, ...] = (*ECU_CONSUMED, *ECU_TRANSMITTED)
 #: Messages the plant (HIL rig) reads.
 PLANT_CONSUMED: tuple[str, ...] = ("ECU_CMD", "ECU_STATUS", "ECU_DIAG", "HIL_INJECT")
 
@@ -84,10 +89,15 @@ class FaultKind(IntEnum):
 
     NONE = 0
     DROP = 1  # stop sending: the receiver times out
-    CRC = 2
-    COUNTER = 3
-    DLC = 4
-    RANGE = 5
+    CRC = 2  # corrupt the E2E CRC
+    COUNTER = 3  # alive counter stuck at its value when the fault began (CRC recomputed)
+    DLC = 4  # one byte short
+    RANGE = 5  # one signal's raw value beyond its DBC range (CRC recomputed)
+    DELAY = 6  # hold the frames back N steps, then release them in order
+    DUPLICATE = 7  # send every frame twice
+    STUCK = 8  # frozen physical values, fresh counter and CRC
+    NOISE = 9  # random bit flips in the payload (seeded)
+    SPOOF = 10  # a forged frame with TARGET_ID (an ECU transmit ID) every step
 
 
 class DiagPage(IntEnum):
@@ -114,6 +124,7 @@ class EcuCommand:
     lane_progress: float = 0.0
     solver_status: SolverStatus = SolverStatus.OK
     inputs_valid: bool = False  # Outputs.valid as the ECU reported it
+    degraded: int = 0  # Outputs.degraded (core.types.Degraded bits)
     valid: bool = False  # both frames passed supervision and are fresh
     age_s: float = math.inf
 
@@ -128,6 +139,7 @@ class EcuDiagnostics:
     rejected: Mapping[str, int] = field(default_factory=lambda: dict.fromkeys(KINDS, 0))
     input_valid_mask: int = 0  # bit n = ECU_CONSUMED[n] valid
     lost_frames: int = 0
+    spoofed: int = 0  # received frames with an ECU transmit ID the ECU did not send
     valid: bool = False  # set when read from the bus
     age_s: float = math.inf
 
@@ -140,6 +152,7 @@ class EcuDiagnostics:
         compute_time_us: float,
         lateness_us: float,
         deadline_misses: int,
+        spoofed: int = 0,
     ) -> EcuDiagnostics:
         """The ECU node's own diagnostics from its supervisor and its timing measurements."""
         return cls(
@@ -149,6 +162,7 @@ class EcuDiagnostics:
             rejected=sup.totals,
             input_valid_mask=valid_mask(sup, now_s),
             lost_frames=sum(sup.lost_frames.values()),
+            spoofed=spoofed,
         )
 
 
@@ -262,7 +276,8 @@ class Contract:
         st = self._sat("ECU_STATUS", dict(
             MODE=int(out.mode), WARNING=int(out.warning), WARNING_MASK=out.warning_mask & 0xF,
             SOLVER_STATUS=int(status), VALID=int(out.valid), LAMBDA_LO=out.lambda_lo,
-            LAMBDA_LD=out.lambda_ld, LANE_PROGRESS=out.lane_progress))
+            LAMBDA_LD=out.lambda_ld, LANE_PROGRESS=out.lane_progress,
+            DEGRADED=out.degraded & 0x7F))
         return [cmd, st]
 
     def encode_diag(self, d: EcuDiagnostics) -> list[can.Message]:
@@ -276,7 +291,7 @@ class Contract:
         rejects = self._sat("ECU_DIAG", rej)
         validity = self._sat("ECU_DIAG", dict(PAGE=DiagPage.VALIDITY,
                                               INPUT_VALID=d.input_valid_mask & 0xFFFF,
-                                              LOST_FRAMES=d.lost_frames))
+                                              LOST_FRAMES=d.lost_frames, SPOOFED=d.spoofed))
         return [timing, rejects, validity]
 
     def encode_sync(self, step: int, sim_time_s: float) -> can.Message:
@@ -378,7 +393,7 @@ def command_from(sup: Supervisor, now_s: float) -> EcuCommand:
         warning=bool(s["WARNING"]), warning_mask=int(s["WARNING_MASK"]),
         lambda_lo=s["LAMBDA_LO"], lambda_ld=s["LAMBDA_LD"], lane_progress=s["LANE_PROGRESS"],
         solver_status=SolverStatus(int(s["SOLVER_STATUS"])), inputs_valid=bool(s["VALID"]),
-        valid=valid, age_s=age,
+        degraded=int(s.get("DEGRADED", 0)), valid=valid, age_s=age,
     )
 
 
@@ -393,7 +408,7 @@ def diagnostics_from(sup: Supervisor, now_s: float) -> EcuDiagnostics:
         deadline_misses=int(v.get("DEADLINE_MISSES", 0)),
         rejected={kind: int(v.get(sig, 0)) for kind, sig in _REJ_SIGNALS.items()},
         input_valid_mask=int(v.get("INPUT_VALID", 0)), lost_frames=int(v.get("LOST_FRAMES", 0)),
-        valid=r.valid, age_s=r.age_s,
+        spoofed=int(v.get("SPOOFED", 0)), valid=r.valid, age_s=r.age_s,
     )
 
 

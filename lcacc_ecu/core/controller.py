@@ -9,7 +9,12 @@ What each mode commands:
 - OFF: zero throttle and brake; a_x_des is reported as 0 and the jerk-limit memory follows the
   measured acceleration, so engaging is bumpless.
 - FAULT: zero throttle; a_x_des ramps from its last value to ``modes.fault_decel_mps2`` within
-  the jerk limit and is realised by the brake alone (held at standstill).
+  the jerk limit and is realised by the brake alone (held at standstill). Leaving FAULT
+  (automatic recovery, see modes.py) engages bumplessly from the measured acceleration.
+- Hold (engaged, host/driver inputs transiently lost, ``ModeState.holding``): zero throttle;
+  a_x_des ramps within the jerk limit to min(last a_x_des, 0): braking is kept, acceleration
+  ends (the car coasts). Realised by the brake alone from the last good speed and gear.
+- Lo lost: the MPC's set speed is capped at ``ModeState.cap_mps`` (the speed when Lo was lost).
 - CC / ACC / LCACC: the MPC. ACC follows Lo only (weights 1/0, Lo's safety constraint). CC
   follows nobody (weights 0/0: the MPC tracks the set speed) but a present Lo still constrains.
   During a manoeuvre (LCACC, or CC inside a manoeuvre) Ld, Ro and Rd are passed too, so their
@@ -32,7 +37,7 @@ import math
 
 from lcacc_ecu.core import lane
 from lcacc_ecu.core.inverse import InverseModel
-from lcacc_ecu.core.modes import ModeConditions, ModeState, next_state
+from lcacc_ecu.core.modes import ModeConditions, ModeState, degraded_flags, next_state
 from lcacc_ecu.core.mpc import Mpc, MpcRequest, MpcResult, VehiclePrediction
 from lcacc_ecu.core.params import Params
 from lcacc_ecu.core.types import Inputs, Mode, ObjectTrack, Outputs
@@ -80,9 +85,10 @@ def mode_conditions(
         lat_offset_m=c.lat_offset_m,
         lo_in_range=in_range(inputs.lo, p),
         ld_in_range=in_range(inputs.ld, p),
-        lo_invalid=inputs.lo.present and not inputs.lo.valid,
-        ld_invalid=inputs.ld.present and not inputs.ld.valid,
-        lc_safe=assessment.safe and all(t.valid for t in tracks if t.present),
+        lo_invalid=not inputs.lo.valid,
+        ld_invalid=not inputs.ld.valid,
+        lc_safe=assessment.safe and all(t.valid for t in tracks),
+        rear_lost=not (inputs.ro.valid and inputs.rd.valid),
     )
 
 
@@ -140,7 +146,7 @@ class Controller:
         lam_lo, lam_ld = self._lambdas(s, inputs, progress)
         tg = d.time_gap_s
         time_gap = tg if math.isfinite(tg) and 0.0 < tg <= 5.0 else p.following.tau
-        v_set = min(d.set_speed_mps, p.modes.v_set_max_mps)
+        v_set = min(d.set_speed_mps, p.modes.v_set_max_mps, s.cap_mps)
         m = s.manoeuvre
         return MpcRequest(
             v_h=inputs.host.speed_mps,
@@ -157,13 +163,19 @@ class Controller:
             safety=p.controller == "lcacc",
         )
 
-    def _fault_command(self) -> tuple[float, float, float]:
+    def _brake_ramp(self, target: float) -> tuple[float, float, float]:
+        """a_x_des one jerk-limited step towards ``target``, throttle 0, brake alone."""
         p = self.params
         du = p.comfort.j_max * p.timing.T
-        target = p.modes.fault_decel_mps2
         a = self._u_prev + min(max(target - self._u_prev, -du), du)
         brake = self._inverse.brake_only(a, self._last_speed, self._last_gear)
         return a, 0.0, brake
+
+    def _fault_command(self) -> tuple[float, float, float]:
+        return self._brake_ramp(self.params.modes.fault_decel_mps2)
+
+    def _hold_command(self) -> tuple[float, float, float]:
+        return self._brake_ramp(min(self._u_prev, 0.0))
 
     # --- the cycle ----------------------------------------------------------------------
     def step(self, inputs: Inputs) -> Outputs:
@@ -182,7 +194,8 @@ class Controller:
         if s.mode != prev.mode and s.mode in (Mode.OFF, Mode.FAULT):
             self._mpc.reset()
             self._inverse.reset()
-        if prev.mode == Mode.OFF and s.mode != Mode.OFF:  # engaging (host_ok is guaranteed)
+        disengaged = (Mode.OFF, Mode.FAULT)
+        if prev.mode in disengaged and s.mode not in disengaged:  # engaging (host_ok is guaranteed)
             self._u_prev = self._a_model = host.accel_mps2
 
         progress = self._progress(s, inputs)
@@ -194,6 +207,10 @@ class Controller:
             self._a_model = self._u_prev
         elif s.mode == Mode.FAULT:
             a_des, throttle, brake = self._fault_command()
+            self._u_prev = a_des
+        elif s.holding:
+            a_des, throttle, brake = self._hold_command()
+            self._a_model += self._lag * (p.powertrain.K_g * a_des - self._a_model)
             self._u_prev = a_des
         else:
             req = self.request(s, inputs, progress)
@@ -226,4 +243,5 @@ class Controller:
             solver_time_us=result.solve_time_us if result else 0.0,
             valid=cond.host_ok and cond.driver_ok and not cond.lo_invalid
             and (cond.camera_ok or not (s.manoeuvre or prev.manoeuvre)),
+            degraded=int(degraded_flags(s, cond)),
         )

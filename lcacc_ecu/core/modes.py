@@ -1,39 +1,54 @@
-"""Mode logic (paper section 1) as one pure transition function.
+"""Mode logic (paper section 1) with the degradation policy, as one pure transition function.
 
 States: OFF, CC, ACC, LCACC and FAULT; a lane-change manoeuvre (direction, origin lane, crossed)
-lives inside CC/LCACC. Evaluated in this order every cycle:
+lives inside CC/LCACC. The written policy, with its reasons, is docs/faults.md. Evaluated in
+this order every cycle:
 
 1. Driver (driver inputs valid): ``acc_main`` off or no set speed -> OFF (re-arms). Brake pedal
    -> OFF and *cancelled*: it stays OFF until ``acc_main`` is switched off once (a production
    ACC's cancel; there is no resume button in this project).
-2. FAULT is latched: only the driver leaves it (rule 1).
-3. OFF -> engaged when activated, not cancelled, host and driver inputs OK, no faulty Lo track
+2. OFF -> engaged when activated, not cancelled, host and driver inputs OK, the Lo track valid
    and speed >= ``modes.min_speed_mps``. Once engaged the controller keeps control below that
    speed (releasing the brakes behind a stopping leader would be unsafe).
-4. Engaged -> FAULT when an essential input is bad: host state or driver inputs invalid/stale/
-   not finite, a present but invalid Lo track, and during a manoeuvre also the lane camera
-   invalid/stale or a present but invalid Ld track. (Invalid rear tracks are not a FAULT; they
-   only make a lane change not assessable, so the warning stays on.)
-5. No manoeuvre: turn signal on -> if the lane change is safe (eq. 1-2, every present track
-   valid) and the camera is OK, start the manoeuvre; if unsafe, warning on and keep following Lo,
-   re-assessed every cycle while the signal stays on. A signal still on after a manoeuvre ended
-   is ignored until it is switched off (no second lane change by a lingering signal).
-6. In a manoeuvre: signal off (or reversed) before the line is crossed -> cancel; lane change
-   complete (``lane.complete``) -> end; back in the origin lane after crossing -> end (aborted).
-   Otherwise LCACC, or CC when Ld is beyond the ACC work range *and* Lo no longer needs
-   following (line crossed, or no Lo in range) - the paper's "enough space in the destination
-   lane -> CC", kept from ignoring an Lo that is still ahead in H's lane.
-7. Following without a manoeuvre: ACC when Lo is in range (<= ``modes.acc_range_m``), else CC.
+3. FAULT: left by the driver (rule 1), or recovered automatically when host and driver inputs
+   have been OK for ``modes.fault_recover_cycles`` cycles in a row, the driver still has the
+   system switched on, the speed is >= ``modes.min_speed_mps`` and fewer than
+   ``modes.fault_max_recoveries`` recoveries happened since the driver last switched it on;
+   otherwise latched.
+4. Engaged, host state or driver inputs lost (invalid, stale or not finite): for up to
+   ``modes.hold_cycles`` cycles the state is *held* (the controller coasts/holds its braking,
+   see controller.py); one cycle more -> FAULT. A transient whole-bus stall thereby costs no
+   FAULT, a lasting loss does.
+5. Lo track lost (its frames invalid or missing, whether or not it reported a vehicle): CC
+   with the set speed capped at the speed when Lo was lost (``ModeState.cap_mps``), released
+   when Lo is valid again.
+6. No manoeuvre: turn signal on -> if the lane change is safe (eq. 1-2, every track valid) and
+   the camera is OK, start the manoeuvre; if unsafe (or a track is lost), warning on and keep
+   following Lo, re-assessed every cycle while the signal stays on. A signal still on after a
+   manoeuvre ended is ignored until it is switched off (no second lane change by a lingering
+   signal).
+7. In a manoeuvre: the lane camera or the Ld track lost -> manoeuvre assistance ends: back to
+   following (ACC on Lo, or CC), the signal is held off as in rule 6. Signal off (or reversed)
+   before the line is crossed -> cancel; lane change complete (``lane.complete``) -> end; back
+   in the origin lane after crossing -> end (aborted). Otherwise LCACC, or CC when Ld is beyond
+   the ACC work range *and* Lo no longer needs following (line crossed, or no Lo in range) -
+   the paper's "enough space in the destination lane -> CC", kept from ignoring an Lo that is
+   still ahead in H's lane.
+8. Following without a manoeuvre: ACC when Lo is in range (<= ``modes.acc_range_m``), else CC.
+
+:func:`degraded_flags` reports, as :class:`~lcacc_ecu.core.types.Degraded` bits, which inputs
+are lost while the system is engaged (or in FAULT) and whether it is holding.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 from typing import NamedTuple
 
 from lcacc_ecu.core import lane
 from lcacc_ecu.core.params import Params
-from lcacc_ecu.core.types import Mode, TurnSignal
+from lcacc_ecu.core.types import Degraded, Mode, TurnSignal
 
 
 @dataclass(frozen=True)
@@ -47,10 +62,19 @@ class ModeState:
     warning: bool = False  # lane change requested but unsafe
     cancelled: bool = False  # brake-pedal cancel: stays OFF until acc_main is switched off
     signal_hold: bool = False  # manoeuvre ended with the signal on: ignore it until released
+    hold: int = 0  # cycles in a row with host/driver inputs lost while engaged (rule 4)
+    good: int = 0  # in FAULT: cycles in a row with host and driver inputs OK (rule 3)
+    recoveries: int = 0  # automatic FAULT recoveries since the driver switched the system on
+    cap_mps: float = math.inf  # set-speed cap while the Lo track is lost (rule 5)
 
     @property
     def manoeuvre(self) -> bool:
         return self.direction != 0
+
+    @property
+    def holding(self) -> bool:
+        """Engaged, but host/driver inputs are (transiently) lost: the command is held."""
+        return self.hold > 0
 
 
 class ModeConditions(NamedTuple):
@@ -71,9 +95,10 @@ class ModeConditions(NamedTuple):
     lat_offset_m: float
     lo_in_range: bool  # Lo usable and within the ACC work range
     ld_in_range: bool  # Ld usable and within the ACC work range
-    lo_invalid: bool  # Lo present but not valid
-    ld_invalid: bool  # Ld present but not valid
-    lc_safe: bool  # eq. 1-2 safe and every present track valid
+    lo_invalid: bool  # Lo track lost: not valid (present or not)
+    ld_invalid: bool  # Ld track lost: not valid (present or not)
+    lc_safe: bool  # eq. 1-2 safe and every track valid
+    rear_lost: bool = False  # Ro or Rd track not valid
 
 
 _OFF = ModeState()
@@ -84,18 +109,25 @@ def signal_direction(signal: TurnSignal) -> int:
     return {TurnSignal.LEFT: 1, TurnSignal.RIGHT: -1}.get(signal, 0)
 
 
+def _cap(s: ModeState, c: ModeConditions) -> float:
+    """Rule 5: the speed cap while Lo is lost (taken once, when it is lost)."""
+    if not c.lo_invalid:
+        return math.inf
+    return s.cap_mps if math.isfinite(s.cap_mps) else c.speed_mps
+
+
 def _follow(s: ModeState, c: ModeConditions, signal_hold: bool) -> ModeState:
     mode = Mode.ACC if c.lo_in_range else Mode.CC
     return replace(s, mode=mode, direction=0, origin_lane=0, crossed=False, warning=False,
-                   signal_hold=signal_hold)
+                   signal_hold=signal_hold, cap_mps=_cap(s, c))
 
 
 def _in_manoeuvre(s: ModeState, c: ModeConditions, p: Params) -> ModeState:
-    if not c.camera_ok or c.ld_invalid:
-        return replace(s, mode=Mode.FAULT, warning=False)
+    signal_on = signal_direction(c.turn_signal) == s.direction
+    if not c.camera_ok or c.ld_invalid:  # rule 7: manoeuvre assistance ends
+        return _follow(s, c, signal_hold=signal_on)
     moved = s.direction * (c.lane_index - s.origin_lane)
     crossed = s.crossed or lane.crossed(c.lane_index, s.origin_lane, s.direction)
-    signal_on = signal_direction(c.turn_signal) == s.direction
     if crossed and moved <= 0:  # came back to the origin lane after crossing: aborted
         return _follow(s, c, signal_hold=signal_on)
     if not crossed and not signal_on:  # cancel before the line
@@ -105,13 +137,11 @@ def _in_manoeuvre(s: ModeState, c: ModeConditions, p: Params) -> ModeState:
         return _follow(s, c, signal_hold=signal_on)
     keep_lo = not crossed and c.lo_in_range
     mode = Mode.LCACC if c.ld_in_range or keep_lo else Mode.CC
-    return replace(s, mode=mode, crossed=crossed,
+    return replace(s, mode=mode, crossed=crossed, cap_mps=_cap(s, c),
                    warning=signal_on and not crossed and not c.lc_safe)
 
 
 def _engaged(s: ModeState, c: ModeConditions, p: Params) -> ModeState:
-    if not c.host_ok or c.lo_invalid:
-        return replace(_OFF, mode=Mode.FAULT)
     if s.manoeuvre:
         return _in_manoeuvre(s, c, p)
     wanted = signal_direction(c.turn_signal)
@@ -125,6 +155,17 @@ def _engaged(s: ModeState, c: ModeConditions, p: Params) -> ModeState:
     return replace(_follow(s, c, signal_hold=False), warning=not c.lc_safe)
 
 
+def _fault(s: ModeState, c: ModeConditions, p: Params) -> ModeState:
+    """Rule 3: FAULT stays until the driver acts, or recovers after enough good cycles."""
+    m = p.modes
+    eligible = (c.host_ok and c.driver_ok and c.activated and s.recoveries < m.fault_max_recoveries
+                and c.speed_mps >= m.min_speed_mps)
+    good = s.good + 1 if eligible else 0
+    if good < m.fault_recover_cycles:
+        return replace(s, good=good)
+    return _follow(replace(_OFF, recoveries=s.recoveries + 1), c, signal_hold=c.turn_signal != 0)
+
+
 def next_state(state: ModeState, cond: ModeConditions, p: Params) -> ModeState:
     """One cycle of the mode logic (see the module docstring for the rules, in order)."""
     c = cond
@@ -133,12 +174,28 @@ def next_state(state: ModeState, cond: ModeConditions, p: Params) -> ModeState:
             return _OFF
         if c.brake_pedal:
             return replace(_OFF, cancelled=state.cancelled or state.mode != Mode.OFF)
-    if state.mode == Mode.FAULT:
-        return state
     if state.mode == Mode.OFF:
         ready = (c.driver_ok and c.host_ok and not state.cancelled and not c.lo_invalid
                  and c.speed_mps >= p.modes.min_speed_mps)
         return _follow(_OFF, c, signal_hold=False) if ready else state
-    if not c.driver_ok:
-        return replace(_OFF, mode=Mode.FAULT)
-    return _engaged(state, c, p)
+    if state.mode == Mode.FAULT:
+        return _fault(state, c, p)
+    if not (c.host_ok and c.driver_ok):  # rule 4
+        if state.hold >= p.modes.hold_cycles:
+            return replace(_OFF, mode=Mode.FAULT, recoveries=state.recoveries)
+        return replace(state, hold=state.hold + 1)
+    return _engaged(replace(state, hold=0) if state.hold else state, c, p)
+
+
+def degraded_flags(s: ModeState, c: ModeConditions) -> Degraded:
+    """Which inputs are lost while the system is engaged or in FAULT (none while OFF)."""
+    if s.mode == Mode.OFF:
+        return Degraded(0)
+    f = Degraded(0)
+    for lost, bit in ((c.lo_invalid, Degraded.LO), (c.ld_invalid, Degraded.LD),
+                      (c.rear_lost, Degraded.REAR), (not c.camera_ok, Degraded.CAMERA),
+                      (not c.host_ok, Degraded.HOST), (not c.driver_ok, Degraded.DRIVER),
+                      (s.holding, Degraded.HOLD)):
+        if lost:
+            f |= bit
+    return f

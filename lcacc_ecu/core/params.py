@@ -239,6 +239,15 @@ class Modes(_Section):
                                "(FAULT)", gt=0.0)
     fault_decel_mps2: float = p(-3.0, "chosen", "FAULT ramps the brake to this: firm but "
                                 "controllable for following traffic", lt=0.0)
+    hold_cycles: int = p(6, "chosen", "host/driver inputs lost this many cycles (0.3 s) are held "
+                         "(coast, keep braking) before FAULT: rides out the ~130 ms whole-bus "
+                         "stalls measured in real-time HIL runs", ge=0, le=20)
+    fault_recover_cycles: int = p(20, "chosen", "FAULT recovers after host and driver inputs "
+                                  "are OK for 1 s in a row (the driver has not intervened)",
+                                  ge=1)
+    fault_max_recoveries: int = p(3, "chosen", "automatic FAULT recoveries per switch-on; then "
+                                  "FAULT latches until the driver acts (a flapping input must "
+                                  "not brake and resume forever)", ge=0)
 
 
 @dataclass(frozen=True)

@@ -7,7 +7,7 @@ controller turns it into :class:`Outputs`. Nothing here knows about CAN, clocks 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from enum import IntEnum
+from enum import IntEnum, IntFlag
 
 
 class Mode(IntEnum):
@@ -43,6 +43,18 @@ class Role(IntEnum):
     LD = 1  # leader, destination lane
     RO = 2  # rear, originating lane
     RD = 3  # rear, destination lane
+
+
+class Degraded(IntFlag):
+    """Inputs lost while the system is engaged (ECU_STATUS.DEGRADED; policy: docs/faults.md)."""
+
+    LO = 1  # Lo track lost: CC capped at the speed when it was lost
+    LD = 2  # Ld track lost: no lane change; a manoeuvre's assistance ends
+    REAR = 4  # Ro or Rd track lost: no lane change may start
+    CAMERA = 8  # lane camera lost: no lane change; a manoeuvre's assistance ends
+    HOST = 16  # host state lost: hold, then FAULT
+    DRIVER = 32  # driver inputs lost: hold, then FAULT
+    HOLD = 64  # host/driver inputs transiently lost: command held (coast / keep braking)
 
 
 @dataclass(frozen=True, slots=True)
@@ -154,3 +166,4 @@ class Outputs:
     solver_iterations: int
     solver_time_us: float
     valid: bool  # all essential inputs valid and fresh
+    degraded: int = 0  # Degraded bits of this cycle

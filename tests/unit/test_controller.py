@@ -9,6 +9,7 @@ from lcacc_ecu.core.controller import Controller
 from lcacc_ecu.core.inverse import forward_accel
 from lcacc_ecu.core.params import Params
 from lcacc_ecu.core.types import (
+    Degraded,
     DriverInputs,
     HostState,
     Inputs,
@@ -138,6 +139,8 @@ def test_off_commands_nothing() -> None:
 
 
 def test_fault_ramps_brake_within_jerk_limit_and_latches() -> None:
+    """Policy (docs/faults.md): a lost host is held ``hold_cycles`` (coasting, valid False),
+    then FAULT ramps the brake; one good cycle does not end FAULT, the main switch does."""
     ctrl = Controller(P)
     ok = Inputs(t_s=0.0, host=host(25.0), camera=camera(), driver=driver(), lo=obj(60.0, 25.0))
     for _ in range(5):
@@ -146,24 +149,28 @@ def test_fault_ramps_brake_within_jerk_limit_and_latches() -> None:
     du = P.comfort.j_max * P.timing.T
     a_prev = ctrl.step(ok).a_des_mps2
     outs = [ctrl.step(bad) for _ in range(40)]
-    assert all(o.mode == Mode.FAULT and not o.valid for o in outs)
+    n = P.modes.hold_cycles
+    assert all(o.mode == Mode.ACC and o.degraded & Degraded.HOLD for o in outs[:n])
+    assert all(o.mode == Mode.FAULT and not o.valid for o in outs[n:])
+    assert all(not o.valid and o.degraded & Degraded.HOST for o in outs)
     a = [o.a_des_mps2 for o in outs]
     assert max(abs(y - x) for x, y in zip([a_prev, *a[:-1]], a, strict=True)) <= du + 1e-9
     assert a[-1] == pytest.approx(P.modes.fault_decel_mps2)
     assert all(o.throttle_deg == 0.0 for o in outs)
     assert outs[-1].brake_pressure_pa > 0.0
-    back = ctrl.step(ok)  # inputs good again: FAULT stays latched
+    back = ctrl.step(ok)  # inputs good again: FAULT stays until fault_recover_cycles
     assert back.mode == Mode.FAULT and back.valid
     off = ctrl.step(dataclasses.replace(ok, driver=driver(acc_main=False)))
     assert off.mode == Mode.OFF and off.brake_pressure_pa == 0.0
 
 
-def test_stale_host_is_a_fault() -> None:
+def test_stale_host_is_held_then_a_fault() -> None:
     ctrl = Controller(P)
     ok = Inputs(t_s=0.0, host=host(25.0), camera=camera(), driver=driver(), lo=obj(60.0, 25.0))
     ctrl.step(ok)
     stale = dataclasses.replace(ok, host=dataclasses.replace(ok.host, age_s=1.0))
-    assert ctrl.step(stale).mode == Mode.FAULT
+    modes = [ctrl.step(stale).mode for _ in range(P.modes.hold_cycles + 1)]
+    assert modes == [Mode.ACC] * P.modes.hold_cycles + [Mode.FAULT]
 
 
 def surround(v: float = 25.0) -> dict[str, ObjectTrack]:
@@ -226,7 +233,7 @@ def test_lane_change_weights_follow_progress_to_completion() -> None:
     assert (outs[6].lambda_lo, outs[6].lambda_ld) == (1.0, 0.0)  # ACC on the (new) Lo
 
 
-def test_camera_lost_mid_manoeuvre_faults_and_reports_invalid() -> None:
+def test_camera_lost_mid_manoeuvre_ends_assistance_and_reports_invalid() -> None:
     ctrl = Controller(P)
     sig = driver(turn_signal=TurnSignal.LEFT)
     ctrl.step(Inputs(t_s=0.0, host=host(25.0), camera=camera(), driver=driver(), **surround()))
@@ -234,7 +241,9 @@ def test_camera_lost_mid_manoeuvre_faults_and_reports_invalid() -> None:
                             **surround())).mode == Mode.LCACC
     out = ctrl.step(Inputs(t_s=0.1, host=host(25.0), camera=LaneCamera(), driver=sig,
                            **surround()))
-    assert out.mode == Mode.FAULT and not out.valid and out.throttle_deg == 0.0
+    # Policy (docs/faults.md, changed from FAULT): back to ACC on Lo, reported invalid
+    assert out.mode == Mode.ACC and not out.valid and out.degraded == Degraded.CAMERA
+    assert ctrl.state.signal_hold and not ctrl.state.manoeuvre
 
 
 def test_unsafe_intent_warns_with_the_offending_vehicle() -> None:

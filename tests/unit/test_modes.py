@@ -26,6 +26,8 @@ FAULT = ModeState(mode=Mode.FAULT)
 LC = ModeState(mode=Mode.LCACC, direction=1, origin_lane=1)  # left change from lane 1
 LC_CROSSED = replace(LC, crossed=True)
 HOLD = ModeState(mode=Mode.ACC, signal_hold=True)
+HELD = ModeState(mode=Mode.ACC, hold=P.modes.hold_cycles)  # lost inputs held to the limit
+FAULT_GOOD = ModeState(mode=Mode.FAULT, good=P.modes.fault_recover_cycles - 1)
 
 # id, start, changes to BASE, expected fields of the next state
 CASES: list[tuple[str, ModeState, dict[str, Any], dict[str, Any]]] = [
@@ -86,17 +88,40 @@ CASES: list[tuple[str, ModeState, dict[str, Any], dict[str, Any]]] = [
      {"mode": Mode.CC, "direction": 1}),
     ("unsafe again mid-manoeuvre warns", LC, {"turn_signal": L, "lc_safe": False},
      {"mode": Mode.LCACC, "warning": True}),
-    ("camera lost in manoeuvre -> FAULT", LC, {"turn_signal": L, "camera_ok": False},
-     {"mode": Mode.FAULT}),
-    ("Ld track invalid in manoeuvre -> FAULT", LC, {"turn_signal": L, "ld_invalid": True},
-     {"mode": Mode.FAULT}),
+    # Policy of docs/faults.md (changed from "FAULT"): the manoeuvre's assistance ends.
+    ("camera lost in manoeuvre -> ACC on Lo", LC, {"turn_signal": L, "camera_ok": False},
+     {"mode": Mode.ACC, "direction": 0, "signal_hold": True}),
+    ("Ld track lost in manoeuvre -> ACC on Lo", LC, {"turn_signal": L, "ld_invalid": True},
+     {"mode": Mode.ACC, "direction": 0, "signal_hold": True}),
     ("Ld track invalid outside manoeuvre is fine", ACC, {"ld_invalid": True},
      {"mode": Mode.ACC}),
     ("camera lost outside manoeuvre is fine", ACC, {"camera_ok": False}, {"mode": Mode.ACC}),
-    ("host invalid -> FAULT", ACC, {"host_ok": False}, {"mode": Mode.FAULT}),
-    ("driver inputs invalid -> FAULT", CC, {"driver_ok": False}, {"mode": Mode.FAULT}),
-    ("Lo track invalid -> FAULT", ACC, {"lo_invalid": True}, {"mode": Mode.FAULT}),
-    ("FAULT latched", FAULT, {}, {"mode": Mode.FAULT}),
+    # Policy of docs/faults.md (changed): host/driver loss is held hold_cycles, then FAULT.
+    ("host invalid -> held", ACC, {"host_ok": False}, {"mode": Mode.ACC, "hold": 1}),
+    ("driver inputs invalid -> held", CC, {"driver_ok": False}, {"mode": Mode.CC, "hold": 1}),
+    ("host invalid beyond the hold -> FAULT", HELD, {"host_ok": False}, {"mode": Mode.FAULT}),
+    ("driver invalid beyond the hold -> FAULT", HELD, {"driver_ok": False},
+     {"mode": Mode.FAULT}),
+    ("inputs back within the hold -> resume", HELD, {}, {"mode": Mode.ACC, "hold": 0}),
+    ("Lo track lost -> CC capped at the current speed", ACC, {"lo_invalid": True,
+                                                              "lo_in_range": False},
+     {"mode": Mode.CC, "cap_mps": 25.0}),
+    ("cap kept at the speed Lo was lost", replace(CC, cap_mps=25.0),
+     {"lo_invalid": True, "lo_in_range": False, "speed_mps": 20.0}, {"cap_mps": 25.0}),
+    ("Lo valid again -> ACC, cap released", replace(CC, cap_mps=25.0), {},
+     {"mode": Mode.ACC, "cap_mps": float("inf")}),
+    ("FAULT latched while counting good cycles", FAULT, {}, {"mode": Mode.FAULT, "good": 1}),
+    ("FAULT recovers after enough good cycles", FAULT_GOOD, {},
+     {"mode": Mode.ACC, "recoveries": 1, "good": 0}),
+    ("FAULT recovery needs the speed", FAULT_GOOD, {"speed_mps": 5.0},
+     {"mode": Mode.FAULT, "good": 0}),
+    ("FAULT recovery ignores a lingering signal", FAULT_GOOD, {"turn_signal": L},
+     {"mode": Mode.ACC, "direction": 0, "signal_hold": True}),
+    ("FAULT latches after the last recovery",
+     replace(FAULT_GOOD, recoveries=P.modes.fault_max_recoveries), {},
+     {"mode": Mode.FAULT, "good": 0}),
+    ("bad input resets the good count", FAULT_GOOD, {"host_ok": False},
+     {"mode": Mode.FAULT, "good": 0}),
     ("FAULT left by main switch", FAULT, {"activated": False}, {"mode": Mode.OFF}),
     ("FAULT left by brake pedal", FAULT, {"brake_pedal": True},
      {"mode": Mode.OFF, "cancelled": True}),

@@ -190,7 +190,7 @@ def test_multiplexed_pages_merge_and_undefined_page_is_range() -> None:
     assert sup.feed(enc.encode("ECU_DIAG", {"PAGE": 0, "COMPUTE_TIME": 900, "LATENESS": 40,
                                             "DEADLINE_MISSES": 2}), 0.0)
     assert sup.feed(enc.encode("ECU_DIAG", {"PAGE": 2, "INPUT_VALID": 0xFFF,
-                                            "LOST_FRAMES": 3}), 0.0)
+                                            "LOST_FRAMES": 3, "SPOOFED": 0}), 0.0)
     values = sup.get("ECU_DIAG", 0.0).values
     assert values["COMPUTE_TIME"] == 900 and values["INPUT_VALID"] == 0xFFF
     m = load_database().get_message_by_name("ECU_DIAG")
