@@ -30,6 +30,12 @@ from scipy import sparse
 from lcacc_ecu.core.params import Solver
 
 INF = 1e30  # OSQP_INFTY and DAQP's INF are both 1e30
+# OSQP termination-check interval: every iteration on the coarse first solve (the warm start
+# is usually within its tolerance already: median 1 iteration on the benchmark, against 25 with
+# OSQP's default interval, backend time 105 -> 60 us), OSQP's default 25 on the refinements,
+# where iterations run into the thousands and checks cost time.
+OSQP_CHECK_FIRST = 1
+OSQP_CHECK_REFINE = 25
 
 
 @dataclass(frozen=True, slots=True)
@@ -138,6 +144,7 @@ class OsqpBackend:
             "warm_starting": True,
             "polishing": True,
             "check_dualgap": False,
+            "check_termination": OSQP_CHECK_FIRST,
             "verbose": False,
         }
         self._dims = (n, A.shape[0])
@@ -182,14 +189,15 @@ class OsqpBackend:
             self._H = np.array(H, dtype=float)
         if self._refined:  # back to the coarse first rung
             prob.update_settings(eps_abs=self._rungs[0][0], eps_rel=self._rungs[0][1],
-                                 max_iter=self._max_iter)
+                                 max_iter=self._max_iter, check_termination=OSQP_CHECK_FIRST)
             self._refined = False
         prob.update(q=f, l=lower, u=upper)
         used, status = 0, ""
         for k, (eps_abs, eps_rel) in enumerate(self._rungs):
             if k:
                 prob.update_settings(eps_abs=eps_abs, eps_rel=eps_rel,
-                                     max_iter=self._max_iter - used)
+                                     max_iter=self._max_iter - used,
+                                     check_termination=OSQP_CHECK_REFINE)
                 self._refined = True
             res = prob.solve(raise_error=False)
             info = res.info
