@@ -159,6 +159,44 @@ def _max_decel(rows: Sequence[Row], p: Mapping[str, Any]) -> tuple[bool, Any, An
     return decel <= p["limit_mps2"], decel, p["limit_mps2"]
 
 
+def _after(rows: Sequence[Row], at_s: float) -> tuple[Row | None, list[Row]]:
+    """(last row before ``at_s`` or None, rows from ``at_s`` on)."""
+    before = [r for r in rows if _f(r, "t_s") < at_s - 1e-9]
+    return (before[-1] if before else None), [r for r in rows if _f(r, "t_s") >= at_s - 1e-9]
+
+
+def _fault_detected(rows: Sequence[Row], p: Mapping[str, Any]) -> tuple[bool, Any, Any]:
+    """Latency from the fault's start to the first ECU diagnostics change it caused: more
+    rejected frames, the target's INPUT_VALID bit cleared, or (spoof) more spoofed frames."""
+    base, after = _after(rows, p["at_s"])
+    rejects0 = _f(base, "ecu_rejects") if base is not None else 0.0
+    spoofed0 = _f(base, "ecu_spoofed") if base is not None else 0.0
+    bit = p["bit"]
+    was_valid = bit is not None and base is not None and int(_f(base, "ecu_input_valid")) >> bit & 1
+
+    def seen(r: Row) -> bool:
+        if p["spoof"]:
+            return _f(r, "ecu_spoofed") > spoofed0
+        lost = bool(was_valid) and not int(_f(r, "ecu_input_valid")) >> bit & 1
+        return _f(r, "ecu_rejects") > rejects0 or lost
+
+    hit = _first(after, seen)
+    if hit is None:
+        return False, None, p["within_s"]
+    latency = _f(hit, "t_s") - p["at_s"]
+    return latency <= p["within_s"] + 1e-9, latency, p["within_s"]
+
+
+def _degraded(rows: Sequence[Row], p: Mapping[str, Any]) -> tuple[bool, Any, Any]:
+    """Latency from the fault's start to the ECU reporting the Degraded flag."""
+    _, after = _after(rows, p["at_s"])
+    hit = _first(after, lambda r: int(_f(r, "degraded")) & p["mask"] != 0)
+    if hit is None:
+        return False, None, p["within_s"]
+    latency = _f(hit, "t_s") - p["at_s"]
+    return latency <= p["within_s"] + 1e-9, latency, p["within_s"]
+
+
 _CHECKS: dict[str, Callable[[Sequence[Row], Mapping[str, Any]], tuple[bool, Any, Any]]] = {
     "no_collision": lambda rows, p: _count(rows, lambda r: bool(int(_f(r, "collision")))),
     "warning_within_s": _warning_within,
@@ -174,6 +212,8 @@ _CHECKS: dict[str, Callable[[Sequence[Row], Mapping[str, Any]], tuple[bool, Any,
     "lane_change_completed": _lane_change_completed,
     "lane_unchanged": _lane_unchanged,
     "max_decel": _max_decel,
+    "fault_detected": _fault_detected,
+    "degraded": _degraded,
 }
 
 

@@ -103,10 +103,12 @@ def run_command(scenario: str, bus_opts: BusOptions, controller: str, clock: str
               default=None, help="Write the per-cycle trace CSV here.")
 @click.option("--result", "result_path", type=click.Path(dir_okay=False, path_type=Path),
               default=None, help="Write the plant's statistics here as JSON.")
-@click.option("--step-timeout", type=click.FloatRange(min=0.01), default=1.0,
-              show_default=True, help="Lock-step: seconds to wait for the ECU's answer.")
+@click.option("--watchdog", "--step-timeout", "watchdog", type=click.FloatRange(min=0.01),
+              default=None, help="Plant watchdog: no ECU command for this many seconds -> "
+              "throttle released, ECU brake faded out (lock-step: the wait per step). "
+              "Default: the scenario's watchdog_s (0.3 s).")
 def plant_command(scenario: str, bus_opts: BusOptions, clock: str, trace_path: Path | None,
-                  result_path: Path | None, step_timeout: float) -> None:
+                  result_path: Path | None, watchdog: float | None) -> None:
     """Run the plant simulator for SCENARIO on a bus (time master in lock-step)."""
     from hil.plant_node import EcuMissing, PlantNode
     from lcacc_ecu.can.contract import PLANT_CONSUMED
@@ -114,7 +116,7 @@ def plant_command(scenario: str, bus_opts: BusOptions, clock: str, trace_path: P
     sc = _load(scenario)
     bus = _open(bus_opts, consumed=PLANT_CONSUMED)
     stop = stop_on_signals()
-    node = PlantNode(bus, sc, clock=clock, step_timeout_s=step_timeout, trace_path=trace_path)
+    node = PlantNode(bus, sc, clock=clock, watchdog_s=watchdog, trace_path=trace_path)
     code = 0
     try:
         code = node.run(stop)

@@ -44,7 +44,7 @@ class RunConfig:
     params_file: str | None = None
     solver: str | None = None
     progress: bool = True
-    step_timeout_s: float = 1.0
+    watchdog_s: float | None = None  # plant watchdog; None: the scenario's watchdog_s
 
 
 @dataclass
@@ -118,12 +118,12 @@ def run(cfg: RunConfig) -> RunResult:
     if cfg.solver:
         ecu_args += ["--solver", cfg.solver]
     ecu = Node("ecu", python_module_argv("lcacc_ecu", *ecu_args), out / "ecu.log")
+    watchdog = [] if cfg.watchdog_s is None else ["--watchdog", str(cfg.watchdog_s)]
     plant = Node(
         "plant",
         python_module_argv(
             "hil", "plant", cfg.scenario_ref, *common,
-            "--trace", str(out / "trace.csv"), "--result", str(out / "plant.json"),
-            "--step-timeout", str(cfg.step_timeout_s),
+            "--trace", str(out / "trace.csv"), "--result", str(out / "plant.json"), *watchdog,
         ),
         out / "plant.log",
     )
@@ -217,6 +217,9 @@ def build_summary(
             "on_bus": bus_frames,
         },
         "plant": plant,
+        "watchdog": plant.get("watchdog"),
+        "faults": plant.get("faults", []),
+        "spoofed": ecu.get("spoofed"),
         "checks": checks,
         "completed": completed,
         "error": error,

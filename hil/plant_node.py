@@ -1,11 +1,19 @@
 """The plant process: simulation <-> CAN frames; time master in lock-step.
 
 Every step: the sensors' readings go out as frames (at their DBC cycle times), then a HIL
-sync frame with the step counter and simulated time. In lock-step the plant then waits for
-the ECU's command frame echoing that counter (or declares a timeout after ``step_timeout_s``
-and applies the no-command behaviour: throttle released, no brake); in real time it paces
-itself on absolute deadlines and applies the latest valid command. Each step appends one row
-(truth + the ECU's decoded outputs) to the trace.
+sync frame with the step counter and simulated time; the scenario's and live-injected frame
+faults (``hil.faults``) disturb them on the way out. In lock-step the plant then waits up to
+the watchdog time for the ECU's command frame echoing that counter; in real time it paces
+itself on absolute deadlines and applies the latest good command.
+
+**Watchdog** (:class:`Watchdog`, docs/faults.md): no ECU command for ``watchdog_s`` (lock-step:
+the step's answer did not come within ``watchdog_s`` of wall time; real time: the last good
+ECU_CMD is older than that) -> the throttle is released at once and the ECU's last brake
+request is ramped out linearly over ``WATCHDOG_BRAKE_RELEASE_S`` (an ESC fading out an external
+deceleration request: neither a sudden release behind a braking leader nor a dead ECU's brake
+held forever). Trips, the first trip's time and the steps without command go to plant.json;
+the ECU coming back is picked up on its next command. Each step appends one row (truth + the
+ECU's decoded outputs and diagnostics) to the trace.
 """
 
 from __future__ import annotations
@@ -20,14 +28,17 @@ from typing import IO, Any
 
 import can
 
+from hil.faults import FaultError, FaultSpec, FrameFaults
 from hil.scenario import Scenario
 from hil.simulation import TRUTH_COLUMNS, ActuatorCommand, SensorReadings, Simulation
 from lcacc_ecu.can.contract import (
     PLANT_CONSUMED,
     Contract,
     EcuCommand,
+    FaultKind,
     InjectCommand,
     command_from,
+    diagnostics_from,
     injection_from,
 )
 from lcacc_ecu.can.dbc import load_database
@@ -36,10 +47,13 @@ from lcacc_ecu.clock import RealTimeClock
 from lcacc_ecu.core.types import Mode, Role
 
 ECU_COLUMNS = ("mode", "a_des_mps2", "throttle_deg", "brake_pa", "lambda_lo", "lambda_ld",
-               "warning", "warning_mask", "ecu_valid")
+               "warning", "warning_mask", "ecu_valid", "ecu_inputs_valid", "degraded",
+               "ecu_rejects", "ecu_input_valid", "ecu_spoofed", "watchdog")
 TRACE_COLUMNS = (*TRUTH_COLUMNS, *ECU_COLUMNS)
 ECU_START_TIMEOUT_S = 20.0  # lock-step: an ECU process needs ~2 s to import and join
 ECU_LOST_AFTER_S = 30.0  # lock-step: give up on an ECU silent this long (a restart takes ~3 s)
+DEFAULT_WATCHDOG_S = 0.3  # six ECU periods: beyond the ~130 ms bus stalls seen in real time
+WATCHDOG_BRAKE_RELEASE_S = 1.0  # a tripped watchdog fades the last ECU brake out over this
 
 
 class EcuMissing(RuntimeError):
@@ -55,12 +69,57 @@ class PlantStats:
     ecu_timeouts: int = 0
     frames_sent: int = 0
     injections: list[list[Any]] = field(default_factory=list)
+    rejected_injections: int = 0
     completed: bool = False
     wait_us: list[float] = field(default_factory=list)
 
 
+@dataclass
+class Watchdog:
+    """No ECU command for ``timeout_s`` -> throttle 0, the last brake request ramped out.
+
+    Pure: ``update`` gets whether a command is current and the simulated time as values.
+    """
+
+    timeout_s: float = DEFAULT_WATCHDOG_S
+    release_s: float = WATCHDOG_BRAKE_RELEASE_S
+    trips: int = 0
+    first_trip_s: float | None = None
+    steps_tripped: int = 0
+    recoveries: int = 0
+    tripped_at_s: float | None = None
+    _brake_pa: float = 0.0  # last brake request of a current command
+
+    @property
+    def tripped(self) -> bool:
+        return self.tripped_at_s is not None
+
+    def update(self, current: bool, cmd: EcuCommand, t_s: float) -> tuple[float, float]:
+        """(throttle, brake) to apply at ``t_s``; ``current``: the ECU's command is current."""
+        if current:
+            if self.tripped:
+                self.recoveries += 1
+            self.tripped_at_s = None
+            self._brake_pa = cmd.brake_pressure_pa
+            return cmd.throttle_deg, cmd.brake_pressure_pa
+        if not self.tripped:
+            self.trips += 1
+            self.tripped_at_s = t_s
+            if self.first_trip_s is None:
+                self.first_trip_s = t_s
+        self.steps_tripped += 1
+        fade = 1.0 - (t_s - self.tripped_at_s) / self.release_s  # type: ignore[operator]
+        return 0.0, self._brake_pa * min(1.0, max(0.0, fade))
+
+    def report(self) -> dict[str, Any]:
+        return {"timeout_s": self.timeout_s, "trips": self.trips,
+                "first_trip_s": None if self.first_trip_s is None else round(self.first_trip_s, 3),
+                "steps_without_command": self.steps_tripped, "recoveries": self.recoveries}
+
+
 def ecu_columns(cmd: EcuCommand) -> dict[str, Any]:
-    """The ECU's outputs as trace columns (as decoded from the bus)."""
+    """The ECU's outputs as trace columns (as decoded from the bus; diagnostics and the
+    watchdog are added by the node)."""
     return {
         "mode": Mode(cmd.mode).name if cmd.valid else "NONE",
         "a_des_mps2": cmd.a_des_mps2,
@@ -71,6 +130,8 @@ def ecu_columns(cmd: EcuCommand) -> dict[str, Any]:
         "warning": int(cmd.warning),
         "warning_mask": cmd.warning_mask,
         "ecu_valid": int(cmd.valid),
+        "ecu_inputs_valid": int(cmd.inputs_valid and cmd.valid),
+        "degraded": cmd.degraded if cmd.valid else 0,
     }
 
 
@@ -82,18 +143,22 @@ class PlantNode:
         bus: can.BusABC,
         scenario: Scenario,
         clock: str = "lockstep",
-        step_timeout_s: float = 1.0,
+        watchdog_s: float | None = None,
         trace_path: Path | None = None,
     ) -> None:
         self.bus = bus
         self.scenario = scenario
         self.clock = clock
-        self.step_timeout_s = step_timeout_s
+        timeout = watchdog_s if watchdog_s is not None else scenario.watchdog_s
+        self.watchdog = Watchdog(timeout)
+        self.step_timeout_s = timeout  # lock-step: the per-step wait is the watchdog
         self.sim = Simulation(scenario)
         self.contract = Contract()
         self.supervisor = Supervisor(PLANT_CONSUMED)
+        self.faults = FrameFaults(scenario.faults)
         self.stats = PlantStats()
         db = load_database()
+        self._db = db
         self._cmd_id = db.get_message_by_name("ECU_CMD").frame_id
         self._inject_id = db.get_message_by_name("HIL_INJECT").frame_id
         step = scenario.step_s
@@ -130,10 +195,31 @@ class PlantNode:
         accepted = self.supervisor.feed(msg, now_s)
         if accepted and msg.arbitration_id == self._inject_id:
             inj = injection_from(self.supervisor.get("HIL_INJECT", now_s).values)
-            if inj.command is not InjectCommand.FAULT:
+            if inj.command is InjectCommand.FAULT:
+                self._inject_fault(inj.fault_kind, inj.target_id, inj.duration_s, inj.value,
+                                   now_s)
+            else:
                 command = inj.command.name.lower()
                 self.sim.inject(command, inj.value)
                 self.stats.injections.append([round(now_s, 3), command, inj.value])
+
+    def _inject_fault(self, kind: FaultKind, target_id: int, duration_s: float, value: float,
+                      now_s: float) -> None:
+        """A live ``lcacc inject fault``: from now for ``duration_s`` (0: until released by
+        kind none on the same message). A fault that cannot apply is counted, not fatal."""
+        entry: list[Any] = [round(now_s, 3), "fault", kind.name.lower(), target_id, duration_s]
+        try:
+            name = self._db.get_message_by_frame_id(target_id).name
+            entry[3] = name
+            if kind is FaultKind.NONE:
+                self.faults.release(name, now_s)
+            else:
+                seed = self.scenario.seed * 1000 + len(self.stats.injections)
+                self.faults.add(FaultSpec(name, kind, now_s, duration_s, value, seed))
+        except (KeyError, FaultError) as exc:
+            self.stats.rejected_injections += 1
+            entry.append(f"rejected: {exc}")
+        self.stats.injections.append(entry)
 
     # -- loops ----------------------------------------------------------------------------
     def run(self, stop: threading.Event) -> int:
@@ -145,20 +231,28 @@ class PlantNode:
         self.stats.completed = self.sim.done
         return 0 if self.sim.done else 4
 
-    def _step(self, step: int, cmd: EcuCommand) -> None:
-        row = {**self.sim.truth(), **ecu_columns(cmd)}
+    def _step(self, step: int, cmd: EcuCommand, current: bool) -> None:
+        """Apply ``cmd`` (``current``: the ECU's command is not older than the watchdog)."""
+        t = self.sim.t_s
+        throttle, brake = self.watchdog.update(current, cmd, t)
         if self._trace is not None:
+            diag = diagnostics_from(self.supervisor, t)
+            row = {**self.sim.truth(), **ecu_columns(cmd),
+                   "ecu_rejects": sum(v for k, v in diag.rejected.items() if k != "unknown"),
+                   "ecu_input_valid": diag.input_valid_mask, "ecu_spoofed": diag.spoofed,
+                   "watchdog": int(self.watchdog.tripped)}
             self._trace.writerow(row)
         self.sim.advance(ActuatorCommand(
-            throttle_deg=cmd.throttle_deg if cmd.valid else 0.0,
-            brake_pressure_pa=cmd.brake_pressure_pa if cmd.valid else 0.0,
-            warning=cmd.warning and cmd.valid,
-            mode=cmd.mode if cmd.valid else 0,
-            valid=cmd.valid,
+            throttle_deg=throttle,
+            brake_pressure_pa=brake,
+            warning=cmd.warning and current,
+            mode=cmd.mode if current else 0,
+            valid=current,
         ))
         self.stats.steps = step + 1
 
-    def _send(self, frames: list[can.Message]) -> None:
+    def _send(self, frames: list[can.Message], step: int) -> None:
+        frames = self.faults.apply(frames, step, self.sim.t_s)
         for frame in frames:
             self.bus.send(frame)
         self.stats.frames_sent += len(frames)
@@ -183,9 +277,10 @@ class PlantNode:
             t = self.sim.t_s
             frames = self.sensor_frames(self.sim.readings(), step)
             frames.append(self.contract.encode_sync(step, t))
-            self._send(frames)
+            self._send(frames, step)
             started = time.perf_counter()
-            if self._await_command(step, t, stop):
+            answered = self._await_command(step, t, stop)
+            if answered:
                 silent = 0
             else:
                 self.stats.ecu_timeouts += 1
@@ -194,7 +289,7 @@ class PlantNode:
                     raise EcuMissing(f"the ECU has not answered for {ECU_LOST_AFTER_S:.0f} s "
                                      f"(since step {step - silent + 1})")
             self.stats.wait_us.append((time.perf_counter() - started) * 1e6)
-            self._step(step, command_from(self.supervisor, t))
+            self._step(step, command_from(self.supervisor, t), answered)
             step += 1
 
     def _await_command(self, step: int, t: float, stop: threading.Event) -> bool:
@@ -219,17 +314,18 @@ class PlantNode:
         clock = RealTimeClock(self.scenario.step_s)
         step = 0
         self._send([*self.sensor_frames(self.sim.readings(), step),
-                    self.contract.encode_sync(step, self.sim.t_s)])
+                    self.contract.encode_sync(step, self.sim.t_s)], step)
         for tick in clock.ticks(self.bus, stop):
             t = self.sim.t_s
             for msg, _rx in tick.frames:
                 self._receive(msg, t)
-            self._step(step, command_from(self.supervisor, t))
+            cmd = command_from(self.supervisor, t)
+            self._step(step, cmd, cmd.age_s <= self.watchdog.timeout_s)
             step += 1
             if self.sim.done:
                 break
             self._send([*self.sensor_frames(self.sim.readings(), step),
-                        self.contract.encode_sync(step, self.sim.t_s)])
+                        self.contract.encode_sync(step, self.sim.t_s)], step)
 
     def close(self, result_path: Path | None) -> None:
         """Flush the trace and write the plant's statistics."""
@@ -243,6 +339,9 @@ class PlantNode:
                 "ecu_timeouts": self.stats.ecu_timeouts,
                 "frames_sent": self.stats.frames_sent,
                 "injections": self.stats.injections,
+                "rejected_injections": self.stats.rejected_injections,
+                "watchdog": self.watchdog.report(),
+                "faults": self.faults.report(),
                 "ecu_answer_us_median": wait[len(wait) // 2] if wait else None,
                 "collision": bool(self.sim.collision),
             }

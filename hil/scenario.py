@@ -18,12 +18,17 @@ from pathlib import Path
 from typing import Any
 
 from hil.driver import OBEDIENCE, SETTING_KINDS, TRIGGERS, DriverEvent, DriverSpec, LaneChangePlan
+from hil.faults import FaultError, FaultSpec, check_fault
 from hil.sensors import SensorSpec
 from hil.traffic import BrakeEvent, IdmParams, LaneChangeEvent, SpeedEvent, VehicleSpec
+from lcacc_ecu.can.contract import ECU_CONSUMED, FaultKind
+from lcacc_ecu.core.types import Degraded
 
 ROLE_NAMES = ("lo", "ld", "ro", "rd")
 MODE_NAMES = ("OFF", "CC", "ACC", "LCACC", "FAULT")
 PLANT_FACTORS = ("mass_factor", "drag_factor", "roll_factor", "torque_factor", "brake_factor")
+FAULT_KINDS = tuple(k.name.lower() for k in FaultKind if k is not FaultKind.NONE)
+DEGRADED_NAMES = tuple(d.name.lower() for d in Degraded)  # type: ignore[union-attr]
 
 
 class ScenarioError(ValueError):
@@ -71,6 +76,8 @@ class Scenario:
     plant: Mapping[str, float]
     expectations: tuple[Expectation, ...]
     source: str = ""
+    watchdog_s: float = 0.3  # plant watchdog: no ECU command this long -> throttle released
+    faults: tuple[FaultSpec, ...] = ()
 
 
 # ---------------------------------------------------------------------------- schema reader
@@ -322,9 +329,55 @@ def _plant(t: _Table) -> dict[str, float]:
     return out
 
 
+# ---------------------------------------------------------------------------- faults
+_FAULT_PARAMS = {"delay": ("steps",), "noise": ("bits",)}
+
+
+def _faults(root: _Table, duration_s: float, seed: int) -> tuple[FaultSpec, ...]:
+    """``[[faults]]``: message, kind, at_s, duration_s (0: to the end), params (delay: steps,
+    noise: bits; every kind: seed)."""
+    out = []
+    for i, t in enumerate(root.tables("faults")):
+        message = t.str_("message")
+        kind = t.str_("kind", choices=FAULT_KINDS)
+        at = t.num("at_s", ge=0.0, le=duration_s)
+        dur = t.num("duration_s", 0.0, ge=0.0)
+        params = t.table("params")
+        value = 0.0
+        for key in _FAULT_PARAMS.get(kind, ()):
+            value = float(params.int_(key, 0, ge=1))
+        fault_seed = params.int_("seed", seed * 1000 + i, ge=0)
+        params.done()
+        t.done()
+        spec = FaultSpec(message, FaultKind[kind.upper()], at, dur, value, fault_seed)
+        try:
+            check_fault(spec)
+        except FaultError as exc:
+            raise t.error(exc.field, str(exc)) from None
+        out.append(spec)
+    return tuple(out)
+
+
+def _fault_ref(e: _Table, faults: tuple[FaultSpec, ...]) -> FaultSpec:
+    index = e.int_("fault", 0, ge=0)
+    if index >= len(faults):
+        raise e.error("fault", f"no [[faults]] entry {index} (the scenario has {len(faults)})")
+    return faults[index]
+
+
 # ---------------------------------------------------------------------------- expectations
-def _exp_params(e: _Table, kind: str) -> dict[str, Any]:
+def _exp_params(e: _Table, kind: str, faults: tuple[FaultSpec, ...] = ()) -> dict[str, Any]:
     """Per-kind parameters (the checks module interprets them)."""
+    if kind == "fault_detected":
+        f = _fault_ref(e, faults)
+        bit = ECU_CONSUMED.index(f.message) if f.message in ECU_CONSUMED else None
+        return {"within_s": e.num("within_s", gt=0.0), "at_s": f.at_s, "bit": bit,
+                "spoof": f.kind is FaultKind.SPOOF}
+    if kind == "degraded":
+        f = _fault_ref(e, faults)
+        flag = e.str_("flag", choices=DEGRADED_NAMES)
+        return {"within_s": e.num("within_s", gt=0.0), "at_s": f.at_s,
+                "mask": int(Degraded[flag.upper()])}
     if kind == "warning_within_s":
         return {"within_s": e.num("within_s", gt=0.0)}
     if kind == "lane_change_completed":
@@ -367,20 +420,22 @@ def _exp_params(e: _Table, kind: str) -> dict[str, Any]:
 EXPECTATION_KINDS = ("no_collision", "warning_within_s", "no_warning", "no_lcacc", "mode_never",
                      "mode_sequence", "min_gap_ge_safe", "min_gap_m", "max_abs_jerk",
                      "min_speed_kmh", "speed_within", "lane_change_completed", "lane_unchanged",
-                     "max_decel")
+                     "max_decel", "fault_detected", "degraded")
 
 
-def _expectations(root: _Table, duration_s: float) -> tuple[Expectation, ...]:
+def _expectations(root: _Table, duration_s: float,
+                  faults: tuple[FaultSpec, ...] = ()) -> tuple[Expectation, ...]:
     out = []
     for e in root.tables("expectations"):
         kind = e.str_("kind", choices=EXPECTATION_KINDS)
-        params = _exp_params(e, kind)
+        params = _exp_params(e, kind, faults)
         from_s = e.num("from_s", None, ge=0.0, le=duration_s)
         to_s = e.num("to_s", None, ge=0.0, le=duration_s)
         if from_s is not None and to_s is not None and to_s <= from_s:
             raise e.error("to_s", f"must be > from_s ({from_s:g})")
         during = e.str_("during", None, choices=("manoeuvre",))
-        qualifier = params.get("role") or params.get("mode")
+        qualifier = params.get("role") or params.get("mode") or (
+            e.data.get("flag") if kind == "degraded" else None)
         default_name = f"{kind}_{qualifier}" if qualifier else kind
         name = e.str_("name", default_name)
         e.done()
@@ -397,6 +452,7 @@ def scenario_from_dict(data: Mapping[str, Any], file: str = "<scenario>") -> Sce
     duration = root.num("duration_s", gt=0.0, le=3600.0)
     step = root.num("step_s", 0.05, gt=0.0, le=0.5)
     seed = root.int_("seed", 0, ge=0)
+    watchdog = root.num("watchdog_s", 0.3, gt=0.0, le=30.0)
     road = root.table("road")
     lanes = road.int_("lanes", 2, ge=1)
     sc: dict[str, Any] = {
@@ -416,7 +472,8 @@ def scenario_from_dict(data: Mapping[str, Any], file: str = "<scenario>") -> Sce
     driver = _driver(root.table("driver"), sc, {v.name for v in vehicles})
     sensors = _sensors(root.table("sensors"))
     plant = _plant(root.table("plant"))
-    expectations = _expectations(root, duration)
+    faults = _faults(root, duration, seed)
+    expectations = _expectations(root, duration, faults)
     root.done()
     return Scenario(
         name=name, description=description, duration_s=duration, step_s=step, seed=seed,
@@ -424,7 +481,7 @@ def scenario_from_dict(data: Mapping[str, Any], file: str = "<scenario>") -> Sce
         host_lane=sc["host_lane"], host_speed_mps=sc["host_speed_mps"],
         host_length_m=sc["host_length_m"], host_width_m=host_width, driver=driver,
         vehicles=vehicles, sensors=sensors, plant=plant, expectations=expectations,
-        source=file,
+        source=file, watchdog_s=watchdog, faults=faults,
     )
 
 

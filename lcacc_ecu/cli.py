@@ -14,7 +14,7 @@ from pathlib import Path
 import click
 
 from lcacc_ecu.can.bus import BusError, open_bus
-from lcacc_ecu.can.contract import ECU_CONSUMED
+from lcacc_ecu.can.contract import ECU_RECEIVE
 from lcacc_ecu.cli_options import ConfigError, bus_options
 from lcacc_ecu.clock import Clock, LockstepClock, RealTimeClock
 from lcacc_ecu.core.params import ParamError, Params, load_params
@@ -77,7 +77,7 @@ def ecu_command(bus_opts, clock: str, controller: str | None, params_file: str |
 
     params = load_ecu_params(params_file, controller, solver)
     try:
-        bus = open_bus(bus_opts, consumed=ECU_CONSUMED)
+        bus = open_bus(bus_opts, consumed=ECU_RECEIVE)  # own TX IDs too: spoof detection
     except BusError as exc:
         raise ConfigError(str(exc)) from exc
     stop = stop_on_signals()

@@ -2,8 +2,14 @@
 
 A thin imperative shell around the pure controller. Every cycle, in one direction:
 frames -> decode + supervise -> Inputs -> Controller.step -> Outputs -> encode -> frames.
-Diagnostics (compute time, lateness, deadline misses, rejected frames, input validity) go out
-on ECU_DIAG at its DBC cycle time and, at exit, into a JSON stats file for the launcher.
+Diagnostics (compute time, lateness, deadline misses, rejected frames, input validity, spoofed
+frames) go out on ECU_DIAG at its DBC cycle time and, at exit, into a JSON stats file for the
+launcher.
+
+Spoofing: the bus filter also passes the ECU's own transmit IDs (``ECU_RECEIVE``). Neither
+SocketCAN (by default) nor the embedded bus loops a node's own frames back, so every received
+frame with one of those IDs was sent by someone else: it is counted (ECU_DIAG.SPOOFED, stats
+``spoofed``) and never fed to supervision.
 """
 
 from __future__ import annotations
@@ -18,7 +24,13 @@ from typing import Any
 
 import can
 
-from lcacc_ecu.can.contract import ECU_CONSUMED, Contract, EcuDiagnostics, inputs_from
+from lcacc_ecu.can.contract import (
+    ECU_CONSUMED,
+    ECU_TRANSMITTED,
+    Contract,
+    EcuDiagnostics,
+    inputs_from,
+)
 from lcacc_ecu.can.dbc import load_database
 from lcacc_ecu.can.supervision import Supervisor
 from lcacc_ecu.clock import Clock, Tick
@@ -40,6 +52,9 @@ class EcuStats:
     lateness_us: list[float] = field(default_factory=list)
     tick_times_s: list[float] = field(default_factory=list)
     modes: dict[str, int] = field(default_factory=dict)
+    spoofed: int = 0
+    first_spoof_s: float | None = None
+    degraded_cycles: int = 0
 
     def as_dict(self, supervisor: Supervisor) -> dict[str, Any]:
         from statistics import median
@@ -69,6 +84,8 @@ class EcuStats:
             "period_mean_ms": (1e3 * sum(periods) / len(periods)) if periods else None,
             "period_median_ms": (1e3 * median(periods)) if periods else None,
             "modes": self.modes,
+            "spoofed": {"count": self.spoofed, "first_s": self.first_spoof_s},
+            "degraded_cycles": self.degraded_cycles,
             "frames": {
                 "received": self.frames_received,
                 "accepted": self.frames_accepted,
@@ -93,6 +110,8 @@ class EcuNode:
         self.stats = EcuStats()
         diag = load_database().get_message_by_name("ECU_DIAG")
         self._diag_every = max(1, round((diag.cycle_time or 100) / 1e3 / params.timing.T))
+        db = load_database()
+        self._own_ids = frozenset(db.get_message_by_name(n).frame_id for n in ECU_TRANSMITTED)
 
     def run(self, stop: threading.Event, max_cycles: int | None = None) -> EcuStats:
         for tick in self.clock.ticks(self.bus, stop):
@@ -105,7 +124,13 @@ class EcuNode:
         """One controller cycle on the frames of ``tick``."""
         started = time.perf_counter_ns()
         stats = self.stats
+        own = self._own_ids
         for msg, rx_t in tick.frames:
+            if msg.arbitration_id in own and not msg.is_extended_id:
+                stats.spoofed += 1
+                if stats.first_spoof_s is None:
+                    stats.first_spoof_s = rx_t
+                continue
             stats.frames_accepted += self.supervisor.feed(msg, rx_t)
             stats.frames_received += 1
         inputs = inputs_from(self.supervisor, tick.t_s)
@@ -120,6 +145,7 @@ class EcuNode:
                     compute_time_us=compute_us,
                     lateness_us=tick.lateness_s * 1e6,
                     deadline_misses=stats.deadline_misses + tick.skipped,
+                    spoofed=stats.spoofed,
                 )
             )
         for frame in frames:
@@ -132,6 +158,7 @@ class EcuNode:
         stats.lateness_us.append(tick.lateness_s * 1e6)
         stats.tick_times_s.append(time.monotonic())
         stats.modes[outputs.mode.name] = stats.modes.get(outputs.mode.name, 0) + 1
+        stats.degraded_cycles += outputs.degraded != 0
 
     def write_stats(self, path: Path) -> None:
         path.write_text(json.dumps(self.stats.as_dict(self.supervisor), indent=1))
