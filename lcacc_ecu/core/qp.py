@@ -30,12 +30,12 @@ from scipy import sparse
 from lcacc_ecu.core.params import Solver
 
 INF = 1e30  # OSQP_INFTY and DAQP's INF are both 1e30
-# OSQP termination-check interval: every iteration on the coarse first solve (the warm start
-# is usually within its tolerance already: median 1 iteration on the benchmark, against 25 with
-# OSQP's default interval, backend time 105 -> 60 us), OSQP's default 25 on the refinements,
-# where iterations run into the thousands and checks cost time.
-OSQP_CHECK_FIRST = 1
-OSQP_CHECK_REFINE = 25
+# OSQP termination-check interval (OSQP's default, set explicitly because it matters): checking
+# every iteration stops the coarse solve after a median 1 iteration on the controller benchmark
+# (backend 104 -> 62 us) but leaves a poorer ADMM iterate to warm-start the next step, and on
+# the harder MPC-only benchmark (rear traffic always constrained) polishing then fails more
+# often: median 246 -> 821 us. 25 is robust on both.
+OSQP_CHECK = 25
 
 
 @dataclass(frozen=True, slots=True)
@@ -144,7 +144,7 @@ class OsqpBackend:
             "warm_starting": True,
             "polishing": True,
             "check_dualgap": False,
-            "check_termination": OSQP_CHECK_FIRST,
+            "check_termination": OSQP_CHECK,
             "verbose": False,
         }
         self._dims = (n, A.shape[0])
@@ -189,15 +189,14 @@ class OsqpBackend:
             self._H = np.array(H, dtype=float)
         if self._refined:  # back to the coarse first rung
             prob.update_settings(eps_abs=self._rungs[0][0], eps_rel=self._rungs[0][1],
-                                 max_iter=self._max_iter, check_termination=OSQP_CHECK_FIRST)
+                                 max_iter=self._max_iter)
             self._refined = False
         prob.update(q=f, l=lower, u=upper)
         used, status = 0, ""
         for k, (eps_abs, eps_rel) in enumerate(self._rungs):
             if k:
                 prob.update_settings(eps_abs=eps_abs, eps_rel=eps_rel,
-                                     max_iter=self._max_iter - used,
-                                     check_termination=OSQP_CHECK_REFINE)
+                                     max_iter=self._max_iter - used)
                 self._refined = True
             res = prob.solve(raise_error=False)
             info = res.info
