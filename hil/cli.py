@@ -132,33 +132,64 @@ def plant_command(scenario: str, bus_opts: BusOptions, clock: str, trace_path: P
     sys.exit(code)
 
 
-INJECT_HELP = """Send a driver input to the plant's driver model on a running bus.
+INJECT_HELP = """Send a driver input or a frame fault to the plant on a running bus, or flood it.
 
 \b
   turn-signal left|right|off     set-speed KMH      time-gap SECONDS
   style C (0.5..2)               acc on|off         pedal brake|gas|release
+  fault KIND MESSAGE [--duration S] [--value X]
+        KIND: drop delay duplicate stuck counter crc dlc range noise spoof, or none
+        (ends an open fault on MESSAGE); --duration 0 = until released; --value: delay
+        steps, noise bits per frame
+  flood RATE --duration S [--seed N]   random frames (random 11-bit IDs, DLC, payload)
 """
+
+DRIVER_INPUTS = ("turn-signal", "set-speed", "time-gap", "style", "acc", "pedal")
 
 
 @main.command("inject", help=INJECT_HELP)
-@click.argument("what", type=click.Choice(
-    ["turn-signal", "set-speed", "time-gap", "style", "acc", "pedal"]))
-@click.argument("value")
+@click.argument("what", type=click.Choice([*DRIVER_INPUTS, "fault", "flood"]))
+@click.argument("args", nargs=-1, required=True)
+@click.option("--duration", type=float, default=None,
+              help="fault: seconds (0 = until released; default 0); flood: seconds (default 1).")
+@click.option("--value", type=float, default=0.0, show_default=True,
+              help="fault: the kind's parameter (delay steps, noise bits).")
+@click.option("--seed", type=int, default=0, show_default=True, help="flood: random seed.")
 @bus_options
-def inject_command(what: str, value: str, bus_opts: BusOptions) -> None:
-    from hil.injector import InjectError, inject_frames
+def inject_command(what: str, args: tuple[str, ...], duration: float | None, value: float,
+                   seed: int, bus_opts: BusOptions) -> None:
+    from hil.injector import InjectError, fault_frames, flood_plan, inject_frames, send_flood
 
+    want = {"fault": 2}.get(what, 1)
+    plan: list = []
+    if len(args) != want:
+        usage = {"fault": "KIND MESSAGE", "flood": "RATE"}.get(what, "VALUE")
+        raise click.UsageError(f"inject {what} takes {usage}")
     try:
-        frames = inject_frames(what, value)
+        if what == "fault":
+            frames = fault_frames(args[0], args[1], duration or 0.0, value)
+        elif what == "flood":
+            try:
+                rate = float(args[0])
+            except ValueError:
+                raise InjectError(f"flood RATE must be frames/s, got {args[0]!r}") from None
+            plan = flood_plan(rate, 1.0 if duration is None else duration, seed)
+            frames = []
+        else:
+            frames = inject_frames(what, args[0])
     except InjectError as exc:
-        raise click.BadParameter(str(exc), param_hint="VALUE") from exc
+        raise click.BadParameter(str(exc), param_hint="ARGS") from exc
     bus = _open(bus_opts)
     try:
+        if what == "flood":
+            sent = send_flood(bus, plan, stop_on_signals())
+            click.echo(f"flooded {sent} frames", err=True)
+            return
         for frame in frames:
             bus.send(frame)
     finally:
         bus.shutdown()
-    click.echo(f"sent {what} {value}", err=True)
+    click.echo(f"sent {what} {' '.join(args)}", err=True)
 
 
 @main.command("monitor")

@@ -10,7 +10,8 @@ What each mode commands:
   measured acceleration, so engaging is bumpless.
 - FAULT: zero throttle; a_x_des ramps from its last value to ``modes.fault_decel_mps2`` within
   the jerk limit and is realised by the brake alone (held at standstill). Leaving FAULT
-  (automatic recovery, see modes.py) engages bumplessly from the measured acceleration.
+  (automatic recovery, see modes.py) starts the lag model from the measured acceleration and
+  the jerk limit from the ramp's last command, so a_x_des stays continuous.
 - Hold (engaged, host/driver inputs transiently lost, ``ModeState.holding``): zero throttle;
   a_x_des ramps within the jerk limit to min(last a_x_des, 0): braking is kept, acceleration
   ends (the car coasts). Realised by the brake alone from the last good speed and gear.
@@ -196,7 +197,9 @@ class Controller:
             self._inverse.reset()
         disengaged = (Mode.OFF, Mode.FAULT)
         if prev.mode in disengaged and s.mode not in disengaged:  # engaging (host_ok is guaranteed)
-            self._u_prev = self._a_model = host.accel_mps2
+            self._a_model = host.accel_mps2
+            if prev.mode == Mode.OFF:  # from FAULT the command goes on from the brake ramp
+                self._u_prev = host.accel_mps2
 
         progress = self._progress(s, inputs)
         lam = (0.0, 0.0)
