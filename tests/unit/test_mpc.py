@@ -585,3 +585,22 @@ def test_bench_main_compare_json(capsys: pytest.CaptureFixture[str]) -> None:
     data = json.loads(capsys.readouterr().out)
     assert data["solver"] == "osqp" and data["steps"] == 15
     assert set(data["u0_err"]) == {"median", "p99", "max"}
+
+
+def test_osqp_refinement_is_deterministic_on_hard_steps() -> None:
+    """The benchmark's first tailgater episode (steps ~300-325: rear slacks ~9 m, duals ~2e3)
+    needs OSQP's refinement rungs; two replays give bit-identical answers and iterations, and
+    every certified answer matches DAQP's first input within 1e-3 m/s^2."""
+    from lcacc_ecu.bench import _replay, record_problems
+
+    problems = record_problems(326)[296:]
+    ref, _, _ = _replay("daqp", problems)
+    xa, ia, _ = _replay("osqp", problems)
+    xb, ib, _ = _replay("osqp", problems)
+    assert ia == ib
+    assert max(ia) > 25  # a refinement rung ran (the coarse rung stops at 25)
+    for a, b, r in zip(xa, xb, ref, strict=True):
+        assert (a is None) == (b is None)
+        if a is not None:
+            assert np.array_equal(a, b)
+            assert abs(a[0] - r[0]) <= 1e-3
