@@ -99,12 +99,19 @@ def ecu_command(bus_opts, clock: str, controller: str | None, params_file: str |
 @click.command("bench")
 @click.option("--solver", type=click.Choice(["osqp", "daqp"]), default="osqp", show_default=True)
 @click.option("--steps", type=click.IntRange(min=2000), default=2000, show_default=True)
+@click.option("--seed", type=int, default=0, show_default=True, help="Scenario randomness.")
+@click.option("--target", type=click.Choice(["controller", "mpc"]), default="controller",
+              show_default=True, help="Time the whole Controller.step or Mpc.solve alone.")
+@click.option("--compare", is_flag=True,
+              help="Replay the recorded QPs through the solver and DAQP (exact): accuracy.")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
-def bench_command(solver: str, steps: int, as_json: bool) -> None:
+def bench_command(solver: str, steps: int, seed: int, target: str, compare: bool,
+                  as_json: bool) -> None:
     """Time closed-loop controller steps (median, p99, max in microseconds)."""
     from lcacc_ecu.bench import main as bench_main
 
-    argv = ["--solver", solver, "--steps", str(steps)] + (["--json"] if as_json else [])
+    argv = ["--solver", solver, "--steps", str(steps), "--seed", str(seed), "--target", target]
+    argv += ["--compare"] * compare + ["--json"] * as_json
     sys.exit(bench_main(argv))
 
 
