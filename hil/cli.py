@@ -26,6 +26,17 @@ def _load(ref: str):
         raise ConfigError(str(exc)) from exc
 
 
+def _check_params(params_file: str | None) -> None:
+    """Fail before any process starts when the ECU parameter file is bad (exit 2)."""
+    if params_file:
+        from lcacc_ecu.core.params import ParamError, load_params
+
+        try:
+            load_params(params_file)
+        except ParamError as exc:
+            raise ConfigError(f"bad parameter file: {exc}") from exc
+
+
 def _open(bus_opts: BusOptions, consumed=None):
     try:
         return open_bus(bus_opts, consumed=consumed)
@@ -79,6 +90,7 @@ def run_command(scenario: str, bus_opts: BusOptions, controller: str, clock: str
     from hil.launcher import RunConfig, run
 
     sc = _load(scenario)
+    _check_params(params_file)
     out = out_dir or Path("out") / f"{sc.name}-{controller}"
     cfg = RunConfig(sc, scenario, controller, clock, bus_opts, out, params_file, solver,
                     progress=not quiet)
@@ -234,14 +246,9 @@ def compare_command(scenario: str, bus_opts: BusOptions, clock: str, out_dir: Pa
 
     from hil.compare import CompareConfig, compare
     from hil.report import claims_table
-    from lcacc_ecu.core.params import ParamError, load_params
 
     sc = _load(scenario)
-    if params_file:
-        try:
-            load_params(params_file)
-        except ParamError as exc:
-            raise ConfigError(str(exc)) from exc
+    _check_params(params_file)
     out = out_dir or Path("out") / f"compare-{sc.name}"
     command = shlex.join(["lcacc", *sys.argv[1:]])
     cfg = CompareConfig(sc, scenario, out, bus_opts, clock, params_file, solver,

@@ -35,3 +35,12 @@ def test_scenarios_lists_the_builtins(cli):
     names = [line.split()[0] for line in proc.stdout.splitlines()]
     assert {"s1", "s2", "cruise", "unsafe_lane_change", "aborted_lane_change",
             "lead_emergency_brake", "cut_in"} <= set(names)
+
+
+def test_bad_parameter_file_exits_2_before_any_process_starts(cli, tmp_path):
+    bad = tmp_path / "params.toml"
+    bad.write_text("[comfort]\na_min = 1.0\n")
+    proc = cli("run", "s1", "--params", str(bad), "--out", str(tmp_path / "out"))
+    assert proc.returncode == 2
+    assert "comfort.a_min" in proc.stderr and "must be < 0" in proc.stderr
+    assert not (tmp_path / "out").exists()
