@@ -154,6 +154,19 @@ class Safety(_Section):
                                       "and speed constraints weigh this fraction of the leaders' "
                                       "safety slacks: a tailgater must not push H into Lo",
                                       gt=0.0, le=1.0)
+    recovery_rate_mps: float = p(1.0, "chosen", "constraint management: a distance bound the "
+                                 "current state already violates must shrink at least this fast "
+                                 "(the relative speed recovery_decel builds in 1 s)", gt=0.0)
+    recovery_decel_mps2: float = p(1.0, "chosen", "constraint management: a speed bound already "
+                                   "violated (e.g. a lowered set speed) must shrink at this rate; "
+                                   "comfortable ACC deceleration, well inside ISO 15622's 3.5",
+                                   gt=0.0)
+    recovery_jerk_mps3: float = p(2.5, "chosen", "constraint management: a violated bound never "
+                                  "demands more than the last command tightened at this jerk "
+                                  "(half of comfort.j_max: a comfortable onset)", gt=0.0)
+    set_speed_margin_mps: float = p(0.5, "chosen", "the soft bound v <= v_set sits this far above "
+                                    "the set speed, so the quadratic tracking term governs at "
+                                    "v_set (a bound at the target made CC limit-cycle)", ge=0.0)
 
 
 @dataclass(frozen=True)
