@@ -120,8 +120,7 @@ class Supervisor:
         if state is None or msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame:
             self._unknown[msg.arbitration_id] = self._unknown.get(msg.arbitration_id, 0) + 1
             return False
-        if state.timeout_s is not None and state.last_rx_s is not None and not state.timed_out:
-            self._check_timeout(state, now_s)  # (the guard is _check_timeout's own, inlined)
+        self._check_timeout(state, now_s)
         spec = state.spec
         data = msg.data
         if len(data) != spec.length:
