@@ -3,11 +3,12 @@
 Every step: the sensors' readings go out as frames (at their DBC cycle times), then a HIL
 sync frame with the step counter and simulated time; the scenario's and live-injected frame
 faults (``hil.faults``) disturb them on the way out. In lock-step the plant then waits up to
-the watchdog time for the ECU's command frame echoing that counter; in real time it paces
+the watchdog time (at least ``LOCKSTEP_MIN_WAIT_S``) for the ECU's command frame echoing that
+counter; in real time it paces
 itself on absolute deadlines and applies the latest good command.
 
 **Watchdog** (:class:`Watchdog`, docs/faults.md): no ECU command for ``watchdog_s`` (lock-step:
-the step's answer did not come within ``watchdog_s`` of wall time; real time: the last good
+the step's answer did not come within the step's wait; real time: the last good
 ECU_CMD is older than that) -> the throttle is released at once and the ECU's last brake
 request is ramped out linearly over ``WATCHDOG_BRAKE_RELEASE_S`` (an ESC fading out an external
 deceleration request: neither a sudden release behind a braking leader nor a dead ECU's brake
@@ -53,6 +54,7 @@ TRACE_COLUMNS = (*TRUTH_COLUMNS, *ECU_COLUMNS)
 ECU_START_TIMEOUT_S = 20.0  # lock-step: an ECU process needs ~2 s to import and join
 ECU_LOST_AFTER_S = 30.0  # lock-step: give up on an ECU silent this long (a restart takes ~3 s)
 DEFAULT_WATCHDOG_S = 0.3  # six ECU periods: beyond the ~130 ms bus stalls seen in real time
+LOCKSTEP_MIN_WAIT_S = 1.0  # lock-step answers take ~1 ms; 1 s is only ever a dead or stuck ECU
 WATCHDOG_BRAKE_RELEASE_S = 1.0  # a tripped watchdog fades the last ECU brake out over this
 
 
@@ -151,7 +153,9 @@ class PlantNode:
         self.clock = clock
         timeout = watchdog_s if watchdog_s is not None else scenario.watchdog_s
         self.watchdog = Watchdog(timeout)
-        self.step_timeout_s = timeout  # lock-step: the per-step wait is the watchdog
+        # lock-step: a step waits for its answer at least LOCKSTEP_MIN_WAIT_S of wall time, so a
+        # busy machine does not turn a deterministic run into one with a missed command
+        self.step_timeout_s = max(timeout, LOCKSTEP_MIN_WAIT_S)
         self.sim = Simulation(scenario)
         self.contract = Contract()
         self.supervisor = Supervisor(PLANT_CONSUMED)

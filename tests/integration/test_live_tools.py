@@ -25,7 +25,7 @@ def test_injected_set_speed_reaches_the_driver_inputs_on_the_bus(cli, tmp_path):
         bus = eb.local_bus()
         join = ("-i", "remote", "-c", eb.url)
         ecu = _start("lcacc_ecu", "ecu", *join)
-        plant = _start("hil", "plant", "cruise", *join, "--result", str(result))
+        plant = _start("hil", "plant", "s1", *join, "--result", str(result))
         sup = Supervisor(["DRIVER_INPUTS"])
         try:
             def set_speed_kmh(wait_s: float) -> float | None:
@@ -37,7 +37,7 @@ def test_injected_set_speed_reaches_the_driver_inputs_on_the_bus(cli, tmp_path):
                         value = sup.get("DRIVER_INPUTS", time.monotonic()).values["SET_SPEED"]
                 return None if value is None else value * 3.6
 
-            assert set_speed_kmh(4.0) == pytest.approx(80.0, abs=0.1)  # the scenario's start
+            assert set_speed_kmh(4.0) == pytest.approx(80.0, abs=0.1)  # s1 keeps 80 km/h throughout
             proc = cli("inject", *join, "set-speed", "110")
             assert proc.returncode == 0, proc.stderr
             assert set_speed_kmh(1.5) == pytest.approx(110.0, abs=0.1)

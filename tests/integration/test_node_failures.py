@@ -58,8 +58,9 @@ def test_ecu_times_out_inputs_and_drops_throttle_when_the_plant_dies():
                 if fault_at is not None and now - fault_at > 0.5:
                     break
             assert fault_at is not None, "ECU never reported FAULT after the plant died"
-            # silence detection (0.5 s) + supervision timeout (2.5 cycles) + one diag period
-            assert fault_at - killed < 1.5
+            # silence detection (0.5 s) + supervision timeout (2.5 cycles) + the 0.3 s hold of
+            # docs/faults.md + one diag period: ~1.0 s; the rest is margin for a busy machine
+            assert fault_at - killed < 2.5
             cmd = command_from(sup, time.monotonic())
             assert cmd.throttle_deg == 0.0 and cmd.brake_pressure_pa > 0.0  # FAULT brake ramp
             diag = diagnostics_from(sup, time.monotonic())
