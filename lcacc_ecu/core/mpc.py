@@ -173,6 +173,14 @@ N_D = 18
  C_TRK_HI_LO, C_TRK_HI_LD, C_TRK_LO_LO, C_TRK_LO_LD, C_V_HI_LO, C_V_HI_LD, C_V_LO_LO,
  C_V_LO_LD, C_V_LO_ZERO, C_JERK_HI, C_JERK_LO) = range(20)
 N_CAND = 20
+# Each candidate's row family (None: jerk, never managed) and side: +1 an upper bound
+# (violated when the row exceeds it), -1 a lower bound.
+_CAND_FAMILY: tuple[int | None, ...] = (
+    ROW_LO_THW, ROW_LO_TTC, ROW_LD_THW, ROW_LD_TTC, ROW_RO_THW, ROW_RO_TTC, ROW_RD_THW,
+    ROW_RD_TTC, ROW_VSET, ROW_TRK_HI, ROW_TRK_HI, ROW_TRK_LO, ROW_TRK_LO, ROW_V_HI, ROW_V_HI,
+    ROW_V_LO, ROW_V_LO, ROW_V_LO, None, None)
+_CAND_SIGN = (1, 1, 1, 1, -1, -1, -1, -1, 1, 1, 1, -1, -1, 1, 1, -1, -1, -1, 1, -1)
+_SPEED_CANDS = frozenset((C_VSET, C_V_HI_LO, C_V_HI_LD, C_V_LO_LO, C_V_LO_LD, C_V_LO_ZERO))
 # Weighted data of the linear cost: [lam_s v_h, lam_s a_h, lam_v v_h, lam_v a_h,
 # lam_lo (s0, v0, a0)_lo, lam_ld (s0, v0, a0)_ld, lam_s d_des, lam_cc v_set].
 N_DW = 12
@@ -190,14 +198,94 @@ class StepMaps:
     (s0, v0, a0): those steps use the same maps over the explicit trajectories instead.
     """
 
-    def __init__(self, mpc: Mpc, Phi_rows: np.ndarray) -> None:
+    def __init__(self, mpc: Mpc, Phi_rows: np.ndarray, Phi_rows0: np.ndarray) -> None:
         P = mpc.P
         t = mpc._t
-        # Full data layout: [v_h, a_h, S (4P), V (4P), v_set, d_des, u_prev, 1].
+        sf = mpc._params.safety
+        M, L, layout = self._bound_map(mpc, t, Phi_rows)
+        f_uprev, f_one = layout
+        self.n_full = M.shape[1]
+        # Constraint management (see Mpc): the candidates' values now (t = 0) and each one's
+        # violation along the horizon under its comfortable recovery plan U_c = u_prev -/+
+        # j_rec T (k+1), both linear in the data, built from the margin-free bounds.
+        M0, L0, _ = self._bound_map(mpc, np.zeros(1), Phi_rows0)
+        self.M0 = np.ascontiguousarray(M0 @ L0)  # (N_CAND,) candidate bounds at t = 0
+        sign = np.array([_CAND_SIGN[c] for c in range(N_CAND)])
+        self.neg_sign = -sign  # e0 = -sign * Y0: the violation now (> 0: violated)
+        self.sign_rows = np.repeat(sign, P).reshape(N_CAND, P)
+        rates = [sf.recovery_decel_mps2 if c in _SPEED_CANDS else sf.recovery_rate_mps
+                 for c in range(N_CAND)]
+        self.rate_t = np.array(rates)[:, None] * t[None, :]  # (N_CAND, P): r_c t_i
+        j_step = sf.recovery_jerk_mps3 * mpc._T
+        ramp = np.arange(1.0, P + 1.0)
+        M_hold = np.zeros_like(M)  # violation if u_prev is held: sg (A_c u_prev 1 - Y_c)
+        M_rec = np.zeros_like(M)  # ... under U_c = u_prev 1 - sg j_rec T (k+1)
+        for c in range(N_CAND):
+            fam = _CAND_FAMILY[c]
+            if fam is None:
+                continue
+            rows = slice(c * P, (c + 1) * P)
+            A_c = mpc.A[fam * P:(fam + 1) * P, :P]
+            sg = sign[c]
+            M_hold[rows] = -sg * M[rows]
+            M_hold[rows, f_uprev] += sg * A_c.sum(axis=1)
+            M_rec[rows] = M_hold[rows]
+            M_rec[rows, f_one] -= j_step * (A_c @ ramp)
+        self.M_rec_full = M_rec.reshape(N_CAND, P, self.n_full)
+        self.M_rec = np.ascontiguousarray((M_rec @ L).reshape(N_CAND, P, N_D))
+        self.M_hold_full = M_hold.reshape(N_CAND, P, self.n_full)
+        self.M_hold = np.ascontiguousarray((M_hold @ L).reshape(N_CAND, P, N_D))
+        # Upper-side families (braking recovers them) get the first-input requirement.
+        self.braking_side = np.array([_CAND_FAMILY[c] is not None and sign[c] > 0
+                                      for c in range(N_CAND)])
+        self.u0_step = j_step
+        self.M_full = M
+        self.M = np.ascontiguousarray(M @ L)
+        # CC speed target ramp: f_U -= lam_cc gv_ref max(0, v_h - v_set - a_rec t).
+        self.gv_ref = 2.0 * mpc._w_dv * mpc.G_v.T
+        self.ref_t = sf.recovery_decel_mps2 * t
+        self.vset_rows = slice(C_VSET * P, (C_VSET + 1) * P)
+        self.vset_margin = sf.set_speed_margin_mps
+
+        # Linear cost over the weighted full data [lam_s v_h, lam_s a_h, lam_v v_h, lam_v a_h,
+        # lam_lo S_lo, lam_lo V_lo, lam_ld S_ld, lam_ld V_ld, lam_s d_des, lam_cc v_set]:
+        # f_U = 2 G_s' w_dd (lam_s s_free - ms) + 2 G_v' w_dv (lam_v v_free - mv).
+        gs = 2.0 * mpc._w_dd * mpc.G_s.T
+        gv = 2.0 * mpc._w_dv * mpc.G_v.T
+        K = np.zeros((P, 4 + 4 * P + 2))
+        K[:, 0], K[:, 1] = gs @ mpc.Phi_s[:, 1], gs @ mpc.Phi_s[:, 2]
+        K[:, 2], K[:, 3] = gv @ mpc.Phi_v[:, 1], gv @ mpc.Phi_v[:, 2]
+        for k in range(2):
+            K[:, 4 + 2 * k * P:4 + (2 * k + 1) * P] = -gs
+            K[:, 4 + (2 * k + 1) * P:4 + (2 * k + 2) * P] = -gv
+        K[:, -2] = gs.sum(axis=1)
+        K[:, -1] = -gv.sum(axis=1)
+        self.K_full = K
+
+        Lf = np.zeros((K.shape[1], N_DW))
+        Lf[:4, :4] = np.eye(4)
+        for k in range(2):
+            base = 4 + 2 * k * P
+            Lf[base:base + P, 4 + 3 * k], Lf[base:base + P, 5 + 3 * k] = 1.0, t
+            Lf[base:base + P, 6 + 3 * k] = 0.5 * t * t
+            Lf[base + P:base + 2 * P, 5 + 3 * k], Lf[base + P:base + 2 * P, 6 + 3 * k] = 1.0, t
+        Lf[-2, 10] = Lf[-1, 11] = 1.0
+        self.K = np.ascontiguousarray(K @ Lf)
+        self._P = P
+        self._patterns: dict[tuple[bool, ...], tuple[np.ndarray, ...]] = {}
+
+    @staticmethod
+    def _bound_map(mpc: Mpc, t: np.ndarray, Phi_rows: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray, tuple[int, int]]:
+        """Candidate bounds (bound minus free response) at the times ``t`` as a matrix over
+        the full data [v_h, a_h, S (4 len(t)), V (4 len(t)), v_set, d_des, u_prev, 1], the map
+        L from the short data d to that full data (no vehicle stops), and the columns of
+        u_prev and of the constant 1 in the full data."""
+        P = len(t)
         fs, fv = 2, 2 + 4 * P
         f_vset, f_ddes, f_uprev, f_one = fv + 4 * P, fv + 4 * P + 1, fv + 4 * P + 2, fv + 4 * P + 3
-        self.n_full = f_one + 1
-        M = np.zeros((N_CAND * P, self.n_full))
+        n_full = f_one + 1
+        M = np.zeros((N_CAND * P, n_full))
         eye = np.eye(P)
 
         def blk(c: int) -> slice:
@@ -240,47 +328,21 @@ class StepMaps:
         M[blk(C_JERK_HI), f_one] = mpc._du
         M[blk(C_JERK_LO), f_one] = -mpc._du
         M[C_JERK_HI * P, f_uprev] = M[C_JERK_LO * P, f_uprev] = 1.0  # u_0 - u_prev
-        self.M_full = M
-
-        # Linear cost over the weighted full data [lam_s v_h, lam_s a_h, lam_v v_h, lam_v a_h,
-        # lam_lo S_lo, lam_lo V_lo, lam_ld S_ld, lam_ld V_ld, lam_s d_des, lam_cc v_set]:
-        # f_U = 2 G_s' w_dd (lam_s s_free - ms) + 2 G_v' w_dv (lam_v v_free - mv).
-        gs = 2.0 * mpc._w_dd * mpc.G_s.T
-        gv = 2.0 * mpc._w_dv * mpc.G_v.T
-        K = np.zeros((P, 4 + 4 * P + 2))
-        K[:, 0], K[:, 1] = gs @ mpc.Phi_s[:, 1], gs @ mpc.Phi_s[:, 2]
-        K[:, 2], K[:, 3] = gv @ mpc.Phi_v[:, 1], gv @ mpc.Phi_v[:, 2]
-        for k in range(2):
-            K[:, 4 + 2 * k * P:4 + (2 * k + 1) * P] = -gs
-            K[:, 4 + (2 * k + 1) * P:4 + (2 * k + 2) * P] = -gv
-        K[:, -2] = gs.sum(axis=1)
-        K[:, -1] = -gv.sum(axis=1)
-        self.K_full = K
 
         # Trajectories linear in (s0, v0, a0) while no vehicle stops: S = s0 + t v0 + t^2/2 a0.
-        L = np.zeros((self.n_full, N_D))
+        L = np.zeros((n_full, N_D))
         L[0, D_VH] = L[1, D_AH] = 1.0
         for k in range(4):
             j = D_VEH + 3 * k
             L[s_of(k), j], L[s_of(k), j + 1], L[s_of(k), j + 2] = 1.0, t, 0.5 * t * t
             L[v_of(k), j + 1], L[v_of(k), j + 2] = 1.0, t
         L[f_vset, D_VSET] = L[f_ddes, D_DDES] = L[f_uprev, D_UPREV] = L[f_one, D_ONE] = 1.0
-        self.M = np.ascontiguousarray(M @ L)
-        Lf = np.zeros((K.shape[1], N_DW))
-        Lf[:4, :4] = np.eye(4)
-        for k in range(2):
-            base = 4 + 2 * k * P
-            Lf[base:base + P, 4 + 3 * k], Lf[base:base + P, 5 + 3 * k] = 1.0, t
-            Lf[base:base + P, 6 + 3 * k] = 0.5 * t * t
-            Lf[base + P:base + 2 * P, 5 + 3 * k], Lf[base + P:base + 2 * P, 6 + 3 * k] = 1.0, t
-        Lf[-2, 10] = Lf[-1, 11] = 1.0
-        self.K = np.ascontiguousarray(K @ Lf)
-        self._P = P
-        self._patterns: dict[tuple[bool, ...], tuple[np.ndarray, ...]] = {}
+        return M, L, (f_uprev, f_one)
 
     def indices(self, key: tuple[bool, ...]) -> tuple[np.ndarray, ...]:
         """Gather indices (upper: 2 candidates, lower: 3) into ``[Y, +INF, -INF]`` for a
-        pattern (Lo, Ld, Ro, Rd constrained; Lo, Ld followed with tracking limits)."""
+        pattern (Lo, Ld, Ro, Rd constrained; Lo, Ld followed with tracking limits), and the
+        mask of the candidates in use that constraint management may relax."""
         got = self._patterns.get(key)
         if got is None:
             got = self._patterns[key] = self._build_indices(*key)
@@ -320,7 +382,10 @@ class StepMaps:
                 out.append(idx)
             return out
 
-        return (*gather(up, 2, pos_inf), *gather(lo, 3, neg_inf))
+        used = np.zeros(N_CAND, dtype=bool)  # candidates in use, jerk excluded (never managed)
+        for cands in (*up, *lo):
+            used[[c for c in cands if c is not None and _CAND_FAMILY[c] is not None]] = True
+        return (*gather(up, 2, pos_inf), *gather(lo, 3, neg_inf), used)
 
 
 class Mpc:
@@ -349,7 +414,7 @@ class Mpc:
         self._thw = np.array([sf.thw_lo, sf.thw_ld, sf.thw_ro, sf.thw_rd])
         self._ttc = np.array([sf.ttc_lo, sf.ttc_ld, sf.ttc_ro, sf.ttc_rd])
         self._sign = (1.0, 1.0, -1.0, -1.0)
-        self.A, Phi_rows = self._constraint_matrix()
+        self.A, Phi_rows, Phi_rows0 = self._constraint_matrix()
         # Leaders' safety slacks at full weight; rear, tracking and speed ones yield to them.
         self._slack_scale = np.array([1.0, 1.0, sf.secondary_slack_factor,
                                       sf.secondary_slack_factor, 1.0,
@@ -362,7 +427,7 @@ class Mpc:
         self._H_v[:P, :P] = 2.0 * self._w_dv * (self.G_v.T @ self.G_v)
         self._H_c[:P, :P] = 2.0 * self._w_a * np.eye(P)
         self._H_c[P:, P:] = 2.0 * sf.w_slack * np.diag(self._slack_scale)
-        self._maps = StepMaps(self, Phi_rows)
+        self._maps = StepMaps(self, Phi_rows, Phi_rows0)
         # Per-step buffers, written in place by _assemble (never handed out: see problem()).
         self._d = np.zeros(N_D)
         self._d[D_ONE] = 1.0
@@ -388,17 +453,21 @@ class Mpc:
         self._plan: list[float] | None = None
 
     # --- construction-time assembly -------------------------------------------------------
-    def _constraint_matrix(self) -> tuple[np.ndarray, np.ndarray]:
-        """Constant rows (13 families x P) over z, and each row's free-response map of x0."""
+    def _constraint_matrix(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Constant rows (14 families x P) over z, each row's free-response map of x0, and
+        each family's row map at t = 0 (of x0 itself)."""
         P, n = self.P, self.n
         Gs, Gv, Ps, Pv = self.G_s, self.G_v, self.Phi_s, self.Phi_v
         A = np.zeros((N_FAMILIES * P, n))
         Phi_rows = np.zeros((N_FAMILIES * P, 3))
+        Phi_rows0 = np.zeros((N_FAMILIES, 3))  # the same rows at t = 0: x0 itself
+        s0, v0 = np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])
 
         def put(fam: int, c_v: float, slack: int | None, sign: float) -> None:
             r = slice(fam * P, (fam + 1) * P)
             A[r, :P] = Gv if fam in _SPEED_ROWS else Gs + c_v * Gv
             Phi_rows[r] = Pv if fam in _SPEED_ROWS else Ps + c_v * Pv
+            Phi_rows0[fam] = v0 if fam in _SPEED_ROWS else s0 + c_v * v0
             if slack is not None:
                 A[r, P + slack] = sign
 
@@ -418,7 +487,7 @@ class Mpc:
         put(ROW_V_LO, 0.0, SLACK_SPD, 1.0)
         r = slice(ROW_JERK * P, (ROW_JERK + 1) * P)
         A[r, :P] = np.eye(P) - np.eye(P, k=-1)  # u_k - u_{k-1}; row 0 is u_0 alone
-        return A, Phi_rows
+        return A, Phi_rows, Phi_rows0
 
     def _static_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Bounds with every optional row open: variable bounds first, then the rows."""
@@ -516,8 +585,9 @@ class Mpc:
         lam_v = lam_s + lam_cc
         maps, y, P = self._maps, self._y, self.P
         f_u = self._f[:P]
+        self._d[:] = d
+        full = None
         if not stops:
-            self._d[:] = d
             self._dw[:] = (lam_s * v_h, lam_s * a_h, lam_v * v_h, lam_v * a_h,
                            lam_lo * d[2], lam_lo * d[3], lam_lo * d[4],
                            lam_ld * d[5], lam_ld * d[6], lam_ld * d[7],
@@ -525,11 +595,19 @@ class Mpc:
             np.dot(maps.M, self._d, out=y[:-2])
             np.dot(maps.K, self._dw, out=f_u)
         else:
-            self._assemble_explicit(d, lam_lo, lam_ld, lam_s, lam_v, lam_cc)
+            full = self._assemble_explicit(d, lam_lo, lam_ld, lam_s, lam_v, lam_cc)
+        if lam_cc > 0.0 and v_h > req.v_set:  # CC target: down to v_set at recovery_decel
+            rho = v_h - req.v_set - maps.ref_t
+            np.maximum(rho, 0.0, out=rho)
+            f_u -= lam_cc * (maps.gv_ref @ rho)
         safety, trk = req.safety, req.tracking_limits
-        iu1, iu2, jl1, jl2, jl3 = maps.indices((
+        iu1, iu2, jl1, jl2, jl3, used = maps.indices((
             safety and lo_on, safety and ld_on, safety and req.ro is not None,
             safety and req.rd is not None, trk and lam_lo > 0.0, trk and lam_ld > 0.0))
+        margin = lam_cc * maps.vset_margin  # v_set is (partly) the target: the bound sits above
+        self._manage(used, full, u_prev, margin)
+        if margin > 0.0:
+            y[maps.vset_rows] += margin
         t1, t2 = self._tmp
         y.take(iu1, out=t1)  # ndarray methods: no Python-level dispatch wrapper
         y.take(iu2, out=t2)
@@ -541,9 +619,51 @@ class Mpc:
         np.maximum(t1, t2, out=self._lower_rows)
         return (lam_lo, lam_ld)
 
+    def _manage(self, used: np.ndarray, full: np.ndarray | None, u_prev: float,
+                margin: float) -> None:
+        """Constraint management: relax, in the candidate bounds ``Y``, each bound in use that
+        the current state already violates (by e0 > 0; the set speed counts as violated only
+        beyond its ``margin``) to the allowed violation
+
+            a_i = min(e0, max(0, e0 - r t_i, e_rec_i))
+
+        with r the family's recovery rate and e_rec its violation under the comfortable
+        recovery plan U_c (u_prev tightened at the recovery jerk): U_c needs no slack, yet a
+        violation is never accepted to grow. Where braking recovers (leaders, set speed,
+        tracking/speed upper limits) and holding u_prev would not meet e0 - r t_i, the first
+        input must tighten: u_0 <= u_prev - j_rec T (the horizon is too short for the rows
+        alone to force that: a plan could always postpone its braking). The data of this step
+        are in ``self._d`` (and ``full`` when a vehicle stops within the horizon)."""
+        maps = self._maps
+        self._upper[0] = self._a_max
+        e0 = maps.M0 @ self._d
+        e0 *= maps.neg_sign
+        hit = e0 > 0.0
+        if margin > 0.0:
+            hit[C_VSET] = e0[C_VSET] > margin
+        hit &= used
+        if not hit.any():  # the usual step: nothing violated now, one small product only
+            return
+        c = np.flatnonzero(hit)
+        data = self._d if full is None else full
+        e_rec = (maps.M_rec if full is None else maps.M_rec_full)[c] @ data
+        e0c = e0[c, None]
+        line = e0c - maps.rate_t[c]
+        np.maximum(line, 0.0, out=line)
+        allowed = np.maximum(line, e_rec)
+        np.minimum(allowed, e0c, out=allowed)
+        Y = self._y[:-2].reshape(N_CAND, self.P)
+        Y[c] += maps.sign_rows[c] * allowed
+        b = maps.braking_side[c]
+        if b.any():
+            e_hold = (maps.M_hold if full is None else maps.M_hold_full)[c[b]] @ data
+            if (e_hold > line[b] + 1e-9).any():
+                self._upper[0] = max(u_prev - maps.u0_step, self._a_min)
+
     def _assemble_explicit(self, d: list[float], lam_lo: float, lam_ld: float, lam_s: float,
-                           lam_v: float, lam_cc: float) -> None:
-        """Y and f_U over the explicit vehicle trajectories (a vehicle stops in the horizon)."""
+                           lam_v: float, lam_cc: float) -> np.ndarray:
+        """Y and f_U over the explicit vehicle trajectories (a vehicle stops in the horizon);
+        returns the full data vector they were built from."""
         P, maps = self.P, self._maps
         s0 = np.array(d[D_VEH:D_VEH + 12:3])
         v0 = np.array(d[D_VEH + 1:D_VEH + 12:3])
@@ -557,3 +677,4 @@ class Mpc:
                              lam_ld * s_veh[1], lam_ld * v_veh[1],
                              [lam_s * d[D_DDES], lam_cc * d[D_VSET]]))
         np.dot(maps.K_full, dw, out=self._f[:P])
+        return full

@@ -474,7 +474,9 @@ def reference_qp(mpc: Mpc, req: MpcRequest) -> tuple[np.ndarray, np.ndarray, np.
             s_l, v_l = traj[k]  # type: ignore[misc]
             g += 2 * lam[k] * (tr.w_dd * mpc.G_s.T @ (s_free - s_l + d_des)
                                + tr.w_dv * mpc.G_v.T @ (v_free - v_l))
-    g += 2 * lam_cc * tr.w_dv * mpc.G_v.T @ (v_free - req.v_set)
+    # CC target: down to v_set at the recovery deceleration, from the current speed.
+    v_ref = np.maximum(req.v_set, v_h - sf.recovery_decel_mps2 * t)
+    g += 2 * lam_cc * tr.w_dv * mpc.G_v.T @ (v_free - v_ref)
     scale = [1, 1, sf.secondary_slack_factor, sf.secondary_slack_factor, 1,
              sf.secondary_slack_factor, sf.secondary_slack_factor]
     f = np.concatenate([g, sf.w_slack_lin * np.array(scale)])
@@ -495,22 +497,75 @@ def reference_qp(mpc: Mpc, req: MpcRequest) -> tuple[np.ndarray, np.ndarray, np.
             lo_b[2 * k] = s_k + thw * v_k - s_free
             lo_b[2 * k + 1] = s_k + ttc * v_k - (s_free + ttc * v_free)
     hi_b[8] = req.v_set - v_free
-    v_low = np.zeros(NP)
+    u_prev = min(max(req.u_prev, A_MIN), A_MAX)
+    u0_max = A_MAX
+    # Constraint management, bound by bound: a bound violated now (t = 0) by e0 > 0 is relaxed
+    # to min(e0, max(0, e0 - r t, e_rec)), e_rec its violation under u_prev -/+ j_rec T (k+1);
+    # an upper one whose held u_prev misses e0 - r t also caps u_0 at u_prev - j_rec T.
+    k1 = np.arange(1, NP + 1)
+    margin = lam_cc * sf.set_speed_margin_mps
+
+    def manage(Y: np.ndarray, upper: bool, e0: float, A_row: np.ndarray, r: float,
+               threshold: float = 0.0) -> np.ndarray:
+        nonlocal u0_max
+        if e0 <= threshold:
+            return Y
+        sgn = 1.0 if upper else -1.0
+        U_c = u_prev - sgn * sf.recovery_jerk_mps3 * T * k1
+        e_rec = sgn * (A_row @ U_c - Y)
+        line = np.maximum(e0 - r * t, 0.0)
+        e_hold = sgn * (A_row @ np.full(NP, u_prev) - Y)
+        if upper and (e_hold > line + 1e-9).any():
+            u0_max = max(u_prev - sf.recovery_jerk_mps3 * T, A_MIN)
+        return Y + sgn * np.minimum(np.maximum(line, e_rec), e0)
+
+    r_d, r_v = sf.recovery_rate_mps, sf.recovery_decel_mps2
+    for k in range(4):
+        if traj[k] is None or not req.safety:
+            continue
+        thw, ttc = coefs[k]
+        gap, v_k = veh_of(req, k).gap_m, max(veh_of(req, k).speed_mps, 0.0)
+        if k < 2:
+            hi_b[2 * k] = manage(hi_b[2 * k], True, thw * v_h - gap, mpc.G_s + thw * mpc.G_v, r_d)
+            hi_b[2 * k + 1] = manage(hi_b[2 * k + 1], True, ttc * (v_h - v_k) - gap,
+                                     mpc.G_s + ttc * mpc.G_v, r_d)
+        else:
+            lo_b[2 * k] = manage(lo_b[2 * k], False, thw * v_k - gap, mpc.G_s, r_d)
+            lo_b[2 * k + 1] = manage(lo_b[2 * k + 1], False, ttc * (v_k - v_h) - gap,
+                                     mpc.G_s + ttc * mpc.G_v, r_d)
+    hi_b[8] = manage(hi_b[8], True, v_h - req.v_set, mpc.G_v, r_v, margin)
+    v_low = np.zeros(NP) - v_free  # v >= 0: never violated now
     for k in (0, 1):
         if lam[k] > 0.0 and req.tracking_limits:
             s_l, v_l = traj[k]  # type: ignore[misc]
-            hi_b[9] = np.minimum(hi_b[9], s_l - d_des - tr.dd_min - s_free)
-            lo_b[10] = np.maximum(lo_b[10], s_l - d_des - tr.dd_max - s_free)
-            hi_b[11] = np.minimum(hi_b[11], v_l + tr.dv_max - v_free)
-            v_low = np.maximum(v_low, v_l + tr.dv_min)
-    lo_b[12] = v_low - v_free
-    u_prev = min(max(req.u_prev, A_MIN), A_MAX)
+            gap, v_k = veh_of(req, k).gap_m, max(veh_of(req, k).speed_mps, 0.0)
+            hi = manage(s_l - d_des - tr.dd_min - s_free, True, d_des + tr.dd_min - gap,
+                        mpc.G_s, r_d)
+            lo = manage(s_l - d_des - tr.dd_max - s_free, False, gap - d_des - tr.dd_max,
+                        mpc.G_s, r_d)
+            vhi = manage(v_l + tr.dv_max - v_free, True, v_h - v_k - tr.dv_max, mpc.G_v, r_v)
+            vlo = manage(v_l + tr.dv_min - v_free, False, v_k + tr.dv_min - v_h, mpc.G_v, r_v)
+            hi_b[9], lo_b[10] = np.minimum(hi_b[9], hi), np.maximum(lo_b[10], lo)
+            hi_b[11], v_low = np.minimum(hi_b[11], vhi), np.maximum(v_low, vlo)
+    lo_b[12] = v_low
+    hi_b[8] += margin
     lo_b[13], hi_b[13] = -DU, DU
     lo_b[13, 0] += u_prev
     hi_b[13, 0] += u_prev
     var_lo = np.concatenate([np.full(NP, A_MIN), np.zeros(N_SLACK)])
     var_hi = np.concatenate([np.full(NP, A_MAX), np.full(N_SLACK, INF_)])
+    var_hi[0] = u0_max
     return f, np.concatenate([var_lo, lo_b.ravel()]), np.concatenate([var_hi, hi_b.ravel()])
+
+
+def veh_of(req: MpcRequest, k: int) -> VehiclePrediction:
+    veh = (req.lo, req.ld, req.ro, req.rd)[k]
+    assert veh is not None
+    return veh
+
+
+def req_gap(req: MpcRequest, k: int) -> float:
+    return veh_of(req, k).gap_m
 
 
 def random_request(rng: np.random.Generator) -> MpcRequest:
