@@ -659,3 +659,141 @@ def test_osqp_refinement_is_deterministic_on_hard_steps() -> None:
         if a is not None:
             assert np.array_equal(a, b)
             assert abs(a[0] - r[0]) <= 1e-3
+
+
+# --- constraint management (already-violated bounds) and the set-speed margin --------------
+SF = P0.safety
+N_Z = NP + N_SLACK  # first row entry in lower/upper
+K1 = np.arange(1, NP + 1)
+T_I = T * K1
+
+
+def row_bounds(qp: object, family: int) -> tuple[np.ndarray, np.ndarray]:
+    rows = slice(N_Z + family * NP, N_Z + (family + 1) * NP)
+    return qp.lower[rows], qp.upper[rows]  # type: ignore[attr-defined]
+
+
+def test_violated_leader_bound_recovers_at_the_recovery_rate() -> None:
+    """Ld 20 m ahead at 23 m/s, H at 20 m/s: eq. 11 wants 1.39 x 20 = 27.8 m, violated by
+    e0 = 7.8 m and already shrinking at 3 m/s (free response). The THW row s + 1.39 v <= s_ld
+    (bound minus free response -7.8 + 3 t) is allowed a violation of e0 - r t = 7.8 - t, so
+    its upper bound is 2 t: zero input meets it. The TTC row is not violated: unchanged."""
+    mpc = Mpc(params())
+    qp = mpc.problem(request(v_h=20.0, ld=VehiclePrediction(20.0, 23.0, 0.0)))
+    assert SF.recovery_rate_mps == 1.0
+    np.testing.assert_allclose(row_bounds(qp, 2)[1], 2.0 * T_I, atol=1e-9)
+    np.testing.assert_allclose(row_bounds(qp, 3)[1], 20.0 + 3.0 * T_I + 8.24 * 3.0, atol=1e-9)
+    assert qp.upper[0] == A_MAX  # holding recovers faster than r: u_0 is free
+
+
+def test_violated_set_speed_in_acc_needs_the_comfortable_plan_and_a_tighter_first_input() -> None:
+    """ACC (lambda_lo = 1, no margin), set speed lowered to 20 m/s at v_h = 25 m/s, a_h = 0:
+    e0 = 5 m/s. Shrinking at a_rec (5 - t) is out of reach of the lagging powertrain, so the
+    allowed violation is the recovery plan's: u_prev = 0 tightened at j_rec, U_c = -0.125 k,
+    giving v_i <= v(U_c)_i, i.e. the row's bound G_v U_c. Holding u_prev = 0 would not
+    recover, so u_0 <= -j_rec T = -0.125."""
+    mpc = Mpc(params())
+    qp = mpc.problem(request(v_set=20.0, lo=VehiclePrediction(100.0, 25.0, 0.0),
+                             lambda_lo=1.0, tracking_limits=False))
+    U_c = -SF.recovery_jerk_mps3 * T * K1
+    assert U_c[0] == pytest.approx(-0.125)
+    np.testing.assert_allclose(row_bounds(qp, 8)[1], mpc.G_v @ U_c, atol=1e-9)
+    assert qp.upper[0] == pytest.approx(-0.125)
+    # The same in CC: the bound sits the margin above, u_0 tightens as well.
+    qp = mpc.problem(request(v_set=20.0))
+    np.testing.assert_allclose(row_bounds(qp, 8)[1], mpc.G_v @ U_c + 0.5, atol=1e-9)
+    assert qp.upper[0] == pytest.approx(-0.125)
+
+
+def test_growing_violation_is_never_relaxed_beyond_its_current_value() -> None:
+    """Closing at 5 m/s on a leader 20 m ahead (THW wants 1.41 x 25 = 35.25 m): the allowed
+    violation is capped at e0, so the row's bound is at most the free response's -5 t: the
+    violation must not grow, the slack is paid as before."""
+    mpc = Mpc(params())
+    qp = mpc.problem(request(v_h=25.0, lo=VehiclePrediction(20.0, 20.0, 0.0), lambda_lo=1.0))
+    e0 = 1.41 * 25.0 - 20.0
+    free = -e0 - 5.0 * T_I
+    up = row_bounds(qp, 0)[1]
+    assert np.all(up <= free + e0 + 1e-9)
+    assert np.all(up >= free - 1e-9)  # relaxed, not tightened
+    assert qp.upper[0] == pytest.approx(-0.125)
+
+
+def test_set_speed_bound_has_margin_only_where_v_set_is_the_target() -> None:
+    mpc = Mpc(params())
+    cc = row_bounds(mpc.problem(request(v_h=25.0, v_set=25.0)), 8)[1]
+    np.testing.assert_allclose(cc, 0.5, atol=1e-12)  # v <= v_set + 0.5, free response 25
+    lo = VehiclePrediction(60.0, 25.0, 0.0)
+    acc = row_bounds(mpc.problem(request(v_h=25.0, v_set=25.0, lo=lo, lambda_lo=1.0)), 8)[1]
+    np.testing.assert_allclose(acc, 0.0, atol=1e-12)
+    half = row_bounds(mpc.problem(request(v_h=25.0, v_set=25.0, lo=lo, lambda_lo=0.4)), 8)[1]
+    np.testing.assert_allclose(half, 0.6 * 0.5, atol=1e-12)
+
+
+def lag_loop(mpc: Mpc, make_req, steps: int, v0: float, a0: float = 0.0, u0: float = 0.0,
+             disturbance: np.ndarray | None = None) -> list[tuple[float, float, float]]:
+    """The lag plant of eq. 3 from (v0, a0, u0) with an additive acceleration disturbance;
+    (v, a_des, distance travelled) per step."""
+    pt = P0.powertrain
+    v, a, u, x = v0, a0, u0, 0.0
+    out = []
+    for k in range(steps):
+        u = mpc.solve(make_req(k, v, a, u, x)).a_des
+        a += (pt.K_g * u - a) * T / pt.T_g
+        v = max(v + (a + (0.0 if disturbance is None else disturbance[k])) * T, 0.0)
+        x += v * T
+        out.append((v, u, x))
+    return out
+
+
+def test_engaging_lcacc_inside_lds_safe_distance_does_not_brake_at_a_min() -> None:
+    """The S2 state when LCACC engages (from an HIL run): Lo braking at 1.5 m/s^2, Ld 20.7 m
+    ahead (eq. 11 wants 28.3 m) but 3.3 m/s faster, rear traffic present. Before constraint
+    management the MPC braked at a_min within 0.4 s; now it follows Lo's braking."""
+    mpc = Mpc(params())
+
+    def req(k: int, v: float, a: float, u: float, x: float) -> MpcRequest:
+        t = k * T
+        return request(
+            v_h=v, a_h=a, u_prev=u, v_set=25.0,
+            lo=VehiclePrediction(35.49 + 19.07 * t - 0.75 * t * t - x, 19.07 - 1.5 * t, -1.5),
+            ld=VehiclePrediction(20.65 + 23.61 * t - x, 23.61, 0.0),
+            ro=VehiclePrediction(69.06 - 19.21 * t + x, 19.21, 0.0),
+            rd=VehiclePrediction(47.04 - 20.67 * t + x, 20.67, 0.0),
+            lambda_lo=1.0, lambda_ld=0.0)
+
+    out = lag_loop(mpc, req, 60, 20.34, -1.26, -1.47)
+    assert min(u for _, u, _ in out) > -2.0  # measured -1.38; before: -5.0
+
+
+def test_set_speed_drop_of_30_kmh_decelerates_comfortably() -> None:
+    """CC, 100 -> 70 km/h: the target ramps down at recovery_decel (1 m/s^2) and the first
+    input tightens at the recovery jerk while holding would not follow it. Before: -5 m/s^2."""
+    mpc = Mpc(params())
+    v_set = 70 / 3.6
+    out = lag_loop(mpc, lambda k, v, a, u, x: request(v_h=v, a_h=a, u_prev=u, v_set=v_set),
+                   400, 100 / 3.6)
+    a_des = [u for _, u, _ in out]
+    assert min(a_des) > -2.0  # measured -1.875 at the onset, then about -1
+    mean_decel = (100 / 3.6 - out[159][0]) / (160 * T)
+    assert 0.7 < mean_decel < 1.3  # about the recovery deceleration
+    assert out[-1][0] == pytest.approx(v_set, abs=0.1)
+    assert max(v for v, _, _ in out[200:]) < v_set + 0.1  # no overshoot below/above
+
+
+def test_cruise_at_set_speed_is_smooth() -> None:
+    """CC at v_set with a small random acceleration disturbance (0.05 m/s^2 rms): a_des stays
+    small. Before (bound at v_set, exact penalty): a limit cycle with |a_des| up to 0.5 and
+    the speed pinned just below v_set."""
+    mpc = Mpc(params())
+    v_set = 100 / 3.6
+    noise = np.random.default_rng(1).normal(0.0, 0.05, 400)
+    out = lag_loop(mpc, lambda k, v, a, u, x: request(v_h=v, a_h=a, u_prev=u, v_set=v_set),
+                   400, v_set, disturbance=noise)
+    a_des = np.array([u for _, u, _ in out])
+    assert np.abs(a_des).max() < 0.05  # measured 0.017
+    assert max(abs(v - v_set) for v, _, _ in out) < 0.1
+    # Without disturbance: no motion at all (no self-excited cycle).
+    quiet = lag_loop(Mpc(params()), lambda k, v, a, u, x: request(v_h=v, a_h=a, u_prev=u,
+                                                                   v_set=v_set), 200, v_set)
+    assert max(abs(u) for _, u, _ in quiet) < 1e-6
