@@ -16,7 +16,6 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
-from scipy.optimize import brentq
 
 
 def lane_centre(lane: int, lane_width_m: float) -> float:
@@ -111,7 +110,10 @@ class QuinticProfile:
         """First time the path reaches ``y_line_m`` (a lane line), or None if it never does."""
         if self.start.y_m == y_line_m:
             return self.t0_s
-        # Sample finely, then refine the first sign change with Brent's method.
+        # Sample finely, then refine the first sign change with Brent's method. (scipy.optimize
+        # is imported here: it costs the plant ~0.35 s of start-up and only this call needs it.)
+        from scipy.optimize import brentq
+
         ts = np.linspace(self.t0_s, self.end_s, 201)
         f = np.array([self.state(float(t)).y_m - y_line_m for t in ts])
         for i in range(len(ts) - 1):
