@@ -78,7 +78,7 @@ def scenarios_command() -> None:
 @click.option("--params", "params_file", type=click.Path(exists=True, dir_okay=False),
               default=None, help="TOML file overriding ECU parameters.")
 @click.option("--solver", type=click.Choice(["osqp", "daqp"]), default=None,
-              help="QP backend of the ECU (default: osqp).")
+              help="QP backend of the ECU (default: daqp, from the parameters).")
 @click.option("--quiet", "-q", is_flag=True, help="No progress line, only the verdict.")
 def run_command(scenario: str, bus_opts: BusOptions, controller: str, clock: str,
                 out_dir: Path | None, params_file: str | None, solver: str | None,
@@ -232,7 +232,7 @@ def monitor_command(bus_opts: BusOptions, duration: float | None, interval: floa
 @click.option("--params", "params_file", type=click.Path(exists=True, dir_okay=False),
               default=None, help="TOML file overriding ECU parameters (both runs).")
 @click.option("--solver", type=click.Choice(["osqp", "daqp"]), default=None,
-              help="QP backend of the ECU (default: osqp).")
+              help="QP backend of the ECU (default: daqp, from the parameters).")
 @click.option("--quiet", "-q", is_flag=True, help="No progress line, only the claim table.")
 def compare_command(scenario: str, bus_opts: BusOptions, clock: str, out_dir: Path | None,
                     params_file: str | None, solver: str | None, quiet: bool) -> None:

@@ -422,7 +422,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """``lcacc bench [--solver osqp|daqp] [--steps N] [--seed S] [--target T] [--json]
     [--compare]``."""
     ap = argparse.ArgumentParser(prog="lcacc bench", description=__doc__.splitlines()[0])
-    ap.add_argument("--solver", choices=("osqp", "daqp"), default="osqp")
+    ap.add_argument("--solver", choices=("osqp", "daqp"), default="daqp")
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--target", choices=sorted(_STEPPERS), default="controller",

@@ -65,7 +65,7 @@ def stop_on_signals() -> threading.Event:
 @click.option("--params", "params_file", type=click.Path(exists=True, dir_okay=False),
               default=None, help="TOML file overriding controller parameters.")
 @click.option("--solver", type=click.Choice(["osqp", "daqp"]), default=None,
-              help="QP backend (default from parameters: osqp).")
+              help="QP backend (default from parameters: daqp).")
 @click.option("--stats-out", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Write the node's timing and frame statistics here as JSON on exit.")
 @click.option("--max-cycles", type=click.IntRange(min=1), default=None,
@@ -97,7 +97,7 @@ def ecu_command(bus_opts, clock: str, controller: str | None, params_file: str |
 
 
 @click.command("bench")
-@click.option("--solver", type=click.Choice(["osqp", "daqp"]), default="osqp", show_default=True)
+@click.option("--solver", type=click.Choice(["osqp", "daqp"]), default="daqp", show_default=True)
 @click.option("--steps", type=click.IntRange(min=2000), default=2000, show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True, help="Scenario randomness.")
 @click.option("--target", type=click.Choice(["controller", "mpc"]), default="controller",
