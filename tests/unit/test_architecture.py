@@ -1,0 +1,39 @@
+"""The shape the architecture promises: the ECU never needs the rig; the core is pure."""
+
+from __future__ import annotations
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import lcacc_ecu
+
+PACKAGE = Path(lcacc_ecu.__file__).parent
+ALGORITHM = ("warning", "lane", "weights", "mpc", "qp", "modes", "inverse", "controller")
+IMPURE = {"can", "cantools", "socket", "threading", "subprocess", "pathlib", "os", "lcacc_ecu.can",
+          "lcacc_ecu.clock", "lcacc_ecu.node", "hil", "click"}
+
+
+def imported_modules(path: Path) -> set[str]:
+    names: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            names |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            names.add(node.module)
+    return names
+
+
+def test_ecu_package_runs_without_the_rig():
+    code = ("import sys, lcacc_ecu.node, lcacc_ecu.cli, lcacc_ecu.bench, lcacc_ecu.can.bench; "
+            "bad = [m for m in sys.modules if m == 'hil' or m.startswith('hil.')]; "
+            "assert not bad, bad")
+    subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_algorithm_modules_touch_no_bus_clock_or_files():
+    for name in ALGORITHM:
+        mods = imported_modules(PACKAGE / "core" / f"{name}.py")
+        hits = {m for m in mods if m in IMPURE or m.split(".")[0] in {"can", "hil", "click"}}
+        assert not hits, f"core/{name}.py imports {sorted(hits)}"
