@@ -10,10 +10,11 @@ family (Lo, Ld, Ro, Rd safety; set speed; tracking range in distance; speed rang
 predicted step i = 1..P (eq. 9, 12), with d_des = tau (v_h + T a_h) + d_safe (eq. 6)::
 
     sum_l lambda_l (w_dd (s_l,i - s_i - d_des)^2 + w_dv (v_i - v_l,i)^2)
-      + lambda_cc w_dv (v_i - v_set)^2 + w_a u_{i-1}^2,   lambda_cc = max(0, 1 - sum_l lambda_l)
+      + lambda_cc w_dv (v_i - v_ref,i)^2 + w_a u_{i-1}^2,  lambda_cc = max(0, 1 - sum_l lambda_l)
     + sum_k c_k (w_slack e_k^2 + w_slack_lin e_k)
 
-with c_k = 1 for the leaders' safety slacks and the set speed, ``safety.secondary_slack_factor``
+with v_ref,i = max(v_set, v_h - recovery_decel t_i) (see constraint management below),
+c_k = 1 for the leaders' safety slacks and the set speed, ``safety.secondary_slack_factor``
 for the others (rear vehicles, tracking range, speed range), so a tailgater or a tracking wish
 never pushes H into its leader or far beyond the set speed.
 
@@ -25,9 +26,17 @@ Rows, 14 families of P rows each (eq. 10, 11, 13), A constant, absent ones at +-
   s_i + TTC_r v_i + e_r >= s_r,i + TTC_r v_r,i
 - tracking range (eq. 10) of the followed leaders, the tightest of them:
   max_l(s_l,i - d_des - dd_max/S_DE) <= s_i (+-e_T) <= min_l(s_l,i - d_des - dd_min/S_DE)
-- set speed: v_i - e_S <= v_set
+- set speed: v_i - e_S <= v_set + lambda_cc set_speed_margin
 - speed range: max(0, v_l,i + dv_min/S_VE) <= v_i (+-e_V) <= min_l(v_l,i + dv_max/S_VE)
 - jerk (hard): |u_k - u_{k-1}| <= j_max T with u_{-1} = u_prev; inputs a_min..a_max (hard).
+
+Constraint management (:meth:`Mpc._manage`): a bound the current state already violates is
+relaxed along the horizon so that its violation shrinks at a recovery rate instead of being
+repaired at a_min (the slack alone cannot: the horizon is too short), never grows, and a
+comfortable recovery plan needs no slack; where braking recovers it and holding u_prev would
+not, u_0 must tighten at the recovery jerk. The set-speed bound sits ``lambda_cc *
+safety.set_speed_margin_mps`` above v_set (a bound at the tracking target limit-cycles), and
+the CC target ramps down to a lower v_set at ``safety.recovery_decel_mps2``.
 
 Per step only f, lower and upper change, and they are linear in the request: :class:`StepMaps`
 folds the free response, the vehicle predictions and every bound family into two precomputed
