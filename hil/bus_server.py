@@ -33,8 +33,9 @@ class EmbeddedBus:
         )
         self.host = host
         self.port: int = self._server.server_port
-        self._thread = threading.Thread(
-            target=self._server.serve_forever, name="lcacc-bus-server", daemon=True
+        self._thread = threading.Thread(  # short poll: close() returns in ~50 ms, not 0.5 s
+            target=self._server.serve_forever, kwargs={"poll_interval": 0.05},
+            name="lcacc-bus-server", daemon=True,
         )
 
     @property

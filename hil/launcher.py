@@ -109,7 +109,7 @@ def run(cfg: RunConfig) -> RunResult:
         print(f"bus: {join} (lcacc monitor {join}; lcacc inject {join} ...)", file=sys.stderr)
     progress = _SyncProgress()
     writer = can.BLFWriter(out / "bus.blf")
-    notifier = can.Notifier(log_bus, [writer, progress])
+    notifier = can.Notifier(log_bus, [writer, progress], timeout=0.05)  # quick stop()
     common = [*bus_argv(bus_opts), "--clock", cfg.clock]
     ecu_args = ["ecu", *common, "--controller", cfg.controller,
                 "--stats-out", str(out / "ecu_stats.json")]
@@ -204,6 +204,9 @@ def build_summary(
         "sim_time_s": round(sim_time, 3),
         "wall_time_s": round(wall_time_s, 3),
         "realtime_factor": round(sim_time / wall_time_s, 2) if wall_time_s > 0 else None,
+        # the stepping loop alone, without the nodes' start-up and shutdown
+        "realtime_factor_loop": (round(sim_time / plant["loop_wall_s"], 2)
+                                 if plant.get("loop_wall_s") else None),
         "ecu_cycles": ecu.get("cycles", 0),
         **metrics,
         "ecu_compute_us": ecu.get("compute_us", percentiles_us([])),

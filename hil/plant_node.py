@@ -74,6 +74,8 @@ class PlantStats:
     rejected_injections: int = 0
     completed: bool = False
     wait_us: list[float] = field(default_factory=list)
+    loop_started: float | None = None  # perf_counter at the first step (after start-up)
+    loop_s: float = 0.0  # wall time of the stepping loop alone
 
 
 @dataclass
@@ -232,6 +234,8 @@ class PlantNode:
             self._run_lockstep(stop)
         else:
             self._run_realtime(stop)
+        if self.stats.loop_started is not None:
+            self.stats.loop_s = time.perf_counter() - self.stats.loop_started
         self.stats.completed = self.sim.done
         return 0 if self.sim.done else 4
 
@@ -276,6 +280,7 @@ class PlantNode:
                              "ECU on the same bus? (python-can's 'virtual' interface does not "
                              "span processes)")
         step = 0
+        self.stats.loop_started = time.perf_counter()
         silent = 0
         while not self.sim.done and not stop.is_set():
             t = self.sim.t_s
@@ -317,6 +322,7 @@ class PlantNode:
     def _run_realtime(self, stop: threading.Event) -> None:
         clock = RealTimeClock(self.scenario.step_s)
         step = 0
+        self.stats.loop_started = time.perf_counter()
         self._send([*self.sensor_frames(self.sim.readings(), step),
                     self.contract.encode_sync(step, self.sim.t_s)], step)
         for tick in clock.ticks(self.bus, stop):
@@ -340,6 +346,7 @@ class PlantNode:
             result = {
                 "steps": self.stats.steps,
                 "completed": self.stats.completed,
+                "loop_wall_s": round(self.stats.loop_s, 3),
                 "ecu_timeouts": self.stats.ecu_timeouts,
                 "frames_sent": self.stats.frames_sent,
                 "injections": self.stats.injections,
