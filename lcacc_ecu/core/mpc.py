@@ -218,10 +218,10 @@ class StepMaps:
         # violation along the horizon under its comfortable recovery plan U_c = u_prev -/+
         # j_rec T (k+1), both linear in the data, built from the margin-free bounds.
         M0, L0, _ = self._bound_map(mpc, np.zeros(1), Phi_rows0)
-        self.M0 = np.ascontiguousarray(M0 @ L0)  # (N_CAND,) candidate bounds at t = 0
         sign = np.array([_CAND_SIGN[c] for c in range(N_CAND)])
-        self.neg_sign = -sign  # e0 = -sign * Y0: the violation now (> 0: violated)
-        self.sign_rows = np.repeat(sign, P).reshape(N_CAND, P)
+        # e0 = -sign * Y0: each candidate's violation now (> 0: violated).
+        self.E0 = np.ascontiguousarray(-sign[:, None] * (M0 @ L0))
+        self.sign = sign.astype(float)
         rates = [sf.recovery_decel_mps2 if c in _SPEED_CANDS else sf.recovery_rate_mps
                  for c in range(N_CAND)]
         self.rate_t = np.array(rates)[:, None] * t[None, :]  # (N_CAND, P): r_c t_i
@@ -240,16 +240,16 @@ class StepMaps:
             M_hold[rows, f_uprev] += sg * A_c.sum(axis=1)
             M_rec[rows] = M_hold[rows]
             M_rec[rows, f_one] -= j_step * (A_c @ ramp)
-        self.M_rec_full = M_rec.reshape(N_CAND, P, self.n_full)
-        self.M_rec = np.ascontiguousarray((M_rec @ L).reshape(N_CAND, P, N_D))
-        self.M_hold_full = M_hold.reshape(N_CAND, P, self.n_full)
-        self.M_hold = np.ascontiguousarray((M_hold @ L).reshape(N_CAND, P, N_D))
+        # [e_rec; e_hold] of every candidate, one product (over d, or the full data).
+        self.M_rh_full = np.ascontiguousarray(np.vstack([M_rec, M_hold]))
+        self.M_rh = np.ascontiguousarray(self.M_rh_full @ L)
         # Upper-side families (braking recovers them) get the first-input requirement.
         self.braking_side = np.array([_CAND_FAMILY[c] is not None and sign[c] > 0
                                       for c in range(N_CAND)])
         self.u0_step = j_step
         self.M_full = M
         self.M = np.ascontiguousarray(M @ L)
+        self.M_lin = np.ascontiguousarray(np.vstack([self.E0, self.M]))  # [e0; Y] in one product
         # CC speed target ramp: f_U -= lam_cc gv_ref max(0, v_h - v_set - a_rec t).
         self.gv_ref = 2.0 * mpc._w_dv * mpc.G_v.T
         self.ref_t = sf.recovery_decel_mps2 * t
@@ -441,8 +441,16 @@ class Mpc:
         self._d = np.zeros(N_D)
         self._d[D_ONE] = 1.0
         self._dw = np.zeros(N_DW)
-        self._y = np.empty(N_CAND * P + 2)
-        self._y[-2:] = INF, -INF
+        # [e0 (N_CAND) | Y (N_CAND P) | +INF, -INF]: one product fills e0 and Y.
+        self._ybig = np.empty(N_CAND + N_CAND * P + 2)
+        self._ybig[-2:] = INF, -INF
+        self._y = self._ybig[N_CAND:]
+        self._e0 = self._ybig[:N_CAND]
+        self._thr = np.zeros(N_CAND)  # violated means e0 > thr (the set speed: its margin)
+        self._hit = np.zeros(N_CAND, dtype=bool)
+        self._rh = np.empty(2 * N_CAND * P)
+        self._mbuf = (np.empty((N_CAND, P)), np.empty((N_CAND, P)))
+        self._u0_capped = False
         m = N_FAMILIES * P
         self._tmp = (np.empty(m), np.empty(m))
         self._f = np.zeros(n)
@@ -601,7 +609,7 @@ class Mpc:
                            lam_lo * d[2], lam_lo * d[3], lam_lo * d[4],
                            lam_ld * d[5], lam_ld * d[6], lam_ld * d[7],
                            lam_s * d_des, lam_cc * req.v_set)
-            np.dot(maps.M, self._d, out=y[:-2])
+            np.dot(maps.M_lin, self._d, out=self._ybig[:-2])
             np.dot(maps.K, self._dw, out=f_u)
         else:
             full = self._assemble_explicit(d, lam_lo, lam_ld, lam_s, lam_v, lam_cc)
@@ -643,31 +651,33 @@ class Mpc:
         input must tighten: u_0 <= u_prev - j_rec T (the horizon is too short for the rows
         alone to force that: a plan could always postpone its braking). The data of this step
         are in ``self._d`` (and ``full`` when a vehicle stops within the horizon)."""
-        maps = self._maps
-        self._upper[0] = self._a_max
-        e0 = maps.M0 @ self._d
-        e0 *= maps.neg_sign
-        hit = e0 > 0.0
-        if margin > 0.0:
-            hit[C_VSET] = e0[C_VSET] > margin
+        maps, e0, hit = self._maps, self._e0, self._hit
+        if self._u0_capped:
+            self._upper[0] = self._a_max
+            self._u0_capped = False
+        self._thr[C_VSET] = margin
+        np.greater(e0, self._thr, out=hit)
         hit &= used
-        if not hit.any():  # the usual step: nothing violated now, one small product only
+        if not hit.any():  # the usual step: nothing violated now
             return
-        c = np.flatnonzero(hit)
-        data = self._d if full is None else full
-        e_rec = (maps.M_rec if full is None else maps.M_rec_full)[c] @ data
-        e0c = e0[c, None]
-        line = e0c - maps.rate_t[c]
-        np.maximum(line, 0.0, out=line)
-        allowed = np.maximum(line, e_rec)
+        rh = self._rh
+        np.dot(maps.M_rh if full is None else maps.M_rh_full,
+               self._d if full is None else full, out=rh)
+        e_rec, e_hold = rh.reshape(2, N_CAND, self.P)
+        line, allowed = self._mbuf
+        e0c = e0[:, None]
+        np.subtract(e0c, maps.rate_t, out=line)
+        np.maximum(line, 0.0, out=line)  # the recovery line, >= 0
+        np.maximum(line, e_rec, out=allowed)
         np.minimum(allowed, e0c, out=allowed)
-        Y = self._y[:-2].reshape(N_CAND, self.P)
-        Y[c] += maps.sign_rows[c] * allowed
-        b = maps.braking_side[c]
+        allowed *= (hit * maps.sign)[:, None]  # only the violated bounds, on their side
+        self._y[:-2] += allowed.ravel()
+        b = hit & maps.braking_side
         if b.any():
-            e_hold = (maps.M_hold if full is None else maps.M_hold_full)[c[b]] @ data
-            if (e_hold > line[b] + 1e-9).any():
+            e_hold -= line
+            if e_hold.max(axis=1)[b].max() > 1e-9:
                 self._upper[0] = max(u_prev - maps.u0_step, self._a_min)
+                self._u0_capped = True
 
     def _assemble_explicit(self, d: list[float], lam_lo: float, lam_ld: float, lam_s: float,
                            lam_v: float, lam_cc: float) -> np.ndarray:
@@ -681,6 +691,7 @@ class Mpc:
         full = np.concatenate(([d[D_VH], d[D_AH]], s_veh.ravel(), v_veh.ravel(),
                                d[D_VSET:D_ONE + 1]))
         np.dot(maps.M_full, full, out=self._y[:-2])
+        np.dot(maps.E0, self._d, out=self._e0)
         dw = np.concatenate(([lam_s * d[D_VH], lam_s * d[D_AH], lam_v * d[D_VH],
                               lam_v * d[D_AH]], lam_lo * s_veh[0], lam_lo * v_veh[0],
                              lam_ld * s_veh[1], lam_ld * v_veh[1],
