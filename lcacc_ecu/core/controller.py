@@ -149,15 +149,18 @@ class Controller:
         time_gap = tg if math.isfinite(tg) and 0.0 < tg <= 5.0 else p.following.tau
         v_set = min(d.set_speed_mps, p.modes.v_set_max_mps, s.cap_mps)
         m = s.manoeuvre
+        # Once H's centre is across the line, the origin lane's vehicles are beside H's path,
+        # not in it: Lo and Ro stop constraining (the fuzzy weights already neglect Lo there).
+        origin = not (m and s.crossed)
         return MpcRequest(
             v_h=inputs.host.speed_mps,
             a_h=self._a_model,
             u_prev=self._u_prev,
             v_set=v_set,
             time_gap_s=time_gap,
-            lo=prediction(inputs.lo),
+            lo=prediction(inputs.lo) if origin else None,
             ld=prediction(inputs.ld) if m else None,
-            ro=prediction(inputs.ro) if m else None,
+            ro=prediction(inputs.ro) if m and origin else None,
             rd=prediction(inputs.rd) if m else None,
             lambda_lo=lam_lo,
             lambda_ld=lam_ld,

@@ -265,3 +265,19 @@ def test_gas_pedal_suppresses_braking() -> None:
     assert outs[-1].brake_pressure_pa > 0.0
     pressed = ctrl.step(dataclasses.replace(close, driver=driver(gas_pedal=True)))
     assert pressed.brake_pressure_pa == 0.0 and pressed.mode == Mode.ACC
+
+
+@pytest.mark.parametrize(("crossed", "lo_constrains"), [(False, True), (True, False)])
+def test_origin_lane_vehicles_stop_constraining_once_the_line_is_crossed(
+        crossed: bool, lo_constrains: bool) -> None:
+    from lcacc_ecu.core.modes import ModeState
+
+    ctrl = Controller(P)
+    state = ModeState(mode=Mode.LCACC, direction=1, origin_lane=0, crossed=crossed)
+    inp = Inputs(t_s=0.0, host=host(20.0), camera=camera(-1.0, 1 if crossed else 0),
+                 driver=driver(turn_signal=TurnSignal.LEFT), lo=obj(25.0, 15.0),
+                 ld=obj(30.0, 23.0), ro=obj(20.0, 20.0), rd=obj(35.0, 21.0))
+    req = ctrl.request(state, inp, 0.6 if crossed else 0.4)
+    assert (req.lo is not None) is lo_constrains
+    assert (req.ro is not None) is lo_constrains
+    assert req.ld is not None and req.rd is not None  # the destination lane always counts
