@@ -9,6 +9,7 @@ never collide.
 from __future__ import annotations
 
 import itertools
+import logging
 import os
 import threading
 from types import TracebackType
@@ -17,6 +18,15 @@ import can
 import can_remote
 
 _counter = itertools.count()
+log = logging.getLogger(__name__)
+
+
+class _QuietServer(can_remote.RemoteServer):
+    """The remote server, minus socketserver's traceback on stderr when a node disconnects
+    abruptly (a node killed or stopped mid-frame is expected here; the launcher reports it)."""
+
+    def handle_error(self, request: object, client_address: object) -> None:
+        log.debug("bus client %s went away", client_address, exc_info=True)
 
 
 class EmbeddedBus:
@@ -28,9 +38,7 @@ class EmbeddedBus:
 
     def __init__(self, host: str = "127.0.0.1", port: int = 0) -> None:
         self.channel = f"lcacc-{os.getpid()}-{next(_counter)}"
-        self._server = can_remote.RemoteServer(
-            host, port, channel=self.channel, interface="virtual"
-        )
+        self._server = _QuietServer(host, port, channel=self.channel, interface="virtual")
         self.host = host
         self.port: int = self._server.server_port
         self._thread = threading.Thread(  # short poll: close() returns in ~50 ms, not 0.5 s
