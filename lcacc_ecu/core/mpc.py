@@ -26,7 +26,8 @@ Rows, 14 families of P rows each (eq. 10, 11, 13), A constant, absent ones at +-
   s_i + TTC_r v_i + e_r >= s_r,i + TTC_r v_r,i
 - tracking range (eq. 10) of the followed leaders, the tightest of them:
   max_l(s_l,i - d_des - dd_max/S_DE) <= s_i (+-e_T) <= min_l(s_l,i - d_des - dd_min/S_DE)
-- set speed: v_i - e_S <= v_set + lambda_cc set_speed_margin
+- set speed, on the settled speed (the lag's a decays with T_g once the input is released):
+  v_i + T_g a_i - e_S <= v_set + max(lambda_cc set_speed_margin, set_speed_margin_acc)
 - speed range: max(0, v_l,i + dv_min/S_VE) <= v_i (+-e_V) <= min_l(v_l,i + dv_max/S_VE)
 - jerk (hard): |u_k - u_{k-1}| <= j_max T with u_{-1} = u_prev; inputs a_min..a_max (hard).
 
@@ -34,8 +35,11 @@ Constraint management (:meth:`Mpc._manage`): a bound the current state already v
 relaxed along the horizon so that its violation shrinks at a recovery rate instead of being
 repaired at a_min (the slack alone cannot: the horizon is too short), never grows, and a
 comfortable recovery plan needs no slack; where braking recovers it and holding u_prev would
-not, u_0 must tighten at the recovery jerk. The set-speed bound sits ``lambda_cc *
-safety.set_speed_margin_mps`` above v_set (a bound at the tracking target limit-cycles), and
+not, u_0 must tighten at the recovery jerk. The set-speed bound sits ``max(lambda_cc *
+safety.set_speed_margin_mps, safety.set_speed_margin_acc_mps)`` above v_set (a bound at the
+tracking target limit-cycles) and bounds the settled speed v + T_g a: with v alone the MPC did
+not see, within its 0.5 s horizon, the speed its acceleration would still add, and overshot
+and braked in turn (+-1.3 m/s^2 following a far leader at v_set in S1), and
 the CC target ramps down to a lower v_set at ``safety.recovery_decel_mps2``.
 
 Per step only f, lower and upper change, and they are linear in the request: :class:`StepMaps`
@@ -255,6 +259,7 @@ class StepMaps:
         self.ref_t = sf.recovery_decel_mps2 * t
         self.vset_rows = slice(C_VSET * P, (C_VSET + 1) * P)
         self.vset_margin = sf.set_speed_margin_mps
+        self.vset_margin_acc = sf.set_speed_margin_acc_mps
 
         # Linear cost over the weighted full data [lam_s v_h, lam_s a_h, lam_v v_h, lam_v a_h,
         # lam_lo S_lo, lam_lo V_lo, lam_ld S_ld, lam_ld V_ld, lam_s d_des, lam_cc v_set]:
@@ -407,8 +412,9 @@ class Mpc:
         self.P = P
         self.Ad, self.Bd = discretise(pt.K_g, pt.T_g, T)
         Phi, Gamma = condense(self.Ad, self.Bd, P)
-        self.Phi_s, self.Phi_v = Phi[0::3], Phi[1::3]
-        self.G_s, self.G_v = Gamma[0::3], Gamma[1::3]
+        self.Phi_s, self.Phi_v, self.Phi_a = Phi[0::3], Phi[1::3], Phi[2::3]
+        self.G_s, self.G_v, self.G_a = Gamma[0::3], Gamma[1::3], Gamma[2::3]
+        self._T_g = pt.T_g  # released input: a decays with T_g, so v settles at v + T_g a
         self._t = T * np.arange(1, P + 1)
         self._t_end = float(self._t[-1])
         self._T = T
@@ -480,11 +486,18 @@ class Mpc:
         Phi_rows0 = np.zeros((N_FAMILIES, 3))  # the same rows at t = 0: x0 itself
         s0, v0 = np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])
 
+        tg, a0 = self._T_g, np.array([0.0, 0.0, 1.0])
+
         def put(fam: int, c_v: float, slack: int | None, sign: float) -> None:
             r = slice(fam * P, (fam + 1) * P)
-            A[r, :P] = Gv if fam in _SPEED_ROWS else Gs + c_v * Gv
-            Phi_rows[r] = Pv if fam in _SPEED_ROWS else Ps + c_v * Pv
-            Phi_rows0[fam] = v0 if fam in _SPEED_ROWS else s0 + c_v * v0
+            if fam == ROW_VSET:  # the settled speed v + T_g a: anticipates the lag beyond P
+                A[r, :P] = Gv + tg * self.G_a
+                Phi_rows[r] = Pv + tg * self.Phi_a
+                Phi_rows0[fam] = v0 + tg * a0
+            else:
+                A[r, :P] = Gv if fam in _SPEED_ROWS else Gs + c_v * Gv
+                Phi_rows[r] = Pv if fam in _SPEED_ROWS else Ps + c_v * Pv
+                Phi_rows0[fam] = v0 if fam in _SPEED_ROWS else s0 + c_v * v0
             if slack is not None:
                 A[r, P + slack] = sign
 
@@ -621,7 +634,9 @@ class Mpc:
         iu1, iu2, jl1, jl2, jl3, used = maps.indices((
             safety and lo_on, safety and ld_on, safety and req.ro is not None,
             safety and req.rd is not None, trk and lam_lo > 0.0, trk and lam_ld > 0.0))
-        margin = lam_cc * maps.vset_margin  # v_set is (partly) the target: the bound sits above
+        # the bound sits above v_set: most where v_set is the target (CC), a little while
+        # following (safety.set_speed_margin_acc_mps)
+        margin = max(lam_cc * maps.vset_margin, maps.vset_margin_acc)
         self._manage(used, full, u_prev, margin)
         if margin > 0.0:
             y[maps.vset_rows] += margin

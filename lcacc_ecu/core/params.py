@@ -167,6 +167,9 @@ class Safety(_Section):
     set_speed_margin_mps: float = p(0.5, "chosen", "the soft bound v <= v_set sits this far above "
                                     "the set speed, so the quadratic tracking term governs at "
                                     "v_set (a bound at the target made CC limit-cycle)", ge=0.0)
+    set_speed_margin_acc_mps: float = p(0.3, "chosen", "the same bound while following: at v_set "
+                                        "exactly, plant noise made a_des chatter (S1: 175 "
+                                        "reversals > 0.1 m/s^2 in 35 s, 53 with it)", ge=0.0)
 
 
 @dataclass(frozen=True)
@@ -268,8 +271,9 @@ class Solver(_Section):
     """QP backend and tolerances (see shared recipe on QP solvers)."""
 
     _prefix = "solver"
-    backend: str = p("daqp", "chosen", "DAQP: exact, 0 fallbacks in the benchmark, ~65 us a step; "
-                     "OSQP (selectable) still falls back on ~1 % of steps", choices=("osqp", "daqp"))
+    backend: str = p("daqp", "chosen", "DAQP: exact, 0 fallbacks in the benchmark, ~65 us a "
+                     "step; OSQP (selectable) still falls back on ~1 % of steps",
+                     choices=("osqp", "daqp"))
     eps_abs: float = p(1e-3, "chosen", "OSQP's first, coarse ADMM solve: enough for polishing "
                        "to find the active set on ~90 % of the benchmark's steps", gt=0.0)
     eps_rel: float = p(1e-3, "chosen", "relative tolerance of that first solve", ge=0.0)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 
 import numpy as np
@@ -254,7 +255,8 @@ def test_far_leader_and_higher_set_speed_reaches_set_speed(lam: float, gap0: flo
 
     out = closed_loop(mpc, req, 600)
     assert out[40][1] > 1.0  # accelerating firmly early on
-    assert out[-1][0] == pytest.approx(27.0, abs=0.3)
+    margin = P0.safety.set_speed_margin_acc_mps if lam else 0.0  # CC settles on v_set itself
+    assert out[-1][0] == pytest.approx(27.0 + margin, abs=0.1)
     assert max(v for v, _, _ in out) < 27.0 + 0.5  # the soft set-speed bound holds
 
 
@@ -454,6 +456,8 @@ def reference_qp(mpc: Mpc, req: MpcRequest) -> tuple[np.ndarray, np.ndarray, np.
     v_h = max(req.v_h, 0.0)
     x0 = np.array([0.0, v_h, req.a_h])
     s_free, v_free = mpc.Phi_s @ x0, mpc.Phi_v @ x0
+    tg = P0.powertrain.T_g  # the set speed bounds the settled speed v + T_g a
+    settled_free = v_free + tg * (mpc.Phi_a @ x0)
     t = T * np.arange(1, NP + 1)
     traj = []
     for sign, veh in zip((1, 1, -1, -1), (req.lo, req.ld, req.ro, req.rd), strict=True):
@@ -496,14 +500,14 @@ def reference_qp(mpc: Mpc, req: MpcRequest) -> tuple[np.ndarray, np.ndarray, np.
         else:  # s >= s_r + THW v_r ;  s + TTC v >= s_r + TTC v_r
             lo_b[2 * k] = s_k + thw * v_k - s_free
             lo_b[2 * k + 1] = s_k + ttc * v_k - (s_free + ttc * v_free)
-    hi_b[8] = req.v_set - v_free
+    hi_b[8] = req.v_set - settled_free
     u_prev = min(max(req.u_prev, A_MIN), A_MAX)
     u0_max = A_MAX
     # Constraint management, bound by bound: a bound violated now (t = 0) by e0 > 0 is relaxed
     # to min(e0, max(0, e0 - r t, e_rec)), e_rec its violation under u_prev -/+ j_rec T (k+1);
     # an upper one whose held u_prev misses e0 - r t also caps u_0 at u_prev - j_rec T.
     k1 = np.arange(1, NP + 1)
-    margin = lam_cc * sf.set_speed_margin_mps
+    margin = max(lam_cc * sf.set_speed_margin_mps, sf.set_speed_margin_acc_mps)
 
     def manage(Y: np.ndarray, upper: bool, e0: float, A_row: np.ndarray, r: float,
                threshold: float = 0.0) -> np.ndarray:
@@ -533,7 +537,8 @@ def reference_qp(mpc: Mpc, req: MpcRequest) -> tuple[np.ndarray, np.ndarray, np.
             lo_b[2 * k] = manage(lo_b[2 * k], False, thw * v_k - gap, mpc.G_s, r_d)
             lo_b[2 * k + 1] = manage(lo_b[2 * k + 1], False, ttc * (v_k - v_h) - gap,
                                      mpc.G_s + ttc * mpc.G_v, r_d)
-    hi_b[8] = manage(hi_b[8], True, v_h - req.v_set, mpc.G_v, r_v, margin)
+    hi_b[8] = manage(hi_b[8], True, v_h + tg * req.a_h - req.v_set, mpc.G_v + tg * mpc.G_a,
+                     r_v, margin)
     v_low = np.zeros(NP) - v_free  # v >= 0: never violated now
     for k in (0, 1):
         if lam[k] > 0.0 and req.tracking_limits:
@@ -687,7 +692,7 @@ def test_violated_leader_bound_recovers_at_the_recovery_rate() -> None:
 
 
 def test_violated_set_speed_in_acc_needs_the_comfortable_plan_and_a_tighter_first_input() -> None:
-    """ACC (lambda_lo = 1, no margin), set speed lowered to 20 m/s at v_h = 25 m/s, a_h = 0:
+    """ACC (lambda_lo = 1, margin 0.3), set speed lowered to 20 m/s at v_h = 25 m/s, a_h = 0:
     e0 = 5 m/s. Shrinking at a_rec (5 - t) is out of reach of the lagging powertrain, so the
     allowed violation is the recovery plan's: u_prev = 0 tightened at j_rec, U_c = -0.125 k,
     giving v_i <= v(U_c)_i, i.e. the row's bound G_v U_c. Holding u_prev = 0 would not
@@ -697,11 +702,12 @@ def test_violated_set_speed_in_acc_needs_the_comfortable_plan_and_a_tighter_firs
                              lambda_lo=1.0, tracking_limits=False))
     U_c = -SF.recovery_jerk_mps3 * T * K1
     assert U_c[0] == pytest.approx(-0.125)
-    np.testing.assert_allclose(row_bounds(qp, 8)[1], mpc.G_v @ U_c, atol=1e-9)
+    settled = mpc.G_v + P0.powertrain.T_g * mpc.G_a  # the row bounds v + T_g a
+    np.testing.assert_allclose(row_bounds(qp, 8)[1], settled @ U_c + 0.3, atol=1e-9)
     assert qp.upper[0] == pytest.approx(-0.125)
-    # The same in CC: the bound sits the margin above, u_0 tightens as well.
+    # The same in CC: the bound sits the larger margin above, u_0 tightens as well.
     qp = mpc.problem(request(v_set=20.0))
-    np.testing.assert_allclose(row_bounds(qp, 8)[1], mpc.G_v @ U_c + 0.5, atol=1e-9)
+    np.testing.assert_allclose(row_bounds(qp, 8)[1], settled @ U_c + 0.5, atol=1e-9)
     assert qp.upper[0] == pytest.approx(-0.125)
 
 
@@ -719,15 +725,17 @@ def test_growing_violation_is_never_relaxed_beyond_its_current_value() -> None:
     assert qp.upper[0] == pytest.approx(-0.125)
 
 
-def test_set_speed_bound_has_margin_only_where_v_set_is_the_target() -> None:
+def test_set_speed_bound_margin_is_largest_where_v_set_is_the_target() -> None:
+    """CC: v_set + 0.5 (set_speed_margin_mps); following: v_set + 0.3 (set_speed_margin_acc_mps,
+    which the scaled CC margin 0.6 x 0.5 does not exceed at lambda_lo = 0.4)."""
     mpc = Mpc(params())
     cc = row_bounds(mpc.problem(request(v_h=25.0, v_set=25.0)), 8)[1]
     np.testing.assert_allclose(cc, 0.5, atol=1e-12)  # v <= v_set + 0.5, free response 25
     lo = VehiclePrediction(60.0, 25.0, 0.0)
     acc = row_bounds(mpc.problem(request(v_h=25.0, v_set=25.0, lo=lo, lambda_lo=1.0)), 8)[1]
-    np.testing.assert_allclose(acc, 0.0, atol=1e-12)
+    np.testing.assert_allclose(acc, 0.3, atol=1e-12)
     half = row_bounds(mpc.problem(request(v_h=25.0, v_set=25.0, lo=lo, lambda_lo=0.4)), 8)[1]
-    np.testing.assert_allclose(half, 0.6 * 0.5, atol=1e-12)
+    np.testing.assert_allclose(half, 0.3, atol=1e-12)
 
 
 def lag_loop(mpc: Mpc, make_req, steps: int, v0: float, a0: float = 0.0, u0: float = 0.0,
@@ -778,7 +786,9 @@ def test_set_speed_drop_of_30_kmh_decelerates_comfortably() -> None:
     mean_decel = (100 / 3.6 - out[159][0]) / (160 * T)
     assert 0.7 < mean_decel < 1.3  # about the recovery deceleration
     assert out[-1][0] == pytest.approx(v_set, abs=0.1)
-    assert max(v for v, _, _ in out[200:]) < v_set + 0.1  # no overshoot below/above
+    tail = [v for v, _, _ in out[200:]]  # the last 0.4 m/s are approached gently, from above
+    assert min(tail) > v_set - 0.05  # no undershoot
+    assert all(b <= a + 1e-9 for a, b in itertools.pairwise(tail))  # monotone
 
 
 def test_cruise_at_set_speed_is_smooth() -> None:
@@ -797,3 +807,24 @@ def test_cruise_at_set_speed_is_smooth() -> None:
     quiet = lag_loop(Mpc(params()), lambda k, v, a, u, x: request(v_h=v, a_h=a, u_prev=u,
                                                                    v_set=v_set), 200, v_set)
     assert max(abs(u) for _, u, _ in quiet) < 1e-6
+
+
+def test_following_a_far_leader_at_the_set_speed_is_smooth() -> None:
+    """ACC (lambda_lo = 1) behind a leader 60 m ahead at the set speed: the distance term pulls
+    H forward, the set-speed bound holds it. Bounding the predicted speed v limit-cycled at
+    +-1.3 m/s^2 in `lcacc run s1` (the lag moves v mostly after the 0.5 s horizon, so the MPC
+    overshot); bounding the settled speed v + T_g a keeps a_des small under a 0.05 m/s^2 rms
+    disturbance (measured max 0.23) and H on its set speed."""
+    v_set = 80 / 3.6
+    noise = np.random.default_rng(2).normal(0.0, 0.05, 400)
+
+    def make(k: int, v: float, a: float, u: float, x: float) -> MpcRequest:
+        gap = 60.0 + v_set * (k + 1) * T - x
+        return request(v_h=v, a_h=a, u_prev=u, v_set=v_set, lambda_lo=1.0,
+                       lo=VehiclePrediction(gap, v_set, 0.0))
+
+    out = lag_loop(Mpc(params()), make, 400, v_set, disturbance=noise)
+    a_des = np.array([u for _, u, _ in out])
+    assert np.abs(a_des).max() < 1.3  # the rise to v_set + 0.3 (measured 1.18), once
+    assert np.abs(a_des[40:]).max() < 0.4  # then no cycle (measured 0.3)
+    assert max(v for v, _, _ in out) < v_set + 0.4
