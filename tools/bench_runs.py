@@ -36,6 +36,7 @@ def one_run(scenario: str, clock: str, bus: BusOptions, solver: str | None) -> d
         "sim_time_s": s["sim_time_s"],
         "wall_time_s": s["wall_time_s"],
         "realtime_factor": s["realtime_factor"],
+        "realtime_factor_loop": s["realtime_factor_loop"],
         "ecu_compute_us_median": s["ecu_compute_us"]["median"],
         "ecu_compute_us_p99": s["ecu_compute_us"]["p99"],
         "period_mean_ms": s["ecu_period_mean_ms"],
@@ -57,15 +58,17 @@ def median_of(runs: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def table(rows: list[dict[str, Any]]) -> str:
-    lines = ["| scenario | clock | simulated s | wall s | x real time | ECU step us (median / p99) "
-             "| period ms | lateness us (p50 / p99) | deadline misses |",
+    lines = ["| scenario | clock | simulated s | wall s | x real time (whole run / loop) "
+             "| ECU step us (median / p99) | period ms | lateness us (p50 / p99) "
+             "| deadline misses |",
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in rows:
         rt = r["clock"] == "realtime"
         lateness = f"{r['lateness_us_p50']} / {r['lateness_us_p99']}" if rt else "-"
         lines.append(
             f"| {r['scenario']} | {r['clock']} | {r['sim_time_s']} | {r['wall_time_s']} | "
-            f"{r['realtime_factor']} | {r['ecu_compute_us_median']} / {r['ecu_compute_us_p99']} | "
+            f"{r['realtime_factor']} / {r['realtime_factor_loop']} | "
+            f"{r['ecu_compute_us_median']} / {r['ecu_compute_us_p99']} | "
             f"{r['period_mean_ms'] if rt else '-'} | "
             f"{lateness} | "
             f"{r['deadline_misses'] if rt else '-'} |")
