@@ -172,6 +172,7 @@ class PlantNode:
             name: max(1, round((db.get_message_by_name(name).cycle_time or 50) / 1e3 / step))
             for name in (*_ROLE_MESSAGES.values(), "HOST_STATE", "LANE_CAMERA", "DRIVER_INPUTS")
         }
+        self._last_cmd: EcuCommand | None = None
         self._trace_file: IO[str] | None = None
         self._trace: csv.DictWriter | None = None
         if trace_path is not None:
@@ -236,6 +237,8 @@ class PlantNode:
             self._run_realtime(stop)
         if self.stats.loop_started is not None:
             self.stats.loop_s = time.perf_counter() - self.stats.loop_started
+        if self.sim.collision and self._last_cmd is not None:
+            self._write_row(self._last_cmd)  # the impact ends the run: record its state too
         self.stats.completed = self.sim.done
         return 0 if self.sim.done else 4
 
@@ -243,13 +246,8 @@ class PlantNode:
         """Apply ``cmd`` (``current``: the ECU's command is not older than the watchdog)."""
         t = self.sim.t_s
         throttle, brake = self.watchdog.update(current, cmd, t)
-        if self._trace is not None:
-            diag = diagnostics_from(self.supervisor, t)
-            row = {**self.sim.truth(), **ecu_columns(cmd),
-                   "ecu_rejects": sum(v for k, v in diag.rejected.items() if k != "unknown"),
-                   "ecu_input_valid": diag.input_valid_mask, "ecu_spoofed": diag.spoofed,
-                   "watchdog": int(self.watchdog.tripped)}
-            self._trace.writerow(row)
+        self._write_row(cmd)
+        self._last_cmd = cmd
         self.sim.advance(ActuatorCommand(
             throttle_deg=throttle,
             brake_pressure_pa=brake,
@@ -258,6 +256,17 @@ class PlantNode:
             valid=current,
         ))
         self.stats.steps = step + 1
+
+    def _write_row(self, cmd: EcuCommand) -> None:
+        """One trace row: the truth now and the ECU's command applied from now."""
+        if self._trace is None:
+            return
+        diag = diagnostics_from(self.supervisor, self.sim.t_s)
+        self._trace.writerow({
+            **self.sim.truth(), **ecu_columns(cmd),
+            "ecu_rejects": sum(v for k, v in diag.rejected.items() if k != "unknown"),
+            "ecu_input_valid": diag.input_valid_mask, "ecu_spoofed": diag.spoofed,
+            "watchdog": int(self.watchdog.tripped)})
 
     def _send(self, frames: list[can.Message], step: int) -> None:
         frames = self.faults.apply(frames, step, self.sim.t_s)

@@ -109,6 +109,7 @@ class Controller:
         self._state = ModeState()
         self._u_prev = 0.0
         self._a_model = 0.0  # state of the lag model a_x = K_g/(T_g s + 1) a_x_des
+        self._a_corr = 0.0  # inner acceleration loop: integral of (model - measured)
         self._last_speed = 0.0
         self._last_gear = 0
         self._mpc.reset()
@@ -201,6 +202,7 @@ class Controller:
         disengaged = (Mode.OFF, Mode.FAULT)
         if prev.mode in disengaged and s.mode not in disengaged:  # engaging (host_ok is guaranteed)
             self._a_model = host.accel_mps2
+            self._a_corr = 0.0
             if prev.mode == Mode.OFF:  # from FAULT the command goes on from the brake ramp
                 self._u_prev = host.accel_mps2
 
@@ -224,9 +226,12 @@ class Controller:
             result = self._mpc.solve(req)
             a_des = result.a_des
             pt = p.powertrain
+            # inner loop: the car should accelerate as the lag model says; integrate the miss
+            corr = self._a_corr + pt.accel_ki * p.timing.T * (self._a_model - host.accel_mps2)
+            self._a_corr = min(max(corr, -pt.accel_corr_max), pt.accel_corr_max)
             self._a_model += self._lag * (pt.K_g * a_des - self._a_model)
-            throttle, brake = self._inverse.command(a_des, host.speed_mps, host.gear,
-                                                    host.engine_speed_rpm)
+            throttle, brake = self._inverse.command(a_des + self._a_corr, host.speed_mps,
+                                                    host.gear, host.engine_speed_rpm)
             self._u_prev = a_des
         if cond.driver_ok and inputs.driver.gas_pedal:
             brake = 0.0  # driver override, also over the FAULT ramp

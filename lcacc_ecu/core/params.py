@@ -101,6 +101,14 @@ class Powertrain(_Section):
     T_g: float = p(
         0.45, "chosen", "typical lag of a throttle/brake-by-wire passenger car (0.3-0.6 s)", gt=0.0
     )
+    accel_ki: float = p(
+        0.5, "chosen", "integral gain (1/s) of the inner acceleration loop on (lag-model minus "
+        "measured acceleration): removes a persistent calibration error (idle creep, grade, "
+        "mass) in ~2 s, far slower than the 3 Hz shift/bus noise", ge=0.0
+    )
+    accel_corr_max: float = p(
+        1.5, "chosen", "the loop's correction of a_x_des is clamped here (anti-windup)", ge=0.0
+    )
 
 
 @dataclass(frozen=True)

@@ -281,3 +281,24 @@ def test_origin_lane_vehicles_stop_constraining_once_the_line_is_crossed(
     assert (req.lo is not None) is lo_constrains
     assert (req.ro is not None) is lo_constrains
     assert req.ld is not None and req.rd is not None  # the destination lane always counts
+
+
+def test_inner_acceleration_loop_removes_a_persistent_shortfall() -> None:
+    """A car that does not decelerate as commanded (idle creep against a light brake, in
+    `lead_emergency_brake` it crept into the stopped leader): with the measured acceleration
+    stuck at 0 the loop's correction grows at accel_ki until its clamp, and the brake with it;
+    without the loop (accel_ki = 0) the command stays where the calibration puts it."""
+    inp = Inputs(t_s=0.0, host=host(12.0, 0.0), camera=camera(), driver=driver(),
+                 lo=obj(20.0, 5.0))  # closing on a slow car, measured accel stuck at 0
+
+    def brakes(params: Params) -> list[float]:
+        ctrl = Controller(params)
+        return [ctrl.step(inp).brake_pressure_pa for _ in range(80)]
+
+    with_loop = brakes(P)
+    no_loop = brakes(P.replace(powertrain=dataclasses.replace(P.powertrain, accel_ki=0.0)))
+    assert with_loop[-1] > no_loop[-1] * 1.3
+    ctrl = Controller(P)
+    for _ in range(400):
+        ctrl.step(inp)
+    assert ctrl._a_corr == pytest.approx(-P.powertrain.accel_corr_max)  # clamped, no windup
