@@ -14,9 +14,11 @@ frame with one of those IDs was sent by someone else: it is counted (ECU_DIAG.SP
 
 from __future__ import annotations
 
+import itertools
 import json
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -37,6 +39,8 @@ from lcacc_ecu.clock import Clock, Tick
 from lcacc_ecu.core.controller import Controller
 from lcacc_ecu.core.params import Params
 
+SAMPLES_KEPT = 72_000  # timing samples kept per series: one hour at 20 Hz
+
 
 @dataclass
 class EcuStats:
@@ -48,9 +52,10 @@ class EcuStats:
     frames_received: int = 0
     frames_accepted: int = 0
     deadline_misses: int = 0
-    compute_us: list[float] = field(default_factory=list)
-    lateness_us: list[float] = field(default_factory=list)
-    tick_times_s: list[float] = field(default_factory=list)
+    # the last hour of samples at 20 Hz: a node that runs for days keeps bounded memory
+    compute_us: deque[float] = field(default_factory=lambda: deque(maxlen=SAMPLES_KEPT))
+    lateness_us: deque[float] = field(default_factory=lambda: deque(maxlen=SAMPLES_KEPT))
+    tick_times_s: deque[float] = field(default_factory=lambda: deque(maxlen=SAMPLES_KEPT))
     modes: dict[str, int] = field(default_factory=dict)
     spoofed: int = 0
     first_spoof_s: float | None = None
@@ -59,13 +64,13 @@ class EcuStats:
     def as_dict(self, supervisor: Supervisor) -> dict[str, Any]:
         from statistics import median
 
-        def pct(values: list[float], q: float) -> float | None:
+        def pct(values: deque[float], q: float) -> float | None:
             if not values:
                 return None
             ordered = sorted(values)
             return ordered[min(len(ordered) - 1, round(q * (len(ordered) - 1)))]
 
-        periods = [b - a for a, b in zip(self.tick_times_s, self.tick_times_s[1:], strict=False)]
+        periods = [b - a for a, b in itertools.pairwise(self.tick_times_s)]
         return {
             "cycles": self.cycles,
             "lockstep_cycles": self.lockstep_cycles,
