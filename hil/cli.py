@@ -14,7 +14,7 @@ import click
 
 from lcacc_ecu.can.bus import BusError, BusOptions, open_bus
 from lcacc_ecu.cli import CLOCKS, ECU_COMMANDS, stop_on_signals
-from lcacc_ecu.cli_options import ConfigError, bus_options
+from lcacc_ecu.cli_options import ConfigError, bus_options, solver_option
 
 
 def _load(ref: str):
@@ -77,8 +77,7 @@ def scenarios_command() -> None:
               default=None, help="Results folder (default: out/SCENARIO-CONTROLLER).")
 @click.option("--params", "params_file", type=click.Path(exists=True, dir_okay=False),
               default=None, help="TOML file overriding ECU parameters.")
-@click.option("--solver", type=click.Choice(["osqp", "daqp"]), default=None,
-              help="QP backend of the ECU (default: daqp, from the parameters).")
+@solver_option
 @click.option("--quiet", "-q", is_flag=True, help="No progress line, only the verdict.")
 def run_command(scenario: str, bus_opts: BusOptions, controller: str, clock: str,
                 out_dir: Path | None, params_file: str | None, solver: str | None,
@@ -231,8 +230,7 @@ def monitor_command(bus_opts: BusOptions, duration: float | None, interval: floa
               default=None, help="Results folder (default: out/compare-SCENARIO).")
 @click.option("--params", "params_file", type=click.Path(exists=True, dir_okay=False),
               default=None, help="TOML file overriding ECU parameters (both runs).")
-@click.option("--solver", type=click.Choice(["osqp", "daqp"]), default=None,
-              help="QP backend of the ECU (default: daqp, from the parameters).")
+@solver_option
 @click.option("--quiet", "-q", is_flag=True, help="No progress line, only the claim table.")
 def compare_command(scenario: str, bus_opts: BusOptions, clock: str, out_dir: Path | None,
                     params_file: str | None, solver: str | None, quiet: bool) -> None:

@@ -25,7 +25,7 @@ from hil.processes import Node, child_env, describe_exit, python_module_argv, wa
 from hil.scenario import Scenario
 from hil.summary import clean_json, percentiles_us, trace_metrics
 from lcacc_ecu.can.bus import BusOptions, open_bus, resolve_config
-from lcacc_ecu.can.dbc import load_database
+from lcacc_ecu.can.contract import sync_decoder
 from lcacc_ecu.cli_options import bus_argv
 
 STRING_COLUMNS = frozenset({"mode", "lc_phase"})
@@ -60,17 +60,13 @@ class _SyncProgress(can.Listener):
     def __init__(self) -> None:
         self.sim_time_s = 0.0
         self.frames = 0
-        msg = load_database().get_message_by_name("HIL_SYNC")
-        self._sync = msg
+        self._decode_sync = sync_decoder()  # the lock-step ECU's own HIL_SYNC decoding
 
     def on_message_received(self, msg: can.Message) -> None:
         self.frames += 1
-        if msg.arbitration_id == self._sync.frame_id:
-            try:
-                values = self._sync.decode(msg.data, decode_choices=False)
-            except Exception:  # a malformed sync frame is only not progress
-                return
-            self.sim_time_s = float(values.get("SIM_TIME", self.sim_time_s))
+        sync = self._decode_sync(msg)
+        if sync is not None:
+            self.sim_time_s = sync[1]
 
 
 def read_trace(path: Path) -> list[dict[str, Any]]:

@@ -15,7 +15,7 @@ import click
 
 from lcacc_ecu.can.bus import BusError, open_bus
 from lcacc_ecu.can.contract import ECU_RECEIVE
-from lcacc_ecu.cli_options import ConfigError, bus_options
+from lcacc_ecu.cli_options import ConfigError, bus_options, solver_option
 from lcacc_ecu.clock import Clock, LockstepClock, RealTimeClock
 from lcacc_ecu.core.params import ParamError, Params, load_params
 
@@ -38,7 +38,7 @@ def load_ecu_params(params_file: str | None, controller: str | None,
 
 def make_clock(kind: str, params: Params) -> Clock:
     if kind == "lockstep":
-        from lcacc_ecu.node import sync_decoder
+        from lcacc_ecu.can.contract import sync_decoder
 
         return LockstepClock(sync_decoder(), params.timing.T)
     return RealTimeClock(params.timing.T)
@@ -64,8 +64,7 @@ def stop_on_signals() -> threading.Event:
               help="LCACC (default) or the paper's conventional-ACC baseline.")
 @click.option("--params", "params_file", type=click.Path(exists=True, dir_okay=False),
               default=None, help="TOML file overriding controller parameters.")
-@click.option("--solver", type=click.Choice(["osqp", "daqp"]), default=None,
-              help="QP backend (default from parameters: daqp).")
+@solver_option
 @click.option("--stats-out", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Write the node's timing and frame statistics here as JSON on exit.")
 @click.option("--max-cycles", type=click.IntRange(min=1), default=None,

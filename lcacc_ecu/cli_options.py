@@ -65,6 +65,12 @@ def bus_options(func: Callable[..., Any]) -> Callable[..., Any]:
     return wrapper
 
 
+#: The ECU's QP backend, overriding the parameter set's default (daqp) for one run.
+solver_option = click.option(
+    "--solver", type=click.Choice(["osqp", "daqp"]), default=None,
+    help="QP backend of the ECU (default from the parameters: daqp).")
+
+
 def bus_argv(opts: BusOptions) -> list[str]:
     """The command-line form of ``opts``, to start a child node on the same bus."""
     argv: list[str] = []

@@ -19,7 +19,6 @@ import json
 import threading
 import time
 from collections import deque
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -167,19 +166,3 @@ class EcuNode:
 
     def write_stats(self, path: Path) -> None:
         path.write_text(json.dumps(self.stats.as_dict(self.supervisor), indent=1))
-
-
-def sync_decoder() -> Callable[[can.Message], tuple[int, float] | None]:
-    """For the lock-step clock: (step, simulated time) of a well-formed HIL_SYNC frame."""
-    sync = load_database().get_message_by_name("HIL_SYNC")
-
-    def decode(msg: can.Message) -> tuple[int, float] | None:
-        if msg.arbitration_id != sync.frame_id or len(msg.data) != sync.length:
-            return None
-        try:
-            values = sync.decode(bytes(msg.data), decode_choices=False)
-        except Exception:  # a malformed sync is no sync
-            return None
-        return int(values["STEP"]), float(values["SIM_TIME"])
-
-    return decode

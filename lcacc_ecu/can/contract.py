@@ -19,7 +19,7 @@ object, its V2V frame is valid and reports the same OBJECT_ID; its age is the ol
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from enum import IntEnum
 
@@ -424,3 +424,19 @@ def injection_from(values: Mapping[str, float]) -> Injection:
 def message_id(name: str) -> int:
     """Frame ID of a message of the contract."""
     return load_database().get_message_by_name(name).frame_id
+
+
+def sync_decoder() -> Callable[[can.Message], tuple[int, float] | None]:
+    """For the lock-step clock: (step, simulated time) of a well-formed HIL_SYNC frame."""
+    sync = load_database().get_message_by_name("HIL_SYNC")
+
+    def decode(msg: can.Message) -> tuple[int, float] | None:
+        if msg.arbitration_id != sync.frame_id or len(msg.data) != sync.length:
+            return None
+        try:
+            values = sync.decode(bytes(msg.data), decode_choices=False)
+        except Exception:  # a malformed sync is no sync
+            return None
+        return int(values["STEP"]), float(values["SIM_TIME"])
+
+    return decode
