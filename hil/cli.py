@@ -18,7 +18,7 @@ from lcacc_ecu.cli_options import ConfigError, bus_options, solver_option
 
 
 def _load(ref: str):
-    from hil.scenario import ScenarioError, load_scenario
+    from hil.scenario.schema import ScenarioError, load_scenario
 
     try:
         return load_scenario(ref)
@@ -57,7 +57,7 @@ for _cmd in ECU_COMMANDS:
 @main.command("scenarios")
 def scenarios_command() -> None:
     """List the built-in scenarios, one line each."""
-    from hil.scenario import builtin_names, load_scenario
+    from hil.scenario.schema import builtin_names, load_scenario
 
     for name in builtin_names():
         sc = load_scenario(name)
@@ -86,7 +86,7 @@ def run_command(scenario: str, bus_opts: BusOptions, controller: str, clock: str
 
     Writes bus.blf, trace.csv and summary.json to the results folder.
     """
-    from hil.launcher import RunConfig, run
+    from hil.rig.launcher import RunConfig, run
 
     sc = _load(scenario)
     _check_params(params_file)
@@ -121,7 +121,7 @@ def run_command(scenario: str, bus_opts: BusOptions, controller: str, clock: str
 def plant_command(scenario: str, bus_opts: BusOptions, clock: str, trace_path: Path | None,
                   result_path: Path | None, watchdog: float | None) -> None:
     """Run the plant simulator for SCENARIO on a bus (time master in lock-step)."""
-    from hil.plant_node import EcuMissing, PlantNode
+    from hil.rig.plant_node import EcuMissing, PlantNode
     from lcacc_ecu.can.contract import PLANT_CONSUMED
 
     sc = _load(scenario)
@@ -169,7 +169,7 @@ DRIVER_INPUTS = ("turn-signal", "set-speed", "time-gap", "style", "acc", "pedal"
 @bus_options
 def inject_command(what: str, args: tuple[str, ...], duration: float | None, value: float,
                    seed: int, bus_opts: BusOptions) -> None:
-    from hil.injector import InjectError, fault_frames, flood_plan, inject_frames, send_flood
+    from hil.rig.injector import InjectError, fault_frames, flood_plan, inject_frames, send_flood
 
     want = {"fault": 2}.get(what, 1)
     plan: list = []
@@ -211,7 +211,7 @@ def inject_command(what: str, args: tuple[str, ...], duration: float | None, val
               help="Seconds between table refreshes.")
 def monitor_command(bus_opts: BusOptions, duration: float | None, interval: float) -> None:
     """Decode the live bus with the DBC: per-ID rate, age and latest values."""
-    from hil.monitor import monitor
+    from hil.rig.monitor import monitor
 
     bus = _open(bus_opts)
     try:
@@ -242,8 +242,8 @@ def compare_command(scenario: str, bus_opts: BusOptions, clock: str, out_dir: Pa
     """
     import shlex
 
-    from hil.compare import CompareConfig, compare
-    from hil.report import claims_table
+    from hil.analysis.report import claims_table
+    from hil.rig.compare import CompareConfig, compare
 
     sc = _load(scenario)
     _check_params(params_file)

@@ -18,8 +18,8 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from hil.launcher import RunConfig, run
-from hil.scenario import load_scenario
+from hil.rig.launcher import RunConfig, run
+from hil.scenario.schema import load_scenario
 from lcacc_ecu.can.bus import BusOptions
 
 CASES = (("s1", "lockstep"), ("s2", "lockstep"), ("s1", "realtime"))

@@ -24,10 +24,10 @@ import threading
 import time
 from pathlib import Path
 
-from hil.bus_server import EmbeddedBus
-from hil.plant_node import PlantNode
-from hil.processes import child_env
-from hil.scenario import load_scenario
+from hil.rig.bus_server import EmbeddedBus
+from hil.rig.plant_node import PlantNode
+from hil.rig.processes import child_env
+from hil.scenario.schema import load_scenario
 from lcacc_ecu.can.bus import BusOptions, open_bus
 from lcacc_ecu.can.contract import PLANT_CONSUMED
 

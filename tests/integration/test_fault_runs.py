@@ -17,8 +17,8 @@ from pathlib import Path
 import can
 import pytest
 
-from hil.bus_server import EmbeddedBus
-from hil.injector import flood_plan
+from hil.rig.bus_server import EmbeddedBus
+from hil.rig.injector import flood_plan
 from lcacc_ecu.can import e2e
 from lcacc_ecu.can.contract import ECU_CONSUMED, ECU_TRANSMITTED, message_id
 from lcacc_ecu.can.dbc import load_database

@@ -37,3 +37,32 @@ def test_algorithm_modules_touch_no_bus_clock_or_files():
         mods = imported_modules(PACKAGE / "core" / f"{name}.py")
         hits = {m for m in mods if m in IMPURE or m.split(".")[0] in {"can", "hil", "click"}}
         assert not hits, f"core/{name}.py imports {sorted(hits)}"
+
+
+HIL = Path(__file__).resolve().parents[2] / "hil"
+#: The rig's wings and which other wings each may import: one direction of flow,
+#: trace <- plant <- judge <- scenario <- analysis <- rig <- cli.
+WING_IMPORTS = {
+    "trace": set(),
+    "plant": {"trace"},
+    "judge": {"trace"},
+    "scenario": {"plant", "judge"},
+    "analysis": {"trace", "judge", "scenario"},
+    "rig": {"trace", "plant", "judge", "scenario", "analysis"},
+}
+
+
+def _wing(path: Path) -> str:
+    rel = path.relative_to(HIL)
+    return rel.parts[0] if len(rel.parts) > 1 else rel.stem
+
+
+def test_rig_wings_import_only_downstream_wings():
+    for path in HIL.rglob("*.py"):
+        wing = _wing(path)
+        if wing not in WING_IMPORTS:
+            continue  # cli, __main__: the top
+        used = {m.split(".")[1] for m in imported_modules(path)
+                if m.startswith("hil.") and len(m.split(".")) > 1}
+        bad = used - WING_IMPORTS[wing] - {wing}
+        assert not bad, f"{path.relative_to(HIL)} ({wing}) imports {sorted(bad)}"

@@ -7,8 +7,8 @@ from typing import Any
 
 import pytest
 
-from hil.checks import _CHECKS, evaluate
-from hil.scenario import EXPECTATION_KINDS, Expectation
+from hil.judge.expectations import _CHECKS, Expectation, evaluate
+from hil.scenario.schema import EXPECTATION_KINDS
 
 NAN = math.nan
 
@@ -128,8 +128,7 @@ def test_max_decel_and_empty_windows() -> None:
 
 
 def test_during_manoeuvre_keeps_only_rows_of_a_lane_change_in_progress():
-    from hil.checks import evaluate
-    from hil.scenario import Expectation
+    from hil.judge.expectations import Expectation, evaluate
 
     rows = []
     for i, (phase, gap) in enumerate([("none", 1.0), ("intent", 40.0), ("steering", 35.0),

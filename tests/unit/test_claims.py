@@ -1,4 +1,4 @@
-"""hil.claims on hand-built analyses: values, directions, None handling."""
+"""hil.analysis.claims on hand-built analyses: values, directions, None handling."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from hil import claims as c
-from hil.metrics import RoleTrack, RunAnalysis
+from hil.analysis import claims as c
+from hil.analysis.metrics import RoleTrack, RunAnalysis
 
 DT = 0.05
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from hil.driver import Driver, DriverEvent, DriverSpec, LaneChangePlan, Phase
-from hil.lateral import LateralMotion
+from hil.plant.driver import Driver, DriverEvent, DriverSpec, LaneChangePlan, Phase
+from hil.plant.lateral import LateralMotion
 from lcacc_ecu.core.types import TurnSignal
 
 DT = 0.05

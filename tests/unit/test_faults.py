@@ -9,17 +9,18 @@ import math
 import can
 import pytest
 
-from hil.checks import evaluate
-from hil.faults import FaultError, FaultSpec, FrameFaults, check_fault
-from hil.injector import (
+from hil.judge.expectations import evaluate
+from hil.rig.frame_faults import FrameFaults
+from hil.rig.injector import (
     FLOOD_EXCLUDED_IDS,
     MAX_FLOOD_FRAMES,
     InjectError,
     fault_frames,
     flood_plan,
 )
-from hil.plant_node import Watchdog
-from hil.scenario import ScenarioError, scenario_from_dict
+from hil.rig.plant_node import Watchdog
+from hil.scenario.faults import FaultError, FaultSpec, check_fault
+from hil.scenario.schema import ScenarioError, scenario_from_dict
 from lcacc_ecu.can import e2e
 from lcacc_ecu.can.codec import Encoder
 from lcacc_ecu.can.contract import (

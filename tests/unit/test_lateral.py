@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from hil.lateral import LateralMotion, LateralState, QuinticProfile, camera, lane_of
+from hil.plant.lateral import LateralMotion, LateralState, QuinticProfile, camera, lane_of
 
 
 def test_centre_to_centre_matches_minimum_jerk_formula() -> None:

@@ -1,4 +1,4 @@
-"""hil.metrics on synthetic traces with hand-computed answers."""
+"""hil.analysis.metrics on synthetic traces with hand-computed answers."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from hil import metrics as m
+from hil.analysis import metrics as m
 
 DT = 0.05
 

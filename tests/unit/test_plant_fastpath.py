@@ -4,9 +4,15 @@ from __future__ import annotations
 
 import pytest
 
-from hil.lateral import LateralState, QuinticProfile, lane_of
-from hil.powertrain import DEFAULT_TORQUE_MAP, MAP_RPM, MAP_THROTTLE_DEG, ShiftSchedule, TorqueMap
-from hil.traffic import lane_span, lanes_occupied
+from hil.plant.lateral import LateralState, QuinticProfile, lane_of
+from hil.plant.powertrain import (
+    DEFAULT_TORQUE_MAP,
+    MAP_RPM,
+    MAP_THROTTLE_DEG,
+    ShiftSchedule,
+    TorqueMap,
+)
+from hil.plant.traffic import lane_span, lanes_occupied
 
 MAP = TorqueMap(MAP_THROTTLE_DEG, MAP_RPM, DEFAULT_TORQUE_MAP)
 

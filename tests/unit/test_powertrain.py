@@ -9,8 +9,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from hil.brakes import BrakeActuator, DeadTime, FirstOrderLag
-from hil.powertrain import (
+from hil.plant.brakes import BrakeActuator, DeadTime, FirstOrderLag
+from hil.plant.powertrain import (
     DEFAULT_TORQUE_MAP,
     FULL_LOAD_NM,
     FULL_LOAD_RPM,

@@ -5,10 +5,10 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from hil.claims import S1_CLAIMS
-from hil.compare import compare_runs
-from hil.report import claims_table, fmt_value, render_report
-from hil.scenario import load_scenario
+from hil.analysis.claims import S1_CLAIMS
+from hil.analysis.report import claims_table, fmt_value, render_report
+from hil.rig.compare import compare_runs
+from hil.scenario.schema import load_scenario
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "compare_small"
 

@@ -8,8 +8,8 @@ from typing import Any
 
 import pytest
 
-from hil.scenario import ScenarioError, builtin_names, load_scenario, scenario_from_dict
-from hil.traffic import BrakeEvent, LaneChangeEvent, SpeedEvent
+from hil.plant.traffic import BrakeEvent, LaneChangeEvent, SpeedEvent
+from hil.scenario.schema import ScenarioError, builtin_names, load_scenario, scenario_from_dict
 
 BASE: dict[str, Any] = {
     "name": "t",

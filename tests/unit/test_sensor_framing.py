@@ -5,9 +5,9 @@ from __future__ import annotations
 import can
 import pytest
 
-from hil.plant_node import PlantNode
-from hil.scenario import load_scenario
-from hil.simulation import ActuatorCommand
+from hil.plant.simulation import ActuatorCommand
+from hil.rig.plant_node import PlantNode
+from hil.scenario.schema import load_scenario
 from lcacc_ecu.can.contract import ECU_CONSUMED, inputs_from, message_id
 from lcacc_ecu.can.supervision import Supervisor
 from lcacc_ecu.core.types import Role

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hil.sensors import HostTruth, Sensors, SensorSpec, TrackTruth
+from hil.plant.sensors import HostTruth, Sensors, SensorSpec, TrackTruth
 from lcacc_ecu.core.types import DriverInputs, Lane, LaneCamera, Role
 
 HOST = HostTruth(speed_mps=20.0, accel_mps2=0.5, engine_rpm=2000.0, gear=5)

@@ -8,8 +8,9 @@ import math
 
 import pytest
 
-from hil.scenario import load_scenario
-from hil.simulation import TRUTH_COLUMNS, ActuatorCommand, SensorReadings, Simulation
+from hil.plant.simulation import ActuatorCommand, SensorReadings, Simulation
+from hil.scenario.schema import load_scenario
+from hil.trace import TRUTH_COLUMNS
 from lcacc_ecu.core.types import Role, TurnSignal
 
 

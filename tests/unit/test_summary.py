@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from hil.summary import (
+from hil.analysis.summary import (
     clean_json,
     lane_change_events,
     max_abs_jerk,

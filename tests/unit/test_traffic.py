@@ -6,7 +6,7 @@ import itertools
 
 import pytest
 
-from hil.traffic import (
+from hil.plant.traffic import (
     Body,
     BrakeEvent,
     LaneChangeEvent,

@@ -11,8 +11,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
-from hil.powertrain import FULL_LOAD_NM, FULL_LOAD_RPM, RPM_PER_RAD_S, friction_torque_nm
-from hil.vehicle import LongitudinalVehicle, PlantVehicleParams
+from hil.plant.powertrain import FULL_LOAD_NM, FULL_LOAD_RPM, RPM_PER_RAD_S, friction_torque_nm
+from hil.plant.vehicle import LongitudinalVehicle, PlantVehicleParams
 
 P = PlantVehicleParams()
 V100 = 100.0 / 3.6

@@ -65,7 +65,7 @@ def render_report(comparison: Mapping[str, Any], figures: Sequence[str],
         f"Claims of the paper (spec section 9) that hold here: **{held} of {len(counted)}** "
         "decidable. *holds* tests the paper's direction (LCACC earlier / smaller / higher "
         "than ACC); the paper's magnitudes are listed for comparison. Definitions: "
-        "`hil/metrics.py`, `hil/claims.py`.",
+        "`hil/analysis/metrics.py`, `hil/analysis/claims.py`.",
         "",
         claims_table(claims),
         "",

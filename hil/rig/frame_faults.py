@@ -30,89 +30,18 @@ from typing import Any
 import can
 from cantools.database.can import Database, Message
 
+from hil.scenario.faults import (
+    DEFAULT_DELAY_STEPS,
+    DEFAULT_NOISE_BITS,
+    FaultError,
+    FaultSpec,
+    check_fault,
+    range_signal,
+)
 from lcacc_ecu.can import e2e
 from lcacc_ecu.can.codec import Encoder
-from lcacc_ecu.can.contract import ECU_TRANSMITTED, FaultKind
+from lcacc_ecu.can.contract import FaultKind
 from lcacc_ecu.can.dbc import load_database
-
-#: Messages the plant sends, so the only ones it can disturb (spoof targets the ECU's).
-PLANT_SENT: tuple[str, ...] = (
-    "OBJ_LO", "OBJ_LD", "OBJ_RO", "OBJ_RD", "V2V_LO", "V2V_LD", "V2V_RO", "V2V_RD",
-    "HOST_STATE", "LANE_CAMERA", "DRIVER_INPUTS", "HIL_SYNC",
-)
-_NEEDS_E2E = frozenset({FaultKind.CRC, FaultKind.COUNTER})
-DEFAULT_DELAY_STEPS = 3
-DEFAULT_NOISE_BITS = 1
-
-
-class FaultError(ValueError):
-    """A fault that cannot be applied; ``field`` names the culprit (message, kind or value)."""
-
-    def __init__(self, problem: str, field: str = "kind") -> None:
-        super().__init__(problem)
-        self.field = field
-
-
-@dataclass(frozen=True)
-class FaultSpec:
-    """One fault: what (message, kind), when (``at_s`` for ``duration_s``; 0 = to the end)."""
-
-    message: str
-    kind: FaultKind
-    at_s: float = 0.0
-    duration_s: float = 0.0
-    value: float = 0.0  # the kind's parameter: delay steps, noise bits per frame (0: default)
-    seed: int = 0
-
-    def active(self, t_s: float) -> bool:
-        if t_s < self.at_s - 1e-9:
-            return False
-        return self.duration_s <= 0.0 or t_s < self.at_s + self.duration_s - 1e-9
-
-    def ended(self, t_s: float) -> bool:
-        return self.duration_s > 0.0 and t_s >= self.at_s + self.duration_s - 1e-9
-
-
-def _range_signal(message: Message) -> tuple[str, int] | None:
-    """(signal, raw value just beyond its DBC maximum) for the first signal with raw room."""
-    for sig in message.signals:
-        if sig.name in (e2e.CRC_SIGNAL, e2e.COUNTER_SIGNAL) or sig.maximum is None:
-            continue
-        if sig.is_multiplexer or sig.multiplexer_ids:
-            continue
-        raw_max = round((sig.maximum - sig.offset) / sig.scale)
-        top = 2 ** (sig.length - 1) - 1 if sig.is_signed else 2**sig.length - 1
-        if raw_max < top:
-            return sig.name, raw_max + 1
-    return None
-
-
-def check_fault(spec: FaultSpec, db: Database | None = None) -> Message:
-    """The target message of ``spec``; :class:`FaultError` if the fault cannot apply to it."""
-    db = db or load_database()
-    try:
-        message = db.get_message_by_name(spec.message)
-    except KeyError:
-        raise FaultError(f"unknown message {spec.message!r}", "message") from None
-    kind = FaultKind(spec.kind)
-    if kind is FaultKind.NONE:
-        raise FaultError("kind 'none' injects nothing")
-    if kind is FaultKind.SPOOF:
-        if spec.message not in ECU_TRANSMITTED:
-            raise FaultError(f"spoof targets an ECU transmit ID ({', '.join(ECU_TRANSMITTED)}),"
-                             f" not {spec.message!r}", "message")
-        return message
-    if spec.message not in PLANT_SENT:
-        raise FaultError(f"the plant does not send {spec.message!r} (it sends "
-                         f"{', '.join(PLANT_SENT)})", "message")
-    if kind in _NEEDS_E2E and not e2e.is_protected(message):
-        raise FaultError(f"{kind.name.lower()} needs an E2E-protected message; "
-                         f"{spec.message} has no CRC/counter")
-    if kind is FaultKind.RANGE and _range_signal(message) is None:
-        raise FaultError(f"{spec.message} has no signal with raw room beyond its range")
-    if not (math.isfinite(spec.value) and spec.value >= 0.0):
-        raise FaultError(f"value must be a finite number >= 0 (got {spec.value!r})", "value")
-    return message
 
 
 def _frame(message: Message, data: bytes) -> can.Message:
@@ -261,7 +190,7 @@ class FrameFaults:
             payload = frozen[:1] + bytes(((frozen[1] & 0xF0) | (data[1] & 0x0F),)) + frozen[2:]
             return [_frame(message, e2e.protect(payload, message))]
         if kind is FaultKind.RANGE:
-            name, raw = _range_signal(message)  # type: ignore[misc]  # checked in add()
+            name, raw = range_signal(message)  # type: ignore[misc]  # checked in add()
             values: dict[str, Any] = dict(message.decode(data, decode_choices=False,
                                                          scaling=False))
             values[name] = raw

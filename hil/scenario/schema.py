@@ -1,10 +1,10 @@
 """Scenario files: TOML schema, loader and validation (schema reference: docs/scenarios.md).
 
-``load_scenario(name_or_path)`` reads a built-in (``hil/scenarios/<name>.toml``) or a file and
-returns a frozen :class:`Scenario` whose parts are the plant's own spec types (traffic, driver,
-sensors). Every problem raises :class:`ScenarioError` naming the file, the field as a dotted
-path (``vehicles[2].events[0].at_s``) and what is wrong; unknown keys are errors, so a typo
-never silently falls back to a default.
+``load_scenario(name_or_path)`` reads a built-in (``hil/scenario/builtin/<name>.toml``) or a
+file and returns a frozen :class:`Scenario` whose parts are the plant's own spec types
+(traffic, driver, sensors). Every problem raises :class:`ScenarioError` naming the file, the
+field as a dotted path (``vehicles[2].events[0].at_s``) and what is wrong; unknown keys are
+errors, so a typo never silently falls back to a default.
 """
 
 from __future__ import annotations
@@ -12,15 +12,23 @@ from __future__ import annotations
 import math
 import tomllib
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from hil.driver import OBEDIENCE, SETTING_KINDS, TRIGGERS, DriverEvent, DriverSpec, LaneChangePlan
-from hil.faults import FaultError, FaultSpec, check_fault
-from hil.sensors import SensorSpec
-from hil.traffic import BrakeEvent, IdmParams, LaneChangeEvent, SpeedEvent, VehicleSpec
+from hil.judge.expectations import Expectation
+from hil.plant.driver import (
+    OBEDIENCE,
+    SETTING_KINDS,
+    TRIGGERS,
+    DriverEvent,
+    DriverSpec,
+    LaneChangePlan,
+)
+from hil.plant.sensors import SensorSpec
+from hil.plant.traffic import BrakeEvent, IdmParams, LaneChangeEvent, SpeedEvent, VehicleSpec
+from hil.scenario.faults import FaultError, FaultSpec, check_fault
 from lcacc_ecu.can.contract import ECU_CONSUMED, FaultKind
 from lcacc_ecu.core.types import Degraded
 
@@ -40,18 +48,6 @@ class ScenarioError(ValueError):
         self.file = file
         self.field = field_path
         self.problem = problem
-
-
-@dataclass(frozen=True)
-class Expectation:
-    """One pass/fail check of the run; ``params`` as validated for its ``kind``."""
-
-    kind: str
-    name: str
-    params: Mapping[str, Any] = field(default_factory=dict)
-    from_s: float | None = None
-    to_s: float | None = None
-    during: str | None = None  # "manoeuvre": only rows of a lane change in progress
 
 
 @dataclass(frozen=True)
@@ -486,11 +482,11 @@ def scenario_from_dict(data: Mapping[str, Any], file: str = "<scenario>") -> Sce
 
 
 def _builtin_dir() -> Any:
-    return resources.files("hil") / "scenarios"
+    return resources.files("hil.scenario") / "builtin"
 
 
 def builtin_names() -> list[str]:
-    """Names of the shipped scenarios (``hil/scenarios/*.toml``), sorted."""
+    """Names of the shipped scenarios (``hil/scenario/builtin/*.toml``), sorted."""
     return sorted(p.name[:-5] for p in _builtin_dir().iterdir() if p.name.endswith(".toml"))
 
 

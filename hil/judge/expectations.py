@@ -11,16 +11,27 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from hil.scenario import Expectation
 from lcacc_ecu.core.params import Params
 
 Row = Mapping[str, Any]
 LEADERS = ("lo", "ld")
+
+
+@dataclass(frozen=True)
+class Expectation:
+    """One pass/fail check of the run; ``params`` as validated for its ``kind``."""
+
+    kind: str
+    name: str
+    params: Mapping[str, Any] = field(default_factory=dict)
+    from_s: float | None = None
+    to_s: float | None = None
+    during: str | None = None  # "manoeuvre": only rows of a lane change in progress
 
 
 @dataclass

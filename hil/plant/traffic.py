@@ -16,7 +16,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-from hil.lateral import LateralMotion, lane_centre, lane_of
+from hil.plant.lateral import LateralMotion, lane_centre, lane_of
 from lcacc_ecu.core.types import Role
 
 

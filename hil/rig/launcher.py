@@ -8,7 +8,6 @@ the ECU's statistics and the scenario's expectations into ``summary.json``.
 
 from __future__ import annotations
 
-import csv
 import json
 import os
 import sys
@@ -19,16 +18,15 @@ from typing import Any
 
 import can
 
-from hil.bus_server import EmbeddedBus
-from hil.checks import evaluate
-from hil.processes import Node, child_env, describe_exit, python_module_argv, wait_any
-from hil.scenario import Scenario
-from hil.summary import clean_json, percentiles_us, trace_metrics
+from hil.analysis.summary import clean_json, percentiles_us, trace_metrics
+from hil.judge.expectations import evaluate
+from hil.rig.bus_server import EmbeddedBus
+from hil.rig.processes import Node, child_env, describe_exit, python_module_argv, wait_any
+from hil.scenario.schema import Scenario
+from hil.trace import read_trace
 from lcacc_ecu.can.bus import BusOptions, open_bus, resolve_config
 from lcacc_ecu.can.contract import sync_decoder
 from lcacc_ecu.cli_options import bus_argv
-
-STRING_COLUMNS = frozenset({"mode", "lc_phase"})
 
 
 @dataclass(frozen=True)
@@ -67,15 +65,6 @@ class _SyncProgress(can.Listener):
         sync = self._decode_sync(msg)
         if sync is not None:
             self.sim_time_s = sync[1]
-
-
-def read_trace(path: Path) -> list[dict[str, Any]]:
-    """trace.csv back into rows with floats (strings for mode/phase)."""
-    rows: list[dict[str, Any]] = []
-    with path.open(newline="") as fh:
-        for raw in csv.DictReader(fh):
-            rows.append({k: (v if k in STRING_COLUMNS else float(v)) for k, v in raw.items()})
-    return rows
 
 
 def _read_json(path: Path) -> dict[str, Any]:

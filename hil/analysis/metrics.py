@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 from scipy.ndimage import uniform_filter1d
 
-from hil.scenario import Scenario
+from hil.scenario.schema import Scenario
 from lcacc_ecu.core.params import Params
 
 Row = Mapping[str, Any]

@@ -2,10 +2,10 @@
 
 Every step: the sensors' readings go out as frames (at their DBC cycle times), then a HIL
 sync frame with the step counter and simulated time; the scenario's and live-injected frame
-faults (``hil.faults``) disturb them on the way out. In lock-step the plant then waits up to
-the watchdog time (at least ``LOCKSTEP_MIN_WAIT_S``) for the ECU's command frame echoing that
-counter; in real time it paces
-itself on absolute deadlines and applies the latest good command.
+faults (``hil.rig.frame_faults``) disturb them on the way out. In lock-step the plant then
+waits up to the watchdog time (at least ``LOCKSTEP_MIN_WAIT_S``) for the ECU's command frame
+echoing that counter; in real time it paces itself on absolute deadlines and applies the latest
+good command.
 
 **Watchdog** (:class:`Watchdog`, docs/faults.md): no ECU command for ``watchdog_s`` (lock-step:
 the step's answer did not come within the step's wait; real time: the last good
@@ -29,9 +29,11 @@ from typing import IO, Any
 
 import can
 
-from hil.faults import FaultError, FaultSpec, FrameFaults
-from hil.scenario import Scenario
-from hil.simulation import TRUTH_COLUMNS, ActuatorCommand, SensorReadings, Simulation
+from hil.plant.simulation import ActuatorCommand, SensorReadings, Simulation
+from hil.rig.frame_faults import FrameFaults
+from hil.scenario.faults import FaultError, FaultSpec
+from hil.scenario.schema import Scenario
+from hil.trace import TRACE_COLUMNS
 from lcacc_ecu.can.contract import (
     PLANT_CONSUMED,
     Contract,
@@ -47,10 +49,6 @@ from lcacc_ecu.can.supervision import Supervisor
 from lcacc_ecu.clock import RealTimeClock
 from lcacc_ecu.core.types import Mode, Role
 
-ECU_COLUMNS = ("mode", "a_des_mps2", "throttle_deg", "brake_pa", "lambda_lo", "lambda_ld",
-               "warning", "warning_mask", "ecu_valid", "ecu_inputs_valid", "degraded",
-               "ecu_rejects", "ecu_input_valid", "ecu_spoofed", "watchdog")
-TRACE_COLUMNS = (*TRUTH_COLUMNS, *ECU_COLUMNS)
 ECU_START_TIMEOUT_S = 20.0  # lock-step: an ECU process needs ~2 s to import and join
 ECU_LOST_AFTER_S = 30.0  # lock-step: give up on an ECU silent this long (a restart takes ~3 s)
 DEFAULT_WATCHDOG_S = 0.3  # six ECU periods: beyond the ~130 ms bus stalls seen in real time

@@ -18,7 +18,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.axes import Axes
 
-from hil.metrics import RunAnalysis
+from hil.analysis.metrics import RunAnalysis
 
 STYLE = {"lcacc": {"color": "tab:blue", "label": "LCACC"},
          "acc": {"color": "tab:orange", "label": "ACC"}}

@@ -2,8 +2,8 @@
 
 The injector never sends DRIVER_INPUTS itself (that would clash with the plant's alive
 counter); it commands the rig, and the plant's driver model applies the input, or the plant's
-frame faults (``hil.faults``) disturb the named message. A flood is the one thing the injector
-puts on the bus itself: random frames at a given rate, bounded in rate, time and count.
+frame faults (``hil.rig.frame_faults``) disturb the named message. A flood is the one thing
+the injector puts on the bus itself: random frames at a given rate, bounded in rate, time and count.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ import time
 
 import can
 
-from hil.faults import PLANT_SENT, FaultError, FaultSpec, check_fault
+from hil.scenario.faults import PLANT_SENT, FaultError, FaultSpec, check_fault
 from lcacc_ecu.can.contract import (
     ECU_TRANSMITTED,
     Contract,

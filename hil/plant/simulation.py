@@ -11,29 +11,30 @@ commands give identical truth rows.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Protocol
 
-from hil.driver import Driver
-from hil.lateral import LateralMotion, camera, lane_centre
-from hil.scenario import Scenario
-from hil.sensors import HostTruth, SensorReadings, Sensors, TrackTruth
-from hil.traffic import Body, Traffic, TrafficVehicle, assign_roles, overlaps, role_gap
-from hil.vehicle import LongitudinalVehicle, PlantVehicleParams
+from hil.plant.driver import Driver, DriverSpec
+from hil.plant.lateral import LateralMotion, camera, lane_centre
+from hil.plant.sensors import HostTruth, SensorReadings, Sensors, SensorSpec, TrackTruth
+from hil.plant.traffic import (
+    Body,
+    Traffic,
+    TrafficVehicle,
+    VehicleSpec,
+    assign_roles,
+    overlaps,
+    role_gap,
+)
+from hil.plant.vehicle import LongitudinalVehicle, PlantVehicleParams
+from hil.trace import TRUTH_COLUMNS
 from lcacc_ecu.core import lane
 from lcacc_ecu.core.params import Params
 from lcacc_ecu.core.types import Lane, LaneCamera, Role
 
 __all__ = ["TRUTH_COLUMNS", "ActuatorCommand", "SensorReadings", "Simulation"]
 
-TRUTH_COLUMNS = (
-    "t_s", "v_host_mps", "a_host_mps2", "lat_pos_m", "lane_index", "lane_progress",
-    "turn_signal", "gap_lo_m", "gap_ld_m", "gap_ro_m", "gap_rd_m", "v_lo_mps", "v_ld_mps",
-    "v_ro_mps", "v_rd_mps", "throttle_applied_deg", "brake_applied_pa", "engine_rpm", "gear",
-    "collision", "lc_phase",
-    # additions beyond the agreed set
-    "x_host_m", "lat_vel_mps", "origin_lane", "dest_lane", "a_lo_mps2", "throttle_actual_deg",
-    "brake_actual_pa", "set_speed_mps", "acc_main", "pedal_brake", "pedal_gas",
-)
 
 SUBSTEP_S = 0.01  # traffic/host coupling step (100 Hz); the host integrates at 500 Hz inside
 PEDAL_FULL_BRAKE_PA = 1.0e7  # driver's brake pedal fully pressed: 100 bar (~9 m/s^2)
@@ -51,10 +52,44 @@ class ActuatorCommand:
     valid: bool = False  # False: no command received -> throttle 0, brake 0 (watchdog)
 
 
+class World(Protocol):
+    """What the plant needs of a scenario (``hil.scenario.schema.Scenario`` is one): the plant
+    does not depend on the scenario files, the scenario files depend on the plant's specs."""
+
+    @property
+    def duration_s(self) -> float: ...
+    @property
+    def step_s(self) -> float: ...
+    @property
+    def seed(self) -> int: ...
+    @property
+    def lanes(self) -> int: ...
+    @property
+    def lane_width_m(self) -> float: ...
+    @property
+    def grade_pct(self) -> float: ...
+    @property
+    def host_lane(self) -> int: ...
+    @property
+    def host_speed_mps(self) -> float: ...
+    @property
+    def host_length_m(self) -> float: ...
+    @property
+    def host_width_m(self) -> float: ...
+    @property
+    def driver(self) -> DriverSpec: ...
+    @property
+    def vehicles(self) -> tuple[VehicleSpec, ...]: ...
+    @property
+    def sensors(self) -> SensorSpec: ...
+    @property
+    def plant(self) -> Mapping[str, float]: ...
+
+
 class Simulation:
     """The whole plant for one scenario, advanced one ECU period at a time."""
 
-    def __init__(self, scenario: Scenario) -> None:
+    def __init__(self, scenario: World) -> None:
         sc = self.scenario = scenario
         self.step_s = sc.step_s
         self.t_s = 0.0

@@ -2,8 +2,8 @@
 
 Orchestration only: two :func:`hil.launcher.run` calls one after the other (each owns its
 bus; on a shared real bus they must not overlap) into ``DIR/lcacc`` and ``DIR/acc``, then
-:mod:`hil.metrics` -> :mod:`hil.claims` -> ``DIR/comparison.json``, PNG figures
-(:mod:`hil.figures`) and ``DIR/report.md`` (:mod:`hil.report`).
+:mod:`hil.analysis.metrics` -> :mod:`hil.analysis.claims` -> ``DIR/comparison.json``, PNG figures
+(:mod:`hil.analysis.figures`) and ``DIR/report.md`` (:mod:`hil.analysis.report`).
 :func:`compare_runs` does the second half alone on stored run folders.
 """
 
@@ -15,13 +15,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from hil.claims import evaluate_claims
-from hil.figures import write_figures
-from hil.launcher import RunConfig, read_trace, run
-from hil.metrics import RunAnalysis, analyse_run
-from hil.report import render_report
-from hil.scenario import Scenario
-from hil.summary import clean_json
+from hil.analysis.claims import evaluate_claims
+from hil.analysis.figures import write_figures
+from hil.analysis.metrics import RunAnalysis, analyse_run
+from hil.analysis.report import render_report
+from hil.analysis.summary import clean_json
+from hil.rig.launcher import RunConfig, run
+from hil.scenario.schema import Scenario
+from hil.trace import read_trace
 from lcacc_ecu.can.bus import BusOptions
 from lcacc_ecu.core.params import Params, load_params
 

@@ -28,8 +28,8 @@ from typing import Any
 
 import numpy as np
 
-from hil import metrics as m
-from hil.metrics import RunAnalysis
+from hil.analysis import metrics as m
+from hil.analysis.metrics import RunAnalysis
 
 Claim = dict[str, Any]
 ClaimFn = Callable[[RunAnalysis, RunAnalysis], Claim]

@@ -21,8 +21,8 @@ from dataclasses import dataclass, field
 from itertools import pairwise
 from typing import Any
 
-from hil.brakes import BrakeActuator, FirstOrderLag
-from hil.powertrain import (
+from hil.plant.brakes import BrakeActuator, FirstOrderLag
+from hil.plant.powertrain import (
     DEFAULT_TORQUE_MAP,
     MAP_RPM,
     MAP_THROTTLE_DEG,

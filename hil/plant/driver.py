@@ -14,7 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from enum import StrEnum
 
-from hil.lateral import LateralMotion, camera, lane_centre, lane_of
+from hil.plant.lateral import LateralMotion, camera, lane_centre, lane_of
 from lcacc_ecu.core import lane
 from lcacc_ecu.core.types import DriverInputs, TurnSignal
 

@@ -1,0 +1,1 @@
+"""How a run is judged: the expectation kinds and their checks over trace rows. Pure."""
