@@ -19,12 +19,13 @@ TRUTH_COLUMNS = (
     "collision", "lc_phase",
     # additions beyond the agreed set
     "x_host_m", "lat_vel_mps", "origin_lane", "dest_lane", "a_lo_mps2", "throttle_actual_deg",
-    "brake_actual_pa", "set_speed_mps", "acc_main", "pedal_brake", "pedal_gas",
+    "brake_actual_pa", "set_speed_mps", "acc_main", "pedal_brake", "pedal_gas", "time_gap_set_s",
 )
 #: The ECU's outputs as the plant received them, its diagnostics, and the plant's watchdog.
 ECU_COLUMNS = ("mode", "a_des_mps2", "throttle_deg", "brake_pa", "lambda_lo", "lambda_ld",
                "warning", "warning_mask", "ecu_valid", "ecu_inputs_valid", "degraded",
-               "ecu_rejects", "ecu_input_valid", "ecu_spoofed", "watchdog")
+               "ecu_rejects", "ecu_input_valid", "ecu_spoofed", "watchdog", "takeover",
+               "time_gap_eff_s")
 TRACE_COLUMNS = (*TRUTH_COLUMNS, *ECU_COLUMNS)
 STRING_COLUMNS = frozenset({"mode", "lc_phase"})
 

@@ -254,6 +254,6 @@ class Simulation:
             "throttle_actual_deg": self.host.throttle_deg,
             "brake_actual_pa": self.host.brake_pressure_pa,
             "set_speed_mps": d.set_speed_mps, "acc_main": float(d.acc_main),
-            "pedal_brake": d.brake_pedal, "pedal_gas": d.gas_pedal,
+            "pedal_brake": d.brake_pedal, "pedal_gas": d.gas_pedal, "time_gap_set_s": d.time_gap_s,
         })
         return row

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import threading
 import time
 from dataclasses import dataclass, field
@@ -134,6 +135,8 @@ def ecu_columns(cmd: EcuCommand) -> dict[str, Any]:
         "ecu_valid": int(cmd.valid),
         "ecu_inputs_valid": int(cmd.inputs_valid and cmd.valid),
         "degraded": cmd.degraded if cmd.valid else 0,
+        "takeover": int(cmd.takeover and cmd.valid),
+        "time_gap_eff_s": cmd.time_gap_s if cmd.valid else math.nan,
     }
 
 

@@ -125,6 +125,8 @@ class EcuCommand:
     solver_status: SolverStatus = SolverStatus.OK
     inputs_valid: bool = False  # Outputs.valid as the ECU reported it
     degraded: int = 0  # Outputs.degraded (core.types.Degraded bits)
+    takeover: bool = False  # Outputs.takeover: takeover request to the driver
+    time_gap_s: float = math.nan  # Outputs.time_gap_s: the time gap the ECU targets
     valid: bool = False  # both frames passed supervision and are fresh
     age_s: float = math.inf
 
@@ -277,7 +279,7 @@ class Contract:
             MODE=int(out.mode), WARNING=int(out.warning), WARNING_MASK=out.warning_mask & 0xF,
             SOLVER_STATUS=int(status), VALID=int(out.valid), LAMBDA_LO=out.lambda_lo,
             LAMBDA_LD=out.lambda_ld, LANE_PROGRESS=out.lane_progress,
-            DEGRADED=out.degraded & 0x7F))
+            DEGRADED=out.degraded & 0x7F, TAKEOVER=int(out.takeover), TIME_GAP=out.time_gap_s))
         return [cmd, st]
 
     def encode_diag(self, d: EcuDiagnostics) -> list[can.Message]:
@@ -393,7 +395,8 @@ def command_from(sup: Supervisor, now_s: float) -> EcuCommand:
         warning=bool(s["WARNING"]), warning_mask=int(s["WARNING_MASK"]),
         lambda_lo=s["LAMBDA_LO"], lambda_ld=s["LAMBDA_LD"], lane_progress=s["LANE_PROGRESS"],
         solver_status=SolverStatus(int(s["SOLVER_STATUS"])), inputs_valid=bool(s["VALID"]),
-        degraded=int(s.get("DEGRADED", 0)), valid=valid, age_s=age,
+        degraded=int(s["DEGRADED"]), takeover=bool(s["TAKEOVER"]), time_gap_s=s["TIME_GAP"],
+        valid=valid, age_s=age,
     )
 
 

@@ -67,6 +67,12 @@ def in_range(track: ObjectTrack, p: Params) -> bool:
     return track.usable and track.gap_m <= p.modes.acc_range_m
 
 
+def effective_time_gap(driver_gap_s: float, p: Params) -> float:
+    """The time gap the ECU targets: the driver's selection, or the default when it is unusable."""
+    ok = math.isfinite(driver_gap_s) and 0.0 < driver_gap_s <= 5.0
+    return driver_gap_s if ok else p.following.tau
+
+
 def mode_conditions(
     inputs: Inputs, assessment: LaneChangeAssessment, p: Params
 ) -> ModeConditions:
@@ -146,8 +152,6 @@ class Controller:
         """The MPC request for an engaged mode (pure given the controller's memory)."""
         p, d = self.params, inputs.driver
         lam_lo, lam_ld = self._lambdas(s, inputs, progress)
-        tg = d.time_gap_s
-        time_gap = tg if math.isfinite(tg) and 0.0 < tg <= 5.0 else p.following.tau
         v_set = min(d.set_speed_mps, p.modes.v_set_max_mps, s.cap_mps)
         m = s.manoeuvre
         # Once H's centre is across the line, the origin lane's vehicles are beside H's path,
@@ -158,7 +162,7 @@ class Controller:
             a_h=self._a_model,
             u_prev=self._u_prev,
             v_set=v_set,
-            time_gap_s=time_gap,
+            time_gap_s=effective_time_gap(d.time_gap_s, p),
             lo=prediction(inputs.lo) if origin else None,
             ld=prediction(inputs.ld) if m else None,
             ro=prediction(inputs.ro) if m and origin else None,
@@ -255,4 +259,5 @@ class Controller:
             valid=cond.host_ok and cond.driver_ok and not cond.lo_invalid
             and (cond.camera_ok or not (s.manoeuvre or prev.manoeuvre)),
             degraded=int(degraded_flags(s, cond)),
+            time_gap_s=effective_time_gap(inputs.driver.time_gap_s, p),
         )

@@ -167,3 +167,5 @@ class Outputs:
     solver_time_us: float
     valid: bool  # all essential inputs valid and fresh
     degraded: int = 0  # Degraded bits of this cycle
+    takeover: bool = False  # takeover request: the situation needs more than ACC authority
+    time_gap_s: float = 1.5  # the time gap the ECU targets (the driver's, clamped)
