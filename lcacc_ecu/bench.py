@@ -19,7 +19,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from lcacc_ecu.core.controller import Controller
+from lcacc_ecu.core.controller import Controller, effective_time_gap
 from lcacc_ecu.core.mpc import Mpc, MpcRequest, QpProblem, VehiclePrediction
 from lcacc_ecu.core.params import Params
 from lcacc_ecu.core.qp import make_backend
@@ -332,7 +332,9 @@ def record_problems(steps: int = 2000, seed: int = 0, *, target: str = "controll
     sink: list[QpProblem] = []
     if target == "controller":
         ctrl = Controller(params)
-        _recording(ctrl._mpc, sink)  # the benchmark may look inside: it is test equipment
+        # the benchmark may look inside (test equipment): the following MPC of the default gap
+        tau = effective_time_gap(params.following.tau, params)
+        _recording(ctrl._mpc_pair(tau)[0], sink)
     else:
         mpc = Mpc(params)
         _recording(mpc, sink)

@@ -34,9 +34,11 @@ What each mode commands:
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 from lcacc_ecu.core import lane
+from lcacc_ecu.core.envelope import Takeover, iso_limits, next_takeover, required_decel
 from lcacc_ecu.core.inverse import InverseModel
 from lcacc_ecu.core.modes import ModeConditions, ModeState, degraded_flags, next_state
 from lcacc_ecu.core.mpc import Mpc, MpcRequest, MpcResult, VehiclePrediction
@@ -68,9 +70,36 @@ def in_range(track: ObjectTrack, p: Params) -> bool:
 
 
 def effective_time_gap(driver_gap_s: float, p: Params) -> float:
-    """The time gap the ECU targets: the driver's selection, or the default when it is unusable."""
-    ok = math.isfinite(driver_gap_s) and 0.0 < driver_gap_s <= 5.0
-    return driver_gap_s if ok else p.following.tau
+    """The time gap the ECU targets: the driver's selection clamped to the supported range
+    (``following.tau_min_s..tau_max_s``) and rounded to ``tau_step_s``; the default when the
+    selection is unusable. ECU_STATUS.TIME_GAP reports it, so a clamp is visible."""
+    f = p.following
+    if not (math.isfinite(driver_gap_s) and driver_gap_s > 0.0):
+        return f.tau
+    g = min(max(driver_gap_s, f.tau_min_s), f.tau_max_s)
+    return min(max(round(round(g / f.tau_step_s) * f.tau_step_s, 6), f.tau_min_s), f.tau_max_s)
+
+
+def hold_gap(tau_s: float, speed_mps: float, p: Params) -> float:
+    """The gap the ECU holds behind a leader at ``speed_mps`` (eq. 6 as ISO's time gap)."""
+    return max(tau_s * speed_mps, p.following.d_safe)
+
+
+def leader_floor_params(p: Params, tau_s: float) -> Params:
+    """``p`` with the leaders' eq. 11 THW floors ordered below the tracking target:
+    min(Table II, ``safety.leader_thw_fraction`` x tau)."""
+    sf = p.safety
+    floor = sf.leader_thw_fraction * tau_s
+    return p.replace(safety=dataclasses.replace(sf, thw_lo=min(sf.thw_lo, floor),
+                                                thw_ld=min(sf.thw_ld, floor)))
+
+
+def rd_closing_inside(rd: ObjectTrack, v_h: float, p: Params) -> bool:
+    """Rd usable, faster than H and inside its eq. 11 safe distance to H."""
+    if not rd.usable or rd.speed_mps <= v_h:
+        return False
+    sf = p.safety
+    return rd.gap_m < max(sf.thw_rd * rd.speed_mps, sf.ttc_rd * (rd.speed_mps - v_h))
 
 
 def mode_conditions(
@@ -104,7 +133,8 @@ class Controller:
 
     def __init__(self, params: Params) -> None:
         self.params = params
-        self._mpc = Mpc(params)
+        self._mpcs: dict[float, tuple[Mpc, Mpc]] = {}  # time gap -> (following, cruising) MPC
+        self._mpc_pair(effective_time_gap(params.following.tau, params))
         self._weights = FollowingWeights(params.fuzzy)
         self._inverse = InverseModel(params.vehicle)
         self._lag = 1.0 - math.exp(-params.timing.T / params.powertrain.T_g)  # ZOH of the lag
@@ -118,12 +148,24 @@ class Controller:
         self._a_corr = 0.0  # inner acceleration loop: integral of (model - measured)
         self._last_speed = 0.0
         self._last_gear = 0
-        self._mpc.reset()
+        self._takeover = Takeover()
+        for pair in self._mpcs.values():
+            for mpc in pair:
+                mpc.reset()
         self._inverse.reset()
 
     @property
     def state(self) -> ModeState:
         return self._state
+
+    def _mpc_pair(self, tau_s: float) -> tuple[Mpc, Mpc]:
+        """The MPCs for a time gap (built on first use, ~7 ms each): one that follows the
+        leaders, one that cruises at the set speed under the same constraints."""
+        pair = self._mpcs.get(tau_s)
+        if pair is None:
+            p = leader_floor_params(self.params, tau_s)
+            pair = self._mpcs[tau_s] = (Mpc(p), Mpc(p))
+        return pair
 
     # --- the pieces ---------------------------------------------------------------------
     def _progress(self, s: ModeState, inputs: Inputs) -> float:
@@ -148,6 +190,27 @@ class Controller:
             lam = self._weights.weights(progress, gap, rel)
         return (lam[0] if lo_ok else 0.0, lam[1] if ld_ok else 0.0)
 
+    def _authority(self, s: ModeState, inputs: Inputs, origin: bool) -> tuple[float, float, float]:
+        """(lowest, highest a_x_des, jerk limit) of this cycle: ISO 15622 at the current speed,
+        braking bounded in front of a closing Rd mid-manoeuvre; the hard limits while a
+        takeover request stands (updated here from the leaders' required deceleration)."""
+        p, v = self.params, inputs.host.speed_mps
+        e = p.envelope
+        lim = iso_limits(v, e)
+        need = 0.0
+        for track, used in ((inputs.lo, origin), (inputs.ld, s.manoeuvre)):
+            if used and track.usable:
+                need = max(need, required_decel(track.gap_m, v, track.speed_mps,
+                                                track.accel_mps2, e.min_gap_m))
+        self._takeover = next_takeover(self._takeover, need, lim.decel_mps2, inputs.t_s, e)
+        a_hi = min(p.comfort.a_max, lim.accel_mps2)
+        if self._takeover.active:
+            return -e.hard_decel_mps2, a_hi, e.hard_jerk_mps3
+        a_lo = max(p.comfort.a_min, -lim.decel_mps2)
+        if s.manoeuvre and rd_closing_inside(inputs.rd, v, p):
+            a_lo = max(a_lo, -e.rd_brake_mps2)
+        return a_lo, a_hi, min(p.comfort.j_max, lim.jerk_mps3)
+
     def request(self, s: ModeState, inputs: Inputs, progress: float) -> MpcRequest:
         """The MPC request for an engaged mode (pure given the controller's memory)."""
         p, d = self.params, inputs.driver
@@ -157,6 +220,7 @@ class Controller:
         # Once H's centre is across the line, the origin lane's vehicles are beside H's path,
         # not in it: Lo and Ro stop constraining (the fuzzy weights already neglect Lo there).
         origin = not (m and s.crossed)
+        a_lo, a_hi, jerk = self._authority(s, inputs, origin)
         return MpcRequest(
             v_h=inputs.host.speed_mps,
             a_h=self._a_model,
@@ -170,7 +234,21 @@ class Controller:
             lambda_lo=lam_lo,
             lambda_ld=lam_ld,
             safety=p.controller == "lcacc",
+            a_bounds=(a_lo, a_hi),
+            jerk_mps3=jerk,
         )
+
+    def _solve(self, req: MpcRequest) -> MpcResult:
+        """ACC arbitration: following the leaders or cruising at the set speed, whichever
+        asks for less acceleration (a production ACC's min(a_cc, a_follow)). The cruising plan
+        keeps every safety constraint; it governs while the leaders are far, so the set speed
+        is a tracking target, not a bound the follower leans on (which chattered)."""
+        follow, cruise = self._mpc_pair(req.time_gap_s)
+        if req.lambda_lo + req.lambda_ld <= 0.0:
+            return cruise.solve(req)
+        following = follow.solve(req)
+        cruising = cruise.solve(dataclasses.replace(req, lambda_lo=0.0, lambda_ld=0.0))
+        return cruising if cruising.a_des < following.a_des else following
 
     def _brake_ramp(self, target: float) -> tuple[float, float, float]:
         """a_x_des one jerk-limited step towards ``target``, throttle 0, brake alone."""
@@ -191,18 +269,21 @@ class Controller:
         """One control cycle."""
         p = self.params
         host = inputs.host
-        assessment = assess_lane_change(
-            host.speed_mps if _finite(host.speed_mps) else 0.0,
-            inputs.lo, inputs.ld, inputs.ro, inputs.rd, inputs.driver.style, p.mss,
-        )
+        tau = effective_time_gap(inputs.driver.time_gap_s, p)
+        v_h = host.speed_mps if _finite(host.speed_mps) else 0.0
+        assessment = assess_lane_change(v_h, inputs.lo, inputs.ld, inputs.ro, inputs.rd,
+                                        inputs.driver.style, p.mss, hold_gap(tau, v_h, p))
         cond = mode_conditions(inputs, assessment, p)
         prev, s = self._state, next_state(self._state, cond, p)
         self._state = s
         if cond.host_ok:
             self._last_speed, self._last_gear = host.speed_mps, host.gear
         if s.mode != prev.mode and s.mode in (Mode.OFF, Mode.FAULT):
-            self._mpc.reset()
+            for pair in self._mpcs.values():
+                for mpc in pair:
+                    mpc.reset()
             self._inverse.reset()
+            self._takeover = Takeover()
         disengaged = (Mode.OFF, Mode.FAULT)
         if prev.mode in disengaged and s.mode not in disengaged:  # engaging (host_ok is guaranteed)
             self._a_model = host.accel_mps2
@@ -227,7 +308,7 @@ class Controller:
         else:
             req = self.request(s, inputs, progress)
             lam = (req.lambda_lo, req.lambda_ld)
-            result = self._mpc.solve(req)
+            result = self._solve(req)
             a_des = result.a_des
             pt = p.powertrain
             # inner loop: the car should accelerate as the lag model says; integrate the miss
@@ -259,5 +340,6 @@ class Controller:
             valid=cond.host_ok and cond.driver_ok and not cond.lo_invalid
             and (cond.camera_ok or not (s.manoeuvre or prev.manoeuvre)),
             degraded=int(degraded_flags(s, cond)),
-            time_gap_s=effective_time_gap(inputs.driver.time_gap_s, p),
+            takeover=self._takeover.active and s.mode in (Mode.CC, Mode.ACC, Mode.LCACC),
+            time_gap_s=tau,
         )

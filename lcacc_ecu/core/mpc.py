@@ -97,6 +97,9 @@ class MpcRequest:
     lambda_ld: float
     safety: bool  # eq. 11 safety constraints on (False for the conventional-ACC baseline)
     tracking_limits: bool = True  # eq. 10 driver's desired range constraints on followed leaders
+    # this cycle's authority: (lowest, highest) a_x_des and the jerk limit; None: comfort.*
+    a_bounds: tuple[float, float] | None = None
+    jerk_mps3: float | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -422,6 +425,7 @@ class Mpc:
         self._du = cf.j_max * T
         self._w_dd, self._w_dv, self._w_a = tr.w_dd, tr.w_dv, tr.w_a
         self._d_safe = params.following.d_safe
+        self._close_cap = tr.max_close_error_m
         self._dd_lo, self._dd_hi = tr.dd_min / tr.S_DE, tr.dd_max / tr.S_DE
         self._dv_lo, self._dv_hi = tr.dv_min / tr.S_VE, tr.dv_max / tr.S_VE
         self.n = P + N_SLACK
@@ -456,7 +460,10 @@ class Mpc:
         self._hit = np.zeros(N_CAND, dtype=bool)
         self._rh = np.empty(2 * N_CAND * P)
         self._mbuf = (np.empty((N_CAND, P)), np.empty((N_CAND, P)))
-        self._u0_capped = False
+        self._ramp = np.arange(1.0, P + 1.0)
+        self._rbuf = np.empty(P)
+        self._limits(MpcRequest(0.0, 0.0, 0.0, 0.0, 1.0, None, None, None, None, 0.0, 0.0,
+                                False))
         m = N_FAMILIES * P
         self._tmp = (np.empty(m), np.empty(m))
         self._f = np.zeros(n)
@@ -545,7 +552,8 @@ class Mpc:
 
     def solve(self, req: MpcRequest) -> MpcResult:
         """One MPC step; solver trouble yields the shifted previous plan (``fallback``)."""
-        u_prev = min(max(req.u_prev, self._a_min), self._a_max) if math.isfinite(
+        self._limits(req)
+        u_prev = min(max(req.u_prev, self._lo_outer), self._hi_outer) if math.isfinite(
             req.u_prev) else 0.0
         try:
             key = self._assemble(req, u_prev)
@@ -566,7 +574,8 @@ class Mpc:
         if not sol.ok or sol.x is None:
             self._key = None  # hand H over again next time, whatever the failure left behind
             return self._fallback(u_prev, sol.status, sol.iterations, dt)
-        plan = clip_plan(sol.x[:self.P].tolist(), u_prev, self._a_min, self._a_max, self._du)
+        plan = clip_plan(sol.x[:self.P].tolist(), u_prev, self._lo_outer, self._hi_outer,
+                         self._du_step)
         self._plan = plan
         return MpcResult(a_des=plan[0], plan=tuple(plan), ok=True, fallback=False,
                          status=sol.status, iterations=sol.iterations, solve_time_us=dt)
@@ -575,7 +584,8 @@ class Mpc:
         """The QP this request poses (for inspection and tests; does not touch solver state).
 
         Raises ValueError on a non-finite request (``solve`` turns that into a fallback)."""
-        u_prev = min(max(req.u_prev, self._a_min), self._a_max)
+        self._limits(req)
+        u_prev = min(max(req.u_prev, self._lo_outer), self._hi_outer)
         key = self._assemble(req, u_prev)
         return QpProblem(H=self.hessian(*key), f=self._f.copy(), A=self.A,
                          lower=self._lower.copy(), upper=self._upper.copy())
@@ -584,10 +594,38 @@ class Mpc:
         """Previous plan shifted by one (last repeated), or u_prev held, clipped."""
         prev = self._plan
         shifted = [*prev[1:], prev[-1]] if prev else [u_prev] * self.P
-        plan = clip_plan(shifted, u_prev, self._a_min, self._a_max, self._du)
+        plan = clip_plan(shifted, u_prev, self._lo_outer, self._hi_outer, self._du_step)
         self._plan = plan
         return MpcResult(a_des=plan[0], plan=tuple(plan), ok=False, fallback=True,
                          status=status, iterations=iterations, solve_time_us=dt)
+
+    def _limits(self, req: MpcRequest) -> None:
+        """This cycle's input bounds and jerk step (the request's, else comfort's)."""
+        lo, hi = req.a_bounds if req.a_bounds is not None else (self._a_min, self._a_max)
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+            lo, hi = self._a_min, self._a_max
+        j = req.jerk_mps3
+        du = j * self._T if j is not None and math.isfinite(j) and j > 0.0 else self._du
+        self._a_lo, self._a_hi, self._du_step = lo, hi, du
+        self._lo_outer, self._hi_outer = min(lo, self._a_min), max(hi, self._a_max)
+
+    def _write_input_bounds(self, u_prev: float) -> None:
+        """a_lo <= u_k <= a_hi and |u_k - u_k-1| <= du; a u_prev outside the bounds (the
+        authority just shrank) may return to them at the jerk limit, no faster."""
+        du, ramp = self._du_step, self._ramp
+        lo, up = self._lower, self._upper
+        np.multiply(ramp, du, out=self._rbuf)
+        np.add(self._rbuf, u_prev, out=lo[:self.P])
+        np.minimum(lo[:self.P], self._a_lo, out=lo[:self.P])
+        np.subtract(u_prev, self._rbuf, out=up[:self.P])
+        np.maximum(up[:self.P], self._a_hi, out=up[:self.P])
+
+    def _write_jerk_rows(self, u_prev: float) -> None:
+        """|u_k - u_k-1| <= du with u_-1 = u_prev (this cycle's jerk limit)."""
+        du, j = self._du_step, self.n + ROW_JERK * self.P
+        self._lower[j:j + self.P], self._upper[j:j + self.P] = -du, du
+        self._lower[j] += u_prev
+        self._upper[j] += u_prev
 
     def _assemble(self, req: MpcRequest, u_prev: float) -> tuple[float, float]:
         """Write f, lower, upper of this request into the step buffers; return the effective
@@ -603,13 +641,22 @@ class Mpc:
             d += (sign * veh.gap_m, v0, a0)
             stops = stops or (a0 < 0.0 and v0 < -a0 * self._t_end)
         v_h, a_h = d[0], req.a_h
-        d_des = req.time_gap_s * (v_h + self._T * a_h) + self._d_safe
-        d += (req.v_set, d_des, u_prev, 1.0)
         if not math.isfinite(sum(d) + req.v_h + req.lambda_lo + req.lambda_ld):
             raise ValueError("non-finite value")
         lo_on, ld_on = req.lo is not None, req.ld is not None
         lam_lo = min(max(req.lambda_lo, 0.0), 1.0) if lo_on else 0.0
         lam_ld = min(max(req.lambda_ld, 0.0), 1.0) if ld_on else 0.0
+        # eq. 6 with ISO 15622's time gap (clearance / speed); the shortfall the tracking term
+        # sees is capped, so a short gap opens gradually instead of all at once
+        d_des = max(req.time_gap_s * (v_h + self._T * a_h), self._d_safe)
+        gaps = [veh.gap_m for veh, lam in ((req.lo, lam_lo), (req.ld, lam_ld))
+                if veh is not None and lam > 0.0]
+        if gaps:
+            d_des = min(d_des, min(gaps) + self._close_cap)
+        d += (req.v_set, d_des, u_prev, 1.0)
+        if not math.isfinite(d_des):
+            raise ValueError("non-finite value")
+        self._write_input_bounds(u_prev)
         lam_s = lam_lo + lam_ld
         lam_cc = max(0.0, 1.0 - lam_s)
         lam_v = lam_s + lam_cc
@@ -649,6 +696,7 @@ class Mpc:
         np.maximum(t1, t2, out=t1)
         y.take(jl3, out=t2)
         np.maximum(t1, t2, out=self._lower_rows)
+        self._write_jerk_rows(u_prev)
         return (lam_lo, lam_ld)
 
     def _manage(self, used: np.ndarray, full: np.ndarray | None, u_prev: float,
@@ -667,9 +715,6 @@ class Mpc:
         alone to force that: a plan could always postpone its braking). The data of this step
         are in ``self._d`` (and ``full`` when a vehicle stops within the horizon)."""
         maps, e0, hit = self._maps, self._e0, self._hit
-        if self._u0_capped:
-            self._upper[0] = self._a_max
-            self._u0_capped = False
         self._thr[C_VSET] = margin
         np.greater(e0, self._thr, out=hit)
         hit &= used
@@ -691,8 +736,8 @@ class Mpc:
         if b.any():
             e_hold -= line
             if e_hold.max(axis=1)[b].max() > 1e-9:
-                self._upper[0] = max(u_prev - maps.u0_step, self._a_min)
-                self._u0_capped = True
+                self._upper[0] = max(min(u_prev - maps.u0_step, self._upper[0]),
+                                     self._lower[0])
 
     def _assemble_explicit(self, d: list[float], lam_lo: float, lam_ld: float, lam_s: float,
                            lam_v: float, lam_cc: float) -> np.ndarray:

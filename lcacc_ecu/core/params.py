@@ -113,12 +113,24 @@ class Powertrain(_Section):
 
 @dataclass(frozen=True)
 class Following(_Section):
-    """d_des = tau * v_h + d_safe (eq. 6)."""
+    """d_des = max(tau * v_h, d_safe) (eq. 6 read as ISO 15622's time gap, see docs)."""
 
     _prefix = "following"
     tau: float = p(1.5, "chosen", "default time gap; the driver's time-gap setting overrides it",
                    gt=0.0, le=5.0)
-    d_safe: float = p(5.0, "chosen", "standstill distance, typical of production ACC", ge=0.0)
+    tau_min_s: float = p(0.8, "chosen", "shortest supported time gap: ISO 15622's minimum "
+                         "steady-state time gap (0.8 s)", gt=0.0)
+    tau_max_s: float = p(2.2, "chosen", "longest supported time gap: ISO 15622 asks for one "
+                         "setting in 1.5-2.2 s; longer selections are clamped here", gt=0.0)
+    tau_step_s: float = p(0.1, "chosen", "the driver's selection is rounded to this (the "
+                          "resolution ECU_STATUS.TIME_GAP reports)", gt=0.0)
+    d_safe: float = p(5.0, "chosen", "standstill distance, typical of production ACC; at speed "
+                      "the time gap alone sets the distance (paper: tau v + d_safe, which held "
+                      "0.18 s more than selected at 100 km/h, 0.36 s at 50 km/h)", ge=0.0)
+
+    def _rules(self) -> Iterator[tuple[bool, str, str]]:
+        yield self.tau_min_s <= self.tau <= self.tau_max_s, "tau", \
+            "must lie within following.tau_min_s..tau_max_s"
 
 
 @dataclass(frozen=True)
@@ -133,6 +145,10 @@ class Tracking(_Section):
                     ge=0.0)
     w_a: float = p(1.0, "chosen", "comfort weight on a_x_des^2, the scale of w_dd/w_dv; larger "
                    "values made the 10-step MPC too weak to close a gap", ge=0.0)
+    max_close_error_m: float = p(5.0, "chosen", "the tracking term sees at most this much "
+                                 "shortfall of the followed leader's gap (d_des capped at gap + "
+                                 "this): a cut-in at 0.5 s opens the gap at ~1.3 m/s instead of "
+                                 "braking -4 m/s^2 for the whole shortfall at once", gt=0.0)
     dd_min: float = p(-10.0, "chosen", "driver accepts 10 m closer than d_des", lt=0.0)
     dd_max: float = p(15.0, "chosen", "driver accepts 15 m farther than d_des", gt=0.0)
     dv_min: float = p(-3.0, "chosen", "driver accepts the leader 3 m/s faster", lt=0.0)
@@ -146,6 +162,11 @@ class Safety(_Section):
     """Safe THW/TTC per car-following pair (eq. 11, Table II means)."""
 
     _prefix = "safety"
+    leader_thw_fraction: float = p(0.8, "chosen", "the leaders' THW floor is min(Table II, this "
+                                   "x the driver's time gap): the safety bound stays below the "
+                                   "tracking target, so the two never fight (a floor above the "
+                                   "setting held 1.41 s at 0.8-1.0 s and chattered)",
+                                   gt=0.0, le=1.0)
     thw_lo: float = p(1.41, "paper", "Table II CSVA mean THW (H-Lo)", gt=0.0)
     ttc_lo: float = p(8.41, "paper", "Table II CSVA mean TTC (H-Lo)", gt=0.0)
     thw_ld: float = p(1.39, "paper", "Table II RLVB mean THW (H-Ld)", gt=0.0)
@@ -195,6 +216,45 @@ class Comfort(_Section):
 
 
 @dataclass(frozen=True)
+class Envelope(_Section):
+    """ISO 15622:2018 limits on automatic commands, and the takeover request beyond them."""
+
+    _prefix = "envelope"
+    v_low_mps: float = p(5.0, "chosen", "ISO 15622: the low-speed limits apply below 5 m/s",
+                         ge=0.0)
+    v_high_mps: float = p(20.0, "chosen", "ISO 15622: the high-speed limits apply above 20 m/s; "
+                          "linear in between", gt=0.0)
+    decel_low_mps2: float = p(5.0, "chosen", "ISO 15622 max deceleration below 5 m/s", gt=0.0)
+    decel_high_mps2: float = p(3.5, "chosen", "ISO 15622 max deceleration above 20 m/s", gt=0.0)
+    accel_low_mps2: float = p(4.0, "chosen", "ISO 15622 max acceleration below 5 m/s", gt=0.0)
+    accel_high_mps2: float = p(2.0, "chosen", "ISO 15622 max acceleration above 20 m/s", gt=0.0)
+    jerk_low_mps3: float = p(5.0, "chosen", "ISO 15622 max jerk below 5 m/s", gt=0.0)
+    jerk_high_mps3: float = p(2.5, "chosen", "ISO 15622 max jerk above 20 m/s", gt=0.0)
+    hard_decel_mps2: float = p(7.0, "chosen", "with a takeover request the ECU brakes up to this: "
+                               "most of a dry road's ~9 m/s^2, short of wheel lock", gt=0.0)
+    hard_jerk_mps3: float = p(10.0, "chosen", "jerk allowed with a takeover request: reaches "
+                              "the hard deceleration in 0.7 s", gt=0.0)
+    min_gap_m: float = p(2.0, "chosen", "the required deceleration keeps at least this gap to a "
+                         "leader (constant decelerations, the leader's own braking included)",
+                         gt=0.0)
+    takeover_on: float = p(1.0, "chosen", "takeover request when the required deceleration "
+                           "exceeds this fraction of the ISO limit at the current speed", gt=0.0)
+    takeover_off: float = p(0.5, "chosen", "the request ends when the required deceleration is "
+                            "below this fraction of the limit ...", gt=0.0)
+    takeover_hold_s: float = p(2.0, "chosen", "... and it was on for at least this long (a "
+                               "request that flickers is no request)", ge=0.0)
+    rd_brake_mps2: float = p(1.0, "chosen", "mid-manoeuvre, with Rd closing inside its eq. 11 "
+                             "distance, H brakes at most this (unless takeover): Rd's driver "
+                             "follows that without alarm, a third of eq. 1's a_rd = 3 m/s^2 "
+                             "that the MSS granted Rd", gt=0.0)
+
+    def _rules(self) -> Iterator[tuple[bool, str, str]]:
+        yield self.v_low_mps < self.v_high_mps, "v_low_mps", "must be < envelope.v_high_mps"
+        yield self.takeover_off < self.takeover_on, "takeover_off", \
+            "must be < envelope.takeover_on"
+
+
+@dataclass(frozen=True)
 class Mss(_Section):
     """Lane-change warning: minimum safety spacing (eq. 1, 2)."""
 
@@ -210,6 +270,10 @@ class Mss(_Section):
                            "(eq. 1 a_max)", lt=0.0)
     slower_threshold_mps: float = p(5.0 / 3.6, "paper", "Rd 'obviously slower' than H: 5 km/h",
                                     ge=0.0)
+    hold_gap_fraction: float = p(0.9, "chosen", "the Lo term never demands more than this x the "
+                                 "gap the ECU itself holds (time gap x speed): following at the "
+                                 "ECU's own distance must not refuse a change (0.9: the +-10 % "
+                                 "steady-state tolerance)", gt=0.0, le=1.0)
     style_min: float = p(0.5, "chosen", "most aggressive c_style accepted", gt=0.0)
     style_max: float = p(2.0, "chosen", "most conservative c_style accepted", gt=0.0)
 
@@ -355,6 +419,7 @@ class Params:
     tracking: Tracking = field(default_factory=Tracking)
     safety: Safety = field(default_factory=Safety)
     comfort: Comfort = field(default_factory=Comfort)
+    envelope: Envelope = field(default_factory=Envelope)
     mss: Mss = field(default_factory=Mss)
     fuzzy: Fuzzy = field(default_factory=Fuzzy)
     modes: Modes = field(default_factory=Modes)

@@ -93,11 +93,16 @@ def assess_lane_change(
     rd: ObjectTrack,
     style: float,
     p: Mss,
+    hold_gap_m: float = math.inf,
 ) -> LaneChangeAssessment:
-    """Eq. 2: d_c = c_style * d_m per vehicle; safe when no usable vehicle is inside its d_c."""
+    """Eq. 2: d_c = c_style * d_m per vehicle; safe when no usable vehicle is inside its d_c.
+
+    The Lo term never asks for more than ``p.hold_gap_fraction`` x ``hold_gap_m``, the gap the
+    ECU itself holds behind Lo: following at its own distance must not refuse a change."""
     c = clip_style(style, p)
+    lo_required = min(c * mss_lo(v_h, p), p.hold_gap_fraction * hold_gap_m)
     spacing = (
-        _spacing(lo, mss_lo(v_h, p), c),
+        _spacing(lo, lo_required, 1.0),
         _spacing(ld, mss_ld(v_h, ld.speed_mps, p), c),
         _spacing(ro, mss_ro(ro.speed_mps, p), c),
         _spacing(rd, mss_rd(v_h, rd.speed_mps, p), c),

@@ -102,7 +102,7 @@ def test_cost_matches_hand_expansion() -> None:
     t = T * np.arange(1, NP + 1)
     s_lo, v_lo = 40 + 18 * t - 0.25 * t**2, 18 - 0.5 * t
     s_ld, v_ld = 55 + 22 * t + 0.1 * t**2, 22 + 0.2 * t
-    d_des = 1.5 * (20.0 + T * 0.3) + P0.following.d_safe
+    d_des = max(1.5 * (20.0 + T * 0.3), P0.following.d_safe)  # ISO time gap; gaps far above cap
     tr = P0.tracking
     cost = (0.6 * (tr.w_dd * (s_lo - s - d_des) ** 2 + tr.w_dv * (v - v_lo) ** 2)
             + 0.3 * (tr.w_dd * (s_ld - s - d_des) ** 2 + tr.w_dv * (v - v_ld) ** 2)
@@ -140,7 +140,7 @@ def random_feasible(rng: np.random.Generator) -> MpcRequest:
     """A request for which U = 0 (hold speed) meets every constraint without slack."""
     tr, sf = P0.tracking, P0.safety
     v_h = float(rng.uniform(10.0, 30.0))
-    d_des = 1.5 * v_h + P0.following.d_safe
+    d_des = max(1.5 * v_h, P0.following.d_safe)  # eq. 6 as ISO's time gap; gaps here are >= it
     lo_gap_min = max(sf.thw_lo * v_h, d_des + tr.dd_min) + 2.0
     gap = float(rng.uniform(lo_gap_min, d_des + tr.dd_max - 2.0))
     lo = VehiclePrediction(gap, v_h + float(rng.uniform(0.0, 2.0)), 0.0)
@@ -470,7 +470,11 @@ def reference_qp(mpc: Mpc, req: MpcRequest) -> tuple[np.ndarray, np.ndarray, np.
     lam = [min(max(x, 0.0), 1.0) if traj[k] is not None else 0.0
            for k, x in enumerate((req.lambda_lo, req.lambda_ld))]
     lam_cc = max(0.0, 1.0 - sum(lam))
-    d_des = req.time_gap_s * (v_h + T * req.a_h) + P0.following.d_safe
+    # eq. 6 as ISO's time gap, the followed leaders' shortfall capped (tracking.max_close_error_m)
+    d_des = max(req.time_gap_s * (v_h + T * req.a_h), P0.following.d_safe)
+    followed = [veh.gap_m for veh, lm in zip((req.lo, req.ld), lam, strict=True) if lm > 0.0]
+    if followed:
+        d_des = min(d_des, min(followed) + tr.max_close_error_m)
     # Gradient of the stage costs at U = 0, term by term.
     g = np.zeros(NP)
     for k in (0, 1):
