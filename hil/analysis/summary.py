@@ -37,8 +37,9 @@ def percentiles_us(samples: Sequence[float]) -> dict[str, float | None]:
     }
 
 
-def max_abs_jerk(t: np.ndarray, a: np.ndarray) -> float:
-    """Largest |da/dt| between consecutive samples."""
+def max_abs_jerk_step(t: np.ndarray, a: np.ndarray) -> float:
+    """Largest |da/dt| between consecutive samples (one trace step, 50 ms): the raw jerk,
+    unlike the averaged jerks of the ``max_jerk_windowed`` and ``iso15622`` checks."""
     if len(t) < 2:
         return 0.0
     dt = np.diff(t)
@@ -86,8 +87,8 @@ def trace_metrics(rows: Sequence[Row]) -> dict[str, Any]:
             "min_gap_m": dict.fromkeys(ROLES),
             "max_accel_mps2": None,
             "min_accel_mps2": None,
-            "max_abs_jerk_mps3": None,
-            "max_abs_jerk_cmd_mps3": None,
+            "max_abs_jerk_step_mps3": None,
+            "max_abs_jerk_cmd_step_mps3": None,
             "min_speed_kmh": None,
             "lane_change": lane_change_events(rows),
             "modes": [],
@@ -103,8 +104,9 @@ def trace_metrics(rows: Sequence[Row]) -> dict[str, Any]:
         },
         "max_accel_mps2": round(float(a.max()), 3),
         "min_accel_mps2": round(float(a.min()), 3),
-        "max_abs_jerk_mps3": round(max_abs_jerk(t, a), 3),
-        "max_abs_jerk_cmd_mps3": round(max_abs_jerk(t, _column(rows, "a_des_mps2")), 3),
+        "max_abs_jerk_step_mps3": round(max_abs_jerk_step(t, a), 3),
+        "max_abs_jerk_cmd_step_mps3": round(max_abs_jerk_step(t, _column(rows, "a_des_mps2")),
+                                            3),
         "min_speed_kmh": round(float(_column(rows, "v_host_mps").min()) * 3.6, 3),
         "lane_change": lane_change_events(rows),
         "modes": mode_transitions(rows),

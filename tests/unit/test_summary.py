@@ -11,7 +11,7 @@ import pytest
 from hil.analysis.summary import (
     clean_json,
     lane_change_events,
-    max_abs_jerk,
+    max_abs_jerk_step,
     mode_transitions,
     percentiles_us,
     trace_metrics,
@@ -31,7 +31,7 @@ def row(t, **kw):
 def test_jerk_is_the_largest_slope_of_acceleration():
     t = np.array([0.0, 0.05, 0.10, 0.15])
     a = np.array([0.0, 0.1, 0.3, 0.3])
-    assert max_abs_jerk(t, a) == pytest.approx(4.0)  # 0.2 m/s^2 in 50 ms
+    assert max_abs_jerk_step(t, a) == pytest.approx(4.0)  # 0.2 m/s^2 in 50 ms
 
 
 def test_modes_list_only_transitions():
@@ -63,7 +63,7 @@ def test_trace_metrics_min_gaps_absent_roles_are_none_and_speed_in_kmh():
     assert m["min_gap_m"] == {"lo": 12.5, "ld": None, "ro": 25.0, "rd": None}
     assert m["min_speed_kmh"] == pytest.approx(36.0)
     assert (m["min_accel_mps2"], m["max_accel_mps2"]) == (-1.0, 0.5)
-    assert m["max_abs_jerk_mps3"] == pytest.approx(30.0)
+    assert m["max_abs_jerk_step_mps3"] == pytest.approx(30.0)
     assert m["collision"] is False
 
 
