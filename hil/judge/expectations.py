@@ -1,47 +1,52 @@
 """Scenario expectations -> pass/fail results over the run's trace rows.
 
-Rows are the plant's truth columns (``hil.simulation.TRUTH_COLUMNS``) plus the ECU columns the
-plant node adds (``mode``, ``a_des_mps2``, ``warning``, ...); numbers may arrive as floats (from
-the CSV trace) and ``mode``/``lc_phase`` as strings. Each check returns the measured ``value``
-and the ``limit`` it was held against, so a summary shows by how much a run passed or failed.
-A check over an empty window fails (nothing was shown).
+Rows are the trace's columns (:mod:`hil.trace`); numbers may arrive as floats (from the CSV
+trace) and ``mode``/``lc_phase`` as strings. Each kind is registered once
+(:mod:`hil.judge.registry`): this module holds the situational kinds, :mod:`hil.judge.drive`
+the product kinds judged on every run (ISO 15622, comfort, time gap). Each check returns the
+measured ``value`` and the ``limit`` it was held against, so a summary shows by how much a run
+passed or failed. A check over an empty window fails (nothing was shown).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from hil.judge.registry import (
+    KINDS,
+    CheckResult,
+    Context,
+    Expectation,
+    Field,
+    Kind,
+    ParamProblem,
+    Report,
+    register,
+)
+from lcacc_ecu.can.contract import ECU_CONSUMED, FaultKind
 from lcacc_ecu.core.params import Params
+from lcacc_ecu.core.types import Degraded
+
+__all__ = ["CheckResult", "Expectation", "JudgeContext", "evaluate"]
 
 Row = Mapping[str, Any]
 LEADERS = ("lo", "ld")
+ROLE_NAMES = ("lo", "ld", "ro", "rd")
+MODE_NAMES = ("OFF", "CC", "ACC", "LCACC", "FAULT")
+DEGRADED_NAMES = tuple(d.name.lower() for d in Degraded)  # type: ignore[union-attr]
+LC_PHASES = ("none", "intent", "steering", "crossed", "done", "aborted")
 
 
 @dataclass(frozen=True)
-class Expectation:
-    """One pass/fail check of the run; ``params`` as validated for its ``kind``."""
+class JudgeContext:
+    """What a check may know besides the rows: the run's controller parameters."""
 
-    kind: str
-    name: str
-    params: Mapping[str, Any] = field(default_factory=dict)
-    from_s: float | None = None
-    to_s: float | None = None
-    during: str | None = None  # "manoeuvre": only rows of a lane change in progress
-
-
-@dataclass
-class CheckResult:
-    """Outcome of one expectation."""
-
-    name: str
-    passed: bool
-    value: float | None
-    limit: float | None
+    params: Params
 
 
 def _f(row: Row, key: str) -> float:
@@ -65,19 +70,24 @@ def _count(rows: Sequence[Row], pred: Callable[[Row], bool]) -> tuple[bool, floa
     return n == 0, float(n), 0.0
 
 
-def _warning_within(rows: Sequence[Row], p: Mapping[str, Any]) -> tuple[bool, Any, Any]:
-    intent = _intent(rows)
-    if intent is None:
-        return False, None, p["within_s"]
-    t0 = _f(intent, "t_s")
-    warn = _first(rows, lambda r: _f(r, "t_s") >= t0 and int(_f(r, "warning")) != 0)
-    if warn is None:
-        return False, None, p["within_s"]
-    delay = _f(warn, "t_s") - t0
-    return delay <= p["within_s"] + 1e-9, delay, p["within_s"]
+def _kind(name: str, passes: str, check: Callable[..., Any], *fields: Field, **kw: Any) -> None:
+    register(Kind(name, passes, tuple(fields), check, **kw))
 
 
-def _mode_sequence(rows: Sequence[Row], p: Mapping[str, Any]) -> tuple[bool, Any, Any]:
+ROLE = Field("role", "string", "the vehicle role", choices=ROLE_NAMES)
+
+
+# ---------------------------------------------------------------------------- collisions, modes
+_kind("no_collision", "no row with `collision` (value: rows colliding)",
+      lambda rows, p, ctx: _count(rows, lambda r: bool(int(_f(r, "collision")))))
+_kind("no_lcacc", "mode is never LCACC",
+      lambda rows, p, ctx: _count(rows, lambda r: r["mode"] == "LCACC"))
+_kind("mode_never", "mode is never that one",
+      lambda rows, p, ctx: _count(rows, lambda r: r["mode"] == p["mode"]),
+      Field("mode", "string", "the mode", choices=MODE_NAMES), qualifier="mode")
+
+
+def _mode_sequence(rows: Sequence[Row], p: Mapping[str, Any], ctx: JudgeContext) -> Any:
     """The wanted modes appear in this order in the run-length-compressed mode sequence."""
     seen: list[str] = []
     for r in rows:
@@ -90,13 +100,56 @@ def _mode_sequence(rows: Sequence[Row], p: Mapping[str, Any]) -> tuple[bool, Any
     return matched == len(wanted), float(matched), float(len(wanted))
 
 
-def _safe_gap_margin(rows: Sequence[Row], p: Mapping[str, Any]) -> tuple[bool, Any, Any]:
+_kind("mode_sequence", "they appear in this order in the mode history (a subsequence of its "
+      "changes; value: how many matched)", _mode_sequence,
+      Field("modes", "strings", "mode names in order", choices=MODE_NAMES))
+
+
+# ---------------------------------------------------------------------------- warnings
+def _warning_within(rows: Sequence[Row], p: Mapping[str, Any], ctx: JudgeContext) -> Any:
+    if p["after_s"] is not None:
+        t0: float | None = p["after_s"]
+    else:
+        intent = _intent(rows)
+        t0 = None if intent is None else _f(intent, "t_s")
+    if t0 is None:
+        return False, None, p["within_s"]
+    warn = _first(rows, lambda r: _f(r, "t_s") >= t0 - 1e-9 and int(_f(r, "warning")) != 0)
+    if warn is None:
+        return False, None, p["within_s"]
+    delay = _f(warn, "t_s") - t0
+    return delay <= p["within_s"] + 1e-9, delay, p["within_s"]
+
+
+_kind("warning_within", "a warning comes within `within_s` of the first turn signal in the "
+      "window (or of `after_s`) (value: delay)", _warning_within,
+      Field("within_s", "number", "longest accepted delay", unit="s", gt=0.0),
+      Field("after_s", "number", "measure from this time instead of the first turn signal",
+            default=None, unit="s", ge=0.0),
+      aliases=("warning_within_s",))
+
+
+def _no_warning_while(rows: Sequence[Row], p: Mapping[str, Any], ctx: JudgeContext) -> Any:
+    phases = p["phases"]
+    return _count(rows, lambda r: int(_f(r, "warning")) != 0
+                  and (phases is None or r["lc_phase"] in phases))
+
+
+_kind("no_warning_while", "the warning is never on in the window (and, with `phases`, while "
+      "`lc_phase` is one of them) (value: rows warned)", _no_warning_while,
+      Field("phases", "strings", "only rows in these lane-change phases", default=None,
+            choices=LC_PHASES),
+      aliases=("no_warning",))
+
+
+# ---------------------------------------------------------------------------- gaps
+def _safe_gap_margin(rows: Sequence[Row], p: Mapping[str, Any], ctx: JudgeContext) -> Any:
     """min over time of gap - max(thw * v_follower, ttc * closing speed), where the role exists.
 
-    Without ``thw_s`` the paper's eq. 11 with the parameter set's THW and TTC is used.
+    Without ``thw_s`` the paper's eq. 11 with the run's parameter set's THW and TTC is used.
     """
     role = p["role"]
-    safety = Params().safety
+    safety = ctx.params.safety
     thw = p["thw_s"] if p["thw_s"] is not None else getattr(safety, f"thw_{role}")
     ttc = p["ttc_s"]
     if p["thw_s"] is None and ttc is None:
@@ -115,15 +168,45 @@ def _safe_gap_margin(rows: Sequence[Row], p: Mapping[str, Any]) -> tuple[bool, A
     return worst >= 0.0, worst, 0.0
 
 
-def _min_gap(rows: Sequence[Row], p: Mapping[str, Any]) -> tuple[bool, Any, Any]:
-    gaps = _col(rows, f"gap_{p['role']}_m")
-    gaps = gaps[np.isfinite(gaps)]
+_kind("min_gap_ge_safe", "gap >= max(thw x v_follower, ttc x closing speed) whenever the role "
+      "exists; without `thw_s` the paper's eq. 11 with the run's parameter set's "
+      "`safety.thw_*/ttc_*` (value: worst margin, m)", _safe_gap_margin,
+      ROLE, Field("thw_s", "number", "time headway", default=None, unit="s", gt=0.0),
+      Field("ttc_s", "number", "time to collision", default=None, unit="s", gt=0.0),
+      qualifier="role")
+
+
+def _gaps(rows: Sequence[Row], role: str) -> np.ndarray:
+    gaps = _col(rows, f"gap_{role}_m")
+    return gaps[np.isfinite(gaps)]
+
+
+def _min_gap(rows: Sequence[Row], p: Mapping[str, Any], ctx: JudgeContext) -> Any:
+    gaps = _gaps(rows, p["role"])
     if gaps.size == 0:
         return True, None, p["ge_m"]
     return float(gaps.min()) >= p["ge_m"], float(gaps.min()), p["ge_m"]
 
 
-def _max_abs_jerk(rows: Sequence[Row], p: Mapping[str, Any]) -> tuple[bool, Any, Any]:
+_kind("min_gap_m", "smallest gap to the role >= `ge_m` (passes when the role never exists)",
+      _min_gap, ROLE, Field("ge_m", "number", "smallest accepted gap", unit="m", ge=0.0),
+      qualifier="role")
+
+
+def _max_gap(rows: Sequence[Row], p: Mapping[str, Any], ctx: JudgeContext) -> Any:
+    gaps = _gaps(rows, p["role"])
+    if gaps.size == 0:
+        return False, None, p["le_m"]  # an upper bound claims the vehicle is there
+    return float(gaps.max()) <= p["le_m"], float(gaps.max()), p["le_m"]
+
+
+_kind("max_gap_m", "largest gap to the role, where it exists, <= `le_m`; fails when the role "
+      "never exists in the window (value: largest gap)", _max_gap,
+      ROLE, Field("le_m", "number", "largest accepted gap", unit="m", gt=0.0), qualifier="role")
+
+
+# ---------------------------------------------------------------------------- motion
+def _max_jerk_windowed(rows: Sequence[Row], p: Mapping[str, Any], ctx: JudgeContext) -> Any:
     """Largest |a(t) - a(t - window)| / window: jerk as felt over ``window_s``."""
     key = "a_host_mps2" if p["signal"] == "a_host" else "a_des_mps2"
     t, a = _col(rows, "t_s"), _col(rows, key)
@@ -137,18 +220,73 @@ def _max_abs_jerk(rows: Sequence[Row], p: Mapping[str, Any]) -> tuple[bool, Any,
     return jerk <= p["limit_mps3"] + 1e-9, jerk, p["limit_mps3"]  # command sits on the limit
 
 
-def _min_speed(rows: Sequence[Row], p: Mapping[str, Any]) -> tuple[bool, Any, Any]:
+_kind("max_jerk_windowed", "max abs(a(t) - a(t - window)) / window <= limit (jerk averaged "
+      "over the window, not sample to sample)", _max_jerk_windowed,
+      Field("limit_mps3", "number", "largest accepted windowed jerk", unit="m/s^3", gt=0.0),
+      Field("window_s", "number", "averaging window", default=0.5, unit="s", gt=0.0),
+      Field("signal", "string", "host acceleration or the ECU's command", default="a_host",
+            choices=("a_host", "a_des")),
+      aliases=("max_abs_jerk",))
+
+
+def _speed_bounds(p: dict[str, Any], ctx: Context) -> dict[str, Any]:
+    if p["ge"] is None and p["le"] is None:
+        raise ParamProblem("ge", "give ge, le or both")
+    return p
+
+
+def _min_speed(rows: Sequence[Row], p: Mapping[str, Any], ctx: JudgeContext) -> Any:
     v = float(_col(rows, "v_host_mps").min()) * 3.6
     ok = (p["ge"] is None or v >= p["ge"]) and (p["le"] is None or v <= p["le"])
     return ok, v, p["ge"] if p["ge"] is not None else p["le"]
 
 
-def _speed_within(rows: Sequence[Row], p: Mapping[str, Any]) -> tuple[bool, Any, Any]:
+_kind("min_speed_kmh", "the minimum host speed lies within the bounds", _min_speed,
+      Field("ge", "number", "lower bound (give ge, le or both)", default=None, unit="km/h",
+            ge=0.0),
+      Field("le", "number", "upper bound", default=None, unit="km/h", ge=0.0),
+      resolve=_speed_bounds)
+
+
+def _max_speed(rows: Sequence[Row], p: Mapping[str, Any], ctx: JudgeContext) -> Any:
+    v = float(_col(rows, "v_host_mps").max()) * 3.6
+    return v <= p["le"] + 1e-9, v, p["le"]
+
+
+_kind("max_speed_kmh", "the maximum host speed <= `le` (value: km/h)", _max_speed,
+      Field("le", "number", "largest accepted speed", unit="km/h", gt=0.0))
+
+
+def _speed_within(rows: Sequence[Row], p: Mapping[str, Any], ctx: JudgeContext) -> Any:
     err = float(np.max(np.abs(_col(rows, "v_host_mps") * 3.6 - p["target_kmh"])))
     return err <= p["tol_kmh"], err, p["tol_kmh"]
 
 
-def _lane_change_completed(rows: Sequence[Row], p: Mapping[str, Any]) -> tuple[bool, Any, Any]:
+_kind("speed_within", "abs(v - target) <= tol over the window", _speed_within,
+      Field("target_kmh", "number", "target speed", unit="km/h", ge=0.0),
+      Field("tol_kmh", "number", "tolerance", unit="km/h", gt=0.0))
+
+
+def _max_decel(rows: Sequence[Row], p: Mapping[str, Any], ctx: JudgeContext) -> Any:
+    decel = -float(_col(rows, "a_host_mps2").min())
+    return decel <= p["limit_mps2"], decel, p["limit_mps2"]
+
+
+_kind("max_decel", "the host's deceleration (`a_host`) never exceeds it", _max_decel,
+      Field("limit_mps2", "number", "largest accepted deceleration", unit="m/s^2", gt=0.0))
+
+
+def _max_accel(rows: Sequence[Row], p: Mapping[str, Any], ctx: JudgeContext) -> Any:
+    accel = float(_col(rows, "a_host_mps2").max())
+    return accel <= p["limit_mps2"], accel, p["limit_mps2"]
+
+
+_kind("max_accel", "the host's acceleration (`a_host`) never exceeds it", _max_accel,
+      Field("limit_mps2", "number", "largest accepted acceleration", unit="m/s^2", gt=0.0))
+
+
+# ---------------------------------------------------------------------------- lanes
+def _lane_change_completed(rows: Sequence[Row], p: Mapping[str, Any], ctx: JudgeContext) -> Any:
     lane0 = int(_f(rows[0], "lane_index"))
     done = _first(rows, lambda r: r["lc_phase"] == "done" and int(_f(r, "lane_index")) != lane0)
     intent = _intent(rows)
@@ -159,24 +297,41 @@ def _lane_change_completed(rows: Sequence[Row], p: Mapping[str, Any]) -> tuple[b
     return ok, took, p["within_s"]
 
 
-def _lane_unchanged(rows: Sequence[Row], _p: Mapping[str, Any]) -> tuple[bool, Any, Any]:
+_kind("lane_change_completed", "`lc_phase` reaches \"done\" in a new lane (within the time "
+      "after the intent)", _lane_change_completed,
+      Field("within_s", "number", "longest accepted time", default=None, unit="s", gt=0.0))
+
+
+def _lane_unchanged(rows: Sequence[Row], _p: Mapping[str, Any], ctx: JudgeContext) -> Any:
     lanes = _col(rows, "lane_index")
     dev = float(np.max(np.abs(lanes - lanes[0])))
     return dev == 0.0, dev, 0.0
 
 
-def _max_decel(rows: Sequence[Row], p: Mapping[str, Any]) -> tuple[bool, Any, Any]:
-    decel = -float(_col(rows, "a_host_mps2").min())
-    return decel <= p["limit_mps2"], decel, p["limit_mps2"]
+_kind("lane_unchanged", "the host's lane index never changes", _lane_unchanged)
 
 
+# ---------------------------------------------------------------------------- faults
 def _after(rows: Sequence[Row], at_s: float) -> tuple[Row | None, list[Row]]:
     """(last row before ``at_s`` or None, rows from ``at_s`` on)."""
     before = [r for r in rows if _f(r, "t_s") < at_s - 1e-9]
     return (before[-1] if before else None), [r for r in rows if _f(r, "t_s") >= at_s - 1e-9]
 
 
-def _fault_detected(rows: Sequence[Row], p: Mapping[str, Any]) -> tuple[bool, Any, Any]:
+def _fault_ref(p: dict[str, Any], ctx: Context) -> Any:
+    if p["fault"] >= len(ctx.faults):
+        raise ParamProblem("fault", f"no [[faults]] entry {p['fault']} (the scenario has "
+                           f"{len(ctx.faults)})")
+    return ctx.faults[p["fault"]]
+
+
+def _resolve_detected(p: dict[str, Any], ctx: Context) -> dict[str, Any]:
+    f = _fault_ref(p, ctx)
+    bit = ECU_CONSUMED.index(f.message) if f.message in ECU_CONSUMED else None
+    return {**p, "at_s": f.at_s, "bit": bit, "spoof": f.kind is FaultKind.SPOOF}
+
+
+def _fault_detected(rows: Sequence[Row], p: Mapping[str, Any], ctx: JudgeContext) -> Any:
     """Latency from the fault's start to the first ECU diagnostics change it caused: more
     rejected frames, the target's INPUT_VALID bit cleared, or (spoof) more spoofed frames."""
     base, after = _after(rows, p["at_s"])
@@ -198,7 +353,20 @@ def _fault_detected(rows: Sequence[Row], p: Mapping[str, Any]) -> tuple[bool, An
     return latency <= p["within_s"] + 1e-9, latency, p["within_s"]
 
 
-def _degraded(rows: Sequence[Row], p: Mapping[str, Any]) -> tuple[bool, Any, Any]:
+FAULT = Field("fault", "integer", "index into `[[faults]]`", default=0, ge=0)
+_kind("fault_detected", "from the fault's start, the ECU's diagnostics (trace columns "
+      "`ecu_rejects`, `ecu_input_valid`, `ecu_spoofed`) change within `within_s` (value: "
+      "latency)", _fault_detected,
+      FAULT, Field("within_s", "number", "longest accepted latency", unit="s", gt=0.0),
+      resolve=_resolve_detected)
+
+
+def _resolve_degraded(p: dict[str, Any], ctx: Context) -> dict[str, Any]:
+    f = _fault_ref(p, ctx)
+    return {**p, "at_s": f.at_s, "mask": int(Degraded[p["flag"].upper()])}
+
+
+def _degraded(rows: Sequence[Row], p: Mapping[str, Any], ctx: JudgeContext) -> Any:
     """Latency from the fault's start to the ECU reporting the Degraded flag."""
     _, after = _after(rows, p["at_s"])
     hit = _first(after, lambda r: int(_f(r, "degraded")) & p["mask"] != 0)
@@ -208,26 +376,17 @@ def _degraded(rows: Sequence[Row], p: Mapping[str, Any]) -> tuple[bool, Any, Any
     return latency <= p["within_s"] + 1e-9, latency, p["within_s"]
 
 
-_CHECKS: dict[str, Callable[[Sequence[Row], Mapping[str, Any]], tuple[bool, Any, Any]]] = {
-    "no_collision": lambda rows, p: _count(rows, lambda r: bool(int(_f(r, "collision")))),
-    "warning_within_s": _warning_within,
-    "no_warning": lambda rows, p: _count(rows, lambda r: int(_f(r, "warning")) != 0),
-    "no_lcacc": lambda rows, p: _count(rows, lambda r: r["mode"] == "LCACC"),
-    "mode_never": lambda rows, p: _count(rows, lambda r: r["mode"] == p["mode"]),
-    "mode_sequence": _mode_sequence,
-    "min_gap_ge_safe": _safe_gap_margin,
-    "min_gap_m": _min_gap,
-    "max_abs_jerk": _max_abs_jerk,
-    "min_speed_kmh": _min_speed,
-    "speed_within": _speed_within,
-    "lane_change_completed": _lane_change_completed,
-    "lane_unchanged": _lane_unchanged,
-    "max_decel": _max_decel,
-    "fault_detected": _fault_detected,
-    "degraded": _degraded,
-}
+_kind("degraded", "the ECU reports that `Degraded` bit (ECU_STATUS.DEGRADED) within "
+      "`within_s` of the fault's start (value: latency)", _degraded,
+      FAULT, Field("flag", "string", "the Degraded bit", choices=DEGRADED_NAMES),
+      Field("within_s", "number", "longest accepted latency", unit="s", gt=0.0),
+      resolve=_resolve_degraded, qualifier="flag")
 
 
+# the product kinds judged on every run register themselves too
+from hil.judge import drive as _drive  # noqa: E402, F401
+
+# ---------------------------------------------------------------------------- evaluation
 MANOEUVRE_PHASES = frozenset({"intent", "steering", "crossed"})
 
 
@@ -240,18 +399,43 @@ def _window(rows: Sequence[Row], e: Expectation) -> list[Row]:
             and (e.during is None or r["lc_phase"] in MANOEUVRE_PHASES)]
 
 
-def evaluate(expectations: Sequence[Expectation], rows: Sequence[Row]) -> list[CheckResult]:
-    """One result per expectation, in order."""
-    results = []
+def _num(x: Any) -> float | None:
+    return None if x is None else float(x)
+
+
+def judge(expectations: Sequence[Expectation], rows: Sequence[Row],
+          params: Params) -> tuple[list[CheckResult], dict[str, dict[str, Any]]]:
+    """(results in order, one line per part of multi-part kinds; the summary blocks of the
+    multi-part kinds by kind name, the first expectation of a kind)."""
+    ctx = JudgeContext(params)
+    results: list[CheckResult] = []
+    blocks: dict[str, dict[str, Any]] = {}
     for e in expectations:
         window = _window(rows, e)
         if not window:
             results.append(CheckResult(e.name, False, None, None))
             continue
-        passed, value, limit = _CHECKS[e.kind](window, e.params)
-        results.append(CheckResult(
-            e.name, bool(passed),
-            None if value is None else float(value),
-            None if limit is None else float(limit),
-        ))
-    return results
+        out = KINDS[e.kind].check(window, e.params, ctx)
+        if isinstance(out, Report):
+            blocks.setdefault(e.kind, out.detail)
+            results += [CheckResult(f"{e.name}.{p.part}", bool(p.passed), _num(p.value),
+                                    _num(p.limit)) for p in out.parts]
+            continue
+        passed, value, limit = out
+        results.append(CheckResult(e.name, bool(passed), _num(value), _num(limit)))
+    return results, blocks
+
+
+def evaluate(expectations: Sequence[Expectation], rows: Sequence[Row],
+             params: Params) -> list[CheckResult]:
+    """One result per expectation (per part of a multi-part kind), in order, judged with the
+    run's controller parameters."""
+    return judge(expectations, rows, params)[0]
+
+
+def measure(kind: str, rows: Sequence[Row], params: Params) -> dict[str, Any]:
+    """The summary block of a multi-part kind at its default limits, over all rows (for a
+    default kind the scenario opted out of: reported, not judged)."""
+    k = KINDS[kind]
+    out = k.check(rows, k.defaults(), JudgeContext(params))
+    return dict(out.detail) if isinstance(out, Report) else {}

@@ -19,9 +19,10 @@ from typing import Any
 import can
 
 from hil.analysis.summary import clean_json, percentiles_us, trace_metrics
-from hil.judge.expectations import evaluate
+from hil.judge.expectations import judge, measure
 from hil.rig.bus_server import EmbeddedBus
 from hil.rig.processes import Node, child_env, describe_exit, python_module_argv, wait_any
+from hil.rig.run_params import run_params
 from hil.scenario.schema import Scenario
 from hil.trace import read_trace
 from lcacc_ecu.can.bus import BusOptions, open_bus, resolve_config
@@ -162,6 +163,10 @@ def _supervise(cfg: RunConfig, ecu: Node, plant: Node, progress: _SyncProgress) 
                 f"last lines of {dead.name}.log:\n{dead.tail()}")
 
 
+#: Default kinds whose result block is a top-level summary entry (under the kind's name).
+DEFAULT_BLOCKS = ("iso15622", "comfort", "time_gap")
+
+
 def build_summary(
     cfg: RunConfig,
     bus_opts: BusOptions,
@@ -175,7 +180,11 @@ def build_summary(
     rows = read_trace(trace_path) if trace_path.exists() else []
     ecu = _read_json(out / "ecu_stats.json")
     plant = _read_json(out / "plant.json")
-    checks = [vars(c) for c in evaluate(cfg.scenario.expectations, rows)] if rows else []
+    params = run_params(cfg.params_file)
+    results, blocks = judge(cfg.scenario.expectations, rows, params) if rows else ([], {})
+    for o in cfg.scenario.opt_outs if rows else ():
+        blocks[o.kind] = {**measure(o.kind, rows, params), "judged": False, "reason": o.reason}
+    checks = [vars(c) for c in results]
     sim_time = float(rows[-1]["t_s"]) + cfg.scenario.step_s if rows else 0.0
     frames = ecu.get("frames", {})
     completed = bool(rows) and error is None and plant.get("completed", False)
@@ -194,6 +203,9 @@ def build_summary(
                                  if plant.get("loop_wall_s") else None),
         "ecu_cycles": ecu.get("cycles", 0),
         **metrics,
+        # the product checks judged on every run (hil/judge/drive.py); None: no trace
+        **{kind: blocks.get(kind) for kind in DEFAULT_BLOCKS},
+        "opted_out": [{"kind": o.kind, "reason": o.reason} for o in cfg.scenario.opt_outs],
         "ecu_compute_us": ecu.get("compute_us", percentiles_us([])),
         "ecu_lateness_us": ecu.get("lateness_us", percentiles_us([])),
         "ecu_period_mean_ms": ecu.get("period_mean_ms"),

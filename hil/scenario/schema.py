@@ -18,6 +18,14 @@ from pathlib import Path
 from typing import Any
 
 from hil.judge.expectations import Expectation
+from hil.judge.registry import (
+    Context,
+    OptOut,
+    ParamProblem,
+    default_kinds,
+    parse_expectation,
+    with_defaults,
+)
 from hil.plant.driver import (
     OBEDIENCE,
     SETTING_KINDS,
@@ -29,14 +37,10 @@ from hil.plant.driver import (
 from hil.plant.sensors import SensorSpec
 from hil.plant.traffic import BrakeEvent, IdmParams, LaneChangeEvent, SpeedEvent, VehicleSpec
 from hil.scenario.faults import FaultError, FaultSpec, check_fault
-from lcacc_ecu.can.contract import ECU_CONSUMED, FaultKind
-from lcacc_ecu.core.types import Degraded
+from lcacc_ecu.can.contract import FaultKind
 
-ROLE_NAMES = ("lo", "ld", "ro", "rd")
-MODE_NAMES = ("OFF", "CC", "ACC", "LCACC", "FAULT")
 PLANT_FACTORS = ("mass_factor", "drag_factor", "roll_factor", "torque_factor", "brake_factor")
 FAULT_KINDS = tuple(k.name.lower() for k in FaultKind if k is not FaultKind.NONE)
-DEGRADED_NAMES = tuple(d.name.lower() for d in Degraded)  # type: ignore[union-attr]
 
 
 class ScenarioError(ValueError):
@@ -74,6 +78,7 @@ class Scenario:
     source: str = ""
     watchdog_s: float = 0.3  # plant watchdog: no ECU command this long -> throttle released
     faults: tuple[FaultSpec, ...] = ()
+    opt_outs: tuple[OptOut, ...] = ()  # default expectation kinds switched off, with reasons
 
 
 # ---------------------------------------------------------------------------- schema reader
@@ -354,89 +359,27 @@ def _faults(root: _Table, duration_s: float, seed: int) -> tuple[FaultSpec, ...]
     return tuple(out)
 
 
-def _fault_ref(e: _Table, faults: tuple[FaultSpec, ...]) -> FaultSpec:
-    index = e.int_("fault", 0, ge=0)
-    if index >= len(faults):
-        raise e.error("fault", f"no [[faults]] entry {index} (the scenario has {len(faults)})")
-    return faults[index]
-
-
 # ---------------------------------------------------------------------------- expectations
-def _exp_params(e: _Table, kind: str, faults: tuple[FaultSpec, ...] = ()) -> dict[str, Any]:
-    """Per-kind parameters (the checks module interprets them)."""
-    if kind == "fault_detected":
-        f = _fault_ref(e, faults)
-        bit = ECU_CONSUMED.index(f.message) if f.message in ECU_CONSUMED else None
-        return {"within_s": e.num("within_s", gt=0.0), "at_s": f.at_s, "bit": bit,
-                "spoof": f.kind is FaultKind.SPOOF}
-    if kind == "degraded":
-        f = _fault_ref(e, faults)
-        flag = e.str_("flag", choices=DEGRADED_NAMES)
-        return {"within_s": e.num("within_s", gt=0.0), "at_s": f.at_s,
-                "mask": int(Degraded[flag.upper()])}
-    if kind == "warning_within_s":
-        return {"within_s": e.num("within_s", gt=0.0)}
-    if kind == "lane_change_completed":
-        return {"within_s": e.num("within_s", None, gt=0.0)}
-    if kind == "mode_sequence":
-        modes = e._raw("modes", _REQUIRED)
-        if not isinstance(modes, list) or not modes:
-            raise e.error("modes", "must be a non-empty list of mode names")
-        for i, m in enumerate(modes):
-            if m not in MODE_NAMES:
-                raise e.error(f"modes[{i}]", f"must be one of {', '.join(MODE_NAMES)} "
-                              f"(got {m!r})")
-        return {"modes": tuple(modes)}
-    if kind == "mode_never":
-        return {"mode": e.str_("mode", choices=MODE_NAMES)}
-    if kind in ("min_gap_ge_safe", "min_gap_m"):
-        p: dict[str, Any] = {"role": e.str_("role", choices=ROLE_NAMES)}
-        if kind == "min_gap_m":
-            p["ge_m"] = e.num("ge_m", ge=0.0)
-        else:
-            p["thw_s"] = e.num("thw_s", None, gt=0.0)
-            p["ttc_s"] = e.num("ttc_s", None, gt=0.0)
-        return p
-    if kind == "max_abs_jerk":
-        return {"limit_mps3": e.num("limit_mps3", gt=0.0),
-                "window_s": e.num("window_s", 0.5, gt=0.0),
-                "signal": e.str_("signal", "a_host", ("a_host", "a_des"))}
-    if kind == "min_speed_kmh":
-        ge, le = e.num("ge", None, ge=0.0), e.num("le", None, ge=0.0)
-        if ge is None and le is None:
-            raise e.error("ge", "give ge, le or both")
-        return {"ge": ge, "le": le}
-    if kind == "speed_within":
-        return {"target_kmh": e.num("target_kmh", ge=0.0), "tol_kmh": e.num("tol_kmh", gt=0.0)}
-    if kind == "max_decel":
-        return {"limit_mps2": e.num("limit_mps2", gt=0.0)}
-    return {}  # no_collision, no_lcacc, no_warning, lane_unchanged
-
-
-EXPECTATION_KINDS = ("no_collision", "warning_within_s", "no_warning", "no_lcacc", "mode_never",
-                     "mode_sequence", "min_gap_ge_safe", "min_gap_m", "max_abs_jerk",
-                     "min_speed_kmh", "speed_within", "lane_change_completed", "lane_unchanged",
-                     "max_decel", "fault_detected", "degraded")
-
-
-def _expectations(root: _Table, duration_s: float,
-                  faults: tuple[FaultSpec, ...] = ()) -> tuple[Expectation, ...]:
-    out = []
+def _expectations(root: _Table, duration_s: float, faults: tuple[FaultSpec, ...] = ()
+                  ) -> tuple[tuple[Expectation, ...], tuple[OptOut, ...]]:
+    """``[[expectations]]`` through the judge's registry, plus the default kinds the file
+    neither lists nor opts out of (each kind at most once when it is a default kind)."""
+    listed: list[Expectation] = []
+    opt_outs: list[OptOut] = []
+    ctx = Context(duration_s=duration_s, faults=faults)
+    seen_defaults: dict[str, str] = {}
     for e in root.tables("expectations"):
-        kind = e.str_("kind", choices=EXPECTATION_KINDS)
-        params = _exp_params(e, kind, faults)
-        from_s = e.num("from_s", None, ge=0.0, le=duration_s)
-        to_s = e.num("to_s", None, ge=0.0, le=duration_s)
-        if from_s is not None and to_s is not None and to_s <= from_s:
-            raise e.error("to_s", f"must be > from_s ({from_s:g})")
-        during = e.str_("during", None, choices=("manoeuvre",))
-        qualifier = params.get("role") or params.get("mode") or (
-            e.data.get("flag") if kind == "degraded" else None)
-        default_name = f"{kind}_{qualifier}" if qualifier else kind
-        name = e.str_("name", default_name)
-        e.done()
-        out.append(Expectation(kind, name, params, from_s, to_s, during))
-    return tuple(out)
+        try:  # the registry also rejects unknown keys
+            got = parse_expectation(e.data, ctx)
+        except ParamProblem as exc:
+            raise e.error(exc.field, exc.problem) from None
+        if got.kind in {k.name for k in default_kinds()}:
+            if got.kind in seen_defaults:
+                raise e.error("kind", f"default kind {got.kind!r} already given at "
+                              f"{seen_defaults[got.kind]}")
+            seen_defaults[got.kind] = e.path
+        (opt_outs if isinstance(got, OptOut) else listed).append(got)  # type: ignore[arg-type]
+    return with_defaults(listed, opt_outs), tuple(opt_outs)
 
 
 # ---------------------------------------------------------------------------- entry points
@@ -469,7 +412,7 @@ def scenario_from_dict(data: Mapping[str, Any], file: str = "<scenario>") -> Sce
     sensors = _sensors(root.table("sensors"))
     plant = _plant(root.table("plant"))
     faults = _faults(root, duration, seed)
-    expectations = _expectations(root, duration, faults)
+    expectations, opt_outs = _expectations(root, duration, faults)
     root.done()
     return Scenario(
         name=name, description=description, duration_s=duration, step_s=step, seed=seed,
@@ -477,7 +420,7 @@ def scenario_from_dict(data: Mapping[str, Any], file: str = "<scenario>") -> Sce
         host_lane=sc["host_lane"], host_speed_mps=sc["host_speed_mps"],
         host_length_m=sc["host_length_m"], host_width_m=host_width, driver=driver,
         vehicles=vehicles, sensors=sensors, plant=plant, expectations=expectations,
-        source=file, watchdog_s=watchdog, faults=faults,
+        source=file, watchdog_s=watchdog, faults=faults, opt_outs=opt_outs,
     )
 
 

@@ -10,8 +10,9 @@ import can
 REQUIRED_KEYS = {
     "scenario", "controller", "clock", "interface", "channel", "sim_time_s", "wall_time_s",
     "ecu_cycles", "collision", "min_gap_m", "max_accel_mps2", "min_accel_mps2",
-    "max_abs_jerk_mps3", "min_speed_kmh", "lane_change", "modes", "ecu_compute_us",
-    "deadline_misses", "frames", "checks", "passed",
+    "max_abs_jerk_step_mps3", "min_speed_kmh", "lane_change", "modes", "ecu_compute_us",
+    "deadline_misses", "frames", "checks", "passed", "iso15622", "comfort", "time_gap",
+    "opted_out",
 }
 
 

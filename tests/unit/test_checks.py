@@ -7,8 +7,9 @@ from typing import Any
 
 import pytest
 
-from hil.judge.expectations import _CHECKS, Expectation, evaluate
-from hil.scenario.schema import EXPECTATION_KINDS
+from hil.judge.expectations import Expectation, evaluate
+from hil.judge.registry import KINDS, kind_names
+from lcacc_ecu.core.params import Params
 
 NAN = math.nan
 
@@ -29,12 +30,16 @@ def rows(n: int = 11, **cols: Any) -> list[dict[str, Any]]:
 
 
 def one(kind: str, data: list[dict[str, Any]], from_s=None, to_s=None, **params: Any):
-    (res,) = evaluate([Expectation(kind, kind, params, from_s, to_s)], data)
+    (res,) = evaluate([Expectation(kind, kind, params, from_s, to_s)], data, P)
     return res
 
 
-def test_every_schema_kind_has_a_check() -> None:
-    assert set(EXPECTATION_KINDS) == set(_CHECKS)
+P = Params()
+
+
+def test_every_kind_has_a_check_and_old_names_still_resolve() -> None:
+    assert all(callable(k.check) for k in KINDS.values())
+    assert {"warning_within_s", "no_warning", "max_abs_jerk"} <= set(kind_names())
 
 
 def test_no_collision_counts_colliding_rows() -> None:
@@ -43,14 +48,18 @@ def test_no_collision_counts_colliding_rows() -> None:
     assert not r.passed and r.value == 2.0 and r.limit == 0.0
 
 
+def within(data: list[dict[str, Any]], within_s: float):
+    return one("warning_within", data, within_s=within_s, after_s=None)
+
+
 def test_warning_within_measures_from_the_intent() -> None:
     sig = [0.0] * 3 + [1.0] * 8  # intent at 0.3 s
     warn = [0.0] * 6 + [1.0] * 5  # warning at 0.6 s
-    r = one("warning_within_s", rows(turn_signal=sig, warning=warn), within_s=0.5)
+    r = within(rows(turn_signal=sig, warning=warn), within_s=0.5)
     assert r.passed and r.value == pytest.approx(0.3) and r.limit == 0.5
-    assert not one("warning_within_s", rows(turn_signal=sig, warning=warn), within_s=0.2).passed
-    assert one("warning_within_s", rows(turn_signal=sig), within_s=1.0).value is None
-    assert not one("warning_within_s", rows(warning=warn), within_s=1.0).passed  # no intent
+    assert not within(rows(turn_signal=sig, warning=warn), within_s=0.2).passed
+    assert within(rows(turn_signal=sig), within_s=1.0).value is None
+    assert not within(rows(warning=warn), within_s=1.0).passed  # no intent
 
 
 def test_mode_checks() -> None:
@@ -88,10 +97,10 @@ def test_min_gap_m_ignores_absent_rows() -> None:
 
 def test_max_abs_jerk_over_a_window() -> None:
     acc = [0.0] * 5 + [1.0] * 6  # a step of 1 m/s^2 between 0.4 and 0.5 s
-    r = one("max_abs_jerk", rows(a_host_mps2=acc), limit_mps3=3.0, window_s=0.2,
+    r = one("max_jerk_windowed", rows(a_host_mps2=acc), limit_mps3=3.0, window_s=0.2,
             signal="a_host")
     assert r.value == pytest.approx(5.0) and not r.passed  # 1 m/s^2 over 0.2 s
-    r = one("max_abs_jerk", rows(a_des_mps2=acc), limit_mps3=3.0, window_s=0.5,
+    r = one("max_jerk_windowed", rows(a_des_mps2=acc), limit_mps3=3.0, window_s=0.5,
             signal="a_des")
     assert r.value == pytest.approx(2.0) and r.passed
 
@@ -135,7 +144,8 @@ def test_during_manoeuvre_keeps_only_rows_of_a_lane_change_in_progress():
                                       ("crossed", 30.0), ("done", 0.0)]):
         rows.append({"t_s": i * 0.05, "lc_phase": phase, "gap_rd_m": gap, "v_rd_mps": 20.0})
     e = Expectation("min_gap_m", "rd", {"role": "rd", "ge_m": 25.0}, during="manoeuvre")
-    (result,) = evaluate([e], rows)
+    (result,) = evaluate([e], rows, P)
     assert result.passed and result.value == 30.0  # the 1 m before and 0 m after are outside
-    (everything,) = evaluate([Expectation("min_gap_m", "rd", {"role": "rd", "ge_m": 25.0})], rows)
+    (everything,) = evaluate([Expectation("min_gap_m", "rd", {"role": "rd", "ge_m": 25.0})],
+                             rows, P)
     assert not everything.passed and everything.value == 0.0

@@ -255,12 +255,12 @@ def test_fault_detected_measures_latency_to_rejects_validity_or_spoof_counts() -
     bit = 1 << ECU_CONSUMED.index("HOST_STATE")
     rows = [row(0.95, rejects=3), row(1.0, rejects=3), row(1.05, rejects=3),
             row(1.1, rejects=3, mask=0xFFF & ~bit, spoofed=1), row(1.15, degraded=64)]
-    got = {r.name: (r.passed, r.value) for r in evaluate(sc.expectations, rows)}
+    got = {r.name: (r.passed, r.value) for r in evaluate(sc.expectations[:3], rows, Params())}
     assert got["host"] == (True, pytest.approx(0.1))  # validity bit cleared at 1.1
     assert got["spoof"] == (True, pytest.approx(0.1))
     assert got["degraded_hold"] == (True, pytest.approx(0.15))
     late = [row(0.95), row(1.0), row(1.3, rejects=1)]
-    assert [r.passed for r in evaluate(sc.expectations[:1], late)] == [False]
+    assert [r.passed for r in evaluate(sc.expectations[:1], late, Params())] == [False]
 
 
 # -- live injection -----------------------------------------------------------------------

@@ -1,0 +1,391 @@
+"""Product kinds judged on every run: ISO 15622 following limits, comfort, time gap.
+
+They are ``default`` kinds (:mod:`hil.judge.registry`): every scenario gets them with the
+limits below unless it tightens them or opts out with a written reason. Definitions:
+
+- Automatic modes: CC, ACC, LCACC. ISO 15622 is judged on the ECU's command ``a_des_mps2``.
+- Steady window (:func:`steady_windows`): a stretch of rows where the situation is constant
+  (CC or ACC engaged; no lane change in progress; the same Lo throughout, driving at constant
+  speed, or no Lo within the ACC range; set speed and time-gap setting unchanged; no takeover
+  request, pedal, Degraded flag or FAULT), taken from ``SETTLE_S`` after its start (the last
+  change) and kept when what remains lasts at least ``STEADY_MIN_S``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from itertools import pairwise
+from typing import Any
+
+import numpy as np
+
+from hil.judge.registry import Field, Kind, Part, Report, register
+
+Row = Mapping[str, Any]
+AUTOMATIC = frozenset({"CC", "ACC", "LCACC"})
+STEADY_MODES = frozenset({"CC", "ACC"})
+IN_LANE_CHANGE = frozenset({"intent", "steering", "crossed"})
+V_LOW_MPS, V_HIGH_MPS = 5.0, 20.0  # ISO 15622 speed breakpoints
+AVG_ACCEL_S, AVG_JERK_S = 2.0, 1.0  # ISO 15622 averaging windows
+SETTLE_S = 5.0  # a steady window starts this long after the last change ...
+STEADY_MIN_S = 5.0  # ... and lasts at least this long
+LO_ACCEL_STEADY_MPS2 = 0.1  # |a_lo| below this: Lo drives at constant speed
+LO_JUMP_M = 3.0  # gap change per row beyond the relative motion: another vehicle became Lo
+LAT_VEL_STEADY_MPS = 0.1  # lateral speed above this: a lane change (or its abort) is moving
+SWITCH_IDLE_S = 0.5  # throttle <-> brake with at most this long of neither: a direct switch
+FOLLOW_BELOW_SET_MPS = 1.0  # steady following: host at least this far below v_set ...
+FOLLOW_MIN_SPEED_MPS = 5.0  # ... and this fast (a THW means nothing at standstill)
+TIME_GAP_TOL_S = 0.05  # half the 0.1 s resolution of ECU_STATUS.TIME_GAP
+TIME_GAP_SETTLE_S = 0.5  # effective gap checked once the setting is this old
+TAU_MIN_S, TAU_MAX_S = 0.8, 2.2  # supported range when the parameter set has none
+
+
+def _f(row: Row, key: str, default: float = 0.0) -> float:
+    v = row.get(key)
+    return default if v is None else float(v)
+
+
+def _dt(t: np.ndarray) -> float:
+    return float(np.median(np.diff(t))) if len(t) > 1 else 0.05
+
+
+def speed_limit(v_mps: float, low: float, high: float) -> float:
+    """ISO 15622 speed-dependent limit: ``low`` below 5 m/s, ``high`` above 20 m/s, linear."""
+    if v_mps <= V_LOW_MPS:
+        return low
+    if v_mps >= V_HIGH_MPS:
+        return high
+    return low + (high - low) * (v_mps - V_LOW_MPS) / (V_HIGH_MPS - V_LOW_MPS)
+
+
+def _round(x: float | None, nd: int = 3) -> float | None:
+    return None if x is None or not math.isfinite(x) else round(float(x), nd)
+
+
+# ---------------------------------------------------------------------------- ISO 15622
+def iso15622(rows: Sequence[Row], p: Mapping[str, Any], ctx: Any = None) -> Report:
+    """Speed-dependent limits on the 2 s average of ``a_des`` (deceleration, acceleration)
+    and on its 1 s jerk |a(t) - a(t - 1 s)| / 1 s, at each automatic-mode sample whose window
+    holds no takeover request. Window samples outside automatic modes are left out of the
+    average; a jerk sample needs both ends automatic."""
+    t = np.array([_f(r, "t_s") for r in rows])
+    a = np.array([_f(r, "a_des_mps2") for r in rows])
+    v = np.array([_f(r, "v_host_mps") for r in rows])
+    auto = np.array([str(r["mode"]) in AUTOMATIC for r in rows])
+    take = np.array([_f(r, "takeover") != 0 for r in rows])
+    dt = _dt(t)
+    k_avg, k_jerk = max(1, round(AVG_ACCEL_S / dt)), max(1, round(AVG_JERK_S / dt))
+    worst = {"decel": -math.inf, "accel": -math.inf, "jerk": -math.inf}
+    excess = dict(worst)
+    count = dict.fromkeys(worst, 0)
+    exempt = 0
+    for i in range(len(rows)):
+        if not auto[i]:
+            continue
+        lo = max(0, i - k_avg + 1)
+        if take[lo:i + 1].any():
+            exempt += 1
+            continue
+        win = a[lo:i + 1][auto[lo:i + 1]]
+        mean = float(win.mean())
+        figures = {"decel": (-mean, speed_limit(v[i], p["decel_low_mps2"], p["decel_high_mps2"])),
+                   "accel": (mean, speed_limit(v[i], p["accel_low_mps2"], p["accel_high_mps2"]))}
+        j = i - k_jerk
+        if j >= 0 and auto[j] and not take[j:i + 1].any():
+            jerk = abs(a[i] - a[j]) / (t[i] - t[j])
+            figures["jerk"] = (jerk, speed_limit(v[i], p["jerk_low_mps3"], p["jerk_high_mps3"]))
+        for name, (value, limit) in figures.items():
+            worst[name] = max(worst[name], value)
+            excess[name] = max(excess[name], value - limit)
+            if value > limit + 1e-9:
+                count[name] += 1
+    parts = []
+    for name, label in (("decel", "decel_2s"), ("accel", "accel_2s"), ("jerk", "jerk_1s")):
+        judged = math.isfinite(excess[name])
+        parts.append(Part(label, count[name] == 0, excess[name] if judged else None, 0.0))
+    total = sum(count.values())
+    detail = {
+        "decel_2s_max_mps2": _round(max(0.0, worst["decel"]) if math.isfinite(worst["decel"])
+                                    else None),
+        "accel_2s_max_mps2": _round(max(0.0, worst["accel"]) if math.isfinite(worst["accel"])
+                                    else None),
+        "jerk_1s_max_mps3": _round(worst["jerk"]),
+        "violations": total,
+        "violations_by_limit": count,
+        "exempt_takeover_samples": exempt,
+        "passed": total == 0,
+    }
+    return Report(parts, detail)
+
+
+def _limit(name: str, default: float, unit: str, doc: str) -> Field:
+    return Field(name, "number", doc, default=default, unit=unit, gt=0.0, tighten="le")
+
+
+register(Kind(
+    "iso15622",
+    "ISO 15622:2018 following limits on the ECU's command `a_des` in CC/ACC/LCACC, each "
+    "sample against its host speed's limit (the value below 5 m/s, the value above 20 m/s, "
+    "linear between): 2 s average deceleration and acceleration, 1 s jerk abs(a(t) - "
+    "a(t - 1 s)) / 1 s; samples with a takeover request in their window are exempt. Parts "
+    "`.decel_2s`, `.accel_2s`, `.jerk_1s` (value: worst excess over the limit, <= 0 passes)",
+    (
+        _limit("decel_low_mps2", 5.0, "m/s^2", "2 s average deceleration below 5 m/s"),
+        _limit("decel_high_mps2", 3.5, "m/s^2", "2 s average deceleration above 20 m/s"),
+        _limit("accel_low_mps2", 4.0, "m/s^2", "2 s average acceleration below 5 m/s"),
+        _limit("accel_high_mps2", 2.0, "m/s^2", "2 s average acceleration above 20 m/s"),
+        _limit("jerk_low_mps3", 5.0, "m/s^3", "1 s jerk below 5 m/s"),
+        _limit("jerk_high_mps3", 2.5, "m/s^3", "1 s jerk above 20 m/s"),
+    ),
+    iso15622, default=True,
+))
+
+
+# ---------------------------------------------------------------------------- steady windows
+def _lo_present(r: Row, acc_range_m: float) -> bool:
+    gap = _f(r, "gap_lo_m", math.nan)
+    return math.isfinite(gap) and gap <= acc_range_m
+
+
+def _calm(r: Row, acc_range_m: float) -> bool:
+    """No reason in this row alone why the situation would not be steady."""
+    return (str(r["mode"]) in STEADY_MODES
+            and str(r.get("lc_phase", "none")) not in IN_LANE_CHANGE
+            and _f(r, "turn_signal") == 0
+            and abs(_f(r, "lat_vel_mps")) <= LAT_VEL_STEADY_MPS
+            and _f(r, "takeover") == 0 and _f(r, "pedal_brake") == 0
+            and _f(r, "pedal_gas") == 0 and _f(r, "degraded") == 0
+            and (not _lo_present(r, acc_range_m)
+                 or abs(_f(r, "a_lo_mps2")) <= LO_ACCEL_STEADY_MPS2))
+
+
+def _same_situation(prev: Row, r: Row, acc_range_m: float) -> bool:
+    """Nothing changed from ``prev`` to ``r``: mode, lane, settings and the Lo."""
+    if (str(prev["mode"]) != str(r["mode"])
+            or _f(prev, "lane_index") != _f(r, "lane_index")
+            or abs(_f(prev, "set_speed_mps") - _f(r, "set_speed_mps")) > 1e-6
+            or abs(_f(prev, "time_gap_set_s") - _f(r, "time_gap_set_s")) > 1e-6):
+        return False
+    had, has = _lo_present(prev, acc_range_m), _lo_present(r, acc_range_m)
+    if had != has:
+        return False
+    if has:
+        dt = _f(r, "t_s") - _f(prev, "t_s")
+        expected = (_f(r, "v_lo_mps") - _f(r, "v_host_mps")) * dt
+        if abs(_f(r, "gap_lo_m") - _f(prev, "gap_lo_m") - expected) > LO_JUMP_M:
+            return False
+    return True
+
+
+def steady_windows(rows: Sequence[Row], acc_range_m: float) -> list[list[Row]]:
+    """The steady windows of the rows (definition: module docstring)."""
+    segments: list[list[Row]] = []
+    for i, r in enumerate(rows):
+        if not _calm(r, acc_range_m):
+            segments.append([])
+            continue
+        if not segments or not segments[-1] or not _same_situation(rows[i - 1], r, acc_range_m):
+            segments.append([])
+        segments[-1].append(r)
+    out = []
+    for seg in segments:
+        if not seg:
+            continue
+        start = _f(seg[0], "t_s") + SETTLE_S
+        win = [r for r in seg if _f(r, "t_s") >= start - 1e-9]
+        if win and _f(win[-1], "t_s") - _f(win[0], "t_s") >= STEADY_MIN_S - 1e-9:
+            out.append(win)
+    return out
+
+
+def _span_min(win: Sequence[Row]) -> float:
+    """Duration of a window in minutes (rows stand for one step each)."""
+    t = np.array([_f(r, "t_s") for r in win])
+    return len(win) * _dt(t) / 60.0
+
+
+def direct_switches(win: Sequence[Row]) -> int:
+    """Throttle > 0 -> brake > 0 (or back) with at most ``SWITCH_IDLE_S`` of neither between,
+    on the ECU's commands as the plant received them (``throttle_deg``, ``brake_pa``)."""
+    dt = _dt(np.array([_f(r, "t_s") for r in win]))
+    last: str | None = None
+    last_t = -math.inf
+    n = 0
+    for r in win:
+        t = _f(r, "t_s")
+        now = ("throttle" if _f(r, "throttle_deg") > 0 else
+               "brake" if _f(r, "brake_pa") > 0 else None)
+        if now is None:
+            continue
+        if last is not None and now != last and t - last_t - dt <= SWITCH_IDLE_S + 1e-6:
+            n += 1  # the rows strictly between the two commands had neither
+        last, last_t = now, t
+    return n
+
+
+def gear_shifts(win: Sequence[Row]) -> int:
+    gears = [_f(r, "gear") for r in win]
+    return sum(1 for a, b in pairwise(gears) if a != b)
+
+
+def set_speed_overshoot_kmh(rows: Sequence[Row]) -> float | None:
+    """Largest v_host - v_set (km/h) after the host reached v_set from below, in CC/ACC/LCACC.
+
+    Armed once the host is below v_set since the last set-speed change, engagement or gas
+    pedal (so coming down from above after v_set was lowered does not count until the host
+    has been below it). None when never engaged."""
+    worst: float | None = None
+    armed = False
+    prev_set: float | None = None
+    for r in rows:
+        if str(r["mode"]) not in AUTOMATIC or _f(r, "pedal_gas") != 0:
+            armed, prev_set = False, None
+            continue
+        v, v_set = _f(r, "v_host_mps"), _f(r, "set_speed_mps")
+        if prev_set is None or abs(v_set - prev_set) > 1e-6:
+            armed = False
+        prev_set = v_set
+        worst = 0.0 if worst is None else worst
+        if v < v_set:
+            armed = True
+        elif armed:
+            worst = max(worst, (v - v_set) * 3.6)
+    return worst
+
+
+def comfort(rows: Sequence[Row], p: Mapping[str, Any], ctx: Any) -> Report:
+    wins = steady_windows(rows, ctx.params.modes.acc_range_m)
+    minutes = sum(_span_min(w) for w in wins)
+    overshoot = set_speed_overshoot_kmh(rows)
+    if wins:
+        switches = sum(direct_switches(w) for w in wins) / minutes
+        shifts = sum(gear_shifts(w) for w in wins) / minutes
+        std = max(float(np.std([_f(r, "a_des_mps2") for r in w])) for w in wins)
+    else:
+        switches = shifts = std = None
+
+    def part(name: str, value: float | None, limit: float) -> Part:
+        return Part(name, value is None or value <= limit + 1e-9, value, limit)
+
+    parts = [
+        part("throttle_brake_switches_per_min", switches, p["switches_per_min"]),
+        part("gear_shifts_per_min", shifts, p["gear_shifts_per_min"]),
+        part("a_des_std_steady_mps2", std, p["a_des_std_mps2"]),
+        part("set_speed_overshoot_kmh", overshoot, p["overshoot_kmh"]),
+    ]
+    detail: dict[str, Any] = {
+        "throttle_brake_switches_per_min": _round(switches),
+        "gear_shifts_per_min": _round(shifts),
+        "a_des_std_steady_mps2": _round(std, 4),
+        "set_speed_overshoot_kmh": _round(overshoot),
+        "steady_windows": [[_round(_f(w[0], "t_s")), _round(_f(w[-1], "t_s"))] for w in wins],
+        "steady_s": _round(minutes * 60.0),
+        "passed": all(x.passed for x in parts),
+    }
+    if not wins:
+        detail["note"] = "no steady window: the steady parts are null and pass unjudged"
+    return Report(parts, detail)
+
+
+register(Kind(
+    "comfort",
+    "in steady windows (constant situation for >= 5 s, from 5 s after the last change; "
+    "docs below): direct throttle<->brake switches per minute, gear shifts per minute, the "
+    "standard deviation of `a_des` (worst window); over the run in CC/ACC/LCACC: set-speed "
+    "overshoot after reaching v_set from below. Without a steady window the steady parts are "
+    "null and pass",
+    (
+        Field("switches_per_min", "number", "direct throttle<->brake switches", default=0.0,
+              unit="1/min", ge=0.0, tighten="le"),
+        Field("gear_shifts_per_min", "number", "gear changes", default=2.0, unit="1/min",
+              ge=0.0, tighten="le"),
+        Field("a_des_std_mps2", "number", "std of the command in a steady window",
+              default=0.05, unit="m/s^2", ge=0.0, tighten="le"),
+        Field("overshoot_kmh", "number", "host speed above v_set after reaching it",
+              default=2.0, unit="km/h", ge=0.0, tighten="le"),
+    ),
+    comfort, default=True,
+))
+
+
+# ---------------------------------------------------------------------------- time gap
+def tau_range(params: Any) -> tuple[float, float]:
+    """The supported time-gap range: ``following.tau_min_s/tau_max_s`` of the run's
+    parameter set, or 0.8-2.2 s while the set has no such fields."""
+    following = params.following
+    return (float(getattr(following, "tau_min_s", TAU_MIN_S)),
+            float(getattr(following, "tau_max_s", TAU_MAX_S)))
+
+
+def following_windows(rows: Sequence[Row], acc_range_m: float) -> list[list[Row]]:
+    """Steady windows in which the host follows a Lo: ACC, Lo in range, host clearly below
+    v_set and moving (>= 5 m/s) throughout."""
+    return [w for w in steady_windows(rows, acc_range_m)
+            if all(str(r["mode"]) == "ACC" and _lo_present(r, acc_range_m)
+                   and _f(r, "v_host_mps") <= _f(r, "set_speed_mps") - FOLLOW_BELOW_SET_MPS
+                   and _f(r, "v_host_mps") >= FOLLOW_MIN_SPEED_MPS
+                   for r in w)]
+
+
+def time_gap(rows: Sequence[Row], p: Mapping[str, Any], ctx: Any) -> Report:
+    params = ctx.params
+    tau_min, tau_max = tau_range(params)
+    # effective == clamp(selected) in automatic modes once the setting is TIME_GAP_SETTLE_S old
+    eff_err: float | None = None
+    changed_at, prev_sel = -math.inf, None
+    for r in rows:
+        sel, t = _f(r, "time_gap_set_s"), _f(r, "t_s")
+        if prev_sel is None or sel != prev_sel:
+            changed_at, prev_sel = t, sel
+        if str(r["mode"]) not in AUTOMATIC or t - changed_at < TIME_GAP_SETTLE_S - 1e-9:
+            continue
+        eff = _f(r, "time_gap_eff_s", math.nan)
+        err = abs(eff - min(max(sel, tau_min), tau_max)) if math.isfinite(eff) else math.inf
+        eff_err = err if eff_err is None else max(eff_err, err)
+    wins = following_windows(rows, params.modes.acc_range_m)
+    worst: tuple[float, float, float, float] | None = None  # rel error, sel, eff, actual
+    for w in wins:
+        actual = float(np.mean([_f(r, "gap_lo_m") / _f(r, "v_host_mps") for r in w]))
+        eff = float(np.mean([_f(r, "time_gap_eff_s", math.nan) for r in w]))
+        sel = _f(w[-1], "time_gap_set_s")
+        rel = abs(actual - eff) / eff if math.isfinite(eff) and eff > 0 else math.inf
+        if worst is None or rel > worst[0]:
+            worst = (rel, sel, eff, actual)
+    last = rows[-1]
+    parts = [
+        Part("effective", eff_err is None or eff_err <= TIME_GAP_TOL_S + 1e-9, eff_err,
+             TIME_GAP_TOL_S),
+        Part("steady_actual", worst is None or worst[0] <= p["tol_rel"] + 1e-9,
+             None if worst is None else worst[0], p["tol_rel"]),
+    ]
+    detail = {
+        "selected_s": _round(worst[1] if worst else _f(last, "time_gap_set_s")),
+        "effective_s": _round(worst[2] if worst else _f(last, "time_gap_eff_s", math.nan)),
+        "steady_actual_s": _round(worst[3]) if worst else None,
+        "steady_rel_error": _round(worst[0], 4) if worst else None,
+        "supported_range_s": [tau_min, tau_max],
+        "effective_max_error_s": _round(eff_err, 4),
+        "following_windows": [[_round(_f(w[0], "t_s")), _round(_f(w[-1], "t_s"))]
+                              for w in wins],
+        "passed": all(x.passed for x in parts),
+    }
+    if worst is None:
+        detail["note"] = "no steady following window: steady_actual is null and passes unjudged"
+    return Report(parts, detail)
+
+
+register(Kind(
+    "time_gap",
+    "the gap the ECU targets (`time_gap_eff_s`) equals the driver's setting clamped to the "
+    "supported range (`following.tau_min_s/tau_max_s` of the run's parameters, else "
+    "0.8-2.2 s) within 0.05 s, in CC/ACC/LCACC once the setting is 0.5 s old (part "
+    "`.effective`, value: worst error, s); the measured THW gap_lo / v_host, averaged over "
+    "each steady following window (ACC, Lo in range, host >= 1 m/s below v_set and >= 5 m/s), "
+    "is within "
+    "`tol_rel` of the effective gap (part `.steady_actual`, value: worst relative error; "
+    "null and passing without such a window)",
+    (Field("tol_rel", "number", "relative tolerance of the steady THW", default=0.10,
+           gt=0.0, tighten="le"),),
+    time_gap, default=True,
+))

@@ -1,0 +1,286 @@
+"""The default product checks (ISO 15622, comfort, time gap), their TOML syntax, and the run's
+parameters reaching the judge; synthetic traces with hand-computed values."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from hil.judge import drive
+from hil.judge.expectations import Expectation, evaluate, judge
+from hil.judge.registry import KINDS
+from hil.rig.run_params import run_params
+from hil.scenario.schema import ScenarioError, scenario_from_dict
+from lcacc_ecu.core.params import Params
+
+NAN = math.nan
+P = Params()
+REPO = Path(__file__).resolve().parents[2]
+
+
+def rows(n: int, dt: float = 0.05, **cols: Any) -> list[dict[str, Any]]:
+    """n rows every dt; each column a constant, a per-row list or a function of t."""
+    base: dict[str, Any] = {
+        "v_host_mps": 20.0, "a_des_mps2": 0.0, "mode": "CC", "takeover": 0.0,
+        "gap_lo_m": NAN, "v_lo_mps": NAN, "a_lo_mps2": NAN, "lc_phase": "none",
+        "turn_signal": 0.0, "lat_vel_mps": 0.0, "pedal_brake": 0.0, "pedal_gas": 0.0,
+        "degraded": 0.0, "lane_index": 0.0, "set_speed_mps": 25.0, "time_gap_set_s": 1.5,
+        "time_gap_eff_s": 1.5, "throttle_deg": 10.0, "brake_pa": 0.0, "gear": 6.0,
+        "a_host_mps2": 0.0, "warning": 0.0, "collision": 0.0,
+    }
+    base.update(cols)
+    out = []
+    for i in range(n):
+        t = round(dt * i, 10)
+        r = {k: (v[i] if isinstance(v, list) else v(t) if callable(v) else v)
+             for k, v in base.items()}
+        r["t_s"] = t
+        out.append(r)
+    return out
+
+
+def parts(kind: str, data: list[dict[str, Any]], **over: Any) -> dict[str, Any]:
+    params = {**KINDS[kind].defaults(), **over}
+    return {r.name.split(".", 1)[1]: r for r in
+            evaluate([Expectation(kind, kind, params)], data, P)}
+
+
+# ---------------------------------------------------------------------------- ISO 15622
+@pytest.mark.parametrize(("v", "decel", "accel", "jerk"), [
+    (3.0, 5.0, 4.0, 5.0),      # below 5 m/s: the low limits
+    (12.5, 4.25, 3.0, 3.75),   # half way: 5 + (3.5 - 5) / 2, 4 + (2 - 4) / 2, 5 + (2.5 - 5) / 2
+    (25.0, 3.5, 2.0, 2.5),     # above 20 m/s: the high limits
+])
+def test_iso_limits_depend_on_speed(v: float, decel: float, accel: float, jerk: float) -> None:
+    assert drive.speed_limit(v, 5.0, 3.5) == pytest.approx(decel)
+    # a constant command's 2 s average is the command: just under / just over the limit
+    ok = parts("iso15622", rows(60, v_host_mps=v, a_des_mps2=-(decel - 0.05)))["decel_2s"]
+    bad = parts("iso15622", rows(60, v_host_mps=v, a_des_mps2=-(decel + 0.05)))["decel_2s"]
+    assert ok.passed and ok.value == pytest.approx(-0.05) and ok.limit == 0.0
+    assert not bad.passed and bad.value == pytest.approx(0.05)
+    ok = parts("iso15622", rows(60, v_host_mps=v, a_des_mps2=accel - 0.05))["accel_2s"]
+    bad = parts("iso15622", rows(60, v_host_mps=v, a_des_mps2=accel + 0.05))["accel_2s"]
+    assert ok.passed and not bad.passed and bad.value == pytest.approx(0.05)
+    # a ramp a = j t has the 1 s jerk j everywhere
+    for j, expect in ((jerk - 0.1, True), (jerk + 0.1, False)):
+        r = parts("iso15622", rows(30, v_host_mps=v, a_des_mps2=lambda t, j=j: -j * t))
+        assert r["jerk_1s"].passed is expect
+        assert r["jerk_1s"].value == pytest.approx(j - jerk)
+
+
+def test_iso_counts_violations_and_exempts_a_takeover_window() -> None:
+    # 25 m/s, command -4 m/s^2 (limit 3.5) for 3 s: every sample violates the decel limit
+    data = rows(60, v_host_mps=25.0, a_des_mps2=-4.0)
+    _, blocks = judge([Expectation("iso15622", "iso15622", KINDS["iso15622"].defaults())],
+                      data, P)
+    b = blocks["iso15622"]
+    assert b["violations_by_limit"] == {"decel": 60, "accel": 0, "jerk": 0}
+    assert b["decel_2s_max_mps2"] == 4.0 and b["jerk_1s_max_mps3"] == 0.0 and not b["passed"]
+    # a takeover request at t = 0 exempts every sample whose 2 s window holds it: t < 2 s;
+    # the 20 samples from 2.0 to 2.95 s still count
+    take = [1.0] + [0.0] * 59
+    _, blocks = judge([Expectation("iso15622", "iso15622", KINDS["iso15622"].defaults())],
+                      rows(60, v_host_mps=25.0, a_des_mps2=-4.0, takeover=take), P)
+    assert blocks["iso15622"]["violations"] == 20
+    assert blocks["iso15622"]["exempt_takeover_samples"] == 40
+    # outside automatic modes nothing is judged
+    r = parts("iso15622", rows(60, v_host_mps=25.0, a_des_mps2=-4.0, mode="OFF"))
+    assert r["decel_2s"].passed and r["decel_2s"].value is None
+
+
+# ---------------------------------------------------------------------------- comfort
+def _actuators(throttle: list[float], brake: list[float]) -> list[dict[str, Any]]:
+    return rows(len(throttle), throttle_deg=throttle, brake_pa=brake)
+
+
+@pytest.mark.parametrize(("idle_rows", "counted"), [(0, 1), (8, 1), (10, 1), (11, 0), (12, 0)])
+def test_direct_switch_allows_at_most_half_a_second_of_neither(idle_rows: int,
+                                                               counted: int) -> None:
+    # 0.05 s rows: 10 idle rows are 0.5 s of neither (counted), 11 are 0.55 s (not)
+    throttle = [5.0] * 5 + [0.0] * idle_rows + [0.0] * 5
+    brake = [0.0] * 5 + [0.0] * idle_rows + [2e4] * 5
+    assert drive.direct_switches(_actuators(throttle, brake)) == counted
+
+
+def test_steady_windows_start_five_seconds_after_the_last_change() -> None:
+    # CC, no Lo; v_set changes at 8 s: [0, 7.9] leaves 2.9 s after settling (dropped),
+    # [8.0, 19.9] leaves 13.0 .. 19.9 s (6.9 s, kept)
+    data = rows(200, dt=0.1, set_speed_mps=lambda t: 25.0 if t < 8.0 else 27.0)
+    wins = drive.steady_windows(data, 120.0)
+    assert [(w[0]["t_s"], w[-1]["t_s"]) for w in wins] == [(13.0, 19.9)]
+    # a Lo within range that accelerates is no steady situation; beyond the range it is ignored
+    lo = {"gap_lo_m": 40.0, "v_lo_mps": 20.0, "a_lo_mps2": 0.5}
+    assert drive.steady_windows(rows(200, dt=0.1, **lo), 120.0) == []
+    assert len(drive.steady_windows(rows(200, dt=0.1, **{**lo, "gap_lo_m": 130.0}), 120.0)) == 1
+    # a pedal press at 10 s restarts the clock: 15.1 .. 19.9 s remains (4.8 s < 5: none)
+    pedal = [1.0 if i == 100 else 0.0 for i in range(200)]
+    assert drive.steady_windows(rows(200, dt=0.1, pedal_brake=pedal), 120.0) == []
+
+
+def test_comfort_reports_switches_and_std_in_steady_windows() -> None:
+    # 12 s at 0.1 s, steady from 5 s; throttle -> brake once at 8 s: 1 switch in 7 s x 60
+    throttle = [5.0 if i < 80 else 0.0 for i in range(120)]
+    brake = [0.0 if i < 80 else 1e4 for i in range(120)]
+    a_des = [0.1 if i % 2 else -0.1 for i in range(120)]  # std 0.1 everywhere
+    r = parts("comfort", rows(120, dt=0.1, throttle_deg=throttle, brake_pa=brake,
+                              a_des_mps2=a_des, v_host_mps=20.0, set_speed_mps=20.0))
+    assert r["throttle_brake_switches_per_min"].value == pytest.approx(60.0 / 7.0)
+    assert not r["throttle_brake_switches_per_min"].passed
+    assert r["a_des_std_steady_mps2"].value == pytest.approx(0.1)
+    assert r["gear_shifts_per_min"].value == 0.0 and r["gear_shifts_per_min"].passed
+
+
+def test_comfort_without_a_steady_window_reports_null_and_passes() -> None:
+    data = rows(120, dt=0.1, mode="ACC", takeover=1.0)
+    _, blocks = judge([Expectation("comfort", "comfort", KINDS["comfort"].defaults())], data, P)
+    b = blocks["comfort"]
+    assert b["a_des_std_steady_mps2"] is None and b["passed"] and "no steady window" in b["note"]
+
+
+def test_overshoot_counts_from_below_not_coming_down_from_above() -> None:
+    # v_set 20: the host rises 18 -> 21 and settles at 20: overshoot 1 m/s = 3.6 km/h
+    up = [18.0, 19.0, 20.0, 21.0, 20.5, 20.0]
+    assert drive.set_speed_overshoot_kmh(rows(6, v_host_mps=up, set_speed_mps=20.0)) == \
+        pytest.approx(3.6)
+    # v_set lowered 25 -> 20 at row 2; the host comes down 22 -> 20 from above: nothing
+    down = [22.0, 22.0, 21.5, 21.0, 20.5, 20.0]
+    v_set = [25.0, 25.0, 20.0, 20.0, 20.0, 20.0]
+    assert drive.set_speed_overshoot_kmh(rows(6, v_host_mps=down, set_speed_mps=v_set)) == 0.0
+    # ... but after dipping below and rising over again, it counts
+    dip = [*down, 19.5, 20.3]
+    assert drive.set_speed_overshoot_kmh(
+        rows(8, v_host_mps=dip, set_speed_mps=[*v_set, 20.0, 20.0])) == pytest.approx(1.08)
+    assert drive.set_speed_overshoot_kmh(rows(6, mode="OFF")) is None
+
+
+# ---------------------------------------------------------------------------- time gap
+def _following(**over: Any) -> list[dict[str, Any]]:
+    """12 s of ACC following a constant-speed Lo at 20 m/s, 32 m ahead: THW 1.6 s."""
+    cols = {"mode": "ACC", "gap_lo_m": 32.0, "v_lo_mps": 20.0, "a_lo_mps2": 0.0,
+            "v_host_mps": 20.0, "set_speed_mps": 25.0, **over}
+    return rows(120, dt=0.1, **cols)
+
+
+def test_time_gap_measures_the_steady_thw_against_the_effective_gap() -> None:
+    r = parts("time_gap", _following())
+    assert r["steady_actual"].value == pytest.approx(0.1 / 1.5) and r["steady_actual"].passed
+    assert not parts("time_gap", _following(), tol_rel=0.05)["steady_actual"].passed
+    _, blocks = judge([Expectation("time_gap", "time_gap", {"tol_rel": 0.1})], _following(), P)
+    b = blocks["time_gap"]
+    assert (b["selected_s"], b["effective_s"], b["steady_actual_s"]) == (1.5, 1.5, 1.6)
+    assert b["following_windows"] == [[5.0, 11.9]]
+    # host at v_set (not clearly below it): not "following", nothing measured
+    assert parts("time_gap", _following(set_speed_mps=20.5))["steady_actual"].value is None
+    # stopped behind Lo: no THW to measure (and no division by zero)
+    stopped = _following(v_host_mps=0.0, v_lo_mps=0.0, gap_lo_m=5.0)
+    assert parts("time_gap", stopped)["steady_actual"].value is None
+
+
+def test_time_gap_effective_is_the_setting_clamped_to_the_supported_range() -> None:
+    assert drive.tau_range(P) == (0.8, 2.2)  # until the parameter set has tau_min_s/tau_max_s
+    ok = parts("time_gap", _following(time_gap_set_s=3.0, time_gap_eff_s=2.2))["effective"]
+    assert ok.passed and ok.value == pytest.approx(0.0)
+    bad = parts("time_gap", _following(time_gap_set_s=3.0, time_gap_eff_s=3.0))["effective"]
+    assert not bad.passed and bad.value == pytest.approx(0.8) and bad.limit == 0.05
+
+
+# ---------------------------------------------------------------------------- TOML syntax
+BASE = {"name": "t", "duration_s": 10.0, "host": {"speed_kmh": 80.0}}
+
+
+def load(*expectations: dict[str, Any]) -> Any:
+    return scenario_from_dict({**BASE, "expectations": list(expectations)}, "t.toml")
+
+
+def test_default_kinds_judge_a_scenario_that_lists_none() -> None:
+    sc = load({"kind": "no_collision"})
+    assert [e.kind for e in sc.expectations] == ["no_collision", "iso15622", "comfort",
+                                                 "time_gap"]
+    assert sc.expectations[1].params["decel_high_mps2"] == 3.5
+
+
+def test_opt_out_needs_a_written_reason() -> None:
+    sc = load({"kind": "comfort", "enabled": False, "reason": "driver on the pedals"})
+    assert "comfort" not in [e.kind for e in sc.expectations]
+    assert [(o.kind, o.reason) for o in sc.opt_outs] == [("comfort", "driver on the pedals")]
+    with pytest.raises(ScenarioError, match=r"t.toml: expectations\[0\].reason: is required"):
+        load({"kind": "comfort", "enabled": False})
+    with pytest.raises(ScenarioError, match=r"expectations\[0\].enabled: only a default kind"):
+        load({"kind": "no_collision", "enabled": False, "reason": "x"})
+
+
+def test_limits_may_be_tightened_never_loosened() -> None:
+    sc = load({"kind": "iso15622", "decel_high_mps2": 3.0})
+    (iso,) = [e for e in sc.expectations if e.kind == "iso15622"]
+    assert iso.params["decel_high_mps2"] == 3.0 and iso.params["decel_low_mps2"] == 5.0
+    with pytest.raises(ScenarioError) as exc:
+        load({"kind": "no_collision"}, {"kind": "comfort", "a_des_std_mps2": 0.1})
+    assert exc.value.file == "t.toml" and exc.value.field == "expectations[1].a_des_std_mps2"
+    assert "may only tighten the default limit 0.05" in exc.value.problem
+    with pytest.raises(ScenarioError, match=r"expectations\[1\].kind: default kind"):
+        load({"kind": "comfort"}, {"kind": "comfort"})
+
+
+def test_registry_errors_name_the_dotted_field() -> None:
+    with pytest.raises(ScenarioError, match=r"expectations\[0\].modes\[1\]: must be one of"):
+        load({"kind": "mode_sequence", "modes": ["ACC", "BOGUS"]})
+    with pytest.raises(ScenarioError, match=r"expectations\[0\].limt_mps2: unknown key"):
+        load({"kind": "max_decel", "limt_mps2": 3.0})
+    with pytest.raises(ScenarioError, match=r"expectations\[0\].ge: give ge, le or both"):
+        load({"kind": "min_speed_kmh"})
+    old = load({"kind": "warning_within_s", "within_s": 1.0})
+    assert old.expectations[0].kind == "warning_within"
+
+
+def test_docs_table_is_generated_from_the_registry() -> None:
+    tool = [sys.executable, str(REPO / "tools" / "expectation_table.py")]
+    check = subprocess.run([*tool, "--check", str(REPO / "docs" / "scenarios.md")],
+                           capture_output=True, text=True)
+    assert check.returncode == 0, check.stderr
+    printed = subprocess.run(tool, capture_output=True, text=True, check=True).stdout
+    assert "| `iso15622` (default) |" in printed and "`max_gap_m`" in printed
+
+
+# ---------------------------------------------------------------------------- run parameters
+def test_the_runs_params_reach_the_judge(tmp_path: Path) -> None:
+    # Lo 30 m ahead at the host's 20 m/s: eq. 11 needs thw_lo x 20 m (closing speed 0)
+    data = rows(5, mode="ACC", gap_lo_m=30.0, v_lo_mps=20.0, v_host_mps=20.0)
+    e = Expectation("min_gap_ge_safe", "lo", {"role": "lo", "thw_s": None, "ttc_s": None})
+    (default,) = evaluate([e], data, run_params(None))
+    assert default.passed and default.value == pytest.approx(30.0 - 1.41 * 20.0)
+    file = tmp_path / "p.toml"
+    file.write_text("[safety]\nthw_lo = 1.6\n")
+    (changed,) = evaluate([e], data, run_params(str(file)))
+    assert not changed.passed and changed.value == pytest.approx(30.0 - 1.6 * 20.0)
+
+
+def test_the_launcher_judges_with_the_params_file_of_the_run(tmp_path: Path) -> None:
+    import csv
+
+    from hil.rig.launcher import RunConfig, build_summary
+    from hil.trace import TRACE_COLUMNS
+    from lcacc_ecu.can.bus import BusOptions
+
+    sc = scenario_from_dict({**BASE, "expectations": [{"kind": "min_gap_ge_safe", "role": "lo"}]})
+    with (tmp_path / "trace.csv").open("w", newline="") as fh:
+        w = csv.DictWriter(fh, TRACE_COLUMNS, restval=0.0, extrasaction="ignore")
+        w.writeheader()
+        for r in rows(5, mode="ACC", gap_lo_m=30.0, v_lo_mps=20.0, v_host_mps=20.0):
+            w.writerow(r)
+    file = tmp_path / "p.toml"
+    file.write_text("[safety]\nthw_lo = 1.6\n")
+    summaries = {}
+    for label, params_file in (("default", None), ("file", str(file))):
+        cfg = RunConfig(sc, "t", out_dir=tmp_path, params_file=params_file)
+        summaries[label] = build_summary(cfg, BusOptions(None, None, None), tmp_path, 1.0, 0,
+                                         None)
+    margin = {k: s["checks"][0]["value"] for k, s in summaries.items()}
+    assert margin["default"] == pytest.approx(30.0 - 1.41 * 20.0)
+    assert margin["file"] == pytest.approx(30.0 - 1.6 * 20.0)
+    assert summaries["file"]["iso15622"]["violations"] == 0
+    assert summaries["file"]["comfort"]["note"].startswith("no steady window")
