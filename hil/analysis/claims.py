@@ -17,7 +17,7 @@ Chosen thresholds (the paper gives none):
 * adjustment: the 0.5 s-smoothed host acceleration leaves ``+-0.1 m/s^2`` around its mean
   over the second before the trigger; it has ended when it stays back inside for 2 s;
 * convergence: inside ``+-10 %`` of the width of the driver's desired range, centred on 0
-  (``+-2.5 m`` and ``+-0.6 m/s`` with the default ``Params().tracking``), until the window
+  (``+-2.5 m`` and ``+-0.6 m/s`` with the default parameter set's ``tracking``), until the window
   ends.
 """
 

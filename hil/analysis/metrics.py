@@ -365,7 +365,7 @@ class RunAnalysis:
     Roles are the physical vehicles holding them at the lane-change start (``t_ref_s``), see
     :func:`manoeuvre_roles`. ``dd``/``dv`` are the distance error and relative speed to Lo
     and Ld (eq. 8, with the driver's time gap); ``safe`` the eq. 11 safe distance of every
-    role with the Table II means of ``Params().safety``.
+    role with the Table II means of the run's ``params.safety``.
     """
 
     t: np.ndarray
