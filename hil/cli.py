@@ -9,12 +9,16 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import click
 
 from lcacc_ecu.can.bus import BusError, BusOptions, open_bus
 from lcacc_ecu.cli import CLOCKS, ECU_COMMANDS, stop_on_signals
 from lcacc_ecu.cli_options import ConfigError, bus_options, solver_option
+
+if TYPE_CHECKING:
+    from lcacc_ecu.core.params import Params
 
 
 def _load(ref: str):
@@ -26,15 +30,15 @@ def _load(ref: str):
         raise ConfigError(str(exc)) from exc
 
 
-def _check_params(params_file: str | None) -> None:
-    """Fail before any process starts when the ECU parameter file is bad (exit 2)."""
-    if params_file:
-        from lcacc_ecu.core.params import ParamError, load_params
+def _params(params_file: str | None) -> Params:
+    """The run's parameters; a bad file fails before any process starts (exit 2)."""
+    from hil.rig.run_params import run_params
+    from lcacc_ecu.core.params import ParamError
 
-        try:
-            load_params(params_file)
-        except ParamError as exc:
-            raise ConfigError(f"bad parameter file: {exc}") from exc
+    try:
+        return run_params(params_file)
+    except ParamError as exc:
+        raise ConfigError(f"bad parameter file: {exc}") from exc
 
 
 def _open(bus_opts: BusOptions, consumed=None):
@@ -89,7 +93,7 @@ def run_command(scenario: str, bus_opts: BusOptions, controller: str, clock: str
     from hil.rig.launcher import RunConfig, run
 
     sc = _load(scenario)
-    _check_params(params_file)
+    _params(params_file)
     out = out_dir or Path("out") / f"{sc.name}-{controller}"
     cfg = RunConfig(sc, scenario, controller, clock, bus_opts, out, params_file, solver,
                     progress=not quiet)
@@ -118,16 +122,21 @@ def run_command(scenario: str, bus_opts: BusOptions, controller: str, clock: str
               default=None, help="Plant watchdog: no ECU command for this many seconds -> "
               "throttle released, ECU brake faded out (lock-step: the wait per step). "
               "Default: the scenario's watchdog_s (0.3 s).")
+@click.option("--params", "params_file", type=click.Path(exists=True, dir_okay=False),
+              default=None, help="TOML file overriding ECU parameters (the ECU's --params file: "
+              "the driver completes a lane change by its modes.lane_done_offset_m).")
 def plant_command(scenario: str, bus_opts: BusOptions, clock: str, trace_path: Path | None,
-                  result_path: Path | None, watchdog: float | None) -> None:
+                  result_path: Path | None, watchdog: float | None,
+                  params_file: str | None) -> None:
     """Run the plant simulator for SCENARIO on a bus (time master in lock-step)."""
     from hil.rig.plant_node import EcuMissing, PlantNode
     from lcacc_ecu.can.contract import PLANT_CONSUMED
 
     sc = _load(scenario)
+    params = _params(params_file)
     bus = _open(bus_opts, consumed=PLANT_CONSUMED)
     stop = stop_on_signals()
-    node = PlantNode(bus, sc, clock=clock, watchdog_s=watchdog, trace_path=trace_path)
+    node = PlantNode(bus, sc, params, clock=clock, watchdog_s=watchdog, trace_path=trace_path)
     code = 0
     try:
         code = node.run(stop)
@@ -246,7 +255,7 @@ def compare_command(scenario: str, bus_opts: BusOptions, clock: str, out_dir: Pa
     from hil.rig.compare import CompareConfig, compare
 
     sc = _load(scenario)
-    _check_params(params_file)
+    _params(params_file)
     out = out_dir or Path("out") / f"compare-{sc.name}"
     command = shlex.join(["lcacc", *sys.argv[1:]])
     cfg = CompareConfig(sc, scenario, out, bus_opts, clock, params_file, solver,

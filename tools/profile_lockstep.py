@@ -27,6 +27,7 @@ from pathlib import Path
 from hil.rig.bus_server import EmbeddedBus
 from hil.rig.plant_node import PlantNode
 from hil.rig.processes import child_env
+from hil.rig.run_params import run_params
 from hil.scenario.schema import load_scenario
 from lcacc_ecu.can.bus import BusOptions, open_bus
 from lcacc_ecu.can.contract import PLANT_CONSUMED
@@ -70,7 +71,8 @@ def main(argv: list[str] | None = None) -> int:
         )
         bus = open_bus(BusOptions("remote", embedded.url, None), consumed=PLANT_CONSUMED)
         try:
-            node = PlantNode(bus, scenario, clock="lockstep", trace_path=args.trace)
+            node = PlantNode(bus, scenario, run_params(None), clock="lockstep",
+                             trace_path=args.trace)
             node._wait_for_ecu(threading.Event())  # start-up is not what we measure
             profiler = None if args.no_profile else cProfile.Profile()
             started = time.perf_counter()

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from enum import StrEnum
 
 from hil.plant.lateral import LateralMotion, camera, lane_centre, lane_of
+from lcacc_ecu.can.contract import InjectCommand
 from lcacc_ecu.core import lane
 from lcacc_ecu.core.types import DriverInputs, TurnSignal
 
@@ -32,7 +33,9 @@ class Phase(StrEnum):
 
 OBEDIENCE = ("wait", "abort", "ignore")
 TRIGGERS = ("none", "time", "lo_decelerating", "vehicle_decelerating")
-SETTING_KINDS = ("set_speed", "time_gap", "style", "acc_main", "pedal_brake", "pedal_gas")
+#: The driver's ACC settings and pedals a scripted event or a live injection may change.
+SETTINGS = (InjectCommand.SET_SPEED, InjectCommand.TIME_GAP, InjectCommand.STYLE,
+            InjectCommand.ACC_MAIN, InjectCommand.PEDAL_BRAKE, InjectCommand.PEDAL_GAS)
 
 
 @dataclass(frozen=True)
@@ -57,8 +60,8 @@ class DriverEvent:
     """A scripted setting change at ``at_s``; pedals are released after ``duration_s``."""
 
     at_s: float
-    kind: str  # one of SETTING_KINDS
-    value: float
+    kind: InjectCommand  # one of SETTINGS
+    value: float  # SI: set speed in m/s, time gap in s, style c_style, pedals 0..1, acc 0/1
     duration_s: float | None = None
 
 
@@ -108,7 +111,7 @@ class Driver:
         self.phase = Phase.NONE
         self.maneuver: Maneuver | None = None
         self._pending = sorted(spec.events, key=lambda e: e.at_s)
-        self._releases: list[tuple[float, str]] = []
+        self._releases: list[tuple[float, InjectCommand]] = []
         self._triggered = self.plan.trigger == "none"
         self._noticed_s: float | None = None
         self._clear_since_s: float | None = None  # warning-free since (INTENT phase)
@@ -216,26 +219,27 @@ class Driver:
                 self._releases.append((ev.at_s + ev.duration_s, ev.kind))
                 self._releases.sort()
 
-    def _apply(self, kind: str, value: float) -> None:
-        if kind == "set_speed":
-            self.set_speed_mps = value / 3.6
-        elif kind == "time_gap":
+    def _apply(self, kind: InjectCommand, value: float) -> None:
+        if kind is InjectCommand.SET_SPEED:
+            self.set_speed_mps = value
+        elif kind is InjectCommand.TIME_GAP:
             self.time_gap_s = value
-        elif kind == "style":
+        elif kind is InjectCommand.STYLE:
             self.style = value
-        elif kind == "acc_main":
+        elif kind is InjectCommand.ACC_MAIN:
             self.acc_main = bool(value)
-        elif kind == "pedal_brake":
+        elif kind is InjectCommand.PEDAL_BRAKE:
             self.brake_pedal = min(max(value, 0.0), 1.0)
-        elif kind == "pedal_gas":
+        elif kind is InjectCommand.PEDAL_GAS:
             self.gas_pedal = min(max(value, 0.0), 1.0)
         else:
-            raise ValueError(f"unknown driver setting {kind!r}")
+            raise ValueError(f"{kind.name.lower()} is not a driver setting")
 
     # ---- live injection -----------------------------------------------------------------
-    def inject(self, command: str, value: float, t_s: float) -> None:
-        """Apply one live input from ``lcacc inject`` (units as the CLI: km/h, s, 0..1)."""
-        if command == "turn_signal":
+    def inject(self, command: InjectCommand, value: float, t_s: float) -> None:
+        """Apply one live input from ``lcacc inject`` (SI units, as on the bus); a value that
+        does not fit raises ValueError."""
+        if command is InjectCommand.TURN_SIGNAL:
             code = int(value)
             if code == TurnSignal.OFF:
                 self.cancel(t_s)
@@ -243,12 +247,10 @@ class Driver:
                 self.signal(1 if code == TurnSignal.LEFT else -1, t_s)
             else:
                 raise ValueError(f"turn_signal must be 0, 1 or 2 (got {value!r})")
-        elif command == "release_pedals":
+        elif command is InjectCommand.RELEASE_PEDALS:
             self.brake_pedal = self.gas_pedal = 0.0
-        elif command in SETTING_KINDS:
-            self._apply(command, value)
         else:
-            raise ValueError(f"unknown inject command {command!r}")
+            self._apply(command, value)
 
     def inputs(self) -> DriverInputs:
         """What the body bus reports about the driver."""

@@ -29,6 +29,7 @@ from hil.plant.traffic import (
 )
 from hil.plant.vehicle import LongitudinalVehicle, PlantVehicleParams
 from hil.trace import TRUTH_COLUMNS
+from lcacc_ecu.can.contract import InjectCommand
 from lcacc_ecu.core import lane
 from lcacc_ecu.core.params import Params
 from lcacc_ecu.core.types import Lane, LaneCamera, Role
@@ -89,13 +90,14 @@ class World(Protocol):
 class Simulation:
     """The whole plant for one scenario, advanced one ECU period at a time."""
 
-    def __init__(self, scenario: World) -> None:
+    def __init__(self, scenario: World, params: Params) -> None:
+        """``params``: the run's controller parameters (the driver completes a lane change by
+        the ECU's ``modes.lane_done_offset_m``)."""
         sc = self.scenario = scenario
         self.step_s = sc.step_s
         self.t_s = 0.0
         self.done = False
         self.collision = False
-        self.rejected_injections = 0
         self._steps = 0
         self._n_sub = max(1, round(sc.step_s / SUBSTEP_S))
         self._grade_rad = math.atan(sc.grade_pct / 100.0)
@@ -103,7 +105,7 @@ class Simulation:
                                         speed_mps=sc.host_speed_mps, position_m=0.0)
         self.traffic = Traffic(sc.vehicles, sc.lane_width_m, sc.lanes)
         self.driver = Driver(sc.driver, LateralMotion(lane_centre(sc.host_lane, sc.lane_width_m)),
-                             sc.lane_width_m, sc.lanes, Params().modes.lane_done_offset_m)
+                             sc.lane_width_m, sc.lanes, params.modes.lane_done_offset_m)
         self.sensors = Sensors(sc.sensors, sc.step_s, sc.seed)
         self._applied = (0.0, 0.0)
         self._ids = {v.name: i + 1 for i, v in enumerate(self.traffic.vehicles)}
@@ -185,13 +187,10 @@ class Simulation:
         self.driver.observe(self.t_s)
         self.driver.decide(self.t_s, warning, self._watched_accel(self._roles()))
 
-    def inject(self, command: str, value: float) -> None:
-        """Live driver input from ``lcacc inject``; an unknown command or value is counted in
-        ``rejected_injections`` and otherwise ignored (bad input never stops the plant)."""
-        try:
-            self.driver.inject(command, float(value), self.t_s)
-        except (TypeError, ValueError):
-            self.rejected_injections += 1
+    def inject(self, command: InjectCommand, value: float) -> None:
+        """Live driver input from ``lcacc inject`` (SI units); a value or command the driver
+        cannot take raises ValueError and changes nothing."""
+        self.driver.inject(command, value, self.t_s)
 
     # ---- outputs ------------------------------------------------------------------------
     def _camera(self) -> tuple[int, float]:

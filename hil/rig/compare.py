@@ -21,10 +21,11 @@ from hil.analysis.metrics import RunAnalysis, analyse_run
 from hil.analysis.report import render_report
 from hil.analysis.summary import clean_json
 from hil.rig.launcher import RunConfig, run
+from hil.rig.run_params import run_params
 from hil.scenario.schema import Scenario
 from hil.trace import read_trace
 from lcacc_ecu.can.bus import BusOptions
-from lcacc_ecu.core.params import Params, load_params
+from lcacc_ecu.core.params import Params
 
 CONTROLLERS = ("lcacc", "acc")
 
@@ -51,10 +52,6 @@ class CompareResult:
     errors: dict[str, str | None]
 
 
-def _params(params_file: str | None) -> Params:
-    return load_params(params_file) if params_file else Params()
-
-
 def _window_facts(a: RunAnalysis) -> dict[str, Any]:
     return {"window_s": [round(a.window[0], 3), round(a.window[1], 3)],
             "trigger_s": round(a.t_trigger_s, 3),
@@ -68,7 +65,7 @@ def compare_runs(scenario: Scenario, run_dirs: dict[str, Path], out_dir: Path,
     ``run_dirs`` maps "lcacc" and "acc" to folders with ``trace.csv`` and ``summary.json``.
     Claims need both traces; with one missing the claim list is empty.
     """
-    params = params or Params()
+    params = params if params is not None else run_params(None)
     summaries: dict[str, Any] = {}
     analyses: dict[str, RunAnalysis] = {}
     for name in CONTROLLERS:
@@ -110,6 +107,6 @@ def compare(cfg: CompareConfig) -> CompareResult:
         errors[name] = result.error
         completed = completed and bool(result.summary.get("completed"))
     commands = [cfg.command] if cfg.command else []
-    comparison = compare_runs(cfg.scenario, run_dirs, cfg.out_dir, _params(cfg.params_file),
+    comparison = compare_runs(cfg.scenario, run_dirs, cfg.out_dir, run_params(cfg.params_file),
                               commands)
     return CompareResult(comparison, 0 if completed else 1, errors)

@@ -30,6 +30,7 @@ class InjectError(ValueError):
 
 _TURN = {"off": 0.0, "left": 1.0, "right": 2.0}
 _ON_OFF = {"off": 0.0, "on": 1.0}
+_PEDALS = {"brake": InjectCommand.PEDAL_BRAKE, "gas": InjectCommand.PEDAL_GAS}
 
 
 def _number(what: str, value: str, low: float, high: float, unit: str) -> float:
@@ -42,28 +43,29 @@ def _number(what: str, value: str, low: float, high: float, unit: str) -> float:
     return x
 
 
-def parse(what: str, value: str) -> tuple[str, float]:
-    """CLI words -> (rig command, value) as the plant's ``Simulation.inject`` takes them."""
+def parse(what: str, value: str) -> tuple[InjectCommand, float]:
+    """CLI words -> (rig command, value in SI units) as HIL_INJECT carries them and the plant's
+    ``Simulation.inject`` takes them; the set speed is given in km/h and converted here, once."""
     v = value.strip().lower()
     if what == "turn-signal":
         if v not in _TURN:
             raise InjectError(f"turn-signal takes left, right or off, not {value!r}")
-        return "turn_signal", _TURN[v]
+        return InjectCommand.TURN_SIGNAL, _TURN[v]
     if what == "set-speed":
-        return "set_speed", _number(what, v, 0.0, 180.0, "km/h")
+        return InjectCommand.SET_SPEED, _number(what, v, 0.0, 180.0, "km/h") / 3.6
     if what == "time-gap":
-        return "time_gap", _number(what, v, 0.8, 3.0, "s")
+        return InjectCommand.TIME_GAP, _number(what, v, 0.8, 3.0, "s")
     if what == "style":
-        return "style", _number(what, v, 0.5, 2.0, "(c_style)")
+        return InjectCommand.STYLE, _number(what, v, 0.5, 2.0, "(c_style)")
     if what == "acc":
         if v not in _ON_OFF:
             raise InjectError(f"acc takes on or off, not {value!r}")
-        return "acc_main", _ON_OFF[v]
+        return InjectCommand.ACC_MAIN, _ON_OFF[v]
     if what == "pedal":
         if v == "release":
-            return "release_pedals", 0.0
-        if v in ("brake", "gas"):
-            return f"pedal_{v}", 1.0
+            return InjectCommand.RELEASE_PEDALS, 0.0
+        if v in _PEDALS:
+            return _PEDALS[v], 1.0
         raise InjectError(f"pedal takes brake, gas or release, not {value!r}")
     raise InjectError(f"unknown input {what!r}")
 

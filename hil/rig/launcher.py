@@ -109,6 +109,7 @@ def run(cfg: RunConfig) -> RunResult:
         python_module_argv(
             "hil", "plant", cfg.scenario_ref, *common,
             "--trace", str(out / "trace.csv"), "--result", str(out / "plant.json"), *watchdog,
+            *(["--params", cfg.params_file] if cfg.params_file else []),
         ),
         out / "plant.log",
     )

@@ -20,7 +20,7 @@ from typing import Any
 from hil.judge.expectations import Expectation
 from hil.plant.driver import (
     OBEDIENCE,
-    SETTING_KINDS,
+    SETTINGS,
     TRIGGERS,
     DriverEvent,
     DriverSpec,
@@ -29,7 +29,7 @@ from hil.plant.driver import (
 from hil.plant.sensors import SensorSpec
 from hil.plant.traffic import BrakeEvent, IdmParams, LaneChangeEvent, SpeedEvent, VehicleSpec
 from hil.scenario.faults import FaultError, FaultSpec, check_fault
-from lcacc_ecu.can.contract import ECU_CONSUMED, FaultKind
+from lcacc_ecu.can.contract import ECU_CONSUMED, FaultKind, InjectCommand
 from lcacc_ecu.core.types import Degraded
 
 ROLE_NAMES = ("lo", "ld", "ro", "rd")
@@ -37,6 +37,7 @@ MODE_NAMES = ("OFF", "CC", "ACC", "LCACC", "FAULT")
 PLANT_FACTORS = ("mass_factor", "drag_factor", "roll_factor", "torque_factor", "brake_factor")
 FAULT_KINDS = tuple(k.name.lower() for k in FaultKind if k is not FaultKind.NONE)
 DEGRADED_NAMES = tuple(d.name.lower() for d in Degraded)  # type: ignore[union-attr]
+SETTING_NAMES = tuple(s.name.lower() for s in SETTINGS)
 
 
 class ScenarioError(ValueError):
@@ -274,12 +275,12 @@ def _lane_change(t: _Table, sc: dict[str, Any], vehicle_names: set[str]) -> Lane
 def _driver(t: _Table, sc: dict[str, Any], vehicle_names: set[str]) -> DriverSpec:
     events = []
     for e in t.tables("events"):
-        kind = e.str_("kind", choices=SETTING_KINDS)
+        kind = e.str_("kind", choices=SETTING_NAMES)
         at = e.num("at_s", ge=0.0, le=sc["duration_s"])
         value = _setting_value(e, kind)
         dur = e.num("duration_s", None, gt=0.0) if kind.startswith("pedal_") else None
         e.done()
-        events.append(DriverEvent(at, kind, value, dur))
+        events.append(DriverEvent(at, InjectCommand[kind.upper()], value, dur))
     spec = DriverSpec(
         acc_main=t.bool_("acc_main", True),
         set_speed_mps=t.num("set_speed_kmh", sc["host_speed_mps"] * 3.6, ge=0.0, le=250.0) / 3.6,
@@ -296,7 +297,7 @@ def _setting_value(e: _Table, kind: str) -> float:
     if kind == "acc_main":
         return 1.0 if e.bool_("value") else 0.0
     if kind == "set_speed":
-        return e.num("value", ge=0.0, le=250.0)
+        return e.num("value", ge=0.0, le=250.0) / 3.6  # km/h in the file, m/s in the driver
     if kind.startswith("pedal_"):
         return e.num("value", ge=0.0, le=1.0)
     return e.num("value", gt=0.0)

@@ -51,4 +51,6 @@ def test_injected_set_speed_reaches_the_driver_inputs_on_the_bus(cli, tmp_path):
             ecu.wait(10)
             bus.shutdown()
     injections = json.loads(result.read_text())["injections"]
-    assert [i[1:] for i in injections] == [["set_speed", 110.0]]
+    # SI on the bus (HIL_INJECT.VALUE in m/s, 0.01 resolution): km/h only at the CLI
+    assert [i[1] for i in injections] == ["set_speed"]
+    assert injections[0][2] == pytest.approx(110 / 3.6, abs=0.005)

@@ -6,6 +6,7 @@ import pytest
 
 from hil.plant.driver import Driver, DriverEvent, DriverSpec, LaneChangePlan, Phase
 from hil.plant.lateral import LateralMotion
+from lcacc_ecu.can.contract import InjectCommand
 from lcacc_ecu.core.types import TurnSignal
 
 DT = 0.05
@@ -90,8 +91,10 @@ def test_no_lane_on_that_side_means_no_manoeuvre() -> None:
 
 
 def test_scripted_settings_and_pedal_release() -> None:
-    events = (DriverEvent(1.0, "set_speed", 90.0), DriverEvent(2.0, "pedal_brake", 0.4, 1.0),
-              DriverEvent(3.0, "style", 1.5), DriverEvent(3.0, "acc_main", 0.0))
+    events = (DriverEvent(1.0, InjectCommand.SET_SPEED, 25.0),
+              DriverEvent(2.0, InjectCommand.PEDAL_BRAKE, 0.4, 1.0),
+              DriverEvent(3.0, InjectCommand.STYLE, 1.5),
+              DriverEvent(3.0, InjectCommand.ACC_MAIN, 0.0))
     d = make(LaneChangePlan(), events)
     run(d, 2.5)
     assert d.set_speed_mps == pytest.approx(25.0)
@@ -102,19 +105,19 @@ def test_scripted_settings_and_pedal_release() -> None:
 
 def test_inject_overrides_settings_and_starts_or_cancels_a_manoeuvre() -> None:
     d = make(LaneChangePlan(steer_delay_s=0.5))
-    d.inject("set_speed", 72.0, 0.0)
-    d.inject("time_gap", 2.0, 0.0)
-    d.inject("pedal_gas", 0.3, 0.0)
+    d.inject(InjectCommand.SET_SPEED, 20.0, 0.0)
+    d.inject(InjectCommand.TIME_GAP, 2.0, 0.0)
+    d.inject(InjectCommand.PEDAL_GAS, 0.3, 0.0)
     inputs = d.inputs()
     assert inputs.set_speed_mps == pytest.approx(20.0) and inputs.time_gap_s == 2.0
     assert inputs.gas_pedal
-    d.inject("release_pedals", 0.0, 0.0)
+    d.inject(InjectCommand.RELEASE_PEDALS, 0.0, 0.0)
     assert not d.inputs().gas_pedal
-    d.inject("turn_signal", 1, 0.0)
+    d.inject(InjectCommand.TURN_SIGNAL, 1, 0.0)
     assert d.turn_signal is TurnSignal.LEFT and d.phase is Phase.INTENT
-    d.inject("turn_signal", 0, 0.1)
+    d.inject(InjectCommand.TURN_SIGNAL, 0, 0.1)
     assert d.phase is Phase.ABORTED and d.turn_signal is TurnSignal.OFF
-    with pytest.raises(ValueError, match="unknown inject command"):
-        d.inject("horn", 1.0, 0.0)
+    with pytest.raises(ValueError, match="fault is not a driver setting"):
+        d.inject(InjectCommand.FAULT, 1.0, 0.0)
     with pytest.raises(ValueError, match="turn_signal"):
-        d.inject("turn_signal", 7, 0.0)
+        d.inject(InjectCommand.TURN_SIGNAL, 7, 0.0)

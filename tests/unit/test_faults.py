@@ -18,7 +18,7 @@ from hil.rig.injector import (
     fault_frames,
     flood_plan,
 )
-from hil.rig.plant_node import Watchdog
+from hil.rig.watchdog import Watchdog
 from hil.scenario.faults import FaultError, FaultSpec, check_fault
 from hil.scenario.schema import ScenarioError, scenario_from_dict
 from lcacc_ecu.can import e2e

@@ -10,6 +10,7 @@ from hil.rig.plant_node import PlantNode
 from hil.scenario.schema import load_scenario
 from lcacc_ecu.can.contract import ECU_CONSUMED, inputs_from, message_id
 from lcacc_ecu.can.supervision import Supervisor
+from lcacc_ecu.core.params import Params
 from lcacc_ecu.core.types import Role
 
 # DBC resolutions (half a step is the worst rounding)
@@ -19,7 +20,7 @@ GAP, SPEED, ACCEL = 0.02, 0.01, 0.01
 @pytest.fixture()
 def node():
     bus = can.Bus(interface="virtual", channel="test-sensor-framing")
-    yield PlantNode(bus, load_scenario("s1"))
+    yield PlantNode(bus, load_scenario("s1"), Params())
     bus.shutdown()
 
 

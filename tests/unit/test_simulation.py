@@ -11,6 +11,8 @@ import pytest
 from hil.plant.simulation import ActuatorCommand, SensorReadings, Simulation
 from hil.scenario.schema import load_scenario
 from hil.trace import TRUTH_COLUMNS
+from lcacc_ecu.can.contract import InjectCommand
+from lcacc_ecu.core.params import Params
 from lcacc_ecu.core.types import Role, TurnSignal
 
 
@@ -36,7 +38,7 @@ def run(sim: Simulation) -> list[dict]:
 
 @pytest.fixture(scope="module")
 def s1_rows() -> list[dict]:
-    return run(Simulation(load_scenario("s1")))
+    return run(Simulation(load_scenario("s1"), Params()))
 
 
 def test_s1_runs_to_the_end_and_changes_lane(s1_rows: list[dict]) -> None:
@@ -71,7 +73,7 @@ def test_same_scenario_and_commands_give_identical_truth_rows() -> None:
     sc = dataclasses.replace(load_scenario("s1"), duration_s=12.0)
     sc = dataclasses.replace(sc, sensors=dataclasses.replace(sc.sensors, gap_noise_m=0.3,
                                                              dropout=0.1))
-    a, b = run(Simulation(sc)), run(Simulation(sc))
+    a, b = run(Simulation(sc, Params())), run(Simulation(sc, Params()))
     assert len(a) == len(b) == 240
     for ra, rb in zip(a, b, strict=True):
         assert ra.keys() == rb.keys()
@@ -82,7 +84,7 @@ def test_same_scenario_and_commands_give_identical_truth_rows() -> None:
 
 
 def test_no_valid_command_means_no_throttle_and_no_brake() -> None:
-    sim = Simulation(load_scenario("cruise"))
+    sim = Simulation(load_scenario("cruise"), Params())
     sim.advance(ActuatorCommand(throttle_deg=50.0, brake_pressure_pa=1e6, valid=False))
     row = sim.truth()
     assert row["throttle_applied_deg"] == 0.0 and row["brake_applied_pa"] == 0.0
@@ -90,28 +92,28 @@ def test_no_valid_command_means_no_throttle_and_no_brake() -> None:
 
 
 def test_brake_pedal_overrides_the_ecu_and_inject_is_applied() -> None:
-    sim = Simulation(load_scenario("cruise"))
-    sim.inject("pedal_brake", 0.5)
+    sim = Simulation(load_scenario("cruise"), Params())
+    sim.inject(InjectCommand.PEDAL_BRAKE, 0.5)
     sim.advance(ActuatorCommand(throttle_deg=30.0, valid=True))
     row = sim.truth()
     assert row["throttle_applied_deg"] == 0.0 and row["brake_applied_pa"] == 5.0e6
     assert sim.readings().driver.brake_pedal
-    sim.inject("set_speed", 110.0)
-    sim.inject("bogus", 1.0)
-    assert sim.rejected_injections == 1
+    sim.inject(InjectCommand.SET_SPEED, 110 / 3.6)
+    with pytest.raises(ValueError, match="turn_signal"):
+        sim.inject(InjectCommand.TURN_SIGNAL, 3.0)  # no such signal: nothing changes
     sim.advance(ActuatorCommand(valid=True))
     assert sim.readings().driver.set_speed_mps == pytest.approx(110 / 3.6)
 
 
 def test_driving_into_lo_is_a_collision_and_ends_the_run() -> None:
-    sim = Simulation(load_scenario("lead_emergency_brake"))
+    sim = Simulation(load_scenario("lead_emergency_brake"), Params())
     while not sim.done:
         sim.advance(ActuatorCommand(throttle_deg=40.0, valid=True))  # never brakes
     assert sim.collision and sim.t_s < 30.0 and sim.truth()["collision"] == 1.0
 
 
 def test_readings_are_core_types_and_absent_roles_are_reported_absent() -> None:
-    sim = Simulation(load_scenario("lead_emergency_brake"))
+    sim = Simulation(load_scenario("lead_emergency_brake"), Params())
     r = sim.readings()
     assert r.tracks[Role.LO].present and r.tracks[Role.LO].gap_m == pytest.approx(45.0)
     assert not r.tracks[Role.LD].present and not r.tracks[Role.RO].present

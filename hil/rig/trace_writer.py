@@ -1,0 +1,61 @@
+"""The run's trace.csv: one row per step, the columns of :data:`hil.trace.TRACE_COLUMNS`.
+
+A row is the plant's truth at the step (``Simulation.truth()``), the ECU's command applied from
+then on as decoded from the bus (:func:`ecu_columns`), the ECU's last diagnostics and whether
+the plant's watchdog has tripped.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from hil.trace import TRACE_COLUMNS
+from lcacc_ecu.can.contract import EcuCommand, EcuDiagnostics
+from lcacc_ecu.core.types import Mode
+
+
+def ecu_columns(cmd: EcuCommand) -> dict[str, Any]:
+    """The ECU's outputs as trace columns (as decoded from the bus)."""
+    return {
+        "mode": Mode(cmd.mode).name if cmd.valid else "NONE",
+        "a_des_mps2": cmd.a_des_mps2,
+        "throttle_deg": cmd.throttle_deg,
+        "brake_pa": cmd.brake_pressure_pa,
+        "lambda_lo": cmd.lambda_lo,
+        "lambda_ld": cmd.lambda_ld,
+        "warning": int(cmd.warning),
+        "warning_mask": cmd.warning_mask,
+        "ecu_valid": int(cmd.valid),
+        "ecu_inputs_valid": int(cmd.inputs_valid and cmd.valid),
+        "degraded": cmd.degraded if cmd.valid else 0,
+        "takeover": int(cmd.takeover and cmd.valid),
+        "time_gap_eff_s": cmd.time_gap_s if cmd.valid else math.nan,
+    }
+
+
+def diagnostics_columns(diag: EcuDiagnostics) -> dict[str, int]:
+    """The ECU's last ECU_DIAG as trace columns (rejects of unknown IDs not counted)."""
+    return {"ecu_rejects": sum(v for k, v in diag.rejected.items() if k != "unknown"),
+            "ecu_input_valid": diag.input_valid_mask, "ecu_spoofed": diag.spoofed}
+
+
+class TraceWriter:
+    """Writes trace rows to ``path`` (header first); ``close`` flushes."""
+
+    def __init__(self, path: Path) -> None:
+        self._file = path.open("w", newline="")
+        self._writer = csv.DictWriter(self._file, fieldnames=TRACE_COLUMNS, extrasaction="ignore")
+        self._writer.writeheader()
+
+    def write(self, truth: Mapping[str, Any], cmd: EcuCommand, diag: EcuDiagnostics,
+              watchdog_tripped: bool) -> None:
+        """One row: the truth now and the ECU's command applied from now."""
+        self._writer.writerow({**truth, **ecu_columns(cmd), **diagnostics_columns(diag),
+                               "watchdog": int(watchdog_tripped)})
+
+    def close(self) -> None:
+        self._file.close()
