@@ -66,3 +66,37 @@ def test_rig_wings_import_only_downstream_wings():
                 if m.startswith("hil.") and len(m.split(".")) > 1}
         bad = used - WING_IMPORTS[wing] - {wing}
         assert not bad, f"{path.relative_to(HIL)} ({wing}) imports {sorted(bad)}"
+
+
+#: The one place in hil/ that builds the default controller parameters: "the run's params
+#: file or the defaults". Everything else gets the run's Params handed in.
+PARAMS_DEFAULTS_AT = {"rig/run_params.py"}
+#: Wings not yet covered: hil/judge still builds Params() (being removed there in parallel);
+#: drop it from this set once hil/judge/expectations.py takes the run's Params.
+PARAMS_PENDING = {"judge"}
+
+
+def _default_params_calls(path: Path) -> list[int]:
+    """Lines of ``Params()`` calls (no arguments) in ``path``."""
+    lines = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Call) and not node.args and not node.keywords:
+            f = node.func
+            name = f.id if isinstance(f, ast.Name) else f.attr if isinstance(f, ast.Attribute) \
+                else None
+            if name == "Params":
+                lines.append(node.lineno)
+    return lines
+
+
+def test_hil_builds_default_params_in_one_place_only():
+    found = {}
+    for path in HIL.rglob("*.py"):
+        rel = path.relative_to(HIL).as_posix()
+        if rel in PARAMS_DEFAULTS_AT or _wing(path) in PARAMS_PENDING:
+            continue
+        if lines := _default_params_calls(path):
+            found[rel] = lines
+    assert not found, f"Params() outside {sorted(PARAMS_DEFAULTS_AT)}: {found}"
+    for rel in PARAMS_DEFAULTS_AT:
+        assert _default_params_calls(HIL / rel), f"{rel} no longer builds the defaults"
