@@ -32,6 +32,7 @@ from lcacc_ecu.core.types import (
     ObjectTrack,
     TurnSignal,
 )
+from lcacc_ecu.stats import percentiles
 
 LANE_CHANGE_PERIOD_S = 20.0
 LANE_CHANGE_DURATION_S = 4.0
@@ -233,10 +234,8 @@ def mpc_request(view: WorldView, v_set: float = V_SET_MPS, time_gap_s: float = 1
                       lambda_lo=view.lambda_lo, lambda_ld=view.lambda_ld, safety=True)
 
 
-def _stats(samples_ns: Sequence[int]) -> dict[str, float]:
-    us = np.asarray(samples_ns, dtype=float) / 1000.0
-    return {"median": float(np.median(us)), "p99": float(np.percentile(us, 99)),
-            "max": float(us.max())}
+def _stats(samples_ns: Sequence[int]) -> dict[str, float | None]:
+    return percentiles(np.asarray(samples_ns, dtype=float) / 1000.0)
 
 
 Stepper = Callable[[World, WorldView, float], tuple[float, float, bool]]
@@ -383,8 +382,7 @@ def compare_backends(solver: str = "osqp", steps: int = 2000, seed: int = 0, *,
         "steps": len(problems),
         "target": "Controller.step" if target == "controller" else "Mpc.solve",
         "failures": sum(x is None for x in xs),
-        "u0_err": {"median": float(np.median(e)), "p99": float(np.percentile(e, 99)),
-                   "max": float(e.max())},
+        "u0_err": percentiles(e),
         "u0_err_over_1e-3": int((e > 1e-3).sum()),
         "iterations": {"median": float(np.median(its)), "max": int(max(its))},
         "solve_us": _stats(ns),

@@ -37,6 +37,7 @@ from lcacc_ecu.can.supervision import Supervisor
 from lcacc_ecu.clock import Clock, Tick
 from lcacc_ecu.core.controller import Controller
 from lcacc_ecu.core.params import Params
+from lcacc_ecu.stats import percentiles
 
 SAMPLES_KEPT = 72_000  # timing samples kept per series: one hour at 20 Hz
 
@@ -63,28 +64,14 @@ class EcuStats:
     def as_dict(self, supervisor: Supervisor) -> dict[str, Any]:
         from statistics import median
 
-        def pct(values: deque[float], q: float) -> float | None:
-            if not values:
-                return None
-            ordered = sorted(values)
-            return ordered[min(len(ordered) - 1, round(q * (len(ordered) - 1)))]
-
         periods = [b - a for a, b in itertools.pairwise(self.tick_times_s)]
         return {
             "cycles": self.cycles,
             "lockstep_cycles": self.lockstep_cycles,
             "frames_sent": self.frames_sent,
             "deadline_misses": self.deadline_misses,
-            "compute_us": {
-                "median": pct(self.compute_us, 0.5),
-                "p99": pct(self.compute_us, 0.99),
-                "max": max(self.compute_us, default=None),
-            },
-            "lateness_us": {
-                "median": pct(self.lateness_us, 0.5),
-                "p99": pct(self.lateness_us, 0.99),
-                "max": max(self.lateness_us, default=None),
-            },
+            "compute_us": percentiles(self.compute_us, 1),
+            "lateness_us": percentiles(self.lateness_us, 1),
             "period_mean_ms": (1e3 * sum(periods) / len(periods)) if periods else None,
             "period_median_ms": (1e3 * median(periods)) if periods else None,
             "modes": self.modes,

@@ -25,18 +25,6 @@ def _finite_min(values: np.ndarray) -> float | None:
     return float(finite.min()) if finite.size else None
 
 
-def percentiles_us(samples: Sequence[float]) -> dict[str, float | None]:
-    """median / p99 / max of a sample list (None when empty)."""
-    if not samples:
-        return {"median": None, "p99": None, "max": None}
-    arr = np.asarray(samples, dtype=float)
-    return {
-        "median": round(float(np.median(arr)), 1),
-        "p99": round(float(np.percentile(arr, 99)), 1),
-        "max": round(float(arr.max()), 1),
-    }
-
-
 def max_abs_jerk(t: np.ndarray, a: np.ndarray) -> float:
     """Largest |da/dt| between consecutive samples."""
     if len(t) < 2:

@@ -18,7 +18,7 @@ from typing import Any
 
 import can
 
-from hil.analysis.summary import clean_json, percentiles_us, trace_metrics
+from hil.analysis.summary import clean_json, trace_metrics
 from hil.judge.expectations import evaluate
 from hil.rig.bus_server import EmbeddedBus
 from hil.rig.processes import Node, child_env, describe_exit, python_module_argv, wait_any
@@ -27,6 +27,7 @@ from hil.trace import read_trace
 from lcacc_ecu.can.bus import BusOptions, open_bus, resolve_config
 from lcacc_ecu.can.contract import sync_decoder
 from lcacc_ecu.cli_options import bus_argv
+from lcacc_ecu.stats import percentiles
 
 
 @dataclass(frozen=True)
@@ -195,8 +196,8 @@ def build_summary(
                                  if plant.get("loop_wall_s") else None),
         "ecu_cycles": ecu.get("cycles", 0),
         **metrics,
-        "ecu_compute_us": ecu.get("compute_us", percentiles_us([])),
-        "ecu_lateness_us": ecu.get("lateness_us", percentiles_us([])),
+        "ecu_compute_us": ecu.get("compute_us", percentiles([])),
+        "ecu_lateness_us": ecu.get("lateness_us", percentiles([])),
         "ecu_period_mean_ms": ecu.get("period_mean_ms"),
         "deadline_misses": ecu.get("deadline_misses", 0),
         "frames": {

@@ -13,7 +13,6 @@ from hil.analysis.summary import (
     lane_change_events,
     max_abs_jerk,
     mode_transitions,
-    percentiles_us,
     trace_metrics,
 )
 
@@ -67,10 +66,7 @@ def test_trace_metrics_min_gaps_absent_roles_are_none_and_speed_in_kmh():
     assert m["collision"] is False
 
 
-def test_percentiles_and_strict_json():
-    assert percentiles_us([]) == {"median": None, "p99": None, "max": None}
-    p = percentiles_us([1.0, 2.0, 3.0])
-    assert p["median"] == 2.0 and p["max"] == 3.0
+def test_strict_json():
     text = json.dumps(clean_json({"a": math.nan, "b": [math.inf, 1.0], "c": np.float64(2.0)}),
                       allow_nan=False)
     assert json.loads(text) == {"a": None, "b": [None, 1.0], "c": 2.0}
