@@ -106,23 +106,6 @@ class QuinticProfile:
         ay = 2 * c2 + tau * (6 * c3 + tau * (12 * c4 + tau * 20 * c5))
         return LateralState(y, vy, ay)
 
-    def crossing_time(self, y_line_m: float) -> float | None:
-        """First time the path reaches ``y_line_m`` (a lane line), or None if it never does."""
-        if self.start.y_m == y_line_m:
-            return self.t0_s
-        # Sample finely, then refine the first sign change with Brent's method. (scipy.optimize
-        # is imported here: it costs the plant ~0.35 s of start-up and only this call needs it.)
-        from scipy.optimize import brentq
-
-        ts = np.linspace(self.t0_s, self.end_s, 201)
-        f = np.array([self.state(float(t)).y_m - y_line_m for t in ts])
-        for i in range(len(ts) - 1):
-            if f[i] == 0.0:
-                return float(ts[i])
-            if f[i] * f[i + 1] < 0.0:
-                return float(brentq(lambda t: self.state(t).y_m - y_line_m, ts[i], ts[i + 1]))
-        return float(ts[-1]) if f[-1] == 0.0 else None
-
 
 class LateralMotion:
     """Lateral state of one vehicle: at rest in a lane or following a quintic manoeuvre."""
@@ -130,11 +113,6 @@ class LateralMotion:
     def __init__(self, y_m: float) -> None:
         self._rest = LateralState(y_m)
         self._profile: QuinticProfile | None = None
-
-    @property
-    def profile(self) -> QuinticProfile | None:
-        """The manoeuvre in progress or last finished (None if never steered)."""
-        return self._profile
 
     def state(self, t_s: float) -> LateralState:
         return self._rest if self._profile is None else self._profile.state(t_s)

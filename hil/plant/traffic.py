@@ -92,15 +92,10 @@ def gap_between(ahead: Body, behind: Body) -> float:
     return ahead.x_m - behind.x_m - (ahead.length_m + behind.length_m) / 2.0
 
 
-def lanes_occupied(y_m: float, width_m: float, lane_width_m: float, n_lanes: int) -> set[int]:
-    """Lanes whose strip the body (centre ``y_m``, ``width_m`` wide) overlaps."""
-    lo, hi = lane_span(y_m, width_m, lane_width_m, n_lanes)
-    return set(range(lo, hi + 1))
-
-
 def lane_span(y_m: float, width_m: float, lane_width_m: float, n_lanes: int) -> tuple[int, int]:
-    """(lowest, highest) lane of :func:`lanes_occupied`: the lanes form one contiguous range,
-    so two bodies share a lane exactly when their spans overlap (cheaper than sets)."""
+    """(lowest, highest) lane whose strip the body (centre ``y_m``, ``width_m`` wide) overlaps:
+    the lanes form one contiguous range, so two bodies share a lane exactly when their spans
+    overlap (cheaper than sets)."""
     half = width_m / 2.0
     return (lane_of(y_m - half, lane_width_m, n_lanes),
             lane_of(y_m + half, lane_width_m, n_lanes))

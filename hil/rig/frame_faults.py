@@ -111,11 +111,6 @@ class FrameFaults:
                 self._faults[i] = _Active(ended, f.message, f.rng, f.affected, f.first_s,
                                           f.frozen, f.queue)
 
-    @property
-    def pending(self) -> bool:
-        """Some fault is still to start, active, or holding delayed frames."""
-        return any(not f.done for f in self._faults)
-
     def apply(self, frames: list[can.Message], step: int, t_s: float) -> list[can.Message]:
         """The frames to send at ``step`` (time ``t_s``) after every active fault."""
         out = frames

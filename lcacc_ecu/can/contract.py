@@ -169,16 +169,6 @@ class EcuDiagnostics:
 
 
 @dataclass(frozen=True, slots=True)
-class SyncFrame:
-    """HIL_SYNC as received."""
-
-    step: int = 0
-    sim_time_s: float = 0.0
-    valid: bool = False
-    age_s: float = math.inf
-
-
-@dataclass(frozen=True, slots=True)
 class Injection:
     """One HIL_INJECT command (see the VALUE comment in the DBC for the meaning of value)."""
 
@@ -367,14 +357,6 @@ def inputs_from(sup: Supervisor, now_s: float) -> Inputs:
     ) if v else DriverInputs()
     lo, ld, ro, rd = (track_from(sup, role, now_s) for role in Role)
     return Inputs(t_s=now_s, host=host, camera=camera, driver=driver, lo=lo, ld=ld, ro=ro, rd=rd)
-
-
-def sync_from(sup: Supervisor, now_s: float) -> SyncFrame:
-    """The latest HIL_SYNC."""
-    r = sup.get("HIL_SYNC", now_s)
-    if not r.values:
-        return SyncFrame()
-    return SyncFrame(int(r.values["STEP"]), float(r.values["SIM_TIME"]), r.valid, r.age_s)
 
 
 def valid_mask(sup: Supervisor, now_s: float, names: tuple[str, ...] = ECU_CONSUMED) -> int:

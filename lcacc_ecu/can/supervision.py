@@ -184,11 +184,6 @@ class Supervisor:
             state.needed = self._recover
             state.last_counter = None  # the sender kept counting while we heard nothing
 
-    def check_timeouts(self, now_s: float) -> None:
-        """Detect and count timeouts of all consumed messages (call once per cycle)."""
-        for state in self._by_name.values():
-            self._check_timeout(state, now_s)
-
     # -- reading ---------------------------------------------------------------------------
 
     def get(self, name: str, now_s: float) -> Received:

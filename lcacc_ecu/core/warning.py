@@ -22,11 +22,6 @@ class Spacing:
     actual_m: float
     margin_m: float
 
-    @property
-    def at_fault(self) -> bool:
-        """The actual gap is smaller than the required one."""
-        return self.margin_m < 0.0
-
 
 _BITS = tuple(1 << int(role) for role in Role)
 ABSENT = Spacing(required_m=0.0, actual_m=math.inf, margin_m=math.inf)

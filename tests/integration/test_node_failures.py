@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from hil.rig.bus_server import EmbeddedBus
-from lcacc_ecu.can.contract import command_from, diagnostics_from, sync_from
+from lcacc_ecu.can.contract import command_from, diagnostics_from, sync_decoder
 from lcacc_ecu.can.supervision import Supervisor
 from lcacc_ecu.core.types import Mode
 
@@ -30,14 +30,17 @@ def test_ecu_times_out_inputs_and_drops_throttle_when_the_plant_dies():
         bus = eb.local_bus()
         ecu = _node("lcacc_ecu", "ecu", "-i", "remote", "-c", eb.url, "--clock", "lockstep")
         plant = _node("hil", "plant", "s1", "-i", "remote", "-c", eb.url, "--clock", "lockstep")
-        sup = Supervisor(["ECU_CMD", "ECU_STATUS", "ECU_DIAG", "HIL_SYNC"])
+        sup = Supervisor(["ECU_CMD", "ECU_STATUS", "ECU_DIAG"])
+        decode_sync = sync_decoder()
         try:
             deadline = time.monotonic() + 60
             while time.monotonic() < deadline:  # let the loop run 10 s of simulated time
                 msg = bus.recv(0.5)
-                if msg is not None:
-                    sup.feed(msg, time.monotonic())
-                if sync_from(sup, time.monotonic()).sim_time_s >= 10.0:
+                if msg is None:
+                    continue
+                sup.feed(msg, time.monotonic())
+                sync = decode_sync(msg)
+                if sync is not None and sync[1] >= 10.0:
                     break
             before = command_from(sup, time.monotonic())
             assert before.valid and before.mode in (Mode.CC, Mode.ACC, Mode.LCACC)

@@ -15,13 +15,12 @@ from lcacc_ecu.can.contract import (
     FaultKind,
     InjectCommand,
     SolverStatus,
-    SyncFrame,
     command_from,
     diagnostics_from,
     injection_from,
     inputs_from,
     message_id,
-    sync_from,
+    sync_decoder,
     valid_mask,
 )
 from lcacc_ecu.can.supervision import KINDS, Supervisor
@@ -90,7 +89,15 @@ def test_inputs_round_trip() -> None:
     assert ld.speed_mps == pytest.approx(23.61) and ld.accel_mps2 == pytest.approx(-1.5)
     for absent in (inp.lo, inp.ro, inp.rd):  # present=0 frames: valid info "nobody there"
         assert absent == ObjectTrack(present=False, valid=True, age_s=0.0)
-    assert sync_from(ecu_after(3), now) == SyncFrame(2, pytest.approx(0.1), True, 0.0)
+
+
+def test_sync_decoder_reads_hil_sync_and_ignores_other_or_short_frames() -> None:
+    decode, c = sync_decoder(), Contract()
+    assert decode(c.encode_sync(2, 0.1)) == (2, pytest.approx(0.1))
+    short = c.encode_sync(3, 0.15)
+    short.data, short.dlc = short.data[:-1], short.dlc - 1
+    assert decode(short) is None
+    assert decode(c.encode_host(HostState(valid=True, age_s=0.0))) is None
 
 
 def test_never_received_gives_defaults_invalid_and_infinitely_old() -> None:

@@ -99,8 +99,7 @@ def test_supervision_never_raises_and_accepts_only_in_range_values(msgs, dt) -> 
             assert len(msg.data) == BY_ID[msg.arbitration_id].length
         now += dt
         assert_in_dbc_ranges(sup, now)
-    sup.check_timeouts(now)
-    assert_inputs_in_range(inputs_from(sup, now))
+    assert_inputs_in_range(inputs_from(sup, now))  # reads (and times out) every input
     assert sum(sup.totals.values()) <= len(msgs) + len(ECU_CONSUMED)  # each frame counted once
 
 

@@ -22,12 +22,6 @@ def test_centre_to_centre_matches_minimum_jerk_formula() -> None:
     assert p.state(10.0) == LateralState(3.5)
 
 
-def test_crossing_moment_is_half_way_for_a_symmetric_change() -> None:
-    p = QuinticProfile(2.0, 4.0, LateralState(3.5), 0.0)  # rightwards
-    assert p.crossing_time(1.75) == pytest.approx(4.0, abs=1e-9)
-    assert p.crossing_time(5.0) is None
-
-
 @pytest.mark.parametrize("start", [LateralState(0.0), LateralState(1.2, 0.9, -0.4)])
 def test_profile_is_continuous_in_position_velocity_acceleration(start: LateralState) -> None:
     p = QuinticProfile(0.0, 3.0, start, 3.5)

@@ -12,7 +12,7 @@ from hil.plant.powertrain import (
     ShiftSchedule,
     TorqueMap,
 )
-from hil.plant.traffic import lane_span, lanes_occupied
+from hil.plant.traffic import lane_span
 
 MAP = TorqueMap(MAP_THROTTLE_DEG, MAP_RPM, DEFAULT_TORQUE_MAP)
 
@@ -48,7 +48,10 @@ def test_next_gear_between_equals_next_gear(frac: float, gear: int, may_up: bool
 @pytest.mark.parametrize("width", [0.5, 1.8, 4.0])
 def test_lane_span_is_the_range_of_lanes_occupied(y: float, width: float) -> None:
     lo, hi = lane_span(y, width, 3.5, 3)
-    assert set(range(lo, hi + 1)) == lanes_occupied(y, width, 3.5, 3)
+    # the lanes of points sampled across the body's width, both edges included
+    left = y - width / 2
+    occupied = {lane_of(left + width * k / 200, 3.5, 3) for k in range(201)}
+    assert set(range(lo, hi + 1)) == occupied
 
 
 def test_lane_of_clamps_to_the_road() -> None:

@@ -136,7 +136,7 @@ def test_stale_message_times_out_once_and_recovers() -> None:
     assert sup.valid("HOST_STATE", 2.5 * T)  # exactly 2.5 cycles: still fresh
     r = sup.get("HOST_STATE", 2.5 * T + 0.001)
     assert not r.valid and r.age_s == pytest.approx(0.126)
-    sup.check_timeouts(1.0)
+    sup.get("HOST_STATE", 1.0)
     sup.get("HOST_STATE", 2.0)
     assert sup.counters["HOST_STATE"]["timeout"] == 1  # counted once per silence
     for _ in range(7):
