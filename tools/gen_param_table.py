@@ -1,8 +1,9 @@
 #!/usr/bin/env python3
 """Generate the tables of docs/algorithm.md: parameters (from params.describe()), fuzzy
-membership functions and the fuzzy rule base (from lcacc_ecu.core.weights).
+membership functions and the fuzzy rule base (from lcacc_ecu.core.weights); and the plant's
+vehicle parameters of docs/plant-vehicle.md (from hil.plant.vehicle.PlantVehicleParams).
 
-    python tools/gen_param_table.py                          # print the three tables
+    python tools/gen_param_table.py                          # print every table
     python tools/gen_param_table.py --check docs/algorithm.md  # exit 1 if a region is stale
     python tools/gen_param_table.py --write docs/algorithm.md  # rewrite the regions
 """
@@ -13,9 +14,11 @@ import argparse
 import re
 import sys
 from collections.abc import Callable
+from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
+from hil.plant.vehicle import PlantVehicleParams
 from lcacc_ecu.core.params import Fuzzy, Params, describe
 from lcacc_ecu.core.weights import membership_sets, rule_table_markdown
 
@@ -28,12 +31,32 @@ def _fmt(value: Any) -> str:
     return str(value)
 
 
+def _cell(text: str) -> str:
+    return text.replace("|", "\\|")  # a literal | would end the Markdown cell
+
+
 def param_table(params: Params | None = None) -> str:
     """Every parameter: dotted name, default, source, reason."""
     lines = ["| parameter | value | source | reason |", "| --- | --- | --- | --- |"]
     for name, value, source, reason in describe(params):
-        cell = reason.replace("|", "\\|")  # a literal | would end the Markdown cell
-        lines.append(f"| `{name}` | {_fmt(value)} | {source} | {cell} |")
+        lines.append(f"| `{name}` | {_fmt(value)} | {source} | {_cell(reason)} |")
+    return "\n".join(lines)
+
+
+def plant_vehicle_table() -> str:
+    """Every PlantVehicleParams field: value, the ECU's calibration of the same name, source,
+    reason (the engine map as its size: its values are in hil/plant/powertrain.py)."""
+    plant, ecu = PlantVehicleParams(), Params().vehicle
+    ecu_names = {f.name for f in fields(ecu)}
+    lines = ["| parameter | plant | ECU | source | reason |", "| --- | --- | --- | --- | --- |"]
+    for f in fields(plant):
+        value = getattr(plant, f.name)
+        nested = isinstance(value, tuple) and value and isinstance(value[0], tuple)
+        shown = (f"{len(value)} x {len(value[0])} table" if nested
+                 else _fmt(value))
+        ecu_value = _fmt(getattr(ecu, f.name)) if f.name in ecu_names else "-"
+        lines.append(f"| `{f.name}` | {shown} | {ecu_value} | {f.metadata['source']} | "
+                     f"{_cell(f.metadata['reason'])} |")
     return "\n".join(lines)
 
 
@@ -57,6 +80,7 @@ REGIONS: dict[str, Callable[[], str]] = {
     "PARAM TABLE": param_table,
     "MEMBERSHIP TABLE": membership_table,
     "RULE TABLE": rule_table_markdown,
+    "PLANT VEHICLE TABLE": plant_vehicle_table,
 }
 
 
@@ -65,12 +89,13 @@ def _pattern(name: str) -> re.Pattern[str]:
 
 
 def render(text: str) -> str:
-    """``text`` with every generated region replaced by the current table."""
-    for name, make in REGIONS.items():
+    """``text`` with every generated region it has replaced by the current table."""
+    found = [name for name in REGIONS if _pattern(name).search(text)]
+    if not found:
+        raise ValueError(f"no region markers found (known: {', '.join(REGIONS)})")
+    for name in found:
         pat = _pattern(name)
-        if not pat.search(text):
-            raise ValueError(f"region {name!r} markers not found")
-        table = make()
+        table = REGIONS[name]()
         text = pat.sub(lambda m, t=table: m.group(1) + t + "\n" + m.group(3), text)
     return text
 

@@ -16,8 +16,10 @@ stopped car is held, like hill-hold). No randomness anywhere. Details: docs/plan
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
-from dataclasses import dataclass, field
+from collections.abc import Iterator
+from dataclasses import dataclass
 from itertools import pairwise
 from typing import Any
 
@@ -33,111 +35,116 @@ from hil.plant.powertrain import (
     idle_governor_nm,
     rev_limit_factor,
 )
+from lcacc_ecu.core.params import _Section, p
 
 
 @dataclass(frozen=True)
-class PlantVehicleParams:
-    """The nominal real car. Each value: "chosen, because ..." (the ECU calibration in brackets)."""
+class PlantVehicleParams(_Section):
+    """The nominal real car, declared like the ECU's parameters (``lcacc_ecu.core.params``):
+    each value with its source, reason and rules; the ECU's calibration in brackets.
+    docs/plant-vehicle.md's table is generated from it (tools/gen_param_table.py)."""
 
+    _prefix = "plant"
     # Body and tyres
-    mass_kg: float = 1650.0  # mid-size car, driver + 1 passenger + fuel [1600]
-    cd_a_m2: float = 0.70  # Cd 0.31 x 2.25 m^2 frontal area [0.68]
-    air_density: float = 1.2  # sea level, 20 degC [1.2]
-    roll_f0: float = 0.0105  # tyre rolling resistance at low speed [f_roll 0.012, constant]
-    roll_f2_s2pm2: float = 3.0e-6  # speed-squared term: f = 0.0128 at 100 km/h
-    wheel_radius_m: float = 0.312  # 205/55 R16 dynamic radius [0.31]
-    wheel_inertia_kgm2: float = 4.0  # four wheels with tyres and discs, 1.0 each
-    gravity: float = 9.81
-    tyre_mu: float = 1.0  # dry asphalt: braking capped near 1 g
-    driven_axle_share: float = 0.6  # front-wheel drive, static front-axle load share
-    cg_height_m: float = 0.55  # load transfer off the driven front axle when accelerating
-    wheelbase_m: float = 2.70
+    mass_kg: float = p(1650.0, "chosen", "mid-size car, driver + 1 passenger + fuel",
+                       gt=0.0)
+    cd_a_m2: float = p(0.70, "chosen", "Cd 0.31 x 2.25 m^2 frontal area", ge=0.0)
+    air_density: float = p(1.2, "chosen", "kg/m^3, sea level, 20 degC", gt=0.0)
+    roll_f0: float = p(0.0105, "chosen", "tyre rolling resistance at low speed [f_roll 0.012, "
+                       "constant]", ge=0.0)
+    roll_f2_s2pm2: float = p(3.0e-6, "chosen", "speed-squared term: f = 0.0128 at 100 km/h",
+                             ge=0.0)
+    wheel_radius_m: float = p(0.312, "chosen", "205/55 R16 dynamic radius", gt=0.0)
+    wheel_inertia_kgm2: float = p(4.0, "chosen", "four wheels with tyres and discs, 1.0 each "
+                                  "[rot_inertia_factor 1.05]", ge=0.0)
+    gravity_mps2: float = p(9.81, "chosen", "standard gravity", gt=0.0)
+    tyre_mu: float = p(1.0, "chosen", "dry asphalt: braking capped near 1 g", gt=0.0)
+    driven_axle_share: float = p(0.6, "chosen", "front-wheel drive, static front-axle load share",
+                                 gt=0.0, le=1.0)
+    cg_height_m: float = p(0.55, "chosen", "load transfer off the driven front axle when "
+                           "accelerating", ge=0.0)
+    wheelbase_m: float = p(2.70, "chosen", "mid-size car", gt=0.0)
     # Engine
-    engine_inertia_kgm2: float = 0.20  # crank, flywheel, converter impeller
-    torque_map_throttle_deg: tuple[float, ...] = MAP_THROTTLE_DEG
-    torque_map_rpm: tuple[float, ...] = MAP_RPM
-    torque_map_nm: tuple[tuple[float, ...], ...] = DEFAULT_TORQUE_MAP  # build_torque_map()
-    throttle_max_deg: float = 90.0  # plate fully open
-    throttle_lag_s: float = 0.05  # electronic throttle body + intake manifold filling
-    idle_rpm: float = 700.0
-    idle_gain_nm_per_rpm: float = 0.5  # idle-air control, proportional
-    idle_max_torque_nm: float = 60.0
-    rev_limit_rpm: float = 6500.0  # fuel cut, faded in over the band below
-    rev_limit_band_rpm: float = 200.0
-    engine_min_rpm: float = 300.0  # floor of the engine speed state (no stall model)
+    engine_inertia_kgm2: float = p(0.20, "chosen", "crank, flywheel, converter impeller", gt=0.0)
+    torque_map_throttle_deg: tuple[float, ...] = p(MAP_THROTTLE_DEG, "chosen", "throttle axis "
+                                                   "of the engine map", ge=0.0)
+    torque_map_rpm: tuple[float, ...] = p(MAP_RPM, "chosen", "engine-speed axis of the engine "
+                                          "map", gt=0.0)
+    torque_map_nm: tuple[tuple[float, ...], ...] = p(
+        DEFAULT_TORQUE_MAP, "chosen", "build_torque_map(): a physical part-load model sampled "
+        "into a table, a little weaker than the ECU's engine_max_torque_nm curve")
+    throttle_max_deg: float = p(90.0, "chosen", "plate fully open", gt=0.0)
+    throttle_lag_s: float = p(0.05, "chosen", "electronic throttle body + intake manifold "
+                              "filling", ge=0.0)
+    idle_rpm: float = p(700.0, "chosen", "idle-air control target", gt=0.0)
+    idle_gain_nm_per_rpm: float = p(0.5, "chosen", "idle-air control, proportional", ge=0.0)
+    idle_max_torque_nm: float = p(60.0, "chosen", "idle-air control authority", ge=0.0)
+    rev_limit_rpm: float = p(6500.0, "chosen", "fuel cut, faded in over the band below", gt=0.0)
+    rev_limit_band_rpm: float = p(200.0, "chosen", "fade-in band of the fuel cut", gt=0.0)
+    engine_min_rpm: float = p(300.0, "chosen", "floor of the engine speed state (no stall "
+                              "model)", ge=0.0)
     # Torque converter with lock-up clutch
-    tc_capacity: float = 2.85e-3  # N m/(rad/s)^2: absorbs ~245 N m at a 2800 rpm stall
-    tc_stall_ratio: float = 2.0  # torque multiplication at stall
-    tc_coupling_sr: float = 0.85  # speed ratio where multiplication ends
-    tc_knee_sr: float = 0.8  # speed ratio where capacity starts falling to 0 at SR = 1
-    lockup_min_gear: int = 2  # lock-up clutch never closes in 1st
-    lockup_on_rpm: float = 1200.0  # closes above this gearbox input speed
-    lockup_off_rpm: float = 1000.0  # opens below this one (hysteresis)
+    tc_capacity_nms2: float = p(2.85e-3, "chosen", "N m/(rad/s)^2: absorbs ~245 N m at a "
+                                "2800 rpm stall", gt=0.0)
+    tc_stall_ratio: float = p(2.0, "chosen", "torque multiplication at stall", ge=1.0)
+    tc_coupling_sr: float = p(0.85, "chosen", "speed ratio where multiplication ends",
+                              gt=0.0, le=1.0)
+    tc_knee_sr: float = p(0.8, "chosen", "speed ratio where capacity starts falling to 0 at "
+                          "SR = 1", gt=0.0, lt=1.0)
+    lockup_min_gear: int = p(2, "chosen", "lock-up clutch never closes in 1st", ge=1)
+    lockup_on_rpm: float = p(1200.0, "chosen", "closes above this gearbox input speed", gt=0.0)
+    lockup_off_rpm: float = p(1000.0, "chosen", "opens below this one (hysteresis)", gt=0.0)
     # Gearbox
-    final_drive: float = 3.94  # [3.9]
-    gear_ratios: tuple[float, ...] = (3.58, 2.09, 1.39, 1.03, 0.84, 0.69)  # [3.6 ... 0.7]
-    driveline_eff: float = 0.91  # drive: F = T i eta / r; overrun: F = T i / (r eta) [0.9]
-    upshift_light_rpm: float = 2000.0  # shift map, throttle 0
-    upshift_full_rpm: float = 5800.0  # shift map, full throttle
-    downshift_light_rpm: float = 1050.0
-    downshift_full_rpm: float = 2800.0  # kick-down at full throttle
-    shift_time_s: float = 0.35  # torque phase + inertia phase of a clutch-to-clutch shift
-    shift_torque_factor: float = 0.3  # engine torque kept during a shift (positive part)
-    shift_dwell_s: float = 1.0  # minimum time in a gear before the next upshift
-    initial_gear_min_rpm: float = 1500.0  # gear=None: highest gear with at least this rpm
+    final_drive: float = p(3.94, "chosen", "front-drive final ratio", gt=0.0)
+    gear_ratios: tuple[float, ...] = p((3.58, 2.09, 1.39, 1.03, 0.84, 0.69), "chosen",
+                                       "six-speed automatic", gt=0.0)
+    driveline_eff: float = p(0.91, "chosen", "drive: F = T i eta / r; overrun: "
+                             "F = T i / (r eta)", gt=0.0, le=1.0)
+    upshift_light_rpm: float = p(2000.0, "chosen", "shift map, throttle 0", gt=0.0)
+    upshift_full_rpm: float = p(5800.0, "chosen", "shift map, full throttle", gt=0.0)
+    downshift_light_rpm: float = p(1050.0, "chosen", "shift map, throttle 0", gt=0.0)
+    downshift_full_rpm: float = p(2800.0, "chosen", "kick-down at full throttle", gt=0.0)
+    shift_time_s: float = p(0.35, "chosen", "torque phase + inertia phase of a clutch-to-clutch "
+                            "shift", ge=0.0)
+    shift_torque_factor: float = p(0.3, "chosen", "engine torque kept during a shift (positive "
+                                   "part)", ge=0.0, le=1.0)
+    shift_dwell_s: float = p(1.0, "chosen", "minimum time in a gear before the next upshift",
+                             ge=0.0)
+    initial_gear_min_rpm: float = p(1500.0, "chosen", "gear=None: highest gear with at least "
+                                    "this rpm [gear_est_min_rpm 1500]", gt=0.0)
     # Brakes
-    brake_gain_n_per_pa: float = 1.55e-3  # 100 bar -> 15.5 kN = 9.4 m/s^2 [1.6e-3]
-    brake_max_pa: float = 1.5e7  # 150 bar line-pressure limit
-    brake_lag_s: float = 0.05  # pressure build-up of the brake actuator (first order)
-    brake_dead_time_s: float = 0.02  # transport delay of the brake actuator
+    brake_gain_n_per_pa: float = p(1.55e-3, "chosen", "100 bar -> 15.5 kN = 9.4 m/s^2", gt=0.0)
+    brake_max_pa: float = p(1.5e7, "chosen", "150 bar line-pressure limit", gt=0.0)
+    brake_lag_s: float = p(0.05, "chosen", "pressure build-up of the brake actuator (first "
+                           "order)", ge=0.0)
+    brake_dead_time_s: float = p(0.02, "chosen", "transport delay of the brake actuator", ge=0.0)
     # Integration
-    internal_dt_s: float = 0.002  # 500 Hz fixed step
-    _map: TorqueMap = field(init=False, repr=False, compare=False)
+    internal_dt_s: float = p(0.002, "chosen", "500 Hz fixed step", gt=0.0)
 
     def __post_init__(self) -> None:
-        object.__setattr__(
-            self,
-            "_map",
-            TorqueMap(self.torque_map_throttle_deg, self.torque_map_rpm, self.torque_map_nm),
-        )
-        for f in dataclasses.fields(self):
-            v = getattr(self, f.name)
-            if isinstance(v, float) and not math.isfinite(v):
-                raise ValueError(f"{f.name}: must be finite (got {v!r})")
-        positive = ("mass_kg", "wheel_radius_m", "gravity", "tyre_mu", "final_drive",
-                    "throttle_max_deg", "brake_max_pa", "internal_dt_s", "tc_capacity",
-                    "engine_inertia_kgm2", "brake_gain_n_per_pa", "wheelbase_m")
-        for name in positive:
-            if getattr(self, name) <= 0.0:
-                raise ValueError(f"{name}: must be > 0 (got {getattr(self, name)!r})")
-        if not 0.0 < self.driveline_eff <= 1.0:
-            raise ValueError("driveline_eff: must be in (0, 1]")
-        if not self.gear_ratios or any(r <= 0 for r in self.gear_ratios):
-            raise ValueError("gear_ratios: must be a non-empty tuple of positive ratios")
-        if list(self.gear_ratios) != sorted(self.gear_ratios, reverse=True):
-            raise ValueError("gear_ratios: must be decreasing (1st gear first)")
-        step = max(
-            (a / b for a, b in pairwise(self.gear_ratios)),
-            default=1.0,
-        )
-        for light_full in ("light", "full"):
-            up = getattr(self, f"upshift_{light_full}_rpm")
-            down = getattr(self, f"downshift_{light_full}_rpm")
-            if down * step >= up:
-                raise ValueError(
-                    f"downshift_{light_full}_rpm: times the largest ratio step {step:.3f} must "
-                    f"stay below upshift_{light_full}_rpm, or the gearbox would hunt"
-                )
-        if self.lockup_off_rpm > self.lockup_on_rpm:
-            raise ValueError("lockup_off_rpm: must be <= lockup_on_rpm")
-        for name in ("brake_lag_s", "brake_dead_time_s", "throttle_lag_s", "shift_time_s"):
-            if getattr(self, name) < 0.0:
-                raise ValueError(f"{name}: must be >= 0")
+        super().__post_init__()  # the rules of every field, then _rules
+        _ = self.torque_map  # a bad table fails here, not in the first step
 
-    @property
+    def _rules(self) -> Iterator[tuple[bool, str, str]]:
+        ratios = self.gear_ratios
+        yield bool(ratios), "gear_ratios", "must not be empty"
+        yield (list(ratios) == sorted(ratios, reverse=True), "gear_ratios",
+               "must be decreasing (1st gear first)")
+        step = max((a / b for a, b in pairwise(ratios)), default=1.0)
+        for load in ("light", "full"):
+            up = getattr(self, f"upshift_{load}_rpm")
+            down = getattr(self, f"downshift_{load}_rpm")
+            yield (down * step < up, f"downshift_{load}_rpm",
+                   f"times the largest ratio step {step:.3f} must stay below "
+                   f"upshift_{load}_rpm, or the gearbox would hunt")
+        yield (self.lockup_off_rpm <= self.lockup_on_rpm, "lockup_off_rpm",
+               "must be <= lockup_on_rpm")
+
+    @functools.cached_property
     def torque_map(self) -> TorqueMap:
-        """The engine map as a look-up object."""
-        return self._map
+        """The engine map as a look-up object (derived, not a field: ``==`` and ``replace``
+        see the table values only)."""
+        return TorqueMap(self.torque_map_throttle_deg, self.torque_map_rpm, self.torque_map_nm)
 
     def deviated(
         self,
@@ -161,7 +168,7 @@ class PlantVehicleParams:
             cd_a_m2=self.cd_a_m2 * drag_factor,
             roll_f0=self.roll_f0 * roll_factor,
             roll_f2_s2pm2=self.roll_f2_s2pm2 * roll_factor,
-            torque_map_nm=self._map.scaled(torque_factor).table_nm,
+            torque_map_nm=self.torque_map.scaled(torque_factor).table_nm,
             brake_gain_n_per_pa=self.brake_gain_n_per_pa * brake_factor,
         )
 
@@ -213,7 +220,7 @@ class LongitudinalVehicle:
         self._throttle = FirstOrderLag(p.throttle_lag_s, self._dt)
         self._brake = BrakeActuator(p.brake_dead_time_s, p.brake_lag_s, self._dt,
                                     p.brake_gain_n_per_pa)
-        self._converter = TorqueConverter(p.tc_capacity, p.tc_stall_ratio, p.tc_coupling_sr,
+        self._converter = TorqueConverter(p.tc_capacity_nms2, p.tc_stall_ratio, p.tc_coupling_sr,
                                           p.tc_knee_sr)
         self._schedule = ShiftSchedule(p.upshift_light_rpm, p.upshift_full_rpm,
                                        p.downshift_light_rpm, p.downshift_full_rpm)
@@ -229,7 +236,7 @@ class LongitudinalVehicle:
         # the 500 Hz loop gives bit-identical results); params are fixed from here on.
         self._r2 = p.wheel_radius_m ** 2
         self._m_eff0 = p.mass_kg + p.wheel_inertia_kgm2 / self._r2
-        self._mg = p.mass_kg * p.gravity
+        self._mg = p.mass_kg * p.gravity_mps2
         self._k_aero = 0.5 * p.air_density * p.cd_a_m2
         self._w_e_min = p.engine_min_rpm / RPM_PER_RAD_S
         self._eff_overrun = 1.0 / p.driveline_eff

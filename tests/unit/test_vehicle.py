@@ -31,7 +31,7 @@ def m_eff_locked(g: int, p: PlantVehicleParams = P) -> float:
 
 def resistances(v: float, p: PlantVehicleParams = P) -> float:
     """Aerodynamic drag + rolling resistance on the flat, N."""
-    return 0.5 * p.air_density * p.cd_a_m2 * v * v + p.mass_kg * p.gravity * (
+    return 0.5 * p.air_density * p.cd_a_m2 * v * v + p.mass_kg * p.gravity_mps2 * (
         p.roll_f0 + p.roll_f2_s2pm2 * v * v
     )
 
@@ -138,8 +138,8 @@ def test_braking_distance_from_100_by_hand() -> None:
         # constant force F0 plus quadratic drag c v^2 (aero + speed term of rolling):
         # s = ln(1 + c v0^2 / a0) / (2 c), after the equivalent delay dead time + lag
         m = m_w + extra_mass
-        a0 = (fb + p.mass_kg * p.gravity * p.roll_f0 + extra_force) / m
-        c = (0.5 * p.air_density * p.cd_a_m2 + p.mass_kg * p.gravity * p.roll_f2_s2pm2) / m
+        a0 = (fb + p.mass_kg * p.gravity_mps2 * p.roll_f0 + extra_force) / m
+        c = (0.5 * p.air_density * p.cd_a_m2 + p.mass_kg * p.gravity_mps2 * p.roll_f2_s2pm2) / m
         return V100 * delay - 0.5 * a0 * p.brake_lag_s**2 + math.log(1 + c * V100**2 / a0) / (2 * c)
 
     # neglected by the hand formula, bounded from the parameters:
@@ -150,9 +150,8 @@ def test_braking_distance_from_100_by_hand() -> None:
     j_max = p.engine_inertia_kgm2 * ratio(2) ** 2 / r**2
     # idle creep below the speed at which 2nd opens its lock-up / shifts to 1st
     v_open = max(p.lockup_off_rpm, p.downshift_light_rpm) / RPM_PER_RAD_S / ratio(2) * r
-    f_creep = p.tc_capacity * (p.idle_rpm / RPM_PER_RAD_S) ** 2 * p.tc_stall_ratio * ratio(1) * (
-        p.driveline_eff / r
-    )
+    f_creep = (p.tc_capacity_nms2 * (p.idle_rpm / RPM_PER_RAD_S) ** 2 * p.tc_stall_ratio
+               * ratio(1) * p.driveline_eff / r)
     a_min = (fb - f_creep) / (m_w + j_max)
     creep_extra = v_open**2 / (2 * a_min) - v_open**2 / (2 * fb / (m_w + j_max))
     d_lo = distance(f_drag_max, 0.0)
@@ -190,8 +189,8 @@ def test_braking_capped_by_tyre_friction() -> None:
     car.advance(0.0, 2e8, 0.5)  # also clamped to brake_max_pa
     assert car.brake_pressure_pa == pytest.approx(P.brake_max_pa, rel=1e-4)
     s = car.snapshot()
-    assert s["brake_force_n"] <= P.tyre_mu * P.mass_kg * P.gravity + 1e-6
-    assert -car.accel_mps2 <= P.tyre_mu * P.gravity + 0.5
+    assert s["brake_force_n"] <= P.tyre_mu * P.mass_kg * P.gravity_mps2 + 1e-6
+    assert -car.accel_mps2 <= P.tyre_mu * P.gravity_mps2 + 0.5
 
 
 # ------------------------------------------------------------------ grade
@@ -204,8 +203,8 @@ def test_grade_needs_m_g_sin_more_force() -> None:
     hill.advance(30.0, 0.0, 0.002, grade_rad=theta)
     m_e = m_eff_locked(6)
     # rolling resistance shrinks with cos(theta); everything else is the same
-    roll = P.mass_kg * P.gravity * (P.roll_f0 + P.roll_f2_s2pm2 * v0 * v0)
-    extra_force = P.mass_kg * P.gravity * math.sin(theta) - roll * (1 - math.cos(theta))
+    roll = P.mass_kg * P.gravity_mps2 * (P.roll_f0 + P.roll_f2_s2pm2 * v0 * v0)
+    extra_force = P.mass_kg * P.gravity_mps2 * math.sin(theta) - roll * (1 - math.cos(theta))
     assert extra_force == pytest.approx(808.1, abs=0.1)
     assert (flat.accel_mps2 - hill.accel_mps2) * m_e == pytest.approx(extra_force, rel=1e-3)
 

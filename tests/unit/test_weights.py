@@ -114,7 +114,8 @@ def test_acc_baseline_weights(progress: float, expected: tuple[float, float]) ->
 
 
 def test_docs_tables_up_to_date() -> None:
-    """docs/algorithm.md's generated tables match params.describe() and the rule base."""
+    """docs/algorithm.md's generated tables match params.describe() and the rule base;
+    docs/plant-vehicle.md's match PlantVehicleParams."""
     root = Path(__file__).resolve().parents[2]
     spec = importlib.util.spec_from_file_location("gen_param_table",
                                                   root / "tools" / "gen_param_table.py")
@@ -124,3 +125,7 @@ def test_docs_tables_up_to_date() -> None:
     text = (root / "docs" / "algorithm.md").read_text(encoding="utf-8")
     assert gen.render(text) == text, "stale: run tools/gen_param_table.py --write docs/algorithm.md"
     assert "| `mss.tau_re` |" in text and "| before | near | MB / MB |" in text
+    plant = (root / "docs" / "plant-vehicle.md").read_text(encoding="utf-8")
+    assert gen.render(plant) == plant, ("stale: run tools/gen_param_table.py --write "
+                                        "docs/plant-vehicle.md")
+    assert "| `mass_kg` | 1650 | 1600 | chosen |" in plant
