@@ -15,7 +15,7 @@ import click
 
 from lcacc_ecu.can.bus import BusError, BusOptions, open_bus
 from lcacc_ecu.cli import CLOCKS, ECU_COMMANDS, stop_on_signals
-from lcacc_ecu.cli_options import ConfigError, bus_options, solver_option
+from lcacc_ecu.cli_options import ConfigError, bus_options, params_option, solver_option
 
 if TYPE_CHECKING:
     from lcacc_ecu.core.params import Params
@@ -79,8 +79,7 @@ def scenarios_command() -> None:
               "time); realtime: both nodes on the wall clock at 20 Hz.")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path),
               default=None, help="Results folder (default: out/SCENARIO-CONTROLLER).")
-@click.option("--params", "params_file", type=click.Path(exists=True, dir_okay=False),
-              default=None, help="TOML file overriding ECU parameters.")
+@params_option("TOML file overriding ECU parameters.")
 @solver_option
 @click.option("--quiet", "-q", is_flag=True, help="No progress line, only the verdict.")
 def run_command(scenario: str, bus_opts: BusOptions, controller: str, clock: str,
@@ -122,9 +121,8 @@ def run_command(scenario: str, bus_opts: BusOptions, controller: str, clock: str
               default=None, help="Plant watchdog: no ECU command for this many seconds -> "
               "throttle released, ECU brake faded out (lock-step: the wait per step). "
               "Default: the scenario's watchdog_s (0.3 s).")
-@click.option("--params", "params_file", type=click.Path(exists=True, dir_okay=False),
-              default=None, help="TOML file overriding ECU parameters (the ECU's --params file: "
-              "the driver completes a lane change by its modes.lane_done_offset_m).")
+@params_option("TOML file overriding ECU parameters (the ECU's --params file: the driver "
+               "completes a lane change by its modes.lane_done_offset_m).")
 def plant_command(scenario: str, bus_opts: BusOptions, clock: str, trace_path: Path | None,
                   result_path: Path | None, watchdog: float | None,
                   params_file: str | None) -> None:
@@ -237,8 +235,7 @@ def monitor_command(bus_opts: BusOptions, duration: float | None, interval: floa
               help="Clock of both runs (see `lcacc run`).")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path),
               default=None, help="Results folder (default: out/compare-SCENARIO).")
-@click.option("--params", "params_file", type=click.Path(exists=True, dir_okay=False),
-              default=None, help="TOML file overriding ECU parameters (both runs).")
+@params_option("TOML file overriding ECU parameters (both runs).")
 @solver_option
 @click.option("--quiet", "-q", is_flag=True, help="No progress line, only the claim table.")
 def compare_command(scenario: str, bus_opts: BusOptions, clock: str, out_dir: Path | None,

@@ -15,7 +15,7 @@ import click
 
 from lcacc_ecu.can.bus import BusError, open_bus
 from lcacc_ecu.can.contract import ECU_RECEIVE
-from lcacc_ecu.cli_options import ConfigError, bus_options, solver_option
+from lcacc_ecu.cli_options import ConfigError, bus_options, params_option, solver_option
 from lcacc_ecu.clock import Clock, LockstepClock, RealTimeClock
 from lcacc_ecu.core.params import ParamError, Params, load_params
 
@@ -62,8 +62,7 @@ def stop_on_signals() -> threading.Event:
               help="realtime: 20 Hz on absolute deadlines; lockstep: one cycle per HIL sync frame.")
 @click.option("--controller", type=click.Choice(["lcacc", "acc"]), default=None,
               help="LCACC (default) or the paper's conventional-ACC baseline.")
-@click.option("--params", "params_file", type=click.Path(exists=True, dir_okay=False),
-              default=None, help="TOML file overriding controller parameters.")
+@params_option()
 @solver_option
 @click.option("--stats-out", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Write the node's timing and frame statistics here as JSON on exit.")

@@ -71,6 +71,12 @@ solver_option = click.option(
     help="QP backend of the ECU (default from the parameters: daqp).")
 
 
+def params_option(help_text: str = "TOML file overriding controller parameters."):
+    """``--params FILE`` (as ``params_file``): the controller parameter overrides."""
+    return click.option("--params", "params_file", type=click.Path(exists=True, dir_okay=False),
+                        default=None, help=help_text)
+
+
 def bus_argv(opts: BusOptions) -> list[str]:
     """The command-line form of ``opts``, to start a child node on the same bus."""
     argv: list[str] = []

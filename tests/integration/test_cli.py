@@ -44,3 +44,11 @@ def test_bad_parameter_file_exits_2_before_any_process_starts(cli, tmp_path):
     assert proc.returncode == 2
     assert "comfort.a_min" in proc.stderr and "must be < 0" in proc.stderr
     assert not (tmp_path / "out").exists()
+
+
+def test_plant_reads_the_runs_parameter_file(cli, tmp_path):
+    bad = tmp_path / "params.toml"
+    bad.write_text("[modes]\nlane_done_offset_m = -1.0\n")
+    proc = cli("plant", "s1", "--params", str(bad))  # checked before the bus is opened
+    assert proc.returncode == 2
+    assert "modes.lane_done_offset_m" in proc.stderr

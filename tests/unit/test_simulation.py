@@ -119,3 +119,9 @@ def test_readings_are_core_types_and_absent_roles_are_reported_absent() -> None:
     assert not r.tracks[Role.LD].present and not r.tracks[Role.RO].present
     assert r.camera.lane_index == 0 and r.camera.lane_width_m == 3.5
     assert math.isnan(sim.truth()["gap_ld_m"])
+
+
+def test_the_runs_params_reach_the_driver() -> None:
+    params = Params()
+    params = params.replace(modes=dataclasses.replace(params.modes, lane_done_offset_m=0.5))
+    assert Simulation(load_scenario("s1"), params).driver.done_offset_m == 0.5
