@@ -18,7 +18,7 @@ from typing import Any
 
 import can
 
-from hil.analysis.summary import clean_json, percentiles_us, trace_metrics
+from hil.analysis.summary import clean_json, trace_metrics
 from hil.judge.expectations import judge, measure
 from hil.rig.bus_server import EmbeddedBus
 from hil.rig.processes import Node, child_env, describe_exit, python_module_argv, wait_any
@@ -28,6 +28,7 @@ from hil.trace import read_trace
 from lcacc_ecu.can.bus import BusOptions, open_bus, resolve_config
 from lcacc_ecu.can.contract import sync_decoder
 from lcacc_ecu.cli_options import bus_argv
+from lcacc_ecu.stats import percentiles
 
 
 @dataclass(frozen=True)
@@ -110,6 +111,7 @@ def run(cfg: RunConfig) -> RunResult:
         python_module_argv(
             "hil", "plant", cfg.scenario_ref, *common,
             "--trace", str(out / "trace.csv"), "--result", str(out / "plant.json"), *watchdog,
+            *(["--params", cfg.params_file] if cfg.params_file else []),
         ),
         out / "plant.log",
     )
@@ -206,8 +208,8 @@ def build_summary(
         # the product checks judged on every run (hil/judge/drive.py); None: no trace
         **{kind: blocks.get(kind) for kind in DEFAULT_BLOCKS},
         "opted_out": [{"kind": o.kind, "reason": o.reason} for o in cfg.scenario.opt_outs],
-        "ecu_compute_us": ecu.get("compute_us", percentiles_us([])),
-        "ecu_lateness_us": ecu.get("lateness_us", percentiles_us([])),
+        "ecu_compute_us": ecu.get("compute_us", percentiles([])),
+        "ecu_lateness_us": ecu.get("lateness_us", percentiles([])),
         "ecu_period_mean_ms": ecu.get("period_mean_ms"),
         "deadline_misses": ecu.get("deadline_misses", 0),
         "frames": {
