@@ -8,7 +8,10 @@ limits below unless it tightens them or opts out with a written reason. Definiti
   (CC or ACC engaged; no lane change in progress; the same Lo throughout, driving at constant
   speed, or no Lo within the ACC range; set speed and time-gap setting unchanged; no takeover
   request, pedal, Degraded flag or FAULT), taken from ``SETTLE_S`` after its start (the last
-  change) and kept when what remains lasts at least ``STEADY_MIN_S``.
+  change) and from the moment the host has settled (its speed, averaged over ``SETTLED_AVG_S``,
+  within ``SETTLED_DV_MPS`` of its reference: the slower of Lo and the set speed, or the set
+  speed without a Lo), and kept when what remains lasts at least ``STEADY_MIN_S``. Once a
+  window has started it is judged to its end: a controller that hunts stays judged.
 """
 
 from __future__ import annotations
@@ -30,6 +33,8 @@ V_LOW_MPS, V_HIGH_MPS = 5.0, 20.0  # ISO 15622 speed breakpoints
 AVG_ACCEL_S, AVG_JERK_S = 2.0, 1.0  # ISO 15622 averaging windows
 SETTLE_S = 5.0  # a steady window starts this long after the last change ...
 STEADY_MIN_S = 5.0  # ... and lasts at least this long
+SETTLED_AVG_S = 2.0  # the host's speed error is averaged over this ...
+SETTLED_DV_MPS = 0.5  # ... and must be within this of its reference for the window to start
 LO_ACCEL_STEADY_MPS2 = 0.1  # |a_lo| below this: Lo drives at constant speed
 LO_JUMP_M = 3.0  # gap change per row beyond the relative motion: another vehicle became Lo
 LAT_VEL_STEADY_MPS = 0.1  # lateral speed above this: a lane change (or its abort) is moving
@@ -178,6 +183,27 @@ def _same_situation(prev: Row, r: Row, acc_range_m: float) -> bool:
     return True
 
 
+def _speed_error(r: Row, acc_range_m: float) -> float:
+    """Host speed minus its reference: the slower of Lo and the set speed, or the set speed."""
+    ref = _f(r, "set_speed_mps")
+    if _lo_present(r, acc_range_m):
+        ref = min(ref, _f(r, "v_lo_mps"))
+    return _f(r, "v_host_mps") - ref
+
+
+def _settled_from(win: Sequence[Row], acc_range_m: float) -> int:
+    """Index of the first row whose trailing ``SETTLED_AVG_S`` mean speed error is within
+    ``SETTLED_DV_MPS`` (len(win) if the host never settles)."""
+    if not win:
+        return 0
+    err = np.array([_speed_error(r, acc_range_m) for r in win])
+    n = max(1, round(SETTLED_AVG_S / _dt(np.array([_f(r, "t_s") for r in win]))))
+    mean = np.convolve(err, np.ones(n) / n)[:len(err)]
+    mean[:n - 1] = [err[:i + 1].mean() for i in range(min(n - 1, len(err)))]
+    ok = np.flatnonzero(np.abs(mean) <= SETTLED_DV_MPS)
+    return int(ok[0]) if ok.size else len(win)
+
+
 def steady_windows(rows: Sequence[Row], acc_range_m: float) -> list[list[Row]]:
     """The steady windows of the rows (definition: module docstring)."""
     segments: list[list[Row]] = []
@@ -194,6 +220,7 @@ def steady_windows(rows: Sequence[Row], acc_range_m: float) -> list[list[Row]]:
             continue
         start = _f(seg[0], "t_s") + SETTLE_S
         win = [r for r in seg if _f(r, "t_s") >= start - 1e-9]
+        win = win[_settled_from(win, acc_range_m):]
         if win and _f(win[-1], "t_s") - _f(win[0], "t_s") >= STEADY_MIN_S - 1e-9:
             out.append(win)
     return out

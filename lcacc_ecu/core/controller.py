@@ -38,7 +38,7 @@ import dataclasses
 import math
 
 from lcacc_ecu.core import lane
-from lcacc_ecu.core.envelope import Takeover, iso_limits, next_takeover, required_decel
+from lcacc_ecu.core.envelope import Takeover, command_limits, next_takeover, required_decel
 from lcacc_ecu.core.inverse import InverseModel
 from lcacc_ecu.core.modes import ModeConditions, ModeState, degraded_flags, next_state
 from lcacc_ecu.core.mpc import Mpc, MpcRequest, MpcResult, VehiclePrediction
@@ -196,7 +196,7 @@ class Controller:
         takeover request stands (updated here from the leaders' required deceleration)."""
         p, v = self.params, inputs.host.speed_mps
         e = p.envelope
-        lim = iso_limits(v, e)
+        lim = command_limits(v, e)
         need = 0.0
         for track, used in ((inputs.lo, origin), (inputs.ld, s.manoeuvre)):
             if used and track.usable:
@@ -251,9 +251,11 @@ class Controller:
         return cruising if cruising.a_des < following.a_des else following
 
     def _brake_ramp(self, target: float) -> tuple[float, float, float]:
-        """a_x_des one jerk-limited step towards ``target``, throttle 0, brake alone."""
+        """a_x_des one step towards ``target`` within the jerk the ECU may command at the last
+        good speed, throttle 0, brake alone."""
         p = self.params
-        du = p.comfort.j_max * p.timing.T
+        jerk = min(p.comfort.j_max, command_limits(self._last_speed, p.envelope).jerk_mps3)
+        du = jerk * p.timing.T
         a = self._u_prev + min(max(target - self._u_prev, -du), du)
         brake = self._inverse.brake_only(a, self._last_speed, self._last_gear)
         return a, 0.0, brake

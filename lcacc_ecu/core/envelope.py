@@ -41,6 +41,13 @@ def iso_limits(speed_mps: float, e: Envelope) -> Limits:
                   _blend(v, e.jerk_low_mps3, e.jerk_high_mps3, e))
 
 
+def command_limits(speed_mps: float, e: Envelope) -> Limits:
+    """What the ECU commands on its own: the ISO limits, ``e.margin`` inside them."""
+    lim = iso_limits(speed_mps, e)
+    m = e.margin
+    return Limits(m * lim.decel_mps2, m * lim.accel_mps2, m * lim.jerk_mps3)
+
+
 def required_decel(gap_m: float, v_h: float, v_l: float, a_l: float, min_gap_m: float) -> float:
     """Smallest constant deceleration (>= 0) of the host that keeps ``min_gap_m`` to a leader
     ``gap_m`` ahead moving at ``v_l`` with constant acceleration ``a_l`` (braking to a stop).

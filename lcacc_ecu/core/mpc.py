@@ -736,8 +736,9 @@ class Mpc:
         if b.any():
             e_hold -= line
             if e_hold.max(axis=1)[b].max() > 1e-9:
-                self._upper[0] = max(min(u_prev - maps.u0_step, self._upper[0]),
-                                     self._lower[0])
+                # never beyond this cycle's jerk limit (the jerk row would make it infeasible)
+                step = min(maps.u0_step, self._du_step)
+                self._upper[0] = max(min(u_prev - step, self._upper[0]), self._lower[0])
 
     def _assemble_explicit(self, d: list[float], lam_lo: float, lam_ld: float, lam_s: float,
                            lam_v: float, lam_cc: float) -> np.ndarray:

@@ -230,6 +230,9 @@ class Envelope(_Section):
     accel_high_mps2: float = p(2.0, "chosen", "ISO 15622 max acceleration above 20 m/s", gt=0.0)
     jerk_low_mps3: float = p(5.0, "chosen", "ISO 15622 max jerk below 5 m/s", gt=0.0)
     jerk_high_mps3: float = p(2.5, "chosen", "ISO 15622 max jerk above 20 m/s", gt=0.0)
+    margin: float = p(0.95, "chosen", "commands stay this fraction inside the ISO limits: the "
+                      "limits are judged on 1-2 s averages over which the speed, hence the "
+                      "limit, changes", gt=0.0, le=1.0)
     hard_decel_mps2: float = p(7.0, "chosen", "with a takeover request the ECU brakes up to this: "
                                "most of a dry road's ~9 m/s^2, short of wheel lock", gt=0.0)
     hard_jerk_mps3: float = p(10.0, "chosen", "jerk allowed with a takeover request: reaches "

@@ -108,18 +108,38 @@ def test_direct_switch_allows_at_most_half_a_second_of_neither(idle_rows: int,
 
 
 def test_steady_windows_start_five_seconds_after_the_last_change() -> None:
-    # CC, no Lo; v_set changes at 8 s: [0, 7.9] leaves 2.9 s after settling (dropped),
-    # [8.0, 19.9] leaves 13.0 .. 19.9 s (6.9 s, kept)
-    data = rows(200, dt=0.1, set_speed_mps=lambda t: 25.0 if t < 8.0 else 27.0)
+    # CC, no Lo, the host at its set speed; v_set changes at 8 s: [0, 7.9] leaves 2.9 s after
+    # settling (dropped), [8.0, 19.9] leaves 13.0 .. 19.9 s (6.9 s, kept)
+    vset = lambda t: 25.0 if t < 8.0 else 27.0  # noqa: E731
+    data = rows(200, dt=0.1, set_speed_mps=vset, v_host_mps=vset)
     wins = drive.steady_windows(data, 120.0)
     assert [(w[0]["t_s"], w[-1]["t_s"]) for w in wins] == [(13.0, 19.9)]
     # a Lo within range that accelerates is no steady situation; beyond the range it is ignored
     lo = {"gap_lo_m": 40.0, "v_lo_mps": 20.0, "a_lo_mps2": 0.5}
     assert drive.steady_windows(rows(200, dt=0.1, **lo), 120.0) == []
-    assert len(drive.steady_windows(rows(200, dt=0.1, **{**lo, "gap_lo_m": 130.0}), 120.0)) == 1
+    far = {**lo, "gap_lo_m": 130.0, "v_host_mps": 25.0}
+    assert len(drive.steady_windows(rows(200, dt=0.1, **far), 120.0)) == 1
     # a pedal press at 10 s restarts the clock: 15.1 .. 19.9 s remains (4.8 s < 5: none)
     pedal = [1.0 if i == 100 else 0.0 for i in range(200)]
-    assert drive.steady_windows(rows(200, dt=0.1, pedal_brake=pedal), 120.0) == []
+    assert drive.steady_windows(rows(200, dt=0.1, v_host_mps=25.0, pedal_brake=pedal),
+                                120.0) == []
+
+
+def test_steady_windows_wait_for_the_host_to_settle() -> None:
+    # v_set 25 m/s; the host comes down from 30 m/s at 0.5 m/s^2 and reaches it at 10 s. The
+    # error is 5 - 0.5 t; its mean over the 20 rows up to t = 10.0 s (8.1 .. 10.0) is 0.475,
+    # up to 9.9 s 0.525: the window starts at 10.0 s, not at 5 s while the host still brakes
+    v = lambda t: max(25.0, 30.0 - 0.5 * t)  # noqa: E731
+    wins = drive.steady_windows(rows(300, dt=0.1, v_host_mps=v), 120.0)
+    assert len(wins) == 1 and wins[0][0]["t_s"] == pytest.approx(10.0)
+    # a host that never gets within 0.5 m/s of its reference has no steady window
+    assert drive.steady_windows(rows(300, dt=0.1, v_host_mps=24.0), 120.0) == []
+    # following: the reference is the slower of Lo and v_set; hunting +-0.3 m/s around it
+    # stays judged
+    hunt = lambda t: 20.0 + 0.3 * math.sin(2 * math.pi * 1.4 * t)  # noqa: E731
+    wins = drive.steady_windows(rows(300, dt=0.1, gap_lo_m=30.0, v_lo_mps=20.0,
+                                     a_lo_mps2=0.0, v_host_mps=hunt), 120.0)
+    assert len(wins) == 1 and wins[0][0]["t_s"] == pytest.approx(5.0)
 
 
 def test_comfort_reports_switches_and_std_in_steady_windows() -> None:
