@@ -34,6 +34,7 @@ from lcacc_ecu.can.contract import (
 from lcacc_ecu.can.dbc import load_database
 from lcacc_ecu.can.supervision import Supervisor
 from lcacc_ecu.core.controller import Controller
+from lcacc_ecu.core.envelope import command_limits
 from lcacc_ecu.core.params import Params
 from lcacc_ecu.core.types import (
     Degraded,
@@ -342,8 +343,9 @@ def test_hold_keeps_braking_stops_accelerating_and_resumes_without_fault() -> No
     assert ctrl.step(inputs(lo=leader())).degraded == 0
     ctrl._u_prev = 1.0  # accelerating when the stall begins
     coast = [ctrl.step(inputs(lo=leader(), host_valid=False)).a_des_mps2 for _ in range(6)]
-    du = P.comfort.j_max * P.timing.T
-    assert coast == pytest.approx([1.0 - du, 1.0 - 2 * du, 1.0 - 3 * du, 0.0, 0.0, 0.0])
+    # the ramp's jerk is what the ECU may command at the last good speed (ISO 15622, margin)
+    du = command_limits(ctrl._last_speed, P.envelope).jerk_mps3 * P.timing.T
+    assert coast == pytest.approx([max(1.0 - k * du, 0.0) for k in range(1, 7)])  # to 0, no lower
 
 
 def test_fault_recovers_after_good_cycles_continuing_the_ramp_within_the_jerk_limit() -> None:
