@@ -8,10 +8,11 @@ limits below unless it tightens them or opts out with a written reason. Definiti
   (CC or ACC engaged; no lane change in progress; the same Lo throughout, driving at constant
   speed, or no Lo within the ACC range; set speed and time-gap setting unchanged; no takeover
   request, pedal, Degraded flag or FAULT), taken from ``SETTLE_S`` after its start (the last
-  change) and from the moment the host has settled (its speed, averaged over ``SETTLED_AVG_S``,
-  within ``SETTLED_DV_MPS`` of its reference: the slower of Lo and the set speed, or the set
-  speed without a Lo), and kept when what remains lasts at least ``STEADY_MIN_S``. Once a
-  window has started it is judged to its end: a controller that hunts stays judged.
+  change) and from the moment the host has settled (averaged over ``SETTLED_AVG_S``, its speed
+  within ``SETTLED_DV_MPS`` of its reference - the slower of Lo and the set speed, or the set
+  speed without a Lo - and its acceleration within ``SETTLED_ACCEL_MPS2`` of 0), and kept
+  when what remains lasts at least ``STEADY_MIN_S``. Once a window has started it is judged
+  to its end: a controller that hunts stays judged.
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ SETTLE_S = 5.0  # a steady window starts this long after the last change ...
 STEADY_MIN_S = 5.0  # ... and lasts at least this long
 SETTLED_AVG_S = 2.0  # the host's speed error is averaged over this ...
 SETTLED_DV_MPS = 0.5  # ... and must be within this of its reference for the window to start
+SETTLED_ACCEL_MPS2 = 0.1  # ... with the mean acceleration within this of 0 (not still closing in)
 LO_ACCEL_STEADY_MPS2 = 0.1  # |a_lo| below this: Lo drives at constant speed
 LO_JUMP_M = 3.0  # gap change per row beyond the relative motion: another vehicle became Lo
 LAT_VEL_STEADY_MPS = 0.1  # lateral speed above this: a lane change (or its abort) is moving
@@ -191,16 +193,25 @@ def _speed_error(r: Row, acc_range_m: float) -> float:
     return _f(r, "v_host_mps") - ref
 
 
+def _trailing_mean(x: np.ndarray, n: int) -> np.ndarray:
+    """Mean of the last ``n`` samples up to each one (fewer at the start)."""
+    c = np.cumsum(np.concatenate(([0.0], x)))
+    i = np.arange(1, len(x) + 1)
+    lo = np.maximum(i - n, 0)
+    return (c[i] - c[lo]) / (i - lo)
+
+
 def _settled_from(win: Sequence[Row], acc_range_m: float) -> int:
-    """Index of the first row whose trailing ``SETTLED_AVG_S`` mean speed error is within
-    ``SETTLED_DV_MPS`` (len(win) if the host never settles)."""
+    """Index of the first row whose trailing ``SETTLED_AVG_S`` means of the speed error and of
+    the acceleration are within ``SETTLED_DV_MPS`` and ``SETTLED_ACCEL_MPS2`` (len(win) if the
+    host never settles)."""
     if not win:
         return 0
     err = np.array([_speed_error(r, acc_range_m) for r in win])
+    acc = np.array([_f(r, "a_host_mps2") for r in win])
     n = max(1, round(SETTLED_AVG_S / _dt(np.array([_f(r, "t_s") for r in win]))))
-    mean = np.convolve(err, np.ones(n) / n)[:len(err)]
-    mean[:n - 1] = [err[:i + 1].mean() for i in range(min(n - 1, len(err)))]
-    ok = np.flatnonzero(np.abs(mean) <= SETTLED_DV_MPS)
+    ok = np.flatnonzero((np.abs(_trailing_mean(err, n)) <= SETTLED_DV_MPS)
+                        & (np.abs(_trailing_mean(acc, n)) <= SETTLED_ACCEL_MPS2))
     return int(ok[0]) if ok.size else len(win)
 
 

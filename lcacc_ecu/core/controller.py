@@ -149,6 +149,7 @@ class Controller:
         self._last_speed = 0.0
         self._last_gear = 0
         self._takeover = Takeover()
+        self._need = 0.0  # the leaders' required deceleration this cycle (envelope.py)
         for pair in self._mpcs.values():
             for mpc in pair:
                 mpc.reset()
@@ -202,6 +203,7 @@ class Controller:
             if used and track.usable:
                 need = max(need, required_decel(track.gap_m, v, track.speed_mps,
                                                 track.accel_mps2, e.min_gap_m))
+        self._need = need
         self._takeover = next_takeover(self._takeover, need, lim.decel_mps2, inputs.t_s, e)
         a_hi = min(p.comfort.a_max, lim.accel_mps2)
         if self._takeover.active:
@@ -236,6 +238,7 @@ class Controller:
             safety=p.controller == "lcacc",
             a_bounds=(a_lo, a_hi),
             jerk_mps3=jerk,
+            gentle_recovery=not self._takeover.active,
         )
 
     def _solve(self, req: MpcRequest) -> MpcResult:
@@ -312,6 +315,11 @@ class Controller:
             lam = (req.lambda_lo, req.lambda_ld)
             result = self._solve(req)
             a_des = result.a_des
+            if self._takeover.active:  # brake at least as the kinematics require, with margin
+                e = p.envelope
+                floor = max(-e.takeover_brake_factor * self._need, -e.hard_decel_mps2,
+                            self._u_prev - e.hard_jerk_mps3 * p.timing.T)
+                a_des = min(a_des, floor)
             pt = p.powertrain
             # inner loop: the car should accelerate as the lag model says; integrate the miss
             corr = self._a_corr + pt.accel_ki * p.timing.T * (self._a_model - host.accel_mps2)

@@ -100,6 +100,9 @@ class MpcRequest:
     # this cycle's authority: (lowest, highest) a_x_des and the jerk limit; None: comfort.*
     a_bounds: tuple[float, float] | None = None
     jerk_mps3: float | None = None
+    # constraint management of a leader's violated safety bound: comfortable (a cut-in) or,
+    # False while a takeover request stands, as fast as the authority allows
+    gentle_recovery: bool = True
 
 
 @dataclass(frozen=True, slots=True)
@@ -254,6 +257,17 @@ class StepMaps:
         self.braking_side = np.array([_CAND_FAMILY[c] is not None and sign[c] > 0
                                       for c in range(N_CAND)])
         self.u0_step = j_step
+        # Leaders' safety bounds that a cut-in violated: the comfortable recovery plan moves to
+        # safety.recovery_brake_mps2 at the recovery jerk (braking or releasing) and stays, and
+        # the violation may grow along it (a real emergency is the takeover request's, which
+        # turns this off).
+        self.gentle = np.array([c in (C_LO_THW, C_LO_TTC, C_LD_THW, C_LD_TTC)
+                                for c in range(N_CAND)])
+        self.gentle_idx = np.flatnonzero(self.gentle)
+        self.A_gentle = np.stack([mpc.A[_CAND_FAMILY[c] * P:(_CAND_FAMILY[c] + 1) * P, :P]
+                                  for c in self.gentle_idx])  # (4, P, P)
+        self.reach = j_step * ramp
+        self.brake_floor = -sf.recovery_brake_mps2
         self.M_full = M
         self.M = np.ascontiguousarray(M @ L)
         self.M_lin = np.ascontiguousarray(np.vstack([self.E0, self.M]))  # [e0; Y] in one product
@@ -608,6 +622,7 @@ class Mpc:
         du = j * self._T if j is not None and math.isfinite(j) and j > 0.0 else self._du
         self._a_lo, self._a_hi, self._du_step = lo, hi, du
         self._lo_outer, self._hi_outer = min(lo, self._a_min), max(hi, self._a_max)
+        self._gentle = req.gentle_recovery
 
     def _write_input_bounds(self, u_prev: float) -> None:
         """a_lo <= u_k <= a_hi and |u_k - u_k-1| <= du; a u_prev outside the bounds (the
@@ -728,8 +743,13 @@ class Mpc:
         e0c = e0[:, None]
         np.subtract(e0c, maps.rate_t, out=line)
         np.maximum(line, 0.0, out=line)  # the recovery line, >= 0
+        gentle = self._gentle and bool((hit & maps.gentle).any())
+        if gentle:  # the leaders' recovery plan moves to the recovery brake level and stays
+            delta = np.clip(maps.brake_floor - u_prev, -maps.reach, maps.reach)
+            e_rec[maps.gentle_idx] = e_hold[maps.gentle_idx] + maps.A_gentle @ delta
         np.maximum(line, e_rec, out=allowed)
-        np.minimum(allowed, e0c, out=allowed)
+        cap = np.where(maps.gentle[:, None], np.inf, e0c) if gentle else e0c
+        np.minimum(allowed, cap, out=allowed)
         allowed *= (hit * maps.sign)[:, None]  # only the violated bounds, on their side
         self._y[:-2] += allowed.ravel()
         b = hit & maps.braking_side
@@ -738,7 +758,10 @@ class Mpc:
             if e_hold.max(axis=1)[b].max() > 1e-9:
                 # never beyond this cycle's jerk limit (the jerk row would make it infeasible)
                 step = min(maps.u0_step, self._du_step)
-                self._upper[0] = max(min(u_prev - step, self._upper[0]), self._lower[0])
+                u0 = u_prev - step
+                if self._gentle:  # the comfortable plan's first step: towards the recovery level
+                    u0 = min(max(maps.brake_floor, u0), u_prev + step)
+                self._upper[0] = max(min(u0, self._upper[0]), self._lower[0])
 
     def _assemble_explicit(self, d: list[float], lam_lo: float, lam_ld: float, lam_s: float,
                            lam_v: float, lam_cc: float) -> np.ndarray:

@@ -190,6 +190,11 @@ class Safety(_Section):
                                    "violated (e.g. a lowered set speed) must shrink at this rate; "
                                    "comfortable ACC deceleration, well inside ISO 15622's 3.5",
                                    gt=0.0)
+    recovery_brake_mps2: float = p(1.5, "chosen", "constraint management of a leader's safety "
+                                   "bound a cut-in violated: the recovery plan brakes no harder "
+                                   "than this and the violation may grow along it (cut-ins at "
+                                   "0.5 s, 10 km/h slower: peak 2.0 instead of 2.7 m/s^2, minimum "
+                                   "gap 0.2 m less); more is the takeover request's", gt=0.0)
     recovery_jerk_mps3: float = p(2.5, "chosen", "constraint management: a violated bound never "
                                   "demands more than the last command tightened at this jerk "
                                   "(half of comfort.j_max: a comfortable onset)", gt=0.0)
@@ -240,8 +245,14 @@ class Envelope(_Section):
     min_gap_m: float = p(2.0, "chosen", "the required deceleration keeps at least this gap to a "
                          "leader (constant decelerations, the leader's own braking included)",
                          gt=0.0)
-    takeover_on: float = p(1.0, "chosen", "takeover request when the required deceleration "
-                           "exceeds this fraction of the ISO limit at the current speed", gt=0.0)
+    takeover_on: float = p(0.8, "chosen", "takeover request when the required deceleration "
+                           "exceeds this fraction of the ECU's limit at the current speed: the "
+                           "actuator lag makes the real need larger than the kinematic one",
+                           gt=0.0)
+    takeover_brake_factor: float = p(1.3, "chosen", "while a takeover request stands the command "
+                                     "is at least this x the required deceleration (lag and "
+                                     "the leader's own braking; a 60 -> 35 km/h cut-in at 10 m "
+                                     "kept 0.5 m with the MPC alone)", gt=0.0)
     takeover_off: float = p(0.5, "chosen", "the request ends when the required deceleration is "
                             "below this fraction of the limit ...", gt=0.0)
     takeover_hold_s: float = p(2.0, "chosen", "... and it was on for at least this long (a "

@@ -79,13 +79,24 @@ def braking_run() -> list[Outputs]:
     return run_braking_leader(P)
 
 
+def _within_authority(outs: list[Outputs]) -> None:
+    """ISO 15622's envelope (comfort.a_min..a_max, comfort.j_max) while no takeover request
+    stands; the hard limits (envelope.hard_*) while one does."""
+    e = P.envelope
+    prev, prev_tk = 0.0, False
+    for o in outs:
+        a, tk = o.a_des_mps2, o.takeover
+        lo = -e.hard_decel_mps2 if tk else P.comfort.a_min
+        assert lo - 1e-9 <= a <= P.comfort.a_max + 1e-9
+        jerk = e.hard_jerk_mps3 if (tk or prev_tk) else P.comfort.j_max
+        assert abs(a - prev) <= jerk * P.timing.T + 1e-9
+        prev, prev_tk = a, tk
+
+
 def test_braking_leader_no_collision_within_limits(braking_run: list[Outputs]) -> None:
     a = [o.a_des_mps2 for o in braking_run]
     assert all(o.mode == Mode.ACC for o in braking_run)
-    assert all(P.comfort.a_min - 1e-9 <= x <= P.comfort.a_max + 1e-9 for x in a)
-    du = P.comfort.j_max * P.timing.T
-    steps = [abs(b - x) for x, b in zip([0.0, *a[:-1]], a, strict=True)]
-    assert max(steps) <= du + 1e-9
+    _within_authority(braking_run)
     assert min(a) < -2.5  # it really had to brake hard
     assert all(not (o.throttle_deg > 0 and o.brake_pressure_pa > 0) for o in braking_run)
     assert all(o.valid and not o.solver_fallback for o in braking_run)
@@ -93,10 +104,7 @@ def test_braking_leader_no_collision_within_limits(braking_run: list[Outputs]) -
 
 def test_acc_baseline_also_stops_behind_the_braking_leader() -> None:
     outs = run_braking_leader(P.replace(controller="acc"))  # asserts gap > 0 every step
-    a = [o.a_des_mps2 for o in outs]
-    assert all(P.comfort.a_min - 1e-9 <= x <= P.comfort.a_max + 1e-9 for x in a)
-    du = P.comfort.j_max * P.timing.T
-    assert max(abs(b - x) for x, b in zip([0.0, *a[:-1]], a, strict=True)) <= du + 1e-9
+    _within_authority(outs)
 
 
 def test_closed_loop_deterministic(braking_run: list[Outputs]) -> None:

@@ -304,3 +304,11 @@ def test_the_launcher_judges_with_the_params_file_of_the_run(tmp_path: Path) -> 
     assert margin["file"] == pytest.approx(30.0 - 1.6 * 20.0)
     assert summaries["file"]["iso15622"]["violations"] == 0
     assert summaries["file"]["comfort"]["note"].startswith("no steady window")
+
+
+def test_a_host_still_accelerating_is_not_settled() -> None:
+    # at its set speed but still accelerating at 0.2 m/s^2 until 8 s: the window starts at the
+    # first row whose trailing 20 rows hold at most 10 accelerating ones (mean <= 0.1): 9.0 s
+    acc = lambda t: 0.2 if t < 8.0 else 0.0  # noqa: E731
+    wins = drive.steady_windows(rows(300, dt=0.1, v_host_mps=25.0, a_host_mps2=acc), 120.0)
+    assert len(wins) == 1 and wins[0][0]["t_s"] == pytest.approx(9.0)

@@ -513,19 +513,34 @@ def reference_qp(mpc: Mpc, req: MpcRequest) -> tuple[np.ndarray, np.ndarray, np.
     k1 = np.arange(1, NP + 1)
     margin = max(lam_cc * sf.set_speed_margin_mps, sf.set_speed_margin_acc_mps)
 
+    # Without a takeover request (gentle_recovery) a leader's safety bound recovers along the
+    # plan that moves to -recovery_brake at the recovery jerk and stays, and may grow along it;
+    # the first input then tightens no further than -recovery_brake.
+    gentle_req = req.gentle_recovery
+    floor = -sf.recovery_brake_mps2
+    j_rec = sf.recovery_jerk_mps3 * T
+
     def manage(Y: np.ndarray, upper: bool, e0: float, A_row: np.ndarray, r: float,
-               threshold: float = 0.0) -> np.ndarray:
+               threshold: float = 0.0, leader: bool = False) -> np.ndarray:
         nonlocal u0_max
         if e0 <= threshold:
             return Y
         sgn = 1.0 if upper else -1.0
-        U_c = u_prev - sgn * sf.recovery_jerk_mps3 * T * k1
+        gentle = gentle_req and leader
+        if gentle:
+            U_c = u_prev + np.clip(floor - u_prev, -j_rec * k1, j_rec * k1)
+        else:
+            U_c = u_prev - sgn * j_rec * k1
         e_rec = sgn * (A_row @ U_c - Y)
         line = np.maximum(e0 - r * t, 0.0)
         e_hold = sgn * (A_row @ np.full(NP, u_prev) - Y)
         if upper and (e_hold > line + 1e-9).any():
-            u0_max = max(u_prev - sf.recovery_jerk_mps3 * T, A_MIN)
-        return Y + sgn * np.minimum(np.maximum(line, e_rec), e0)
+            u0 = u_prev - j_rec
+            if gentle_req:  # the comfortable plan's first step, towards -recovery_brake
+                u0 = float(np.clip(floor, u_prev - j_rec, u_prev + j_rec))
+            u0_max = max(min(u0, u0_max), A_MIN)
+        allowed = np.maximum(line, e_rec)
+        return Y + sgn * (allowed if gentle else np.minimum(allowed, e0))
 
     r_d, r_v = sf.recovery_rate_mps, sf.recovery_decel_mps2
     for k in range(4):
@@ -534,9 +549,10 @@ def reference_qp(mpc: Mpc, req: MpcRequest) -> tuple[np.ndarray, np.ndarray, np.
         thw, ttc = coefs[k]
         gap, v_k = veh_of(req, k).gap_m, max(veh_of(req, k).speed_mps, 0.0)
         if k < 2:
-            hi_b[2 * k] = manage(hi_b[2 * k], True, thw * v_h - gap, mpc.G_s + thw * mpc.G_v, r_d)
+            hi_b[2 * k] = manage(hi_b[2 * k], True, thw * v_h - gap, mpc.G_s + thw * mpc.G_v, r_d,
+                                 leader=True)
             hi_b[2 * k + 1] = manage(hi_b[2 * k + 1], True, ttc * (v_h - v_k) - gap,
-                                     mpc.G_s + ttc * mpc.G_v, r_d)
+                                     mpc.G_s + ttc * mpc.G_v, r_d, leader=True)
         else:
             lo_b[2 * k] = manage(lo_b[2 * k], False, thw * v_k - gap, mpc.G_s, r_d)
             lo_b[2 * k + 1] = manage(lo_b[2 * k + 1], False, ttc * (v_k - v_h) - gap,
@@ -720,13 +736,36 @@ def test_growing_violation_is_never_relaxed_beyond_its_current_value() -> None:
     violation is capped at e0, so the row's bound is at most the free response's -5 t: the
     violation must not grow, the slack is paid as before."""
     mpc = Mpc(params())
-    qp = mpc.problem(request(v_h=25.0, lo=VehiclePrediction(20.0, 20.0, 0.0), lambda_lo=1.0))
+    qp = mpc.problem(request(v_h=25.0, lo=VehiclePrediction(20.0, 20.0, 0.0), lambda_lo=1.0,
+                             gentle_recovery=False))  # strict: while a takeover request stands
     e0 = 1.41 * 25.0 - 20.0
     free = -e0 - 5.0 * T_I
     up = row_bounds(qp, 0)[1]
     assert np.all(up <= free + e0 + 1e-9)
     assert np.all(up >= free - 1e-9)  # relaxed, not tightened
     assert qp.upper[0] == pytest.approx(-0.125)
+
+
+def test_gentle_recovery_lets_a_cut_in_violation_grow_along_the_comfortable_plan() -> None:
+    """The same cut-in without a takeover request: the Lo THW row may follow the plan that
+    brakes at the recovery jerk (0.125 per step) down to -1.5 m/s^2 (reached at step 12, so
+    within the horizon it is the plain ramp), growing beyond e0; the first input still has to
+    tighten from u_prev = 0, but from u_prev = -2 it may release towards -1.5 at that jerk."""
+    mpc = Mpc(params())
+    lo = VehiclePrediction(20.0, 20.0, 0.0)
+    strict = row_bounds(mpc.problem(request(v_h=25.0, lo=lo, lambda_lo=1.0,
+                                            gentle_recovery=False)), 0)[1]
+    qp = mpc.problem(request(v_h=25.0, lo=lo, lambda_lo=1.0))
+    up = row_bounds(qp, 0)[1]
+    e0 = 1.41 * 25.0 - 20.0
+    assert np.all(up >= strict - 1e-9) and up[-1] > strict[-1] + 0.1  # it may grow now
+    # the allowed violation at step i is the ramp plan's: e_hold - 0.125 sum_k G_s,ik (k+1)...
+    ramp = -0.125 * np.arange(1.0, NP + 1)
+    e_ramp = (1.41 * 25.0 - 20.0 + 5.0 * T_I) + (mpc.G_s + 1.41 * mpc.G_v) @ ramp
+    np.testing.assert_allclose(up, -e0 - 5.0 * T_I + e_ramp, atol=1e-9)
+    assert qp.upper[0] == pytest.approx(-0.125)
+    braking = mpc.problem(request(v_h=25.0, lo=lo, lambda_lo=1.0, u_prev=-2.0))
+    assert braking.upper[0] == pytest.approx(-1.875)  # -2 released at 0.125 towards -1.5
 
 
 def test_set_speed_bound_margin_is_largest_where_v_set_is_the_target() -> None:
@@ -832,3 +871,15 @@ def test_following_a_far_leader_at_the_set_speed_is_smooth() -> None:
     assert np.abs(a_des).max() < 1.3  # the rise to v_set + 0.3 (measured 1.18), once
     assert np.abs(a_des[40:]).max() < 0.4  # then no cycle (measured 0.3)
     assert max(v for v, _, _ in out) < v_set + 0.4
+
+
+def test_the_first_input_requirement_never_exceeds_the_cycles_jerk_limit() -> None:
+    """A set speed 30 km/h below the speed with ISO's high-speed jerk (2.375 m/s^3 x 0.05 =
+    0.119 per step, below the recovery jerk's 0.125): u_0 is capped at u_prev - 0.119, not
+    -0.125, which the jerk row would have made infeasible (the ECU held a_des at 0)."""
+    mpc = Mpc(params())
+    req = request(v_h=27.8, v_set=19.4, a_bounds=(-3.325, 1.9), jerk_mps3=2.375)
+    qp = mpc.problem(req)
+    assert qp.upper[0] == pytest.approx(-2.375 * T)
+    res = mpc.solve(req)
+    assert res.ok and not res.fallback and res.a_des == pytest.approx(-2.375 * T)

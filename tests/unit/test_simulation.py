@@ -115,7 +115,7 @@ def test_driving_into_lo_is_a_collision_and_ends_the_run() -> None:
 def test_readings_are_core_types_and_absent_roles_are_reported_absent() -> None:
     sim = Simulation(load_scenario("lead_emergency_brake"), Params())
     r = sim.readings()
-    assert r.tracks[Role.LO].present and r.tracks[Role.LO].gap_m == pytest.approx(45.0)
+    assert r.tracks[Role.LO].present and r.tracks[Role.LO].gap_m == pytest.approx(37.5)
     assert not r.tracks[Role.LD].present and not r.tracks[Role.RO].present
     assert r.camera.lane_index == 0 and r.camera.lane_width_m == 3.5
     assert math.isnan(sim.truth()["gap_ld_m"])
