@@ -8,14 +8,21 @@ from __future__ import annotations
 import dataclasses
 import signal
 import sys
-import threading
+import time
 from pathlib import Path
 
 import click
 
-from lcacc_ecu.can.bus import BusError, open_bus
+from lcacc_ecu.can.bus import open_bus
 from lcacc_ecu.can.contract import ECU_RECEIVE
-from lcacc_ecu.cli_options import ConfigError, bus_options, params_option, solver_option
+from lcacc_ecu.cli_options import (
+    ConfigError,
+    bus_options,
+    check_writable,
+    open_cli_bus,
+    params_option,
+    solver_option,
+)
 from lcacc_ecu.clock import Clock, LockstepClock, RealTimeClock
 from lcacc_ecu.core.params import ParamError, Params, load_params
 
@@ -29,6 +36,8 @@ def load_ecu_params(params_file: str | None, controller: str | None,
         params = load_params(params_file) if params_file else Params()
     except ParamError as exc:
         raise ConfigError(f"bad parameter file: {exc}") from exc
+    except (UnicodeDecodeError, RecursionError, ValueError, OSError) as exc:
+        raise ConfigError(params_file_error(params_file, exc)) from exc
     if controller:
         params = params.replace(controller=controller)
     if solver:
@@ -36,20 +45,79 @@ def load_ecu_params(params_file: str | None, controller: str | None,
     return params
 
 
-def make_clock(kind: str, params: Params) -> Clock:
+def params_file_error(path: str | None, exc: BaseException) -> str:
+    """One line for a parameter file that cannot be read or parsed at all."""
+    if isinstance(exc, UnicodeDecodeError):
+        why = f"not UTF-8 text (byte {exc.start}: {exc.reason}); save it as UTF-8"
+    elif isinstance(exc, RecursionError):
+        why = "nested too deeply to parse"
+    elif isinstance(exc, OSError):
+        why = f"cannot read it: {exc.strerror or exc}"
+    else:
+        why = " ".join(str(exc).split())
+    return f"bad parameter file: {path}: {why}"
+
+
+def make_clock(kind: str, params: Params, lockstep_timeout_s: float = 10.0) -> Clock:
     if kind == "lockstep":
         from lcacc_ecu.can.contract import sync_decoder
 
-        return LockstepClock(sync_decoder(), params.timing.T)
+        def lost(silent_s: float) -> None:
+            click.echo(f"ecu: lock-step master silent for {silent_s:.1f} s (> --lockstep-timeout "
+                       f"{lockstep_timeout_s:g} s): taking the safe state", err=True)
+
+        return LockstepClock(sync_decoder(), params.timing.T,
+                             master_timeout_s=lockstep_timeout_s, on_master_lost=lost)
     return RealTimeClock(params.timing.T)
 
 
-def stop_on_signals() -> threading.Event:
-    """An event set by SIGINT/SIGTERM, so loops finish their cycle and shut down cleanly."""
-    stop = threading.Event()
+class StopFlag:
+    """What loops poll to stop: ``is_set()`` / ``wait()`` like :class:`threading.Event`.
+
+    A signal handler may only *set a flag*: ``Event.set()`` takes a lock, and a second signal
+    arriving while the first handler holds it re-enters ``set()`` and deadlocks the process
+    (seen with SIGTERM sent to the whole process group). Assigning an attribute is atomic
+    and re-entrant, so any number of signals is harmless. ``signum`` is the first signal.
+    """
+
+    POLL_S = 0.05
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self._set = False
+
+    def set(self, signum: int | None = None) -> None:
+        if self.signum is None:
+            self.signum = signum
+        self._set = True
+
+    def is_set(self) -> bool:
+        return self._set
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """Sleep until set or ``timeout`` seconds passed; returns whether it is set."""
+        end = None if timeout is None else time.monotonic() + timeout
+        while not self._set:
+            left = self.POLL_S if end is None else min(self.POLL_S, end - time.monotonic())
+            if left <= 0:
+                break
+            time.sleep(left)
+        return self._set
+
+    @property
+    def signal_name(self) -> str | None:
+        return None if self.signum is None else signal.Signals(self.signum).name
+
+
+def stop_on_signals() -> StopFlag:
+    """A flag set by SIGINT/SIGTERM, so loops finish their cycle and shut down cleanly; the
+    handler only assigns attributes (async-signal-safe, re-entrant: repeated signals are fine)."""
+    stop = StopFlag()
 
     def handler(signum: int, _frame: object) -> None:
-        stop.set()
+        if stop.signum is None:
+            stop.signum = signum
+        stop._set = True
 
     signal.signal(signal.SIGINT, handler)
     signal.signal(signal.SIGTERM, handler)
@@ -68,30 +136,55 @@ def stop_on_signals() -> threading.Event:
               help="Write the node's timing and frame statistics here as JSON on exit.")
 @click.option("--max-cycles", type=click.IntRange(min=1), default=None,
               help="Stop after this many cycles (default: until SIGINT/SIGTERM).")
+@click.option("--lockstep-timeout", type=click.FloatRange(min=0.1, max=3600.0), default=10.0,
+              show_default=True,
+              help="Lock-step: wait this long for a paused time master (debugger, SIGSTOP) "
+              "before taking the safe state; shorter pauses leave the run unchanged.")
+@click.option("--reconnect/--no-reconnect", default=True, show_default=True,
+              help="When the bus fails, keep the safe state and reopen it with backoff.")
 def ecu_command(bus_opts, clock: str, controller: str | None, params_file: str | None,
-                solver: str | None, stats_out: Path | None, max_cycles: int | None) -> None:
+                solver: str | None, stats_out: Path | None, max_cycles: int | None,
+                lockstep_timeout: float, reconnect: bool) -> None:
     """Run the LCACC ECU on a CAN bus."""
-    from lcacc_ecu.node import EcuNode  # heavy imports only for this command
+    from lcacc_ecu.node import BusLost, EcuNode  # heavy imports only for this command
 
     params = load_ecu_params(params_file, controller, solver)
-    try:
-        bus = open_bus(bus_opts, consumed=ECU_RECEIVE)  # own TX IDs too: spoof detection
-    except BusError as exc:
-        raise ConfigError(str(exc)) from exc
+    if stats_out:
+        check_writable(stats_out, "--stats-out")
+    bus = open_cli_bus(bus_opts, consumed=ECU_RECEIVE)  # own TX IDs too: spoof detection
     stop = stop_on_signals()
-    node = EcuNode(bus, params, make_clock(clock, params))
+
+    def reopen():
+        return open_bus(bus_opts, consumed=ECU_RECEIVE)
+
+    node = EcuNode(bus, params, make_clock(clock, params, lockstep_timeout),
+                   reopen=reopen if reconnect else None, stats_path=stats_out)
     click.echo(f"ecu: {params.controller} on {bus.channel_info}, clock {clock}", err=True)
     code = 0
     try:
         node.run(stop, max_cycles)
-    except Exception as exc:  # the bus went away: report, keep the stats
-        click.echo(f"ecu: bus failure: {type(exc).__name__}: {exc}", err=True)
+    except BusLost as exc:  # the bus went away (--no-reconnect): report, keep the stats
+        click.echo(f"ecu: bus failure: {exc}", err=True)
         code = 3
     finally:
         if stats_out:
-            node.write_stats(stats_out)
-        bus.shutdown()
+            try:
+                node.write_stats(stats_out)
+            except OSError as exc:
+                click.echo(f"ecu: cannot write --stats-out {stats_out}: "
+                           f"{disk_error_text(exc)}", err=True)
+                code = code or 1
+        node.bus.shutdown()
     sys.exit(code)
+
+
+def disk_error_text(exc: OSError) -> str:
+    """'disk full' for ENOSPC/EDQUOT, else the OS's reason."""
+    import errno
+
+    if exc.errno in (errno.ENOSPC, errno.EDQUOT):
+        return "disk full"
+    return exc.strerror or str(exc)
 
 
 @click.command("bench")

@@ -12,13 +12,62 @@ from typing import Any
 
 import click
 
-from lcacc_ecu.can.bus import BusOptions
+from lcacc_ecu.can.bus import BusError, BusOptions, open_bus
 
 
 class ConfigError(click.ClickException):
     """A bad configuration (scenario, parameter file, bus): exits 2 like a usage error."""
 
     exit_code = 2
+
+
+def _describe(opts: BusOptions) -> str:
+    bits = [f"-i {opts.interface}" if opts.interface else "interface from python-can config",
+            *([f"-c {opts.channel}"] if opts.channel else []),
+            *([f"--can-config {opts.config}"] if opts.config else [])]
+    return " ".join(bits)
+
+
+def bus_open_error(opts: BusOptions, exc: BaseException) -> ConfigError:
+    """One line naming the bus and a hint, for any failure to open it."""
+    if isinstance(exc, BusError):
+        return ConfigError(str(exc))
+    text = str(exc) or type(exc).__name__
+    if isinstance(exc, ConnectionRefusedError) or "refused" in text.lower():
+        hint = "is the bus server running at that address?"
+    elif isinstance(exc, (FileNotFoundError, ImportError)) or "No such device" in text \
+            or "Address family not supported" in text:
+        hint = ("is that CAN device up and the kernel's CAN support loaded? (ip link; "
+                "without CAN hardware omit -i: `lcacc run` embeds a bus)")
+    elif isinstance(exc, PermissionError):
+        hint = "no permission to open it"
+    else:
+        hint = "check --interface/--channel, CAN_* variables and the python-can config file"
+    text = " ".join(text.split())
+    return ConfigError(f"cannot open the CAN bus ({_describe(opts)}): {text} - {hint}")
+
+
+def open_cli_bus(opts: BusOptions, consumed: Any = None) -> Any:
+    """Open the bus for a command; any failure is a one-line :class:`ConfigError` (exit 2)."""
+    try:
+        return open_bus(opts, consumed=consumed)
+    except Exception as exc:  # python-can raises many kinds; the user needs one line
+        raise bus_open_error(opts, exc) from exc
+
+
+def check_writable(path: Any, what: str) -> None:
+    """Exit 2 up front when ``path`` (a file to be written later) cannot be written."""
+    import os
+    from pathlib import Path
+
+    p = Path(path)
+    if p.is_dir():
+        raise ConfigError(f"{what} {p}: is a folder, not a file")
+    parent = p.parent if str(p.parent) else Path(".")
+    if not parent.is_dir():
+        raise ConfigError(f"{what} {p}: folder {parent} does not exist")
+    if not os.access(parent, os.W_OK | os.X_OK) or (p.exists() and not os.access(p, os.W_OK)):
+        raise ConfigError(f"{what} {p}: not writable (permissions)")
 
 
 def bus_options(func: Callable[..., Any]) -> Callable[..., Any]:

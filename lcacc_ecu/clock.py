@@ -8,9 +8,11 @@ feed frames -> supervise -> controller step -> send.
   ``sleep(period)``); frames are received while waiting; lateness and skipped deadlines are
   reported per tick.
 - :class:`LockstepClock`: the plant is the time master; a tick is one HIL sync frame, carrying
-  the plant's step counter and simulated time. If the master falls silent the clock keeps
-  ticking on wall time (``step=None``) so supervision can time inputs out and the ECU can
-  command its safe state instead of freezing with the last command.
+  the plant's step counter and simulated time. A master that pauses (debugger, SIGSTOP, an
+  overloaded machine) is waited for up to ``master_timeout_s`` (``--lockstep-timeout``), so
+  the result never depends on wall time; past it the clock ticks on wall time
+  (``step=None``) so supervision can time inputs out and the ECU can command its safe state
+  instead of freezing with the last command.
 """
 
 from __future__ import annotations
@@ -76,6 +78,13 @@ class LockstepClock:
 
     ``decode_sync`` returns ``(step, sim_time_s)`` for a sync frame and ``None`` for any other
     frame. Frames before a sync belong to that sync's step (CAN keeps order on one bus).
+
+    Silence: before the first sync (start-up) the clock free-runs after ``silence_timeout_s``
+    so the ECU announces itself on the bus. Once the master has ticked, a silent master is
+    *paused* (debugger, SIGSTOP, an overloaded machine), not gone: the clock waits up to
+    ``master_timeout_s`` without ticking, so the run's result does not depend on wall time.
+    Past that it free-runs on wall time (``step=None``): supervision times the inputs out and
+    the ECU commands its safe state; ``on_master_lost(silent_s)`` is called once per silence.
     """
 
     def __init__(
@@ -84,10 +93,16 @@ class LockstepClock:
         period_s: float,
         silence_timeout_s: float = 0.5,
         now: Callable[[], float] = time.monotonic,
+        master_timeout_s: float = 10.0,
+        on_master_lost: Callable[[float], None] | None = None,
     ) -> None:
         self._decode_sync = decode_sync
         self.period_s = period_s
         self.silence_timeout_s = silence_timeout_s
+        self.master_timeout_s = master_timeout_s
+        self.on_master_lost = on_master_lost
+        self.master_losses = 0  # silences longer than master_timeout_s
+        self.longest_silence_s = 0.0  # the longest wait for a sync once the master had ticked
         self._now = now
 
     def ticks(self, bus: can.BusABC, stop: threading.Event) -> Iterator[Tick]:
@@ -96,6 +111,8 @@ class LockstepClock:
         index = 0
         last_sim = 0.0
         last_wall = now()
+        synced = False  # the master has ticked at least once
+        lost = False  # free-running after a silence past master_timeout_s
         next_free = last_wall + self.silence_timeout_s
         while not stop.is_set():
             msg = bus.recv(timeout=max(0.0, min(self.period_s, next_free - now())))
@@ -106,14 +123,23 @@ class LockstepClock:
                     continue
                 step, last_sim = sync
                 index += 1
-                last_wall = now()
-                next_free = last_wall + self.silence_timeout_s
+                wall = now()
+                if synced:
+                    self.longest_silence_s = max(self.longest_silence_s, wall - last_wall)
+                synced, lost, last_wall = True, False, wall
+                next_free = last_wall + self.master_timeout_s
                 frames.append((msg, last_sim))  # the sync frame is supervised like any input
                 yield Tick(index, last_sim, [(m, last_sim) for m, _ in frames], step=step)
                 frames = []
                 continue
             t = now()
             if t >= next_free:
+                if synced and not lost:
+                    lost = True
+                    self.master_losses += 1
+                    self.longest_silence_s = max(self.longest_silence_s, t - last_wall)
+                    if self.on_master_lost is not None:
+                        self.on_master_lost(t - last_wall)
                 # Master silent: extrapolate simulated time on the wall clock.
                 index += 1
                 sim = last_sim + (t - last_wall)

@@ -6,6 +6,15 @@ Diagnostics (compute time, lateness, deadline misses, rejected frames, input val
 frames) go out on ECU_DIAG at its DBC cycle time and, at exit, into a JSON stats file for the
 launcher.
 
+Bus loss: every receive and send goes through :class:`GuardedBus`, which turns whatever the
+interface raises (a closed websocket, ``ENETDOWN`` of a SocketCAN device that went away) into
+:class:`BusLost`. With a ``reopen`` function the node then keeps cycling its controller
+without a bus (inputs time out: it takes its safe state, nothing is sent), reopens the bus with
+exponential backoff and carries on; losses and reconnections are counted in the stats.
+
+Statistics are written atomically (a temporary file renamed into place) at exit and every
+``STATS_FLUSH_S`` while running, so a node killed with SIGKILL still leaves its last stats.
+
 Spoofing: the bus filter also passes the ECU's own transmit IDs (``ECU_RECEIVE``). Neither
 SocketCAN (by default) nor the embedded bus loops a node's own frames back, so every received
 frame with one of those IDs was sent by someone else: it is counted (ECU_DIAG.SPOOFED, stats
@@ -14,11 +23,15 @@ frame with one of those IDs was sent by someone else: it is counted (ECU_DIAG.SP
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import json
+import os
+import sys
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -40,6 +53,63 @@ from lcacc_ecu.core.params import Params
 from lcacc_ecu.stats import percentiles
 
 SAMPLES_KEPT = 72_000  # timing samples kept per series: one hour at 20 Hz
+STATS_FLUSH_S = 2.0  # wall seconds between periodic stats writes (--stats-out)
+RECONNECT_FIRST_S, RECONNECT_MAX_S = 0.1, 2.0  # backoff between attempts to reopen the bus
+
+
+class BusLost(RuntimeError):
+    """The bus failed under the node (the interface raised on receive or send)."""
+
+
+class GuardedBus:
+    """The node's view of its bus: ``recv``/``send`` raise :class:`BusLost` on any failure."""
+
+    def __init__(self, bus: can.BusABC) -> None:
+        self.bus = bus
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        try:
+            return self.bus.recv(timeout=timeout)
+        except Exception as exc:
+            raise BusLost(f"{type(exc).__name__}: {exc}") from exc
+
+    def send(self, msg: can.Message) -> None:
+        try:
+            self.bus.send(msg)
+        except can.CanOperationError as exc:
+            # a full transmit queue (ENOBUFS) loses one frame, not the bus
+            if "No buffer space" in str(exc) or getattr(exc, "error_code", None) == 105:
+                return
+            raise BusLost(f"{type(exc).__name__}: {exc}") from exc
+        except Exception as exc:
+            raise BusLost(f"{type(exc).__name__}: {exc}") from exc
+
+    def shutdown(self) -> None:
+        with contextlib.suppress(Exception):
+            self.bus.shutdown()
+
+
+class _NoBus:
+    """Stand-in while the bus is lost: sends go nowhere, nothing is received."""
+
+    def send(self, msg: can.Message) -> None:
+        pass
+
+
+def write_json_atomic(path: Path, data: Any) -> None:
+    """Write ``data`` as JSON to ``path`` so a reader sees the old file or the new one, never
+    half of one (temporary file in the same folder, fsync, rename)."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with tmp.open("w") as fh:
+            fh.write(json.dumps(data, indent=1))
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise
 
 
 @dataclass
@@ -60,6 +130,11 @@ class EcuStats:
     spoofed: int = 0
     first_spoof_s: float | None = None
     degraded_cycles: int = 0
+    bus_losses: int = 0
+    reconnects: int = 0
+    offline_cycles: int = 0  # cycles run without a bus (safe state, nothing sent)
+    master_losses: int = 0  # lock-step: master silent past --lockstep-timeout
+    longest_master_silence_s: float = 0.0
 
     def as_dict(self, supervisor: Supervisor) -> dict[str, Any]:
         from statistics import median
@@ -77,6 +152,10 @@ class EcuStats:
             "modes": self.modes,
             "spoofed": {"count": self.spoofed, "first_s": self.first_spoof_s},
             "degraded_cycles": self.degraded_cycles,
+            "bus": {"losses": self.bus_losses, "reconnects": self.reconnects,
+                    "offline_cycles": self.offline_cycles},
+            "lockstep": {"master_losses": self.master_losses,
+                         "longest_master_silence_s": round(self.longest_master_silence_s, 3)},
             "frames": {
                 "received": self.frames_received,
                 "accepted": self.frames_accepted,
@@ -89,33 +168,89 @@ class EcuStats:
 
 
 class EcuNode:
-    """Runs the controller on a bus with a given clock until ``stop`` is set."""
+    """Runs the controller on a bus with a given clock until ``stop`` is set.
 
-    def __init__(self, bus: can.BusABC, params: Params, clock: Clock) -> None:
-        self.bus = bus
+    ``reopen``: opens the bus again after a loss (None: a lost bus ends :meth:`run` with
+    :class:`BusLost`). ``stats_path``: where :meth:`run` flushes the stats periodically.
+    """
+
+    def __init__(self, bus: can.BusABC, params: Params, clock: Clock,
+                 reopen: Callable[[], can.BusABC] | None = None,
+                 stats_path: Path | None = None,
+                 log: Callable[[str], None] | None = None) -> None:
+        self.bus: Any = GuardedBus(bus)
         self.clock = clock
         self.params = params
         self.controller = Controller(params)
         self.contract = Contract()
         self.supervisor = Supervisor(ECU_CONSUMED)
         self.stats = EcuStats()
+        self.reopen = reopen
+        self.stats_path = stats_path
+        self._log = log or (lambda text: print(text, file=sys.stderr, flush=True))
+        self._next_flush = time.monotonic() + STATS_FLUSH_S
         diag = load_database().get_message_by_name("ECU_DIAG")
         self._diag_every = max(1, round((diag.cycle_time or 100) / 1e3 / params.timing.T))
         db = load_database()
         self._own_ids = frozenset(db.get_message_by_name(n).frame_id for n in ECU_TRANSMITTED)
+        self._last_t = 0.0
 
     def run(self, stop: threading.Event, max_cycles: int | None = None) -> EcuStats:
-        for tick in self.clock.ticks(self.bus, stop):
-            self.cycle(tick)
-            if max_cycles is not None and self.stats.cycles >= max_cycles:
-                break
+        while not stop.is_set():
+            try:
+                for tick in self.clock.ticks(self.bus, stop):
+                    self.cycle(tick)
+                    self._maybe_flush()
+                    if max_cycles is not None and self.stats.cycles >= max_cycles:
+                        return self.stats
+                return self.stats
+            except BusLost as exc:
+                self.stats.bus_losses += 1
+                if self.reopen is None:
+                    raise
+                self._log(f"ecu: bus lost ({exc}); safe state, reconnecting with backoff")
+                if not self._reconnect(stop):
+                    return self.stats
+                self.stats.reconnects += 1
+                self._log("ecu: bus reconnected")
         return self.stats
+
+    def _reconnect(self, stop: threading.Event) -> bool:
+        """Keep the controller cycling offline (its inputs time out: safe state) while trying
+        to reopen the bus with exponential backoff; False when stopped first."""
+        self.bus.shutdown()
+        self.bus = _NoBus()
+        period = self.params.timing.T
+        wait = RECONNECT_FIRST_S
+        next_try = time.monotonic()
+        t0, sim0 = time.monotonic(), self._last_t
+        while not stop.is_set():
+            now = time.monotonic()
+            if now >= next_try:
+                try:
+                    self.bus = GuardedBus(self.reopen())  # type: ignore[misc]
+                    return True
+                except Exception:
+                    next_try = now + wait
+                    wait = min(2 * wait, RECONNECT_MAX_S)
+            self.cycle(Tick(self.stats.cycles + 1, sim0 + (now - t0) + period))
+            self.stats.offline_cycles += 1
+            self._maybe_flush()
+            time.sleep(period)
+        return False
+
+    def _maybe_flush(self) -> None:
+        if self.stats_path is not None and time.monotonic() >= self._next_flush:
+            self._next_flush = time.monotonic() + STATS_FLUSH_S
+            with contextlib.suppress(OSError):  # a full disk must not stop the controller
+                self.write_stats(self.stats_path)
 
     def cycle(self, tick: Tick) -> None:
         """One controller cycle on the frames of ``tick``."""
         started = time.perf_counter_ns()
         stats = self.stats
         own = self._own_ids
+        self._last_t = tick.t_s
         for msg, rx_t in tick.frames:
             if msg.arbitration_id in own and not msg.is_extended_id:
                 stats.spoofed += 1
@@ -152,4 +287,7 @@ class EcuNode:
         stats.degraded_cycles += outputs.degraded != 0
 
     def write_stats(self, path: Path) -> None:
-        path.write_text(json.dumps(self.stats.as_dict(self.supervisor), indent=1))
+        clock = self.clock
+        self.stats.master_losses = getattr(clock, "master_losses", 0)
+        self.stats.longest_master_silence_s = getattr(clock, "longest_silence_s", 0.0)
+        write_json_atomic(path, self.stats.as_dict(self.supervisor))

@@ -209,8 +209,13 @@ class PlantNode:
         while not stop.is_set():
             remaining = end - time.monotonic()
             if remaining <= 0:
-                return False
+                # past the deadline, first take what has already arrived: a plant that was
+                # itself paused (debugger, SIGSTOP) finds the ECU's answer waiting, and the
+                # step goes on as if nothing happened
+                remaining = 0.0
             msg = self.bus.recv(timeout=remaining)
+            if msg is None and remaining == 0.0:
+                return False
             if msg is None:
                 continue
             self._receive(msg, t)
