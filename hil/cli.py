@@ -7,15 +7,23 @@ A thin layer of subcommands over library calls; the ECU's own commands (`ecu`, `
 
 from __future__ import annotations
 
+import errno
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import click
 
-from lcacc_ecu.can.bus import BusError, BusOptions, open_bus
-from lcacc_ecu.cli import CLOCKS, ECU_COMMANDS, stop_on_signals
-from lcacc_ecu.cli_options import ConfigError, bus_options, params_option, solver_option
+from lcacc_ecu.can.bus import BusOptions
+from lcacc_ecu.cli import CLOCKS, ECU_COMMANDS, disk_error_text, params_file_error, stop_on_signals
+from lcacc_ecu.cli_options import (
+    ConfigError,
+    bus_options,
+    check_writable,
+    open_cli_bus,
+    params_option,
+    solver_option,
+)
 
 if TYPE_CHECKING:
     from lcacc_ecu.core.params import Params
@@ -39,13 +47,12 @@ def _params(params_file: str | None) -> Params:
         return run_params(params_file)
     except ParamError as exc:
         raise ConfigError(f"bad parameter file: {exc}") from exc
+    except (UnicodeDecodeError, RecursionError, ValueError, OSError) as exc:
+        raise ConfigError(params_file_error(params_file, exc)) from exc
 
 
 def _open(bus_opts: BusOptions, consumed=None):
-    try:
-        return open_bus(bus_opts, consumed=consumed)
-    except BusError as exc:
-        raise ConfigError(str(exc)) from exc
+    return open_cli_bus(bus_opts, consumed=consumed)
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
@@ -82,12 +89,17 @@ def scenarios_command() -> None:
 @params_option("TOML file overriding ECU parameters.")
 @solver_option
 @click.option("--quiet", "-q", is_flag=True, help="No progress line, only the verdict.")
+@click.option("--lockstep-timeout", type=click.FloatRange(min=0.1, max=3600.0), default=10.0,
+              show_default=True, help="Lock-step: the ECU waits this long for a paused plant "
+              "(debugger, SIGSTOP) before taking its safe state.")
 def run_command(scenario: str, bus_opts: BusOptions, controller: str, clock: str,
                 out_dir: Path | None, params_file: str | None, solver: str | None,
-                quiet: bool) -> None:
+                quiet: bool, lockstep_timeout: float) -> None:
     """Run SCENARIO (a built-in name or a TOML file) with the ECU and plant as processes.
 
-    Writes bus.blf, trace.csv and summary.json to the results folder.
+    Writes bus.blf, trace.csv and summary.json to the results folder (moved into place at the
+    end: the previous results stay until then). Exit 0 passed, 1 failed, 2 configuration
+    error, 130/143 interrupted by SIGINT/SIGTERM (summary.json says how far it got).
     """
     from hil.rig.launcher import RunConfig, run
 
@@ -95,11 +107,16 @@ def run_command(scenario: str, bus_opts: BusOptions, controller: str, clock: str
     _params(params_file)
     out = out_dir or Path("out") / f"{sc.name}-{controller}"
     cfg = RunConfig(sc, scenario, controller, clock, bus_opts, out, params_file, solver,
-                    progress=not quiet)
+                    progress=not quiet, lockstep_timeout_s=lockstep_timeout)
     result = run(cfg)
     s = result.summary
     if result.error:
         click.echo(f"error: {result.error}", err=True)
+    if s.get("interrupted"):
+        click.echo(f"{s['scenario']} [{controller}, {clock}]: interrupted by {s['interrupted']} "
+                   f"after {s['sim_time_s']:.1f} s simulated: partial results "
+                   f"(completed: false) -> {out / 'summary.json'}", err=True)
+        sys.exit(result.exit_code)
     for check in s["checks"]:
         mark = "PASS" if check["passed"] else "FAIL"
         click.echo(f"  {mark} {check['name']}: {check['value']} (limit {check['limit']})")
@@ -132,20 +149,42 @@ def plant_command(scenario: str, bus_opts: BusOptions, clock: str, trace_path: P
 
     sc = _load(scenario)
     params = _params(params_file)
+    if abs(params.timing.T - sc.step_s) > 1e-9:
+        raise ConfigError(f"the ECU's timing.T = {params.timing.T:g} s must equal the "
+                          f"scenario's step_s = {sc.step_s:g} s ({sc.source})")
+    for path, what in ((trace_path, "--trace"), (result_path, "--result")):
+        if path is not None:
+            check_writable(path, what)
     bus = _open(bus_opts, consumed=PLANT_CONSUMED)
     stop = stop_on_signals()
-    node = PlantNode(bus, sc, params, clock=clock, watchdog_s=watchdog, trace_path=trace_path)
+    try:
+        node = PlantNode(bus, sc, params, clock=clock, watchdog_s=watchdog,
+                         trace_path=trace_path, result_path=result_path)
+    except OSError as exc:
+        bus.shutdown()
+        raise ConfigError(f"--trace {trace_path}: {disk_error_text(exc)}") from exc
     code = 0
     try:
         code = node.run(stop)
     except EcuMissing as exc:
         click.echo(f"plant: {exc}", err=True)
         code = 5
+    except OSError as exc:
+        if exc.errno not in (errno.ENOSPC, errno.EDQUOT):
+            click.echo(f"plant: bus failure: {type(exc).__name__}: {exc}", err=True)
+            code = 3
+        else:  # the trace keeps every complete row (hil.rig.trace_writer)
+            click.echo("plant: disk full writing the trace: stopped", err=True)
+            code = 6
     except Exception as exc:  # bus gone: report, keep what we have
         click.echo(f"plant: bus failure: {type(exc).__name__}: {exc}", err=True)
         code = 3
     finally:
-        node.close(result_path)
+        try:
+            node.close(result_path)
+        except OSError as exc:
+            click.echo(f"plant: cannot write its results: {disk_error_text(exc)}", err=True)
+            code = code or 6
         bus.shutdown()
     sys.exit(code)
 

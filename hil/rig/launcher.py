@@ -4,12 +4,29 @@ The launcher owns the bus (an embedded loopback server unless the user names an 
 logs every frame on it to ``bus.blf``, starts the two nodes as separate OS processes, shows
 progress from the HIL sync frames, stops everything in order, and turns the plant's trace,
 the ECU's statistics and the scenario's expectations into ``summary.json``.
+
+Failing cleanly:
+
+- :func:`preflight` checks everything that can be wrong with the request (the ECU's period
+  against the scenario's step, the bus, the results folder) before anything is started or
+  deleted; a problem raises :class:`ConfigError` (one line, exit 2).
+- The run writes into a hidden folder next to ``--out`` (``.NAME.partial-PID``) and moves its
+  files into ``--out`` at the end, ``summary.json`` last: the previous results stay intact
+  until the new ones are complete, and a run killed with SIGKILL leaves only that folder,
+  named as partial, with the nodes' periodic statistics in it.
+- SIGINT/SIGTERM (once or repeatedly, to the launcher or its whole process group) stop both
+  nodes, and the run's results are written with ``completed: false`` and ``interrupted``;
+  the exit status is 128 + the signal (130, 143).
+- A full disk ends the run with exit 1, ``disk full`` in the error and the summary if it fits.
 """
 
 from __future__ import annotations
 
+import errno
 import json
 import os
+import shutil
+import signal
 import sys
 import time
 from dataclasses import dataclass, field, replace
@@ -25,10 +42,19 @@ from hil.rig.processes import Node, child_env, describe_exit, python_module_argv
 from hil.rig.run_params import run_params
 from hil.scenario.schema import Scenario
 from hil.trace import read_trace
-from lcacc_ecu.can.bus import BusOptions, open_bus, resolve_config
+from lcacc_ecu.can.bus import BusError, BusOptions, open_bus, resolve_config
 from lcacc_ecu.can.contract import sync_decoder
-from lcacc_ecu.cli_options import bus_argv
+from lcacc_ecu.cli import StopFlag, stop_on_signals
+from lcacc_ecu.cli_options import ConfigError, bus_argv, bus_open_error
+from lcacc_ecu.node import write_json_atomic
 from lcacc_ecu.stats import percentiles
+
+#: Every file a run writes into its results folder; summary.json is moved into place last.
+RESULT_FILES = ("trace.csv", "ecu_stats.json", "plant.json", "bus.blf", "ecu.log",
+                "plant.log", "summary.json")
+#: Exit status of the plant when it cannot write its trace or results (hil.cli plant).
+PLANT_DISK_FULL = 6
+STOP_TIMEOUT_S = 2.5  # SIGTERM -> SIGKILL for the nodes at shutdown: every node gone in < 3 s
 
 
 @dataclass(frozen=True)
@@ -45,6 +71,7 @@ class RunConfig:
     solver: str | None = None
     progress: bool = True
     watchdog_s: float | None = None  # plant watchdog; None: the scenario's watchdog_s
+    lockstep_timeout_s: float = 10.0  # the ECU waits this long for a paused time master
 
 
 @dataclass
@@ -76,65 +103,211 @@ def _read_json(path: Path) -> dict[str, Any]:
         return {}
 
 
-def run(cfg: RunConfig) -> RunResult:
-    """Run one scenario end to end; never leaves a node process behind."""
+class _SafeListener(can.Listener):
+    """Wraps the BLF writer: a full disk ends the bus log (noted), not the notifier thread."""
+
+    def __init__(self, inner: can.Listener) -> None:
+        self.inner = inner
+        self.error: str | None = None
+
+    def on_message_received(self, msg: can.Message) -> None:
+        if self.error is None:
+            try:
+                self.inner.on_message_received(msg)
+            except OSError as exc:
+                self.error = _disk_text(exc)
+
+    def stop(self) -> None:
+        try:
+            self.inner.stop()
+        except OSError as exc:
+            self.error = self.error or _disk_text(exc)
+
+
+def _disk_text(exc: OSError) -> str:
+    if exc.errno in (errno.ENOSPC, errno.EDQUOT):
+        return "disk full"
+    return exc.strerror or str(exc)
+
+
+@dataclass
+class Prepared:
+    """What :func:`preflight` opened and decided."""
+
+    work: Path  # the hidden folder the run writes into
+    bus_opts: BusOptions  # what the nodes are told
+    log_bus: can.BusABC | None  # the launcher's own bus (None: embedded, opened later)
+
+
+def partial_dir(out: Path) -> Path:
+    return out.parent / f".{out.name}.partial-{os.getpid()}"
+
+
+def preflight(cfg: RunConfig) -> Prepared:
+    """Everything that can be wrong with the request, checked before anything starts or is
+    deleted; a problem raises :class:`ConfigError` (exit 2) naming it."""
+    params = run_params(cfg.params_file)
+    step = cfg.scenario.step_s
+    if abs(params.timing.T - step) > 1e-9:
+        where = f"parameter file {cfg.params_file}" if cfg.params_file else "the default parameters"
+        raise ConfigError(f"the ECU's timing.T = {params.timing.T:g} s ({where}) must equal the "
+                          f"scenario's step_s = {step:g} s ({cfg.scenario.source}): lock-step runs "
+                          "one ECU cycle per plant step")
+    log_bus = None
+    bus_opts = cfg.bus
+    if not wants_embedded_bus(cfg.bus):
+        try:
+            resolved = resolve_config(cfg.bus)
+        except BusError as exc:
+            raise ConfigError(str(exc)) from exc
+        iface = resolved.get("interface")
+        if iface == "virtual":
+            raise ConfigError("interface 'virtual' is in-process only: the ECU and the plant run "
+                              "as separate processes and would never see each other - omit -i "
+                              "(the run embeds a bus) or use socketcan/remote")
+        bus_opts = replace(cfg.bus, interface=iface, channel=resolved.get("channel"))
+        try:
+            log_bus = open_bus(cfg.bus)
+        except Exception as exc:  # python-can raises many kinds; the user gets one line
+            raise bus_open_error(cfg.bus, exc) from exc
     out = cfg.out_dir
-    out.mkdir(parents=True, exist_ok=True)
-    for stale in ("trace.csv", "summary.json", "ecu_stats.json", "plant.json", "bus.blf"):
-        (out / stale).unlink(missing_ok=True)
-    started = time.monotonic()
-    embedded = EmbeddedBus().start() if wants_embedded_bus(cfg.bus) else None
-    if embedded:
-        bus_opts = replace(cfg.bus, interface="remote", channel=embedded.url)
-    else:  # what python-can resolves from the options, its config file and CAN_* variables
-        resolved = resolve_config(cfg.bus)
-        bus_opts = replace(cfg.bus, interface=resolved.get("interface"),
-                           channel=resolved.get("channel"))
-    log_bus = embedded.local_bus() if embedded else open_bus(cfg.bus)
-    if cfg.progress:
-        join = f"-i {bus_opts.interface} -c {bus_opts.channel}"
-        print(f"bus: {join} (lcacc monitor {join}; lcacc inject {join} ...)", file=sys.stderr)
-    progress = _SyncProgress()
-    writer = can.BLFWriter(out / "bus.blf")
-    notifier = can.Notifier(log_bus, [writer, progress], timeout=0.05)  # quick stop()
-    common = [*bus_argv(bus_opts), "--clock", cfg.clock]
-    ecu_args = ["ecu", *common, "--controller", cfg.controller,
-                "--stats-out", str(out / "ecu_stats.json")]
-    if cfg.params_file:
-        ecu_args += ["--params", cfg.params_file]
-    if cfg.solver:
-        ecu_args += ["--solver", cfg.solver]
-    ecu = Node("ecu", python_module_argv("lcacc_ecu", *ecu_args), out / "ecu.log")
-    watchdog = [] if cfg.watchdog_s is None else ["--watchdog", str(cfg.watchdog_s)]
-    plant = Node(
-        "plant",
-        python_module_argv(
-            "hil", "plant", cfg.scenario_ref, *common,
-            "--trace", str(out / "trace.csv"), "--result", str(out / "plant.json"), *watchdog,
-            *(["--params", cfg.params_file] if cfg.params_file else []),
-        ),
-        out / "plant.log",
-    )
-    error: str | None = None
-    env = child_env()
     try:
-        ecu.start(env)
-        plant.start(env)
-        error = _supervise(cfg, ecu, plant, progress)
+        if out.exists() and not out.is_dir():
+            raise ConfigError(f"--out {out}: exists and is not a folder")
+        out.parent.mkdir(parents=True, exist_ok=True)
+        work = partial_dir(out)
+        if work.exists():
+            shutil.rmtree(work)
+        work.mkdir()
+        probe = work / ".probe"
+        probe.write_text("")
+        probe.unlink()
+    except ConfigError:
+        if log_bus is not None:
+            log_bus.shutdown()
+        raise
+    except OSError as exc:
+        if log_bus is not None:
+            log_bus.shutdown()
+        raise ConfigError(f"--out {out}: cannot write a results folder there: "
+                          f"{_disk_text(exc)}") from exc
+    return Prepared(work, bus_opts, log_bus)
+
+
+def publish(work: Path, out: Path) -> None:
+    """Move the run's files from ``work`` into ``out`` (each one atomically, summary.json
+    last), remove result files of an older run that this one did not write, drop ``work``.
+    Other files in ``out`` are left alone."""
+    if not out.exists():
+        os.rename(work, out)
+        return
+    names = [n for n in RESULT_FILES if (work / n).exists()]
+    for name in RESULT_FILES:
+        if name in names:
+            os.replace(work / name, out / name)
+        else:
+            (out / name).unlink(missing_ok=True)
+    shutil.rmtree(work, ignore_errors=True)
+
+
+def run(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
+    """Run one scenario end to end; never leaves a node process behind.
+
+    Raises :class:`ConfigError` before anything starts when the request cannot work."""
+    stop = stop or stop_on_signals()
+    prep = preflight(cfg)
+    work, out = prep.work, cfg.out_dir
+    started = time.monotonic()
+    embedded = None
+    log_bus = prep.log_bus
+    bus_opts = prep.bus_opts
+    ecu = plant = None
+    notifier = None
+    blf: _SafeListener | None = None
+    progress = _SyncProgress()
+    error: str | None = None
+    ecu_code: int | None = 0
+    try:
+        if log_bus is None:
+            embedded = EmbeddedBus().start()
+            bus_opts = replace(cfg.bus, interface="remote", channel=embedded.url)
+            log_bus = embedded.local_bus()
+        if cfg.progress:
+            join = f"-i {bus_opts.interface} -c {bus_opts.channel}"
+            print(f"bus: {join} (lcacc monitor {join}; lcacc inject {join} ...)",
+                  file=sys.stderr)
+        blf = _SafeListener(can.BLFWriter(work / "bus.blf"))
+        notifier = can.Notifier(log_bus, [blf, progress], timeout=0.05)  # quick stop()
+        common = [*bus_argv(bus_opts), "--clock", cfg.clock]
+        ecu_args = ["ecu", *common, "--controller", cfg.controller,
+                    "--stats-out", str(work / "ecu_stats.json"),
+                    "--lockstep-timeout", str(cfg.lockstep_timeout_s)]
+        if cfg.params_file:
+            ecu_args += ["--params", cfg.params_file]
+        if cfg.solver:
+            ecu_args += ["--solver", cfg.solver]
+        ecu = Node("ecu", python_module_argv("lcacc_ecu", *ecu_args), work / "ecu.log")
+        watchdog = [] if cfg.watchdog_s is None else ["--watchdog", str(cfg.watchdog_s)]
+        plant = Node(
+            "plant",
+            python_module_argv(
+                "hil", "plant", cfg.scenario_ref, *common,
+                "--trace", str(work / "trace.csv"), "--result", str(work / "plant.json"),
+                *watchdog, *(["--params", cfg.params_file] if cfg.params_file else []),
+            ),
+            work / "plant.log",
+        )
+        env = child_env()
+        if not stop.is_set():
+            ecu.start(env)
+        if not stop.is_set():
+            plant.start(env)
+        if not stop.is_set():
+            error = _supervise(cfg, ecu, plant, progress, stop)
     finally:
-        ecu_code = ecu.stop()
-        plant.stop()
-        notifier.stop()
-        log_bus.shutdown()
+        codes = stop_nodes([n for n in (ecu, plant) if n is not None and n.started])
+        ecu_code = codes.get("ecu", 0)
+        if notifier is not None:
+            notifier.stop()
+        if log_bus is not None:
+            log_bus.shutdown()
         if embedded:
             embedded.close()
-    if error is None and ecu_code not in (0, -15):
-        error = f"ecu: {describe_exit(ecu_code)} at shutdown\n{ecu.tail()}"
+    interrupted = stop.signal_name if stop.is_set() else None
+    if interrupted:
+        error = None
+    elif error is None and ecu_code not in (0, -15):
+        error = f"ecu: {describe_exit(ecu_code)} at shutdown\n{ecu.tail() if ecu else ''}"
+    if blf is not None and blf.error and not interrupted:
+        error = (error + "\n" if error else "") + f"bus.blf incomplete: {blf.error}"
     wall = time.monotonic() - started
-    summary = build_summary(cfg, bus_opts, out, wall, progress.frames, error)
-    (out / "summary.json").write_text(json.dumps(clean_json(summary), indent=2, allow_nan=False))
+    summary = build_summary(cfg, bus_opts, work, wall, progress.frames, error)
+    summary["interrupted"] = interrupted
     code = 0 if summary["passed"] else 1
+    if interrupted:
+        code = 128 + (stop.signum or signal.SIGINT)
+    try:
+        write_json_atomic(work / "summary.json", clean_json(summary))
+    except OSError as exc:
+        text = _disk_text(exc)
+        error = (error + "\n" if error else "") + f"summary.json not written: {text}"
+        summary["error"], code = error, code if interrupted else 1
+    try:
+        publish(work, out)
+    except OSError as exc:
+        error = (error + "\n" if error else "") + (
+            f"results left in {work} (moving them to {out} failed: {_disk_text(exc)})")
+        summary["error"] = error
+        code = code if interrupted else 1
     return RunResult(summary, code, error)
+
+
+def stop_nodes(nodes: list[Node], timeout_s: float = STOP_TIMEOUT_S) -> dict[str, int]:
+    """SIGTERM every node at once, wait for all up to ``timeout_s``, SIGKILL the rest."""
+    for node in nodes:
+        node.terminate()
+    deadline = time.monotonic() + timeout_s
+    return {node.name: node.stop(max(0.0, deadline - time.monotonic())) for node in nodes}
 
 
 def wants_embedded_bus(opts: BusOptions) -> bool:
@@ -142,13 +315,19 @@ def wants_embedded_bus(opts: BusOptions) -> bool:
     return opts.interface is None and opts.config is None and not os.environ.get("CAN_INTERFACE")
 
 
-def _supervise(cfg: RunConfig, ecu: Node, plant: Node, progress: _SyncProgress) -> str | None:
-    """Wait for the plant to finish; report a node that dies first. Returns an error or None."""
+def _supervise(cfg: RunConfig, ecu: Node, plant: Node, progress: _SyncProgress,
+               stop: StopFlag) -> str | None:
+    """Wait for the plant to finish; report a node that dies first. Returns an error or None
+    (also when ``stop`` is set: the caller reports the interruption)."""
     duration = cfg.scenario.duration_s
     show = cfg.progress and sys.stderr.isatty()
     last_shown = 0.0
     while True:
-        dead = wait_any([ecu, plant], time.monotonic() + 0.5)
+        dead = wait_any([ecu, plant], time.monotonic() + 0.5, stop=stop)
+        if stop.is_set():
+            if show:
+                print(file=sys.stderr)
+            return None
         if show and time.monotonic() - last_shown > 1.0:
             pct = 100.0 * min(1.0, progress.sim_time_s / duration) if duration else 100.0
             print(f"\r{cfg.scenario.name}: {progress.sim_time_s:6.1f} / {duration:.1f} s "
@@ -160,6 +339,8 @@ def _supervise(cfg: RunConfig, ecu: Node, plant: Node, progress: _SyncProgress) 
             print(file=sys.stderr)
         if dead is plant and plant.returncode == 0:
             return None
+        if dead is plant and plant.returncode == PLANT_DISK_FULL:
+            return f"disk full: the plant could not write its results\n{plant.tail(3)}"
         other = "plant" if dead is ecu else "ecu"
         return (f"{dead.name} died ({describe_exit(dead.returncode)}); stopped the {other}.\n"
                 f"last lines of {dead.name}.log:\n{dead.tail()}")
@@ -189,7 +370,7 @@ def build_summary(
     checks = [vars(c) for c in results]
     sim_time = float(rows[-1]["t_s"]) + cfg.scenario.step_s if rows else 0.0
     frames = ecu.get("frames", {})
-    completed = bool(rows) and error is None and plant.get("completed", False)
+    completed = bool(rows) and error is None and bool(plant.get("completed", False))
     metrics = trace_metrics(rows)
     return {
         "scenario": cfg.scenario.name,

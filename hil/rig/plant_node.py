@@ -13,7 +13,6 @@ applied by ``hil.rig.live_inject``; each step appends one row to the trace
 
 from __future__ import annotations
 
-import json
 import threading
 import time
 from dataclasses import dataclass, field
@@ -40,10 +39,12 @@ from lcacc_ecu.can.supervision import Supervisor
 from lcacc_ecu.clock import RealTimeClock
 from lcacc_ecu.core.params import Params
 from lcacc_ecu.core.types import Role
+from lcacc_ecu.node import write_json_atomic
 from lcacc_ecu.stats import percentiles
 
 ECU_START_TIMEOUT_S = 20.0  # lock-step: an ECU process needs ~2 s to import and join
 ECU_LOST_AFTER_S = 30.0  # lock-step: give up on an ECU silent this long (a restart takes ~3 s)
+RESULT_FLUSH_S = 2.0  # wall seconds between periodic writes of --result (a killed plant)
 LOCKSTEP_MIN_WAIT_S = 1.0  # lock-step answers take ~1 ms; 1 s is only ever a dead or stuck ECU
 
 
@@ -76,8 +77,11 @@ class PlantNode:
         clock: str = "lockstep",
         watchdog_s: float | None = None,
         trace_path: Path | None = None,
+        result_path: Path | None = None,
     ) -> None:
         self.bus = bus
+        self.result_path = result_path  # flushed every RESULT_FLUSH_S while running
+        self._next_flush = time.monotonic() + RESULT_FLUSH_S
         self.scenario = scenario
         self.clock = clock
         timeout = watchdog_s if watchdog_s is not None else scenario.watchdog_s
@@ -153,6 +157,10 @@ class PlantNode:
             valid=current,
         ))
         self.stats.steps = step + 1
+        if self.result_path is not None and time.monotonic() >= self._next_flush:
+            self._next_flush = time.monotonic() + RESULT_FLUSH_S
+            self.stats.loop_s = time.perf_counter() - (self.stats.loop_started or 0.0)
+            self.write_result(self.result_path)
 
     def _write_row(self, cmd: EcuCommand) -> None:
         """One trace row: the truth now and the ECU's command applied from now."""
@@ -248,17 +256,21 @@ class PlantNode:
         if self._trace is not None:
             self._trace.close()
         if result_path is not None:
-            result = {
-                "steps": self.stats.steps,
-                "completed": self.stats.completed,
-                "loop_wall_s": round(self.stats.loop_s, 3),
-                "ecu_timeouts": self.stats.ecu_timeouts,
-                "frames_sent": self.stats.frames_sent,
-                "injections": self.injections.log,
-                "rejected_injections": self.injections.rejected,
-                "watchdog": self.watchdog.report(),
-                "faults": self.faults.report(),
-                "ecu_answer_us_median": percentiles(self.stats.wait_us, 1)["median"],
-                "collision": bool(self.sim.collision),
-            }
-            result_path.write_text(json.dumps(result, indent=1))
+            self.write_result(result_path)
+
+    def write_result(self, result_path: Path) -> None:
+        """plant.json, atomically (the old file or the new one, never half of one)."""
+        result = {
+            "steps": self.stats.steps,
+            "completed": self.stats.completed,
+            "loop_wall_s": round(self.stats.loop_s, 3),
+            "ecu_timeouts": self.stats.ecu_timeouts,
+            "frames_sent": self.stats.frames_sent,
+            "injections": self.injections.log,
+            "rejected_injections": self.injections.rejected,
+            "watchdog": self.watchdog.report(),
+            "faults": self.faults.report(),
+            "ecu_answer_us_median": percentiles(self.stats.wait_us, 1)["median"],
+            "collision": bool(self.sim.collision),
+        }
+        write_json_atomic(result_path, result)

@@ -37,6 +37,16 @@ class Node:
     process: subprocess.Popen[bytes] = field(init=False)
     _log: IO[bytes] = field(init=False, repr=False)
 
+    @property
+    def started(self) -> bool:
+        return hasattr(self, "process")
+
+    def terminate(self) -> None:
+        """Ask the node to stop (SIGTERM), without waiting."""
+        if self.process.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                self.process.send_signal(signal.SIGTERM)
+
     def start(self, env: dict[str, str] | None = None) -> Node:
         self._log = self.log_path.open("wb")
         preexec = _die_with_parent if sys.platform.startswith("linux") else None
@@ -57,7 +67,7 @@ class Node:
     def stop(self, timeout_s: float = 5.0) -> int:
         """SIGTERM, wait, then SIGKILL; returns the exit status."""
         if self.process.poll() is None:
-            self.process.send_signal(signal.SIGTERM)
+            self.terminate()
             try:
                 self.process.wait(timeout_s)
             except subprocess.TimeoutExpired:
@@ -68,8 +78,12 @@ class Node:
 
     def tail(self, lines: int = 15) -> str:
         """Last lines of the node's log, for error reports."""
-        self._log.flush()
-        text = self.log_path.read_text(encoding="utf-8", errors="replace").splitlines()
+        with contextlib.suppress(ValueError, AttributeError):  # closed or never opened
+            self._log.flush()
+        try:
+            text = self.log_path.read_text(encoding="utf-8", errors="replace").splitlines()
+        except OSError:
+            return ""
         return "\n".join(text[-lines:])
 
 
@@ -90,9 +104,11 @@ def describe_exit(code: int | None) -> str:
     return f"exit status {code}"
 
 
-def wait_any(nodes: list[Node], until: float, poll_s: float = 0.05) -> Node | None:
-    """Block until one node exits (return it) or the monotonic deadline passes (None)."""
-    while time.monotonic() < until:
+def wait_any(nodes: list[Node], until: float, poll_s: float = 0.05,
+             stop: object = None) -> Node | None:
+    """Block until one node exits (return it), ``stop.is_set()`` or the monotonic deadline
+    passes (None)."""
+    while time.monotonic() < until and not (stop is not None and stop.is_set()):
         for node in nodes:
             if node.returncode is not None:
                 return node

@@ -7,8 +7,11 @@ the plant's watchdog has tripped.
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import io
 import math
+import os
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -44,18 +47,47 @@ def diagnostics_columns(diag: EcuDiagnostics) -> dict[str, int]:
 
 
 class TraceWriter:
-    """Writes trace rows to ``path`` (header first); ``close`` flushes."""
+    """Writes trace rows to ``path`` (header first), each row whole or not at all.
+
+    Every row goes to the file as one ``write`` as soon as it is made, so a node killed at any
+    moment leaves every finished step on disk; a write that fails part-way (a full disk) is cut
+    back to the previous row before the error propagates: trace.csv never ends in half a row.
+    """
 
     def __init__(self, path: Path) -> None:
-        self._file = path.open("w", newline="")
-        self._writer = csv.DictWriter(self._file, fieldnames=TRACE_COLUMNS, extrasaction="ignore")
+        self._buf = io.StringIO()
+        self._writer = csv.DictWriter(self._buf, fieldnames=TRACE_COLUMNS, extrasaction="ignore")
+        self._fd: int | None = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o666)
+        self._size = 0
         self._writer.writeheader()
+        self._emit()
+
+    def _emit(self) -> None:
+        data = self._buf.getvalue().encode()
+        self._buf.seek(0)
+        self._buf.truncate()
+        if self._fd is None:
+            raise ValueError("trace closed")
+        view = memoryview(data)
+        try:
+            while view:
+                n = os.write(self._fd, view)
+                view = view[n:]
+        except OSError:
+            with contextlib.suppress(OSError):
+                os.ftruncate(self._fd, self._size)
+                os.lseek(self._fd, self._size, os.SEEK_SET)
+            raise
+        self._size += len(data)
 
     def write(self, truth: Mapping[str, Any], cmd: EcuCommand, diag: EcuDiagnostics,
               watchdog_tripped: bool) -> None:
         """One row: the truth now and the ECU's command applied from now."""
         self._writer.writerow({**truth, **ecu_columns(cmd), **diagnostics_columns(diag),
                                "watchdog": int(watchdog_tripped)})
+        self._emit()
 
     def close(self) -> None:
-        self._file.close()
+        if self._fd is not None:
+            fd, self._fd = self._fd, None
+            os.close(fd)

@@ -445,9 +445,18 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         if not path.is_file():
             raise ScenarioError(ref, "", "no such built-in scenario or file (built-ins: "
                                 f"{', '.join(builtin_names())})")
-        text, file = path.read_text(encoding="utf-8"), str(path)
+        file = str(path)
+        try:
+            text = path.read_text(encoding="utf-8")
+        except UnicodeDecodeError as exc:
+            raise ScenarioError(file, "", f"not UTF-8 text (byte {exc.start}: {exc.reason}); "
+                                "save the file as UTF-8") from None
+        except OSError as exc:
+            raise ScenarioError(file, "", f"cannot read it: {exc.strerror or exc}") from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(file, "", f"not valid TOML: {exc}") from exc
+    except RecursionError:
+        raise ScenarioError(file, "", "not valid TOML: nested too deeply to parse") from None
     return scenario_from_dict(data, file)
