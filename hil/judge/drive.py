@@ -1,4 +1,4 @@
-"""Product kinds judged on every run: ISO 15622 following limits, comfort, time gap.
+"""Product kinds judged on every run: ISO 15622 following limits, comfort, time gap, no FAULT.
 
 They are ``default`` kinds (:mod:`hil.judge.registry`): every scenario gets them with the
 limits below unless it tightens them or opts out with a written reason. Definitions:
@@ -415,4 +415,32 @@ register(Kind(
     (Field("tol_rel", "number", "relative tolerance of the steady THW", default=0.10,
            gt=0.0, tighten="le"),),
     time_gap, default=True,
+))
+
+
+# ---------------------------------------------------------------------------- no FAULT
+def _fault_expected(p: dict[str, Any], ctx: Any) -> dict[str, Any]:
+    """FAULT is an expected outcome when the scenario injects ``[[faults]]``."""
+    return {**p, "expected": bool(getattr(ctx, "faults", ()))}
+
+
+def no_fault_mode(rows: Sequence[Row], p: Mapping[str, Any], ctx: Any = None) -> Any:
+    """Seconds the ECU reported FAULT (rows in FAULT x the trace step)."""
+    t = [_f(r, "t_s") for r in rows[:2]]
+    dt = t[1] - t[0] if len(t) == 2 and t[1] > t[0] else 0.05
+    n = sum(1 for r in rows if str(r["mode"]) == "FAULT")
+    fault_s = round(n * dt, 3)
+    if p.get("expected"):
+        return True, fault_s, None  # reported, not judged: the scenario injects faults
+    return fault_s <= p["max_s"] + 1e-9, fault_s, p["max_s"]
+
+
+register(Kind(
+    "no_fault_mode",
+    "the ECU spends at most `max_s` in FAULT (value: seconds in FAULT); a scenario with "
+    "`[[faults]]` expects FAULT: the value is reported and not judged. A run whose ECU sat in "
+    "its safe state (lost inputs, a time master silent past `--lockstep-timeout`) fails here",
+    (Field("max_s", "number", "longest accepted time in FAULT", default=0.0, unit="s",
+           ge=0.0, tighten="le"),),
+    no_fault_mode, default=True, resolve=_fault_expected,
 ))

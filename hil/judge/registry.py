@@ -297,12 +297,15 @@ def parse_expectation(data: Mapping[str, Any], ctx: Context) -> Expectation | Op
     return Expectation(kind.name, label, params, from_s, to_s, during)
 
 
-def with_defaults(listed: Sequence[Expectation], opt_outs: Sequence[OptOut]) -> tuple[
-        Expectation, ...]:
-    """The listed expectations plus every default kind neither listed nor opted out."""
+def with_defaults(listed: Sequence[Expectation], opt_outs: Sequence[OptOut],
+                  ctx: Context | None = None) -> tuple[Expectation, ...]:
+    """The listed expectations plus every default kind neither listed nor opted out (with
+    its ``resolve`` applied, so it sees the scenario's ``ctx`` as a listed one does)."""
     have = {e.kind for e in listed} | {o.kind for o in opt_outs}
-    extra = [Expectation(k.name, k.name, k.defaults()) for k in default_kinds()
-             if k.name not in have]
+    ctx = ctx or Context()
+    extra = [Expectation(k.name, k.name, k.resolve(k.defaults(), ctx) if k.resolve
+                         else k.defaults())
+             for k in default_kinds() if k.name not in have]
     return (*listed, *extra)
 
 

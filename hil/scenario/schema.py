@@ -191,9 +191,11 @@ def _vehicle_event(t: _Table, duration_s: float, lanes: int) -> Any:
     kind = t.str_("kind", choices=("speed", "brake", "lane_change"))
     at = t.num("at_s", ge=0.0, le=duration_s)
     if kind == "speed":
-        ev: Any = SpeedEvent(at, t.num("speed_kmh", ge=0.0) / 3.6, t.num("accel_mps2", gt=0.0))
+        ev: Any = SpeedEvent(at, t.num("speed_kmh", ge=0.0, le=250.0) / 3.6,
+                             t.num("accel_mps2", gt=0.0, le=12.0))
     elif kind == "brake":
-        ev = BrakeEvent(at, t.num("decel_mps2", gt=0.0, le=12.0), t.num("duration_s", gt=0.0))
+        ev = BrakeEvent(at, t.num("decel_mps2", gt=0.0, le=12.0),
+                        t.num("duration_s", gt=0.0, le=duration_s))
     else:
         ev = LaneChangeEvent(at, t.int_("to_lane", ge=0, lt=lanes), t.num("duration_s", gt=0.0))
     t.done()
@@ -223,11 +225,11 @@ def _vehicles(root: _Table, sc: dict[str, Any]) -> tuple[VehicleSpec, ...]:
             raise t.error("name", f"must be a unique non-empty name (got {name!r})")
         names.add(name)
         lane = t.int_("lane", ge=0, lt=sc["lanes"])
-        gap = t.num("gap_m")
+        gap = t.num("gap_m", ge=-1000.0, le=1000.0)
         if gap == 0.0:
             raise t.error("gap_m", "must be > 0 (ahead of the host) or < 0 (behind), not 0")
-        speed = t.num("speed_kmh", ge=0.0) / 3.6
-        length = t.num("length_m", 4.5, gt=0.0)
+        speed = t.num("speed_kmh", ge=0.0, le=250.0) / 3.6
+        length = t.num("length_m", 4.5, gt=0.0, le=25.0)
         width = t.num("width_m", 1.8, gt=0.0, le=sc["lane_width_m"])
         half = (length + sc["host_length_m"]) / 2.0
         x = half + gap if gap > 0 else -half + gap
@@ -290,7 +292,7 @@ def _driver(t: _Table, sc: dict[str, Any], vehicle_names: set[str]) -> DriverSpe
         acc_main=t.bool_("acc_main", True),
         set_speed_mps=t.num("set_speed_kmh", sc["host_speed_mps"] * 3.6, ge=0.0, le=250.0) / 3.6,
         time_gap_s=t.num("time_gap_s", 1.5, gt=0.0, le=5.0),
-        style=t.num("style", 1.0, gt=0.0),
+        style=t.num("style", 1.0, gt=0.0, le=10.0),
         events=tuple(events),
         lane_change=_lane_change(t.table("lane_change"), sc, vehicle_names),
     )
@@ -311,7 +313,7 @@ def _setting_value(e: _Table, kind: str) -> float:
 def _sensors(t: _Table) -> SensorSpec:
     d = SensorSpec()
     spec = SensorSpec(
-        range_m=t.num("range_m", d.range_m, gt=0.0),
+        range_m=t.num("range_m", d.range_m, gt=0.0, le=1000.0),
         gap_noise_m=t.num("gap_noise_m", d.gap_noise_m, ge=0.0),
         speed_noise_mps=t.num("speed_noise_mps", d.speed_noise_mps, ge=0.0),
         accel_noise_mps2=t.num("accel_noise_mps2", d.accel_noise_mps2, ge=0.0),
@@ -380,7 +382,7 @@ def _expectations(root: _Table, duration_s: float, faults: tuple[FaultSpec, ...]
                               f"{seen_defaults[got.kind]}")
             seen_defaults[got.kind] = e.path
         (opt_outs if isinstance(got, OptOut) else listed).append(got)  # type: ignore[arg-type]
-    return with_defaults(listed, opt_outs), tuple(opt_outs)
+    return with_defaults(listed, opt_outs, ctx), tuple(opt_outs)
 
 
 # ---------------------------------------------------------------------------- entry points
@@ -390,11 +392,11 @@ def scenario_from_dict(data: Mapping[str, Any], file: str = "<scenario>") -> Sce
     name = root.str_("name")
     description = root.str_("description", "")
     duration = root.num("duration_s", gt=0.0, le=3600.0)
-    step = root.num("step_s", 0.05, gt=0.0, le=0.5)
+    step = root.num("step_s", 0.05, ge=0.001, le=0.1)  # 1 kHz .. 10 Hz
     seed = root.int_("seed", 0, ge=0)
     watchdog = root.num("watchdog_s", 0.3, gt=0.0, le=30.0)
     road = root.table("road")
-    lanes = road.int_("lanes", 2, ge=1)
+    lanes = road.int_("lanes", 2, ge=1, lt=9)
     sc: dict[str, Any] = {
         "duration_s": duration,
         "lanes": lanes,
@@ -405,7 +407,7 @@ def scenario_from_dict(data: Mapping[str, Any], file: str = "<scenario>") -> Sce
     host = root.table("host", required=True)
     sc["host_lane"] = host.int_("lane", 0, ge=0, lt=lanes)
     sc["host_speed_mps"] = host.num("speed_kmh", ge=0.0, le=250.0) / 3.6
-    sc["host_length_m"] = host.num("length_m", 4.5, gt=0.0)
+    sc["host_length_m"] = host.num("length_m", 4.5, gt=0.0, le=25.0)
     host_width = host.num("width_m", 1.8, gt=0.0, le=sc["lane_width_m"])
     host.done()
     vehicles = _vehicles(root, sc)

@@ -88,7 +88,8 @@ class _Section:
 @dataclass(frozen=True)
 class Timing(_Section):
     _prefix = "timing"
-    T: float = p(0.05, "paper", "sampling time of the MPC loop (20 Hz)", gt=0.0, le=0.5)
+    T: float = p(0.05, "paper", "sampling time of the MPC loop (20 Hz)", gt=0.0, ge=0.001,
+                  le=0.1)
     P: int = p(10, "paper", "prediction horizon in samples", ge=1, le=50)
 
 
@@ -293,9 +294,11 @@ class Fuzzy(_Section):
     gap_medium_m: float = p(45.0, "chosen", "Lo 'medium' peak", gt=0.0)
     gap_far_m: float = p(80.0, "chosen", "Lo 'far' from here on", gt=0.0)
     rel_close_m: float = p(10.0, "chosen", "|s_ld - s_lo| below this: Ld 'close' to Lo", gt=0.0)
-    grid_phase: int = p(41, "chosen", "lookup table points over lane progress [0, 1]", ge=5)
-    grid_gap: int = p(41, "chosen", "lookup table points over Lo gap", ge=5)
-    grid_rel: int = p(41, "chosen", "lookup table points over s_ld - s_lo", ge=5)
+    grid_phase: int = p(41, "chosen", "lookup table points over lane progress [0, 1]", ge=5,
+                        le=101)
+    grid_gap: int = p(41, "chosen", "lookup table points over Lo gap", ge=5, le=101)
+    grid_rel: int = p(41, "chosen", "lookup table points over s_ld - s_lo", ge=5,
+                      le=101)
     phase_points: tuple[float, ...] = p(
         (0.05, 0.3, 0.45, 0.55, 0.7, 0.95), "chosen", "progress breakpoints of the phase sets "
         "start/before/after/finish; before and after overlap symmetrically around the line (0.5)",
@@ -325,7 +328,8 @@ class Modes(_Section):
                                   "destination lane centre", gt=0.0)
     min_speed_mps: float = p(30 / 3.6, "chosen", "ACC engages above 30 km/h (ISO 15622 FSRA not "
                              "claimed)", ge=0.0)
-    v_set_max_mps: float = p(180 / 3.6, "chosen", "largest accepted set speed", gt=0.0)
+    v_set_max_mps: float = p(180 / 3.6, "chosen", "largest accepted set speed", gt=0.0,
+                               le=250 / 3.6)
     max_input_age_s: float = p(0.25, "chosen", "essential input older than 5 cycles is stale "
                                "(FAULT)", gt=0.0)
     fault_decel_mps2: float = p(-3.0, "chosen", "FAULT ramps the brake to this: firm but "
@@ -367,7 +371,8 @@ class Vehicle(_Section):
     """The ECU's calibration of the host for the inverse longitudinal model."""
 
     _prefix = "vehicle"
-    mass_kg: float = p(1600.0, "chosen", "mid-size passenger car incl. driver", gt=0.0)
+    mass_kg: float = p(1600.0, "chosen", "mid-size passenger car incl. driver", gt=0.0,
+                       ge=300.0, le=10000.0)
     cd_a_m2: float = p(0.68, "chosen", "Cd 0.30 x 2.27 m^2 frontal area", ge=0.0)
     air_density: float = p(1.2, "chosen", "sea level, 20 degC", gt=0.0)
     f_roll: float = p(0.012, "chosen", "passenger tyre on asphalt", ge=0.0)

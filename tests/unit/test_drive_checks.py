@@ -220,7 +220,7 @@ def load(*expectations: dict[str, Any]) -> Any:
 def test_default_kinds_judge_a_scenario_that_lists_none() -> None:
     sc = load({"kind": "no_collision"})
     assert [e.kind for e in sc.expectations] == ["no_collision", "iso15622", "comfort",
-                                                 "time_gap"]
+                                                 "time_gap", "no_fault_mode"]
     assert sc.expectations[1].params["decel_high_mps2"] == 3.5
 
 
@@ -304,3 +304,20 @@ def test_the_launcher_judges_with_the_params_file_of_the_run(tmp_path: Path) -> 
     assert margin["file"] == pytest.approx(30.0 - 1.6 * 20.0)
     assert summaries["file"]["iso15622"]["violations"] == 0
     assert summaries["file"]["comfort"]["note"].startswith("no steady window")
+
+
+def test_a_run_that_sat_in_fault_fails_unless_the_scenario_injects_faults() -> None:
+    from hil.judge.expectations import evaluate
+
+    sc = load()
+    fault_rows = rows(10, mode="FAULT")
+    (res,) = [r for r in evaluate(sc.expectations, fault_rows, P) if r.name == "no_fault_mode"]
+    assert not res.passed and res.value == pytest.approx(0.5) and res.limit == 0.0
+    (ok,) = [r for r in evaluate(sc.expectations, rows(10, mode="ACC"), P)
+             if r.name == "no_fault_mode"]
+    assert ok.passed and ok.value == 0.0
+    faulty = scenario_from_dict({**BASE, "faults": [
+        {"message": "OBJ_LO", "kind": "drop", "at_s": 1.0, "duration_s": 1.0}]}, "t.toml")
+    (exp,) = [r for r in evaluate(faulty.expectations, fault_rows, P)
+              if r.name == "no_fault_mode"]
+    assert exp.passed and exp.value == pytest.approx(0.5) and exp.limit is None
