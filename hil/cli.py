@@ -17,6 +17,7 @@ import click
 from lcacc_ecu.can.bus import BusOptions
 from lcacc_ecu.cli import CLOCKS, ECU_COMMANDS, disk_error_text, params_file_error, stop_on_signals
 from lcacc_ecu.cli_options import (
+    CleanGroup,
     ConfigError,
     bus_options,
     check_writable,
@@ -55,7 +56,7 @@ def _open(bus_opts: BusOptions, consumed=None):
     return open_cli_bus(bus_opts, consumed=consumed)
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.group(cls=CleanGroup, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(package_name="lcacc-hil")
 def main() -> None:
     """HIL CAN ECU emulator of the LCACC controller (Dang et al., IEEE T-ITS 2015)."""

@@ -16,6 +16,7 @@ import click
 from lcacc_ecu.can.bus import open_bus
 from lcacc_ecu.can.contract import ECU_RECEIVE
 from lcacc_ecu.cli_options import (
+    CleanGroup,
     ConfigError,
     bus_options,
     check_writable,
@@ -219,7 +220,7 @@ def bench_can_command(frames: int, as_json: bool) -> None:
 ECU_COMMANDS = (ecu_command, bench_command, bench_can_command)
 
 
-@click.group()
+@click.group(cls=CleanGroup)
 def main() -> None:
     """The LCACC ECU (Dang et al. 2015) on a CAN bus."""
 

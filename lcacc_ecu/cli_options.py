@@ -21,6 +21,38 @@ class ConfigError(click.ClickException):
     exit_code = 2
 
 
+class CleanGroup(click.Group):
+    """A command group from which no traceback reaches the user: an exception no command
+    handled becomes one line (exit 2 for unreadable or corrupt inputs, else exit 1)."""
+
+    def invoke(self, ctx: click.Context) -> Any:
+        try:
+            return super().invoke(ctx)
+        except (click.exceptions.Exit, click.ClickException, click.Abort, SystemExit,
+                KeyboardInterrupt):
+            raise
+        except (UnicodeDecodeError, RecursionError) as exc:
+            raise ConfigError(f"unreadable input: {type(exc).__name__}: {exc}") from exc
+        except OSError as exc:
+            import errno
+
+            what = "disk full" if exc.errno in (errno.ENOSPC, errno.EDQUOT) else \
+                (exc.strerror or str(exc))
+            click.echo(f"error: {what}" + (f": {exc.filename}" if exc.filename else ""),
+                       err=True)
+            ctx.exit(1)
+        except Exception as exc:
+            from lcacc_ecu.can.dbc import DBC_PATH
+
+            if type(exc).__module__.startswith("cantools") or "dbc" in str(exc).lower():
+                raise ConfigError(f"the DBC {DBC_PATH} cannot be loaded ({type(exc).__name__}: "
+                                  f"{' '.join(str(exc).split())[:200]}): reinstall the "
+                                  "package or restore the file") from exc
+            click.echo(f"error: internal error, please report: {type(exc).__name__}: {exc}",
+                       err=True)
+            ctx.exit(1)
+
+
 def _describe(opts: BusOptions) -> str:
     bits = [f"-i {opts.interface}" if opts.interface else "interface from python-can config",
             *([f"-c {opts.channel}"] if opts.channel else []),

@@ -124,6 +124,15 @@ class _SafeListener(can.Listener):
             self.error = self.error or _disk_text(exc)
 
 
+def _disk_full(folder: Path, below_bytes: int = 64 * 1024) -> bool:
+    """The file system holding ``folder`` has (almost) no space left."""
+    try:
+        st = os.statvfs(folder)
+    except OSError:
+        return False
+    return st.f_bavail * st.f_frsize < below_bytes
+
+
 def _disk_text(exc: OSError) -> str:
     if exc.errno in (errno.ENOSPC, errno.EDQUOT):
         return "disk full"
@@ -278,6 +287,8 @@ def run(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
         error = None
     elif error is None and ecu_code not in (0, -15):
         error = f"ecu: {describe_exit(ecu_code)} at shutdown\n{ecu.tail() if ecu else ''}"
+    if error is not None and not error.startswith("disk full") and _disk_full(work):
+        error = f"disk full in {work.parent} ({error.splitlines()[0]})"
     if blf is not None and blf.error and not interrupted:
         error = (error + "\n" if error else "") + f"bus.blf incomplete: {blf.error}"
     wall = time.monotonic() - started

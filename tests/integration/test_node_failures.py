@@ -28,7 +28,8 @@ def _node(*args: str) -> subprocess.Popen[bytes]:
 def test_ecu_times_out_inputs_and_drops_throttle_when_the_plant_dies():
     with EmbeddedBus() as eb:
         bus = eb.local_bus()
-        ecu = _node("lcacc_ecu", "ecu", "-i", "remote", "-c", eb.url, "--clock", "lockstep")
+        ecu = _node("lcacc_ecu", "ecu", "-i", "remote", "-c", eb.url, "--clock", "lockstep",
+                    "--lockstep-timeout", "0.5")  # past it: safe state (default 10 s)
         plant = _node("hil", "plant", "s1", "-i", "remote", "-c", eb.url, "--clock", "lockstep")
         sup = Supervisor(["ECU_CMD", "ECU_STATUS", "ECU_DIAG"])
         decode_sync = sync_decoder()

@@ -1,0 +1,53 @@
+"""Interruption is a result (issue 17): SIGINT/SIGTERM, once or twice, to the launcher or its
+process group, stop every node with no orphan and leave an interrupted summary; a full disk is
+exit 1 with "disk full". `tools/signal_soak.py --repeat 20` is the longer soak."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "tools"))
+from signal_soak import WAYS, interrupt_once
+
+pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+
+
+@pytest.mark.parametrize(("target", "sig", "times"), WAYS,
+                         ids=[f"{t}-{s}-x{n}" for t, s, n in WAYS])
+def test_interrupted_run_stops_every_node_and_says_so(tmp_path, target, sig, times):
+    assert interrupt_once(tmp_path / "out", target, sig, times) is None
+
+
+def test_disk_full_is_exit_1_and_says_so(tmp_path):
+    if os.geteuid() != 0 or shutil.which("mount") is None:
+        pytest.skip("needs root to mount a small tmpfs")
+    mnt = tmp_path / "small"
+    mnt.mkdir()
+    done = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=256k", "tmpfs", str(mnt)],
+                          capture_output=True, check=False)
+    if done.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {done.stderr.decode().strip()}")
+    try:
+        proc = subprocess.run([sys.executable, "-m", "hil", "run", "s2", "-q", "--out",
+                               str(mnt / "out")], capture_output=True, text=True, timeout=120,
+                              check=False)
+        assert "Traceback" not in proc.stderr, proc.stderr
+        assert proc.returncode == 1, proc.stderr
+        assert "disk full" in proc.stderr
+        trace = next(mnt.glob("**/trace.csv"))
+        data = trace.read_bytes()
+        assert data.endswith(b"\r\n")  # whole rows only
+        lines = data.splitlines()
+        assert len(lines) > 1 and all(ln.count(b",") == lines[0].count(b",") for ln in lines)
+        summary = next(mnt.glob("**/summary.json"), None)
+        if summary is not None:
+            assert json.loads(summary.read_text())["completed"] is False
+    finally:
+        subprocess.run(["umount", "-l", str(mnt)], check=False)
