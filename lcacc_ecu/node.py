@@ -263,7 +263,10 @@ class EcuNode:
         outputs = self.controller.step(inputs)
         frames = self.contract.encode_outputs(outputs, tick.step if tick.step is not None else 0)
         compute_us = (time.perf_counter_ns() - started) / 1e3
-        if stats.cycles % self._diag_every == 0:
+        # lock-step: diagnostics on the master's step count, so their phase does not depend on
+        # how many cycles the ECU ran on its own before the plant started (machine load); the
+        # +1 keeps the phase the pinned s1/s2 traces were recorded with
+        if (tick.step + 1 if tick.step is not None else stats.cycles) % self._diag_every == 0:
             frames += self.contract.encode_diag(
                 EcuDiagnostics.from_supervisor(
                     self.supervisor,
