@@ -260,6 +260,10 @@ class EcuNode:
             stats.frames_accepted += self.supervisor.feed(msg, rx_t)
             stats.frames_received += 1
         inputs = inputs_from(self.supervisor, tick.t_s)
+        if tick.step is not None and stats.lockstep_cycles == 0:
+            # the run starts at the master's first sync: forget the cycles run alone before it
+            # (their number depends on machine load), so a lock-step run is deterministic
+            self.controller.reset()
         outputs = self.controller.step(inputs)
         frames = self.contract.encode_outputs(outputs, tick.step if tick.step is not None else 0)
         compute_us = (time.perf_counter_ns() - started) / 1e3
