@@ -54,7 +54,8 @@ RESULT_FILES = ("trace.csv", "ecu_stats.json", "plant.json", "bus.blf", "ecu.log
                 "plant.log", "summary.json")
 #: Exit status of the plant when it cannot write its trace or results (hil.cli plant).
 PLANT_DISK_FULL = 6
-STOP_TIMEOUT_S = 2.5  # SIGTERM -> SIGKILL for the nodes at shutdown: every node gone in < 3 s
+STOP_TIMEOUT_S = 2.5  # interrupted: SIGTERM -> SIGKILL for the nodes, every node gone in < 3 s
+FINISH_TIMEOUT_S = 15.0  # a completed run: the nodes' exit (stats written) on a loaded machine
 
 
 @dataclass(frozen=True)
@@ -274,7 +275,8 @@ def run(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
         if not stop.is_set():
             error = _supervise(cfg, ecu, plant, progress, stop)
     finally:
-        codes = stop_nodes([n for n in (ecu, plant) if n is not None and n.started])
+        codes = stop_nodes([n for n in (ecu, plant) if n is not None and n.started],
+                           STOP_TIMEOUT_S if stop.is_set() else FINISH_TIMEOUT_S)
         ecu_code = codes.get("ecu", 0)
         if notifier is not None:
             notifier.stop()

@@ -43,6 +43,7 @@ from lcacc_ecu.core.inverse import InverseModel
 from lcacc_ecu.core.modes import ModeConditions, ModeState, degraded_flags, next_state
 from lcacc_ecu.core.mpc import Mpc, MpcRequest, MpcResult, VehiclePrediction
 from lcacc_ecu.core.params import Params
+from lcacc_ecu.core.tracks import TrackEstimate, smooth_speed, smooth_track
 from lcacc_ecu.core.types import Inputs, Mode, ObjectTrack, Outputs
 from lcacc_ecu.core.warning import LaneChangeAssessment, assess_lane_change
 from lcacc_ecu.core.weights import FollowingWeights, acc_baseline_weights, fuzzy_inputs
@@ -150,6 +151,8 @@ class Controller:
         self._last_gear = 0
         self._takeover = Takeover()
         self._need = 0.0  # the leaders' required deceleration this cycle (envelope.py)
+        self._tracks: tuple[TrackEstimate | None, ...] = (None,) * 4  # lo, ld, ro, rd
+        self._v_est: float | None = None  # smoothed host speed
         for pair in self._mpcs.values():
             for mpc in pair:
                 mpc.reset()
@@ -224,7 +227,7 @@ class Controller:
         origin = not (m and s.crossed)
         a_lo, a_hi, jerk = self._authority(s, inputs, origin)
         return MpcRequest(
-            v_h=inputs.host.speed_mps,
+            v_h=self._v_est if self._v_est is not None else inputs.host.speed_mps,
             a_h=self._a_model,
             u_prev=self._u_prev,
             v_set=v_set,
@@ -270,9 +273,32 @@ class Controller:
         return self._brake_ramp(min(self._u_prev, 0.0))
 
     # --- the cycle ----------------------------------------------------------------------
+    def _smoothed(self, inputs: Inputs) -> Inputs:
+        """The object tracks through their alpha-beta filters (tracks.py); the host speed's
+        estimate (``self._v_est``, for the MPC) too."""
+        T, tp = self.params.timing.T, self.params.tracks
+        host = inputs.host
+        if host.valid and _finite(host.speed_mps, host.accel_mps2):
+            self._v_est = smooth_speed(self._v_est, host.speed_mps, host.accel_mps2, T,
+                                       tp.host_speed_gain)
+        else:
+            self._v_est = None
+        v_h = self._v_est if self._v_est is not None else 0.0
+        smoothed = []
+        estimates = []
+        for est, track in zip(self._tracks, (inputs.lo, inputs.ld, inputs.ro, inputs.rd),
+                              strict=True):
+            out, new = smooth_track(est, track, v_h, T, tp)
+            smoothed.append(out)
+            estimates.append(new)
+        self._tracks = tuple(estimates)
+        return dataclasses.replace(inputs, lo=smoothed[0], ld=smoothed[1], ro=smoothed[2],
+                                   rd=smoothed[3])
+
     def step(self, inputs: Inputs) -> Outputs:
         """One control cycle."""
         p = self.params
+        inputs = self._smoothed(inputs)
         host = inputs.host
         tau = effective_time_gap(inputs.driver.time_gap_s, p)
         v_h = host.speed_mps if _finite(host.speed_mps) else 0.0

@@ -159,6 +159,35 @@ class Tracking(_Section):
 
 
 @dataclass(frozen=True)
+class Tracks(_Section):
+    """Alpha-beta smoothing of the object tracks (tracks.py): gains per 50 ms cycle."""
+
+    _prefix = "tracks"
+    gap_gain: float = p(0.1, "chosen", "gap correction per cycle (~0.5 s), predicted with the "
+                        "estimated relative speed: radar gap noise of 0.5 m reached the MPC as "
+                        "+-0.1 m/s^2 unfiltered", gt=0.0, le=1.0)
+    speed_gain: float = p(0.08, "chosen", "object speed correction per cycle (~0.6 s), predicted "
+                          "with the estimated acceleration: 0.2 m/s of speed noise made a_des "
+                          "chatter at the MPC's 0.75 (m/s^2)/(m/s)", gt=0.0, le=1.0)
+    accel_gain: float = p(0.15, "chosen", "object acceleration correction per cycle (~0.3 s): a "
+                          "braking leader's onset within a few cycles (lead_emergency_brake and "
+                          "cut_out_stopped keep the same minimum gap as unfiltered)",
+                          gt=0.0, le=1.0)
+    gap_gate_m: float = p(5.0, "chosen", "a gap this far from the prediction is another object "
+                          "(10 sigma of 0.5 m radar noise): the estimate restarts", gt=0.0)
+    speed_gate_mps: float = p(2.0, "chosen", "the same for the object's speed (10 sigma of "
+                              "0.2 m/s)", gt=0.0)
+    accel_jump_mps2: float = p(1.0, "chosen", "an acceleration measurement this far from the "
+                               "estimate is a manoeuvre, not noise (> 3 sigma of 0.3 m/s^2 V2V "
+                               "noise) ...", gt=0.0)
+    accel_jump_gain: float = p(0.6, "chosen", "... and is taken with this gain: s2's Lo brake "
+                               "at 1.5 m/s^2 is followed within two cycles", gt=0.0, le=1.0)
+    host_speed_gain: float = p(0.1, "chosen", "host speed correction per cycle, predicted with "
+                               "the measured acceleration: noisy_sensors' a_des std 0.13 -> "
+                               "0.05 m/s^2 with the track gains above", gt=0.0, le=1.0)
+
+
+@dataclass(frozen=True)
 class Safety(_Section):
     """Safe THW/TTC per car-following pair (eq. 11, Table II means)."""
 
@@ -436,6 +465,7 @@ class Params:
     powertrain: Powertrain = field(default_factory=Powertrain)
     following: Following = field(default_factory=Following)
     tracking: Tracking = field(default_factory=Tracking)
+    tracks: Tracks = field(default_factory=Tracks)
     safety: Safety = field(default_factory=Safety)
     comfort: Comfort = field(default_factory=Comfort)
     envelope: Envelope = field(default_factory=Envelope)

@@ -10,7 +10,7 @@ from pathlib import Path
 import lcacc_ecu
 
 PACKAGE = Path(lcacc_ecu.__file__).parent
-ALGORITHM = ("warning", "lane", "weights", "mpc", "qp", "modes", "inverse", "envelope",
+ALGORITHM = ("warning", "lane", "weights", "mpc", "qp", "modes", "inverse", "envelope", "tracks",
              "controller")
 IMPURE = {"can", "cantools", "socket", "threading", "subprocess", "pathlib", "os", "lcacc_ecu.can",
           "lcacc_ecu.clock", "lcacc_ecu.node", "hil", "click"}

@@ -1,0 +1,65 @@
+"""Object tracks smoothed over time: radar/V2V noise must not reach the MPC as phantom braking.
+
+Each role's track is a small constant-acceleration estimate (gap, the object's speed and
+acceleration) predicted one cycle ahead and corrected towards the measurement with fixed gains
+(an alpha-beta filter: the steady-state form of a Kalman filter). The prediction keeps the
+estimate unbiased on a braking or closing object, so smoothing costs little reaction time; an
+acceleration that jumps beyond the noise (a leader starting to brake) is followed at once. A
+new object (another OBJECT_ID, or a measurement outside the gates around the prediction), an
+absent or an invalid track restarts the estimate from the measurement. Pure: the estimate is a
+value the controller keeps; time enters as ``T``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+from lcacc_ecu.core.params import Tracks
+from lcacc_ecu.core.types import ObjectTrack
+
+
+@dataclass(frozen=True, slots=True)
+class TrackEstimate:
+    """The smoothed state of one object."""
+
+    object_id: int
+    gap_m: float
+    speed_mps: float
+    accel_mps2: float
+
+
+def smooth_speed(prev: float | None, speed_mps: float, accel_mps2: float, T: float,
+                 gain: float) -> float:
+    """The host speed: predicted with the measured acceleration, corrected with ``gain``."""
+    if prev is None:
+        return speed_mps
+    pred = prev + T * accel_mps2
+    return max(pred + gain * (speed_mps - pred), 0.0)
+
+
+def smooth_track(prev: TrackEstimate | None, meas: ObjectTrack, v_h: float, T: float,
+                 p: Tracks) -> tuple[ObjectTrack, TrackEstimate | None]:
+    """(the track the algorithm uses, the estimate to keep) for one cycle's measurement."""
+    if not meas.usable:
+        return meas, None
+    gap = speed = 0.0
+    if prev is not None and prev.object_id == meas.object_id:
+        gap = prev.gap_m + T * (prev.speed_mps - v_h)
+        speed = prev.speed_mps + T * prev.accel_mps2
+    if (prev is None or prev.object_id != meas.object_id or abs(meas.gap_m - gap) > p.gap_gate_m
+            or abs(meas.speed_mps - speed) > p.speed_gate_mps):  # not the object estimated
+        est = TrackEstimate(meas.object_id, meas.gap_m, meas.speed_mps, meas.accel_mps2)
+        return meas, est
+    accel = prev.accel_mps2
+    gap += p.gap_gain * (meas.gap_m - gap)
+    speed += p.speed_gain * (meas.speed_mps - speed)
+    innovation = meas.accel_mps2 - accel
+    # a change beyond the noise (a leader starting to brake) is taken at once, noise is smoothed
+    gain = p.accel_gain if abs(innovation) < p.accel_jump_mps2 else p.accel_jump_gain
+    accel += gain * innovation
+    gap, speed = max(gap, 0.0), max(speed, 0.0)
+    est = TrackEstimate(meas.object_id, gap, speed, accel)
+    out = dataclasses.replace(meas, gap_m=gap, speed_mps=speed, accel_mps2=accel,
+                              rel_speed_mps=speed - v_h)
+    return out, est

@@ -1,0 +1,63 @@
+"""Track smoothing (tracks.py): hand-computed alpha-beta steps."""
+
+from __future__ import annotations
+
+import pytest
+
+from lcacc_ecu.core.params import Params
+from lcacc_ecu.core.tracks import TrackEstimate, smooth_speed, smooth_track
+from lcacc_ecu.core.types import ObjectTrack
+
+P = Params().tracks
+T = 0.05
+
+
+def track(gap: float, speed: float, accel: float = 0.0, oid: int = 7) -> ObjectTrack:
+    return ObjectTrack(present=True, valid=True, age_s=0.0, gap_m=gap, speed_mps=speed,
+                       accel_mps2=accel, object_id=oid)
+
+
+def test_first_measurement_starts_the_estimate_unchanged() -> None:
+    meas = track(30.0, 20.0, 0.5)
+    out, est = smooth_track(None, meas, 22.0, T, P)
+    assert out == meas and est == TrackEstimate(7, 30.0, 20.0, 0.5)
+
+
+def test_one_step_predicts_then_corrects_with_the_gains() -> None:
+    prev = TrackEstimate(7, 30.0, 20.0, 0.4)
+    out, est = smooth_track(prev, track(29.0, 21.0, 0.6), 22.0, T, P)
+    gap_p = 30.0 + T * (20.0 - 22.0)  # 29.9
+    speed_p = 20.0 + T * 0.4  # 20.02
+    assert est.gap_m == pytest.approx(gap_p + P.gap_gain * (29.0 - gap_p))
+    assert est.speed_mps == pytest.approx(speed_p + P.speed_gain * (21.0 - speed_p))
+    assert est.accel_mps2 == pytest.approx(0.4 + P.accel_gain * 0.2)  # below the jump: smoothed
+    assert out.rel_speed_mps == pytest.approx(est.speed_mps - 22.0)
+
+
+def test_an_acceleration_jump_is_followed_at_once() -> None:
+    prev = TrackEstimate(7, 30.0, 20.0, 0.0)
+    _, est = smooth_track(prev, track(29.9, 20.0, -1.5), 20.0, T, P)
+    assert est.accel_mps2 == pytest.approx(P.accel_jump_gain * -1.5)
+
+
+def test_a_new_object_or_a_lost_track_restarts_the_estimate() -> None:
+    prev = TrackEstimate(7, 30.0, 20.0, 0.0)
+    out, est = smooth_track(prev, track(12.0, 18.0, 0.0, oid=9), 20.0, T, P)
+    assert out.gap_m == 12.0 and est == TrackEstimate(9, 12.0, 18.0, 0.0)  # a cut-in: no lag
+    lost = ObjectTrack(present=True, valid=False)
+    out, est = smooth_track(prev, lost, 20.0, T, P)
+    assert out is lost and est is None
+
+
+def test_host_speed_is_predicted_with_its_acceleration() -> None:
+    assert smooth_speed(None, 25.0, 1.0, T, 0.1) == 25.0
+    pred = 25.0 + T * 1.0
+    assert smooth_speed(25.0, 25.2, 1.0, T, 0.1) == pytest.approx(pred + 0.1 * (25.2 - pred))
+
+
+def test_a_measurement_outside_the_gates_is_another_object() -> None:
+    prev = TrackEstimate(7, 60.0, 25.0, 0.0)
+    out, est = smooth_track(prev, track(40.0, 25.0), 25.0, T, P)  # 20 m jump, same ID
+    assert out.gap_m == 40.0 and est == TrackEstimate(7, 40.0, 25.0, 0.0)
+    out, est = smooth_track(prev, track(60.0, 0.0), 25.0, T, P)  # the speed jumps 25 m/s
+    assert out.speed_mps == 0.0 and est.speed_mps == 0.0
