@@ -4,26 +4,194 @@ The server bridges websocket clients (``interface="remote"``, ``channel=url``) o
 in-process python-can ``virtual`` channel; the launcher's own logger joins that channel
 directly. Bound to 127.0.0.1 on an ephemeral port: nothing leaves the machine, and two runs
 never collide.
+
+Hardened (docs/security.md): anyone on the machine can reach a loopback port, so the server
+trusts nobody by default. Compared with python-can-remote's own handler:
+
+- no file serving at all: every request that is not a websocket upgrade on the secret path
+  gets a bare 404 (the stock handler serves files relative to its package by path traversal);
+- websocket upgrades only on a per-run secret path (``secrets.token_urlsafe``, 128 bits or
+  more): the URL is the capability; :meth:`EmbeddedBus.write_url` stores it 0600;
+- a request carrying an ``Origin`` header is refused (403): no browser page can join the bus;
+- server-side periodic tasks (``periodic_start``) are refused: a client cannot make the
+  server flood the bus for it after it has gone;
+- the client's bus configuration is ignored except ``receive_own_messages``: a client cannot
+  reconfigure the server's bus;
+- at most ``max_clients`` clients at once (503 beyond).
+
+The python-can ``remote`` interface is unchanged for clients: ``channel`` is the full URL.
 """
 
 from __future__ import annotations
 
+import hmac
 import itertools
+import json
 import logging
 import os
+import secrets
 import threading
+from pathlib import Path
 from types import TracebackType
+from typing import Any
 
 import can
 import can_remote
+from can_remote.server import ClientRequestHandler, RemoteServerProtocol
+from can_remote.websocket import WebsocketClosed
 
 _counter = itertools.count()
 log = logging.getLogger(__name__)
 
+TOKEN_BYTES = 24  # 192 bits of secrets.token_urlsafe: a URL nobody guesses
+MAX_CLIENTS = 8  # ECU, plant, a monitor, an injector or two, with room; not a flood of sockets
+HANDSHAKE_TIMEOUT_S = 5.0  # the HTTP request of a connection must arrive within this
+URL_FILE = "bus.url"  # in the run folder, mode 0600
+_CLIENT_CONFIG_ALLOWED = frozenset({"receive_own_messages"})
 
-class _QuietServer(can_remote.RemoteServer):
-    """The remote server, minus socketserver's traceback on stderr when a node disconnects
-    abruptly (a node killed or stopped mid-frame is expected here; the launcher reports it)."""
+
+class _Refused(Exception):
+    """A client request the hardened server does not serve."""
+
+
+class _GuardedProtocol(RemoteServerProtocol):
+    """The server side of one client: frames only; periodic tasks are refused."""
+
+    server_stats: dict[str, int]  # set per server (a subclass each), see _HardenedServer
+
+    def _receive_from_client(self) -> None:
+        while self.running:
+            try:
+                event = self.recv()
+            except WebsocketClosed:
+                break
+            if event is None:
+                continue
+            if isinstance(event, can.Message):
+                self.bus.send(event)
+                continue
+            kind = event.get("type") if isinstance(event, dict) else None
+            self.server_stats["refused_events"] += 1
+            log.warning("bus client event %r refused (only frames are served)", kind)
+            self.send("error", f"{kind!r} refused by the lcacc bus: send frames only")
+
+
+class _HardenedHandler(ClientRequestHandler):
+    """python-can-remote's handler reduced to a websocket on one secret path."""
+
+    server: _HardenedServer  # type: ignore[assignment]
+    timeout = HANDSHAKE_TIMEOUT_S  # a silent connection does not hold a thread for ever
+
+
+    def _deny(self, code: int) -> None:
+        self.server.stats["refused_http"] += 1
+        self.send_response(code)
+        self.send_header("Content-Length", "0")
+        self.send_header("Connection", "close")
+        self.end_headers()
+        self.close_connection = True
+
+    def do_GET(self) -> None:
+        if self.headers.get("Origin") is not None:
+            return self._deny(403)
+        if self.headers.get("Upgrade", "").lower() != "websocket" or not hmac.compare_digest(
+            self.path.encode(), self.server.secret_path.encode()
+        ):
+            return self._deny(404)
+        if self.headers.get("Sec-WebSocket-Key") is None:
+            return self._deny(400)
+        if not self.server.admit():
+            return self._deny(503)
+        self.request.settimeout(None)  # the websocket waits with select; no read timeout
+        try:
+            self.start_websocket()
+        finally:
+            self.server.leave()
+
+    def do_POST(self) -> None:
+        self._deny(404)
+
+    do_PUT = do_DELETE = do_HEAD = do_OPTIONS = do_PATCH = do_CONNECT = do_TRACE = do_POST
+
+    def send_trace_webpage(self) -> None:  # never serve files, whatever a caller does
+        self._deny(404)
+
+    def start_websocket(self) -> None:
+        from can_remote.websocket import WebSocket, get_accept_key
+
+        self.send_response(101)
+        self.send_header("Upgrade", "WebSocket")
+        self.send_header("Connection", "Upgrade")
+        self.send_header("Sec-WebSocket-Accept", get_accept_key(self.headers["Sec-WebSocket-Key"]))
+        offered = [p.strip() for p in self.headers.get("Sec-WebSocket-Protocol",
+                                                       "can.json.v1").split(",")]
+        chosen = "can.binary+json.v1" if "can.binary+json.v1" in offered else "can.json.v1"
+        self.send_header("Sec-WebSocket-Protocol", chosen)
+        self.end_headers()
+        websocket = WebSocket(None, chosen, sock=self.request)
+        protocol = _make_protocol(self.server, websocket)
+        if protocol is None:
+            return
+        self.server.clients.append(protocol)
+        try:
+            protocol.run()
+        finally:
+            self.server.clients.remove(protocol)
+
+
+def _make_protocol(server: _HardenedServer, websocket: Any) -> _GuardedProtocol | None:
+    """The protocol with the server's own bus config; the client may only ask for its own
+    frames back. None (connection closed) when the client's first event is no bus request."""
+    original = websocket.read
+
+    def read_first() -> Any:  # filter the bus_request's config before the protocol sees it
+        websocket.read = original
+        data = original()
+        try:
+            event = json.loads(data)
+            cfg = event["payload"]["config"]
+            event["payload"]["config"] = {k: v for k, v in cfg.items()
+                                          if k in _CLIENT_CONFIG_ALLOWED}
+            return json.dumps(event)
+        except Exception:
+            return data
+
+    websocket.read = read_first
+    try:
+        return server.protocol_class(server.config, websocket)
+    except Exception:
+        log.debug("bus client sent no valid bus request", exc_info=True)
+        websocket.close()
+        return None
+
+
+class _HardenedServer(can_remote.RemoteServer):
+    """The remote server with the hardened handler, a secret path and a client cap; minus
+    socketserver's traceback on stderr when a node disconnects abruptly."""
+
+    def __init__(self, host: str, port: int, *, secret_path: str, max_clients: int,
+                 **config: Any) -> None:
+        self.secret_path = secret_path
+        self.max_clients = max_clients
+        self._admitted = 0
+        self._lock = threading.Lock()
+        self.stats = {"refused_http": 0, "refused_events": 0, "refused_full": 0, "clients": 0}
+        self.protocol_class = type("_Protocol", (_GuardedProtocol,), {"server_stats": self.stats})
+        super().__init__(host, port, **config)
+        self.RequestHandlerClass = _HardenedHandler
+
+    def admit(self) -> bool:
+        with self._lock:
+            if self._admitted >= self.max_clients:
+                self.stats["refused_full"] += 1
+                return False
+            self._admitted += 1
+            self.stats["clients"] += 1
+            return True
+
+    def leave(self) -> None:
+        with self._lock:
+            self._admitted -= 1
 
     def handle_error(self, request: object, client_address: object) -> None:
         log.debug("bus client %s went away", client_address, exc_info=True)
@@ -32,13 +200,20 @@ class _QuietServer(can_remote.RemoteServer):
 class EmbeddedBus:
     """Context manager running the bus server in a daemon thread.
 
-    ``url`` is what nodes pass as ``--channel`` with ``--interface remote``;
-    :meth:`local_bus` gives an in-process bus on the same channel (for logging).
+    ``url`` is what nodes pass as ``--channel`` with ``--interface remote``; it contains the
+    run's secret and is the only way onto the bus. :meth:`local_bus` gives an in-process bus
+    on the same channel (for logging).
     """
 
-    def __init__(self, host: str = "127.0.0.1", port: int = 0) -> None:
+    def __init__(self, host: str = "127.0.0.1", port: int = 0,
+                 max_clients: int = MAX_CLIENTS) -> None:
+        if host not in ("127.0.0.1", "::1", "localhost"):
+            raise ValueError("the embedded bus listens on loopback only")
         self.channel = f"lcacc-{os.getpid()}-{next(_counter)}"
-        self._server = _QuietServer(host, port, channel=self.channel, interface="virtual")
+        self._token = secrets.token_urlsafe(TOKEN_BYTES)
+        self._server = _HardenedServer(host, port, secret_path=f"/{self._token}",
+                                       max_clients=max_clients, channel=self.channel,
+                                       interface="virtual")
         self.host = host
         self.port: int = self._server.server_port
         self._thread = threading.Thread(  # short poll: close() returns in ~50 ms, not 0.5 s
@@ -48,7 +223,21 @@ class EmbeddedBus:
 
     @property
     def url(self) -> str:
-        return f"ws://{self.host}:{self.port}/"
+        return f"ws://{self.host}:{self.port}/{self._token}"
+
+    @property
+    def stats(self) -> dict[str, int]:
+        """Requests refused (HTTP, events, full) and clients admitted so far."""
+        return dict(self._server.stats)
+
+    def write_url(self, folder: Path) -> Path:
+        """Write the URL to ``folder/bus.url``, readable by the owner only (0600)."""
+        path = folder / URL_FILE
+        path.unlink(missing_ok=True)
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+        with os.fdopen(fd, "w") as fh:
+            fh.write(self.url + "\n")
+        return path
 
     def local_bus(self, **kwargs: object) -> can.BusABC:
         """A bus object in this process on the server's virtual channel."""

@@ -109,9 +109,9 @@ def fault_frames(kind: str, message: str, duration_s: float = 0.0,
 MAX_FLOOD_RATE_HZ = 20_000.0  # about a saturated 500 kbit/s bus of 8-byte frames (3700/s) x 5
 MAX_FLOOD_DURATION_S = 60.0
 MAX_FLOOD_FRAMES = 200_000
-#: Test-equipment channels the flood leaves alone: HIL_SYNC is the lock-step clock (no E2E:
-#: a random frame there is a rig timing fault, not a vehicle-bus fault) and HIL_INJECT commands
-#: the rig itself.
+#: Test-equipment channels the flood leaves alone: HIL_SYNC is the lock-step clock (a random
+#: frame there is rejected by its E2E and sequence check, docs/security.md, but the flood is a
+#: vehicle-bus disturbance, not an attack on the rig's clock) and HIL_INJECT commands the rig.
 FLOOD_EXCLUDED_IDS = frozenset({message_id("HIL_SYNC"), message_id("HIL_INJECT")})
 
 

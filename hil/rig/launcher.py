@@ -80,12 +80,14 @@ def run(cfg: RunConfig) -> RunResult:
     """Run one scenario end to end; never leaves a node process behind."""
     out = cfg.out_dir
     out.mkdir(parents=True, exist_ok=True)
-    for stale in ("trace.csv", "summary.json", "ecu_stats.json", "plant.json", "bus.blf"):
+    for stale in ("trace.csv", "summary.json", "ecu_stats.json", "plant.json", "bus.blf",
+                  "bus.url"):
         (out / stale).unlink(missing_ok=True)
     started = time.monotonic()
     embedded = EmbeddedBus().start() if wants_embedded_bus(cfg.bus) else None
-    if embedded:
+    if embedded:  # the URL carries the run's secret: printed below and kept 0600 in the run folder
         bus_opts = replace(cfg.bus, interface="remote", channel=embedded.url)
+        embedded.write_url(out)
     else:  # what python-can resolves from the options, its config file and CAN_* variables
         resolved = resolve_config(cfg.bus)
         bus_opts = replace(cfg.bus, interface=resolved.get("interface"),
@@ -93,11 +95,16 @@ def run(cfg: RunConfig) -> RunResult:
     log_bus = embedded.local_bus() if embedded else open_bus(cfg.bus)
     if cfg.progress:
         join = f"-i {bus_opts.interface} -c {bus_opts.channel}"
-        print(f"bus: {join} (lcacc monitor {join}; lcacc inject {join} ...)", file=sys.stderr)
+        where = f"; URL also in {out / 'bus.url'}" if embedded else ""
+        print(f"bus: {join} (lcacc monitor {join}; lcacc inject {join} ...{where})",
+              file=sys.stderr)
     progress = _SyncProgress()
     writer = can.BLFWriter(out / "bus.blf")
     notifier = can.Notifier(log_bus, [writer, progress], timeout=0.05)  # quick stop()
-    common = [*bus_argv(bus_opts), "--clock", cfg.clock]
+    # the secret URL goes to the nodes in their environment (private to the user), not in
+    # their argv (which every local user can read in /proc/PID/cmdline)
+    node_bus = replace(bus_opts, channel=None) if embedded else bus_opts
+    common = [*bus_argv(node_bus), "--clock", cfg.clock]
     ecu_args = ["ecu", *common, "--controller", cfg.controller,
                 "--stats-out", str(out / "ecu_stats.json")]
     if cfg.params_file:
@@ -117,6 +124,8 @@ def run(cfg: RunConfig) -> RunResult:
     )
     error: str | None = None
     env = child_env()
+    if embedded:
+        env["CAN_CHANNEL"] = embedded.url
     try:
         ecu.start(env)
         plant.start(env)

@@ -65,6 +65,10 @@ def range_signal(message: Message) -> tuple[str, int] | None:
     return None
 
 
+#: The rig's lock-step clock: E2E protected since docs/security.md, but not a vehicle-bus
+#: message, so its CRC/counter are not fault-injection targets.
+RIG_CLOCK = frozenset({"HIL_SYNC"})
+
 def check_fault(spec: FaultSpec, db: Database | None = None) -> Message:
     """The target message of ``spec``; :class:`FaultError` if the fault cannot apply to it."""
     db = db or load_database()
@@ -86,6 +90,10 @@ def check_fault(spec: FaultSpec, db: Database | None = None) -> Message:
     if kind in _NEEDS_E2E and not e2e.is_protected(message):
         raise FaultError(f"{kind.name.lower()} needs an E2E-protected message; "
                          f"{spec.message} has no CRC/counter")
+    if kind in _NEEDS_E2E and spec.message in RIG_CLOCK:
+        raise FaultError(f"{spec.message} is the rig's lock-step clock: a {kind.name.lower()} "
+                         "fault on it is an attack on the rig (docs/security.md), not a frame "
+                         "fault of the vehicle bus")
     if kind is FaultKind.RANGE and range_signal(message) is None:
         raise FaultError(f"{spec.message} has no signal with raw room beyond its range")
     if not (math.isfinite(spec.value) and spec.value >= 0.0):

@@ -19,12 +19,13 @@ object, its V2V frame is valid and reports the same OBJECT_ID; its age is the ol
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from enum import IntEnum
 
 import can
 
+from lcacc_ecu.can import e2e
 from lcacc_ecu.can.codec import Encoder
 from lcacc_ecu.can.dbc import load_database
 from lcacc_ecu.can.supervision import KINDS, Received, Supervisor
@@ -287,8 +288,8 @@ class Contract:
         return [timing, rejects, validity]
 
     def encode_sync(self, step: int, sim_time_s: float) -> can.Message:
-        """HIL_SYNC: step modulo 2**32, simulated time rounded to 1 ms."""
-        return self.encoder.encode("HIL_SYNC", dict(STEP=int(step) % 2**32,
+        """HIL_SYNC: step modulo 2**24, simulated time rounded to 1 ms (E2E protected)."""
+        return self.encoder.encode("HIL_SYNC", dict(STEP=int(step) % SYNC_STEP_MODULO,
                                                     SIM_TIME=round(sim_time_s * 1000) / 1000))
 
     def encode_inject(
@@ -411,17 +412,75 @@ def message_id(name: str) -> int:
     return load_database().get_message_by_name(name).frame_id
 
 
-def sync_decoder() -> Callable[[can.Message], tuple[int, float] | None]:
-    """For the lock-step clock: (step, simulated time) of a well-formed HIL_SYNC frame."""
-    sync = load_database().get_message_by_name("HIL_SYNC")
+SYNC_STEP_MODULO = 2**24  # HIL_SYNC.STEP is 24 bits: 9.7 days of 20 Hz steps
+SYNC_RESYNC = 3  # out-of-sequence syncs that agree among themselves before the ECU follows them
 
-    def decode(msg: can.Message) -> tuple[int, float] | None:
-        if msg.arbitration_id != sync.frame_id or len(msg.data) != sync.length:
+
+class SyncGuard:
+    """For the lock-step clock: (step, simulated time) of a genuine HIL_SYNC frame, else None.
+
+    A sync counts only when its length and E2E CRC are right and its STEP continues the
+    sequence (last + 1 modulo 2**24) with a simulated time that does not go back: a forged
+    sync (a jump in time, a repeated or stale step) is no tick; it reaches supervision as a
+    bad HIL_SYNC frame and is counted in :attr:`ignored`. The first sync sets the reference;
+    ``SYNC_RESYNC`` out-of-sequence syncs in sequence with each other (a restarted time
+    master, syncs the ECU missed) re-synchronise, as AUTOSAR's E2E profile 2 does after a
+    wrong sequence. Only the first tick of a sequence, ``reset`` or such a resync accepts an
+    arbitrary step: a forger must outpace the plant three times in a row, and the plant sees
+    each forged sync (it is the only sender of HIL_SYNC).
+    """
+
+    def __init__(self) -> None:
+        self._msg = load_database().get_message_by_name("HIL_SYNC")
+        self._data_id = e2e.fixed_data_id(self._msg)
+        self._last: tuple[int, float] | None = None
+        self._pending: list[tuple[int, float]] = []
+        self.ignored = 0
+        self.resyncs = 0
+
+    def reset(self) -> None:
+        self._last = None
+        self._pending = []
+
+    def _well_formed(self, msg: can.Message) -> tuple[int, float] | None:
+        sync = self._msg
+        if msg.arbitration_id != sync.frame_id or msg.is_extended_id \
+                or len(msg.data) != sync.length:
+            return None
+        data = bytes(msg.data)
+        if self._data_id is None or not e2e.crc_ok_id(data, self._data_id):
+            self.ignored += 1
             return None
         try:
-            values = sync.decode(bytes(msg.data), decode_choices=False)
+            values = sync.decode(data, decode_choices=False)
         except Exception:  # a malformed sync is no sync
+            self.ignored += 1
             return None
         return int(values["STEP"]), float(values["SIM_TIME"])
 
-    return decode
+    def __call__(self, msg: can.Message) -> tuple[int, float] | None:
+        got = self._well_formed(msg)
+        if got is None:
+            return None
+        if self._last is None or _follows(self._last, got):
+            self._last, self._pending = got, []
+            return got
+        self.ignored += 1
+        if self._pending and _follows(self._pending[-1], got):
+            self._pending.append(got)
+        else:
+            self._pending = [got]
+        if len(self._pending) >= SYNC_RESYNC:
+            self.resyncs += 1
+            self._last, self._pending = got, []
+            return got
+        return None
+
+
+def _follows(last: tuple[int, float], new: tuple[int, float]) -> bool:
+    return (new[0] - last[0]) % SYNC_STEP_MODULO == 1 and new[1] >= last[1]
+
+
+def sync_decoder() -> SyncGuard:
+    """For the lock-step clock: a :class:`SyncGuard` (genuine, in-sequence syncs only)."""
+    return SyncGuard()

@@ -26,6 +26,20 @@ good frame makes a message valid at start-up (there is nothing to distrust yet);
 rejection or timeout it takes ``recover_frames`` (default 2) consecutive good frames again,
 because 2 is the least number for which the recovered stream's counter has itself been checked.
 
+**E2E state machine** (AUTOSAR E2E_SM, opendbc/panda's "too many bad counters"): besides the
+per-frame rule above, each protected message keeps a sliding window of its last
+``window_frames`` (M, default 10) received frames, each marked good or bad (crc, counter, dlc).
+``window_errors`` (N, default 3) bad frames within that window make the message *invalid* (an
+E2E trip, counted in :attr:`Supervisor.e2e_trips`) until the window holds fewer than N errors
+again *and* ``recover_frames`` good frames came in a row. M = 10 frames is 0.5 s at the
+contract's 50 ms: a single corrupted or lost frame (noise, a scheduling hiccup) and even two
+within half a second stay tolerated as before, so the trip does not change the outcome of an
+isolated fault; three in half a second are no longer noise on a bus whose frames are CRC-checked
+by CAN itself: a second sender (a replay in counter order interleaved with the real stream, a
+spoofer) or a flood. panda and opendbc use 5 bad counters on a leaky count (MAX_WRONG_COUNTERS);
+3 in 10 is stricter because our streams are 50 ms, not 10 ms, and the ECU must react within the
+driver's reaction time. Repeated (delta 0) and stale or out-of-window counters are errors.
+
 Time enters as a value: the caller passes ``now_s`` (wall clock in real time, simulated time in
 lock-step). Nothing here reads a clock.
 """
@@ -33,6 +47,7 @@ lock-step). Nothing here reads a clock.
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 
@@ -43,6 +58,9 @@ from lcacc_ecu.can import e2e
 from lcacc_ecu.can.codec import MessageSpec, checked_physical, decode_raw, message_specs
 
 KINDS: tuple[str, ...] = ("crc", "counter", "dlc", "range", "timeout", "unknown")
+WINDOW_FRAMES = 10  # M: the E2E state machine's window (0.5 s at 50 ms), see the docstring
+WINDOW_ERRORS = 3  # N: bad frames within the window that make a message invalid
+_WINDOWED = frozenset({"crc", "counter", "dlc"})
 
 
 @dataclass(frozen=True, slots=True)
@@ -66,6 +84,10 @@ class _State:
     timed_out: bool = False
     counts: dict[str, int] = field(default_factory=lambda: dict.fromkeys(KINDS, 0))
     lost: int = 0
+    window: deque[bool] = field(default_factory=deque)  # True = a bad frame (E2E state machine)
+    window_bad: int = 0  # bad frames in ``window``
+    tripped: bool = False  # N bad frames within the window: invalid until it clears
+    trips: int = 0
 
 
 class Supervisor:
@@ -84,6 +106,8 @@ class Supervisor:
         *,
         recover_frames: int = 2,
         max_lost_frames: int = 2,
+        window_frames: int = WINDOW_FRAMES,
+        window_errors: int = WINDOW_ERRORS,
     ) -> None:
         if not timeout_cycles > 1.0:
             raise ValueError(f"timeout_cycles must be > 1 (got {timeout_cycles!r})")
@@ -91,6 +115,11 @@ class Supervisor:
             raise ValueError(f"recover_frames must be >= 1 (got {recover_frames!r})")
         if not 0 <= max_lost_frames <= e2e.COUNTER_MODULO - 3:
             raise ValueError(f"max_lost_frames must be in 0..13 (got {max_lost_frames!r})")
+        if not 1 <= window_errors <= window_frames:
+            raise ValueError(f"need 1 <= window_errors <= window_frames (got {window_errors!r}, "
+                             f"{window_frames!r})")
+        self._window_frames = window_frames
+        self._window_errors = window_errors
         specs = message_specs(db)
         by_name = {s.name: s for s in specs.values()}
         self._states: dict[int, _State] = {}
@@ -142,6 +171,8 @@ class Supervisor:
         physical = checked_physical(spec, raw)
         if physical is None:
             return self._reject(state, "range")
+        if spec.protected:
+            self._window(state, False)
         state.values.update(physical)  # update: pages of a multiplexed message
         state.last_rx_s = now_s
         state.timed_out = False
@@ -172,7 +203,23 @@ class Supervisor:
         state.counts[kind] += 1
         state.streak = 0
         state.needed = self._recover
+        if kind in _WINDOWED and state.spec.protected:
+            self._window(state, True)
         return False
+
+    def _window(self, state: _State, bad: bool) -> None:
+        """The E2E state machine: slide the window by one received frame."""
+        w = state.window
+        w.append(bad)
+        state.window_bad += bad
+        if len(w) > self._window_frames:
+            state.window_bad -= w.popleft()
+        if bad and not state.tripped and state.window_bad >= self._window_errors:
+            state.tripped = True
+            state.trips += 1
+        elif state.tripped and state.window_bad < self._window_errors \
+                and state.streak + 1 >= self._recover:
+            state.tripped = False  # this good frame completes the recovery streak
 
     def _check_timeout(self, state: _State, now_s: float) -> None:
         if state.timeout_s is None or state.last_rx_s is None or state.timed_out:
@@ -196,7 +243,7 @@ class Supervisor:
         self._check_timeout(state, now_s)
         if state.last_rx_s is None:
             return Received({}, False, math.inf)
-        valid = not state.timed_out and state.streak >= state.needed
+        valid = not state.timed_out and state.streak >= state.needed and not state.tripped
         return Received(dict(state.values), valid, max(0.0, now_s - state.last_rx_s))
 
     def valid(self, name: str, now_s: float) -> bool:
@@ -222,6 +269,19 @@ class Supervisor:
     def unknown_ids(self) -> dict[int, int]:
         """Frames ignored per arbitration ID that is not consumed."""
         return dict(self._unknown)
+
+    @property
+    def e2e_trips(self) -> dict[str, int]:
+        """Per consumed message: how often the E2E window made it invalid."""
+        return {name: s.trips for name, s in self._by_name.items()}
+
+    def e2e_tripped(self, name: str) -> bool:
+        """``name`` is invalid now because of too many bad frames within the window."""
+        return self._by_name[name].tripped
+
+    def bad_in_window(self, name: str) -> int:
+        """Bad frames among the last ``window_frames`` received frames of ``name``."""
+        return self._by_name[name].window_bad
 
     @property
     def lost_frames(self) -> dict[str, int]:

@@ -90,7 +90,7 @@ def test_fixed_data_id_is_the_attached_id_and_gives_cantools_crc() -> None:
         bad = bytes([payload[0] ^ 0x01]) + payload[1:]
         assert not e2e.crc_ok_id(bad, e2e.data_id(m)) and not e2e.crc_ok(bad, m)
     unprotected = [m for m in DB.messages if not e2e.is_protected(m)]
-    assert unprotected and all(e2e.fixed_data_id(m) is None for m in unprotected)
+    assert all(e2e.fixed_data_id(m) is None for m in unprotected)  # none left: HIL_SYNC has E2E
 
 
 def test_no_fixed_data_id_when_the_id_list_varies_per_counter() -> None:

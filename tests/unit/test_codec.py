@@ -92,7 +92,10 @@ def test_hand_encoded_obj_frame() -> None:
 def test_hand_encoded_negative_and_sync() -> None:
     enc = Encoder()
     frame = enc.encode("HIL_SYNC", {"STEP": 7, "SIM_TIME": 0.05})
-    assert bytes(frame.data) == bytes([7, 0, 0, 0, 50, 0, 0, 0])  # 0.05 s = 50 ms
+    # CRC, counter 0 | STEP 7 at bit 12 | SIM_TIME 50 ms at bit 36
+    body = bytes([0x70, 0, 0, 50 << 4 & 0xF0, 50 >> 4, 0, 0])
+    assert bytes(frame.data[1:]) == body
+    assert frame.data[0] == crc8h2f(body + bytes([49]))  # E2EDataID of HIL_SYNC
     frame = enc.encode("ECU_CMD", {"THROTTLE_ANGLE": 0.0, "BRAKE_PRESSURE": 0.0,
                                    "A_DES": -0.01, "STEP": 0})
     # A_DES -1 raw, 12-bit two's complement 0xFFF at bits 36..47 -> bytes 4 (high nibble), 5
@@ -159,5 +162,5 @@ def test_range_violation_on_raw_values() -> None:
 def test_unchecked_decode_tolerates_short_frames() -> None:
     frame = Encoder().encode("HIL_SYNC", {"STEP": 1, "SIM_TIME": 1.0})
     name, values = decode(can.Message(arbitration_id=frame.arbitration_id, is_extended_id=False,
-                                      data=frame.data[:4]))
-    assert name == "HIL_SYNC" and values == {"STEP": 1}
+                                      data=frame.data[:5]))
+    assert name == "HIL_SYNC" and values == {"CRC": frame.data[0], "COUNTER": 0, "STEP": 1}

@@ -233,5 +233,5 @@ def test_injection_round_trip() -> None:
 
 
 def test_sync_wraps_and_rounds_to_milliseconds() -> None:
-    values = decode(Contract().encode_sync(2**32 + 5, 12.3456))[1]
-    assert values == {"STEP": 5, "SIM_TIME": pytest.approx(12.346)}
+    values = decode(Contract().encode_sync(2**24 + 5, 12.3456))[1]
+    assert values["STEP"] == 5 and values["SIM_TIME"] == pytest.approx(12.346)

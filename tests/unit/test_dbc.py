@@ -75,9 +75,9 @@ def test_cycle_times_and_protection() -> None:
             assert m.cycle_time is None and m.send_type == "Spontaneous"
         else:
             assert m.cycle_time in (50, 100), m.name
-        assert e2e.is_protected(m) == (m.name != "HIL_SYNC"), m.name
+        assert e2e.is_protected(m), m.name  # HIL_SYNC too (docs/security.md)
     ids = [e2e.data_id(m) for m in db.messages if e2e.is_protected(m)]
-    assert len(ids) == len(set(ids)) == 15
+    assert len(ids) == len(set(ids)) == 16
     crc = db.get_message_by_name("OBJ_LO").get_signal_by_name("CRC")
     counter = db.get_message_by_name("OBJ_LO").get_signal_by_name("COUNTER")
     assert (crc.start, crc.length, counter.start, counter.length) == (0, 8, 8, 4)

@@ -177,11 +177,12 @@ def test_event_message_has_no_counter_check_nor_timeout() -> None:
     assert sup.counters["HIL_INJECT"]["crc"] == 1
 
 
-def test_unprotected_sync_frame_only_checked_for_dlc_range_and_timeout() -> None:
+def test_sync_frame_is_e2e_checked_like_any_input() -> None:
     sup, enc = Supervisor(CONSUMED), Encoder()
     frame = enc.encode("HIL_SYNC", {"STEP": 5, "SIM_TIME": 0.25})
-    assert sup.feed(frame, 0.25) and sup.feed(frame, 0.25)  # no counter: a repeat is fine
-    assert sup.get("HIL_SYNC", 0.25).values == {"STEP": 5, "SIM_TIME": pytest.approx(0.25)}
+    assert sup.feed(frame, 0.25) and not sup.feed(frame, 0.25)  # a repeated counter is an error
+    assert sup.get("HIL_SYNC", 0.25).values["STEP"] == 5
+    assert sup.counters["HIL_SYNC"]["counter"] == 1
     assert not sup.get("HIL_SYNC", 0.4).valid
 
 
