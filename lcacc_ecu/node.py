@@ -6,6 +6,12 @@ Diagnostics (compute time, lateness, deadline misses, rejected frames, input val
 frames) go out on ECU_DIAG at its DBC cycle time and, at exit, into a JSON stats file for the
 launcher.
 
+Bus security (``lcacc_ecu.guard``, docs/security.md) sits between supervision and the core:
+implausible tracks are handed to the core as invalid; a CRC-valid foreign sender of the ECU's
+own IDs locks the ECU out until restart (disengaged, takeover request, minimal-risk braking);
+a bus disturbance (E2E window tripped on a needed input while engaged) is a hold with a
+takeover request that ends, with a controller restart, when the bus is clean again.
+
 Spoofing: the bus filter also passes the ECU's own transmit IDs (``ECU_RECEIVE``). Neither
 SocketCAN (by default) nor the embedded bus loops a node's own frames back, so every received
 frame with one of those IDs was sent by someone else: it is counted (ECU_DIAG.SPOOFED, stats
@@ -25,9 +31,12 @@ from typing import Any
 
 import can
 
+from lcacc_ecu import guard
+from lcacc_ecu.can.codec import message_specs
 from lcacc_ecu.can.contract import (
     ECU_CONSUMED,
     ECU_TRANSMITTED,
+    OBJ_MESSAGES,
     Contract,
     EcuDiagnostics,
     inputs_from,
@@ -37,6 +46,7 @@ from lcacc_ecu.can.supervision import Supervisor
 from lcacc_ecu.clock import Clock, Tick
 from lcacc_ecu.core.controller import Controller
 from lcacc_ecu.core.params import Params
+from lcacc_ecu.core.types import Degraded, Inputs, Mode, Outputs, Role
 from lcacc_ecu.stats import percentiles
 
 SAMPLES_KEPT = 72_000  # timing samples kept per series: one hour at 20 Hz
@@ -60,6 +70,7 @@ class EcuStats:
     spoofed: int = 0
     first_spoof_s: float | None = None
     degraded_cycles: int = 0
+    security: dict[str, Any] = field(default_factory=dict)
 
     def as_dict(self, supervisor: Supervisor) -> dict[str, Any]:
         from statistics import median
@@ -77,6 +88,7 @@ class EcuStats:
             "modes": self.modes,
             "spoofed": {"count": self.spoofed, "first_s": self.first_spoof_s},
             "degraded_cycles": self.degraded_cycles,
+            "security": self.security,
             "frames": {
                 "received": self.frames_received,
                 "accepted": self.frames_accepted,
@@ -103,6 +115,16 @@ class EcuNode:
         self._diag_every = max(1, round((diag.cycle_time or 100) / 1e3 / params.timing.T))
         db = load_database()
         self._own_ids = frozenset(db.get_message_by_name(n).frame_id for n in ECU_TRANSMITTED)
+        specs = message_specs(db)
+        self._obj_roles = {db.get_message_by_name(n).frame_id: r for r, n in OBJ_MESSAGES.items()}
+        self.foreign = guard.ForeignSender({i: specs[i] for i in self._own_ids})
+        self.plausibility = guard.Plausibility()
+        self.safe = guard.SafeReaction(params)
+        self._core_mode = Mode.OFF  # the core's mode after the last cycle
+        self._disturbed_since: float | None = None
+        self._clean = 0
+        self._disturbances = 0
+        self._engaged_mode = Mode.OFF
 
     def run(self, stop: threading.Event, max_cycles: int | None = None) -> EcuStats:
         for tick in self.clock.ticks(self.bus, stop):
@@ -116,16 +138,25 @@ class EcuNode:
         started = time.perf_counter_ns()
         stats = self.stats
         own = self._own_ids
+        fresh: dict[Role, bool] = {}
         for msg, rx_t in tick.frames:
             if msg.arbitration_id in own and not msg.is_extended_id:
                 stats.spoofed += 1
                 if stats.first_spoof_s is None:
                     stats.first_spoof_s = rx_t
+                self.foreign.frame(msg.arbitration_id, msg.data, rx_t)
                 continue
-            stats.frames_accepted += self.supervisor.feed(msg, rx_t)
+            accepted = self.supervisor.feed(msg, rx_t)
+            stats.frames_accepted += accepted
             stats.frames_received += 1
-        inputs = inputs_from(self.supervisor, tick.t_s)
-        outputs = self.controller.step(inputs)
+            role = self._obj_roles.get(msg.arbitration_id)
+            if accepted and role is not None:
+                self.plausibility.payload(role, msg.data)
+                fresh[role] = True
+        raw_inputs = inputs_from(self.supervisor, tick.t_s)
+        self.plausibility.update(raw_inputs, tick.t_s, fresh)
+        inputs = self.plausibility.apply(raw_inputs)
+        outputs = self._secure(inputs, self.controller.step(inputs))
         frames = self.contract.encode_outputs(outputs, tick.step if tick.step is not None else 0)
         compute_us = (time.perf_counter_ns() - started) / 1e3
         if stats.cycles % self._diag_every == 0:
@@ -137,6 +168,10 @@ class EcuNode:
                     lateness_us=tick.lateness_s * 1e6,
                     deadline_misses=stats.deadline_misses + tick.skipped,
                     spoofed=stats.spoofed,
+                    implausible_mask=self.plausibility.mask,
+                    foreign=self.foreign.latched,
+                    bus_disturbed=self._disturbed_since is not None,
+                    sync_ignored=getattr(getattr(self.clock, "_decode_sync", None), "ignored", 0),
                 )
             )
         for frame in frames:
@@ -151,5 +186,54 @@ class EcuNode:
         stats.modes[outputs.mode.name] = stats.modes.get(outputs.mode.name, 0) + 1
         stats.degraded_cycles += outputs.degraded != 0
 
+    def _secure(self, inputs: Inputs, outputs: Outputs) -> Outputs:
+        """The shell's security reaction over the core's outputs (module docstring)."""
+        t = inputs.t_s
+        core_mode, was = outputs.mode, self._core_mode
+        self._core_mode = core_mode
+        if self.foreign.latched:  # lockout until restart: disengaged, takeover request
+            self.safe.start(t)
+            a, thr, brk = self.safe.command(inputs, sensors_trusted=True)
+            return guard.override(outputs, a, thr, brk, Mode.OFF)
+        tripped = any(self.supervisor.e2e_tripped(n) for n in guard.NEEDED)
+        engaged = (Mode.CC, Mode.ACC, Mode.LCACC)
+        if self._disturbed_since is None:
+            if not (tripped and (was in engaged or core_mode in engaged)):
+                self.safe.observe(inputs, trusted=True, outputs=outputs)
+                return outputs
+            self._disturbed_since = t
+            self._disturbances += 1
+            self._engaged_mode = was if was in engaged else core_mode
+            self._clean = 0
+            self.safe.start(t)
+        self._clean = 0 if tripped else self._clean + 1
+        a, thr, brk = self.safe.command(inputs, sensors_trusted=False)
+        out = guard.override(outputs, a, thr, brk, self._engaged_mode)
+        out = replace_degraded(out, outputs.degraded | Degraded.HOLD)
+        if self._clean >= guard.CLEAN_CYCLES:  # the bus is clean again: restart the controller
+            self._disturbed_since = None
+            self.safe.stop()
+            self.controller.reset()
+            self._core_mode = Mode.OFF
+        return out
+
+    def security_report(self) -> dict[str, Any]:
+        return {
+            "foreign_sender": {"latched_at_s": self.foreign.latched_at_s,
+                               "valid_frames": self.foreign.valid_frames,
+                               "corrupt_frames": self.foreign.corrupt_frames},
+            "bus_disturbances": self._disturbances,
+            "implausible": dict(self.plausibility.events),
+            "e2e_trips": {k: v for k, v in self.supervisor.e2e_trips.items() if v},
+            "sync_ignored": getattr(getattr(self.clock, "_decode_sync", None), "ignored", 0),
+        }
+
     def write_stats(self, path: Path) -> None:
+        self.stats.security = self.security_report()
         path.write_text(json.dumps(self.stats.as_dict(self.supervisor), indent=1))
+
+
+def replace_degraded(out: Outputs, degraded: int) -> Outputs:
+    from dataclasses import replace
+
+    return replace(out, degraded=int(degraded))

@@ -107,6 +107,7 @@ class DiagPage(IntEnum):
     TIMING = 0
     REJECTS = 1
     VALIDITY = 2
+    SECURITY = 3
 
 
 @dataclass(frozen=True, slots=True)
@@ -143,6 +144,11 @@ class EcuDiagnostics:
     input_valid_mask: int = 0  # bit n = ECU_CONSUMED[n] valid
     lost_frames: int = 0
     spoofed: int = 0  # received frames with an ECU transmit ID the ECU did not send
+    implausible_mask: int = 0  # bit 4*role + reason (lcacc_ecu.guard.Implausible)
+    foreign: bool = False  # lockout: a CRC-valid foreign sender of the ECU's IDs
+    bus_disturbed: bool = False  # minimal-risk hold during a bus disturbance
+    e2e_trips: int = 0
+    sync_ignored: int = 0
     valid: bool = False  # set when read from the bus
     age_s: float = math.inf
 
@@ -156,6 +162,10 @@ class EcuDiagnostics:
         lateness_us: float,
         deadline_misses: int,
         spoofed: int = 0,
+        implausible_mask: int = 0,
+        foreign: bool = False,
+        bus_disturbed: bool = False,
+        sync_ignored: int = 0,
     ) -> EcuDiagnostics:
         """The ECU node's own diagnostics from its supervisor and its timing measurements."""
         return cls(
@@ -166,6 +176,11 @@ class EcuDiagnostics:
             input_valid_mask=valid_mask(sup, now_s),
             lost_frames=sum(sup.lost_frames.values()),
             spoofed=spoofed,
+            implausible_mask=implausible_mask,
+            foreign=foreign,
+            bus_disturbed=bus_disturbed,
+            e2e_trips=sum(sup.e2e_trips.values()),
+            sync_ignored=sync_ignored,
         )
 
 
@@ -274,7 +289,7 @@ class Contract:
         return [cmd, st]
 
     def encode_diag(self, d: EcuDiagnostics) -> list[can.Message]:
-        """The three ECU_DIAG pages (timing, rejects, validity); send them back to back."""
+        """The four ECU_DIAG pages (timing, rejects, validity, security); back to back."""
         timing = self._sat("ECU_DIAG", dict(PAGE=DiagPage.TIMING, COMPUTE_TIME=d.compute_time_us,
                                             LATENESS=d.lateness_us,
                                             DEADLINE_MISSES=d.deadline_misses))
@@ -285,7 +300,12 @@ class Contract:
         validity = self._sat("ECU_DIAG", dict(PAGE=DiagPage.VALIDITY,
                                               INPUT_VALID=d.input_valid_mask & 0xFFFF,
                                               LOST_FRAMES=d.lost_frames, SPOOFED=d.spoofed))
-        return [timing, rejects, validity]
+        security = self._sat("ECU_DIAG", dict(PAGE=DiagPage.SECURITY,
+                                              IMPLAUSIBLE=d.implausible_mask & 0xFFFF,
+                                              FOREIGN=int(d.foreign),
+                                              BUS_DISTURBED=int(d.bus_disturbed),
+                                              E2E_TRIPS=d.e2e_trips, SYNC_IGNORED=d.sync_ignored))
+        return [timing, rejects, validity, security]
 
     def encode_sync(self, step: int, sim_time_s: float) -> can.Message:
         """HIL_SYNC: step modulo 2**24, simulated time rounded to 1 ms (E2E protected)."""
@@ -394,7 +414,10 @@ def diagnostics_from(sup: Supervisor, now_s: float) -> EcuDiagnostics:
         deadline_misses=int(v.get("DEADLINE_MISSES", 0)),
         rejected={kind: int(v.get(sig, 0)) for kind, sig in _REJ_SIGNALS.items()},
         input_valid_mask=int(v.get("INPUT_VALID", 0)), lost_frames=int(v.get("LOST_FRAMES", 0)),
-        spoofed=int(v.get("SPOOFED", 0)), valid=r.valid, age_s=r.age_s,
+        spoofed=int(v.get("SPOOFED", 0)), implausible_mask=int(v.get("IMPLAUSIBLE", 0)),
+        foreign=bool(v.get("FOREIGN", 0)), bus_disturbed=bool(v.get("BUS_DISTURBED", 0)),
+        e2e_trips=int(v.get("E2E_TRIPS", 0)), sync_ignored=int(v.get("SYNC_IGNORED", 0)),
+        valid=r.valid, age_s=r.age_s,
     )
 
 

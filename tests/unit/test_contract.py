@@ -196,7 +196,7 @@ def test_diagnostics_round_trip_and_saturate() -> None:
     assert d.input_valid_mask == (1 << len(ECU_CONSUMED)) - 1
     plant = Supervisor(PLANT_CONSUMED)
     frames = Contract().encode_diag(d)
-    assert len(frames) == 3
+    assert len(frames) == 4  # timing, rejects, validity, security
     for f in frames:
         assert plant.feed(f, 0.0)
     got = diagnostics_from(plant, 0.0)

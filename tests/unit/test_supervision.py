@@ -186,7 +186,7 @@ def test_sync_frame_is_e2e_checked_like_any_input() -> None:
     assert not sup.get("HIL_SYNC", 0.4).valid
 
 
-def test_multiplexed_pages_merge_and_undefined_page_is_range() -> None:
+def test_multiplexed_pages_merge_including_the_security_page() -> None:
     sup, enc = Supervisor(CONSUMED), Encoder()
     assert sup.feed(enc.encode("ECU_DIAG", {"PAGE": 0, "COMPUTE_TIME": 900, "LATENESS": 40,
                                             "DEADLINE_MISSES": 2}), 0.0)
@@ -195,10 +195,11 @@ def test_multiplexed_pages_merge_and_undefined_page_is_range() -> None:
     values = sup.get("ECU_DIAG", 0.0).values
     assert values["COMPUTE_TIME"] == 900 and values["INPUT_VALID"] == 0xFFF
     m = load_database().get_message_by_name("ECU_DIAG")
-    page3 = bytes([0, 0x30 | 2, 0, 0, 0, 0, 0, 0])  # PAGE 3 at bits 12..13, counter 2
-    assert not sup.feed(can.Message(arbitration_id=m.frame_id, is_extended_id=False,
-                                    data=e2e.protect(page3, m)), 0.0)
-    assert sup.counters["ECU_DIAG"]["range"] == 1
+    page3 = bytes([0, 0x30 | 2, 0, 0, 1, 0, 0, 0])  # PAGE 3 (2 bits: every value defined)
+    assert sup.feed(can.Message(arbitration_id=m.frame_id, is_extended_id=False,
+                                data=e2e.protect(page3, m)), 0.0)
+    assert sup.get("ECU_DIAG", 0.0).values["FOREIGN"] == 1
+    assert sup.get("ECU_DIAG", 0.0).values["COMPUTE_TIME"] == 900
 
 
 def test_constructor_rejects_bad_arguments() -> None:

@@ -1,0 +1,301 @@
+"""The ECU shell's bus-security layer (docs/security.md), between supervision and the core.
+
+Pure like the core (time and frames enter as values), owned by the node:
+
+- **Plausibility across sources** (:class:`Plausibility`): a track whose frames pass E2E but
+  contradict each other or the host is *implausible* and handed to the core as invalid
+  (``ObjectTrack.valid`` False), with its own reason bit in ECU_DIAG page SECURITY:
+  ``REL`` radar relative speed vs V2V speed minus host speed; ``GAP_RATE`` the change of the
+  radar gap vs the radar relative speed; ``ACCEL`` V2V acceleration vs the change of V2V speed;
+  ``STUCK`` the raw radar payload unchanged while the relative speed says the gap must move.
+  This catches replayed, stuck and forged-but-valid frames.
+- **Foreign sender** of the ECU's own IDs with a *valid* E2E CRC (someone can command the
+  actuators): ``FOREIGN_FRAMES`` such frames within ``FOREIGN_WINDOW_S`` latch a lockout until
+  the process restarts (panda's relay-malfunction model): disengaged, takeover request.
+- **Bus disturbance**: an input the core needs is invalid because of the E2E window (bad
+  frames, not silence): its own degraded state. The shell commands the minimal-risk reaction
+  (below) with a takeover request instead of letting the core fall to FAULT and brake to a
+  standstill, and when the bus is clean again for ``CLEAN_CYCLES`` the controller restarts
+  (it re-engages as from OFF when the driver still has the system on).
+- **Minimal-risk reaction** (:class:`SafeReaction`): throttle closed; the brake only as far as
+  the last valid situation requires: the last valid Lo track extrapolated (leader keeps its last
+  valid acceleration until it stops, the host integrates its own command), its required
+  deceleration (``envelope.required_decel``) capped at the hard deceleration; on a free road
+  that is coasting. ISO 26262 reasoning: the safe state of a highway ACC whose inputs are
+  untrusted is the driver in control with the vehicle in a controllable state, not a standstill
+  in a live lane (which is a hazard for the traffic behind, the Rd/Ro vehicles).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field, replace
+from enum import IntFlag
+
+from lcacc_ecu.can import e2e
+from lcacc_ecu.can.codec import MessageSpec
+from lcacc_ecu.core.envelope import command_limits, required_decel
+from lcacc_ecu.core.params import Params
+from lcacc_ecu.core.types import Inputs, Mode, ObjectTrack, Outputs, Role
+
+REL_TOL_MPS = 2.0  # REL: |rel - (v_v2v - v_host)| beyond this ... (noise 0.2 m/s std, 0.1 s lag)
+ACCEL_TOL_MPS2 = 1.5  # ACCEL: |mean a_v2v - dv/dt| over the window beyond this
+GAP_RATE_TOL_MPS = 3.0  # GAP_RATE: |dgap/dt - mean rel| over the window (gap noise 0.5 m std)
+PLAUSIBILITY_WINDOW = 20  # fresh frames (1 s at 50 ms) over which rates are compared
+PERSIST = 5  # ... for this many fresh frames in a row before a track is implausible
+STUCK_FRAMES = 20  # STUCK: identical raw radar payload for this many frames (1 s) ...
+STUCK_MIN_REL_MPS = 0.5  # ... while |rel speed| says the gap moves >= 0.5 m in that time
+RECOVER_FRAMES = 10  # an implausible track is plausible again after this many good frames
+FOREIGN_FRAMES = 2  # CRC-valid frames of an ECU ID within the window latch the lockout
+FOREIGN_WINDOW_S = 1.0
+CLEAN_CYCLES = 10  # bus disturbance over after 0.5 s without any E2E trip on needed inputs
+#: Inputs whose E2E trip is a bus disturbance that the core would answer with FAULT/degraded.
+NEEDED = ("HOST_STATE", "DRIVER_INPUTS", "OBJ_LO", "V2V_LO")
+
+
+class Implausible(IntFlag):
+    """Reason bits per role (ECU_DIAG.IMPLAUSIBLE bit 4*role + reason index)."""
+
+    REL = 1
+    GAP_RATE = 2
+    ACCEL = 4
+    STUCK = 8
+
+
+@dataclass
+class _RoleState:
+    object_id: int | None = None
+    samples: deque[tuple[float, float, float, float, float]] = field(
+        default_factory=lambda: deque(maxlen=PLAUSIBILITY_WINDOW))  # t, gap, rel, v2v, a2v
+    last_payload: bytes | None = None
+    same_payload: int = 0
+    bad_run: dict[int, int] = field(default_factory=dict)
+    flags: Implausible = field(default_factory=lambda: Implausible(0))
+    good_run: int = 0
+
+
+class Plausibility:
+    """Cross-source checks of the four tracks; :meth:`apply` invalidates implausible ones."""
+
+    def __init__(self) -> None:
+        self._roles = {r: _RoleState() for r in Role}
+        self.events: dict[str, int] = {}
+
+    def payload(self, role: Role, data: bytes) -> None:
+        """An accepted OBJ_xx frame: the signal bytes (without CRC and counter)."""
+        s = self._roles[role]
+        body = bytes(data[1:]) if len(data) > 1 else b""
+        body = bytes([body[0] & 0xF0, *body[1:]]) if body else body
+        if body == s.last_payload:
+            s.same_payload += 1
+        else:
+            s.last_payload, s.same_payload = body, 0
+
+    def _check(self, role: Role, t: ObjectTrack, v_host: float, now_s: float) -> Implausible:
+        s = self._roles[role]
+        if not (t.present and t.valid):
+            s.samples.clear()
+            s.object_id = None
+            return Implausible(0)
+        if s.object_id != t.object_id:
+            s.samples.clear()
+            s.object_id = t.object_id
+            s.same_payload = 0
+        s.samples.append((now_s, t.gap_m, t.rel_speed_mps, t.speed_mps, t.accel_mps2))
+        found = Implausible(0)
+        if abs(t.rel_speed_mps - (t.speed_mps - v_host)) > REL_TOL_MPS:
+            found |= Implausible.REL
+        if len(s.samples) == PLAUSIBILITY_WINDOW:
+            t0, g0, _, v0, _ = s.samples[0]
+            dt = now_s - t0
+            if dt > 0:
+                mean_rel = sum(x[2] for x in s.samples) / len(s.samples)
+                mean_acc = sum(x[4] for x in s.samples) / len(s.samples)
+                if abs((t.gap_m - g0) / dt - mean_rel) > GAP_RATE_TOL_MPS:
+                    found |= Implausible.GAP_RATE
+                if abs((t.speed_mps - v0) / dt - mean_acc) > ACCEL_TOL_MPS2 and t.speed_mps > 0.5:
+                    found |= Implausible.ACCEL
+        if s.same_payload >= STUCK_FRAMES and abs(t.rel_speed_mps) >= STUCK_MIN_REL_MPS:
+            found |= Implausible.STUCK
+        return found
+
+    def update(self, inputs: Inputs, now_s: float, fresh: dict[Role, bool]) -> None:
+        """Advance the checks with this cycle's tracks (only roles with a fresh frame)."""
+        v_host = inputs.host.speed_mps if inputs.host.valid else math.nan
+        for role in Role:
+            if not fresh.get(role) or not math.isfinite(v_host):
+                continue
+            s = self._roles[role]
+            now = self._check(role, _track(inputs, role), v_host, now_s)
+            for bit in Implausible:
+                s.bad_run[bit] = s.bad_run.get(bit, 0) + 1 if now & bit else 0
+            persistent = Implausible(0)
+            for bit in Implausible:
+                if s.bad_run[bit] >= (1 if bit is Implausible.STUCK else PERSIST):
+                    persistent |= bit
+            if persistent:
+                if not s.flags:
+                    for bit in Implausible:
+                        if persistent & bit:
+                            key = f"{role.name}.{bit.name}"
+                            self.events[key] = self.events.get(key, 0) + 1
+                s.flags |= persistent
+                s.good_run = 0
+            elif s.flags:
+                s.good_run += 1
+                if s.good_run >= RECOVER_FRAMES:
+                    s.flags = Implausible(0)
+
+    def flags(self, role: Role) -> Implausible:
+        return self._roles[role].flags
+
+    @property
+    def mask(self) -> int:
+        return sum(int(self._roles[r].flags) << (4 * int(r)) for r in Role)
+
+    def apply(self, inputs: Inputs) -> Inputs:
+        """``inputs`` with every implausible track marked invalid."""
+        changes = {}
+        for role in Role:
+            if self._roles[role].flags:
+                name = role.name.lower()
+                changes[name] = replace(getattr(inputs, name), valid=False)
+        return replace(inputs, **changes) if changes else inputs
+
+
+def _track(inputs: Inputs, role: Role) -> ObjectTrack:
+    return getattr(inputs, role.name.lower())
+
+
+class ForeignSender:
+    """Frames of the ECU's own IDs seen on the bus: the lockout latch."""
+
+    def __init__(self, specs: dict[int, MessageSpec]) -> None:
+        self._specs = specs
+        self._valid_times: deque[float] = deque()
+        self.latched_at_s: float | None = None
+        self.valid_frames = 0  # CRC-valid foreign frames (forged commands)
+        self.corrupt_frames = 0  # foreign frames with a bad CRC (noise, a flood)
+
+    @property
+    def latched(self) -> bool:
+        return self.latched_at_s is not None
+
+    def frame(self, arbitration_id: int, data: bytes, now_s: float) -> None:
+        spec = self._specs.get(arbitration_id)
+        ok = (spec is not None and len(data) == spec.length and spec.data_id is not None
+              and e2e.crc_ok_id(bytes(data), spec.data_id))
+        if not ok:
+            self.corrupt_frames += 1
+            return
+        self.valid_frames += 1
+        times = self._valid_times
+        times.append(now_s)
+        while times and now_s - times[0] > FOREIGN_WINDOW_S:
+            times.popleft()
+        if len(times) >= FOREIGN_FRAMES and self.latched_at_s is None:
+            self.latched_at_s = now_s
+
+
+@dataclass
+class _Situation:
+    t_s: float
+    gap_m: float | None  # None: no leader
+    v_lead: float
+    a_lead: float
+
+
+class SafeReaction:
+    """The minimal-risk command: throttle 0, the brake the last valid situation requires."""
+
+    def __init__(self, params: Params) -> None:
+        from lcacc_ecu.core.inverse import InverseModel
+
+        self.p = params
+        self._inverse = InverseModel(params.vehicle)
+        self._travel = 0.0  # host travel since the last valid situation (m)
+        self._last: _Situation | None = None
+        self._v_host = 0.0
+        self._gear = 0
+        self._a = 0.0  # last commanded a_des
+        self._t: float | None = None
+        self.active_since_s: float | None = None
+
+    def observe(self, inputs: Inputs, trusted: bool, outputs: Outputs | None) -> None:
+        """A cycle with trusted inputs: remember the situation (and the core's command)."""
+        if not trusted:
+            return
+        lo = inputs.lo
+        if inputs.host.valid:
+            self._v_host, self._gear = inputs.host.speed_mps, inputs.host.gear
+        self._t = inputs.t_s
+        if lo.valid and lo.present:
+            self._last = _Situation(inputs.t_s, lo.gap_m, lo.speed_mps, lo.accel_mps2)
+        elif lo.valid:
+            self._last = _Situation(inputs.t_s, None, 0.0, 0.0)
+        if outputs is not None:
+            self._a = outputs.a_des_mps2
+
+    def command(self, inputs: Inputs, sensors_trusted: bool) -> tuple[float, float, float]:
+        """(a_des, throttle, brake) this cycle; ``sensors_trusted``: the current Lo/host are
+        usable (a lockout with a clean bus), else the last valid situation is extrapolated."""
+        p = self.p
+        t = inputs.t_s
+        dt = p.timing.T if self._t is None else max(0.0, t - self._t)
+        self._t = t
+        if sensors_trusted and inputs.host.valid:
+            self._v_host, self._gear = inputs.host.speed_mps, inputs.host.gear
+        else:
+            self._v_host = max(0.0, self._v_host + self._a * dt)
+        need = 0.0
+        if sensors_trusted and inputs.lo.valid:
+            lo = inputs.lo
+            if lo.present:
+                need = required_decel(lo.gap_m, self._v_host, lo.speed_mps, lo.accel_mps2,
+                                      p.envelope.min_gap_m)
+        elif self._last is not None and self._last.gap_m is not None:
+            s = self._last
+            age = max(0.0, t - s.t_s)
+            # leader: constant acceleration until it stops; host: its own speed (integrated)
+            v_l = max(0.0, s.v_lead + s.a_lead * age)
+            stops = s.a_lead < 0 and s.v_lead + s.a_lead * age <= 0
+            t_move = -s.v_lead / s.a_lead if stops else age
+            x_l = s.v_lead * t_move + 0.5 * s.a_lead * t_move * t_move
+            gap = s.gap_m + x_l - self._travel
+            need = required_decel(gap, self._v_host, v_l, s.a_lead if v_l > 0 else 0.0,
+                                  p.envelope.min_gap_m)
+        self._travel += self._v_host * dt
+        hard = p.envelope.hard_decel_mps2
+        target = -min(need, hard) if need > 0 else 0.0
+        limits = command_limits(self._v_host, p.envelope)
+        jerk = max(limits.jerk_mps3, p.envelope.hard_jerk_mps3 if need > 0 else 0.0)
+        du = jerk * p.timing.T
+        if target == 0.0:
+            a = min(self._a + du, 0.0) if self._a < 0 else 0.0  # release the brake gently
+        else:
+            a = self._a + min(max(target - self._a, -du), du)
+        self._a = a
+        brake = 0.0
+        if a < self._inverse.coast_accel(self._v_host, self._gear):
+            brake = self._inverse.brake_only(a, self._v_host, self._gear)
+        return a, 0.0, brake
+
+    def start(self, t_s: float) -> None:
+        if self.active_since_s is None:
+            self.active_since_s = t_s
+            self._travel = 0.0
+            if self._last is not None:
+                self._travel = self._v_host * max(0.0, t_s - self._last.t_s)
+            self._t = t_s
+
+    def stop(self) -> None:
+        self.active_since_s = None
+
+
+def override(outputs: Outputs, a_des: float, throttle: float, brake: float,
+             mode: Mode) -> Outputs:
+    """The core's outputs with the shell's minimal-risk command and a takeover request."""
+    return replace(outputs, mode=mode, a_des_mps2=a_des, throttle_deg=throttle,
+                   brake_pressure_pa=brake, takeover=True, valid=False, lambda_lo=0.0,
+                   lambda_ld=0.0, warning=False)
