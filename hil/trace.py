@@ -25,7 +25,7 @@ TRUTH_COLUMNS = (
 ECU_COLUMNS = ("mode", "a_des_mps2", "throttle_deg", "brake_pa", "lambda_lo", "lambda_ld",
                "warning", "warning_mask", "ecu_valid", "ecu_inputs_valid", "degraded",
                "ecu_rejects", "ecu_input_valid", "ecu_spoofed", "watchdog", "takeover",
-               "time_gap_eff_s")
+               "time_gap_eff_s", "cmd_lockout")  # cmd_lockout: second ECU_CMD sender, obeyed nobody
 TRACE_COLUMNS = (*TRUTH_COLUMNS, *ECU_COLUMNS)
 STRING_COLUMNS = frozenset({"mode", "lc_phase"})
 

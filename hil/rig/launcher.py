@@ -231,6 +231,7 @@ def build_summary(
         "watchdog": plant.get("watchdog"),
         "faults": plant.get("faults", []),
         "spoofed": ecu.get("spoofed"),
+        "security": {"ecu": ecu.get("security"), "command_guard": plant.get("command_guard")},
         "checks": checks,
         "completed": completed,
         "error": error,

@@ -22,6 +22,7 @@ from pathlib import Path
 import can
 
 from hil.plant.simulation import ActuatorCommand, SensorReadings, Simulation
+from hil.rig.cmd_guard import CommandGuard
 from hil.rig.frame_faults import FrameFaults
 from hil.rig.live_inject import LiveInjections
 from hil.rig.trace_writer import TraceWriter
@@ -94,6 +95,10 @@ class PlantNode:
         self.injections = LiveInjections(self.sim, self.faults, db, scenario.seed)
         self._cmd_id = db.get_message_by_name("ECU_CMD").frame_id
         self._inject_id = db.get_message_by_name("HIL_INJECT").frame_id
+        self._status_id = db.get_message_by_name("ECU_STATUS").frame_id
+        self.guard = CommandGuard()
+        self._answers = 0  # CRC-valid ECU_CMD frames answering the awaited step
+        self._want = -1
         step = scenario.step_s
         self._every = {
             name: max(1, round((db.get_message_by_name(name).cycle_time or 50) / 1e3 / step))
@@ -120,7 +125,24 @@ class PlantNode:
         return frames
 
     def _receive(self, msg: can.Message, now_s: float) -> None:
-        accepted = self.supervisor.feed(msg, now_s)
+        sup = self.supervisor
+        if msg.arbitration_id in (self._cmd_id, self._status_id):
+            name = "ECU_CMD" if msg.arbitration_id == self._cmd_id else "ECU_STATUS"
+            before = sup.counters[name]
+            accepted = sup.feed(msg, now_s)
+            after = sup.counters[name]
+            crc_ok = after["crc"] == before["crc"] and after["dlc"] == before["dlc"]
+            if name == "ECU_STATUS":
+                self.guard.status_frame(crc_ok)
+                return
+            self.guard.command_frame(crc_ok, after["counter"] == before["counter"], now_s)
+            echo = msg.data[6] | msg.data[7] << 8 if len(msg.data) == 8 else -1
+            if crc_ok and self.clock == "lockstep" and echo == self._want:
+                self._answers += 1  # a second answer to the same step: two senders
+                if self._answers > 1:
+                    self.guard.extra_answer(now_s)
+            return
+        accepted = sup.feed(msg, now_s)
         if accepted and msg.arbitration_id == self._inject_id:
             self.injections.apply(injection_from(self.supervisor.get("HIL_INJECT", now_s).values),
                                   now_s)
@@ -142,6 +164,7 @@ class PlantNode:
     def _step(self, step: int, cmd: EcuCommand, current: bool) -> None:
         """Apply ``cmd`` (``current``: the ECU's command is not older than the watchdog)."""
         t = self.sim.t_s
+        current = current and not self.guard.latched  # a second sender: obey nobody, fade out
         throttle, brake = self.watchdog.update(current, cmd, t)
         self._write_row(cmd)
         self._last_cmd = cmd
@@ -158,7 +181,8 @@ class PlantNode:
         """One trace row: the truth now and the ECU's command applied from now."""
         if self._trace is not None:
             diag = diagnostics_from(self.supervisor, self.sim.t_s)
-            self._trace.write(self.sim.truth(), cmd, diag, self.watchdog.tripped)
+            self._trace.write(self.sim.truth(), cmd, diag, self.watchdog.tripped,
+                              self.guard.latched)
 
     def _send(self, frames: list[can.Message], step: int) -> None:
         frames = self.faults.apply(frames, step, self.sim.t_s)
@@ -187,6 +211,7 @@ class PlantNode:
             t = self.sim.t_s
             frames = self.sensor_frames(self.sim.readings(), step)
             frames.append(self.contract.encode_sync(step, t))
+            self._answers, self._want = 0, step & 0xFFFF
             self._send(frames, step)
             started = time.perf_counter()
             answered = self._await_command(step, t, stop)
@@ -252,6 +277,7 @@ class PlantNode:
                 "injections": self.injections.log,
                 "rejected_injections": self.injections.rejected,
                 "watchdog": self.watchdog.report(),
+                "command_guard": self.guard.report(),
                 "faults": self.faults.report(),
                 "ecu_answer_us_median": percentiles(self.stats.wait_us, 1)["median"],
                 "collision": bool(self.sim.collision),

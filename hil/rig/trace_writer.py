@@ -52,10 +52,11 @@ class TraceWriter:
         self._writer.writeheader()
 
     def write(self, truth: Mapping[str, Any], cmd: EcuCommand, diag: EcuDiagnostics,
-              watchdog_tripped: bool) -> None:
+              watchdog_tripped: bool, cmd_locked_out: bool = False) -> None:
         """One row: the truth now and the ECU's command applied from now."""
         self._writer.writerow({**truth, **ecu_columns(cmd), **diagnostics_columns(diag),
-                               "watchdog": int(watchdog_tripped)})
+                               "watchdog": int(watchdog_tripped),
+                               "cmd_lockout": int(cmd_locked_out)})
 
     def close(self) -> None:
         self._file.close()
