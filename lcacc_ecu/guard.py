@@ -18,8 +18,9 @@ Pure like the core (time and frames enter as values), owned by the node:
   standstill, and when the bus is clean again for ``CLEAN_CYCLES`` the controller restarts
   (it re-engages as from OFF when the driver still has the system on).
 - **Minimal-risk reaction** (:class:`SafeReaction`): throttle closed; the brake only as far as
-  the last valid situation requires: the last valid Lo track extrapolated (leader keeps its last
-  valid acceleration until it stops, the host integrates its own command), its required
+  the last valid situation requires: the last valid Lo track extrapolated (an unobserved leader
+  is assumed to brake at the envelope's hard deceleration until it stops, or harder if it was
+  already; the host integrates its own command), its required
   deceleration (``envelope.required_decel``) capped at the hard deceleration; on a free road
   that is coasting. ISO 26262 reasoning: the safe state of a highway ACC whose inputs are
   untrusted is the driver in control with the vehicle in a controllable state, not a standstill
@@ -46,6 +47,7 @@ PLAUSIBILITY_WINDOW = 20  # fresh frames (1 s at 50 ms) over which rates are com
 PERSIST = 5  # ... for this many fresh frames in a row before a track is implausible
 STUCK_FRAMES = 20  # STUCK: identical raw radar payload for this many frames (1 s) ...
 STUCK_MIN_REL_MPS = 0.5  # ... while |rel speed| says the gap moves >= 0.5 m in that time
+GAP_SATURATED_M = 249.0  # OBJ_xx.GAP saturates at 250 m: beyond, the gap reads constant
 RECOVER_FRAMES = 10  # an implausible track is plausible again after this many good frames
 FOREIGN_FRAMES = 2  # CRC-valid frames of an ECU ID within the window latch the lockout
 FOREIGN_WINDOW_S = 1.0
@@ -106,17 +108,20 @@ class Plausibility:
         found = Implausible(0)
         if abs(t.rel_speed_mps - (t.speed_mps - v_host)) > REL_TOL_MPS:
             found |= Implausible.REL
-        if len(s.samples) == PLAUSIBILITY_WINDOW:
+        in_range = 0.0 < t.gap_m < GAP_SATURATED_M  # a saturated gap cannot move
+        closing = -1.0 if role in (Role.RO, Role.RD) else 1.0  # rear gaps shrink as rel > 0
+        if len(s.samples) == PLAUSIBILITY_WINDOW and in_range and s.samples[0][1] > 0.0:
             t0, g0, _, v0, _ = s.samples[0]
             dt = now_s - t0
             if dt > 0:
                 mean_rel = sum(x[2] for x in s.samples) / len(s.samples)
                 mean_acc = sum(x[4] for x in s.samples) / len(s.samples)
-                if abs((t.gap_m - g0) / dt - mean_rel) > GAP_RATE_TOL_MPS:
+                if abs((t.gap_m - g0) / dt - closing * mean_rel) > GAP_RATE_TOL_MPS:
                     found |= Implausible.GAP_RATE
                 if abs((t.speed_mps - v0) / dt - mean_acc) > ACCEL_TOL_MPS2 and t.speed_mps > 0.5:
                     found |= Implausible.ACCEL
-        if s.same_payload >= STUCK_FRAMES and abs(t.rel_speed_mps) >= STUCK_MIN_REL_MPS:
+        if s.same_payload >= STUCK_FRAMES and abs(t.rel_speed_mps) >= STUCK_MIN_REL_MPS \
+                and in_range:
             found |= Implausible.STUCK
         return found
 
@@ -255,7 +260,9 @@ class SafeReaction:
                 need = required_decel(lo.gap_m, self._v_host, lo.speed_mps, lo.accel_mps2,
                                       p.envelope.min_gap_m)
         elif self._last is not None and self._last.gap_m is not None:
-            s = self._last
+            # the leader is unobserved from here: assume it may brake as hard as a car may
+            # (the envelope's hard deceleration) unless it was braking harder already
+            s = replace(self._last, a_lead=min(self._last.a_lead, -p.envelope.hard_decel_mps2))
             age = max(0.0, t - s.t_s)
             # leader: constant acceleration until it stops; host: its own speed (integrated)
             v_l = max(0.0, s.v_lead + s.a_lead * age)

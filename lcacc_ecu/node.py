@@ -195,7 +195,10 @@ class EcuNode:
             self.safe.start(t)
             a, thr, brk = self.safe.command(inputs, sensors_trusted=True)
             return guard.override(outputs, a, thr, brk, Mode.OFF)
-        tripped = any(self.supervisor.e2e_tripped(n) for n in guard.NEEDED)
+        sup = self.supervisor
+        # disturbed: a needed input tripped the E2E window, or is invalid with bad frames in it
+        tripped = any(sup.e2e_tripped(n) or (sup.bad_in_window(n) and not sup.valid(n, t))
+                      for n in guard.NEEDED)
         engaged = (Mode.CC, Mode.ACC, Mode.LCACC)
         if self._disturbed_since is None:
             if not (tripped and (was in engaged or core_mode in engaged)):

@@ -19,7 +19,8 @@ object, its V2V frame is valid and reports the same OBJECT_ID; its age is the ol
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+import time
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from enum import IntEnum
 
@@ -437,6 +438,7 @@ def message_id(name: str) -> int:
 
 SYNC_STEP_MODULO = 2**24  # HIL_SYNC.STEP is 24 bits: 9.7 days of 20 Hz steps
 SYNC_RESYNC = 3  # out-of-sequence syncs that agree among themselves before the ECU follows them
+SYNC_RESYNC_SILENCE_S = 0.5  # ... and only once no in-sequence sync came for this long (wall)
 
 
 class SyncGuard:
@@ -448,12 +450,13 @@ class SyncGuard:
     bad HIL_SYNC frame and is counted in :attr:`ignored`. The first sync sets the reference;
     ``SYNC_RESYNC`` out-of-sequence syncs in sequence with each other (a restarted time
     master, syncs the ECU missed) re-synchronise, as AUTOSAR's E2E profile 2 does after a
-    wrong sequence. Only the first tick of a sequence, ``reset`` or such a resync accepts an
-    arbitrary step: a forger must outpace the plant three times in a row, and the plant sees
-    each forged sync (it is the only sender of HIL_SYNC).
+    wrong sequence, but only when the genuine sequence has been silent for
+    ``SYNC_RESYNC_SILENCE_S`` of wall time: while the real master ticks, a forger never wins.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, now: Callable[[], float] = time.monotonic) -> None:
+        self._now = now
+        self._last_wall = -math.inf
         self._msg = load_database().get_message_by_name("HIL_SYNC")
         self._data_id = e2e.fixed_data_id(self._msg)
         self._last: tuple[int, float] | None = None
@@ -485,17 +488,18 @@ class SyncGuard:
         got = self._well_formed(msg)
         if got is None:
             return None
+        now = self._now()
         if self._last is None or _follows(self._last, got):
-            self._last, self._pending = got, []
+            self._last, self._pending, self._last_wall = got, [], now
             return got
         self.ignored += 1
         if self._pending and _follows(self._pending[-1], got):
             self._pending.append(got)
         else:
             self._pending = [got]
-        if len(self._pending) >= SYNC_RESYNC:
+        if len(self._pending) >= SYNC_RESYNC and now - self._last_wall >= SYNC_RESYNC_SILENCE_S:
             self.resyncs += 1
-            self._last, self._pending = got, []
+            self._last, self._pending, self._last_wall = got, [], now
             return got
         return None
 

@@ -13,7 +13,7 @@ from hil.rig.bus_server import EmbeddedBus
 from hil.rig.cmd_guard import CommandGuard
 from lcacc_ecu import guard
 from lcacc_ecu.can.codec import Encoder, message_specs
-from lcacc_ecu.can.contract import Contract, sync_decoder
+from lcacc_ecu.can.contract import Contract, SyncGuard
 from lcacc_ecu.can.dbc import load_database
 from lcacc_ecu.can.supervision import Supervisor
 from lcacc_ecu.core.types import HostState, Inputs, ObjectTrack, Role
@@ -113,8 +113,9 @@ def test_isolated_errors_do_not_trip_the_window() -> None:
     assert sup.e2e_trips["HOST_STATE"] == 0 and sup.valid("HOST_STATE", t)
 
 
-def test_forged_sync_is_ignored_and_a_sequence_resyncs() -> None:
-    guard_, c = sync_decoder(), Contract()
+def test_forged_sync_is_ignored_and_a_sequence_resyncs_only_once_the_master_is_silent() -> None:
+    wall = [0.0]
+    guard_, c = SyncGuard(now=lambda: wall[0]), Contract()
     assert guard_(c.encode_sync(0, 0.0)) == (0, 0.0)
     assert guard_(c.encode_sync(1, 0.05)) == (1, 0.05)
     forged = Contract()  # a CRC-valid forgery with a jump in time
@@ -126,8 +127,11 @@ def test_forged_sync_is_ignored_and_a_sequence_resyncs() -> None:
     assert guard_(c.encode_sync(2, 0.1)) == (2, 0.1)
     assert guard_(c.encode_sync(2, 0.1)) is None  # repeated step
     assert guard_.ignored == 3
-    restart = [guard_(c.encode_sync(k, k * 0.05)) for k in (100, 101, 102)]
-    assert restart[:2] == [None, None] and restart[2] == (102, pytest.approx(5.1))
+    forgeries = [guard_(forged.encode_sync(k, k * 0.05)) for k in (100, 101, 102, 103)]
+    assert forgeries == [None] * 4  # in sequence among themselves, but the master is alive
+    wall[0] = 1.0  # the master fell silent (restarted): a new sequence is followed
+    restart = [guard_(c.encode_sync(k, k * 0.05)) for k in (200, 201, 202)]
+    assert restart[:2] == [None, None] and restart[2] == (202, pytest.approx(10.1))
 
 
 def _inputs(t: float, v_host: float, gap: float, rel: float, v_lead: float, a_lead: float):

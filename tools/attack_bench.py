@@ -1,0 +1,206 @@
+"""Attack a live `lcacc run` from a third process's position, over loopback (docs/security.md).
+
+    python tools/attack_bench.py [spoof|flood|sync|replay ...] [--out DIR]
+
+Each attack runs one scenario through the launcher (the embedded, hardened bus), takes the bus
+URL from the run folder's ``bus.url`` as a local attacker with the user's rights would, attacks
+from ``AT_S`` of simulated time and reports what detected it and when (simulated seconds after
+the attack began), and the outcome (collision, lowest speed, ECU period). Bounded in time and
+frame count; nothing leaves 127.0.0.1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import can
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+
+from hil.rig.injector import flood_plan, send_flood  # noqa: E402
+from hil.rig.launcher import RunConfig, run  # noqa: E402
+from hil.scenario.schema import load_scenario  # noqa: E402
+from hil.trace import read_trace  # noqa: E402
+from lcacc_ecu.can.codec import Encoder  # noqa: E402
+from lcacc_ecu.can.contract import message_id, sync_decoder  # noqa: E402
+
+FREE_ROAD = """name = "attack_free_road"
+description = "Free road at 80 km/h: what an attack must not turn into a standstill."
+duration_s = {duration}
+step_s = 0.05
+seed = 3
+[road]
+lanes = 2
+[host]
+lane = 0
+speed_kmh = 80.0
+[driver]
+acc_main = true
+set_speed_kmh = 80.0
+[[expectations]]
+kind = "no_collision"
+"""
+AT_S = 3.0  # simulated time the attack starts
+
+
+def _scenario(folder: Path, duration: float) -> str:
+    path = folder / "attack_free_road.toml"
+    path.write_text(FREE_ROAD.format(duration=duration))
+    return str(path)
+
+
+class _Clock(can.Listener):
+    def __init__(self) -> None:
+        self.t = 0.0
+        self._dec = sync_decoder()
+
+    def on_message_received(self, msg: can.Message) -> None:
+        s = self._dec(msg)
+        if s is not None:
+            self.t = s[1]
+
+
+def _attacker(out: Path, stop: threading.Event) -> tuple[can.BusABC, _Clock] | None:
+    end = time.monotonic() + 30
+    while not (out / "bus.url").exists():
+        if time.monotonic() > end or stop.is_set():
+            return None
+        time.sleep(0.05)
+    url = (out / "bus.url").read_text().strip()
+    bus = can.Bus(interface="remote", channel=url)
+    clock = _Clock()
+    return bus, clock
+
+
+def _wait_sim(bus: can.BusABC, clock: _Clock, t: float, record: list | None = None,
+              ids: frozenset[int] = frozenset()) -> None:
+    end = time.monotonic() + 120
+    while clock.t < t and time.monotonic() < end:
+        msg = bus.recv(0.1)
+        if msg is not None:
+            clock.on_message_received(msg)
+            if record is not None and msg.arbitration_id in ids:
+                record.append(msg)
+
+
+def attack_spoof(bus: can.BusABC, clock: _Clock) -> dict[str, Any]:
+    _wait_sim(bus, clock, AT_S)
+    enc = Encoder()
+    for _ in range(20):  # 1 s of 90 deg throttle at 20 Hz, CRC and counters right
+        bus.send(enc.encode("ECU_CMD", {"THROTTLE_ANGLE": 90.0, "BRAKE_PRESSURE": 0.0,
+                                        "A_DES": 3.0, "STEP": 0}))
+        time.sleep(0.05)
+    return {"frames": 20}
+
+
+def attack_flood(bus: can.BusABC, clock: _Clock, rate: float = 20_000.0,
+                 duration: float = 2.0) -> dict[str, Any]:
+    _wait_sim(bus, clock, AT_S)
+    plan = flood_plan(rate, duration, seed=1)
+    t0 = time.monotonic()
+    sent = send_flood(bus, plan)
+    wall = time.monotonic() - t0
+    return {"frames": sent, "offered_rate_hz": rate, "achieved_rate_hz": round(sent / wall)}
+
+
+def attack_sync(bus: can.BusABC, clock: _Clock) -> dict[str, Any]:
+    _wait_sim(bus, clock, AT_S)
+    enc = Encoder()
+    for k in range(20):  # CRC-valid syncs far ahead in time and step
+        bus.send(enc.encode("HIL_SYNC", {"STEP": 100_000 + k, "SIM_TIME": 5000.0 + k}))
+        time.sleep(0.05)
+    return {"frames": 20}
+
+
+def attack_replay(bus: can.BusABC, clock: _Clock) -> dict[str, Any]:
+    ids = frozenset({message_id("OBJ_LO"), message_id("V2V_LO")})
+    record: list[can.Message] = []
+    _wait_sim(bus, clock, 1.0)
+    _wait_sim(bus, clock, AT_S, record, ids)  # record 2 s of the leader, then play it back
+    sent = 0
+    for msg in record:  # in counter order, as recorded, at the recorded rate
+        bus.send(can.Message(arbitration_id=msg.arbitration_id, data=msg.data,
+                             is_extended_id=False))
+        sent += 1
+        time.sleep(0.025)
+    return {"frames": sent}
+
+
+ATTACKS = {"spoof": (attack_spoof, "free", "lockstep"), "flood": (attack_flood, "free", "realtime"),
+           "sync": (attack_sync, "free", "lockstep"),
+           "replay": (attack_replay, "lead_emergency_brake", "lockstep")}
+
+
+def bench(name: str, out: Path, duration: float = 10.0) -> dict[str, Any]:
+    fn, scen, clock_kind = ATTACKS[name]
+    out.mkdir(parents=True, exist_ok=True)
+    ref = _scenario(out, duration) if scen == "free" else scen
+    cfg = RunConfig(scenario=load_scenario(ref), scenario_ref=ref, clock=clock_kind,
+                    out_dir=out / "run", progress=False)
+    result: dict[str, Any] = {}
+    stop = threading.Event()
+    th = threading.Thread(target=lambda: result.update(run=run(cfg)), daemon=True)
+    th.start()
+    got = _attacker(cfg.out_dir, stop)
+    info: dict[str, Any] = {}
+    if got is not None:
+        bus, clock = got
+        try:
+            info = fn(bus, clock)
+        finally:
+            bus.shutdown()
+    th.join(600)
+    summary = result["run"].summary if "run" in result else {}
+    rows = read_trace(cfg.out_dir / "trace.csv") if (cfg.out_dir / "trace.csv").exists() else []
+    sec = summary.get("security") or {}
+    ecu_sec, cmd = sec.get("ecu") or {}, sec.get("command_guard") or {}
+    first = {}
+    for row in rows:
+        if row["t_s"] < AT_S:
+            continue
+        for key, hit in (("plant_lockout", row["cmd_lockout"] > 0),
+                         ("takeover", row["takeover"] > 0),
+                         ("input_invalid", row["ecu_inputs_valid"] == 0)):
+            if hit and key not in first:
+                first[key] = round(row["t_s"] - AT_S, 3)
+    after = [r for r in rows if r["t_s"] >= AT_S]
+    return {
+        "attack": name, "scenario": scen, "clock": clock_kind, **info,
+        "detected_after_s": first,
+        "ecu_foreign_latched_after_s": None if ecu_sec.get("foreign_sender", {}).get(
+            "latched_at_s") is None else round(ecu_sec["foreign_sender"]["latched_at_s"] - AT_S, 3),
+        "plant_lockout": cmd.get("latched_at_s") is not None,
+        "sync_ignored": ecu_sec.get("sync_ignored"),
+        "e2e_trips": ecu_sec.get("e2e_trips"), "implausible": ecu_sec.get("implausible"),
+        "bus_disturbances": ecu_sec.get("bus_disturbances"),
+        "collision": any(r["collision"] for r in rows),
+        "min_speed_after_kmh": (round(min(r["v_host_mps"] for r in after) * 3.6, 1)
+                                if after else None),
+        "fault_steps": sum(r["mode"] == "FAULT" for r in after),
+        "ecu_period_mean_ms": summary.get("ecu_period_mean_ms"),
+        "deadline_misses": summary.get("deadline_misses"),
+        "error": summary.get("error"),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("attacks", nargs="*", default=list(ATTACKS), choices=list(ATTACKS))
+    ap.add_argument("--out", type=Path, default=None)
+    args = ap.parse_args(argv)
+    base = args.out or Path(tempfile.mkdtemp(prefix="attack-bench-"))
+    for name in args.attacks:
+        print(json.dumps(bench(name, base / name)), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
