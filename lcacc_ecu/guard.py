@@ -276,7 +276,7 @@ class SafeReaction:
         hard = p.envelope.hard_decel_mps2
         target = -min(need, hard) if need > 0 else 0.0
         limits = command_limits(self._v_host, p.envelope)
-        jerk = max(limits.jerk_mps3, p.envelope.hard_jerk_mps3 if need > 0 else 0.0)
+        jerk = p.envelope.hard_jerk_mps3 if need > limits.decel_mps2 else limits.jerk_mps3
         du = jerk * p.timing.T
         if target == 0.0:
             a = min(self._a + du, 0.0) if self._a < 0 else 0.0  # release the brake gently

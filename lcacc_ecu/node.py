@@ -125,6 +125,7 @@ class EcuNode:
         self._clean = 0
         self._disturbances = 0
         self._engaged_mode = Mode.OFF
+        self._fresh_s = self.supervisor.timeout_cycles * 0.05  # the contract's 50 ms cycle
 
     def run(self, stop: threading.Event, max_cycles: int | None = None) -> EcuStats:
         for tick in self.clock.ticks(self.bus, stop):
@@ -196,9 +197,18 @@ class EcuNode:
             a, thr, brk = self.safe.command(inputs, sensors_trusted=True)
             return guard.override(outputs, a, thr, brk, Mode.OFF)
         sup = self.supervisor
-        # disturbed: a needed input tripped the E2E window, or is invalid with bad frames in it
-        tripped = any(sup.e2e_tripped(n) or (sup.bad_in_window(n) and not sup.valid(n, t))
-                      for n in guard.NEEDED)
+        # disturbed: a needed input tripped the E2E window, or is invalid with bad frames in it,
+        # while its real stream still arrives (good frames, not timed out). A sender that only
+        # sends bad frames is a sender fault: the core's FAULT policy (docs/faults.md) applies.
+        # Entering needs an E2E trip (3 bad in 10) with good frames still fresh; staying needs
+        # any bad frame in the window of an invalid, fresh input.
+        tripped = disturbed = False
+        for n in guard.NEEDED:
+            r = sup.get(n, t)
+            if r.age_s > self._fresh_s or r.valid:
+                continue
+            tripped = tripped or sup.e2e_tripped(n)
+            disturbed = disturbed or tripped or sup.bad_in_window(n) > 0
         engaged = (Mode.CC, Mode.ACC, Mode.LCACC)
         if self._disturbed_since is None:
             if not (tripped and (was in engaged or core_mode in engaged)):
@@ -209,7 +219,7 @@ class EcuNode:
             self._engaged_mode = was if was in engaged else core_mode
             self._clean = 0
             self.safe.start(t)
-        self._clean = 0 if tripped else self._clean + 1
+        self._clean = 0 if disturbed else self._clean + 1
         a, thr, brk = self.safe.command(inputs, sensors_trusted=False)
         out = guard.override(outputs, a, thr, brk, self._engaged_mode)
         out = replace_degraded(out, outputs.degraded | Degraded.HOLD)

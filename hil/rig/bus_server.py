@@ -15,7 +15,8 @@ trusts nobody by default. Compared with python-can-remote's own handler:
 - a request carrying an ``Origin`` header is refused (403): no browser page can join the bus;
 - server-side periodic tasks (``periodic_start``) are refused: a client cannot make the
   server flood the bus for it after it has gone;
-- the client's bus configuration is ignored except ``receive_own_messages``: a client cannot
+- the client's bus configuration is ignored except ``can_filters`` and
+  ``receive_own_messages`` (which only shape what that client receives): a client cannot
   reconfigure the server's bus;
 - at most ``max_clients`` clients at once (503 beyond).
 
@@ -47,7 +48,8 @@ TOKEN_BYTES = 24  # 192 bits of secrets.token_urlsafe: a URL nobody guesses
 MAX_CLIENTS = 8  # ECU, plant, a monitor, an injector or two, with room; not a flood of sockets
 HANDSHAKE_TIMEOUT_S = 5.0  # the HTTP request of a connection must arrive within this
 URL_FILE = "bus.url"  # in the run folder, mode 0600
-_CLIENT_CONFIG_ALLOWED = frozenset({"receive_own_messages"})
+#: What a client may ask of its own server-side bus: its receive filters and own-frame echo.
+_CLIENT_CONFIG_ALLOWED = frozenset({"receive_own_messages", "can_filters"})
 
 
 class _Refused(Exception):

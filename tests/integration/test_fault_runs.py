@@ -22,6 +22,7 @@ from hil.rig.injector import flood_plan
 from lcacc_ecu.can import e2e
 from lcacc_ecu.can.contract import ECU_CONSUMED, ECU_TRANSMITTED, message_id
 from lcacc_ecu.can.dbc import load_database
+from lcacc_ecu.can.supervision import WINDOW_ERRORS, WINDOW_FRAMES
 from lcacc_ecu.core.params import Params
 
 FAULT_SCENARIOS = ("fault_tour", "fault_lo_lost", "fault_host_loss", "fault_camera_lost")
@@ -70,7 +71,8 @@ def test_fault_tour_detects_every_kind_but_stuck(fault_runs) -> None:
     checks = {c["name"]: c["value"] for c in fault_runs["fault_tour"]["checks"]}
     kinds = [f["kind"] for f in fault_runs["fault_tour"]["faults"]]
     assert {f"detected_{k}" for k in kinds if k != "stuck"} <= set(checks)
-    assert fault_runs["fault_tour"]["spoofed"]["count"] == 20  # 1 s of spoof, one per step
+    # the tour no longer spoofs: a spoof now locks out (docs/security.md, test_attacks_live.py)
+    assert fault_runs["fault_tour"]["spoofed"]["count"] == 0
 
 
 def test_host_loss_is_held_then_faults_then_recovers(fault_runs) -> None:
@@ -80,8 +82,12 @@ def test_host_loss_is_held_then_faults_then_recovers(fault_runs) -> None:
     fault_at, back_at = modes[2][0], modes[3][0]
     # crc from 12.0 s: invalid at the first bad frame, held hold_cycles, then FAULT
     assert fault_at == pytest.approx(12.05 + p.hold_cycles * 0.05, abs=0.051)
-    # good again at 14.0 s, valid after 2 frames, then fault_recover_cycles good cycles
-    assert back_at == pytest.approx(14.05 + p.fault_recover_cycles * 0.05, abs=0.051)
+    # good again at 14.0 s; 2 s of bad CRCs filled the E2E window (docs/security.md): valid
+    # once fewer than WINDOW_ERRORS of the last WINDOW_FRAMES are bad, then
+    # fault_recover_cycles good cycles
+    clear = WINDOW_FRAMES - WINDOW_ERRORS + 1  # good frames until the window clears
+    assert back_at == pytest.approx(14.0 + clear * 0.05 + p.fault_recover_cycles * 0.05,
+                                    abs=0.051)
 
 
 def _random_frame(rng: random.Random, messages: list) -> can.Message:
