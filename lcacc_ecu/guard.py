@@ -51,6 +51,7 @@ GAP_SATURATED_M = 249.0  # OBJ_xx.GAP saturates at 250 m: beyond, the gap reads 
 RECOVER_FRAMES = 10  # an implausible track is plausible again after this many good frames
 FOREIGN_FRAMES = 2  # CRC-valid frames of an ECU ID within the window latch the lockout
 FOREIGN_WINDOW_S = 1.0
+DISTURBED_BAD_FRAMES = 2  # bad frames in the E2E window of an invalid, fresh needed input
 CLEAN_CYCLES = 10  # bus disturbance over after 0.5 s without any E2E trip on needed inputs
 #: Inputs whose E2E trip is a bus disturbance that the core would answer with FAULT/degraded.
 NEEDED = ("HOST_STATE", "DRIVER_INPUTS", "OBJ_LO", "V2V_LO")

@@ -200,15 +200,16 @@ class EcuNode:
         # disturbed: a needed input tripped the E2E window, or is invalid with bad frames in it,
         # while its real stream still arrives (good frames, not timed out). A sender that only
         # sends bad frames is a sender fault: the core's FAULT policy (docs/faults.md) applies.
-        # Entering needs an E2E trip (3 bad in 10) with good frames still fresh; staying needs
-        # any bad frame in the window of an invalid, fresh input.
+        # Entering needs an E2E trip (3 bad in 10) or 2 bad in the window of an invalid input,
+        # with good frames still fresh; staying needs any bad frame in the window.
         tripped = disturbed = False
         for n in guard.NEEDED:
             r = sup.get(n, t)
             if r.age_s > self._fresh_s or r.valid:
                 continue
-            tripped = tripped or sup.e2e_tripped(n)
-            disturbed = disturbed or tripped or sup.bad_in_window(n) > 0
+            bad = sup.bad_in_window(n)
+            tripped = tripped or sup.e2e_tripped(n) or bad >= guard.DISTURBED_BAD_FRAMES
+            disturbed = disturbed or tripped or bad > 0
         engaged = (Mode.CC, Mode.ACC, Mode.LCACC)
         if self._disturbed_since is None:
             if not (tripped and (was in engaged or core_mode in engaged)):

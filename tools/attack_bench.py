@@ -193,11 +193,14 @@ def bench(name: str, out: Path, duration: float = 10.0) -> dict[str, Any]:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("attacks", nargs="*", default=list(ATTACKS), choices=list(ATTACKS))
+    ap.add_argument("attacks", nargs="*", metavar="ATTACK", help=f"of {sorted(ATTACKS)} (default: all)")
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args(argv)
     base = args.out or Path(tempfile.mkdtemp(prefix="attack-bench-"))
-    for name in args.attacks:
+    unknown = [a for a in args.attacks if a not in ATTACKS]
+    if unknown:
+        ap.error(f"unknown attack(s) {unknown}; known: {sorted(ATTACKS)}")
+    for name in args.attacks or list(ATTACKS):
         print(json.dumps(bench(name, base / name)), flush=True)
     return 0
 
