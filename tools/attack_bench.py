@@ -193,7 +193,8 @@ def bench(name: str, out: Path, duration: float = 10.0) -> dict[str, Any]:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("attacks", nargs="*", metavar="ATTACK", help=f"of {sorted(ATTACKS)} (default: all)")
+    ap.add_argument("attacks", nargs="*", metavar="ATTACK",
+                    help=f"of {sorted(ATTACKS)} (default: all)")
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args(argv)
     base = args.out or Path(tempfile.mkdtemp(prefix="attack-bench-"))
