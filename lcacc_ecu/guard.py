@@ -52,6 +52,7 @@ RECOVER_FRAMES = 10  # an implausible track is plausible again after this many g
 FOREIGN_FRAMES = 2  # CRC-valid frames of an ECU ID within the window latch the lockout
 FOREIGN_WINDOW_S = 1.0
 DISTURBED_BAD_FRAMES = 2  # bad frames in the E2E window of an invalid, fresh needed input
+FRESH_S = 0.06  # a good frame of it this recently: its real stream still arrives (50 ms cycle)
 CLEAN_CYCLES = 10  # bus disturbance over after 0.5 s without any E2E trip on needed inputs
 #: Inputs whose E2E trip is a bus disturbance that the core would answer with FAULT/degraded.
 NEEDED = ("HOST_STATE", "DRIVER_INPUTS", "OBJ_LO", "V2V_LO")

@@ -125,7 +125,9 @@ class EcuNode:
         self._clean = 0
         self._disturbances = 0
         self._engaged_mode = Mode.OFF
-        self._fresh_s = self.supervisor.timeout_cycles * 0.05  # the contract's 50 ms cycle
+        # a good frame within the last cycle (50 ms + jitter): the real stream is interleaved
+        # with the bad frames, rather than its sender sending only bad ones
+        self._fresh_s = guard.FRESH_S
 
     def run(self, stop: threading.Event, max_cycles: int | None = None) -> EcuStats:
         for tick in self.clock.ticks(self.bus, stop):
