@@ -15,6 +15,12 @@ exponential backoff and carries on; losses and reconnections are counted in the 
 Statistics are written atomically (a temporary file renamed into place) at exit and every
 ``STATS_FLUSH_S`` while running, so a node killed with SIGKILL still leaves its last stats.
 
+Bus security (``lcacc_ecu.guard``, docs/security.md) sits between supervision and the core:
+implausible tracks are handed to the core as invalid; a CRC-valid foreign sender of the ECU's
+own IDs locks the ECU out until restart (disengaged, takeover request, minimal-risk braking);
+a bus disturbance (E2E window tripped on a needed input while engaged) is a hold with a
+takeover request that ends, with a controller restart, when the bus is clean again.
+
 Spoofing: the bus filter also passes the ECU's own transmit IDs (``ECU_RECEIVE``). Neither
 SocketCAN (by default) nor the embedded bus loops a node's own frames back, so every received
 frame with one of those IDs was sent by someone else: it is counted (ECU_DIAG.SPOOFED, stats
@@ -38,9 +44,12 @@ from typing import Any
 
 import can
 
+from lcacc_ecu import guard
+from lcacc_ecu.can.codec import message_specs
 from lcacc_ecu.can.contract import (
     ECU_CONSUMED,
     ECU_TRANSMITTED,
+    OBJ_MESSAGES,
     Contract,
     EcuDiagnostics,
     inputs_from,
@@ -50,9 +59,11 @@ from lcacc_ecu.can.supervision import Supervisor
 from lcacc_ecu.clock import Clock, Tick
 from lcacc_ecu.core.controller import Controller
 from lcacc_ecu.core.params import Params
+from lcacc_ecu.core.types import Degraded, Inputs, Mode, Outputs, Role
 from lcacc_ecu.stats import percentiles
 
 SAMPLES_KEPT = 72_000  # timing samples kept per series: one hour at 20 Hz
+UNSYNCED_STEP = 0xFFFF  # ECU_CMD.STEP of a cycle that answers no HIL_SYNC
 STATS_FLUSH_S = 2.0  # wall seconds between periodic stats writes (--stats-out)
 RECONNECT_FIRST_S, RECONNECT_MAX_S = 0.1, 2.0  # backoff between attempts to reopen the bus
 
@@ -135,6 +146,7 @@ class EcuStats:
     offline_cycles: int = 0  # cycles run without a bus (safe state, nothing sent)
     master_losses: int = 0  # lock-step: master silent past --lockstep-timeout
     longest_master_silence_s: float = 0.0
+    security: dict[str, Any] = field(default_factory=dict)
 
     def as_dict(self, supervisor: Supervisor) -> dict[str, Any]:
         from statistics import median
@@ -156,6 +168,7 @@ class EcuStats:
                     "offline_cycles": self.offline_cycles},
             "lockstep": {"master_losses": self.master_losses,
                          "longest_master_silence_s": round(self.longest_master_silence_s, 3)},
+            "security": self.security,
             "frames": {
                 "received": self.frames_received,
                 "accepted": self.frames_accepted,
@@ -194,6 +207,19 @@ class EcuNode:
         db = load_database()
         self._own_ids = frozenset(db.get_message_by_name(n).frame_id for n in ECU_TRANSMITTED)
         self._last_t = 0.0
+        specs = message_specs(db)
+        self._obj_roles = {db.get_message_by_name(n).frame_id: r for r, n in OBJ_MESSAGES.items()}
+        self.foreign = guard.ForeignSender({i: specs[i] for i in self._own_ids})
+        self.plausibility = guard.Plausibility()
+        self.safe = guard.SafeReaction(params)
+        self._core_mode = Mode.OFF  # the core's mode after the last cycle
+        self._disturbed_since: float | None = None
+        self._clean = 0
+        self._disturbances = 0
+        self._engaged_mode = Mode.OFF
+        # a good frame within the last cycle (50 ms + jitter): the real stream is interleaved
+        # with the bad frames, rather than its sender sending only bad ones
+        self._fresh_s = guard.FRESH_S
 
     def run(self, stop: threading.Event, max_cycles: int | None = None) -> EcuStats:
         while not stop.is_set():
@@ -251,21 +277,32 @@ class EcuNode:
         stats = self.stats
         own = self._own_ids
         self._last_t = tick.t_s
+        fresh: dict[Role, bool] = {}
         for msg, rx_t in tick.frames:
             if msg.arbitration_id in own and not msg.is_extended_id:
                 stats.spoofed += 1
                 if stats.first_spoof_s is None:
                     stats.first_spoof_s = rx_t
+                self.foreign.frame(msg.arbitration_id, msg.data, rx_t)
                 continue
-            stats.frames_accepted += self.supervisor.feed(msg, rx_t)
+            accepted = self.supervisor.feed(msg, rx_t)
+            stats.frames_accepted += accepted
             stats.frames_received += 1
-        inputs = inputs_from(self.supervisor, tick.t_s)
+            role = self._obj_roles.get(msg.arbitration_id)
+            if accepted and role is not None:
+                self.plausibility.payload(role, msg.data)
+                fresh[role] = True
+        raw_inputs = inputs_from(self.supervisor, tick.t_s)
         if tick.step is not None and stats.lockstep_cycles == 0:
             # the run starts at the master's first sync: forget the cycles run alone before it
             # (their number depends on machine load), so a lock-step run is deterministic
             self.controller.reset()
-        outputs = self.controller.step(inputs)
-        frames = self.contract.encode_outputs(outputs, tick.step if tick.step is not None else 0)
+        self.plausibility.update(raw_inputs, tick.t_s, fresh)
+        inputs = self.plausibility.apply(raw_inputs)
+        outputs = self._secure(inputs, self.controller.step(inputs))
+        # a cycle without a sync answers no step (0xFFFF is never waited for while unsynced)
+        frames = self.contract.encode_outputs(outputs, tick.step if tick.step is not None
+                                              else UNSYNCED_STEP)
         compute_us = (time.perf_counter_ns() - started) / 1e3
         # lock-step: diagnostics on the master's step count, so their phase does not depend on
         # how many cycles the ECU ran on its own before the plant started (machine load); the
@@ -279,6 +316,10 @@ class EcuNode:
                     lateness_us=tick.lateness_s * 1e6,
                     deadline_misses=stats.deadline_misses + tick.skipped,
                     spoofed=stats.spoofed,
+                    implausible_mask=self.plausibility.mask,
+                    foreign=self.foreign.latched,
+                    bus_disturbed=self._disturbed_since is not None,
+                    sync_ignored=getattr(getattr(self.clock, "_decode_sync", None), "ignored", 0),
                 )
             )
         for frame in frames:
@@ -293,8 +334,71 @@ class EcuNode:
         stats.modes[outputs.mode.name] = stats.modes.get(outputs.mode.name, 0) + 1
         stats.degraded_cycles += outputs.degraded != 0
 
+    def _secure(self, inputs: Inputs, outputs: Outputs) -> Outputs:
+        """The shell's security reaction over the core's outputs (module docstring)."""
+        t = inputs.t_s
+        core_mode, was = outputs.mode, self._core_mode
+        self._core_mode = core_mode
+        if self.foreign.latched:  # lockout until restart: disengaged, takeover request
+            self.safe.start(t)
+            a, thr, brk = self.safe.command(inputs, sensors_trusted=True)
+            return guard.override(outputs, a, thr, brk, Mode.OFF)
+        sup = self.supervisor
+        # disturbed: a needed input tripped the E2E window, or is invalid with bad frames in it,
+        # while its real stream still arrives (good frames, not timed out). A sender that only
+        # sends bad frames is a sender fault: the core's FAULT policy (docs/faults.md) applies.
+        # Entering needs an E2E trip (3 bad in 10) or 2 bad in the window of an invalid input,
+        # with good frames still fresh; staying needs any bad frame in the window.
+        tripped = disturbed = False
+        for n in guard.NEEDED:
+            r = sup.get(n, t)
+            if r.age_s > self._fresh_s or r.valid:
+                continue
+            bad = sup.bad_in_window(n)
+            tripped = tripped or sup.e2e_tripped(n) or bad >= guard.DISTURBED_BAD_FRAMES
+            disturbed = disturbed or tripped or bad > 0
+        engaged = (Mode.CC, Mode.ACC, Mode.LCACC)
+        if self._disturbed_since is None:
+            if not (tripped and (was in engaged or core_mode in engaged)):
+                self.safe.observe(inputs, trusted=True, outputs=outputs)
+                return outputs
+            self._disturbed_since = t
+            self._disturbances += 1
+            self._engaged_mode = was if was in engaged else core_mode
+            self._clean = 0
+            self.safe.start(t)
+        self._clean = 0 if disturbed else self._clean + 1
+        a, thr, brk = self.safe.command(inputs, sensors_trusted=False)
+        out = guard.override(outputs, a, thr, brk, self._engaged_mode)
+        out = replace_degraded(out, outputs.degraded | Degraded.HOLD)
+        if self._clean >= guard.CLEAN_CYCLES:  # the bus is clean again: restart the controller
+            self._disturbed_since = None
+            self.safe.stop()
+            self.controller.reset()
+            self._core_mode = Mode.OFF
+        return out
+
+    def security_report(self) -> dict[str, Any]:
+        return {
+            "foreign_sender": {"latched_at_s": self.foreign.latched_at_s,
+                               "valid_frames": self.foreign.valid_frames,
+                               "corrupt_frames": self.foreign.corrupt_frames},
+            "bus_disturbances": self._disturbances,
+            "implausible": dict(self.plausibility.events),
+            "e2e_trips": {k: v for k, v in self.supervisor.e2e_trips.items() if v},
+            "sync_ignored": getattr(getattr(self.clock, "_decode_sync", None), "ignored", 0),
+        }
+
     def write_stats(self, path: Path) -> None:
         clock = self.clock
         self.stats.master_losses = getattr(clock, "master_losses", 0)
         self.stats.longest_master_silence_s = getattr(clock, "longest_silence_s", 0.0)
         write_json_atomic(path, self.stats.as_dict(self.supervisor))
+        self.stats.security = self.security_report()
+        path.write_text(json.dumps(self.stats.as_dict(self.supervisor), indent=1))
+
+
+def replace_degraded(out: Outputs, degraded: int) -> Outputs:
+    from dataclasses import replace
+
+    return replace(out, degraded=int(degraded))

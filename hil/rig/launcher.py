@@ -51,7 +51,7 @@ from lcacc_ecu.stats import percentiles
 
 #: Every file a run writes into its results folder; summary.json is moved into place last.
 RESULT_FILES = ("trace.csv", "ecu_stats.json", "plant.json", "bus.blf", "ecu.log",
-                "plant.log", "summary.json")
+                "plant.log", "bus.url", "summary.json")
 #: Exit status of the plant when it cannot write its trace or results (hil.cli plant).
 PLANT_DISK_FULL = 6
 STOP_TIMEOUT_S = 2.5  # interrupted: SIGTERM -> SIGKILL for the nodes, every node gone in < 3 s
@@ -242,13 +242,18 @@ def run(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
             embedded = EmbeddedBus().start()
             bus_opts = replace(cfg.bus, interface="remote", channel=embedded.url)
             log_bus = embedded.local_bus()
+            embedded.write_url(work)  # the URL carries the run's secret: kept 0600
         if cfg.progress:
             join = f"-i {bus_opts.interface} -c {bus_opts.channel}"
-            print(f"bus: {join} (lcacc monitor {join}; lcacc inject {join} ...)",
+            where = f"; URL also in {work / 'bus.url'} while it runs" if embedded else ""
+            print(f"bus: {join} (lcacc monitor {join}; lcacc inject {join} ...{where})",
                   file=sys.stderr)
         blf = _SafeListener(can.BLFWriter(work / "bus.blf"))
         notifier = can.Notifier(log_bus, [blf, progress], timeout=0.05)  # quick stop()
-        common = [*bus_argv(bus_opts), "--clock", cfg.clock]
+        # the secret URL goes to the nodes in their environment (private to the user), not in
+        # their argv (which every local user can read in /proc/PID/cmdline)
+        node_bus = replace(bus_opts, channel=None) if embedded else bus_opts
+        common = [*bus_argv(node_bus), "--clock", cfg.clock]
         ecu_args = ["ecu", *common, "--controller", cfg.controller,
                     "--stats-out", str(work / "ecu_stats.json"),
                     "--lockstep-timeout", str(cfg.lockstep_timeout_s)]
@@ -268,6 +273,8 @@ def run(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
             work / "plant.log",
         )
         env = child_env()
+        if embedded:
+            env["CAN_CHANNEL"] = embedded.url
         if not stop.is_set():
             ecu.start(env)
         if not stop.is_set():
@@ -398,6 +405,7 @@ def build_summary(
         "realtime_factor_loop": (round(sim_time / plant["loop_wall_s"], 2)
                                  if plant.get("loop_wall_s") else None),
         "ecu_cycles": ecu.get("cycles", 0),
+        "security": {"ecu": ecu.get("security"), "command_guard": plant.get("command_guard")},
         **metrics,
         # the product checks judged on every run (hil/judge/drive.py); None: no trace
         **{kind: blocks.get(kind) for kind in DEFAULT_BLOCKS},
