@@ -31,6 +31,7 @@ from hil.scenario.schema import load_scenario  # noqa: E402
 from hil.trace import read_trace  # noqa: E402
 from lcacc_ecu.can.codec import Encoder  # noqa: E402
 from lcacc_ecu.can.contract import message_id, sync_decoder  # noqa: E402
+from lcacc_ecu.cli import StopFlag  # noqa: E402
 
 FREE_ROAD = """name = "attack_free_road"
 description = "Free road at 80 km/h: what an attack must not turn into a standstill."
@@ -68,13 +69,25 @@ class _Clock(can.Listener):
             self.t = s[1]
 
 
+def _url_file(out: Path) -> Path | None:
+    """The running run's bus.url: in its work folder next to ``out`` (``.NAME.partial-PID``)
+    while it runs, in ``out`` once it is published."""
+    found = sorted(out.parent.glob(f".{out.name}.partial-*/bus.url"))
+    if found:
+        return found[0]
+    return out / "bus.url" if (out / "bus.url").exists() else None
+
+
 def _attacker(out: Path, stop: threading.Event) -> tuple[can.BusABC, _Clock] | None:
     end = time.monotonic() + 30
-    while not (out / "bus.url").exists():
+    url = ""
+    while not url:  # the file is created 0600 first, then written: wait for its line
+        path = _url_file(out)
+        if path is not None:
+            url = path.read_text().strip()
         if time.monotonic() > end or stop.is_set():
             return None
         time.sleep(0.05)
-    url = (out / "bus.url").read_text().strip()
     bus = can.Bus(interface="remote", channel=url)
     clock = _Clock()
     return bus, clock
@@ -147,7 +160,8 @@ def bench(name: str, out: Path, duration: float = 10.0) -> dict[str, Any]:
                     out_dir=out / "run", progress=False)
     result: dict[str, Any] = {}
     stop = threading.Event()
-    th = threading.Thread(target=lambda: result.update(run=run(cfg)), daemon=True)
+    # not the main thread: no signal handlers, a flag of its own
+    th = threading.Thread(target=lambda: result.update(run=run(cfg, StopFlag())), daemon=True)
     th.start()
     got = _attacker(cfg.out_dir, stop)
     info: dict[str, Any] = {}
