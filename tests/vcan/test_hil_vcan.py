@@ -21,8 +21,9 @@ from lcacc_ecu.can.contract import ECU_CONSUMED, PLANT_CONSUMED, message_id
 
 # Facts of a run that do not depend on the transport (wall-clock measures do).
 TRANSPORT_FREE = ("scenario", "controller", "clock", "sim_time_s", "ecu_cycles", "collision",
-                  "min_gap_m", "max_accel_mps2", "min_accel_mps2", "max_abs_jerk_mps3",
-                  "min_speed_kmh", "lane_change", "modes", "checks", "passed")
+                  "min_gap_m", "max_accel_mps2", "min_accel_mps2", "max_abs_jerk_step_mps3",
+                  "min_speed_kmh", "lane_change", "modes", "iso15622", "comfort", "time_gap",
+                  "checks", "passed")
 
 
 def lcacc_run(scenario: str, out: Path, *args: str) -> dict:
