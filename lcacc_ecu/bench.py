@@ -243,7 +243,7 @@ Stepper = Callable[[World, WorldView, float], tuple[float, float, bool]]
 
 def _mpc_stepper(params: Params) -> Stepper:
     """Step over :class:`Mpc` alone: returns (a_des, solver time in us)."""
-    mpc = Mpc(params)
+    mpc = Mpc(params, timer=time.perf_counter_ns)
 
     def step(world: World, view: WorldView, u_prev: float) -> tuple[float, float, bool]:
         res = mpc.solve(replace(mpc_request(view), u_prev=u_prev))
@@ -255,7 +255,7 @@ def _mpc_stepper(params: Params) -> Stepper:
 def _controller_stepper(params: Params) -> Stepper:
     """Step over the whole :class:`Controller` cycle (modes, warning, weights, MPC, inverse
     model); the Inputs are built before the timed call."""
-    ctrl = Controller(params)
+    ctrl = Controller(params, timer=time.perf_counter_ns)
 
     def step(world: World, view: WorldView, u_prev: float) -> tuple[float, float, bool]:
         inputs = controller_inputs(world, view, params)
@@ -331,9 +331,9 @@ def record_problems(steps: int = 2000, seed: int = 0, *, target: str = "controll
     sink: list[QpProblem] = []
     if target == "controller":
         ctrl = Controller(params)
-        # the benchmark may look inside (test equipment): the following MPC of the default gap
+        # test equipment may look inside: the following MPC of the default gap
         tau = effective_time_gap(params.following.tau, params)
-        _recording(ctrl._mpc_pair(tau)[0], sink)
+        _recording(ctrl.mpc_pair(tau)[0], sink)
     else:
         mpc = Mpc(params)
         _recording(mpc, sink)

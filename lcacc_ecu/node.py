@@ -181,7 +181,7 @@ class EcuNode:
         self.bus: Any = GuardedBus(bus)
         self.clock = clock
         self.params = params
-        self.controller = Controller(params)
+        self.controller = Controller(params, timer=time.perf_counter_ns)  # solver time
         self.contract = Contract()
         self.supervisor = Supervisor(ECU_CONSUMED)
         self.stats = EcuStats()

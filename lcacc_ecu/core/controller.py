@@ -1,8 +1,9 @@
 """One controller cycle: Inputs -> lane progress -> warning -> modes -> weights -> MPC -> inverse.
 
 Pure apart from its own memory (mode state, the last a_x_des, the MPC warm start and the
-inverse model's last actuator); time enters only as ``Inputs.t_s``. Same sequence of inputs ->
-bit-identical outputs, except ``solver_time_us``.
+inverse model's last actuator); time enters only as ``Inputs.t_s``; the solver time is measured
+by an injected ``timer`` (none: 0.0). Same sequence of inputs -> bit-identical outputs, except
+``solver_time_us``.
 
 What each mode commands:
 
@@ -41,7 +42,7 @@ from lcacc_ecu.core import lane
 from lcacc_ecu.core.envelope import Takeover, command_limits, next_takeover, required_decel
 from lcacc_ecu.core.inverse import InverseModel
 from lcacc_ecu.core.modes import ModeConditions, ModeState, degraded_flags, next_state
-from lcacc_ecu.core.mpc import Mpc, MpcRequest, MpcResult, VehiclePrediction
+from lcacc_ecu.core.mpc import Mpc, MpcRequest, MpcResult, Timer, VehiclePrediction
 from lcacc_ecu.core.params import Params
 from lcacc_ecu.core.types import Inputs, Mode, ObjectTrack, Outputs
 from lcacc_ecu.core.warning import LaneChangeAssessment, assess_lane_change
@@ -129,12 +130,16 @@ def mode_conditions(
 
 
 class Controller:
-    """The LCACC ECU's algorithm: ``step`` once per cycle (T = params.timing.T)."""
+    """The LCACC ECU's algorithm: ``step`` once per cycle (T = params.timing.T).
 
-    def __init__(self, params: Params) -> None:
+    ``timer``: a nanosecond counter (``time.perf_counter_ns``) the MPCs measure their solver
+    time with (``Outputs.solver_time_us``); without one that is 0.0."""
+
+    def __init__(self, params: Params, *, timer: Timer | None = None) -> None:
         self.params = params
+        self._timer = timer
         self._mpcs: dict[float, tuple[Mpc, Mpc]] = {}  # time gap -> (following, cruising) MPC
-        self._mpc_pair(effective_time_gap(params.following.tau, params))
+        self.mpc_pair(effective_time_gap(params.following.tau, params))
         self._weights = FollowingWeights(params.fuzzy)
         self._inverse = InverseModel(params.vehicle)
         self._lag = 1.0 - math.exp(-params.timing.T / params.powertrain.T_g)  # ZOH of the lag
@@ -159,13 +164,14 @@ class Controller:
     def state(self) -> ModeState:
         return self._state
 
-    def _mpc_pair(self, tau_s: float) -> tuple[Mpc, Mpc]:
+    def mpc_pair(self, tau_s: float) -> tuple[Mpc, Mpc]:
         """The MPCs for a time gap (built on first use, ~7 ms each): one that follows the
-        leaders, one that cruises at the set speed under the same constraints."""
+        leaders, one that cruises at the set speed under the same constraints. Public for
+        test equipment (the benchmark records the QPs the following MPC solves)."""
         pair = self._mpcs.get(tau_s)
         if pair is None:
             p = leader_floor_params(self.params, tau_s)
-            pair = self._mpcs[tau_s] = (Mpc(p), Mpc(p))
+            pair = self._mpcs[tau_s] = (Mpc(p, timer=self._timer), Mpc(p, timer=self._timer))
         return pair
 
     # --- the pieces ---------------------------------------------------------------------
@@ -246,7 +252,7 @@ class Controller:
         asks for less acceleration (a production ACC's min(a_cc, a_follow)). The cruising plan
         keeps every safety constraint; it governs while the leaders are far, so the set speed
         is a tracking target, not a bound the follower leans on (which chattered)."""
-        follow, cruise = self._mpc_pair(req.time_gap_s)
+        follow, cruise = self.mpc_pair(req.time_gap_s)
         if req.lambda_lo + req.lambda_ld <= 0.0:
             return cruise.solve(req)
         following = follow.solve(req)

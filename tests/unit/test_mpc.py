@@ -10,18 +10,11 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from lcacc_ecu.core.mpc import (
-    N_SLACK,
-    Mpc,
-    MpcRequest,
-    VehiclePrediction,
-    clip_plan,
-    condense,
-    discretise,
-    predict_vehicles,
-)
+from lcacc_ecu.core.hostmodel import condense, discretise, predict_vehicles
+from lcacc_ecu.core.mpc import Mpc, MpcRequest, VehiclePrediction, clip_plan
 from lcacc_ecu.core.params import Params
 from lcacc_ecu.core.qp import QpSolution, make_backend
+from lcacc_ecu.core.qpmaps import N_SLACK
 
 P0 = Params()
 T, NP = P0.timing.T, P0.timing.P
