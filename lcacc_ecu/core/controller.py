@@ -1,8 +1,12 @@
 """One controller cycle: Inputs -> lane progress -> warning -> modes -> weights -> MPC -> inverse.
 
-Pure apart from its own memory (mode state, the last a_x_des, the MPC warm start and the
-inverse model's last actuator); time enters only as ``Inputs.t_s``; the solver time is measured
-by an injected ``timer`` (none: 0.0). Same sequence of inputs -> bit-identical outputs, except
+Pure apart from its memory: the controller's own is one frozen :class:`ControllerMemory`
+value (mode state, the last a_x_des, the lag model and inner loop, the last good speed and gear,
+the takeover request, the inverse model's actuator in charge), replaced as a whole each cycle
+and readable/settable as ``Controller.memory``. The MPCs keep theirs inside themselves: the QP
+backends' warm starts and each MPC's last plan (its fallback), both reset with the memory when
+the system disengages. Time enters only as ``Inputs.t_s``; the solver time is measured by an
+injected ``timer`` (none: 0.0). Same sequence of inputs -> bit-identical outputs, except
 ``solver_time_us``.
 
 What each mode commands:
@@ -37,6 +41,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from dataclasses import dataclass, field
 
 from lcacc_ecu.core import lane
 from lcacc_ecu.core.envelope import Takeover, command_limits, next_takeover, required_decel
@@ -129,6 +134,22 @@ def mode_conditions(
     )
 
 
+@dataclass(frozen=True, slots=True)
+class ControllerMemory:
+    """Everything the controller carries from one cycle to the next (its MPCs' warm starts
+    and last plans aside: they live in the MPCs). Replaced as a whole each cycle; test
+    equipment sets it with ``ctrl.memory = dataclasses.replace(ctrl.memory, ...)``."""
+
+    state: ModeState = field(default_factory=ModeState)
+    u_prev: float = 0.0  # a_x_des applied last cycle (the jerk limit's reference)
+    a_model: float = 0.0  # state of the lag model a_x = K_g/(T_g s + 1) a_x_des
+    a_corr: float = 0.0  # inner acceleration loop: integral of (model - measured)
+    last_speed: float = 0.0  # last good host speed and gear (the brake ramps use them)
+    last_gear: int = 0
+    takeover: Takeover = field(default_factory=Takeover)  # the takeover request (envelope.py)
+    actuator: str | None = None  # the inverse model's actuator in charge (inverse.py)
+
+
 class Controller:
     """The LCACC ECU's algorithm: ``step`` once per cycle (T = params.timing.T).
 
@@ -147,22 +168,27 @@ class Controller:
 
     def reset(self) -> None:
         """Back to the freshly built state: OFF, no plan, no memory."""
-        self._state = ModeState()
-        self._u_prev = 0.0
-        self._a_model = 0.0  # state of the lag model a_x = K_g/(T_g s + 1) a_x_des
-        self._a_corr = 0.0  # inner acceleration loop: integral of (model - measured)
-        self._last_speed = 0.0
-        self._last_gear = 0
-        self._takeover = Takeover()
-        self._need = 0.0  # the leaders' required deceleration this cycle (envelope.py)
+        self._memory = ControllerMemory()
+        self._reset_mpcs()
+
+    def _reset_mpcs(self) -> None:
         for pair in self._mpcs.values():
             for mpc in pair:
                 mpc.reset()
-        self._inverse.reset()
 
     @property
     def state(self) -> ModeState:
-        return self._state
+        return self._memory.state
+
+    @property
+    def memory(self) -> ControllerMemory:
+        """The controller's memory after the last cycle."""
+        return self._memory
+
+    @memory.setter
+    def memory(self, memory: ControllerMemory) -> None:
+        """Continue from ``memory`` (test equipment: a state the bus could not produce)."""
+        self._memory = memory
 
     def mpc_pair(self, tau_s: float) -> tuple[Mpc, Mpc]:
         """The MPCs for a time gap (built on first use, ~7 ms each): one that follows the
@@ -197,10 +223,12 @@ class Controller:
             lam = self._weights.weights(progress, gap, rel)
         return (lam[0] if lo_ok else 0.0, lam[1] if ld_ok else 0.0)
 
-    def _authority(self, s: ModeState, inputs: Inputs, origin: bool) -> tuple[float, float, float]:
-        """(lowest, highest a_x_des, jerk limit) of this cycle: ISO 15622 at the current speed,
-        braking bounded in front of a closing Rd mid-manoeuvre; the hard limits while a
-        takeover request stands (updated here from the leaders' required deceleration)."""
+    def _authority(self, s: ModeState, inputs: Inputs, origin: bool, takeover: Takeover
+                   ) -> tuple[float, float, float, Takeover, float]:
+        """(lowest, highest a_x_des, jerk limit) of this cycle, the takeover request updated
+        from the leaders' required deceleration, and that deceleration. ISO 15622 at the
+        current speed, braking bounded in front of a closing Rd mid-manoeuvre; the hard limits
+        while a takeover request stands."""
         p, v = self.params, inputs.host.speed_mps
         e = p.envelope
         lim = command_limits(v, e)
@@ -209,18 +237,25 @@ class Controller:
             if used and track.usable:
                 need = max(need, required_decel(track.gap_m, v, track.speed_mps,
                                                 track.accel_mps2, e.min_gap_m))
-        self._need = need
-        self._takeover = next_takeover(self._takeover, need, lim.decel_mps2, inputs.t_s, e)
+        takeover = next_takeover(takeover, need, lim.decel_mps2, inputs.t_s, e)
         a_hi = min(p.comfort.a_max, lim.accel_mps2)
-        if self._takeover.active:
-            return -e.hard_decel_mps2, a_hi, e.hard_jerk_mps3
+        if takeover.active:
+            return -e.hard_decel_mps2, a_hi, e.hard_jerk_mps3, takeover, need
         a_lo = max(p.comfort.a_min, -lim.decel_mps2)
         if s.manoeuvre and rd_closing_inside(inputs.rd, v, p):
             a_lo = max(a_lo, -e.rd_brake_mps2)
-        return a_lo, a_hi, min(p.comfort.j_max, lim.jerk_mps3)
+        return a_lo, a_hi, min(p.comfort.j_max, lim.jerk_mps3), takeover, need
 
     def request(self, s: ModeState, inputs: Inputs, progress: float) -> MpcRequest:
-        """The MPC request for an engaged mode (pure given the controller's memory)."""
+        """The MPC request for an engaged mode (pure given the controller's memory; changes
+        nothing)."""
+        m = self._memory
+        return self._request(s, inputs, progress, m.a_model, m.u_prev, m.takeover)[0]
+
+    def _request(self, s: ModeState, inputs: Inputs, progress: float, a_h: float,
+                 u_prev: float, takeover: Takeover) -> tuple[MpcRequest, Takeover, float]:
+        """The MPC request, the updated takeover request and the leaders' required
+        deceleration (see :meth:`_authority`)."""
         p, d = self.params, inputs.driver
         lam_lo, lam_ld = self._lambdas(s, inputs, progress)
         v_set = min(d.set_speed_mps, p.modes.v_set_max_mps, s.cap_mps)
@@ -228,11 +263,11 @@ class Controller:
         # Once H's centre is across the line, the origin lane's vehicles are beside H's path,
         # not in it: Lo and Ro stop constraining (the fuzzy weights already neglect Lo there).
         origin = not (m and s.crossed)
-        a_lo, a_hi, jerk = self._authority(s, inputs, origin)
-        return MpcRequest(
+        a_lo, a_hi, jerk, takeover, need = self._authority(s, inputs, origin, takeover)
+        req = MpcRequest(
             v_h=inputs.host.speed_mps,
-            a_h=self._a_model,
-            u_prev=self._u_prev,
+            a_h=a_h,
+            u_prev=u_prev,
             v_set=v_set,
             time_gap_s=effective_time_gap(d.time_gap_s, p),
             lo=prediction(inputs.lo) if origin else None,
@@ -244,8 +279,9 @@ class Controller:
             safety=p.controller == "lcacc",
             a_bounds=(a_lo, a_hi),
             jerk_mps3=jerk,
-            gentle_recovery=not self._takeover.active,
+            gentle_recovery=not takeover.active,
         )
+        return req, takeover, need
 
     def _solve(self, req: MpcRequest) -> MpcResult:
         """ACC arbitration: following the leaders or cruising at the set speed, whichever
@@ -259,83 +295,84 @@ class Controller:
         cruising = cruise.solve(dataclasses.replace(req, lambda_lo=0.0, lambda_ld=0.0))
         return cruising if cruising.a_des < following.a_des else following
 
-    def _brake_ramp(self, target: float) -> tuple[float, float, float]:
-        """a_x_des one step towards ``target`` within the jerk the ECU may command at the last
-        good speed, throttle 0, brake alone."""
+    def _brake_ramp(self, target: float, u_prev: float, speed_mps: float, gear: int
+                    ) -> tuple[float, float, float]:
+        """a_x_des one step from ``u_prev`` towards ``target`` within the jerk the ECU may
+        command at the last good speed, throttle 0, brake alone."""
         p = self.params
-        jerk = min(p.comfort.j_max, command_limits(self._last_speed, p.envelope).jerk_mps3)
+        jerk = min(p.comfort.j_max, command_limits(speed_mps, p.envelope).jerk_mps3)
         du = jerk * p.timing.T
-        a = self._u_prev + min(max(target - self._u_prev, -du), du)
-        brake = self._inverse.brake_only(a, self._last_speed, self._last_gear)
+        a = u_prev + min(max(target - u_prev, -du), du)
+        brake = self._inverse.brake_only(a, speed_mps, gear)
         return a, 0.0, brake
-
-    def _fault_command(self) -> tuple[float, float, float]:
-        return self._brake_ramp(self.params.modes.fault_decel_mps2)
-
-    def _hold_command(self) -> tuple[float, float, float]:
-        return self._brake_ramp(min(self._u_prev, 0.0))
 
     # --- the cycle ----------------------------------------------------------------------
     def step(self, inputs: Inputs) -> Outputs:
         """One control cycle."""
         p = self.params
+        mem = self._memory
         host = inputs.host
         tau = effective_time_gap(inputs.driver.time_gap_s, p)
         v_h = host.speed_mps if _finite(host.speed_mps) else 0.0
         assessment = assess_lane_change(v_h, inputs.lo, inputs.ld, inputs.ro, inputs.rd,
                                         inputs.driver.style, p.mss, hold_gap(tau, v_h, p))
         cond = mode_conditions(inputs, assessment, p)
-        prev, s = self._state, next_state(self._state, cond, p)
-        self._state = s
+        prev, s = mem.state, next_state(mem.state, cond, p)
+        u_prev, a_model, a_corr = mem.u_prev, mem.a_model, mem.a_corr
+        last_speed, last_gear = mem.last_speed, mem.last_gear
+        takeover, actuator = mem.takeover, mem.actuator
         if cond.host_ok:
-            self._last_speed, self._last_gear = host.speed_mps, host.gear
+            last_speed, last_gear = host.speed_mps, host.gear
         if s.mode != prev.mode and s.mode in (Mode.OFF, Mode.FAULT):
-            for pair in self._mpcs.values():
-                for mpc in pair:
-                    mpc.reset()
-            self._inverse.reset()
-            self._takeover = Takeover()
+            self._reset_mpcs()
+            actuator = None
+            takeover = Takeover()
         disengaged = (Mode.OFF, Mode.FAULT)
         if prev.mode in disengaged and s.mode not in disengaged:  # engaging (host_ok is guaranteed)
-            self._a_model = host.accel_mps2
-            self._a_corr = 0.0
+            a_model = host.accel_mps2
+            a_corr = 0.0
             if prev.mode == Mode.OFF:  # from FAULT the command goes on from the brake ramp
-                self._u_prev = host.accel_mps2
+                u_prev = host.accel_mps2
 
         progress = self._progress(s, inputs)
         lam = (0.0, 0.0)
         result: MpcResult | None = None
         if s.mode == Mode.OFF:
             a_des, throttle, brake = 0.0, 0.0, 0.0
-            self._u_prev = host.accel_mps2 if cond.host_ok else 0.0
-            self._a_model = self._u_prev
+            u_prev = host.accel_mps2 if cond.host_ok else 0.0
+            a_model = u_prev
         elif s.mode == Mode.FAULT:
-            a_des, throttle, brake = self._fault_command()
-            self._u_prev = a_des
+            a_des, throttle, brake = self._brake_ramp(p.modes.fault_decel_mps2, u_prev,
+                                                      last_speed, last_gear)
+            u_prev = a_des
         elif s.holding:
-            a_des, throttle, brake = self._hold_command()
-            self._a_model += self._lag * (p.powertrain.K_g * a_des - self._a_model)
-            self._u_prev = a_des
+            a_des, throttle, brake = self._brake_ramp(min(u_prev, 0.0), u_prev, last_speed,
+                                                      last_gear)
+            a_model += self._lag * (p.powertrain.K_g * a_des - a_model)
+            u_prev = a_des
         else:
-            req = self.request(s, inputs, progress)
+            req, takeover, need = self._request(s, inputs, progress, a_model, u_prev, takeover)
             lam = (req.lambda_lo, req.lambda_ld)
             result = self._solve(req)
             a_des = result.a_des
-            if self._takeover.active:  # brake at least as the kinematics require, with margin
+            if takeover.active:  # brake at least as the kinematics require, with margin
                 e = p.envelope
-                floor = max(-e.takeover_brake_factor * self._need, -e.hard_decel_mps2,
-                            self._u_prev - e.hard_jerk_mps3 * p.timing.T)
+                floor = max(-e.takeover_brake_factor * need, -e.hard_decel_mps2,
+                            u_prev - e.hard_jerk_mps3 * p.timing.T)
                 a_des = min(a_des, floor)
             pt = p.powertrain
             # inner loop: the car should accelerate as the lag model says; integrate the miss
-            corr = self._a_corr + pt.accel_ki * p.timing.T * (self._a_model - host.accel_mps2)
-            self._a_corr = min(max(corr, -pt.accel_corr_max), pt.accel_corr_max)
-            self._a_model += self._lag * (pt.K_g * a_des - self._a_model)
-            throttle, brake = self._inverse.command(a_des + self._a_corr, host.speed_mps,
-                                                    host.gear, host.engine_speed_rpm)
-            self._u_prev = a_des
+            corr = a_corr + pt.accel_ki * p.timing.T * (a_model - host.accel_mps2)
+            a_corr = min(max(corr, -pt.accel_corr_max), pt.accel_corr_max)
+            a_model += self._lag * (pt.K_g * a_des - a_model)
+            throttle, brake, actuator = self._inverse.actuate(
+                a_des + a_corr, host.speed_mps, host.gear, host.engine_speed_rpm, actuator)
+            u_prev = a_des
         if cond.driver_ok and inputs.driver.gas_pedal:
             brake = 0.0  # driver override, also over the FAULT ramp
+        self._memory = ControllerMemory(
+            state=s, u_prev=u_prev, a_model=a_model, a_corr=a_corr, last_speed=last_speed,
+            last_gear=last_gear, takeover=takeover, actuator=actuator)
 
         sp = assessment.spacing
         return Outputs(
@@ -356,6 +393,6 @@ class Controller:
             valid=cond.host_ok and cond.driver_ok and not cond.lo_invalid
             and (cond.camera_ok or not (s.manoeuvre or prev.manoeuvre)),
             degraded=int(degraded_flags(s, cond)),
-            takeover=self._takeover.active and s.mode in (Mode.CC, Mode.ACC, Mode.LCACC),
+            takeover=takeover.active and s.mode in (Mode.CC, Mode.ACC, Mode.LCACC),
             time_gap_s=tau,
         )

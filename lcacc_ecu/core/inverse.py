@@ -107,7 +107,8 @@ def forward_accel(
 
 
 class InverseModel:
-    """a_des -> (throttle_deg, brake_pressure_pa); stateful only through the last actuator."""
+    """a_des -> (throttle_deg, brake_pressure_pa): :meth:`actuate` is pure (the last actuator
+    passed in and out), :meth:`command` keeps the last actuator itself."""
 
     def __init__(self, p: Vehicle) -> None:
         self.p = p
@@ -133,26 +134,34 @@ class InverseModel:
     def command(
         self, a_des: float, speed_mps: float, gear: int, engine_rpm: float
     ) -> tuple[float, float]:
-        """Throttle angle (deg) or brake pressure (Pa) realising ``a_des``; never both > 0."""
+        """Throttle angle (deg) or brake pressure (Pa) realising ``a_des``; never both > 0.
+        Remembers the actuator in charge (see :meth:`actuate` for the pure form)."""
+        throttle, brake, self._last = self.actuate(a_des, speed_mps, gear, engine_rpm, self._last)
+        return throttle, brake
+
+    def actuate(
+        self, a_des: float, speed_mps: float, gear: int, engine_rpm: float, last: str | None
+    ) -> tuple[float, float, str | None]:
+        """:meth:`command` without memory: the actuator in charge last cycle in (``None``:
+        none yet), (throttle, brake, the actuator in charge now) out."""
         if not math.isfinite(a_des):
-            return 0.0, 0.0
+            return 0.0, 0.0, last
         cal, p = self._cal, self.p
         v = _clean_speed(speed_mps)
         g = cal.gear(v, gear)
         a_coast = cal.coast_accel(v, g)
         band = p.switch_hysteresis_mps2
-        if self._last == "brake":
+        if last == "brake":
             use_throttle = a_des > a_coast + band
-        elif self._last == "throttle":
+        elif last == "throttle":
             use_throttle = a_des >= a_coast - band
         else:
             use_throttle = a_des >= a_coast
-        self._last = "throttle" if use_throttle else "brake"
         if not use_throttle:
             pressure = cal.m_eff * (a_coast - a_des) / p.brake_gain_n_per_pa
-            return 0.0, min(max(pressure, 0.0), p.brake_max_pa)
+            return 0.0, min(max(pressure, 0.0), p.brake_max_pa), "brake"
         torque = (cal.m_eff * a_des + cal.resistance(v)) / cal.ratio(g)
         drag = p.engine_drag_torque_nm
         frac = (torque + drag) / (cal.torque_max(v, g, engine_rpm) + drag)
         frac = min(max(frac, 0.0), 1.0)
-        return p.throttle_max_deg * frac ** (1.0 / p.throttle_exponent), 0.0
+        return p.throttle_max_deg * frac ** (1.0 / p.throttle_exponent), 0.0, "throttle"

@@ -123,6 +123,41 @@ def test_reset_replays_identically() -> None:
     assert first == second
 
 
+def test_memory_is_one_value_replaced_each_step_and_request_changes_nothing() -> None:
+    ctrl = Controller(P)
+    seq = [Inputs(t_s=0.05 * k, host=host(25.0), camera=camera(), driver=driver(),
+                  lo=obj(30.0 - 0.1 * k, 24.0)) for k in range(10)]
+    for i in seq:
+        before = ctrl.memory
+        ctrl.request(ctrl.state, i, 0.0)
+        assert ctrl.memory is before  # the request is pure
+        out = ctrl.step(i)
+        assert ctrl.memory is not before and ctrl.state is ctrl.memory.state
+        assert ctrl.memory.u_prev == out.a_des_mps2
+    # a controller continued from that memory (its MPCs fresh) commands what a reset one
+    # started from the same memory commands: the memory is all the controller carries
+    saved, nxt = ctrl.memory, dataclasses.replace(seq[-1], t_s=0.5)
+    ctrl.reset()
+    ctrl.memory = saved
+    other = Controller(P)
+    other.memory = saved
+    assert dataclasses.replace(ctrl.step(nxt), solver_time_us=0.0) == \
+        dataclasses.replace(other.step(nxt), solver_time_us=0.0)
+
+
+def test_solver_time_comes_from_the_injected_timer() -> None:
+    ticks = iter(range(0, 10**9, 1000))
+    i = Inputs(t_s=0.0, host=host(25.0), camera=camera(), driver=driver(), lo=obj(30.0, 24.0))
+    timed = Controller(P, timer=lambda: next(ticks))
+    untimed = Controller(P)
+    for k in range(3):
+        j = dataclasses.replace(i, t_s=0.05 * k)
+        a, b = timed.step(j), untimed.step(j)
+    assert a.mode == Mode.ACC and a.solver_time_us > 0.0  # 1000 ns per timer call
+    assert b.solver_time_us == 0.0
+    assert dataclasses.replace(a, solver_time_us=0.0) == b
+
+
 def test_mpc_acceleration_state_is_the_lag_model() -> None:
     ctrl = Controller(P)
     alpha = 1.0 - math.exp(-P.timing.T / P.powertrain.T_g)
@@ -309,4 +344,4 @@ def test_inner_acceleration_loop_removes_a_persistent_shortfall() -> None:
     ctrl = Controller(P)
     for _ in range(400):
         ctrl.step(inp)
-    assert ctrl._a_corr == pytest.approx(-P.powertrain.accel_corr_max)  # clamped, no windup
+    assert ctrl.memory.a_corr == pytest.approx(-P.powertrain.accel_corr_max)  # clamped, no windup

@@ -334,17 +334,17 @@ def test_lo_lost_caps_the_set_speed_at_the_speed_it_was_lost_at() -> None:
 def test_hold_keeps_braking_stops_accelerating_and_resumes_without_fault() -> None:
     ctrl = Controller(P)
     ctrl.step(inputs(lo=leader()))
-    ctrl._u_prev = -1.0  # braking when the bus stalls
+    ctrl.memory = dataclasses.replace(ctrl.memory, u_prev=-1.0)  # braking when the bus stalls
     held = [ctrl.step(inputs(lo=leader(), host_valid=False)) for _ in range(3)]
     assert [o.a_des_mps2 for o in held] == [-1.0, -1.0, -1.0]
     assert all(o.throttle_deg == 0.0 and o.brake_pressure_pa > 0.0 and o.mode == Mode.ACC
                for o in held)
     assert all(o.degraded == Degraded.HOST | Degraded.HOLD for o in held)
     assert ctrl.step(inputs(lo=leader())).degraded == 0
-    ctrl._u_prev = 1.0  # accelerating when the stall begins
+    ctrl.memory = dataclasses.replace(ctrl.memory, u_prev=1.0)  # accelerating at the stall
     coast = [ctrl.step(inputs(lo=leader(), host_valid=False)).a_des_mps2 for _ in range(6)]
     # the ramp's jerk is what the ECU may command at the last good speed (ISO 15622, margin)
-    du = command_limits(ctrl._last_speed, P.envelope).jerk_mps3 * P.timing.T
+    du = command_limits(ctrl.memory.last_speed, P.envelope).jerk_mps3 * P.timing.T
     assert coast == pytest.approx([max(1.0 - k * du, 0.0) for k in range(1, 7)])  # to 0, no lower
 
 

@@ -103,3 +103,17 @@ def test_brake_only_ignores_the_throttle_side() -> None:
     assert inv.brake_only(0.5, 20.0, 6) == 0.0
     a_coast = inv.coast_accel(20.0, 6)
     assert inv.brake_only(-3.0, 20.0, 6) == pytest.approx(1680 * (a_coast + 3.0) / 1.6e-3)
+
+
+def test_actuate_is_command_without_memory() -> None:
+    inv, pure = InverseModel(P), InverseModel(P)
+    last = None
+    for a in (0.5, -0.6, -0.75, -0.9, 0.1, -0.7, math.nan, -3.0):  # across the band and back
+        throttle, brake, now = pure.actuate(a, 25.0, 6, 2100.0, last)
+        assert inv.command(a, 25.0, 6, 2100.0) == (throttle, brake)
+        assert now == last if math.isnan(a) else now in ("throttle", "brake")
+        last = now
+    # what actuate was called with before does not matter: only the ``last`` passed in
+    for prev in (None, "throttle", "brake"):
+        assert pure.actuate(-0.7, 25.0, 6, 2100.0, prev) == \
+            InverseModel(P).actuate(-0.7, 25.0, 6, 2100.0, prev)
