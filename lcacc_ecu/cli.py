@@ -25,7 +25,8 @@ from lcacc_ecu.cli_options import (
     solver_option,
 )
 from lcacc_ecu.clock import Clock, LockstepClock, RealTimeClock
-from lcacc_ecu.core.params import ParamError, Params, load_params
+from lcacc_ecu.config import load_params
+from lcacc_ecu.core.params import ParamError, Params
 
 CLOCKS = ("realtime", "lockstep")
 

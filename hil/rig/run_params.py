@@ -9,7 +9,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from lcacc_ecu.core.params import Params, load_params
+from lcacc_ecu.config import load_params
+from lcacc_ecu.core.params import Params
 
 
 def run_params(params_file: str | Path | None) -> Params:

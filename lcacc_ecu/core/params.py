@@ -1,19 +1,18 @@
 """The one typed parameter set of the controller, with the source of every value.
 
 Each field carries ``source`` ("paper" or "chosen") and a one-line ``reason``; ``describe()``
-renders them (the docs page is generated from it). Defaults live here; ``load_params(path)``
-overrides any subset from a TOML file with the same section/field names. Invalid values raise
-:class:`ParamError` naming the field and the rule it broke.
+renders them (the docs page is generated from it). Defaults live here; :func:`params_from_dict`
+overrides any subset from a nested mapping with the same section/field names (a TOML file:
+``lcacc_ecu.config.load_params``). Invalid values raise :class:`ParamError` naming the field
+and the rule it broke.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field, fields
-from pathlib import Path
 from typing import Any
 
 
@@ -509,19 +508,6 @@ def params_from_dict(data: Mapping[str, Any], base: Params | None = None) -> Par
             sub[fname] = _coerce(f"{key}.{fname}", fvalue, getattr(section, fname))
         changes[key] = dataclasses.replace(section, **sub)
     return dataclasses.replace(base, **changes)
-
-
-def load_params(path: str | Path, base: Params | None = None) -> Params:
-    """Read a TOML override file; errors name the file and the field."""
-    path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise ParamError(str(path), f"not valid TOML: {exc}") from exc
-    try:
-        return params_from_dict(data, base)
-    except ParamError as exc:
-        raise ParamError(f"{path}: {exc.field}", exc.problem) from exc
 
 
 def describe(params: Params | None = None) -> Iterator[tuple[str, Any, str, str]]:

@@ -10,10 +10,15 @@ from pathlib import Path
 import lcacc_ecu
 
 PACKAGE = Path(lcacc_ecu.__file__).parent
-ALGORITHM = ("warning", "lane", "weights", "mpc", "qp", "modes", "inverse", "envelope",
-             "controller")
+ALGORITHM = ("params", "types", "warning", "lane", "weights", "hostmodel", "qpmaps", "mpc", "qp",
+             "modes", "inverse", "envelope", "controller")
+#: Bus, processes, clocks and files: the shell's (the core measures no time and reads no file;
+#: clocks are injected, parameter files are read by lcacc_ecu.config).
 IMPURE = {"can", "cantools", "socket", "threading", "subprocess", "pathlib", "os", "lcacc_ecu.can",
-          "lcacc_ecu.clock", "lcacc_ecu.node", "hil", "click"}
+          "lcacc_ecu.clock", "lcacc_ecu.node", "lcacc_ecu.config", "hil", "click", "time",
+          "datetime", "tomllib", "io", "shutil", "tempfile", "glob"}
+#: Calls that touch files whatever the import: ``open(...)``, ``path.read_text()``, ...
+FILE_CALLS = {"open", "read_text", "write_text", "read_bytes", "write_bytes"}
 
 
 def imported_modules(path: Path) -> set[str]:
@@ -38,6 +43,29 @@ def test_algorithm_modules_touch_no_bus_clock_or_files():
         mods = imported_modules(PACKAGE / "core" / f"{name}.py")
         hits = {m for m in mods if m in IMPURE or m.split(".")[0] in {"can", "hil", "click"}}
         assert not hits, f"core/{name}.py imports {sorted(hits)}"
+
+
+def _file_calls(path: Path) -> list[str]:
+    found = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Call):
+            f = node.func
+            name = f.id if isinstance(f, ast.Name) else f.attr if isinstance(f, ast.Attribute) \
+                else None
+            if name in FILE_CALLS:
+                found.append(f"{name} (line {node.lineno})")
+    return found
+
+
+def test_algorithm_modules_open_no_files():
+    for name in ALGORITHM:
+        calls = _file_calls(PACKAGE / "core" / f"{name}.py")
+        assert not calls, f"core/{name}.py touches files: {calls}"
+
+
+def test_every_core_module_is_checked():
+    modules = {p.stem for p in (PACKAGE / "core").glob("*.py")} - {"__init__"}
+    assert modules == set(ALGORITHM), sorted(modules ^ set(ALGORITHM))
 
 
 HIL = Path(__file__).resolve().parents[2] / "hil"
