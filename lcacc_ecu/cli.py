@@ -117,9 +117,7 @@ def stop_on_signals() -> StopFlag:
     stop = StopFlag()
 
     def handler(signum: int, _frame: object) -> None:
-        if stop.signum is None:
-            stop.signum = signum
-        stop._set = True
+        stop.set(signum)  # attribute assignments only, no lock
 
     signal.signal(signal.SIGINT, handler)
     signal.signal(signal.SIGTERM, handler)
