@@ -250,12 +250,13 @@ class Controller:
         """The MPC request for an engaged mode (pure given the controller's memory; changes
         nothing)."""
         m = self._memory
-        return self._request(s, inputs, progress, m.a_model, m.u_prev, m.takeover)[0]
+        tau = effective_time_gap(inputs.driver.time_gap_s, self.params)
+        return self._request(s, inputs, progress, tau, m.a_model, m.u_prev, m.takeover)[0]
 
-    def _request(self, s: ModeState, inputs: Inputs, progress: float, a_h: float,
+    def _request(self, s: ModeState, inputs: Inputs, progress: float, tau_s: float, a_h: float,
                  u_prev: float, takeover: Takeover) -> tuple[MpcRequest, Takeover, float]:
-        """The MPC request, the updated takeover request and the leaders' required
-        deceleration (see :meth:`_authority`)."""
+        """The MPC request for the effective time gap ``tau_s``, the updated takeover request
+        and the leaders' required deceleration (see :meth:`_authority`)."""
         p, d = self.params, inputs.driver
         lam_lo, lam_ld = self._lambdas(s, inputs, progress)
         v_set = min(d.set_speed_mps, p.modes.v_set_max_mps, s.cap_mps)
@@ -269,7 +270,7 @@ class Controller:
             a_h=a_h,
             u_prev=u_prev,
             v_set=v_set,
-            time_gap_s=effective_time_gap(d.time_gap_s, p),
+            time_gap_s=tau_s,
             lo=prediction(inputs.lo) if origin else None,
             ld=prediction(inputs.ld) if m else None,
             ro=prediction(inputs.ro) if m and origin else None,
@@ -351,7 +352,8 @@ class Controller:
             a_model += self._lag * (p.powertrain.K_g * a_des - a_model)
             u_prev = a_des
         else:
-            req, takeover, need = self._request(s, inputs, progress, a_model, u_prev, takeover)
+            req, takeover, need = self._request(s, inputs, progress, tau, a_model, u_prev,
+                                                takeover)
             lam = (req.lambda_lo, req.lambda_ld)
             result = self._solve(req)
             a_des = result.a_des
