@@ -19,12 +19,14 @@ object, its V2V frame is valid and reports the same OBJECT_ID; its age is the ol
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from enum import IntEnum
 
 import can
 
+from lcacc_ecu.can import e2e
 from lcacc_ecu.can.codec import Encoder
 from lcacc_ecu.can.dbc import load_database
 from lcacc_ecu.can.supervision import KINDS, Received, Supervisor
@@ -106,6 +108,7 @@ class DiagPage(IntEnum):
     TIMING = 0
     REJECTS = 1
     VALIDITY = 2
+    SECURITY = 3
 
 
 @dataclass(frozen=True, slots=True)
@@ -142,6 +145,11 @@ class EcuDiagnostics:
     input_valid_mask: int = 0  # bit n = ECU_CONSUMED[n] valid
     lost_frames: int = 0
     spoofed: int = 0  # received frames with an ECU transmit ID the ECU did not send
+    implausible_mask: int = 0  # bit 4*role + reason (lcacc_ecu.guard.Implausible)
+    foreign: bool = False  # lockout: a CRC-valid foreign sender of the ECU's IDs
+    bus_disturbed: bool = False  # minimal-risk hold during a bus disturbance
+    e2e_trips: int = 0
+    sync_ignored: int = 0
     valid: bool = False  # set when read from the bus
     age_s: float = math.inf
 
@@ -155,6 +163,10 @@ class EcuDiagnostics:
         lateness_us: float,
         deadline_misses: int,
         spoofed: int = 0,
+        implausible_mask: int = 0,
+        foreign: bool = False,
+        bus_disturbed: bool = False,
+        sync_ignored: int = 0,
     ) -> EcuDiagnostics:
         """The ECU node's own diagnostics from its supervisor and its timing measurements."""
         return cls(
@@ -165,6 +177,11 @@ class EcuDiagnostics:
             input_valid_mask=valid_mask(sup, now_s),
             lost_frames=sum(sup.lost_frames.values()),
             spoofed=spoofed,
+            implausible_mask=implausible_mask,
+            foreign=foreign,
+            bus_disturbed=bus_disturbed,
+            e2e_trips=sum(sup.e2e_trips.values()),
+            sync_ignored=sync_ignored,
         )
 
 
@@ -273,7 +290,7 @@ class Contract:
         return [cmd, st]
 
     def encode_diag(self, d: EcuDiagnostics) -> list[can.Message]:
-        """The three ECU_DIAG pages (timing, rejects, validity); send them back to back."""
+        """The four ECU_DIAG pages (timing, rejects, validity, security); back to back."""
         timing = self._sat("ECU_DIAG", dict(PAGE=DiagPage.TIMING, COMPUTE_TIME=d.compute_time_us,
                                             LATENESS=d.lateness_us,
                                             DEADLINE_MISSES=d.deadline_misses))
@@ -284,11 +301,16 @@ class Contract:
         validity = self._sat("ECU_DIAG", dict(PAGE=DiagPage.VALIDITY,
                                               INPUT_VALID=d.input_valid_mask & 0xFFFF,
                                               LOST_FRAMES=d.lost_frames, SPOOFED=d.spoofed))
-        return [timing, rejects, validity]
+        security = self._sat("ECU_DIAG", dict(PAGE=DiagPage.SECURITY,
+                                              IMPLAUSIBLE=d.implausible_mask & 0xFFFF,
+                                              FOREIGN=int(d.foreign),
+                                              BUS_DISTURBED=int(d.bus_disturbed),
+                                              E2E_TRIPS=d.e2e_trips, SYNC_IGNORED=d.sync_ignored))
+        return [timing, rejects, validity, security]
 
     def encode_sync(self, step: int, sim_time_s: float) -> can.Message:
-        """HIL_SYNC: step modulo 2**32, simulated time rounded to 1 ms."""
-        return self.encoder.encode("HIL_SYNC", dict(STEP=int(step) % 2**32,
+        """HIL_SYNC: step modulo 2**24, simulated time rounded to 1 ms (E2E protected)."""
+        return self.encoder.encode("HIL_SYNC", dict(STEP=int(step) % SYNC_STEP_MODULO,
                                                     SIM_TIME=round(sim_time_s * 1000) / 1000))
 
     def encode_inject(
@@ -393,7 +415,10 @@ def diagnostics_from(sup: Supervisor, now_s: float) -> EcuDiagnostics:
         deadline_misses=int(v.get("DEADLINE_MISSES", 0)),
         rejected={kind: int(v.get(sig, 0)) for kind, sig in _REJ_SIGNALS.items()},
         input_valid_mask=int(v.get("INPUT_VALID", 0)), lost_frames=int(v.get("LOST_FRAMES", 0)),
-        spoofed=int(v.get("SPOOFED", 0)), valid=r.valid, age_s=r.age_s,
+        spoofed=int(v.get("SPOOFED", 0)), implausible_mask=int(v.get("IMPLAUSIBLE", 0)),
+        foreign=bool(v.get("FOREIGN", 0)), bus_disturbed=bool(v.get("BUS_DISTURBED", 0)),
+        e2e_trips=int(v.get("E2E_TRIPS", 0)), sync_ignored=int(v.get("SYNC_IGNORED", 0)),
+        valid=r.valid, age_s=r.age_s,
     )
 
 
@@ -411,17 +436,78 @@ def message_id(name: str) -> int:
     return load_database().get_message_by_name(name).frame_id
 
 
-def sync_decoder() -> Callable[[can.Message], tuple[int, float] | None]:
-    """For the lock-step clock: (step, simulated time) of a well-formed HIL_SYNC frame."""
-    sync = load_database().get_message_by_name("HIL_SYNC")
+SYNC_STEP_MODULO = 2**24  # HIL_SYNC.STEP is 24 bits: 9.7 days of 20 Hz steps
+SYNC_RESYNC = 3  # out-of-sequence syncs that agree among themselves before the ECU follows them
+SYNC_RESYNC_SILENCE_S = 0.5  # ... and only once no in-sequence sync came for this long (wall)
 
-    def decode(msg: can.Message) -> tuple[int, float] | None:
-        if msg.arbitration_id != sync.frame_id or len(msg.data) != sync.length:
+
+class SyncGuard:
+    """For the lock-step clock: (step, simulated time) of a genuine HIL_SYNC frame, else None.
+
+    A sync counts only when its length and E2E CRC are right and its STEP continues the
+    sequence (last + 1 modulo 2**24) with a simulated time that does not go back: a forged
+    sync (a jump in time, a repeated or stale step) is no tick; it reaches supervision as a
+    bad HIL_SYNC frame and is counted in :attr:`ignored`. The first sync sets the reference;
+    ``SYNC_RESYNC`` out-of-sequence syncs in sequence with each other (a restarted time
+    master, syncs the ECU missed) re-synchronise, as AUTOSAR's E2E profile 2 does after a
+    wrong sequence, but only when the genuine sequence has been silent for
+    ``SYNC_RESYNC_SILENCE_S`` of wall time: while the real master ticks, a forger never wins.
+    """
+
+    def __init__(self, now: Callable[[], float] = time.monotonic) -> None:
+        self._now = now
+        self._last_wall = -math.inf
+        self._msg = load_database().get_message_by_name("HIL_SYNC")
+        self._data_id = e2e.fixed_data_id(self._msg)
+        self._last: tuple[int, float] | None = None
+        self._pending: list[tuple[int, float]] = []
+        self.ignored = 0
+        self.resyncs = 0
+
+    def reset(self) -> None:
+        self._last = None
+        self._pending = []
+
+    def _well_formed(self, msg: can.Message) -> tuple[int, float] | None:
+        sync = self._msg
+        if msg.arbitration_id != sync.frame_id or msg.is_extended_id \
+                or len(msg.data) != sync.length:
+            return None
+        data = bytes(msg.data)
+        if self._data_id is None or not e2e.crc_ok_id(data, self._data_id):
+            self.ignored += 1
             return None
         try:
-            values = sync.decode(bytes(msg.data), decode_choices=False)
+            values = sync.decode(data, decode_choices=False)
         except Exception:  # a malformed sync is no sync
+            self.ignored += 1
             return None
         return int(values["STEP"]), float(values["SIM_TIME"])
 
-    return decode
+    def __call__(self, msg: can.Message) -> tuple[int, float] | None:
+        got = self._well_formed(msg)
+        if got is None:
+            return None
+        now = self._now()
+        if self._last is None or _follows(self._last, got):
+            self._last, self._pending, self._last_wall = got, [], now
+            return got
+        self.ignored += 1
+        if self._pending and _follows(self._pending[-1], got):
+            self._pending.append(got)
+        else:
+            self._pending = [got]
+        if len(self._pending) >= SYNC_RESYNC and now - self._last_wall >= SYNC_RESYNC_SILENCE_S:
+            self.resyncs += 1
+            self._last, self._pending, self._last_wall = got, [], now
+            return got
+        return None
+
+
+def _follows(last: tuple[int, float], new: tuple[int, float]) -> bool:
+    return (new[0] - last[0]) % SYNC_STEP_MODULO == 1 and new[1] >= last[1]
+
+
+def sync_decoder() -> SyncGuard:
+    """For the lock-step clock: a :class:`SyncGuard` (genuine, in-sequence syncs only)."""
+    return SyncGuard()

@@ -1,13 +1,13 @@
 """One controller cycle: Inputs -> lane progress -> warning -> modes -> weights -> MPC -> inverse.
 
-Pure apart from its memory: the controller's own is one frozen :class:`ControllerMemory`
-value (mode state, the last a_x_des, the lag model and inner loop, the last good speed and gear,
-the takeover request, the inverse model's actuator in charge), replaced as a whole each cycle
-and readable/settable as ``Controller.memory``. The MPCs keep theirs inside themselves: the QP
-backends' warm starts and each MPC's last plan (its fallback), both reset with the memory when
-the system disengages. Time enters only as ``Inputs.t_s``; the solver time is measured by an
-injected ``timer`` (none: 0.0). Same sequence of inputs -> bit-identical outputs, except
-``solver_time_us``.
+Pure apart from its memory: the controller's own is one frozen :class:`ControllerMemory` value
+(mode state, the last a_x_des, the lag model and inner loop, the last good speed and gear, the
+takeover request, the inverse model's actuator in charge, the track and host-speed estimates),
+replaced as a whole each cycle and readable/settable as ``Controller.memory``. The MPCs keep
+theirs inside themselves: the QP backends' warm starts and each MPC's last plan (its fallback),
+both reset when the system disengages (OFF, FAULT) and by ``reset()``. Time enters only as
+``Inputs.t_s``; the solver time is measured by an injected ``timer`` (none: 0.0). Same sequence
+of inputs -> bit-identical outputs, except ``solver_time_us``.
 
 What each mode commands:
 
@@ -49,6 +49,7 @@ from lcacc_ecu.core.inverse import InverseModel
 from lcacc_ecu.core.modes import ModeConditions, ModeState, degraded_flags, next_state
 from lcacc_ecu.core.mpc import Mpc, MpcRequest, MpcResult, Timer, VehiclePrediction
 from lcacc_ecu.core.params import Params
+from lcacc_ecu.core.tracks import TrackEstimate, smooth_speed, smooth_track
 from lcacc_ecu.core.types import Inputs, Mode, ObjectTrack, Outputs
 from lcacc_ecu.core.warning import LaneChangeAssessment, assess_lane_change
 from lcacc_ecu.core.weights import FollowingWeights, acc_baseline_weights, fuzzy_inputs
@@ -148,6 +149,8 @@ class ControllerMemory:
     last_gear: int = 0
     takeover: Takeover = field(default_factory=Takeover)  # the takeover request (envelope.py)
     actuator: str | None = None  # the inverse model's actuator in charge (inverse.py)
+    tracks: tuple[TrackEstimate | None, ...] = (None,) * 4  # lo, ld, ro, rd (tracks.py)
+    v_est: float | None = None  # smoothed host speed (for the MPC)
 
 
 class Controller:
@@ -251,12 +254,15 @@ class Controller:
         nothing)."""
         m = self._memory
         tau = effective_time_gap(inputs.driver.time_gap_s, self.params)
-        return self._request(s, inputs, progress, tau, m.a_model, m.u_prev, m.takeover)[0]
+        return self._request(s, inputs, progress, tau, m.v_est, m.a_model, m.u_prev,
+                             m.takeover)[0]
 
-    def _request(self, s: ModeState, inputs: Inputs, progress: float, tau_s: float, a_h: float,
-                 u_prev: float, takeover: Takeover) -> tuple[MpcRequest, Takeover, float]:
-        """The MPC request for the effective time gap ``tau_s``, the updated takeover request
-        and the leaders' required deceleration (see :meth:`_authority`)."""
+    def _request(self, s: ModeState, inputs: Inputs, progress: float, tau_s: float,
+                 v_est: float | None, a_h: float, u_prev: float, takeover: Takeover
+                 ) -> tuple[MpcRequest, Takeover, float]:
+        """The MPC request for the effective time gap ``tau_s`` and the smoothed host speed
+        ``v_est`` (None: the measured one), the updated takeover request and the leaders'
+        required deceleration (see :meth:`_authority`)."""
         p, d = self.params, inputs.driver
         lam_lo, lam_ld = self._lambdas(s, inputs, progress)
         v_set = min(d.set_speed_mps, p.modes.v_set_max_mps, s.cap_mps)
@@ -266,7 +272,7 @@ class Controller:
         origin = not (m and s.crossed)
         a_lo, a_hi, jerk, takeover, need = self._authority(s, inputs, origin, takeover)
         req = MpcRequest(
-            v_h=inputs.host.speed_mps,
+            v_h=v_est if v_est is not None else inputs.host.speed_mps,
             a_h=a_h,
             u_prev=u_prev,
             v_set=v_set,
@@ -308,10 +314,32 @@ class Controller:
         return a, 0.0, brake
 
     # --- the cycle ----------------------------------------------------------------------
+    def _smoothed(self, inputs: Inputs, tracks: tuple[TrackEstimate | None, ...],
+                  v_est: float | None
+                  ) -> tuple[Inputs, tuple[TrackEstimate | None, ...], float | None]:
+        """The object tracks through their alpha-beta filters (tracks.py), their new estimates
+        and the host speed's (for the MPC)."""
+        T, tp = self.params.timing.T, self.params.tracks
+        host = inputs.host
+        if host.valid and _finite(host.speed_mps, host.accel_mps2):
+            v_est = smooth_speed(v_est, host.speed_mps, host.accel_mps2, T, tp.host_speed_gain)
+        else:
+            v_est = None
+        v_h = v_est if v_est is not None else 0.0
+        smoothed = []
+        estimates = []
+        for est, track in zip(tracks, (inputs.lo, inputs.ld, inputs.ro, inputs.rd), strict=True):
+            out, new = smooth_track(est, track, v_h, T, tp)
+            smoothed.append(out)
+            estimates.append(new)
+        return (dataclasses.replace(inputs, lo=smoothed[0], ld=smoothed[1], ro=smoothed[2],
+                                    rd=smoothed[3]), tuple(estimates), v_est)
+
     def step(self, inputs: Inputs) -> Outputs:
         """One control cycle."""
         p = self.params
         mem = self._memory
+        inputs, tracks, v_est = self._smoothed(inputs, mem.tracks, mem.v_est)
         host = inputs.host
         tau = effective_time_gap(inputs.driver.time_gap_s, p)
         v_h = host.speed_mps if _finite(host.speed_mps) else 0.0
@@ -352,8 +380,8 @@ class Controller:
             a_model += self._lag * (p.powertrain.K_g * a_des - a_model)
             u_prev = a_des
         else:
-            req, takeover, need = self._request(s, inputs, progress, tau, a_model, u_prev,
-                                                takeover)
+            req, takeover, need = self._request(s, inputs, progress, tau, v_est, a_model,
+                                                u_prev, takeover)
             lam = (req.lambda_lo, req.lambda_ld)
             result = self._solve(req)
             a_des = result.a_des
@@ -374,7 +402,8 @@ class Controller:
             brake = 0.0  # driver override, also over the FAULT ramp
         self._memory = ControllerMemory(
             state=s, u_prev=u_prev, a_model=a_model, a_corr=a_corr, last_speed=last_speed,
-            last_gear=last_gear, takeover=takeover, actuator=actuator)
+            last_gear=last_gear, takeover=takeover, actuator=actuator, tracks=tracks,
+            v_est=v_est)
 
         sp = assessment.spacing
         return Outputs(

@@ -196,7 +196,7 @@ def test_diagnostics_round_trip_and_saturate() -> None:
     assert d.input_valid_mask == (1 << len(ECU_CONSUMED)) - 1
     plant = Supervisor(PLANT_CONSUMED)
     frames = Contract().encode_diag(d)
-    assert len(frames) == 3
+    assert len(frames) == 4  # timing, rejects, validity, security
     for f in frames:
         assert plant.feed(f, 0.0)
     got = diagnostics_from(plant, 0.0)
@@ -233,5 +233,5 @@ def test_injection_round_trip() -> None:
 
 
 def test_sync_wraps_and_rounds_to_milliseconds() -> None:
-    values = decode(Contract().encode_sync(2**32 + 5, 12.3456))[1]
-    assert values == {"STEP": 5, "SIM_TIME": pytest.approx(12.346)}
+    values = decode(Contract().encode_sync(2**24 + 5, 12.3456))[1]
+    assert values["STEP"] == 5 and values["SIM_TIME"] == pytest.approx(12.346)
