@@ -25,7 +25,8 @@ from lcacc_ecu.cli_options import (
     solver_option,
 )
 from lcacc_ecu.clock import Clock, LockstepClock, RealTimeClock
-from lcacc_ecu.core.params import ParamError, Params, load_params
+from lcacc_ecu.config import load_params
+from lcacc_ecu.core.params import ParamError, Params
 
 CLOCKS = ("realtime", "lockstep")
 
@@ -116,9 +117,7 @@ def stop_on_signals() -> StopFlag:
     stop = StopFlag()
 
     def handler(signum: int, _frame: object) -> None:
-        if stop.signum is None:
-            stop.signum = signum
-        stop._set = True
+        stop.set(signum)  # attribute assignments only, no lock
 
     signal.signal(signal.SIGINT, handler)
     signal.signal(signal.SIGTERM, handler)
