@@ -8,37 +8,15 @@
 
 from __future__ import annotations
 
-import argparse
-import sys
-from pathlib import Path
+from region_tool import region_main
 
 from hil.judge.expectations import KINDS  # noqa: F401  (registers every kind)
 from hil.judge.registry import region_up_to_date, render_table, replace_region
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    group = parser.add_mutually_exclusive_group()
-    group.add_argument("--check", metavar="FILE", help="exit 1 if FILE's table region is stale")
-    group.add_argument("--write", metavar="FILE", help="rewrite FILE's table region")
-    args = parser.parse_args(argv)
-    try:
-        if args.check:
-            if region_up_to_date(Path(args.check).read_text(encoding="utf-8")):
-                return 0
-            print(f"{args.check}: expectation table out of date; run "
-                  f"python tools/expectation_table.py --write {args.check}", file=sys.stderr)
-            return 1
-        if args.write:
-            path = Path(args.write)
-            path.write_text(replace_region(path.read_text(encoding="utf-8"), render_table()),
-                            encoding="utf-8")
-            return 0
-    except (OSError, ValueError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    print(render_table())
-    return 0
+    return region_main(__doc__ or "", "tools/expectation_table.py", "expectation table",
+                       render_table, region_up_to_date, replace_region, argv)
 
 
 if __name__ == "__main__":

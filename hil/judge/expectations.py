@@ -142,6 +142,31 @@ _kind("no_warning_while", "the warning is never on in the window (and, with `pha
       aliases=("no_warning",))
 
 
+def _takeover_within(rows: Sequence[Row], p: Mapping[str, Any], ctx: JudgeContext) -> Any:
+    """Delay from ``after_s`` to the first row with the ECU's takeover request on."""
+    t0 = p["after_s"]
+    hit = _first(rows, lambda r: _f(r, "t_s") >= t0 - 1e-9 and int(_f(r, "takeover")) != 0)
+    if hit is None:
+        return False, None, p["within_s"]
+    delay = _f(hit, "t_s") - t0
+    return delay <= p["within_s"] + 1e-9, delay, p["within_s"]
+
+
+_kind("takeover_within", "the ECU requests a takeover within `within_s` of `after_s` (a "
+      "situation beyond ACC authority: ISO 15622 asks the driver to act) (value: delay)",
+      _takeover_within,
+      Field("after_s", "number", "the moment the situation arises", unit="s", ge=0.0),
+      Field("within_s", "number", "longest accepted delay", unit="s", gt=0.0))
+
+
+def _no_takeover(rows: Sequence[Row], p: Mapping[str, Any], ctx: JudgeContext) -> Any:
+    return _count(rows, lambda r: int(_f(r, "takeover")) != 0)
+
+
+_kind("no_takeover", "the ECU never requests a takeover in the window: the situation is "
+      "within ACC authority (value: rows with a request)", _no_takeover)
+
+
 # ---------------------------------------------------------------------------- gaps
 def _safe_gap_margin(rows: Sequence[Row], p: Mapping[str, Any], ctx: JudgeContext) -> Any:
     """min over time of gap - max(thw * v_follower, ttc * closing speed), where the role exists.

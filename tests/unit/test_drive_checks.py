@@ -329,3 +329,17 @@ def test_a_run_that_sat_in_fault_fails_unless_the_scenario_injects_faults() -> N
     (exp,) = [r for r in evaluate(faulty.expectations, fault_rows, P)
               if r.name == "no_fault_mode"]
     assert exp.passed and exp.value == pytest.approx(0.5) and exp.limit is None
+
+
+def test_takeover_within_and_no_takeover() -> None:
+    tk = [1.0 if i >= 13 else 0.0 for i in range(40)]  # on from 1.3 s
+    data = rows(40, dt=0.1, takeover=tk)
+    on_time = evaluate([Expectation("takeover_within", "t", {"after_s": 1.0, "within_s": 0.5})],
+                       data, P)[0]
+    assert on_time.passed and on_time.value == pytest.approx(0.3)
+    late = evaluate([Expectation("takeover_within", "t", {"after_s": 0.5, "within_s": 0.5})],
+                    data, P)[0]
+    assert not late.passed and late.value == pytest.approx(0.8)
+    never = evaluate([Expectation("no_takeover", "n", {})], data, P)[0]
+    assert not never.passed and never.value == 27.0
+    assert evaluate([Expectation("no_takeover", "n", {})], rows(40, dt=0.1), P)[0].passed
