@@ -101,6 +101,14 @@ def leader_floor_params(p: Params, tau_s: float) -> Params:
                                                 thw_ld=min(sf.thw_ld, floor)))
 
 
+def without_weights(req: MpcRequest) -> MpcRequest:
+    """``req`` following nobody (the cruising plan's request). The constructor, because
+    ``dataclasses.replace`` costs ~7 us a call; a test pins it to the replace result."""
+    return MpcRequest(req.v_h, req.a_h, req.u_prev, req.v_set, req.time_gap_s, req.lo, req.ld,
+                      req.ro, req.rd, 0.0, 0.0, req.safety, req.tracking_limits, req.a_bounds,
+                      req.jerk_mps3, req.gentle_recovery)
+
+
 def rd_closing_inside(rd: ObjectTrack, v_h: float, p: Params) -> bool:
     """Rd usable, faster than H and inside its eq. 11 safe distance to H."""
     if not rd.usable or rd.speed_mps <= v_h:
@@ -299,7 +307,7 @@ class Controller:
         if req.lambda_lo + req.lambda_ld <= 0.0:
             return cruise.solve(req)
         following = follow.solve(req)
-        cruising = cruise.solve(dataclasses.replace(req, lambda_lo=0.0, lambda_ld=0.0))
+        cruising = cruise.solve(without_weights(req))
         return cruising if cruising.a_des < following.a_des else following
 
     def _brake_ramp(self, target: float, u_prev: float, speed_mps: float, gear: int
@@ -332,8 +340,8 @@ class Controller:
             out, new = smooth_track(est, track, v_h, T, tp)
             smoothed.append(out)
             estimates.append(new)
-        return (dataclasses.replace(inputs, lo=smoothed[0], ld=smoothed[1], ro=smoothed[2],
-                                    rd=smoothed[3]), tuple(estimates), v_est)
+        return (Inputs(inputs.t_s, inputs.host, inputs.camera, inputs.driver, *smoothed),
+                tuple(estimates), v_est)
 
     def step(self, inputs: Inputs) -> Outputs:
         """One control cycle."""

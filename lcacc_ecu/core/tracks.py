@@ -12,7 +12,6 @@ value the controller keeps; time enters as ``T``.
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 
 from lcacc_ecu.core.params import Tracks
@@ -60,6 +59,7 @@ def smooth_track(prev: TrackEstimate | None, meas: ObjectTrack, v_h: float, T: f
     accel += gain * innovation
     gap, speed = max(gap, 0.0), max(speed, 0.0)
     est = TrackEstimate(meas.object_id, gap, speed, accel)
-    out = dataclasses.replace(meas, gap_m=gap, speed_mps=speed, accel_mps2=accel,
-                              rel_speed_mps=speed - v_h)
+    # the constructor, not dataclasses.replace: this runs four times a cycle (~5 us saved each)
+    out = ObjectTrack(meas.present, meas.valid, meas.age_s, gap, speed - v_h, speed, accel,
+                      meas.lane, meas.object_id)
     return out, est

@@ -131,3 +131,15 @@ def test_controller_reports_the_gap_it_targets_and_raises_takeover_for_a_stopped
     steps = [b.a_des_mps2 - a.a_des_mps2 for a, b in pairwise(outs)]
     assert min(steps) < -P.comfort.j_max * P.timing.T  # beyond the ACC's jerk: hard authority
     assert min(o.a_des_mps2 for o in outs) >= -E.hard_decel_mps2 - 1e-9
+
+
+def test_the_cruising_request_is_the_following_one_without_weights() -> None:
+    import dataclasses
+
+    from lcacc_ecu.core.controller import without_weights
+    from lcacc_ecu.core.mpc import MpcRequest, VehiclePrediction
+
+    veh = VehiclePrediction(30.0, 20.0, -0.5)
+    req = MpcRequest(21.0, 0.2, -0.3, 25.0, 1.2, veh, veh, veh, veh, 0.7, 0.2, False, False,
+                     (-3.0, 1.5), 2.2, False)
+    assert without_weights(req) == dataclasses.replace(req, lambda_lo=0.0, lambda_ld=0.0)

@@ -61,3 +61,15 @@ def test_a_measurement_outside_the_gates_is_another_object() -> None:
     assert out.gap_m == 40.0 and est == TrackEstimate(7, 40.0, 25.0, 0.0)
     out, est = smooth_track(prev, track(60.0, 0.0), 25.0, T, P)  # the speed jumps 25 m/s
     assert out.speed_mps == 0.0 and est.speed_mps == 0.0
+
+
+def test_the_smoothed_track_keeps_every_other_field() -> None:
+    import dataclasses
+
+    from lcacc_ecu.core.types import Lane
+
+    meas = dataclasses.replace(track(29.0, 21.0, 0.6), age_s=0.04, lane=Lane.LEFT)
+    out, est = smooth_track(TrackEstimate(7, 30.0, 20.0, 0.4), meas, 22.0, T, P)
+    assert out == dataclasses.replace(meas, gap_m=est.gap_m, speed_mps=est.speed_mps,
+                                      accel_mps2=est.accel_mps2,
+                                      rel_speed_mps=est.speed_mps - 22.0)
