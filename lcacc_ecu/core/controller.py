@@ -21,7 +21,14 @@ What each mode commands:
   a_x_des ramps within the jerk limit to min(last a_x_des, 0): braking is kept, acceleration
   ends (the car coasts). Realised by the brake alone from the last good speed and gear.
 - Lo lost: the MPC's set speed is capped at ``ModeState.cap_mps`` (the speed when Lo was lost).
-- CC / ACC / LCACC: the MPC. ACC follows Lo only (weights 1/0, Lo's safety constraint). CC
+- Every cycle first smooths the object tracks and the host speed (tracks.py) and derives the
+  time gap the ECU targets (the driver's, clamped and rounded; eq. 11's leader THW floors are
+  ordered below it, one MPC pair per gap).
+- CC / ACC / LCACC: the MPC, inside this cycle's authority (envelope.py: ISO 15622 at the
+  current speed, or the hard limits while a takeover request stands, when the command is also
+  at least the kinematically required deceleration). While following, a plan that follows and
+  one that cruises at the set speed are both solved and the smaller first input wins (ACC
+  arbitration). ACC follows Lo only (weights 1/0, Lo's safety constraint). CC
   follows nobody (weights 0/0: the MPC tracks the set speed) but a present Lo still constrains.
   During a manoeuvre (LCACC, or CC inside a manoeuvre) Ld, Ro and Rd are passed too, so their
   safety constraints apply; outside a manoeuvre they are not (rear vehicles constrain only in
