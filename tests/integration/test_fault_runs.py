@@ -132,10 +132,13 @@ def test_ecu_keeps_cycling_and_within_limits_under_100k_random_frames(tmp_path) 
             rng = random.Random(8)
             for _ in range(n_frames):
                 tx.send(_random_frame(rng, consumed))
-            time.sleep(0.5)  # let it drain and cycle on
+            # still cycling after the flood: 20 more commands (1 s of cycles, by when the
+            # backlog is drained); a generous deadline, since a loaded machine drains slowly
             before = len(commands)
-            time.sleep(0.5)
-            assert len(commands) > before  # still cycling after the flood
+            end = time.monotonic() + 30
+            while len(commands) < before + 20 and time.monotonic() < end:
+                time.sleep(0.05)
+            assert len(commands) >= before + 20
             assert ecu.poll() is None
         finally:
             _stop(ecu)
