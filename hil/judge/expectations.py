@@ -61,6 +61,17 @@ def _first(rows: Sequence[Row], pred: Callable[[Row], bool]) -> Row | None:
     return next((r for r in rows if pred(r)), None)
 
 
+def _delay(rows: Sequence[Row], t0: float, pred: Callable[[Row], bool],
+           within_s: float) -> tuple[bool, Any, Any]:
+    """(passed, delay, limit): the first row at or after ``t0`` where ``pred`` holds comes
+    within ``within_s`` (no such row: failed, delay None)."""
+    hit = _first(rows, lambda r: _f(r, "t_s") >= t0 - 1e-9 and pred(r))
+    if hit is None:
+        return False, None, within_s
+    delay = _f(hit, "t_s") - t0
+    return delay <= within_s + 1e-9, delay, within_s
+
+
 def _intent(rows: Sequence[Row]) -> Row | None:
     return _first(rows, lambda r: int(_f(r, "turn_signal")) != 0)
 
@@ -114,11 +125,7 @@ def _warning_within(rows: Sequence[Row], p: Mapping[str, Any], ctx: JudgeContext
         t0 = None if intent is None else _f(intent, "t_s")
     if t0 is None:
         return False, None, p["within_s"]
-    warn = _first(rows, lambda r: _f(r, "t_s") >= t0 - 1e-9 and int(_f(r, "warning")) != 0)
-    if warn is None:
-        return False, None, p["within_s"]
-    delay = _f(warn, "t_s") - t0
-    return delay <= p["within_s"] + 1e-9, delay, p["within_s"]
+    return _delay(rows, t0, lambda r: int(_f(r, "warning")) != 0, p["within_s"])
 
 
 _kind("warning_within", "a warning comes within `within_s` of the first turn signal in the "
@@ -144,12 +151,7 @@ _kind("no_warning_while", "the warning is never on in the window (and, with `pha
 
 def _takeover_within(rows: Sequence[Row], p: Mapping[str, Any], ctx: JudgeContext) -> Any:
     """Delay from ``after_s`` to the first row with the ECU's takeover request on."""
-    t0 = p["after_s"]
-    hit = _first(rows, lambda r: _f(r, "t_s") >= t0 - 1e-9 and int(_f(r, "takeover")) != 0)
-    if hit is None:
-        return False, None, p["within_s"]
-    delay = _f(hit, "t_s") - t0
-    return delay <= p["within_s"] + 1e-9, delay, p["within_s"]
+    return _delay(rows, p["after_s"], lambda r: int(_f(r, "takeover")) != 0, p["within_s"])
 
 
 _kind("takeover_within", "the ECU requests a takeover within `within_s` of `after_s` (a "
@@ -371,11 +373,7 @@ def _fault_detected(rows: Sequence[Row], p: Mapping[str, Any], ctx: JudgeContext
         lost = bool(was_valid) and not int(_f(r, "ecu_input_valid")) >> bit & 1
         return _f(r, "ecu_rejects") > rejects0 or lost
 
-    hit = _first(after, seen)
-    if hit is None:
-        return False, None, p["within_s"]
-    latency = _f(hit, "t_s") - p["at_s"]
-    return latency <= p["within_s"] + 1e-9, latency, p["within_s"]
+    return _delay(after, p["at_s"], seen, p["within_s"])
 
 
 FAULT = Field("fault", "integer", "index into `[[faults]]`", default=0, ge=0)
@@ -394,11 +392,8 @@ def _resolve_degraded(p: dict[str, Any], ctx: Context) -> dict[str, Any]:
 def _degraded(rows: Sequence[Row], p: Mapping[str, Any], ctx: JudgeContext) -> Any:
     """Latency from the fault's start to the ECU reporting the Degraded flag."""
     _, after = _after(rows, p["at_s"])
-    hit = _first(after, lambda r: int(_f(r, "degraded")) & p["mask"] != 0)
-    if hit is None:
-        return False, None, p["within_s"]
-    latency = _f(hit, "t_s") - p["at_s"]
-    return latency <= p["within_s"] + 1e-9, latency, p["within_s"]
+    return _delay(after, p["at_s"], lambda r: int(_f(r, "degraded")) & p["mask"] != 0,
+                  p["within_s"])
 
 
 _kind("degraded", "the ECU reports that `Degraded` bit (ECU_STATUS.DEGRADED) within "
