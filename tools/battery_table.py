@@ -25,6 +25,8 @@ import tempfile
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+from lcacc_ecu.can.table import replace_between
+
 BEGIN = "<!-- BEGIN BATTERY TABLE -->"
 END = "<!-- END BATTERY TABLE -->"
 CONTROLLERS = ("lcacc", "acc")
@@ -138,11 +140,8 @@ def render_table(results: dict[tuple[str, str], dict], names: tuple[str, ...]) -
 
 
 def replace_region(text: str, content: str) -> str:
-    """``text`` with the marked region replaced by ``content``; ValueError if markers are off."""
-    start, end = text.find(BEGIN), text.find(END)
-    if start < 0 or end < 0 or end < start:
-        raise ValueError(f"markers {BEGIN} ... {END} missing or out of order")
-    return text[: start + len(BEGIN)] + "\n" + content + "\n" + text[end:]
+    """``text`` with the battery-table region replaced by ``content``."""
+    return replace_between(text, BEGIN, END, content)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -18,6 +18,8 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from lcacc_ecu.can.table import replace_between
+
 Row = Mapping[str, Any]
 REQUIRED: Any = type("Required", (), {"__repr__": lambda self: "required"})()
 #: Keys every expectation table may have besides its kind's own parameters.
@@ -328,10 +330,7 @@ def render_table() -> str:
 
 def replace_region(text: str, table: str) -> str:
     """``text`` with the generated region replaced by ``table``."""
-    start, end = text.find(BEGIN), text.find(END)
-    if start < 0 or end < start:
-        raise ValueError(f"no region {BEGIN!r} ... {END!r}")
-    return text[:start] + BEGIN + "\n" + table + "\n" + text[end:]
+    return replace_between(text, BEGIN, END, table)
 
 
 def region_up_to_date(text: str) -> bool:

@@ -63,12 +63,18 @@ def render_table(db: Database | None = None) -> str:
     return "\n".join(lines)
 
 
+def replace_between(text: str, begin: str, end: str, content: str) -> str:
+    """``text`` with what stands between the markers ``begin`` and ``end`` replaced by
+    ``content`` (the generated-docs regions of every table tool); ValueError if they are off."""
+    start, stop = text.find(begin), text.find(end)
+    if start < 0 or stop < 0 or stop < start:
+        raise ValueError(f"markers {begin} ... {end} not found in order")
+    return text[: start + len(begin)] + "\n" + content + "\n" + text[stop:]
+
+
 def replace_region(text: str, content: str) -> str:
-    """``text`` with the marked region replaced by ``content``; ValueError if markers are off."""
-    start, end = text.find(BEGIN), text.find(END)
-    if start < 0 or end < 0 or end < start:
-        raise ValueError(f"markers {BEGIN} ... {END} not found in order")
-    return text[: start + len(BEGIN)] + "\n" + content + "\n" + text[end:]
+    """``text`` with the message-table region replaced by ``content``."""
+    return replace_between(text, BEGIN, END, content)
 
 
 def region_up_to_date(text: str, db: Database | None = None) -> bool:
