@@ -127,9 +127,11 @@ def attack_flood(bus: can.BusABC, clock: _Clock, rate: float = 20_000.0,
 def attack_sync(bus: can.BusABC, clock: _Clock) -> dict[str, Any]:
     _wait_sim(bus, clock, AT_S)
     enc = Encoder()
-    for k in range(20):  # CRC-valid syncs far ahead in time and step
+    # CRC-valid syncs far ahead in time and step, 5 ms apart: a lock-step run covers its
+    # remaining seconds in well under one wall second, so a slower burst may outlive the run
+    for k in range(20):
         bus.send(enc.encode("HIL_SYNC", {"STEP": 100_000 + k, "SIM_TIME": 5000.0 + k}))
-        time.sleep(0.05)
+        time.sleep(0.005)
     return {"frames": 20}
 
 
