@@ -20,11 +20,14 @@ from lcacc_ecu.cli_options import (
     CleanGroup,
     ConfigError,
     bus_options,
+    check_rt_clock,
     check_writable,
     open_cli_bus,
     params_option,
+    rt_options,
     solver_option,
 )
+from lcacc_ecu.rt import DEFAULT_PRIORITY
 
 if TYPE_CHECKING:
     from lcacc_ecu.core.params import Params
@@ -93,9 +96,11 @@ def scenarios_command() -> None:
 @click.option("--lockstep-timeout", type=click.FloatRange(min=0.1, max=3600.0), default=10.0,
               show_default=True, help="Lock-step: the ECU waits this long for a paused plant "
               "(debugger, SIGSTOP) before taking its safe state.")
+@rt_options(DEFAULT_PRIORITY, "SCHED_FIFO priority of the ECU; the plant runs one below",
+            min_priority=2)
 def run_command(scenario: str, bus_opts: BusOptions, controller: str, clock: str,
                 out_dir: Path | None, params_file: str | None, solver: str | None,
-                quiet: bool, lockstep_timeout: float) -> None:
+                quiet: bool, lockstep_timeout: float, rt_request) -> None:
     """Run SCENARIO (a built-in name or a TOML file) with the ECU and plant as processes.
 
     Writes bus.blf, trace.csv and summary.json to the results folder (moved into place at the
@@ -103,16 +108,23 @@ def run_command(scenario: str, bus_opts: BusOptions, controller: str, clock: str
     error, 130/143 interrupted by SIGINT/SIGTERM (summary.json says how far it got).
     """
     from hil.rig.launcher import RunConfig, run
+    from lcacc_ecu.rt import FIX_HINT
 
+    check_rt_clock(rt_request, clock)
     sc = _load(scenario)
     _params(params_file)
     out = out_dir or Path("out") / f"{sc.name}-{controller}"
     cfg = RunConfig(sc, scenario, controller, clock, bus_opts, out, params_file, solver,
-                    progress=not quiet, lockstep_timeout_s=lockstep_timeout)
+                    progress=not quiet, lockstep_timeout_s=lockstep_timeout, rt=rt_request)
     result = run(cfg)
     s = result.summary
     if result.error:
         click.echo(f"error: {result.error}", err=True)
+    refused = {n: r["fallback_reason"] for n, r in (s.get("rt") or {}).items()
+               if r and r.get("fallback_reason")}
+    if refused:  # the nodes said so in their logs; the user hears it once, here
+        click.echo("warning: --rt not fully applied (" + "; ".join(
+            f"{n}: {why}" for n, why in refused.items()) + f"): {FIX_HINT}", err=True)
     if s.get("interrupted"):
         click.echo(f"{s['scenario']} [{controller}, {clock}]: interrupted by {s['interrupted']} "
                    f"after {s['sim_time_s']:.1f} s simulated: partial results "
@@ -141,13 +153,18 @@ def run_command(scenario: str, bus_opts: BusOptions, controller: str, clock: str
               "Default: the scenario's watchdog_s (0.3 s).")
 @params_option("TOML file overriding ECU parameters (the ECU's --params file: the driver "
                "completes a lane change by its modes.lane_done_offset_m).")
+@rt_options(DEFAULT_PRIORITY - 1, "SCHED_FIFO priority of the plant, one below the ECU's")
 def plant_command(scenario: str, bus_opts: BusOptions, clock: str, trace_path: Path | None,
                   result_path: Path | None, watchdog: float | None,
-                  params_file: str | None) -> None:
-    """Run the plant simulator for SCENARIO on a bus (time master in lock-step)."""
+                  params_file: str | None, rt_request) -> None:
+    """Run the plant simulator for SCENARIO on a bus (time master in lock-step).
+
+    In real time the plant starts stepping once the ECU's first ECU_STATUS is on the bus."""
     from hil.rig.plant_node import EcuMissing, PlantNode
+    from lcacc_ecu import rt
     from lcacc_ecu.can.contract import PLANT_CONSUMED
 
+    check_rt_clock(rt_request, clock)
     sc = _load(scenario)
     params = _params(params_file)
     if abs(params.timing.T - sc.step_s) > 1e-9:
@@ -158,14 +175,17 @@ def plant_command(scenario: str, bus_opts: BusOptions, clock: str, trace_path: P
             check_writable(path, what)
     bus = _open(bus_opts, consumed=PLANT_CONSUMED)
     stop = stop_on_signals()
+    rt_state = rt.apply(rt_request, lambda text: click.echo(text, err=True), "plant")
     try:
         node = PlantNode(bus, sc, params, clock=clock, watchdog_s=watchdog,
-                         trace_path=trace_path, result_path=result_path)
+                         trace_path=trace_path, result_path=result_path, rt=rt_state)
     except OSError as exc:
         bus.shutdown()
         raise ConfigError(f"--trace {trace_path}: {disk_error_text(exc)}") from exc
     code = 0
     try:
+        if rt_request.rt:
+            rt_state.gc.start()  # start-up done: freeze the heap, collect only in slack
         code = node.run(stop)
     except EcuMissing as exc:
         click.echo(f"plant: {exc}", err=True)

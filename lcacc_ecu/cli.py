@@ -9,6 +9,7 @@ import dataclasses
 import signal
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import click
@@ -19,14 +20,17 @@ from lcacc_ecu.cli_options import (
     CleanGroup,
     ConfigError,
     bus_options,
+    check_rt_clock,
     check_writable,
     open_cli_bus,
     params_option,
+    rt_options,
     solver_option,
 )
 from lcacc_ecu.clock import Clock, LockstepClock, RealTimeClock
 from lcacc_ecu.config import load_params
 from lcacc_ecu.core.params import ParamError, Params
+from lcacc_ecu.rt import DEFAULT_PRIORITY
 
 CLOCKS = ("realtime", "lockstep")
 
@@ -60,7 +64,8 @@ def params_file_error(path: str | None, exc: BaseException) -> str:
     return f"bad parameter file: {path}: {why}"
 
 
-def make_clock(kind: str, params: Params, lockstep_timeout_s: float = 10.0) -> Clock:
+def make_clock(kind: str, params: Params, lockstep_timeout_s: float = 10.0,
+               on_slack: Callable[[float], None] | None = None) -> Clock:
     if kind == "lockstep":
         from lcacc_ecu.can.contract import sync_decoder
 
@@ -70,7 +75,7 @@ def make_clock(kind: str, params: Params, lockstep_timeout_s: float = 10.0) -> C
 
         return LockstepClock(sync_decoder(), params.timing.T,
                              master_timeout_s=lockstep_timeout_s, on_master_lost=lost)
-    return RealTimeClock(params.timing.T)
+    return RealTimeClock(params.timing.T, on_slack=on_slack)
 
 
 class StopFlag:
@@ -142,12 +147,15 @@ def stop_on_signals() -> StopFlag:
               "before taking the safe state; shorter pauses leave the run unchanged.")
 @click.option("--reconnect/--no-reconnect", default=True, show_default=True,
               help="When the bus fails, keep the safe state and reopen it with backoff.")
+@rt_options(DEFAULT_PRIORITY, "SCHED_FIFO priority of the ECU")
 def ecu_command(bus_opts, clock: str, controller: str | None, params_file: str | None,
                 solver: str | None, stats_out: Path | None, max_cycles: int | None,
-                lockstep_timeout: float, reconnect: bool) -> None:
+                lockstep_timeout: float, reconnect: bool, rt_request) -> None:
     """Run the LCACC ECU on a CAN bus."""
+    from lcacc_ecu import rt
     from lcacc_ecu.node import BusLost, EcuNode  # heavy imports only for this command
 
+    check_rt_clock(rt_request, clock)
     params = load_ecu_params(params_file, controller, solver)
     if stats_out:
         check_writable(stats_out, "--stats-out")
@@ -157,11 +165,16 @@ def ecu_command(bus_opts, clock: str, controller: str | None, params_file: str |
     def reopen():
         return open_bus(bus_opts, consumed=ECU_RECEIVE)
 
-    node = EcuNode(bus, params, make_clock(clock, params, lockstep_timeout),
+    rt_state = rt.apply(rt_request, lambda text: click.echo(text, err=True), "ecu")
+    node = EcuNode(bus, params, make_clock(clock, params, lockstep_timeout, rt_state.gc.slack),
                    reopen=reopen if reconnect else None, stats_path=stats_out)
-    click.echo(f"ecu: {params.controller} on {bus.channel_info}, clock {clock}", err=True)
+    node.stats.rt = rt_state
+    click.echo(f"ecu: {params.controller} on {bus.channel_info}, clock {clock}"
+               f"{rt_banner(rt_state)}", err=True)
     code = 0
     try:
+        if rt_request.rt:
+            rt_state.gc.start()  # start-up done: freeze the heap, collect only in slack
         node.run(stop, max_cycles)
     except BusLost as exc:  # the bus went away (--no-reconnect): report, keep the stats
         click.echo(f"ecu: bus failure: {exc}", err=True)
@@ -176,6 +189,14 @@ def ecu_command(bus_opts, clock: str, controller: str | None, params_file: str |
                 code = code or 1
         node.bus.shutdown()
     sys.exit(code)
+
+
+def rt_banner(state) -> str:
+    """The start-up line's note of the node's real-time settings ('' when none)."""
+    bits = [f"{state.policy} {state.priority}"] if state.policy == "SCHED_FIFO" else []
+    bits += ["memory locked"] * state.memory_locked
+    bits += [f"CPU {state.cpu}"] if state.cpu is not None else []
+    return f", {', '.join(bits)}" if bits else ""
 
 
 def disk_error_text(exc: OSError) -> str:

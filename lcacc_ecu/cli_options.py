@@ -170,3 +170,44 @@ def bus_argv(opts: BusOptions) -> list[str]:
     if opts.config:
         argv += ["--can-config", opts.config]
     return argv
+
+
+def rt_options(default_priority: int, priority_help: str, min_priority: int = 1):
+    """``--rt``, ``--rt-priority N`` (implies ``--rt``), ``--cpu N``, passed as ``rt_request``
+    (an :class:`lcacc_ecu.rt.RtRequest`); real-time clock only, see :func:`check_rt_clock`."""
+
+    def decorate(func: Callable[..., Any]) -> Callable[..., Any]:
+        @click.option("--rt", is_flag=True,
+                      help="Real-time node: SCHED_FIFO, locked memory, garbage collection only "
+                      "in the cycle's slack; without permission it runs normally and says so.")
+        @click.option("--rt-priority", type=click.IntRange(min=min_priority, max=99),
+                      default=None, help=f"{priority_help} (default {default_priority}; "
+                      "implies --rt).")
+        @click.option("--cpu", type=click.IntRange(min=0), default=None,
+                      help="Pin the node to this CPU (os.sched_setaffinity).")
+        @functools.wraps(func)
+        def wrapper(*args: Any, rt: bool, rt_priority: int | None, cpu: int | None,
+                    **kwargs: Any) -> Any:
+            from lcacc_ecu.rt import RtError, RtRequest, check
+
+            request = RtRequest(rt=rt or rt_priority is not None,
+                                priority=default_priority if rt_priority is None
+                                else rt_priority, cpu=cpu)
+            try:
+                check(request)
+            except RtError as exc:
+                raise ConfigError(str(exc)) from exc
+            return func(*args, rt_request=request, **kwargs)
+
+        return wrapper
+
+    return decorate
+
+
+def check_rt_clock(request: Any, clock: str) -> None:
+    """The real-time options belong to the real-time clock: exit 2 with a hint in lock-step."""
+    if clock == "lockstep" and (request.rt or request.cpu is not None):
+        given = "--rt" if request.rt else "--cpu"
+        raise ConfigError(f"{given} needs the real-time clock: add --clock realtime (a "
+                          "lock-step run is deterministic whatever the scheduling, so it "
+                          "takes no real-time settings)")

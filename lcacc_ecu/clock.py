@@ -6,7 +6,8 @@ feed frames -> supervise -> controller step -> send.
 
 - :class:`RealTimeClock`: cycle k starts at ``t0 + k*period`` (absolute deadlines, never
   ``sleep(period)``); frames are received while waiting; lateness and skipped deadlines are
-  reported per tick.
+  reported per tick. An ``on_slack(seconds_left)`` hook is offered each cycle's remaining time
+  once the cycle's work is done (``--rt`` collects garbage there, ``lcacc_ecu.rt``).
 - :class:`LockstepClock`: the plant is the time master; a tick is one HIL sync frame, carrying
   the plant's step counter and simulated time. A master that pauses (debugger, SIGSTOP, an
   overloaded machine) is waited for up to ``master_timeout_s`` (``--lockstep-timeout``), so
@@ -47,11 +48,13 @@ class Clock(Protocol):
 class RealTimeClock:
     """Cycles on absolute deadlines ``t0 + k*period``; receives frames while it waits."""
 
-    def __init__(self, period_s: float, now: Callable[[], float] = time.monotonic) -> None:
+    def __init__(self, period_s: float, now: Callable[[], float] = time.monotonic,
+                 on_slack: Callable[[float], None] | None = None) -> None:
         if period_s <= 0:
             raise ValueError("period_s must be > 0")
         self.period_s = period_s
         self._now = now
+        self.on_slack = on_slack
 
     def ticks(self, bus: can.BusABC, stop: threading.Event) -> Iterator[Tick]:
         now = self._now
@@ -71,6 +74,8 @@ class RealTimeClock:
             yield Tick(k, deadline - t0, frames, lateness, skipped)
             frames = []
             k += 1 + skipped
+            if self.on_slack is not None:
+                self.on_slack(t0 + k * self.period_s - now())
 
 
 class LockstepClock:

@@ -60,7 +60,8 @@ from lcacc_ecu.clock import Clock, Tick
 from lcacc_ecu.core.controller import Controller
 from lcacc_ecu.core.params import Params
 from lcacc_ecu.core.types import Degraded, Inputs, Mode, Outputs, Role
-from lcacc_ecu.stats import percentiles
+from lcacc_ecu.rt import RtState
+from lcacc_ecu.stats import histogram_ms, percentiles
 
 SAMPLES_KEPT = 72_000  # timing samples kept per series: one hour at 20 Hz
 UNSYNCED_STEP = 0xFFFF  # ECU_CMD.STEP of a cycle that answers no HIL_SYNC
@@ -147,6 +148,7 @@ class EcuStats:
     master_losses: int = 0  # lock-step: master silent past --lockstep-timeout
     longest_master_silence_s: float = 0.0
     security: dict[str, Any] = field(default_factory=dict)
+    rt: RtState = field(default_factory=RtState)  # the process's scheduling (lcacc_ecu.rt)
 
     def as_dict(self, supervisor: Supervisor) -> dict[str, Any]:
         from statistics import median
@@ -159,6 +161,8 @@ class EcuStats:
             "deadline_misses": self.deadline_misses,
             "compute_us": percentiles(self.compute_us, 1),
             "lateness_us": percentiles(self.lateness_us, 1),
+            "lateness_hist_ms": histogram_ms(self.lateness_us),
+            "rt": self.rt.as_dict(),
             "period_mean_ms": (1e3 * sum(periods) / len(periods)) if periods else None,
             "period_median_ms": (1e3 * median(periods)) if periods else None,
             "modes": self.modes,

@@ -47,6 +47,7 @@ from lcacc_ecu.can.contract import sync_decoder
 from lcacc_ecu.cli import StopFlag, stop_on_signals
 from lcacc_ecu.cli_options import ConfigError, bus_argv, bus_open_error
 from lcacc_ecu.node import write_json_atomic
+from lcacc_ecu.rt import RtRequest
 from lcacc_ecu.stats import percentiles
 
 #: Every file a run writes into its results folder; summary.json is moved into place last.
@@ -73,6 +74,7 @@ class RunConfig:
     progress: bool = True
     watchdog_s: float | None = None  # plant watchdog; None: the scenario's watchdog_s
     lockstep_timeout_s: float = 10.0  # the ECU waits this long for a paused time master
+    rt: RtRequest = field(default_factory=RtRequest)  # --rt: the ECU's priority, plant one below
 
 
 @dataclass
@@ -261,7 +263,8 @@ def run(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
             ecu_args += ["--params", cfg.params_file]
         if cfg.solver:
             ecu_args += ["--solver", cfg.solver]
-        ecu = Node("ecu", python_module_argv("lcacc_ecu", *ecu_args), work / "ecu.log")
+        ecu = Node("ecu", python_module_argv("lcacc_ecu", *ecu_args, *rt_argv(cfg.rt)),
+                   work / "ecu.log")
         watchdog = [] if cfg.watchdog_s is None else ["--watchdog", str(cfg.watchdog_s)]
         plant = Node(
             "plant",
@@ -269,6 +272,7 @@ def run(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
                 "hil", "plant", cfg.scenario_ref, *common,
                 "--trace", str(work / "trace.csv"), "--result", str(work / "plant.json"),
                 *watchdog, *(["--params", cfg.params_file] if cfg.params_file else []),
+                *rt_argv(cfg.rt, below=1),
             ),
             work / "plant.log",
         )
@@ -320,6 +324,13 @@ def run(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
         summary["error"] = error
         code = code if interrupted else 1
     return RunResult(summary, code, error)
+
+
+def rt_argv(request: RtRequest, below: int = 0) -> list[str]:
+    """A node's real-time options: the run's priority minus ``below`` (the plant one below
+    the ECU, so the controller wins when both are ready on one CPU), the same CPU."""
+    argv = ["--rt-priority", str(request.priority - below)] if request.rt else []
+    return argv + (["--cpu", str(request.cpu)] if request.cpu is not None else [])
 
 
 def stop_nodes(nodes: list[Node], timeout_s: float = STOP_TIMEOUT_S) -> dict[str, int]:
@@ -412,8 +423,15 @@ def build_summary(
         "opted_out": [{"kind": o.kind, "reason": o.reason} for o in cfg.scenario.opt_outs],
         "ecu_compute_us": ecu.get("compute_us", percentiles([])),
         "ecu_lateness_us": ecu.get("lateness_us", percentiles([])),
+        "ecu_lateness_hist_ms": ecu.get("lateness_hist_ms"),
         "ecu_period_mean_ms": ecu.get("period_mean_ms"),
         "deadline_misses": ecu.get("deadline_misses", 0),
+        # real time: the plant's steps on their absolute deadlines, as the ECU's cycles
+        "plant_lateness_us": plant.get("lateness_us", percentiles([])),
+        "plant_lateness_hist_ms": plant.get("lateness_hist_ms"),
+        "plant_period_mean_ms": plant.get("period_mean_ms"),
+        "plant_deadline_misses": plant.get("deadline_misses"),
+        "rt": {"ecu": ecu.get("rt"), "plant": plant.get("rt")},
         "frames": {
             "sent": ecu.get("frames_sent", 0),
             "received": frames.get("accepted", 0),

@@ -5,7 +5,9 @@ frames (at their DBC cycle times), then a HIL sync frame with the step counter a
 time; the scenario's and live-injected frame faults (``hil.rig.frame_faults``) disturb them on
 the way out. In lock-step the plant then waits up to the watchdog time (at least
 ``LOCKSTEP_MIN_WAIT_S``) for the ECU's command frame echoing that counter; in real time it paces
-itself on absolute deadlines and applies the latest good command. The command passes the
+itself on absolute deadlines and applies the latest good command, once the ECU is up: the
+first step waits for the ECU's first ECU_STATUS (start-up handshake, so the watchdog does not
+trip at t = 0 because the plant stepped before the ECU's first command). The command passes the
 plant's watchdog (``hil.rig.watchdog``) to the simulation; live ``lcacc inject`` frames are
 applied by ``hil.rig.live_inject``; each step appends one row to the trace
 (``hil.rig.trace_writer``). Statistics, watchdog and faults go to plant.json.
@@ -15,6 +17,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -40,10 +43,11 @@ from lcacc_ecu.can.supervision import Supervisor
 from lcacc_ecu.clock import RealTimeClock
 from lcacc_ecu.core.params import Params
 from lcacc_ecu.core.types import Role
-from lcacc_ecu.node import write_json_atomic
-from lcacc_ecu.stats import percentiles
+from lcacc_ecu.node import SAMPLES_KEPT, write_json_atomic
+from lcacc_ecu.rt import RtState
+from lcacc_ecu.stats import histogram_ms, percentiles
 
-ECU_START_TIMEOUT_S = 20.0  # lock-step: an ECU process needs ~2 s to import and join
+ECU_START_TIMEOUT_S = 20.0  # an ECU process needs ~2 s to import and join
 ECU_LOST_AFTER_S = 30.0  # lock-step: give up on an ECU silent this long (a restart takes ~3 s)
 RESULT_FLUSH_S = 2.0  # wall seconds between periodic writes of --result (a killed plant)
 LOCKSTEP_MIN_WAIT_S = 1.0  # lock-step answers take ~1 ms; 1 s is only ever a dead or stuck ECU
@@ -65,6 +69,21 @@ class PlantStats:
     wait_us: list[float] = field(default_factory=list)
     loop_started: float | None = None  # perf_counter at the first step (after start-up)
     loop_s: float = 0.0  # wall time of the stepping loop alone
+    # real time: step lateness against the absolute deadlines, as the ECU's (lcacc_ecu.node)
+    deadline_misses: int = 0
+    lateness_us: deque[float] = field(default_factory=lambda: deque(maxlen=SAMPLES_KEPT))
+    tick_times_s: deque[float] = field(default_factory=lambda: deque(maxlen=SAMPLES_KEPT))
+    rt: RtState = field(default_factory=RtState)  # the process's scheduling (lcacc_ecu.rt)
+
+    def timing(self) -> dict[str, object]:
+        """The real-time step timing part of plant.json."""
+        from itertools import pairwise
+
+        periods = [b - a for a, b in pairwise(self.tick_times_s)]
+        return {"lateness_us": percentiles(self.lateness_us, 1),
+                "lateness_hist_ms": histogram_ms(self.lateness_us),
+                "deadline_misses": self.deadline_misses,
+                "period_mean_ms": (1e3 * sum(periods) / len(periods)) if periods else None}
 
 
 class PlantNode:
@@ -79,6 +98,7 @@ class PlantNode:
         watchdog_s: float | None = None,
         trace_path: Path | None = None,
         result_path: Path | None = None,
+        rt: RtState | None = None,
     ) -> None:
         self.bus = bus
         self.result_path = result_path  # flushed every RESULT_FLUSH_S while running
@@ -95,6 +115,8 @@ class PlantNode:
         self.supervisor = Supervisor(PLANT_CONSUMED)
         self.faults = FrameFaults(scenario.faults)
         self.stats = PlantStats()
+        if rt is not None:
+            self.stats.rt = rt
         db = load_database()
         self.injections = LiveInjections(self.sim, self.faults, db, scenario.seed)
         self._cmd_id = db.get_message_by_name("ECU_CMD").frame_id
@@ -198,20 +220,26 @@ class PlantNode:
             self.bus.send(frame)
         self.stats.frames_sent += len(frames)
 
-    def _wait_for_ecu(self, stop: threading.Event, timeout_s: float = ECU_START_TIMEOUT_S) -> bool:
-        """Lock-step start: wait until the ECU is on the bus (its command frames appear)."""
+    def _wait_for_ecu(self, stop: threading.Event, frame_id: int, keep: bool = False,
+                      timeout_s: float = ECU_START_TIMEOUT_S) -> None:
+        """Start-up: wait until the ECU is on the bus (a frame ``frame_id`` appears); ``keep``:
+        supervise what arrives meanwhile (the first step then has the ECU's command). Raises
+        :class:`EcuMissing` after ``timeout_s``."""
         end = time.monotonic() + timeout_s
         while not stop.is_set() and time.monotonic() < end:
             msg = self.bus.recv(timeout=0.1)
-            if msg is not None and msg.arbitration_id == self._cmd_id:
-                return True
-        return False
+            if msg is not None and keep:
+                self._receive(msg, self.sim.t_s)
+            if msg is not None and msg.arbitration_id == frame_id:
+                return
+        if not stop.is_set():
+            name = "ECU_CMD" if frame_id == self._cmd_id else "ECU_STATUS"
+            raise EcuMissing(f"no {name} frame of the ECU on the bus within {timeout_s:.0f} s: is "
+                             "the ECU running on the same bus? (python-can's 'virtual' interface "
+                             "does not span processes)")
 
     def _run_lockstep(self, stop: threading.Event) -> None:
-        if not self._wait_for_ecu(stop):
-            raise EcuMissing(f"no ECU frame on the bus within {ECU_START_TIMEOUT_S:.0f} s: is the "
-                             "ECU on the same bus? (python-can's 'virtual' interface does not "
-                             "span processes)")
+        self._wait_for_ecu(stop, self._cmd_id)
         step = 0
         self.stats.loop_started = time.perf_counter()
         silent = 0
@@ -259,12 +287,17 @@ class PlantNode:
         return False
 
     def _run_realtime(self, stop: threading.Event) -> None:
-        clock = RealTimeClock(self.scenario.step_s)
+        self._wait_for_ecu(stop, self._status_id, keep=True)  # the start-up handshake
+        clock = RealTimeClock(self.scenario.step_s, on_slack=self.stats.rt.gc.slack)
         step = 0
-        self.stats.loop_started = time.perf_counter()
+        stats = self.stats
+        stats.loop_started = time.perf_counter()
         self._send([*self.sensor_frames(self.sim.readings(), step),
                     self.contract.encode_sync(step, self.sim.t_s)], step)
         for tick in clock.ticks(self.bus, stop):
+            stats.lateness_us.append(tick.lateness_s * 1e6)
+            stats.tick_times_s.append(time.monotonic())
+            stats.deadline_misses += tick.skipped
             t = self.sim.t_s
             for msg, _rx in tick.frames:
                 self._receive(msg, t)
@@ -298,5 +331,7 @@ class PlantNode:
             "faults": self.faults.report(),
             "ecu_answer_us_median": percentiles(self.stats.wait_us, 1)["median"],
             "collision": bool(self.sim.collision),
+            "rt": self.stats.rt.as_dict(),
+            **(self.stats.timing() if self.clock == "realtime" else {}),
         }
         write_json_atomic(result_path, result)
