@@ -237,7 +237,27 @@ def bench_can_command(frames: int, as_json: bool) -> None:
     sys.exit(can_bench_main(["--frames", str(frames)] + (["--json"] if as_json else [])))
 
 
-ECU_COMMANDS = (ecu_command, bench_command, bench_can_command)
+@click.command("rt-check")
+@click.option("--duration", type=click.FloatRange(min=0.1, max=3600.0), default=5.0,
+              show_default=True, help="Seconds of the loop per mode (normal, then --rt).")
+@click.option("--period", type=click.FloatRange(min=0.1, max=1000.0), default=10.0,
+              show_default=True, help="Loop period in milliseconds.")
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+def rt_check_command(duration: float, period: float, as_json: bool) -> None:
+    """This machine's timing floor: an absolute-deadline loop with and without --rt.
+
+    Wake-up lateness p50/p99/max of each and a one-line verdict: fit for 20 Hz HIL when
+    p99 <= 1 ms and max <= 5 ms. Exit 0 fit, 1 not fit."""
+    import json
+
+    from lcacc_ecu.rtcheck import rt_check, text_report
+
+    result = rt_check(duration, period / 1e3)
+    click.echo(json.dumps(result, indent=1) if as_json else text_report(result))
+    sys.exit(0 if result["fit"] else 1)
+
+
+ECU_COMMANDS = (ecu_command, bench_command, bench_can_command, rt_check_command)
 
 
 @click.group(cls=CleanGroup)
