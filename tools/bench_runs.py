@@ -2,34 +2,75 @@
 """Whole-loop speed and timing of `lcacc run`: the figures the README reports.
 
 Runs scenarios as separate processes on a bus and prints a markdown table of simulated time
-over wall time (lock-step) and of the ECU's period, lateness and deadline misses (real time).
+over wall time (lock-step), then the real-time timing table: the ECU's and the plant's
+lateness, period and deadline misses with and without ``--rt``, each on a quiet machine and
+under two busy loops (``python -c 'while True: pass'``) that the benchmark starts and stops
+itself.
 
-    python tools/bench_runs.py                        # s1, s2 lock-step + s1 real time, embedded
+    python tools/bench_runs.py                        # s1, s2 lock-step + s1 real time x4
     python tools/bench_runs.py --interface socketcan --channel vcan0   # (inside tools/vcan-run)
     python tools/bench_runs.py --repeat 3 --json
+    python tools/bench_runs.py --no-lockstep --realtime-scenario cruise \
+        --realtime-duration 600 --realtime-cases rt+load   # the 10-minute --rt target run
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import re
 import statistics
+import subprocess
+import sys
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 from hil.rig.launcher import RunConfig, run
-from hil.scenario.schema import load_scenario
+from hil.scenario import schema
+from hil.scenario.schema import builtin_names, load_scenario
 from lcacc_ecu.can.bus import BusOptions
+from lcacc_ecu.rt import RtRequest
 
-CASES = (("s1", "lockstep"), ("s2", "lockstep"), ("s1", "realtime"))
+CASES = (("s1", "lockstep"), ("s2", "lockstep"))
+REALTIME_CASES = ("normal", "normal+load", "rt", "rt+load")
+BUSY_LOOPS = 2  # one per core of the machines the README's figures come from
 
 
-def one_run(scenario: str, clock: str, bus: BusOptions, solver: str | None) -> dict[str, Any]:
-    with tempfile.TemporaryDirectory() as tmp:
+@contextlib.contextmanager
+def busy_loops(n: int) -> Iterator[None]:
+    """``n`` CPU-bound processes for the duration of the block (always stopped after it)."""
+    procs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(n)]
+    try:
+        yield
+    finally:
+        for p in procs:
+            p.kill()
+        for p in procs:
+            p.wait()
+
+
+def stretched(scenario: str, duration_s: float, folder: Path) -> str:
+    """A copy of ``scenario`` (built-in name or file) that runs for ``duration_s``."""
+    src = (Path(schema.__file__).parent / "builtin" / f"{scenario}.toml"
+           if scenario in builtin_names() else Path(scenario))
+    text, n = re.subn(r"(?m)^duration_s\s*=.*$", f"duration_s = {duration_s}", src.read_text())
+    if not n:
+        raise SystemExit(f"{src}: no duration_s line to stretch")
+    path = folder / f"{load_scenario(scenario).name}-{duration_s:g}s.toml"
+    path.write_text(text)
+    return str(path)
+
+
+def one_run(scenario: str, clock: str, bus: BusOptions, solver: str | None,
+            rt: bool = False, load: bool = False) -> dict[str, Any]:
+    with tempfile.TemporaryDirectory() as tmp, busy_loops(BUSY_LOOPS if load else 0):
         cfg = RunConfig(load_scenario(scenario), scenario, "lcacc", clock, bus, Path(tmp),
-                        solver=solver, progress=False)
+                        solver=solver, progress=False, rt=RtRequest(rt=rt))
         s = run(cfg).summary
+    plant = s.get("plant_lateness_us") or {}
     return {
         "scenario": scenario,
         "clock": clock,
@@ -43,6 +84,16 @@ def one_run(scenario: str, clock: str, bus: BusOptions, solver: str | None) -> d
         "lateness_us_p50": s["ecu_lateness_us"]["median"],
         "lateness_us_p99": s["ecu_lateness_us"]["p99"],
         "deadline_misses": s["deadline_misses"],
+        "rt": rt,
+        "load": load,
+        "lateness_us_max": s["ecu_lateness_us"]["max"],
+        "plant_lateness_us_p50": plant.get("median"),
+        "plant_lateness_us_p99": plant.get("p99"),
+        "plant_lateness_us_max": plant.get("max"),
+        "plant_period_mean_ms": s.get("plant_period_mean_ms"),
+        "plant_deadline_misses": s.get("plant_deadline_misses"),
+        "watchdog_trips": (s.get("watchdog") or {}).get("trips"),
+        "policy": "/".join(str((r or {}).get("policy", "?")) for r in s["rt"].values()),
         "passed": s["passed"],
     }
 
@@ -55,6 +106,31 @@ def median_of(runs: list[dict[str, Any]]) -> dict[str, Any]:
             out[key] = round(statistics.median(values), 2) if values else None
     out["passed"] = all(r["passed"] for r in runs)
     return out
+
+
+def _ms(us: float | None) -> str:
+    return "-" if us is None else f"{us / 1e3:.2f}"
+
+
+def realtime_table(rows: list[dict[str, Any]]) -> str:
+    """ECU and plant timing of the real-time runs (lateness in ms: p50 / p99 / max)."""
+    lines = ["| scenario | --rt | 2 busy loops | policy (ECU/plant) | simulated s "
+             "| ECU lateness ms | ECU period ms | ECU misses | plant lateness ms "
+             "| plant period ms | plant misses | watchdog trips |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for r in rows:
+        period = "-" if r["period_mean_ms"] is None else f"{r['period_mean_ms']:.3f}"
+        plant_period = ("-" if r["plant_period_mean_ms"] is None
+                        else f"{r['plant_period_mean_ms']:.3f}")
+        lines.append(
+            f"| {r['scenario']} | {'yes' if r['rt'] else 'no'} | {'yes' if r['load'] else 'no'} "
+            f"| {r['policy']} | {r['sim_time_s']} | "
+            f"{_ms(r['lateness_us_p50'])} / {_ms(r['lateness_us_p99'])} / "
+            f"{_ms(r['lateness_us_max'])} | {period} | {r['deadline_misses']} | "
+            f"{_ms(r['plant_lateness_us_p50'])} / {_ms(r['plant_lateness_us_p99'])} / "
+            f"{_ms(r['plant_lateness_us_max'])} | {plant_period} | "
+            f"{r['plant_deadline_misses']} | {r['watchdog_trips']} |")
+    return "\n".join(lines)
 
 
 def table(rows: list[dict[str, Any]]) -> str:
@@ -82,14 +158,42 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--solver", choices=("osqp", "daqp"), default=None)
     ap.add_argument("--repeat", type=int, default=1, help="runs per case; medians are reported")
     ap.add_argument("--case", action="append", metavar="SCENARIO:CLOCK",
-                    help="e.g. s1:lockstep (default: s1, s2 lock-step and s1 real time)")
+                    help="a lock-step (or real-time) case, e.g. s1:lockstep (default: s1, s2)")
+    ap.add_argument("--no-lockstep", action="store_true", help="only the real-time table")
+    ap.add_argument("--realtime-scenario", default="s1", metavar="NAME",
+                    help="scenario of the real-time cases (default s1)")
+    ap.add_argument("--realtime-duration", type=float, default=None, metavar="S",
+                    help="stretch that scenario to S seconds (e.g. 600 for the 10-minute run)")
+    ap.add_argument("--realtime-cases", default=",".join(REALTIME_CASES),
+                    help=f"comma list of {', '.join(REALTIME_CASES)} (default all four)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
     cases = [tuple(c.split(":", 1)) for c in args.case] if args.case else CASES
+    realtime = [c for c in args.realtime_cases.split(",") if c]
+    bad = sorted(set(realtime) - set(REALTIME_CASES))
+    if bad:
+        ap.error(f"--realtime-cases: unknown {', '.join(bad)} (choose from "
+                 f"{', '.join(REALTIME_CASES)})")
     bus = BusOptions(args.interface, args.channel, None)
-    rows = [median_of([one_run(sc, clock, bus, args.solver) for _ in range(args.repeat)])
-            for sc, clock in cases]
-    print(json.dumps(rows, indent=1) if args.json else table(rows))
+    rows = [] if args.no_lockstep else [
+        median_of([one_run(sc, clock, bus, args.solver) for _ in range(args.repeat)])
+        for sc, clock in cases]
+    with tempfile.TemporaryDirectory() as tmp:
+        scenario = args.realtime_scenario
+        if args.realtime_duration:
+            scenario = stretched(scenario, args.realtime_duration, Path(tmp))
+        rt_rows = [median_of([one_run(scenario, "realtime", bus, args.solver,
+                                      rt=case.startswith("rt"), load=case.endswith("+load"))
+                              for _ in range(args.repeat)])
+                   for case in realtime]
+    for r in rt_rows:
+        r["scenario"] = Path(r["scenario"]).stem if r["scenario"].endswith(".toml") \
+            else r["scenario"]
+    if args.json:
+        print(json.dumps({"lockstep": rows, "realtime": rt_rows}, indent=1))
+    else:
+        print("\n\n".join(t for t in (table(rows) if rows else "",
+                                        realtime_table(rt_rows) if rt_rows else "") if t))
     return 0
 
 
