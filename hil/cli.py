@@ -96,8 +96,8 @@ def scenarios_command() -> None:
 @click.option("--lockstep-timeout", type=click.FloatRange(min=0.1, max=3600.0), default=10.0,
               show_default=True, help="Lock-step: the ECU waits this long for a paused plant "
               "(debugger, SIGSTOP) before taking its safe state.")
-@rt_options(DEFAULT_PRIORITY, "SCHED_FIFO priority of the ECU; the plant runs one below",
-            min_priority=2)
+@rt_options(DEFAULT_PRIORITY, "SCHED_FIFO priority of the ECU; the plant runs one below, "
+            "the embedded bus two below", min_priority=3)
 def run_command(scenario: str, bus_opts: BusOptions, controller: str, clock: str,
                 out_dir: Path | None, params_file: str | None, solver: str | None,
                 quiet: bool, lockstep_timeout: float, rt_request) -> None:

@@ -108,15 +108,19 @@ class _NoBus:
         pass
 
 
-def write_json_atomic(path: Path, data: Any) -> None:
+def write_json_atomic(path: Path, data: Any, durable: bool = True) -> None:
     """Write ``data`` as JSON to ``path`` so a reader sees the old file or the new one, never
-    half of one (temporary file in the same folder, fsync, rename)."""
+    half of one (temporary file in the same folder, fsync, rename). ``durable=False`` skips the
+    fsync: enough for a process that may be killed (the page cache outlives it), not for a
+    machine that may crash; the nodes' periodic flushes use it, as an fsync in the loop takes
+    5-40 ms on a loaded machine."""
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
         with tmp.open("w") as fh:
             fh.write(json.dumps(data, indent=1))
-            fh.flush()
-            os.fsync(fh.fileno())
+            if durable:
+                fh.flush()
+                os.fsync(fh.fileno())
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(OSError):
@@ -273,7 +277,7 @@ class EcuNode:
         if self.stats_path is not None and time.monotonic() >= self._next_flush:
             self._next_flush = time.monotonic() + STATS_FLUSH_S
             with contextlib.suppress(OSError):  # a full disk must not stop the controller
-                self.write_stats(self.stats_path)
+                self.write_stats(self.stats_path, durable=False)
 
     def cycle(self, tick: Tick) -> None:
         """One controller cycle on the frames of ``tick``."""
@@ -393,11 +397,12 @@ class EcuNode:
             "sync_ignored": getattr(getattr(self.clock, "_decode_sync", None), "ignored", 0),
         }
 
-    def write_stats(self, path: Path) -> None:
+    def write_stats(self, path: Path, durable: bool = True) -> None:
+        """The stats file (``durable=False``: periodic, without fsync)."""
         clock = self.clock
         self.stats.master_losses = getattr(clock, "master_losses", 0)
         self.stats.longest_master_silence_s = getattr(clock, "longest_silence_s", 0.0)
-        write_json_atomic(path, self.stats.as_dict(self.supervisor))
+        write_json_atomic(path, self.stats.as_dict(self.supervisor), durable)
         self.stats.security = self.security_report()
         path.write_text(json.dumps(self.stats.as_dict(self.supervisor), indent=1))
 

@@ -42,6 +42,7 @@ from hil.rig.processes import Node, child_env, describe_exit, python_module_argv
 from hil.rig.run_params import run_params
 from hil.scenario.schema import Scenario
 from hil.trace import read_trace
+from lcacc_ecu import rt
 from lcacc_ecu.can.bus import BusError, BusOptions, open_bus, resolve_config
 from lcacc_ecu.can.contract import sync_decoder
 from lcacc_ecu.cli import StopFlag, stop_on_signals
@@ -56,6 +57,8 @@ RESULT_FILES = ("trace.csv", "ecu_stats.json", "plant.json", "bus.blf", "ecu.log
 #: Exit status of the plant when it cannot write its trace or results (hil.cli plant).
 PLANT_DISK_FULL = 6
 STOP_TIMEOUT_S = 2.5  # interrupted: SIGTERM -> SIGKILL for the nodes, every node gone in < 3 s
+#: --rt: the embedded bus relay's priority below the ECU's (the plant runs 1 below)
+BUS_BELOW = 2
 FINISH_TIMEOUT_S = 15.0  # a completed run: the nodes' exit (stats written) on a loaded machine
 
 
@@ -239,8 +242,12 @@ def run(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
     progress = _SyncProgress()
     error: str | None = None
     ecu_code: int | None = 0
+    bus_rt: rt.RtState | None = None
     try:
         if log_bus is None:
+            if cfg.rt.rt:  # the relay is the wire between the nodes: real time as they are
+                bus_rt = rt.apply(replace(cfg.rt, priority=cfg.rt.priority - BUS_BELOW),
+                                  lambda _text: None)  # the command line says it once
             embedded = EmbeddedBus().start()
             bus_opts = replace(cfg.bus, interface="remote", channel=embedded.url)
             log_bus = embedded.local_bus()
@@ -295,6 +302,8 @@ def run(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
             log_bus.shutdown()
         if embedded:
             embedded.close()
+        if bus_rt is not None:
+            rt.revert(bus_rt)  # judging the run is no real-time work
     interrupted = stop.signal_name if stop.is_set() else None
     if interrupted:
         error = None
@@ -307,6 +316,7 @@ def run(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
     wall = time.monotonic() - started
     summary = build_summary(cfg, bus_opts, work, wall, progress.frames, error)
     summary["interrupted"] = interrupted
+    summary["rt"]["bus"] = bus_rt.as_dict() if bus_rt is not None else None
     code = 0 if summary["passed"] else 1
     if interrupted:
         code = 128 + (stop.signum or signal.SIGINT)

@@ -205,7 +205,7 @@ class PlantNode:
         if self.result_path is not None and time.monotonic() >= self._next_flush:
             self._next_flush = time.monotonic() + RESULT_FLUSH_S
             self.stats.loop_s = time.perf_counter() - (self.stats.loop_started or 0.0)
-            self.write_result(self.result_path)
+            self.write_result(self.result_path, durable=False)
 
     def _write_row(self, cmd: EcuCommand) -> None:
         """One trace row: the truth now and the ECU's command applied from now."""
@@ -316,8 +316,9 @@ class PlantNode:
         if result_path is not None:
             self.write_result(result_path)
 
-    def write_result(self, result_path: Path) -> None:
-        """plant.json, atomically (the old file or the new one, never half of one)."""
+    def write_result(self, result_path: Path, durable: bool = True) -> None:
+        """plant.json, atomically (the old file or the new one, never half of one);
+        ``durable=False``: periodic, without fsync (lcacc_ecu.node.write_json_atomic)."""
         result = {
             "steps": self.stats.steps,
             "completed": self.stats.completed,
@@ -334,4 +335,4 @@ class PlantNode:
             "rt": self.stats.rt.as_dict(),
             **(self.stats.timing() if self.clock == "realtime" else {}),
         }
-        write_json_atomic(result_path, result)
+        write_json_atomic(result_path, result, durable)
