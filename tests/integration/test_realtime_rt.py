@@ -61,8 +61,8 @@ def test_clean_realtime_run_with_rt_has_no_watchdog_trip_and_reports_timing(cli,
     assert s["plant"]["steps"] == 60
     ecu, plant = s["rt"]["ecu"], s["rt"]["plant"]
     assert set(ecu) == {"policy", "priority", "memory_locked", "cpu", "gc", "fallback_reason"}
-    if ecu["policy"] == "SCHED_FIFO":
-        assert (ecu["priority"], plant["priority"]) == (50, 49)
+    if ecu["policy"] == "SCHED_FIFO":  # the embedded bus relay is real time too
+        assert (ecu["priority"], plant["priority"], s["rt"]["bus"]["priority"]) == (50, 49, 48)
         assert ecu["gc"]["mode"] == plant["gc"]["mode"] == "frozen, collected in slack"
     else:  # not permitted on this machine: said once on the command line, recorded
         assert ecu["fallback_reason"] and "setcap" in proc.stderr
