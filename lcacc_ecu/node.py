@@ -13,7 +13,8 @@ without a bus (inputs time out: it takes its safe state, nothing is sent), reope
 exponential backoff and carries on; losses and reconnections are counted in the stats.
 
 Statistics are written atomically (a temporary file renamed into place) at exit and every
-``STATS_FLUSH_S`` while running, so a node killed with SIGKILL still leaves its last stats.
+``STATS_FLUSH_S`` while running (from a writer thread, :class:`BackgroundJson`, so the disk
+never blocks a cycle), so a node killed with SIGKILL still leaves its last stats.
 
 Bus security (``lcacc_ecu.guard``, docs/security.md) sits between supervision and the core:
 implausible tracks are handed to the core as invalid; a CRC-valid foreign sender of the ECU's
@@ -112,12 +113,16 @@ def write_json_atomic(path: Path, data: Any, durable: bool = True) -> None:
     """Write ``data`` as JSON to ``path`` so a reader sees the old file or the new one, never
     half of one (temporary file in the same folder, fsync, rename). ``durable=False`` skips the
     fsync: enough for a process that may be killed (the page cache outlives it), not for a
-    machine that may crash; the nodes' periodic flushes use it, as an fsync in the loop takes
-    5-40 ms on a loaded machine."""
+    machine that may crash."""
+    write_text_atomic(path, json.dumps(data, indent=1), durable)
+
+
+def write_text_atomic(path: Path, text: str, durable: bool = True) -> None:
+    """:func:`write_json_atomic` of a text already made."""
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
         with tmp.open("w") as fh:
-            fh.write(json.dumps(data, indent=1))
+            fh.write(text)
             if durable:
                 fh.flush()
                 os.fsync(fh.fileno())
@@ -126,6 +131,55 @@ def write_json_atomic(path: Path, data: Any, durable: bool = True) -> None:
         with contextlib.suppress(OSError):
             tmp.unlink()
         raise
+
+
+class BackgroundJson:
+    """Writes the latest JSON document handed to :meth:`submit` from a thread of its own, so
+    a node's periodic statistics never block its loop on the disk (a write took up to 80 ms
+    here on a loaded machine, making a real-time cycle 30 ms late). The document is made in
+    the caller's thread (bounded CPU work); the thread only writes, without fsync (the GIL is
+    released during the I/O). A document not yet written when a newer one comes is skipped;
+    write errors are ignored (a full disk must not stop a node; its final write, after
+    :meth:`close`, reports it)."""
+
+    def __init__(self) -> None:
+        self._cv = threading.Condition()
+        self._pending: tuple[Path, str] | None = None
+        self._closed = False
+        self._thread: threading.Thread | None = None
+
+    def submit(self, path: Path, data: Any) -> None:
+        text = json.dumps(data, indent=1)
+        with self._cv:
+            if self._closed:
+                return
+            self._pending = (path, text)
+            if self._thread is None:  # started from the loop: it inherits the loop's policy
+                self._thread = threading.Thread(target=self._run, name="stats-writer",
+                                                daemon=True)
+                self._thread.start()
+            self._cv.notify()
+
+    def _run(self) -> None:
+        while True:
+            with self._cv:
+                while self._pending is None and not self._closed:
+                    self._cv.wait()
+                if self._pending is None:
+                    return
+                path, text = self._pending
+                self._pending = None
+            with contextlib.suppress(OSError):
+                write_text_atomic(path, text, durable=False)
+
+    def close(self) -> None:
+        """Drop what is pending and wait for a write in progress (before the final write)."""
+        with self._cv:
+            self._closed = True
+            self._pending = None
+            self._cv.notify()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
 
 
 @dataclass
@@ -210,6 +264,7 @@ class EcuNode:
         self.stats_path = stats_path
         self._log = log or (lambda text: print(text, file=sys.stderr, flush=True))
         self._next_flush = time.monotonic() + STATS_FLUSH_S
+        self._writer = BackgroundJson()
         diag = load_database().get_message_by_name("ECU_DIAG")
         self._diag_every = max(1, round((diag.cycle_time or 100) / 1e3 / params.timing.T))
         db = load_database()
@@ -276,8 +331,7 @@ class EcuNode:
     def _maybe_flush(self) -> None:
         if self.stats_path is not None and time.monotonic() >= self._next_flush:
             self._next_flush = time.monotonic() + STATS_FLUSH_S
-            with contextlib.suppress(OSError):  # a full disk must not stop the controller
-                self.write_stats(self.stats_path, durable=False)
+            self._writer.submit(self.stats_path, self._stats_doc())
 
     def cycle(self, tick: Tick) -> None:
         """One controller cycle on the frames of ``tick``."""
@@ -397,14 +451,17 @@ class EcuNode:
             "sync_ignored": getattr(getattr(self.clock, "_decode_sync", None), "ignored", 0),
         }
 
-    def write_stats(self, path: Path, durable: bool = True) -> None:
-        """The stats file (``durable=False``: periodic, without fsync)."""
+    def _stats_doc(self) -> dict[str, Any]:
         clock = self.clock
         self.stats.master_losses = getattr(clock, "master_losses", 0)
         self.stats.longest_master_silence_s = getattr(clock, "longest_silence_s", 0.0)
-        write_json_atomic(path, self.stats.as_dict(self.supervisor), durable)
         self.stats.security = self.security_report()
-        path.write_text(json.dumps(self.stats.as_dict(self.supervisor), indent=1))
+        return self.stats.as_dict(self.supervisor)
+
+    def write_stats(self, path: Path) -> None:
+        """The final stats file (durable; periodic writes go through the writer thread)."""
+        self._writer.close()
+        write_json_atomic(path, self._stats_doc())
 
 
 def replace_degraded(out: Outputs, degraded: int) -> Outputs:

@@ -43,7 +43,7 @@ from lcacc_ecu.can.supervision import Supervisor
 from lcacc_ecu.clock import RealTimeClock
 from lcacc_ecu.core.params import Params
 from lcacc_ecu.core.types import Role
-from lcacc_ecu.node import SAMPLES_KEPT, write_json_atomic
+from lcacc_ecu.node import SAMPLES_KEPT, BackgroundJson, write_json_atomic
 from lcacc_ecu.rt import RtState
 from lcacc_ecu.stats import histogram_ms, percentiles
 
@@ -103,6 +103,7 @@ class PlantNode:
         self.bus = bus
         self.result_path = result_path  # flushed every RESULT_FLUSH_S while running
         self._next_flush = time.monotonic() + RESULT_FLUSH_S
+        self._writer = BackgroundJson()
         self.scenario = scenario
         self.clock = clock
         timeout = watchdog_s if watchdog_s is not None else scenario.watchdog_s
@@ -205,7 +206,7 @@ class PlantNode:
         if self.result_path is not None and time.monotonic() >= self._next_flush:
             self._next_flush = time.monotonic() + RESULT_FLUSH_S
             self.stats.loop_s = time.perf_counter() - (self.stats.loop_started or 0.0)
-            self.write_result(self.result_path, durable=False)
+            self._writer.submit(self.result_path, self._result_doc())
 
     def _write_row(self, cmd: EcuCommand) -> None:
         """One trace row: the truth now and the ECU's command applied from now."""
@@ -316,10 +317,14 @@ class PlantNode:
         if result_path is not None:
             self.write_result(result_path)
 
-    def write_result(self, result_path: Path, durable: bool = True) -> None:
-        """plant.json, atomically (the old file or the new one, never half of one);
-        ``durable=False``: periodic, without fsync (lcacc_ecu.node.write_json_atomic)."""
-        result = {
+    def write_result(self, result_path: Path) -> None:
+        """plant.json, atomically (the old file or the new one, never half of one); the
+        periodic writes while running go through a writer thread (lcacc_ecu.node)."""
+        self._writer.close()
+        write_json_atomic(result_path, self._result_doc())
+
+    def _result_doc(self) -> dict[str, object]:
+        return {
             "steps": self.stats.steps,
             "completed": self.stats.completed,
             "loop_wall_s": round(self.stats.loop_s, 3),
@@ -335,4 +340,3 @@ class PlantNode:
             "rt": self.stats.rt.as_dict(),
             **(self.stats.timing() if self.clock == "realtime" else {}),
         }
-        write_json_atomic(result_path, result, durable)
