@@ -132,7 +132,8 @@ class PlantNode:
             for name in (*_ROLE_MESSAGES.values(), "HOST_STATE", "LANE_CAMERA", "DRIVER_INPUTS")
         }
         self._last_cmd: EcuCommand | None = None
-        self._trace = TraceWriter(trace_path) if trace_path is not None else None
+        self._trace = (TraceWriter(trace_path, background=clock == "realtime")
+                       if trace_path is not None else None)
 
     # -- frames ---------------------------------------------------------------------------
     def sensor_frames(self, readings: SensorReadings, step: int) -> list[can.Message]:

@@ -12,6 +12,8 @@ import csv
 import io
 import math
 import os
+import threading
+from collections import deque
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -52,13 +54,27 @@ class TraceWriter:
     Every row goes to the file as one ``write`` as soon as it is made, so a node killed at any
     moment leaves every finished step on disk; a write that fails part-way (a full disk) is cut
     back to the previous row before the error propagates: trace.csv never ends in half a row.
+
+    ``background``: the rows are made in the caller's thread and written by a thread of its
+    own, so a write the disk holds up (up to 65 ms seen on a loaded machine) never delays a
+    real-time step; a write error is raised by the next :meth:`write` or by :meth:`close`.
+    A node killed with SIGKILL may then lose the rows not yet written (normally none).
     """
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, background: bool = False) -> None:
         self._buf = io.StringIO()
         self._writer = csv.DictWriter(self._buf, fieldnames=TRACE_COLUMNS, extrasaction="ignore")
         self._fd: int | None = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o666)
         self._size = 0
+        self._cv = threading.Condition()
+        self._rows: deque[bytes] = deque()
+        self._error: OSError | None = None
+        self._closing = False
+        self._thread: threading.Thread | None = None
+        if background:
+            self._thread = threading.Thread(target=self._drain, name="trace-writer",
+                                            daemon=True)
+            self._thread.start()
         self._writer.writeheader()
         self._emit()
 
@@ -68,6 +84,32 @@ class TraceWriter:
         self._buf.truncate()
         if self._fd is None:
             raise ValueError("trace closed")
+        if self._thread is None:
+            self._write(data)
+            return
+        with self._cv:
+            if self._error is not None:
+                raise self._error
+            self._rows.append(data)
+            self._cv.notify()
+
+    def _drain(self) -> None:
+        while True:
+            with self._cv:
+                while not self._rows and not self._closing:
+                    self._cv.wait()
+                if not self._rows:
+                    return
+                data = self._rows.popleft()
+            try:
+                self._write(data)
+            except OSError as exc:
+                with self._cv:
+                    self._error = exc
+                    self._rows.clear()
+                return
+
+    def _write(self, data: bytes) -> None:
         view = memoryview(data)
         try:
             while view:
@@ -89,6 +131,16 @@ class TraceWriter:
         self._emit()
 
     def close(self) -> None:
+        """Write what is queued, close the file; raises a background write's error."""
+        if self._thread is not None:
+            with self._cv:
+                self._closing = True
+                self._cv.notify()
+            self._thread.join()
+            self._thread = None
         if self._fd is not None:
             fd, self._fd = self._fd, None
             os.close(fd)
+        if self._error is not None:
+            error, self._error = self._error, None
+            raise error
