@@ -88,8 +88,9 @@ class TraceWriter:
             self._write(data)
             return
         with self._cv:
-            if self._error is not None:
-                raise self._error
+            if self._error is not None:  # raised once: close() does not raise it again
+                error, self._error = self._error, None
+                raise error
             self._rows.append(data)
             self._cv.notify()
 
