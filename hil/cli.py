@@ -93,9 +93,11 @@ def scenarios_command() -> None:
 @click.option("--lockstep-timeout", type=click.FloatRange(min=0.1, max=3600.0), default=10.0,
               show_default=True, help="Lock-step: the ECU waits this long for a paused plant "
               "(debugger, SIGSTOP) before taking its safe state.")
+@click.option("--state-dir", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="The ECU's DTC memory folder (default: the results folder, dtc.json).")
 def run_command(scenario: str, bus_opts: BusOptions, controller: str, clock: str,
                 out_dir: Path | None, params_file: str | None, solver: str | None,
-                quiet: bool, lockstep_timeout: float) -> None:
+                quiet: bool, lockstep_timeout: float, state_dir: Path | None) -> None:
     """Run SCENARIO (a built-in name or a TOML file) with the ECU and plant as processes.
 
     Writes bus.blf, trace.csv and summary.json to the results folder (moved into place at the
@@ -108,7 +110,8 @@ def run_command(scenario: str, bus_opts: BusOptions, controller: str, clock: str
     _params(params_file)
     out = out_dir or Path("out") / f"{sc.name}-{controller}"
     cfg = RunConfig(sc, scenario, controller, clock, bus_opts, out, params_file, solver,
-                    progress=not quiet, lockstep_timeout_s=lockstep_timeout)
+                    progress=not quiet, lockstep_timeout_s=lockstep_timeout,
+                    state_dir=state_dir)
     result = run(cfg)
     s = result.summary
     if result.error:

@@ -142,24 +142,43 @@ def stop_on_signals() -> StopFlag:
               "before taking the safe state; shorter pauses leave the run unchanged.")
 @click.option("--reconnect/--no-reconnect", default=True, show_default=True,
               help="When the bus fails, keep the safe state and reopen it with backoff.")
+@click.option("--state-dir", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Folder of the DTC memory and calibration (dtc.json, calibration.json); "
+              "default $XDG_STATE_HOME/lcacc (~/.local/state/lcacc).")
+@click.option("--vin", default=None, help="Vehicle identification number (DID F190, 17 "
+              "characters A-Z 0-9 without I, O, Q).")
+@click.option("--serial", default=None, help="ECU serial number (DID F18C, up to 16 "
+              "ASCII characters).")
 def ecu_command(bus_opts, clock: str, controller: str | None, params_file: str | None,
                 solver: str | None, stats_out: Path | None, max_cycles: int | None,
-                lockstep_timeout: float, reconnect: bool) -> None:
-    """Run the LCACC ECU on a CAN bus."""
-    from lcacc_ecu.node import BusLost, EcuNode  # heavy imports only for this command
+                lockstep_timeout: float, reconnect: bool, state_dir: Path | None,
+                vin: str | None, serial: str | None) -> None:
+    """Run the LCACC ECU on a CAN bus, with its UDS diagnostic server (docs/diagnostics.md)."""
+    from lcacc_ecu.diag import ecu as diag_ecu  # heavy imports only for this command
+    from lcacc_ecu.diag.addressing import SERVER_RX_IDS
+    from lcacc_ecu.node import BusLost, EcuNode
 
     params = load_ecu_params(params_file, controller, solver)
+    vin, serial = check_identity(vin or diag_ecu.DEFAULT_VIN, serial or diag_ecu.DEFAULT_SERIAL)
     if stats_out:
         check_writable(stats_out, "--stats-out")
+    store_dir = open_state_dir(state_dir)
     bus = open_cli_bus(bus_opts, consumed=ECU_RECEIVE)  # own TX IDs too: spoof detection
     stop = stop_on_signals()
 
     def reopen():
         return open_bus(bus_opts, consumed=ECU_RECEIVE)
 
+    def log(text: str) -> None:
+        click.echo(text, err=True)
+
+    params, link, service = diag_ecu.setup(
+        params, store_dir, lambda: open_bus(bus_opts, ids=SERVER_RX_IDS), vin, serial, log)
     node = EcuNode(bus, params, make_clock(clock, params, lockstep_timeout),
-                   reopen=reopen if reconnect else None, stats_path=stats_out)
-    click.echo(f"ecu: {params.controller} on {bus.channel_info}, clock {clock}", err=True)
+                   reopen=reopen if reconnect else None, stats_path=stats_out, diag=link)
+    click.echo(f"ecu: {params.controller} on {bus.channel_info}, clock {clock}, diagnostics "
+               f"0x7E0/0x7E8, state {store_dir or 'in memory only'}", err=True)
+    service.start()
     code = 0
     try:
         node.run(stop, max_cycles)
@@ -167,6 +186,7 @@ def ecu_command(bus_opts, clock: str, controller: str | None, params_file: str |
         click.echo(f"ecu: bus failure: {exc}", err=True)
         code = 3
     finally:
+        service.stop()
         if stats_out:
             try:
                 node.write_stats(stats_out)
@@ -176,6 +196,40 @@ def ecu_command(bus_opts, clock: str, controller: str | None, params_file: str |
                 code = code or 1
         node.bus.shutdown()
     sys.exit(code)
+
+
+def check_identity(vin: str, serial: str) -> tuple[str, str]:
+    """--vin (ISO 3779: 17 of A-Z 0-9 but I, O, Q) and --serial (1..16 printable ASCII)."""
+    import re
+
+    if not re.fullmatch(r"[A-HJ-NPR-Z0-9]{17}", vin):
+        raise ConfigError(f"--vin {vin!r}: a VIN is 17 characters of A-Z and 0-9 without I, O, "
+                          "Q (e.g. WLCACC00000000001)")
+    if not (1 <= len(serial) <= 16 and serial.isascii() and serial.isprintable()):
+        raise ConfigError(f"--serial {serial!r}: 1 to 16 printable ASCII characters")
+    return vin, serial
+
+
+def open_state_dir(state_dir: Path | None) -> Path | None:
+    """The DTC memory's folder, created if missing: an explicit --state-dir that cannot be
+    used exits 2; the default one falls back to memory only, with a warning."""
+    import os
+
+    from lcacc_ecu.diag.store import default_state_dir
+
+    folder = state_dir or default_state_dir()
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        if not os.access(folder, os.W_OK | os.X_OK):
+            raise PermissionError(f"{folder}: not writable")
+    except OSError as exc:
+        why = exc.strerror or str(exc)
+        if state_dir is not None:
+            raise ConfigError(f"--state-dir {folder}: cannot use it ({why})") from exc
+        click.echo(f"ecu: state folder {folder} unusable ({why}): DTC memory in RAM only",
+                   err=True)
+        return None
+    return folder
 
 
 def disk_error_text(exc: OSError) -> str:

@@ -25,6 +25,11 @@ Spoofing: the bus filter also passes the ECU's own transmit IDs (``ECU_RECEIVE``
 SocketCAN (by default) nor the embedded bus loops a node's own frames back, so every received
 frame with one of those IDs was sent by someone else: it is counted (ECU_DIAG.SPOOFED, stats
 ``spoofed``) and never fed to supervision.
+
+Diagnostics (``lcacc_ecu.diag``, docs/diagnostics.md): with a ``diag`` link the node feeds the
+DTC monitor and publishes its live values after sending the cycle's frames, and takes a
+restart the UDS server requested (hard ECUReset, calibration write) at the start of a cycle.
+The UDS server runs in its own thread on its own bus connection: nothing here waits on it.
 """
 
 from __future__ import annotations
@@ -32,7 +37,7 @@ from __future__ import annotations
 import contextlib
 import itertools
 import json
-import os
+import math
 import sys
 import threading
 import time
@@ -48,11 +53,13 @@ from lcacc_ecu import guard
 from lcacc_ecu.can.codec import message_specs
 from lcacc_ecu.can.contract import (
     ECU_CONSUMED,
+    ECU_RECEIVE,
     ECU_TRANSMITTED,
     OBJ_MESSAGES,
     Contract,
     EcuDiagnostics,
     inputs_from,
+    valid_mask,
 )
 from lcacc_ecu.can.dbc import load_database
 from lcacc_ecu.can.supervision import Supervisor
@@ -60,6 +67,8 @@ from lcacc_ecu.clock import Clock, Tick
 from lcacc_ecu.core.controller import Controller
 from lcacc_ecu.core.params import Params
 from lcacc_ecu.core.types import Degraded, Inputs, Mode, Outputs, Role
+from lcacc_ecu.diag.link import DiagLink, Live
+from lcacc_ecu.fsutil import write_json_atomic
 from lcacc_ecu.stats import percentiles
 
 SAMPLES_KEPT = 72_000  # timing samples kept per series: one hour at 20 Hz
@@ -107,22 +116,6 @@ class _NoBus:
         pass
 
 
-def write_json_atomic(path: Path, data: Any) -> None:
-    """Write ``data`` as JSON to ``path`` so a reader sees the old file or the new one, never
-    half of one (temporary file in the same folder, fsync, rename)."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        with tmp.open("w") as fh:
-            fh.write(json.dumps(data, indent=1))
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
-        raise
-
-
 @dataclass
 class EcuStats:
     """What the node measured about itself; summarised into the run's summary.json."""
@@ -147,6 +140,8 @@ class EcuStats:
     master_losses: int = 0  # lock-step: master silent past --lockstep-timeout
     longest_master_silence_s: float = 0.0
     security: dict[str, Any] = field(default_factory=dict)
+    diag: dict[str, Any] = field(default_factory=dict)
+    restarts: int = 0  # controller restarts requested by the diagnostic server
 
     def as_dict(self, supervisor: Supervisor) -> dict[str, Any]:
         from statistics import median
@@ -169,6 +164,7 @@ class EcuStats:
             "lockstep": {"master_losses": self.master_losses,
                          "longest_master_silence_s": round(self.longest_master_silence_s, 3)},
             "security": self.security,
+            "diag": {**self.diag, "restarts": self.restarts},
             "frames": {
                 "received": self.frames_received,
                 "accepted": self.frames_accepted,
@@ -190,7 +186,8 @@ class EcuNode:
     def __init__(self, bus: can.BusABC, params: Params, clock: Clock,
                  reopen: Callable[[], can.BusABC] | None = None,
                  stats_path: Path | None = None,
-                 log: Callable[[str], None] | None = None) -> None:
+                 log: Callable[[str], None] | None = None,
+                 diag: DiagLink | None = None) -> None:
         self.bus: Any = GuardedBus(bus)
         self.clock = clock
         self.params = params
@@ -202,14 +199,17 @@ class EcuNode:
         self.stats_path = stats_path
         self._log = log or (lambda text: print(text, file=sys.stderr, flush=True))
         self._next_flush = time.monotonic() + STATS_FLUSH_S
-        diag = load_database().get_message_by_name("ECU_DIAG")
-        self._diag_every = max(1, round((diag.cycle_time or 100) / 1e3 / params.timing.T))
+        diag_msg = load_database().get_message_by_name("ECU_DIAG")
+        self._diag_every = max(1, round((diag_msg.cycle_time or 100) / 1e3 / params.timing.T))
         db = load_database()
         self._own_ids = frozenset(db.get_message_by_name(n).frame_id for n in ECU_TRANSMITTED)
         self._last_t = 0.0
         specs = message_specs(db)
         self._obj_roles = {db.get_message_by_name(n).frame_id: r for r, n in OBJ_MESSAGES.items()}
-        self.foreign = guard.ForeignSender({i: specs[i] for i in self._own_ids})
+        self._own_specs = {i: specs[i] for i in self._own_ids}
+        self._names = {db.get_message_by_name(n).frame_id: n for n in ECU_RECEIVE}
+        self.diag = diag
+        self.foreign = guard.ForeignSender(self._own_specs)
         self.plausibility = guard.Plausibility()
         self.safe = guard.SafeReaction(params)
         self._core_mode = Mode.OFF  # the core's mode after the last cycle
@@ -277,9 +277,14 @@ class EcuNode:
         stats = self.stats
         own = self._own_ids
         self._last_t = tick.t_s
+        if self.diag is not None:
+            self._take_restart()
         fresh: dict[Role, bool] = {}
+        good: set[int] = set()
+        spoofed: set[int] = set()
         for msg, rx_t in tick.frames:
             if msg.arbitration_id in own and not msg.is_extended_id:
+                spoofed.add(msg.arbitration_id)
                 stats.spoofed += 1
                 if stats.first_spoof_s is None:
                     stats.first_spoof_s = rx_t
@@ -288,6 +293,8 @@ class EcuNode:
             accepted = self.supervisor.feed(msg, rx_t)
             stats.frames_accepted += accepted
             stats.frames_received += 1
+            if accepted:
+                good.add(msg.arbitration_id)
             role = self._obj_roles.get(msg.arbitration_id)
             if accepted and role is not None:
                 self.plausibility.payload(role, msg.data)
@@ -333,6 +340,52 @@ class EcuNode:
         stats.tick_times_s.append(time.monotonic())
         stats.modes[outputs.mode.name] = stats.modes.get(outputs.mode.name, 0) + 1
         stats.degraded_cycles += outputs.degraded != 0
+        if self.diag is not None:
+            self._diagnose(tick, inputs, outputs, good, spoofed, fresh)
+
+    def _diagnose(self, tick: Tick, inputs: Inputs, outputs: Outputs, good: set[int],
+                  spoofed: set[int], fresh: dict[Role, bool]) -> None:
+        """After the cycle's frames went out: live values and DTC monitor (module docstring)."""
+        link = self.diag
+        assert link is not None
+        sup = self.supervisor
+        last = link.live
+        host = inputs.host
+        speed = host.speed_mps if host.valid and math.isfinite(host.speed_mps) else \
+            last.speed_mps
+        a_des = outputs.a_des_mps2 if math.isfinite(outputs.a_des_mps2) else 0.0
+        live = Live(int(outputs.mode), a_des, outputs.time_gap_s,
+                    valid_mask(sup, tick.t_s), speed, tick.t_s)
+        link.live = live
+
+        def snapshot() -> dict[str, Any]:
+            return {"speed": live.speed_mps, "mode": live.mode, "ecu_time": live.t_s,
+                    "input_valid": live.input_valid}
+
+        names = self._names
+        implausible = {r: bool(self.plausibility.flags(r)) for r in Role}
+        with link.lock:
+            link.monitor.cycle(sup.counters, {names[i] for i in good}, implausible, fresh,
+                               tick.skipped, outputs.solver_fallback, outputs.solver_ok,
+                               {names[i] for i in spoofed}, snapshot)
+
+    def _take_restart(self) -> None:
+        """A hard ECUReset or a calibration write: the controller and the shell's security
+        state start over as after power-up (supervision keeps its counts and inputs)."""
+        assert self.diag is not None
+        restart = self.diag.take_restart()
+        if restart is None:
+            return
+        if restart.controller is not None:
+            self.controller, self.params = restart.controller, restart.params
+        self.controller.reset()
+        self.foreign = guard.ForeignSender(self._own_specs)
+        self.plausibility = guard.Plausibility()
+        self.safe = guard.SafeReaction(self.params)
+        self._core_mode = Mode.OFF
+        self._disturbed_since = None
+        self._clean = 0
+        self.stats.restarts += 1
 
     def _secure(self, inputs: Inputs, outputs: Outputs) -> Outputs:
         """The shell's security reaction over the core's outputs (module docstring)."""
@@ -395,6 +448,8 @@ class EcuNode:
         self.stats.longest_master_silence_s = getattr(clock, "longest_silence_s", 0.0)
         write_json_atomic(path, self.stats.as_dict(self.supervisor))
         self.stats.security = self.security_report()
+        if self.diag is not None:
+            self.stats.diag = dict(self.diag.counters)
         path.write_text(json.dumps(self.stats.as_dict(self.supervisor), indent=1))
 
 

@@ -51,7 +51,7 @@ from lcacc_ecu.stats import percentiles
 
 #: Every file a run writes into its results folder; summary.json is moved into place last.
 RESULT_FILES = ("trace.csv", "ecu_stats.json", "plant.json", "bus.blf", "ecu.log",
-                "plant.log", "bus.url", "summary.json")
+                "plant.log", "bus.url", "dtc.json", "calibration.json", "summary.json")
 #: Exit status of the plant when it cannot write its trace or results (hil.cli plant).
 PLANT_DISK_FULL = 6
 STOP_TIMEOUT_S = 2.5  # interrupted: SIGTERM -> SIGKILL for the nodes, every node gone in < 3 s
@@ -73,6 +73,7 @@ class RunConfig:
     progress: bool = True
     watchdog_s: float | None = None  # plant watchdog; None: the scenario's watchdog_s
     lockstep_timeout_s: float = 10.0  # the ECU waits this long for a paused time master
+    state_dir: Path | None = None  # the ECU's DTC memory; None: the run folder
 
 
 @dataclass
@@ -256,7 +257,8 @@ def run(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
         common = [*bus_argv(node_bus), "--clock", cfg.clock]
         ecu_args = ["ecu", *common, "--controller", cfg.controller,
                     "--stats-out", str(work / "ecu_stats.json"),
-                    "--lockstep-timeout", str(cfg.lockstep_timeout_s)]
+                    "--lockstep-timeout", str(cfg.lockstep_timeout_s),
+                    "--state-dir", str(cfg.state_dir or work)]
         if cfg.params_file:
             ecu_args += ["--params", cfg.params_file]
         if cfg.solver:

@@ -115,11 +115,15 @@ def open_bus(
     opts: BusOptions,
     consumed: Iterable[str] | None = None,
     receive_own_messages: bool = False,
+    ids: Iterable[int] | None = None,
 ) -> can.BusABC:
-    """Open the bus; with ``consumed``, receive only those messages (None: everything)."""
+    """Open the bus; with ``consumed`` (message names) or ``ids`` (11-bit IDs outside the DBC,
+    e.g. diagnostics), receive only those frames (neither: everything)."""
     cfg = resolve_config(opts)
     if consumed is not None:
         cfg["can_filters"] = filters_for(consumed)
+    elif ids is not None:
+        cfg["can_filters"] = [{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in ids]
     cfg["receive_own_messages"] = receive_own_messages
     try:
         bus = can.Bus(ignore_config=True, **cfg)
