@@ -1,7 +1,8 @@
 """`lcacc`: the HIL rig's command line - run, compare, plant, inject, monitor, scenarios.
 
 A thin layer of subcommands over library calls; the ECU's own commands (`ecu`, `bench`,
-`bench-can`) come from :mod:`lcacc_ecu.cli`. Exit codes: 0 ok / all checks passed,
+`bench-can`) come from :mod:`lcacc_ecu.cli`, the diagnostic tester `diag` from
+:mod:`hil.diag_cli`. Exit codes: 0 ok / all checks passed,
 1 a check failed or a node died, 2 usage or configuration error.
 """
 
@@ -14,6 +15,7 @@ from typing import TYPE_CHECKING
 
 import click
 
+from hil.diag_cli import diag_command
 from lcacc_ecu.can.bus import BusOptions
 from lcacc_ecu.cli import CLOCKS, ECU_COMMANDS, disk_error_text, params_file_error, stop_on_signals
 from lcacc_ecu.cli_options import (
@@ -64,6 +66,7 @@ def main() -> None:
 
 for _cmd in ECU_COMMANDS:
     main.add_command(_cmd)
+main.add_command(diag_command)
 
 
 @main.command("scenarios")

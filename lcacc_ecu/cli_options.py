@@ -79,10 +79,10 @@ def bus_open_error(opts: BusOptions, exc: BaseException) -> ConfigError:
     return ConfigError(f"cannot open the CAN bus ({_describe(opts)}): {text} - {hint}")
 
 
-def open_cli_bus(opts: BusOptions, consumed: Any = None) -> Any:
+def open_cli_bus(opts: BusOptions, consumed: Any = None, ids: Any = None) -> Any:
     """Open the bus for a command; any failure is a one-line :class:`ConfigError` (exit 2)."""
     try:
-        return open_bus(opts, consumed=consumed)
+        return open_bus(opts, consumed=consumed, ids=ids)
     except Exception as exc:  # python-can raises many kinds; the user needs one line
         raise bus_open_error(opts, exc) from exc
 

@@ -15,7 +15,7 @@ from lcacc_ecu.core.controller import Controller
 from lcacc_ecu.core.params import ParamError, Params
 from lcacc_ecu.diag.dtc import DtcMemory
 from lcacc_ecu.diag.link import DiagLink, Identity
-from lcacc_ecu.diag.monitor import DtcMonitor, dtc_table
+from lcacc_ecu.diag.monitor import DtcMonitor, ecu_dtc_table
 from lcacc_ecu.diag.server import UdsServer
 from lcacc_ecu.diag.service import DiagService
 from lcacc_ecu.diag.store import StateStore
@@ -29,10 +29,6 @@ def software_version() -> str:
         return metadata.version("lcacc-hil")
     except metadata.PackageNotFoundError:
         return "0+unknown"
-
-
-def ecu_dtc_table():
-    return dtc_table(ECU_CONSUMED, ECU_TRANSMITTED, OBJ_MESSAGES.values())
 
 
 def setup(params: Params, state_dir: Path | None, open_bus: Callable[[], can.BusABC],

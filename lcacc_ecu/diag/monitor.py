@@ -69,6 +69,13 @@ def dtc_table(consumed: Iterable[str], transmitted: Iterable[str],
     return tuple(defs)
 
 
+def ecu_dtc_table() -> tuple[DtcDef, ...]:
+    """The LCACC ECU's DTCs (its contract's consumed and transmitted messages)."""
+    from lcacc_ecu.can.contract import ECU_CONSUMED, ECU_TRANSMITTED, OBJ_MESSAGES
+
+    return dtc_table(ECU_CONSUMED, ECU_TRANSMITTED, OBJ_MESSAGES.values())
+
+
 class DtcMonitor:
     """Turns what one node cycle saw into DTC reports (pure; the node passes values)."""
 

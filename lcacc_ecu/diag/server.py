@@ -65,6 +65,7 @@ class UdsServer:
         self.session = DEFAULT
         self._last_request_s = 0.0
         self._build = build_controller
+        self._pending: Restart | None = None  # a calibration restart to build after replying
         self._save_calibration = save_calibration or (lambda tau: None)
         self._handlers: dict[type, Callable[[Request, float], bytes]] = {
             sv.DiagnosticSessionControl: self._session,
@@ -222,11 +223,21 @@ class UdsServer:
             raise Nrc(Code.RequestOutOfRange) from None
         if self._engaged():
             raise Nrc(Code.ConditionsNotCorrect)
-        self.link.request_restart(Restart(params, self._build(params),
-                                          new_operation_cycle=False))
+        # building the controller takes longer than P2 (50 ms) on a loaded machine: reply
+        # first, build in after_response(), the node swaps it in after that
+        self._pending = Restart(params, new_operation_cycle=False)
         self.link.counters["calibration_writes"] += 1
-        self._save_calibration(tau)
         return data[:2]
+
+    def after_response(self) -> None:
+        """Work a response must not wait for: build and hand over a calibrated controller,
+        persist the calibration (called by the transport after sending the response)."""
+        restart, self._pending = self._pending, None
+        if restart is None:
+            return
+        restart.controller = self._build(restart.params)
+        self.link.request_restart(restart)
+        self._save_calibration(restart.params.following.tau)
 
     def _clear(self, req: Request, now_s: float) -> bytes:
         data = self._length(req, 3)

@@ -147,6 +147,8 @@ class DiagService:
                     response = self.server.handle(bytes(payload), now, functional)
                     if response is not None:
                         phys.send(response)
+                        phys.process()
+                    self.server.after_response()
             phys.process()
             self.server.tick(now)
             self.flush()
