@@ -2,10 +2,11 @@
 
 One :class:`DtcMemory` holds every DTC the ECU can set. A monitor reports, once per controller
 cycle, a *pre-failed* or *pre-passed* result per DTC (or nothing: the test did not run). A
-counter-based debounce (AUTOSAR Dem style) turns those into test results: the fault detection
-counter moves +1 per pre-failed and -1 per pre-passed report within ``[-pass_threshold,
-fail_threshold]``; reaching ``+fail_threshold`` is a *failed* test, reaching
-``-pass_threshold`` a *passed* one. The status byte then follows ISO 14229-1:
+counter-based debounce (AUTOSAR Dem style, with jump-up and jump-down to 0) turns those into
+test results: the fault detection counter moves +1 per pre-failed and -1 per pre-passed report
+within ``[-pass_threshold, fail_threshold]``, restarting from 0 when the direction changes, so
+``fail_threshold`` pre-failed reports in a row are a *failed* test and ``pass_threshold``
+pre-passed reports in a row a *passed* one. The status byte then follows ISO 14229-1:
 
 =====  ==============================================  ==========================================
 bit    name                                            set / cleared
@@ -108,11 +109,11 @@ class DtcMemory:
         d = self.by_number[number]
         s = self.states[number]
         if failed:
-            s.fdc = min(s.fdc + 1, d.fail_threshold)
+            s.fdc = min(max(s.fdc, 0) + 1, d.fail_threshold)
             if s.fdc >= d.fail_threshold:
                 self._failed(s, snapshot)
         else:
-            s.fdc = max(s.fdc - 1, -d.pass_threshold)
+            s.fdc = max(min(s.fdc, 0) - 1, -d.pass_threshold)
             if s.fdc <= -d.pass_threshold:
                 self._passed(s)
 
