@@ -113,7 +113,8 @@ def test_session_control_announces_p2_and_falls_back_after_s3(ecu, client) -> No
     ecu.server.tick(ecu.clock[0] + 5.1)  # S3: 5 s without a request
     assert ecu.server.session == 0x01
     assert nrc_of(lambda: client.change_session(0x02)) == NRC.SubFunctionNotSupported
-    assert ecu.raw(b"\x10\x03\x00") == bytes([0x7F, 0x10, NRC.IncorrectMessageLengthOrInvalidFormat])
+    assert ecu.raw(b"\x10\x03\x00") == bytes([0x7F, 0x10,
+                                             NRC.IncorrectMessageLengthOrInvalidFormat])
     assert ecu.raw(b"\x10") == bytes([0x7F, 0x10, NRC.IncorrectMessageLengthOrInvalidFormat])
 
 
