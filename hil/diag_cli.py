@@ -48,12 +48,12 @@ class _Tester:
             UnexpectedResponseException,
         )
 
-        from hil.rig.diag_client import tester
+        from hil.rig.diag_client import uds_client
         from lcacc_ecu.diag.addressing import RESPONSE
 
         bus = open_cli_bus(self.bus_opts, ids=[RESPONSE])
         try:
-            with tester(bus, self.timeout_s) as client:
+            with uds_client(bus, self.timeout_s) as client:
                 result = action(client)
         except NegativeResponseException as exc:
             r = exc.response

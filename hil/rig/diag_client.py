@@ -57,7 +57,7 @@ def client_config(timeout_s: float) -> dict[str, Any]:
 
 
 @contextlib.contextmanager
-def tester(bus: can.BusABC, timeout_s: float = 1.0,
+def uds_client(bus: can.BusABC, timeout_s: float = 1.0,
            functional: bool = False) -> Iterator[Client]:
     """A connected udsoncan client on ``bus`` (``functional``: requests to 0x7DF)."""
     # udsoncan logs every failed request; the CLI reports them itself (no "last resort" echo)

@@ -37,3 +37,18 @@ def run_scenario(tmp_path_factory):
         return cache[key]
 
     return _run
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _private_ecu_state(tmp_path_factory):
+    """ECUs started without --state-dir keep their DTC memory in $XDG_STATE_HOME/lcacc: point
+    it at a temporary folder, so tests neither share one nor touch the user's."""
+    import os
+
+    old = os.environ.get("XDG_STATE_HOME")
+    os.environ["XDG_STATE_HOME"] = str(tmp_path_factory.mktemp("xdg-state"))
+    yield
+    if old is None:
+        os.environ.pop("XDG_STATE_HOME", None)
+    else:
+        os.environ["XDG_STATE_HOME"] = old

@@ -1,0 +1,234 @@
+"""UDS diagnostics of the real ECU process on the embedded bus: every service from a udsoncan
+client over can-isotp, a DTC set by a fault scenario that survives a kill and restart, the
+security lockout, and a 100 Hz tester that leaves the lock-step loop's result unchanged."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+from udsoncan.exceptions import NegativeResponseException, TimeoutException
+from udsoncan.services import DiagnosticSessionControl, ECUReset
+
+from hil.rig.bus_server import EmbeddedBus
+from hil.rig.diag_client import read_dids, uds_client, unlock
+from lcacc_ecu.can.bus import BusOptions, open_bus
+from lcacc_ecu.diag import dids
+from lcacc_ecu.diag.addressing import RESPONSE
+from lcacc_ecu.diag.dtc import Status
+
+pytestmark = pytest.mark.filterwarnings(
+    "ignore::pytest.PytestUnhandledThreadExceptionWarning")  # a SIGKILLed client's broken pipe
+EXTENDED = DiagnosticSessionControl.Session.extendedDiagnosticSession
+OBJ_LO_TIMEOUT = 0xD10087
+
+
+def _start(*args: str, log: Path | None = None) -> subprocess.Popen[bytes]:
+    out = log.open("wb") if log is not None else subprocess.DEVNULL
+    return subprocess.Popen([sys.executable, "-m", *args], stdout=out, stderr=subprocess.STDOUT)
+
+
+def _stop(*procs: subprocess.Popen[bytes]) -> None:
+    for p in procs:
+        if p.poll() is None:
+            p.send_signal(signal.SIGTERM)
+    for p in procs:
+        try:
+            p.wait(10)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+
+
+def _tester_bus(url: str):
+    return open_bus(BusOptions("remote", url), ids=[RESPONSE])
+
+
+def _wait_ready(url: str, timeout_s: float = 60.0) -> None:
+    """Until the ECU answers a TesterPresent (it imports numpy/scipy/osqp first)."""
+    end = time.monotonic() + timeout_s
+    bus = _tester_bus(url)
+    try:
+        with uds_client(bus, 0.3) as client:
+            while True:
+                try:
+                    client.tester_present()
+                    return
+                except TimeoutException:
+                    if time.monotonic() > end:
+                        raise
+    finally:
+        bus.shutdown()
+
+
+def _plant_steps(result: dict) -> int:
+    return result["steps"]
+
+
+def _nrc(call) -> int:
+    with pytest.raises(NegativeResponseException) as exc:
+        call()
+    return exc.value.response.code
+
+
+@pytest.fixture
+def ecu_on_bus(tmp_path):
+    """A standalone ECU (real time) on an embedded bus: (url, state dir, stats file)."""
+    state, stats = tmp_path / "state", tmp_path / "ecu.json"
+    with EmbeddedBus() as eb:
+        ecu = _start("lcacc_ecu", "ecu", "-i", "remote", "-c", eb.url, "--state-dir", str(state),
+                     "--stats-out", str(stats), "--serial", "SN-TEST", log=tmp_path / "ecu.log")
+        try:
+            _wait_ready(eb.url)
+            yield eb.url, state, stats
+        finally:
+            _stop(ecu)
+
+
+def test_every_service_over_isotp_on_the_embedded_bus(ecu_on_bus) -> None:
+    url, state, stats = ecu_on_bus
+    bus = _tester_bus(url)
+    try:
+        with uds_client(bus, 1.0) as client:
+            values = read_dids(client, [dids.VIN, dids.SOFTWARE_VERSION, dids.SERIAL,
+                                        dids.MODE, dids.INPUT_VALID, dids.PARAMS_HASH])
+            assert values["vin"] == "WLCACC00000000001" and values["serial"] == "SN-TEST"
+            assert values["mode"] in ("OFF", "FAULT") and values["input_valid"] == 0
+            assert len(values["params_hash"]) == 16
+            resp = client.change_session(EXTENDED)
+            assert resp.service_data.p2_server_max == 0.05
+            unlock(client)
+            client.write_data_by_identifier(dids.CAL_TIME_GAP, 1.8)
+            time.sleep(0.3)  # the calibrated controller is built after the response
+            assert read_dids(client, [dids.CAL_TIME_GAP]) == {"cal_time_gap": 1.8}
+            assert _nrc(lambda: client.write_data_by_identifier(dids.CAL_TIME_GAP, 0.5)) == 0x31
+            client.tester_present()
+            client.ecu_reset(ECUReset.ResetType.hardReset)
+            assert _nrc(lambda: client.ecu_reset(ECUReset.ResetType.keyOffOnReset)) == 0x12
+            # a multi-frame response (flow control from the tester): every DTC, mask 0xFF
+            listed = client.get_dtc_by_status_mask(0xFF).service_data.dtcs
+            assert len(listed) >= 60
+            client.clear_dtc(0xFFFFFF)
+            assert _nrc(lambda: client.clear_dtc(0x000001)) == 0x31
+            assert _nrc(lambda: client.request_seed(1)) == 0x7F  # default session after reset
+            client.change_session(EXTENDED)
+            for expected in (0x35, 0x35, 0x36):  # wrong keys: lockout
+                client.request_seed(1)
+                assert _nrc(lambda: client.send_key(2, b"\x00\x00\x00\x01")) == expected
+            assert _nrc(lambda: client.request_seed(1)) == 0x37
+            # raw requests the client library would not build
+            for raw, nrc in ((b"\x22\x12\x34", 0x31), (b"\x22\xf1", 0x13), (b"\x31\x01", 0x11),
+                             (b"\x19\x0a", 0x12)):
+                client.conn.send(raw)
+                assert client.conn.wait_frame(1.0, exception=True) == bytes([0x7F, raw[0], nrc])
+        # functional 0x7DF, answers on 0x7E8 (single frames: can-isotp would send the flow
+        # control of a longer answer to 0x7DF, ISO 15765-4 wants it on 0x7E0)
+        with uds_client(bus, 1.0, functional=True) as functional:
+            assert read_dids(functional, [dids.MODE])["mode"] in ("OFF", "FAULT")
+            functional.tester_present()
+            functional.conn.send(b"\x22\x12\x34")  # functional: no requestOutOfRange answer
+            assert functional.conn.wait_frame(0.3) is None
+    finally:
+        bus.shutdown()
+    assert json.loads((state / "calibration.json").read_text()) == {"time_gap_s": 1.8}
+    time.sleep(0.5)
+    s = json.loads(stats.read_text()) if stats.exists() else None
+    if s is not None:  # flushed every 2 s: the frames the tester sent were never "unknown"
+        assert s["rejected_by_kind"]["unknown"] == 0
+
+
+def test_dtc_from_fault_lo_lost_persists_across_a_kill_and_restart_and_clears(
+        run_scenario, cli, tmp_path) -> None:
+    proc, summary, out = run_scenario("fault_lo_lost")
+    assert summary["passed"], proc.stderr
+    stored = json.loads((out / "dtc.json").read_text())["dtcs"]["D10087"]
+    assert stored["status"] & Status.CONFIRMED and stored["occurrences"] == 1
+    assert stored["snapshot"]["ecu_time"] == pytest.approx(8.1, abs=0.5)  # dropped at 8 s
+    assert stored["snapshot"]["input_valid"] & 1 == 0  # OBJ_LO (bit 0) invalid then
+    state = tmp_path / "state"
+    state.mkdir()
+    (state / "dtc.json").write_bytes((out / "dtc.json").read_bytes())
+    with EmbeddedBus() as eb:
+        join = ("-i", "remote", "-c", eb.url)
+        ecu = _start("lcacc_ecu", "ecu", *join, "--state-dir", str(state))
+        restarted = None
+        try:
+            _wait_ready(eb.url)
+            got = cli("diag", *join, "--json", "read-dtc", "--mask", "0x08")
+            assert got.returncode == 0, got.stderr
+            (lo,) = [d for d in json.loads(got.stdout) if d["dtc"] == "D10087"]
+            assert lo["code"] == "U1100-87" and lo["name"] == "OBJ_LO timeout"
+            # a new operation cycle: still pending and confirmed, not failed this cycle
+            assert set(lo["status_bits"]) >= {"pending", "confirmed",
+                                              "test_failed_since_last_clear"}
+            assert "test_failed_this_operation_cycle" not in lo["status_bits"]
+            assert lo["occurrences"] == 1 and lo["snapshot"]["mode"] in ("CC", "ACC")
+            text = cli("diag", *join, "read-dtc", "--mask", "0x08")
+            assert "U1100-87 (D10087) OBJ_LO timeout" in text.stdout and "confirmed" in text.stdout
+            assert cli("diag", *join, "clear-dtc").returncode == 0
+            time.sleep(1.0)  # written within FLUSH_S of the change
+            ecu.send_signal(signal.SIGKILL)
+            ecu.wait(5)
+            restarted = _start("lcacc_ecu", "ecu", *join, "--state-dir", str(state))
+            _wait_ready(eb.url)
+            after = cli("diag", *join, "--json", "read-dtc", "--mask", "0x08")
+            assert after.returncode == 0, after.stderr
+            assert "D10087" not in [d["dtc"] for d in json.loads(after.stdout)]
+        finally:
+            _stop(*(p for p in (ecu, restarted) if p is not None))
+    assert "D10087" not in json.loads((state / "dtc.json").read_text())["dtcs"]
+
+
+def test_a_100hz_tester_leaves_the_lockstep_loop_unchanged(run_scenario, tmp_path) -> None:
+    """The same fault_lo_lost run as `lcacc run` but polled at 100 Hz (ReadDataByIdentifier,
+    and an ECUReset the engaged ECU must refuse): the same trace, byte for byte, every step
+    answered, no deadline missed."""
+    _, _, ref_dir = run_scenario("fault_lo_lost")
+    result, trace, stats = tmp_path / "plant.json", tmp_path / "trace.csv", tmp_path / "ecu.json"
+    answers: list[str] = []
+    refused: list[int] = []
+    with EmbeddedBus() as eb:
+        join = ("-i", "remote", "-c", eb.url, "--clock", "lockstep")
+        ecu = _start("lcacc_ecu", "ecu", *join, "--stats-out", str(stats), "--state-dir",
+                     str(tmp_path))
+        _wait_ready(eb.url)
+        done = threading.Event()
+
+        def poll() -> None:
+            bus = _tester_bus(eb.url)
+            try:
+                with uds_client(bus, 1.0) as client:
+                    next_t = time.monotonic()
+                    while not done.is_set():
+                        mode = read_dids(client, [dids.MODE, dids.A_DES])["mode"]
+                        answers.append(mode)
+                        if mode == "ACC" and not refused:
+                            refused.append(_nrc(lambda: client.ecu_reset(1)))
+                        next_t += 0.01
+                        time.sleep(max(0.0, next_t - time.monotonic()))
+            finally:
+                bus.shutdown()
+
+        poller = threading.Thread(target=poll, daemon=True)
+        poller.start()
+        plant = _start("hil", "plant", "fault_lo_lost", *join, "--result", str(result),
+                       "--trace", str(trace), log=tmp_path / "plant.log")
+        try:
+            assert plant.wait(120) == 0
+        finally:
+            done.set()
+            poller.join(5)
+            _stop(plant, ecu)
+    assert trace.read_bytes() == (ref_dir / "trace.csv").read_bytes()
+    s = json.loads(stats.read_text())
+    assert s["lockstep_cycles"] == _plant_steps(json.loads(result.read_text())) > 0
+    assert s["deadline_misses"] == 0 and s["diag"]["restarts"] == 0
+    assert s["rejected_by_kind"]["unknown"] == 0
+    assert s["diag"]["requests"] >= len(answers) >= 100
+    assert "ACC" in answers and refused == [0x22]  # conditionsNotCorrect while engaged
