@@ -163,22 +163,23 @@ def ecu_command(bus_opts, clock: str, controller: str | None, params_file: str |
     if stats_out:
         check_writable(stats_out, "--stats-out")
     store_dir = open_state_dir(state_dir)
-    bus = open_cli_bus(bus_opts, consumed=ECU_RECEIVE)  # own TX IDs too: spoof detection
+    # own TX IDs too (spoof detection) and the diagnostic requests (the UDS server)
+    bus = open_cli_bus(bus_opts, consumed=ECU_RECEIVE, ids=SERVER_RX_IDS)
     stop = stop_on_signals()
 
     def reopen():
-        return open_bus(bus_opts, consumed=ECU_RECEIVE)
+        return open_bus(bus_opts, consumed=ECU_RECEIVE, ids=SERVER_RX_IDS)
 
     def log(text: str) -> None:
         click.echo(text, err=True)
 
-    params, link, service = diag_ecu.setup(
-        params, store_dir, lambda: open_bus(bus_opts, ids=SERVER_RX_IDS), vin, serial, log)
+    params, link, tap, writer = diag_ecu.setup(params, store_dir, vin, serial, log)
     node = EcuNode(bus, params, make_clock(clock, params, lockstep_timeout),
-                   reopen=reopen if reconnect else None, stats_path=stats_out, diag=link)
+                   reopen=reopen if reconnect else None, stats_path=stats_out, diag=link,
+                   wrap_bus=tap)
     click.echo(f"ecu: {params.controller} on {bus.channel_info}, clock {clock}, diagnostics "
                f"0x7E0/0x7E8, state {store_dir or 'in memory only'}", err=True)
-    service.start()
+    writer.start()
     code = 0
     try:
         node.run(stop, max_cycles)
@@ -186,7 +187,7 @@ def ecu_command(bus_opts, clock: str, controller: str | None, params_file: str |
         click.echo(f"ecu: bus failure: {exc}", err=True)
         code = 3
     finally:
-        service.stop()
+        writer.stop()
         if stats_out:
             try:
                 node.write_stats(stats_out)

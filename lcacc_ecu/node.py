@@ -29,7 +29,8 @@ frame with one of those IDs was sent by someone else: it is counted (ECU_DIAG.SP
 Diagnostics (``lcacc_ecu.diag``, docs/diagnostics.md): with a ``diag`` link the node feeds the
 DTC monitor and publishes its live values after sending the cycle's frames, and takes a
 restart the UDS server requested (hard ECUReset, calibration write) at the start of a cycle.
-The UDS server runs in its own thread on its own bus connection: nothing here waits on it.
+The UDS server sits in ``wrap_bus`` (``lcacc_ecu.diag.service.DiagTap``): it serves the
+diagnostic frames inside the clock's ``recv``, between cycles, and passes every other frame on.
 """
 
 from __future__ import annotations
@@ -187,8 +188,10 @@ class EcuNode:
                  reopen: Callable[[], can.BusABC] | None = None,
                  stats_path: Path | None = None,
                  log: Callable[[str], None] | None = None,
-                 diag: DiagLink | None = None) -> None:
-        self.bus: Any = GuardedBus(bus)
+                 diag: DiagLink | None = None,
+                 wrap_bus: Callable[[Any], Any] | None = None) -> None:
+        self._wrap = wrap_bus or (lambda guarded: guarded)  # the UDS server's tap (diag)
+        self.bus: Any = self._wrap(GuardedBus(bus))
         self.clock = clock
         self.params = params
         self.controller = Controller(params, timer=time.perf_counter_ns)  # solver time
@@ -254,7 +257,7 @@ class EcuNode:
             now = time.monotonic()
             if now >= next_try:
                 try:
-                    self.bus = GuardedBus(self.reopen())  # type: ignore[misc]
+                    self.bus = self._wrap(GuardedBus(self.reopen()))  # type: ignore[misc]
                     return True
                 except Exception:
                     next_try = now + wait

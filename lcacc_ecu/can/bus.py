@@ -120,10 +120,11 @@ def open_bus(
     """Open the bus; with ``consumed`` (message names) or ``ids`` (11-bit IDs outside the DBC,
     e.g. diagnostics), receive only those frames (neither: everything)."""
     cfg = resolve_config(opts)
+    id_filters = [{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in ids or ()]
     if consumed is not None:
-        cfg["can_filters"] = filters_for(consumed)
+        cfg["can_filters"] = filters_for(consumed) + id_filters
     elif ids is not None:
-        cfg["can_filters"] = [{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in ids]
+        cfg["can_filters"] = id_filters
     cfg["receive_own_messages"] = receive_own_messages
     try:
         bus = can.Bus(ignore_config=True, **cfg)

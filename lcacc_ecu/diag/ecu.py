@@ -7,8 +7,7 @@ import time
 from collections.abc import Callable
 from importlib import metadata
 from pathlib import Path
-
-import can
+from typing import Any
 
 from lcacc_ecu.can.contract import ECU_CONSUMED, ECU_TRANSMITTED, OBJ_MESSAGES
 from lcacc_ecu.core.controller import Controller
@@ -17,7 +16,7 @@ from lcacc_ecu.diag.dtc import DtcMemory
 from lcacc_ecu.diag.link import DiagLink, Identity
 from lcacc_ecu.diag.monitor import DtcMonitor, ecu_dtc_table
 from lcacc_ecu.diag.server import UdsServer
-from lcacc_ecu.diag.service import DiagService
+from lcacc_ecu.diag.service import DiagTap, DiagWriter
 from lcacc_ecu.diag.store import StateStore
 
 DEFAULT_VIN = "WLCACC00000000001"
@@ -31,11 +30,12 @@ def software_version() -> str:
         return "0+unknown"
 
 
-def setup(params: Params, state_dir: Path | None, open_bus: Callable[[], can.BusABC],
-          vin: str, serial: str,
-          log: Callable[[str], None]) -> tuple[Params, DiagLink, DiagService]:
-    """The parameters with the stored calibration applied, the node's link and the (not yet
-    started) server thread. ``state_dir`` None: DTC memory in RAM only."""
+def setup(params: Params, state_dir: Path | None, vin: str, serial: str,
+          log: Callable[[str], None]
+          ) -> tuple[Params, DiagLink, Callable[[Any], DiagTap], DiagWriter]:
+    """The parameters with the stored calibration applied, the node's link, the wrapper that
+    puts the UDS server on the node's bus, and the (not yet started) writer thread.
+    ``state_dir`` None: DTC memory in RAM only."""
     store = StateStore(state_dir, log) if state_dir is not None else None
     tau = store.load_time_gap() if store is not None else None
     if tau is not None:
@@ -51,4 +51,5 @@ def setup(params: Params, state_dir: Path | None, open_bus: Callable[[], can.Bus
     link = DiagLink(memory, monitor, Identity(vin, serial, software_version()), params)
     server = UdsServer(link, lambda p: Controller(p, timer=time.perf_counter_ns),
                        store.save_time_gap if store is not None else None)
-    return params, link, DiagService(open_bus, server, link, store, log)
+    writer = DiagWriter(link, server, store, log)
+    return params, link, lambda bus: DiagTap(bus, server, writer), writer

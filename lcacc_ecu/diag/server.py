@@ -229,6 +229,9 @@ class UdsServer:
         self.link.counters["calibration_writes"] += 1
         return data[:2]
 
+    def has_pending_work(self) -> bool:
+        return self._pending is not None
+
     def after_response(self) -> None:
         """Work a response must not wait for: build and hand over a calibrated controller,
         persist the calibration (called by the transport after sending the response)."""

@@ -1,28 +1,32 @@
-"""The diagnostic server's thread: its own bus connection, can-isotp, the UDS server.
+"""The UDS server on the node's own bus, stepped in the control loop's slack, and its writer.
 
-Why a thread with its own bus (not frames taken from the node loop): the node's loop blocks
-in its clock's ``recv`` until the next deadline (real time) or sync frame (lock-step), so a
-request seen there would wait up to a cycle and a multi-frame response would take a cycle per
-flow control; and the loop must never wait on ISO-TP. A second connection to the same bus
-(a second SocketCAN socket, a second client of the embedded bus) filtered to 0x7E0/0x7DF
-gives the server every request within microseconds and keeps those IDs out of the node's
-receive filter, so its supervision never counts them as unknown frames. The node and the
-server share only :class:`~lcacc_ecu.diag.link.DiagLink`.
+Why not a thread with its own bus connection (the first design, measured in
+docs/diagnostics.md): a second Python thread in the ECU process shares the GIL with the control
+loop, and on a loaded machine the OS preempts whichever thread holds it, so a 100 Hz tester
+tripled the cycle's compute-time p99. Instead :class:`DiagTap` wraps the node's bus: its
+``recv`` (where the clock waits for the next deadline or sync frame) takes the frames on
+0x7E0/0x7DF itself, feeds them to can-isotp's ``TransportLayerLogic`` (stepped here, without
+threads of its own), answers with :class:`~lcacc_ecu.diag.server.UdsServer` and goes back to
+waiting; every other frame goes to the clock as before. A request is handled between two cycles,
+never inside one; the node's supervision never sees a diagnostic frame (no "unknown" counts).
+The tap changes nothing while no tester talks: the same frames reach the clock in the same
+order, so lock-step runs stay bit-identical.
 
-The ISO-TP layers are can-isotp's ``TransportLayerLogic`` stepped by this thread without
-threads of their own: physical requests on 0x7E0 with responses and flow control on 0x7E8,
-functional requests on 0x7DF (listen-only: single frames; answers go out physically).
-The thread also persists the DTC memory when it changed (at most every ``FLUSH_S``), off the
-control loop, and at stop. A lost bus is reopened with backoff; the node is not affected.
+Physical requests arrive on 0x7E0 (responses and flow control on 0x7E8); functional requests on
+0x7DF (listen-only layer: single frames; answers go out physically).
+
+:class:`DiagWriter` is a small thread for what must not run in the loop: writing the DTC memory
+(within ``FLUSH_S`` of a change, fsync included) and building a calibrated controller after a
+WriteDataByIdentifier was answered. It wakes only when there is such work.
 """
 
 from __future__ import annotations
 
-import contextlib
 import threading
 import time
 from collections import deque
 from collections.abc import Callable
+from typing import Any
 
 import can
 import isotp
@@ -32,37 +36,122 @@ from lcacc_ecu.diag.link import DiagLink
 from lcacc_ecu.diag.server import UdsServer
 from lcacc_ecu.diag.store import StateStore
 
-IDLE_WAIT_S = 0.05  # receive timeout while nothing is in transfer
-BUSY_WAIT_S = 0.001  # ... while a multi-frame transfer is under way
+BUSY_WAIT_S = 0.001  # receive timeout while a multi-frame response is being sent
 FLUSH_S = 0.2  # at most this often a DTC memory write
-REOPEN_FIRST_S, REOPEN_MAX_S = 0.1, 2.0
 
 
-class DiagService:
-    """Runs :class:`UdsServer` on ISO-TP on a bus from ``open_bus`` in a daemon thread."""
+class DiagTap:
+    """The node's bus (``recv``/``send``/``shutdown``) with the UDS server inside ``recv``."""
 
-    def __init__(self, open_bus: Callable[[], can.BusABC], server: UdsServer, link: DiagLink,
-                 store: StateStore | None, log: Callable[[str], None]) -> None:
-        self._open = open_bus
+    def __init__(self, inner: Any, server: UdsServer, writer: DiagWriter | None = None) -> None:
+        self.inner = inner
         self.server = server
+        self.writer = writer
+        self._phys_q: deque[isotp.CanMessage] = deque()
+        self._func_q: deque[isotp.CanMessage] = deque()
+        self._phys = self._layer(self._phys_q, PHYSICAL_REQUEST, listen=False)
+        self._func = self._layer(self._func_q, FUNCTIONAL_REQUEST, listen=True)
+        self.isotp_errors = 0
+        self.frames = 0
+
+    def _layer(self, queue: deque[isotp.CanMessage], rxid: int,
+               listen: bool) -> isotp.TransportLayerLogic:
+        def tx(msg: isotp.CanMessage) -> None:
+            self.inner.send(can.Message(arbitration_id=msg.arbitration_id, data=msg.data,
+                                        is_extended_id=False))
+
+        return isotp.TransportLayerLogic(
+            rxfn=lambda: queue.popleft() if queue else None, txfn=tx,
+            address=isotp.Address(isotp.AddressingMode.Normal_11bits, txid=RESPONSE, rxid=rxid),
+            error_handler=self._on_error, params={**ISOTP_PARAMS, "listen_mode": listen})
+
+    def _on_error(self, error: Exception) -> None:
+        self.isotp_errors += 1
+        self.server.link.counters["isotp_errors"] = self.isotp_errors
+
+    # -- the bus interface the clock uses ------------------------------------------------------
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        """The next non-diagnostic frame within ``timeout``; diagnostic ones are served."""
+        end = None if timeout is None else time.monotonic() + timeout
+        while True:
+            left = None if end is None else max(0.0, end - time.monotonic())
+            if self._phys.transmitting():
+                left = BUSY_WAIT_S if left is None else min(left, BUSY_WAIT_S)
+            msg = self.inner.recv(timeout=left)
+            if msg is not None:
+                arb = msg.arbitration_id
+                if msg.is_extended_id or arb not in (PHYSICAL_REQUEST, FUNCTIONAL_REQUEST):
+                    return msg
+                self.frames += 1
+                frame = isotp.CanMessage(arbitration_id=arb, data=bytes(msg.data),
+                                         extended_id=False)
+                (self._phys_q if arb == PHYSICAL_REQUEST else self._func_q).append(frame)
+            self._step()
+            if end is not None and time.monotonic() >= end:
+                return None
+
+    def send(self, msg: can.Message) -> None:
+        self.inner.send(msg)
+
+    def shutdown(self) -> None:
+        self.inner.shutdown()
+
+    # -- serving -------------------------------------------------------------------------------
+
+    def _step(self) -> None:
+        phys, func = self._phys, self._func
+        phys.process()
+        func.process()
+        now = time.monotonic()
+        for layer, functional in ((phys, False), (func, True)):
+            while (payload := layer.recv()) is not None:
+                response = self.server.handle(bytes(payload), now, functional)
+                if response is not None:
+                    phys.send(response)
+                    phys.process()
+                if self.writer is not None and self.server.has_pending_work():
+                    self.writer.wake()
+        self.server.tick(now)
+
+
+class DiagWriter:
+    """A thread that persists the DTC memory and does the server's after-response work."""
+
+    def __init__(self, link: DiagLink, server: UdsServer, store: StateStore | None,
+                 log: Callable[[str], None]) -> None:
         self.link = link
+        self.server = server
         self.store = store
         self._log = log
+        self._wake = threading.Event()
         self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="uds-server", daemon=True)
         self._saved_revision = link.memory.revision
         self._last_flush = 0.0
-        self.isotp_errors = 0
-        self.bus_losses = 0
+        self._thread = threading.Thread(target=self._run, name="diag-writer", daemon=True)
 
-    def start(self) -> DiagService:
+    def start(self) -> DiagWriter:
         self._thread.start()
         return self
 
+    def wake(self) -> None:
+        self._wake.set()
+
     def stop(self) -> None:
         self._stop.set()
-        self._thread.join(5)
+        self._wake.set()
+        self._thread.join(10)
         self.flush(force=True)
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            self._wake.wait(FLUSH_S)
+            self._wake.clear()
+            try:
+                self.server.after_response()
+            except Exception as exc:  # a failed build keeps the running controller
+                self._log(f"ecu: calibration not applied: {type(exc).__name__}: {exc}")
+            self.flush()
 
     def flush(self, force: bool = False) -> None:
         """Write the DTC memory if it changed (and ``FLUSH_S`` passed, unless ``force``)."""
@@ -76,79 +165,8 @@ class DiagService:
             data = self.link.memory.to_dict()
         try:
             self.store.save_memory(data)
-        except OSError as exc:  # a full disk must not stop the server; retried later
+        except OSError as exc:  # a full disk must not stop the ECU; retried on the next change
             self._log(f"ecu: cannot save the DTC memory: {exc}")
             self._last_flush = now
             return
         self._saved_revision, self._last_flush = revision, now
-
-    def _run(self) -> None:
-        wait = REOPEN_FIRST_S
-        while not self._stop.is_set():
-            try:
-                bus = self._open()
-            except Exception as exc:
-                self._log(f"ecu: diagnostics cannot open the bus ({exc}); retrying")
-                self._stop.wait(wait)
-                wait = min(2 * wait, REOPEN_MAX_S)
-                continue
-            wait = REOPEN_FIRST_S
-            try:
-                self._serve(bus)
-            except Exception as exc:  # the bus failed under us: reopen it
-                if self._stop.is_set():
-                    break
-                self.bus_losses += 1
-                self.link.counters["bus_losses"] = self.bus_losses
-                self._log(f"ecu: diagnostics bus lost ({type(exc).__name__}: {exc}); reopening")
-                self._stop.wait(wait)
-            finally:
-                with contextlib.suppress(Exception):
-                    bus.shutdown()
-
-    def _on_isotp_error(self, error: Exception) -> None:
-        self.isotp_errors += 1
-        self.link.counters["isotp_errors"] = self.isotp_errors
-
-    def _layer(self, queue: deque[isotp.CanMessage], rxid: int, bus: can.BusABC,
-               listen: bool) -> isotp.TransportLayerLogic:
-        def tx(msg: isotp.CanMessage) -> None:
-            bus.send(can.Message(arbitration_id=msg.arbitration_id, data=msg.data,
-                                 is_extended_id=False))
-
-        return isotp.TransportLayerLogic(
-            rxfn=lambda: queue.popleft() if queue else None, txfn=tx,
-            address=isotp.Address(isotp.AddressingMode.Normal_11bits, txid=RESPONSE, rxid=rxid),
-            error_handler=self._on_isotp_error, params={**ISOTP_PARAMS, "listen_mode": listen})
-
-    def _serve(self, bus: can.BusABC) -> None:
-        phys_q: deque[isotp.CanMessage] = deque()
-        func_q: deque[isotp.CanMessage] = deque()
-        phys = self._layer(phys_q, PHYSICAL_REQUEST, bus, listen=False)
-        func = self._layer(func_q, FUNCTIONAL_REQUEST, bus, listen=True)
-        idle = isotp.TransportLayerLogic.RxState.IDLE
-        while not self._stop.is_set():
-            busy = phys.transmitting() or phys.rx_state != idle
-            msg = bus.recv(timeout=BUSY_WAIT_S if busy else IDLE_WAIT_S)
-            while msg is not None:
-                if not (msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame):
-                    frame = isotp.CanMessage(arbitration_id=msg.arbitration_id,
-                                             data=bytes(msg.data), extended_id=False)
-                    if msg.arbitration_id == PHYSICAL_REQUEST:
-                        phys_q.append(frame)
-                    elif msg.arbitration_id == FUNCTIONAL_REQUEST:
-                        func_q.append(frame)
-                msg = bus.recv(timeout=0.0)
-            phys.process()
-            func.process()
-            now = time.monotonic()
-            for layer, functional in ((phys, False), (func, True)):
-                while (payload := layer.recv()) is not None:
-                    response = self.server.handle(bytes(payload), now, functional)
-                    if response is not None:
-                        phys.send(response)
-                        phys.process()
-                    self.server.after_response()
-            phys.process()
-            self.server.tick(now)
-            self.flush()

@@ -1,0 +1,56 @@
+"""UDS on a real SocketCAN vcan0: the ECU process's server answers a udsoncan client over
+can-isotp (single and multi-frame, flow control through the kernel), and its second socket
+keeps the diagnostic IDs out of the node's receive filter."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+
+from udsoncan.exceptions import TimeoutException
+from udsoncan.services import DiagnosticSessionControl
+
+from hil.rig.diag_client import read_dids, uds_client, unlock
+from lcacc_ecu.can.bus import BusOptions, open_bus
+from lcacc_ecu.diag import dids
+from lcacc_ecu.diag.addressing import RESPONSE
+
+
+def test_uds_services_on_vcan0(vcan0, tmp_path) -> None:
+    stats = tmp_path / "ecu.json"
+    ecu = subprocess.Popen([sys.executable, "-m", "lcacc_ecu", "ecu", "-i", "socketcan", "-c",
+                            vcan0, "--state-dir", str(tmp_path), "--stats-out", str(stats)],
+                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    bus = open_bus(BusOptions("socketcan", vcan0), ids=[RESPONSE])
+    try:
+        with uds_client(bus, 0.5) as client:
+            end = time.monotonic() + 60
+            while True:  # until the ECU is up
+                try:
+                    client.tester_present()
+                    break
+                except TimeoutException:
+                    assert time.monotonic() < end and ecu.poll() is None
+            # VIN: a 20-byte response, first frame + flow control + consecutive frames
+            values = read_dids(client, [dids.VIN, dids.MODE])
+            assert values["vin"] == "WLCACC00000000001" and values["mode"] in ("OFF", "FAULT")
+            client.change_session(DiagnosticSessionControl.Session.extendedDiagnosticSession)
+            unlock(client)
+            client.write_data_by_identifier(dids.CAL_TIME_GAP, 2.0)
+            time.sleep(0.3)
+            assert read_dids(client, [dids.CAL_TIME_GAP]) == {"cal_time_gap": 2.0}
+            assert len(client.get_dtc_by_status_mask(0xFF).service_data.dtcs) == 69
+            client.conn.send(b"\x22\x12\x34")  # an unknown DID: requestOutOfRange
+            assert client.conn.wait_frame(1.0, exception=True) == b"\x7f\x22\x31"
+            client.conn.send(b"\x31\x01\xff\x00")  # RoutineControl: serviceNotSupported
+            assert client.conn.wait_frame(1.0, exception=True) == b"\x7f\x31\x11"
+    finally:
+        bus.shutdown()
+        ecu.send_signal(signal.SIGTERM)
+        ecu.wait(15)
+    s = json.loads(stats.read_text())
+    assert s["rejected_by_kind"]["unknown"] == 0 and s["diag"]["requests"] >= 8
+    assert json.loads((tmp_path / "calibration.json").read_text()) == {"time_gap_s": 2.0}
