@@ -453,6 +453,10 @@ class EcuNode:
         self.stats.security = self.security_report()
         if self.diag is not None:
             self.stats.diag = dict(self.diag.counters)
+            serve = getattr(self.bus, "serve_us", None)
+            if serve is not None:
+                self.stats.diag["frames"] = len(serve)
+                self.stats.diag["serve_us"] = percentiles(serve, 1)
         path.write_text(json.dumps(self.stats.as_dict(self.supervisor), indent=1))
 
 

@@ -123,6 +123,7 @@ def one_run(opts: BusOptions, seconds: float, rate_hz: float | None) -> dict[str
         "compute_us": s["compute_us"],
         "diag_requests": s["diag"].get("requests", 0),
         "ecu_cpu_percent": round(100 * cpu, 1),
+        "serve_us": s["diag"].get("serve_us"),
     }
     if latencies:
         q = statistics.quantiles(latencies, n=100)
@@ -153,16 +154,19 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(runs, indent=1))
         return 0
     print("| tester | cycles | deadline misses | period mean (ms) | lateness p99 / max (us) | "
-          "compute p99 / max (us) | ECU CPU | responses median / p99 / max (ms) |")
-    print("|---|---|---|---|---|---|---|---|")
+          "compute p99 / max (us) | ECU CPU | serving a frame median / p99 / max (us) | "
+          "responses median / p99 / max (ms) |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for r in runs:
         t = r.get("tester")
+        sv = r.get("serve_us") or {}
+        serve = f"{sv.get('median')} / {sv.get('p99')} / {sv.get('max')}" if t else "-"
         resp = (f"{t['response_ms_median']} / {t['response_ms_p99']} / {t['response_ms_max']} "
                 f"({t['requests']} requests, {t['errors']} errors)") if t else "-"
         print(f"| {r['tester_hz']:g} Hz | {r['ecu_cycles']} | {r['deadline_misses']} | "
               f"{r['period_mean_ms']} | {r['lateness_us']['p99']} / {r['lateness_us']['max']} | "
               f"{r['compute_us']['p99']} / {r['compute_us']['max']} | "
-              f"{r['ecu_cpu_percent']} % | {resp} |")
+              f"{r['ecu_cpu_percent']} % | {serve} | {resp} |")
     return 0
 
 

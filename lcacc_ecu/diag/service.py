@@ -53,6 +53,8 @@ class DiagTap:
         self._func = self._layer(self._func_q, FUNCTIONAL_REQUEST, listen=True)
         self.isotp_errors = 0
         self.frames = 0
+        #: time spent serving each diagnostic frame (us): the most a cycle can start late
+        self.serve_us: deque[float] = deque(maxlen=72_000)
 
     def _layer(self, queue: deque[isotp.CanMessage], rxid: int,
                listen: bool) -> isotp.TransportLayerLogic:
@@ -87,7 +89,11 @@ class DiagTap:
                 frame = isotp.CanMessage(arbitration_id=arb, data=bytes(msg.data),
                                          extended_id=False)
                 (self._phys_q if arb == PHYSICAL_REQUEST else self._func_q).append(frame)
-            self._step()
+                started = time.perf_counter_ns()
+                self._step()
+                self.serve_us.append((time.perf_counter_ns() - started) / 1e3)
+            else:
+                self._step()
             if end is not None and time.monotonic() >= end:
                 return None
 
