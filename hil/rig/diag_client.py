@@ -48,6 +48,9 @@ def client_config(timeout_s: float) -> dict[str, Any]:
         "data_identifiers": dids.codecs(),
         "request_timeout": timeout_s,
         "p2_timeout": timeout_s,
+        # the ECU announces P2 = 50 ms; a HIL machine without a real-time kernel misses that
+        # under load (docs/diagnostics.md), so the tester waits for its own timeout instead
+        "use_server_timing": False,
         "extended_data_size": 1,
         "dtc_snapshot_did_size": 2,
         "security_algo": _key,

@@ -91,5 +91,7 @@ class DiagLink:
     def request_restart(self, restart: Restart) -> None:
         with self.lock:
             self._restart = restart
-            self.params = restart.params
-            self.params_hash = params_hash(restart.params)
+        self.set_params(restart.params)
+
+    def set_params(self, params: Params) -> None:
+        self.params, self.params_hash = params, params_hash(params)

@@ -226,6 +226,7 @@ class UdsServer:
         # building the controller takes longer than P2 (50 ms) on a loaded machine: reply
         # first, build in after_response(), the node swaps it in after that
         self._pending = Restart(params, new_operation_cycle=False)
+        self.link.set_params(params)  # what DIDs 0100/0110 show from now on
         self.link.counters["calibration_writes"] += 1
         return data[:2]
 

@@ -55,7 +55,7 @@ def _wait_ready(url: str, timeout_s: float = 60.0) -> None:
     end = time.monotonic() + timeout_s
     bus = _tester_bus(url)
     try:
-        with uds_client(bus, 0.3) as client:
+        with uds_client(bus, 1.0) as client:
             while True:
                 try:
                     client.tester_present()

@@ -105,7 +105,7 @@ def nrc_of(call) -> int:
 
 def test_session_control_announces_p2_and_falls_back_after_s3(ecu, client) -> None:
     resp = client.change_session(EXTENDED)
-    assert resp.service_data.p2_server_max == 0.05
+    assert resp.service_data.p2_server_max == 0.05  # announced (the tester keeps its own)
     assert resp.service_data.p2_star_server_max == 5.0
     assert ecu.server.session == 0x03
     ecu.server.tick(ecu.clock[0] + 4.9)
@@ -202,6 +202,7 @@ def test_write_calibration_needs_extended_session_security_and_a_parked_ecu(ecu,
     ecu.link.live = Live(mode=int(Mode.OFF))
     write(1.8)
     assert ecu.built == [] and ecu.link.take_restart() is None  # built after the response
+    assert read_dids(client, [dids.CAL_TIME_GAP]) == {"cal_time_gap": 1.8}  # stored already
     ecu.server.after_response()
     restart = ecu.link.take_restart()
     assert restart.controller == "controller" and restart.params.following.tau == 1.8

@@ -26,23 +26,25 @@ def test_uds_services_on_vcan0(vcan0, tmp_path) -> None:
                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     bus = open_bus(BusOptions("socketcan", vcan0), ids=[RESPONSE])
     try:
-        with uds_client(bus, 0.5) as client:
-            end = time.monotonic() + 60
-            while True:  # until the ECU is up
+        with uds_client(bus, 2.0) as client:
+            end = time.monotonic() + 90
+            while True:  # until the ECU is up (its first cycles are slow in the UML guest)
                 try:
                     client.tester_present()
                     break
                 except TimeoutException:
                     assert time.monotonic() < end and ecu.poll() is None
+            time.sleep(0.5)
+            client.conn.empty_rxqueue()  # a late answer to an earlier probe
             # VIN: a 20-byte response, first frame + flow control + consecutive frames
             values = read_dids(client, [dids.VIN, dids.MODE])
             assert values["vin"] == "WLCACC00000000001" and values["mode"] in ("OFF", "FAULT")
+            # every DTC not yet tested-and-passed (mask 0xFF): 60+ DTCs, 240+ bytes, multi-frame
+            assert len(client.get_dtc_by_status_mask(0xFF).service_data.dtcs) >= 60
             client.change_session(DiagnosticSessionControl.Session.extendedDiagnosticSession)
             unlock(client)
             client.write_data_by_identifier(dids.CAL_TIME_GAP, 2.0)
-            time.sleep(0.3)
             assert read_dids(client, [dids.CAL_TIME_GAP]) == {"cal_time_gap": 2.0}
-            assert len(client.get_dtc_by_status_mask(0xFF).service_data.dtcs) == 69
             client.conn.send(b"\x22\x12\x34")  # an unknown DID: requestOutOfRange
             assert client.conn.wait_frame(1.0, exception=True) == b"\x7f\x22\x31"
             client.conn.send(b"\x31\x01\xff\x00")  # RoutineControl: serviceNotSupported
