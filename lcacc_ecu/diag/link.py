@@ -1,11 +1,11 @@
-"""What the node loop and the diagnostic server share, behind one short lock.
+"""What the node's cycle, the diagnostic server and its writer thread share.
 
-The node publishes, once per cycle, a :class:`Live` value (one reference assignment, read
-without locking) and feeds the DTC monitor under :attr:`DiagLink.lock`; the server reads and
-clears the DTC memory under the same lock. Requests that change the controller (a hard
-ECUReset, a calibration write) are handed over as a *restart* the node takes at the start of
-its next cycle: the new :class:`Controller` is built on the server's thread (building one takes
-20-40 ms, more than the loop may spend), the node only swaps it in.
+The node publishes, once per cycle, a :class:`Live` value (one reference assignment) and feeds
+the DTC monitor under :attr:`DiagLink.lock`; the server reads and clears the DTC memory and
+the writer thread copies it for the state file under the same lock. Requests that change the
+controller (a hard ECUReset, a calibration write) are handed over as a *restart* the node takes
+at the start of its next cycle: a calibrated :class:`Controller` is built by the writer thread
+(building one takes 20-40 ms, more than the loop may spend), the node only swaps it in.
 """
 
 from __future__ import annotations

@@ -225,7 +225,8 @@ class UdsServer:
             raise Nrc(Code.ConditionsNotCorrect)
         # building the controller takes longer than P2 (50 ms) on a loaded machine: reply
         # first, build in after_response(), the node swaps it in after that
-        self._pending = Restart(params, new_operation_cycle=False)
+        with self.link.lock:  # handed to the writer thread (after_response)
+            self._pending = Restart(params, new_operation_cycle=False)
         self.link.set_params(params)  # what DIDs 0100/0110 show from now on
         self.link.counters["calibration_writes"] += 1
         return data[:2]
@@ -236,7 +237,8 @@ class UdsServer:
     def after_response(self) -> None:
         """Work a response must not wait for: build and hand over a calibrated controller,
         persist the calibration (called by the transport after sending the response)."""
-        restart, self._pending = self._pending, None
+        with self.link.lock:
+            restart, self._pending = self._pending, None
         if restart is None:
             return
         restart.controller = self._build(restart.params)
