@@ -1,0 +1,70 @@
+"""The node's side of diagnostics: restarts from the server taken at a cycle's start, the DTC
+monitor fed after a cycle, diagnostic frames served inside recv and never supervised."""
+
+from __future__ import annotations
+
+import can
+import isotp
+
+from lcacc_ecu.clock import Tick
+from lcacc_ecu.core.params import Params
+from lcacc_ecu.diag import dids
+from lcacc_ecu.diag.addressing import ISOTP_PARAMS, PHYSICAL_REQUEST, RESPONSE
+from lcacc_ecu.diag.ecu import setup
+from lcacc_ecu.diag.link import Restart
+from lcacc_ecu.node import EcuNode, GuardedBus
+
+
+class _Clock:
+    def ticks(self, bus, stop):  # never used: the test drives cycle() itself
+        return iter(())
+
+
+def _node(channel: str):
+    params, link, tap, _ = setup(Params(), None, "WLCACC00000000001", "SN", print)
+    bus = can.Bus(interface="virtual", channel=channel)
+    return EcuNode(bus, params, _Clock(), diag=link, wrap_bus=tap), link
+
+
+def test_a_requested_restart_is_taken_at_the_next_cycle_with_a_new_operation_cycle() -> None:
+    node, link = _node("diag-node-restart")
+    node.cycle(Tick(1, 0.05))
+    obj_lo_timeout = 0xD10087
+    link.memory.states[obj_lo_timeout].status = 0x2F  # failed in this operation cycle
+    sentinel = node.controller
+    link.request_restart(Restart(node.params))
+    node.cycle(Tick(2, 0.10))
+    assert node.stats.restarts == 1 and node.controller is sentinel  # reset, not replaced
+    assert link.memory.status(obj_lo_timeout) == 0x6D  # TFTOC cleared, TNCTOC set, TF kept
+    assert link.live.t_s == 0.10  # the live values of the last cycle
+    node.bus.shutdown()
+
+
+def test_diagnostic_frames_are_served_inside_recv_and_never_reach_supervision() -> None:
+    node, link = _node("diag-node-tap")
+    tester_bus = can.Bus(interface="virtual", channel="diag-node-tap")
+    stack = isotp.CanStack(tester_bus, address=isotp.Address(
+        isotp.AddressingMode.Normal_11bits, txid=PHYSICAL_REQUEST, rxid=RESPONSE),
+        params=dict(ISOTP_PARAMS))
+    try:
+        stack.start()
+        stack.send(b"\x22\xf1\x90")  # VIN: a multi-frame answer, flow control via the tap
+        other = can.Message(arbitration_id=0x123, data=b"\x00" * 8, is_extended_id=False)
+        tester_bus.send(other)
+        got = []
+        for _ in range(50):
+            msg = node.bus.recv(timeout=0.02)
+            if msg is not None:
+                got.append(msg.arbitration_id)
+            answer = stack.recv()
+            if answer is not None:
+                break
+        assert bytes(answer) == b"\x62\xf1\x90" + dids.TABLE[dids.VIN].encode(
+            "WLCACC00000000001")
+        assert PHYSICAL_REQUEST not in got and 0x123 in got  # only the other frame passes
+        assert link.counters["requests"] == 1
+    finally:
+        stack.stop()
+        tester_bus.shutdown()
+        node.bus.shutdown()
+    assert isinstance(node.bus.inner, GuardedBus)
