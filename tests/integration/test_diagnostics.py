@@ -137,10 +137,12 @@ def test_every_service_over_isotp_on_the_embedded_bus(ecu_on_bus) -> None:
     finally:
         bus.shutdown()
     assert json.loads((state / "calibration.json").read_text()) == {"time_gap_s": 1.8}
-    time.sleep(0.5)
-    s = json.loads(stats.read_text()) if stats.exists() else None
-    if s is not None:  # flushed every 2 s: the frames the tester sent were never "unknown"
-        assert s["rejected_by_kind"]["unknown"] == 0
+    end = time.monotonic() + 10
+    while not stats.exists() and time.monotonic() < end:  # flushed every 2 s while running
+        time.sleep(0.1)
+    s = json.loads(stats.read_text())
+    assert s["rejected_by_kind"]["unknown"] == 0  # the tester's frames never reached supervision
+    assert s["diag"]["requests"] >= 20 and s["diag"]["frames"] >= 20
 
 
 def test_dtc_from_fault_lo_lost_persists_across_a_kill_and_restart_and_clears(
