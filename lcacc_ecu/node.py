@@ -37,7 +37,6 @@ from __future__ import annotations
 
 import contextlib
 import itertools
-import json
 import math
 import sys
 import threading
@@ -449,7 +448,6 @@ class EcuNode:
         clock = self.clock
         self.stats.master_losses = getattr(clock, "master_losses", 0)
         self.stats.longest_master_silence_s = getattr(clock, "longest_silence_s", 0.0)
-        write_json_atomic(path, self.stats.as_dict(self.supervisor))
         self.stats.security = self.security_report()
         if self.diag is not None:
             self.stats.diag = dict(self.diag.counters)
@@ -457,7 +455,8 @@ class EcuNode:
             if serve is not None:
                 self.stats.diag["frames"] = len(serve)
                 self.stats.diag["serve_us"] = percentiles(serve, 1)
-        path.write_text(json.dumps(self.stats.as_dict(self.supervisor), indent=1))
+        # once and atomically: a reader (the launcher, a test) never sees half a file
+        write_json_atomic(path, self.stats.as_dict(self.supervisor))
 
 
 def replace_degraded(out: Outputs, degraded: int) -> Outputs:

@@ -8,7 +8,6 @@ import json
 import signal
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -26,6 +25,7 @@ from lcacc_ecu.diag.dtc import Status
 pytestmark = pytest.mark.filterwarnings(
     "ignore::pytest.PytestUnhandledThreadExceptionWarning")  # a SIGKILLed client's broken pipe
 EXTENDED = DiagnosticSessionControl.Session.extendedDiagnosticSession
+POLLER = Path(__file__).resolve().parent / "uds_poller.py"
 OBJ_LO_TIMEOUT = 0xD10087
 
 
@@ -189,48 +189,31 @@ def test_dtc_from_fault_lo_lost_persists_across_a_kill_and_restart_and_clears(
 
 def test_a_100hz_tester_leaves_the_lockstep_loop_unchanged(run_scenario, tmp_path) -> None:
     """The same fault_lo_lost run as `lcacc run` but polled at 100 Hz (ReadDataByIdentifier,
-    and an ECUReset the engaged ECU must refuse): the same trace, byte for byte, every step
-    answered, no deadline missed."""
+    and an ECUReset the engaged ECU must refuse) by a tester process: the same trace, byte for
+    byte, every plant step answered, no unknown frame."""
     _, _, ref_dir = run_scenario("fault_lo_lost")
     result, trace, stats = tmp_path / "plant.json", tmp_path / "trace.csv", tmp_path / "ecu.json"
-    answers: list[str] = []
-    refused: list[int] = []
+    seen = tmp_path / "poller.json"
     with EmbeddedBus() as eb:
         join = ("-i", "remote", "-c", eb.url, "--clock", "lockstep")
         ecu = _start("lcacc_ecu", "ecu", *join, "--stats-out", str(stats), "--state-dir",
                      str(tmp_path))
         _wait_ready(eb.url)
-        done = threading.Event()
-
-        def poll() -> None:
-            bus = _tester_bus(eb.url)
-            try:
-                with uds_client(bus, 1.0) as client:
-                    next_t = time.monotonic()
-                    while not done.is_set():
-                        mode = read_dids(client, [dids.MODE, dids.A_DES])["mode"]
-                        answers.append(mode)
-                        if mode == "ACC" and not refused:
-                            refused.append(_nrc(lambda: client.ecu_reset(1)))
-                        next_t += 0.01
-                        time.sleep(max(0.0, next_t - time.monotonic()))
-            finally:
-                bus.shutdown()
-
-        poller = threading.Thread(target=poll, daemon=True)
-        poller.start()
+        poller = subprocess.Popen([sys.executable, str(POLLER), eb.url, "100", str(seen)],
+                                  stdout=subprocess.PIPE, text=True)
+        assert poller.stdout is not None and poller.stdout.readline().strip() == "ready"
         plant = _start("hil", "plant", "fault_lo_lost", *join, "--result", str(result),
                        "--trace", str(trace), log=tmp_path / "plant.log")
         try:
             assert plant.wait(120) == 0
         finally:
-            done.set()
-            poller.join(5)
-            _stop(plant, ecu)
+            _stop(poller, plant, ecu)
+    assert json.loads(result.read_text())["watchdog"]["trips"] == 0
     assert trace.read_bytes() == (ref_dir / "trace.csv").read_bytes()
     s = json.loads(stats.read_text())
     assert s["lockstep_cycles"] == _plant_steps(json.loads(result.read_text())) > 0
     assert s["deadline_misses"] == 0 and s["diag"]["restarts"] == 0
     assert s["rejected_by_kind"]["unknown"] == 0
-    assert s["diag"]["requests"] >= len(answers) >= 100
-    assert "ACC" in answers and refused == [0x22]  # conditionsNotCorrect while engaged
+    polled = json.loads(seen.read_text())
+    assert s["diag"]["requests"] >= len(polled["answers"]) >= 100
+    assert "ACC" in polled["answers"] and polled["refused"] == [0x22]  # conditionsNotCorrect
