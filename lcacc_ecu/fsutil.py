@@ -9,9 +9,10 @@ from pathlib import Path
 from typing import Any
 
 
-def write_json_atomic(path: Path, data: Any) -> None:
+def write_json_atomic(path: Path, data: Any, sync_dir: bool = False) -> None:
     """Write ``data`` as JSON to ``path`` so a reader sees the old file or the new one, never
-    half of one (temporary file in the same folder, fsync, rename, fsync of the folder)."""
+    half of one (temporary file in the same folder, fsync, rename). ``sync_dir``: also fsync
+    the folder, so the rename itself survives a power cut (NVM-like state, written rarely)."""
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
         with tmp.open("w") as fh:
@@ -23,7 +24,9 @@ def write_json_atomic(path: Path, data: Any) -> None:
         with contextlib.suppress(OSError):
             tmp.unlink()
         raise
-    with contextlib.suppress(OSError):  # the rename itself survives a power cut
+    if not sync_dir:
+        return
+    with contextlib.suppress(OSError):
         fd = os.open(path.parent, os.O_RDONLY)
         try:
             os.fsync(fd)

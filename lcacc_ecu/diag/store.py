@@ -64,7 +64,7 @@ class StateStore:
         return DtcMemory(defs)
 
     def save_memory(self, data: dict[str, Any]) -> None:
-        write_json_atomic(self.folder / DTC_FILE, data)
+        write_json_atomic(self.folder / DTC_FILE, data, sync_dir=True)
 
     def load_time_gap(self) -> float | None:
         """The calibrated default time gap written by a tester, if any."""
@@ -79,4 +79,4 @@ class StateStore:
         return float(value)
 
     def save_time_gap(self, tau_s: float) -> None:
-        write_json_atomic(self.folder / CALIBRATION_FILE, {"time_gap_s": tau_s})
+        write_json_atomic(self.folder / CALIBRATION_FILE, {"time_gap_s": tau_s}, sync_dir=True)
