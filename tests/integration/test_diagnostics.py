@@ -16,7 +16,7 @@ from udsoncan.exceptions import NegativeResponseException, TimeoutException
 from udsoncan.services import DiagnosticSessionControl, ECUReset
 
 from hil.rig.bus_server import EmbeddedBus
-from hil.rig.diag_client import read_dids, uds_client, unlock
+from hil.rig.diag_client import read_dids, read_dtcs, uds_client, unlock
 from lcacc_ecu.can.bus import BusOptions, open_bus
 from lcacc_ecu.diag import dids
 from lcacc_ecu.diag.addressing import RESPONSE
@@ -63,6 +63,15 @@ def _wait_ready(url: str, timeout_s: float = 60.0) -> None:
                 except TimeoutException:
                     if time.monotonic() > end:
                         raise
+    finally:
+        bus.shutdown()
+
+
+def _read_dtcs(url: str, mask: int) -> list[dict]:
+    bus = _tester_bus(url)
+    try:
+        with uds_client(bus, 1.0) as client:
+            return read_dtcs(client, mask)
     finally:
         bus.shutdown()
 
@@ -162,9 +171,7 @@ def test_dtc_from_fault_lo_lost_persists_across_a_kill_and_restart_and_clears(
         restarted = None
         try:
             _wait_ready(eb.url)
-            got = cli("diag", *join, "--json", "read-dtc", "--mask", "0x08")
-            assert got.returncode == 0, got.stderr
-            (lo,) = [d for d in json.loads(got.stdout) if d["dtc"] == "D10087"]
+            (lo,) = [d for d in _read_dtcs(eb.url, 0x08) if d["dtc"] == "D10087"]
             assert lo["code"] == "U1100-87" and lo["name"] == "OBJ_LO timeout"
             # a new operation cycle: still pending and confirmed, not failed this cycle
             assert set(lo["status_bits"]) >= {"pending", "confirmed",
@@ -173,15 +180,15 @@ def test_dtc_from_fault_lo_lost_persists_across_a_kill_and_restart_and_clears(
             assert lo["occurrences"] == 1 and lo["snapshot"]["mode"] in ("CC", "ACC")
             text = cli("diag", *join, "read-dtc", "--mask", "0x08")
             assert "U1100-87 (D10087) OBJ_LO timeout" in text.stdout and "confirmed" in text.stdout
+            listed = json.loads(cli("diag", *join, "--json", "read-dtc", "--mask", "0x08").stdout)
+            assert lo in listed  # --json prints what the library returns
             assert cli("diag", *join, "clear-dtc").returncode == 0
             time.sleep(1.0)  # written within FLUSH_S of the change
             ecu.send_signal(signal.SIGKILL)
             ecu.wait(5)
             restarted = _start("lcacc_ecu", "ecu", *join, "--state-dir", str(state))
             _wait_ready(eb.url)
-            after = cli("diag", *join, "--json", "read-dtc", "--mask", "0x08")
-            assert after.returncode == 0, after.stderr
-            assert "D10087" not in [d["dtc"] for d in json.loads(after.stdout)]
+            assert "D10087" not in [d["dtc"] for d in _read_dtcs(eb.url, 0x08)]
         finally:
             _stop(*(p for p in (ecu, restarted) if p is not None))
     assert "D10087" not in json.loads((state / "dtc.json").read_text())["dtcs"]
