@@ -1,7 +1,8 @@
 """`lcacc`: the HIL rig's command line - run, compare, plant, inject, monitor, scenarios.
 
 A thin layer of subcommands over library calls; the ECU's own commands (`ecu`, `bench`,
-`bench-can`) come from :mod:`lcacc_ecu.cli`. Exit codes: 0 ok / all checks passed,
+`bench-can`) come from :mod:`lcacc_ecu.cli`, the diagnostic tester `diag` from
+:mod:`hil.diag_cli`. Exit codes: 0 ok / all checks passed,
 1 a check failed or a node died, 2 usage or configuration error.
 """
 
@@ -14,6 +15,7 @@ from typing import TYPE_CHECKING
 
 import click
 
+from hil.diag_cli import diag_command
 from lcacc_ecu.can.bus import BusOptions
 from lcacc_ecu.cli import CLOCKS, ECU_COMMANDS, disk_error_text, params_file_error, stop_on_signals
 from lcacc_ecu.cli_options import (
@@ -67,6 +69,7 @@ def main() -> None:
 
 for _cmd in ECU_COMMANDS:
     main.add_command(_cmd)
+main.add_command(diag_command)
 
 
 @main.command("scenarios")
@@ -96,11 +99,14 @@ def scenarios_command() -> None:
 @click.option("--lockstep-timeout", type=click.FloatRange(min=0.1, max=3600.0), default=10.0,
               show_default=True, help="Lock-step: the ECU waits this long for a paused plant "
               "(debugger, SIGSTOP) before taking its safe state.")
+@click.option("--state-dir", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="The ECU's DTC memory folder (default: the results folder, dtc.json).")
 @rt_options(DEFAULT_PRIORITY, "SCHED_FIFO priority of the ECU; the plant runs one below, "
             "the embedded bus two below", min_priority=3)
 def run_command(scenario: str, bus_opts: BusOptions, controller: str, clock: str,
                 out_dir: Path | None, params_file: str | None, solver: str | None,
-                quiet: bool, lockstep_timeout: float, rt_request) -> None:
+                quiet: bool, lockstep_timeout: float, state_dir: Path | None,
+                rt_request) -> None:
     """Run SCENARIO (a built-in name or a TOML file) with the ECU and plant as processes.
 
     Writes bus.blf, trace.csv and summary.json to the results folder (moved into place at the
@@ -115,7 +121,8 @@ def run_command(scenario: str, bus_opts: BusOptions, controller: str, clock: str
     _params(params_file)
     out = out_dir or Path("out") / f"{sc.name}-{controller}"
     cfg = RunConfig(sc, scenario, controller, clock, bus_opts, out, params_file, solver,
-                    progress=not quiet, lockstep_timeout_s=lockstep_timeout, rt=rt_request)
+                    progress=not quiet, lockstep_timeout_s=lockstep_timeout, rt=rt_request,
+                    state_dir=state_dir)
     result = run(cfg)
     s = result.summary
     if result.error:

@@ -147,30 +147,50 @@ def stop_on_signals() -> StopFlag:
               "before taking the safe state; shorter pauses leave the run unchanged.")
 @click.option("--reconnect/--no-reconnect", default=True, show_default=True,
               help="When the bus fails, keep the safe state and reopen it with backoff.")
+@click.option("--state-dir", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Folder of the DTC memory and calibration (dtc.json, calibration.json); "
+              "default $XDG_STATE_HOME/lcacc (~/.local/state/lcacc).")
+@click.option("--vin", default=None, help="Vehicle identification number (DID F190, 17 "
+              "characters A-Z 0-9 without I, O, Q).")
+@click.option("--serial", default=None, help="ECU serial number (DID F18C, up to 16 "
+              "ASCII characters).")
 @rt_options(DEFAULT_PRIORITY, "SCHED_FIFO priority of the ECU")
 def ecu_command(bus_opts, clock: str, controller: str | None, params_file: str | None,
                 solver: str | None, stats_out: Path | None, max_cycles: int | None,
-                lockstep_timeout: float, reconnect: bool, rt_request) -> None:
-    """Run the LCACC ECU on a CAN bus."""
+                lockstep_timeout: float, reconnect: bool, state_dir: Path | None,
+                vin: str | None, serial: str | None, rt_request) -> None:
+    """Run the LCACC ECU on a CAN bus, with its UDS diagnostic server (docs/diagnostics.md)."""
     from lcacc_ecu import rt
-    from lcacc_ecu.node import BusLost, EcuNode  # heavy imports only for this command
+    from lcacc_ecu.diag import ecu as diag_ecu  # heavy imports only for this command
+    from lcacc_ecu.diag.addressing import SERVER_RX_IDS
+    from lcacc_ecu.node import BusLost, EcuNode
 
     check_rt_clock(rt_request, clock)
     params = load_ecu_params(params_file, controller, solver)
+    vin, serial = check_identity(vin or diag_ecu.DEFAULT_VIN, serial or diag_ecu.DEFAULT_SERIAL)
     if stats_out:
         check_writable(stats_out, "--stats-out")
-    bus = open_cli_bus(bus_opts, consumed=ECU_RECEIVE)  # own TX IDs too: spoof detection
+    store_dir = open_state_dir(state_dir)
+    # own TX IDs too (spoof detection) and the diagnostic requests (the UDS server)
+    bus = open_cli_bus(bus_opts, consumed=ECU_RECEIVE, ids=SERVER_RX_IDS)
     stop = stop_on_signals()
 
     def reopen():
-        return open_bus(bus_opts, consumed=ECU_RECEIVE)
+        return open_bus(bus_opts, consumed=ECU_RECEIVE, ids=SERVER_RX_IDS)
 
-    rt_state = rt.apply(rt_request, lambda text: click.echo(text, err=True), "ecu")
+    def log(text: str) -> None:
+        click.echo(text, err=True)
+
+    rt_state = rt.apply(rt_request, log, "ecu")
+    params, link, tap, writer = diag_ecu.setup(params, store_dir, vin, serial, log)
     node = EcuNode(bus, params, make_clock(clock, params, lockstep_timeout, rt_state.gc.slack),
-                   reopen=reopen if reconnect else None, stats_path=stats_out)
+                   reopen=reopen if reconnect else None, stats_path=stats_out, diag=link,
+                   wrap_bus=tap)
     node.stats.rt = rt_state
     click.echo(f"ecu: {params.controller} on {bus.channel_info}, clock {clock}"
-               f"{rt_banner(rt_state)}", err=True)
+               f"{rt_banner(rt_state)}, diagnostics 0x7E0/0x7E8, state "
+               f"{store_dir or 'in memory only'}", err=True)
+    writer.start()
     code = 0
     try:
         if rt_request.rt:
@@ -180,6 +200,7 @@ def ecu_command(bus_opts, clock: str, controller: str | None, params_file: str |
         click.echo(f"ecu: bus failure: {exc}", err=True)
         code = 3
     finally:
+        writer.stop()
         if stats_out:
             try:
                 node.write_stats(stats_out)
@@ -197,6 +218,40 @@ def rt_banner(state) -> str:
     bits += ["memory locked"] * state.memory_locked
     bits += [f"CPU {state.cpu}"] if state.cpu is not None else []
     return f", {', '.join(bits)}" if bits else ""
+
+
+def check_identity(vin: str, serial: str) -> tuple[str, str]:
+    """--vin (ISO 3779: 17 of A-Z 0-9 but I, O, Q) and --serial (1..16 printable ASCII)."""
+    import re
+
+    if not re.fullmatch(r"[A-HJ-NPR-Z0-9]{17}", vin):
+        raise ConfigError(f"--vin {vin!r}: a VIN is 17 characters of A-Z and 0-9 without I, O, "
+                          "Q (e.g. WLCACC00000000001)")
+    if not (1 <= len(serial) <= 16 and serial.isascii() and serial.isprintable()):
+        raise ConfigError(f"--serial {serial!r}: 1 to 16 printable ASCII characters")
+    return vin, serial
+
+
+def open_state_dir(state_dir: Path | None) -> Path | None:
+    """The DTC memory's folder, created if missing: an explicit --state-dir that cannot be
+    used exits 2; the default one falls back to memory only, with a warning."""
+    import os
+
+    from lcacc_ecu.diag.store import default_state_dir
+
+    folder = state_dir or default_state_dir()
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        if not os.access(folder, os.W_OK | os.X_OK):
+            raise PermissionError(f"{folder}: not writable")
+    except OSError as exc:
+        why = exc.strerror or str(exc)
+        if state_dir is not None:
+            raise ConfigError(f"--state-dir {folder}: cannot use it ({why})") from exc
+        click.echo(f"ecu: state folder {folder} unusable ({why}): DTC memory in RAM only",
+                   err=True)
+        return None
+    return folder
 
 
 def disk_error_text(exc: OSError) -> str:

@@ -47,13 +47,13 @@ from lcacc_ecu.can.bus import BusError, BusOptions, open_bus, resolve_config
 from lcacc_ecu.can.contract import sync_decoder
 from lcacc_ecu.cli import StopFlag, stop_on_signals
 from lcacc_ecu.cli_options import ConfigError, bus_argv, bus_open_error
-from lcacc_ecu.node import write_json_atomic
+from lcacc_ecu.fsutil import write_json_atomic
 from lcacc_ecu.rt import RtRequest
 from lcacc_ecu.stats import percentiles
 
 #: Every file a run writes into its results folder; summary.json is moved into place last.
 RESULT_FILES = ("trace.csv", "ecu_stats.json", "plant.json", "bus.blf", "ecu.log",
-                "plant.log", "bus.url", "summary.json")
+                "plant.log", "bus.url", "dtc.json", "calibration.json", "summary.json")
 #: Exit status of the plant when it cannot write its trace or results (hil.cli plant).
 PLANT_DISK_FULL = 6
 STOP_TIMEOUT_S = 2.5  # interrupted: SIGTERM -> SIGKILL for the nodes, every node gone in < 3 s
@@ -78,6 +78,7 @@ class RunConfig:
     watchdog_s: float | None = None  # plant watchdog; None: the scenario's watchdog_s
     lockstep_timeout_s: float = 10.0  # the ECU waits this long for a paused time master
     rt: RtRequest = field(default_factory=RtRequest)  # --rt: the ECU's priority, plant one below
+    state_dir: Path | None = None  # the ECU's DTC memory; None: the run folder
 
 
 @dataclass
@@ -265,7 +266,8 @@ def run(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
         common = [*bus_argv(node_bus), "--clock", cfg.clock]
         ecu_args = ["ecu", *common, "--controller", cfg.controller,
                     "--stats-out", str(work / "ecu_stats.json"),
-                    "--lockstep-timeout", str(cfg.lockstep_timeout_s)]
+                    "--lockstep-timeout", str(cfg.lockstep_timeout_s),
+                    "--state-dir", str(cfg.state_dir or work)]
         if cfg.params_file:
             ecu_args += ["--params", cfg.params_file]
         if cfg.solver:

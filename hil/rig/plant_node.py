@@ -43,7 +43,8 @@ from lcacc_ecu.can.supervision import Supervisor
 from lcacc_ecu.clock import RealTimeClock
 from lcacc_ecu.core.params import Params
 from lcacc_ecu.core.types import Role
-from lcacc_ecu.node import SAMPLES_KEPT, BackgroundJson, write_json_atomic
+from lcacc_ecu.fsutil import BackgroundJson, write_json_atomic
+from lcacc_ecu.node import SAMPLES_KEPT
 from lcacc_ecu.rt import RtState
 from lcacc_ecu.stats import histogram_ms, percentiles
 

@@ -14,7 +14,7 @@ from hil.rig import trace_writer
 from hil.rig.trace_writer import TraceWriter
 from hil.trace import TRACE_COLUMNS
 from lcacc_ecu.can.contract import EcuCommand, EcuDiagnostics
-from lcacc_ecu.node import BackgroundJson
+from lcacc_ecu.fsutil import BackgroundJson
 
 
 def test_stats_writer_writes_the_latest_document_and_stops_before_the_final_write(tmp_path):
