@@ -141,14 +141,20 @@ def run_command(scenario: str, bus_opts: BusOptions, controller: str, clock: str
               "Default: the scenario's watchdog_s (0.3 s).")
 @params_option("TOML file overriding ECU parameters (the ECU's --params file: the driver "
                "completes a lane change by its modes.lane_done_offset_m).")
+@click.option("--rear-traffic", type=click.Choice(("reactive", "scripted")), default=None,
+              help="Vehicles behind the host: reactive (IDM, brake for H) or scripted (keep "
+              "their scripted speeds, the paper's Ro/Rd). Default: as the scenario file says.")
 def plant_command(scenario: str, bus_opts: BusOptions, clock: str, trace_path: Path | None,
                   result_path: Path | None, watchdog: float | None,
-                  params_file: str | None) -> None:
+                  params_file: str | None, rear_traffic: str | None) -> None:
     """Run the plant simulator for SCENARIO on a bus (time master in lock-step)."""
     from hil.rig.plant_node import EcuMissing, PlantNode
+    from hil.scenario.schema import with_rear_traffic
     from lcacc_ecu.can.contract import PLANT_CONSUMED
 
     sc = _load(scenario)
+    if rear_traffic is not None:
+        sc = with_rear_traffic(sc, rear_traffic)
     params = _params(params_file)
     if abs(params.timing.T - sc.step_s) > 1e-9:
         raise ConfigError(f"the ECU's timing.T = {params.timing.T:g} s must equal the "
@@ -278,8 +284,12 @@ def monitor_command(bus_opts: BusOptions, duration: float | None, interval: floa
 @params_option("TOML file overriding ECU parameters (both runs).")
 @solver_option
 @click.option("--quiet", "-q", is_flag=True, help="No progress line, only the claim table.")
+@click.option("--rear-traffic", type=click.Choice(("reactive", "scripted")), default=None,
+              help="Vehicles behind the host in both runs. Default: the scenario's [compare] "
+              "rear_traffic (s1, s2: scripted, as the paper's Ro/Rd keep their speeds).")
 def compare_command(scenario: str, bus_opts: BusOptions, clock: str, out_dir: Path | None,
-                    params_file: str | None, solver: str | None, quiet: bool) -> None:
+                    params_file: str | None, solver: str | None, quiet: bool,
+                    rear_traffic: str | None) -> None:
     """Run SCENARIO with LCACC and with conventional ACC and judge the paper's claims.
 
     Writes DIR/lcacc and DIR/acc (as `lcacc run`), DIR/comparison.json, DIR/report.md and
@@ -296,7 +306,8 @@ def compare_command(scenario: str, bus_opts: BusOptions, clock: str, out_dir: Pa
     out = out_dir or Path("out") / f"compare-{sc.name}"
     command = shlex.join(["lcacc", *sys.argv[1:]])
     cfg = CompareConfig(sc, scenario, out, bus_opts, clock, params_file, solver,
-                        progress=not quiet, command=command)
+                        progress=not quiet, command=command,
+                        rear_traffic=rear_traffic or sc.compare_rear_traffic)
     result = compare(cfg)
     for name, error in result.errors.items():
         if error:

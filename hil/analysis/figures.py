@@ -3,7 +3,8 @@
 Three PNGs per scenario, each with the paper's window shaded and the lane-change start
 marked: ``motion.png`` (speed, acceleration), ``tracking.png`` (distance error and relative
 speed to Lo and Ld with the driver's desired range shaded), ``safety_modes.png`` (gaps to Ro
-and Rd against their eq. 11 safe distances; mode and the two car-following weights).
+and Rd against their eq. 11 safe distances; mode and the effective weights the MPC's tracking
+cost carried, :func:`hil.analysis.metrics.effective_weights`).
 """
 
 from __future__ import annotations
@@ -120,10 +121,12 @@ def safety_modes_figure(scenario: str, runs: dict[str, RunAnalysis], path: Path)
     ax_m.set_ylabel("ECU mode")
     ax_w = axes[1, 1]
     for name, a in runs.items():
-        ax_w.plot(a.t, a.lambda_lo, lw=1.2, **STYLE[name])
-        ax_w.plot(a.t, a.lambda_ld, lw=1.2, ls="--", color=STYLE[name]["color"])
-    ax_w.set_ylabel("ECU weights: $\\lambda_{lo}$ solid,\n$\\lambda_{ld}$ dashed "
-                    "(roles of the ECU's lane)")
+        w = a.weights_eff
+        ax_w.plot(a.t, w["lo"], lw=1.2, **STYLE[name])
+        ax_w.plot(a.t, w["ld"], lw=1.2, ls="--", color=STYLE[name]["color"])
+        ax_w.plot(a.t, w["cc"], lw=0.9, ls=":", color=STYLE[name]["color"])
+    ax_w.set_ylabel("effective MPC weights: $\\lambda_{lo}$ solid,\n$\\lambda_{ld}$ dashed, "
+                    "$\\lambda_{cc}$ dotted")
     ax_w.set_ylim(-0.05, 1.05)
     for ax in (ax_m, ax_w):
         ax.set_xlabel("time (s)")

@@ -348,6 +348,72 @@ def manoeuvre_roles(
     return out
 
 
+def effective_weights(rows: Sequence[Row]) -> dict[str, np.ndarray]:
+    """The weights the MPC's tracking cost actually carried, from the trace.
+
+    The trace logs the fuzzy (or 0/1) weights the controller put into its request
+    (``lambda_lo``/``lambda_ld``). The MPC tracks Lo only while Lo is in the request: in LCACC
+    once H's centre is across the line (``lc_phase`` crossed) Lo leaves it
+    (``lcacc_ecu.core.controller``: ``origin = not (m and s.crossed)``), so Lo's effective
+    weight is 0 there; the set-speed term carries ``lambda_cc = max(0, 1 - lo - ld)``
+    (``lcacc_ecu.core.mpc``). Not visible in the trace: which of the following and the
+    cruising plan won the ACC arbitration.
+    """
+    lo = column(rows, "lambda_lo")
+    ld = column(rows, "lambda_ld")
+    across = np.array([r["mode"] == "LCACC" and r["lc_phase"] in ("crossed", "done")
+                       for r in rows], dtype=bool)
+    lo = np.where(across, 0.0, lo)
+    return {"lo": lo, "ld": ld, "cc": np.maximum(0.0, 1.0 - lo - ld)}
+
+
+def divergence_time(a_t: np.ndarray, a_cmd: np.ndarray, a_modes: Sequence[str],
+                    b_t: np.ndarray, b_cmd: np.ndarray, b_modes: Sequence[str],
+                    tol: float = 1e-6) -> float | None:
+    """First common sample time at which two runs' commands (a_x_des) or modes differ.
+
+    Lock-step runs of the same scenario are deterministic: up to this time the plant saw the
+    same commands in both runs, so every signal is the same and no metric measured before it
+    can tell the controllers apart. ``None``: they never differ.
+    """
+    common, ia, ib = np.intersect1d(np.round(a_t, 6), np.round(b_t, 6), return_indices=True)
+    if common.size == 0:
+        return None
+    ma, mb = np.asarray(a_modes)[ia], np.asarray(b_modes)[ib]
+    differ = (np.abs(a_cmd[ia] - b_cmd[ib]) > tol) | (ma != mb)
+    idx = np.flatnonzero(differ)
+    return float(common[idx[0]]) if idx.size else None
+
+
+def rise_start(t: np.ndarray, x: np.ndarray, t0: float, band: float, t1: float = np.inf
+               ) -> float | None:
+    """First time in ``[t0, t1]`` at which ``x`` is more than ``band`` above ``x(t0)``."""
+    idx = np.flatnonzero(window_mask(t, t0, t1) & np.isfinite(x))
+    if idx.size == 0:
+        return None
+    up = np.flatnonzero(x[idx] > x[idx[0]] + band)
+    return float(t[idx[up[0]]]) if up.size else None
+
+
+def first_above(t: np.ndarray, x: np.ndarray, level: float, t0: float, t1: float
+                ) -> float | None:
+    """First time in ``[t0, t1]`` at which ``x > level`` (NaN skipped)."""
+    idx = np.flatnonzero(window_mask(t, t0, t1) & np.isfinite(x) & (x > level))
+    return float(t[idx[0]]) if idx.size else None
+
+
+def first_inside(t: np.ndarray, x: np.ndarray, lo: float, hi: float, t0: float, t1: float
+                 ) -> float | None:
+    """First time in ``[t0, t1]`` at which ``x`` is inside ``[lo, hi]`` (NaN skipped)."""
+    idx = np.flatnonzero(window_mask(t, t0, t1) & np.isfinite(x) & _inside(x, lo, hi))
+    return float(t[idx[0]]) if idx.size else None
+
+
+def value_at(t: np.ndarray, x: np.ndarray, t0: float) -> float:
+    """``x`` at the sample nearest ``t0``."""
+    return float(x[int(np.argmin(np.abs(t - t0)))])
+
+
 # ---- one run, prepared for the comparison ------------------------------------------------
 # The paper's windows (spec section 9): S1 from Lo's speed change to 30 s after; S2 from 10 s
 # before the lane change to 20 s after. Other scenarios: from the trigger to the end.
@@ -378,6 +444,7 @@ class RunAnalysis:
     lambda_ld: np.ndarray
     t_trigger_s: float
     t_lc_s: float | None
+    t_cross_s: float | None
     t_done_s: float | None
     t_ref_s: float
     window: tuple[float, float]
@@ -388,6 +455,7 @@ class RunAnalysis:
     safe: dict[str, np.ndarray]
     dd_range: tuple[float, float]
     dv_range: tuple[float, float]
+    weights_eff: dict[str, np.ndarray]  # "lo", "ld", "cc": see effective_weights()
 
 
 def lo_trigger_time(scenario: Scenario) -> float | None:
@@ -407,6 +475,8 @@ def analyse_run(rows: Sequence[Row], scenario: Scenario, params: Params) -> RunA
     a_h = column(rows, "a_host_mps2")
     t_lc = lane_change_start(rows)
     t_done = next((float(r["t_s"]) for r in rows if r["lc_phase"] == "done"), None)
+    t_cross = next((float(r["t_s"]) for r in rows if r["lc_phase"] in ("crossed", "done")),
+                   None)
     trigger = lo_trigger_time(scenario)
     if trigger is None:
         trigger = t_lc if t_lc is not None else float(t[0])
@@ -430,8 +500,10 @@ def analyse_run(rows: Sequence[Row], scenario: Scenario, params: Params) -> RunA
         t=t, v_h=v_h, a_h=a_h, a_smooth=smooth(a_h, t, ACCEL_SMOOTH_S),
         a_des=column(rows, "a_des_mps2"), modes=[str(r["mode"]) for r in rows],
         lambda_lo=column(rows, "lambda_lo"), lambda_ld=column(rows, "lambda_ld"),
-        t_trigger_s=float(trigger), t_lc_s=t_lc, t_done_s=t_done, t_ref_s=float(t_ref),
+        t_trigger_s=float(trigger), t_lc_s=t_lc, t_cross_s=t_cross, t_done_s=t_done,
+        t_ref_s=float(t_ref),
         window=window, roles=roles, dd=dd, dv=dv, d_des=desired_distance(v_h, tau, d_safe),
         safe=safe, dd_range=(tr.dd_min / tr.S_DE, tr.dd_max / tr.S_DE),
         dv_range=(tr.dv_min / tr.S_VE, tr.dv_max / tr.S_VE),
+        weights_eff=effective_weights(rows),
     )

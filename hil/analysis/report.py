@@ -9,6 +9,8 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+from hil.analysis.claims import MAGNITUDE_TOLERANCE
+
 HOLDS = {True: "yes", False: "**no**", None: "n/a"}
 
 
@@ -27,15 +29,34 @@ def _cell(text: str) -> str:
     return text.replace("|", "\\|")
 
 
+def verdict(c: Mapping[str, Any]) -> str:
+    """The holds cell: yes / **no** / n/a, or "undecidable" for a row that cannot differ."""
+    if not c.get("decidable", True):
+        return "undecidable"
+    return HOLDS.get(c["holds"], str(c["holds"]))
+
+
 def claims_table(claims: Sequence[Mapping[str, Any]]) -> str:
-    """The markdown table with a row per claim: paper, LCACC, ACC, holds."""
-    lines = ["| claim | paper | LCACC | ACC | holds |", "| --- | --- | --- | --- | --- |"]
+    """The markdown table with a row per claim: paper, LCACC, ACC, direction, magnitude ratio,
+    holds and why."""
+    lines = ["| claim | paper | LCACC | ACC | direction | ratio | holds | why |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     for c in claims:
+        ratio = c.get("magnitude_ratio")
         lines.append(
             f"| {_cell(c['claim'])} | {_cell(str(c['paper']))} | {_cell(fmt_value(c['lcacc']))}"
-            f" | {_cell(fmt_value(c['acc']))} | {HOLDS.get(c['holds'], str(c['holds']))} |"
+            f" | {_cell(fmt_value(c['acc']))} | {HOLDS.get(c.get('direction_holds'), '?')}"
+            f" | {'' if ratio is None else f'{ratio:g}'} | {verdict(c)}"
+            f" | {_cell(c.get('why') or '')} |"
         )
     return "\n".join(lines)
+
+
+def tally(claims: Sequence[Mapping[str, Any]]) -> tuple[int, int, int]:
+    """(held, counted, undecidable): counted rows are decidable with a verdict."""
+    counted = [c for c in claims if c.get("decidable", True) and c["holds"] is not None]
+    undecidable = sum(1 for c in claims if not c.get("decidable", True))
+    return sum(1 for c in counted if c["holds"]), len(counted), undecidable
 
 
 def _runs_table(runs: Mapping[str, Mapping[str, Any]]) -> str:
@@ -57,15 +78,18 @@ def render_report(comparison: Mapping[str, Any], figures: Sequence[str],
     """The whole report; ``figures`` are paths relative to the report's folder."""
     sc = comparison["scenario"]
     claims = comparison["claims"]
-    counted = [c for c in claims if c["holds"] is not None]
-    held = sum(1 for c in counted if c["holds"])
+    held, counted, undecidable = tally(claims)
+    lo, hi = MAGNITUDE_TOLERANCE
     parts = [
         f"# {sc}: LCACC vs conventional ACC",
         "",
-        f"Claims of the paper (spec section 9) that hold here: **{held} of {len(counted)}** "
-        "decidable. *holds* tests the paper's direction (LCACC earlier / smaller / higher "
-        "than ACC); the paper's magnitudes are listed for comparison. Definitions: "
-        "`hil/analysis/metrics.py`, `hil/analysis/claims.py`.",
+        f"Claims of the paper (spec section 9) that hold here: **{held} of {counted}** "
+        f"counted ({undecidable} undecidable by construction, not counted). *direction*: "
+        "the paper's direction (LCACC earlier / smaller / higher than ACC); *ratio*: our "
+        "LCACC-vs-ACC difference over the paper's; *holds* needs the direction and, where "
+        f"the paper gives a number, a ratio from {lo:g} to {hi:g}. Rear traffic: "
+        f"{comparison.get('rear_traffic') or 'not recorded'}. Definitions: "
+        "`hil/analysis/metrics.py`, `hil/analysis/claims.py`, docs/compare.md.",
         "",
         claims_table(claims),
         "",

@@ -5,7 +5,9 @@ event's acceleration, or a fixed deceleration during a brake event); the IDM int
 (Treiber's ``-a (s*/s)^2``) is added on the nearest body ahead that overlaps any lane the vehicle
 occupies, the host included. So scripted speeds act as IDM desired speeds, a scripted brake is
 exact for a free leader, and no vehicle drives through what is ahead of it (rear vehicles brake
-for the host, up to ``max_decel_mps2``).
+for the host, up to ``max_decel_mps2``). A vehicle with ``reacts_to_host = False`` ignores the
+host (not the other traffic): the paper's scripted rear vehicles, which keep their speeds
+whatever H does (``lcacc compare``'s paper traffic, :func:`hil.scenario.schema.paper_traffic`).
 
 Positions ``x_m`` are vehicle centres along the road; gaps are bumper to bumper.
 """
@@ -74,6 +76,7 @@ class VehicleSpec:
     width_m: float = 1.8
     events: tuple[Event, ...] = ()
     idm: IdmParams = field(default_factory=IdmParams)
+    reacts_to_host: bool = True  # False: the host is not among the bodies it follows
 
 
 @dataclass(frozen=True)
@@ -227,7 +230,7 @@ class Traffic:
         for i, v in enumerate(self.vehicles):
             others = bodies[:i] + bodies[i + 1:]
             other_spans = spans[:i] + spans[i + 1:]
-            if host is not None:
+            if host is not None and v.spec.reacts_to_host:
                 others.append(host)
                 other_spans.append(host_span)
             a = v.free_accel(t_s, dt_s) + self._leader_term(

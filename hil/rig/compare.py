@@ -15,14 +15,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from hil.analysis.claims import evaluate_claims
+from hil.analysis.claims import context, evaluate_claims
 from hil.analysis.figures import write_figures
 from hil.analysis.metrics import RunAnalysis, analyse_run
 from hil.analysis.report import render_report
 from hil.analysis.summary import clean_json
 from hil.rig.launcher import RunConfig, run
 from hil.rig.run_params import run_params
-from hil.scenario.schema import Scenario
+from hil.scenario.schema import Scenario, with_rear_traffic
 from hil.trace import read_trace
 from lcacc_ecu.can.bus import BusOptions
 from lcacc_ecu.core.params import Params
@@ -43,6 +43,7 @@ class CompareConfig:
     solver: str | None = None
     progress: bool = True
     command: str = ""  # the command line, for the report
+    rear_traffic: str = "reactive"  # vehicles behind H (hil.scenario.schema.REAR_TRAFFIC)
 
 
 @dataclass
@@ -52,14 +53,19 @@ class CompareResult:
     errors: dict[str, str | None]
 
 
+def _t(x: float | None) -> float | None:
+    return None if x is None else round(x, 3)
+
+
 def _window_facts(a: RunAnalysis) -> dict[str, Any]:
     return {"window_s": [round(a.window[0], 3), round(a.window[1], 3)],
-            "trigger_s": round(a.t_trigger_s, 3),
-            "lane_change_start_s": None if a.t_lc_s is None else round(a.t_lc_s, 3)}
+            "trigger_s": round(a.t_trigger_s, 3), "lane_change_start_s": _t(a.t_lc_s),
+            "line_crossed_s": _t(a.t_cross_s), "lane_change_done_s": _t(a.t_done_s)}
 
 
 def compare_runs(scenario: Scenario, run_dirs: dict[str, Path], out_dir: Path,
-                 params: Params | None = None, commands: Sequence[str] = ()) -> dict[str, Any]:
+                 params: Params | None = None, commands: Sequence[str] = (),
+                 rear_traffic: str | None = None) -> dict[str, Any]:
     """Claims, figures, comparison.json and report.md from two finished run folders.
 
     ``run_dirs`` maps "lcacc" and "acc" to folders with ``trace.csv`` and ``summary.json``.
@@ -80,10 +86,14 @@ def compare_runs(scenario: Scenario, run_dirs: dict[str, Path], out_dir: Path,
         else []
     comparison = {
         "scenario": scenario.name,
+        "rear_traffic": rear_traffic,  # None: not recorded (re-rendered from stored runs)
         "claims": claims,
         "runs": summaries,
         "analysis": {name: _window_facts(a) for name, a in analyses.items()},
     }
+    if complete:
+        comparison["analysis"]["commands_differ_from_s"] = _t(
+            context(analyses["lcacc"], analyses["acc"]).t_diverge_s)
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "comparison.json").write_text(
         json.dumps(clean_json(comparison), indent=2, allow_nan=False))
@@ -98,15 +108,16 @@ def compare(cfg: CompareConfig) -> CompareResult:
     """Run both controllers, then :func:`compare_runs`; never raises for a failed run."""
     errors: dict[str, str | None] = {}
     run_dirs: dict[str, Path] = {}
+    scenario = with_rear_traffic(cfg.scenario, cfg.rear_traffic)
     completed = True
     for name in CONTROLLERS:
         run_dirs[name] = cfg.out_dir / name
-        result = run(RunConfig(cfg.scenario, cfg.scenario_ref, name, cfg.clock, cfg.bus,
+        result = run(RunConfig(scenario, cfg.scenario_ref, name, cfg.clock, cfg.bus,
                                run_dirs[name], cfg.params_file, cfg.solver,
-                               progress=cfg.progress))
+                               progress=cfg.progress, rear_traffic=cfg.rear_traffic))
         errors[name] = result.error
         completed = completed and bool(result.summary.get("completed"))
     commands = [cfg.command] if cfg.command else []
-    comparison = compare_runs(cfg.scenario, run_dirs, cfg.out_dir, run_params(cfg.params_file),
-                              commands)
+    comparison = compare_runs(scenario, run_dirs, cfg.out_dir, run_params(cfg.params_file),
+                              commands, cfg.rear_traffic)
     return CompareResult(comparison, 0 if completed else 1, errors)

@@ -73,6 +73,7 @@ class RunConfig:
     progress: bool = True
     watchdog_s: float | None = None  # plant watchdog; None: the scenario's watchdog_s
     lockstep_timeout_s: float = 10.0  # the ECU waits this long for a paused time master
+    rear_traffic: str | None = None  # plant --rear-traffic; None: as the scenario file says
 
 
 @dataclass
@@ -269,6 +270,7 @@ def run(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
                 "hil", "plant", cfg.scenario_ref, *common,
                 "--trace", str(work / "trace.csv"), "--result", str(work / "plant.json"),
                 *watchdog, *(["--params", cfg.params_file] if cfg.params_file else []),
+                *(["--rear-traffic", cfg.rear_traffic] if cfg.rear_traffic else []),
             ),
             work / "plant.log",
         )

@@ -9,6 +9,7 @@ errors, so a typo never silently falls back to a default.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import tomllib
 from collections.abc import Mapping
@@ -80,6 +81,8 @@ class Scenario:
     watchdog_s: float = 0.3  # plant watchdog: no ECU command this long -> throttle released
     faults: tuple[FaultSpec, ...] = ()
     opt_outs: tuple[OptOut, ...] = ()  # default expectation kinds switched off, with reasons
+    # [compare] rear_traffic: the rear vehicles `lcacc compare` uses (REAR_TRAFFIC)
+    compare_rear_traffic: str = "reactive"
 
 
 # ---------------------------------------------------------------------------- schema reader
@@ -235,8 +238,9 @@ def _vehicles(root: _Table, sc: dict[str, Any]) -> tuple[VehicleSpec, ...]:
         x = half + gap if gap > 0 else -half + gap
         events = tuple(_vehicle_event(e, sc["duration_s"], sc["lanes"]) for e in t.tables("events"))
         idm = _idm(t.table("idm"))
+        reacts = t.bool_("reacts_to_host", True)
         t.done()
-        out.append(VehicleSpec(name, lane, x, speed, length, width, events, idm))
+        out.append(VehicleSpec(name, lane, x, speed, length, width, events, idm, reacts))
     _check_overlaps(root, out, sc)
     return tuple(out)
 
@@ -416,6 +420,9 @@ def scenario_from_dict(data: Mapping[str, Any], file: str = "<scenario>") -> Sce
     plant = _plant(root.table("plant"))
     faults = _faults(root, duration, seed)
     expectations, opt_outs = _expectations(root, duration, faults)
+    cmp = root.table("compare")
+    rear_traffic = cmp.str_("rear_traffic", "reactive", choices=REAR_TRAFFIC)
+    cmp.done()
     root.done()
     return Scenario(
         name=name, description=description, duration_s=duration, step_s=step, seed=seed,
@@ -424,7 +431,25 @@ def scenario_from_dict(data: Mapping[str, Any], file: str = "<scenario>") -> Sce
         host_length_m=sc["host_length_m"], host_width_m=host_width, driver=driver,
         vehicles=vehicles, sensors=sensors, plant=plant, expectations=expectations,
         source=file, watchdog_s=watchdog, faults=faults, opt_outs=opt_outs,
+        compare_rear_traffic=rear_traffic,
     )
+
+
+#: How the vehicles behind the host treat it: "reactive" (IDM, they brake for H: the default
+#: of every run) or "scripted" (they keep their scripted speeds whatever H does, as the
+#: paper's Ro and Rd do: "the speed of Ro changes to 70 km/h ..." and nothing else).
+REAR_TRAFFIC = ("reactive", "scripted")
+
+
+def with_rear_traffic(scenario: Scenario, rear_traffic: str) -> Scenario:
+    """``scenario`` with every vehicle starting behind the host reacting to it or not."""
+    if rear_traffic not in REAR_TRAFFIC:
+        raise ValueError(f"rear traffic must be one of {', '.join(REAR_TRAFFIC)}, "
+                         f"got {rear_traffic!r}")
+    reacts = rear_traffic == "reactive"
+    vehicles = tuple(dataclasses.replace(v, reacts_to_host=reacts) if v.x_m < 0 else v
+                     for v in scenario.vehicles)
+    return dataclasses.replace(scenario, vehicles=vehicles)
 
 
 def _builtin_dir() -> Any:

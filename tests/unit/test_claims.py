@@ -1,4 +1,4 @@
-"""hil.analysis.claims on hand-built analyses: values, directions, None handling."""
+"""hil.analysis.claims on hand-built analyses: values, directions, magnitudes, decidability."""
 
 from __future__ import annotations
 
@@ -25,43 +25,103 @@ def analysis(**over) -> RunAnalysis:
         t_ref_s=10.0, window=(5.0, 35.0), roles=dict.fromkeys(("lo", "ld", "ro", "rd"), track),
         dd={"lo": flat, "ld": flat}, dv={"lo": flat, "ld": flat}, d_des=np.full(n, 35.0),
         safe=dict.fromkeys(("lo", "ld", "ro", "rd"), np.full(n, 30.0)),
-        dd_range=(-10.0, 15.0), dv_range=(-3.0, 3.0),
+        dd_range=(-10.0, 15.0), dv_range=(-3.0, 3.0), t_cross_s=12.0,
+        weights_eff={"lo": np.ones(n), "ld": flat, "cc": flat},
     )
     return replace(base, **over)
+
+
+ROW_KEYS = {"claim", "paper", "lcacc", "acc", "decidable", "direction_holds",
+            "magnitude_ratio", "holds", "why"}
+EARLY = c.Context(0.0)  # the runs' commands differ from the first sample on
 
 
 def bump(t: np.ndarray, t0: float, t1: float, value: float) -> np.ndarray:
     return np.where((t >= t0) & (t < t1), value, 0.0)
 
 
-def test_peak_acceleration_direction_and_values() -> None:
+def test_peak_acceleration_direction_and_magnitude() -> None:
     a = analysis()
     lc = replace(a, a_smooth=bump(a.t, 10, 12, 0.4))
     acc = replace(a, a_smooth=bump(a.t, 10, 12, 0.9))
-    row = c.s1_peak_acceleration(lc, acc)
-    assert (row["lcacc"], row["acc"], row["holds"]) == (0.4, 0.9, True)
-    assert c.s1_peak_acceleration(acc, lc)["holds"] is False
-    assert set(row) == {"claim", "paper", "lcacc", "acc", "holds"}
+    row = c.s1_peak_acceleration(lc, acc, EARLY)
+    assert set(row) == ROW_KEYS
+    assert (row["lcacc"], row["acc"], row["direction_holds"]) == (0.4, 0.9, True)
+    assert row["magnitude_ratio"] == 1.0 and row["holds"] is True and row["why"] is None
+    back = c.s1_peak_acceleration(acc, lc, EARLY)
+    assert back["direction_holds"] is False and back["holds"] is False
+    small = c.s1_peak_acceleration(replace(a, a_smooth=bump(a.t, 10, 12, 0.85)), acc, EARLY)
+    assert small["direction_holds"] is True and small["magnitude_ratio"] == 0.1
+    assert small["holds"] is False and "tolerance" in small["why"]
 
 
-def test_adjustment_start_and_duration_relative_to_trigger() -> None:
+def test_rows_measured_before_the_runs_differ_are_undecidable() -> None:
     a = analysis()
-    lc = replace(a, a_smooth=bump(a.t, 6.0, 9.0, -0.5))  # 1.0 s after the trigger, 3 s long
-    acc = replace(a, a_smooth=bump(a.t, 6.5, 12.5, -0.5))  # 1.5 s after, 6 s long
-    start = c.s1_adjustment_start(lc, acc)
-    assert (start["lcacc"], start["acc"], start["holds"]) == (1.0, 1.5, True)
-    dur = c.s1_adjustment_duration(lc, acc)
-    assert (dur["lcacc"], dur["acc"], dur["holds"]) == (3.0, 6.0, True)
-    same = c.s2_adjustment_start(lc, lc)
-    assert same["holds"] is False  # equal is not earlier
+    lc = replace(a, a_smooth=bump(a.t, 10, 12, 0.4))
+    acc = replace(a, a_smooth=bump(a.t, 10, 12, 0.9))
+    late = c.s1_peak_acceleration(lc, acc, c.Context(36.0))  # the window ends at 35 s
+    assert late["decidable"] is False and late["holds"] is None
+    assert "by construction" in late["why"]
+    assert c.s1_peak_acceleration(lc, acc, c.Context(None))["decidable"] is False
+    # an event row depends only on samples up to the later event
+    lc_s = replace(a, a_smooth=bump(a.t, 10.5, 12.0, 0.5))
+    acc_s = replace(a, a_smooth=bump(a.t, 11.0, 12.0, 0.5))
+    assert c.s2_adjustment_start(lc_s, acc_s, c.Context(20.0))["decidable"] is False
+    assert c.s2_adjustment_start(lc_s, acc_s, c.Context(10.8))["decidable"] is True
+
+
+def test_divergence_time_from_the_two_traces() -> None:
+    a = analysis()
+    b = replace(a, a_des=bump(a.t, 12.0, 13.0, 0.3))
+    assert c.context(a, b).t_diverge_s == 12.0
+    assert c.context(a, a).t_diverge_s is None
+    modes = ["ACC"] * len(a.t)
+    modes[100] = "CC"
+    assert c.context(a, replace(a, modes=modes)).t_diverge_s == 5.0
+
+
+def test_s1_reacceleration_phase_not_the_shared_deceleration() -> None:
+    a = analysis()
+    dip = bump(a.t, 6.0, 8.0, -0.5)  # the same deceleration in both runs
+    lc = replace(a, a_smooth=dip + bump(a.t, 9.0, 12.0, 0.4))  # 4 s after the trigger, 3 s
+    acc = replace(a, a_smooth=dip + bump(a.t, 10.0, 16.0, 0.4))  # 5 s after, 6 s long
+    start = c.s1_adjustment_start(lc, acc, EARLY)
+    assert (start["lcacc"], start["acc"], start["holds"]) == (4.0, 5.0, True)
+    dur = c.s1_adjustment_duration(lc, acc, EARLY)
+    assert (dur["lcacc"], dur["acc"], dur["magnitude_ratio"], dur["holds"]) == \
+        (3.0, 6.0, 1.0, True)
+
+
+def test_s2_adjustment_anchored_on_the_lane_change_start() -> None:
+    a = analysis()
+    brake = np.where(a.t >= 8.0, -1.0, 0.0)  # braking before the lane change (10 s)
+    lc = replace(a, a_smooth=brake + bump(a.t, 10.5, 40.0, 0.5))
+    acc = replace(a, a_smooth=brake + bump(a.t, 12.0, 40.0, 0.5))
+    row = c.s2_adjustment_start(lc, acc, EARLY)
+    assert (row["lcacc"], row["acc"], row["magnitude_ratio"], row["holds"]) == \
+        (0.5, 2.0, 1.0, True)
+    assert c.s2_adjustment_start(lc, lc, EARLY)["holds"] is False  # equal is not earlier
+
+
+def test_slope_over_the_same_phase_in_both_runs() -> None:
+    a = analysis()
+    t = a.t
+    # same slope -0.5 m/s^2 from 5 s; LCACC turns at 9 s, ACC goes on to 11 s
+    v_lc = 20.0 - 0.5 * np.clip(t - 5.0, 0.0, 4.0)
+    v_acc = 20.0 - 0.5 * np.clip(t - 5.0, 0.0, 6.0)
+    sx, sy, t1 = c.common_slope(replace(a, v_h=v_lc), replace(a, v_h=v_acc))
+    assert t1 == 9.0 and sx == pytest.approx(-0.5) and sy == pytest.approx(-0.5)
+    row = c.s1_trough_slope(replace(a, v_h=v_lc), replace(a, v_h=v_acc), EARLY)
+    assert row["holds"] is False  # not smaller: the earlier turn earns nothing
 
 
 def test_min_speed_in_kmh_higher_holds() -> None:
     a = analysis()
     lc = replace(a, v_h=np.where(np.isclose(a.t, 20.0), 58 / 3.6, 20.0))
     acc = replace(a, v_h=np.where(np.isclose(a.t, 20.0), 55 / 3.6, 20.0))
-    row = c.s2_min_speed(lc, acc)
+    row = c.s2_min_speed(lc, acc, EARLY)
     assert (row["lcacc"], row["acc"], row["holds"]) == (58.0, 55.0, True)
+    assert row["magnitude_ratio"] == 1.0
 
 
 def test_mode_sequence_needs_direct_acc_and_cc_detour() -> None:
@@ -69,10 +129,10 @@ def test_mode_sequence_needs_direct_acc_and_cc_detour() -> None:
     n = len(a.t)
     direct = ["ACC"] * 100 + ["LCACC"] * 200 + ["ACC"] * (n - 300)
     detour = ["ACC"] * 100 + ["LCACC"] * 200 + ["CC"] * 40 + ["ACC"] * (n - 340)
-    row = c.s2_mode_sequence(replace(a, modes=direct), replace(a, modes=detour))
+    row = c.s2_mode_sequence(replace(a, modes=direct), replace(a, modes=detour), EARLY)
     assert row["lcacc"] == "LCACC->ACC" and row["acc"] == "LCACC->CC->ACC"
     assert row["holds"] is True
-    assert c.s2_mode_sequence(replace(a, modes=direct), replace(a, modes=direct))["holds"] \
+    assert c.s2_mode_sequence(replace(a, modes=direct), replace(a, modes=direct), EARLY)["holds"] \
         is False
 
 
@@ -81,18 +141,19 @@ def test_convergence_never_is_worst_and_both_never_is_undecided() -> None:
     decay = 20.0 * np.exp(-(a.t - 5.0) / 2.0) * (a.t >= 5.0)  # inside 2.5 m after ~9.16 s
     lc = replace(a, dd={"lo": a.dd["lo"], "ld": decay})
     acc = replace(a, dd={"lo": a.dd["lo"], "ld": np.full(len(a.t), 5.0)})  # never within
-    row = c.s1_ld_distance_convergence(lc, acc)
+    row = c.s1_ld_distance_convergence(lc, acc, EARLY)
     assert row["lcacc"] == pytest.approx(4.2)  # first sample with 20 e^(-x/2) <= 2.5: 9.2 s
     assert row["acc"] is None and row["holds"] is True
-    assert c.s1_ld_distance_convergence(acc, acc)["holds"] is None
+    assert c.s1_ld_distance_convergence(acc, acc, EARLY)["holds"] is None
 
 
 def test_time_outside_claim_for_ld_relative_speed() -> None:
     a = analysis()
     lc = replace(a, dv={"lo": a.dv["lo"], "ld": bump(a.t, 10, 14, -5.0)})
     acc = replace(a, dv={"lo": a.dv["lo"], "ld": bump(a.t, 10, 17, -5.0)})
-    row = c.s2_ld_speed_outside(lc, acc)
-    assert (row["lcacc"], row["acc"], row["holds"]) == (4.0, 7.0, True)
+    row = c.s2_ld_speed_outside(lc, acc, EARLY)
+    assert (row["lcacc"], row["acc"], row["magnitude_ratio"], row["holds"]) == \
+        (4.0, 7.0, 1.0, True)
 
 
 def test_rear_gap_claim_needs_lcacc_safe_and_acc_unsafe() -> None:
@@ -100,15 +161,17 @@ def test_rear_gap_claim_needs_lcacc_safe_and_acc_unsafe() -> None:
     n = len(a.t)
     short = RoleTrack(np.where(np.isclose(a.t, 20.0), 25.0, 35.0), np.full(n, 20.0))
     roles_bad = {**a.roles, "rd": short}
-    row = c.s2_rd_gap(a, replace(a, roles=roles_bad))
+    row = c.s2_rd_gap(a, replace(a, roles=roles_bad), EARLY)
     assert (row["lcacc"], row["acc"], row["holds"]) == (5.0, -5.0, True)
-    assert c.s2_rd_gap(a, a)["holds"] is False
+    assert c.s2_rd_gap(a, a, EARLY)["holds"] is False
 
 
 def test_every_s2_claim_runs_and_other_scenarios_get_no_verdict() -> None:
     a = analysis()
     rows = c.evaluate_claims("s2", a, a)
     assert len(rows) == len(c.S2_CLAIMS)
+    assert all(set(r) == ROW_KEYS for r in rows)
+    assert all(r["decidable"] is False for r in rows)  # identical runs: nothing to tell
     generic = c.evaluate_claims("cruise", a, a)
     assert generic and all(r["holds"] is None and "not in the paper" in r["paper"]
                            for r in generic)

@@ -23,7 +23,8 @@ def test_report_from_stored_run(tmp_path: Path) -> None:
     assert stored["runs"]["lcacc"]["controller"] == "lcacc"
     assert len(stored["claims"]) == len(S1_CLAIMS) == len(comparison["claims"])
     for claim in stored["claims"]:
-        assert set(claim) == {"claim", "paper", "lcacc", "acc", "holds"}
+        assert set(claim) == {"claim", "paper", "lcacc", "acc", "decidable",
+                              "direction_holds", "magnitude_ratio", "holds", "why"}
     # the 12 s trace holds Lo's speed change (5 s) and the lane change (7-11 s)
     assert stored["analysis"]["lcacc"]["trigger_s"] == 5.0
     assert 6.0 < stored["analysis"]["lcacc"]["lane_change_start_s"] < 9.0
@@ -46,19 +47,22 @@ def test_missing_trace_gives_an_empty_claim_list(tmp_path: Path) -> None:
 
 
 def test_table_cells() -> None:
-    rows = [{"claim": "a|b", "paper": "p", "lcacc": 1.5, "acc": None, "holds": False},
-            {"claim": "c", "paper": "q", "lcacc": "LCACC->ACC", "acc": 2.0, "holds": None}]
+    rows = [{"claim": "a|b", "paper": "p", "lcacc": 1.5, "acc": None, "decidable": True,
+             "direction_holds": True, "magnitude_ratio": 0.25, "holds": False, "why": "small"},
+            {"claim": "c", "paper": "q", "lcacc": "LCACC->ACC", "acc": 2.0, "decidable": False,
+             "direction_holds": None, "magnitude_ratio": None, "holds": None, "why": "same"}]
     table = claims_table(rows).splitlines()
-    assert table[2] == "| a\\|b | p | 1.5 | not in window | **no** |"
-    assert table[3] == "| c | q | LCACC->ACC | 2 | n/a |"
+    assert table[2] == "| a\\|b | p | 1.5 | not in window | yes | 0.25 | **no** | small |"
+    assert table[3] == "| c | q | LCACC->ACC | 2 | n/a |  | undecidable | same |"
     assert fmt_value(True) == "yes"
 
 
 def test_render_counts_decidable_claims() -> None:
+    def row(holds, decidable=True):
+        return {"claim": "x", "paper": "p", "lcacc": 1.0, "acc": 2.0, "decidable": decidable,
+                "direction_holds": holds, "magnitude_ratio": None, "holds": holds, "why": None}
     comparison = {"scenario": "s2", "runs": {}, "claims": [
-        {"claim": "x", "paper": "p", "lcacc": 1.0, "acc": 2.0, "holds": True},
-        {"claim": "y", "paper": "p", "lcacc": 1.0, "acc": 2.0, "holds": False},
-        {"claim": "z", "paper": "p", "lcacc": None, "acc": None, "holds": None}]}
+        row(True), row(False), row(None), row(None, decidable=False)]}
     text = render_report(comparison, [], ["lcacc compare s2"])
-    assert "**1 of 2**" in text
+    assert "**1 of 2**" in text and "1 undecidable" in text
     assert text.startswith("# s2: LCACC vs conventional ACC")

@@ -9,7 +9,13 @@ from typing import Any
 import pytest
 
 from hil.plant.traffic import BrakeEvent, LaneChangeEvent, SpeedEvent
-from hil.scenario.schema import ScenarioError, builtin_names, load_scenario, scenario_from_dict
+from hil.scenario.schema import (
+    ScenarioError,
+    builtin_names,
+    load_scenario,
+    scenario_from_dict,
+    with_rear_traffic,
+)
 
 BASE: dict[str, Any] = {
     "name": "t",
@@ -155,3 +161,18 @@ def test_bad_toml_and_missing_files_name_the_file(tmp_path: Path) -> None:
     with pytest.raises(ScenarioError) as info:
         load_scenario(good)
     assert str(info.value).startswith(f"{good}: sensors.range: unknown key")
+
+
+def test_rear_traffic_reactive_by_default_scripted_for_the_papers_comparison() -> None:
+    sc = scenario_from_dict(BASE, "x.toml")
+    assert sc.compare_rear_traffic == "reactive"
+    assert all(v.reacts_to_host for v in sc.vehicles)
+    scripted = with_rear_traffic(sc, "scripted")
+    assert {v.name: v.reacts_to_host for v in scripted.vehicles} == {"lo": True, "rd": False}
+    assert load_scenario("s2").compare_rear_traffic == "scripted"
+    assert all(v.reacts_to_host for v in load_scenario("s2").vehicles)  # `lcacc run`: reactive
+    one = scenario_from_dict(with_("vehicles[1].reacts_to_host", False), "x.toml")
+    assert not one.vehicles[1].reacts_to_host
+    assert "rear_traffic" in str(error(with_("compare.rear_traffic", "frozen")))
+    with pytest.raises(ValueError, match="rear traffic"):
+        with_rear_traffic(sc, "frozen")

@@ -87,6 +87,25 @@ def test_rear_vehicle_brakes_for_the_host_emergency_stop() -> None:
     assert min(gaps) > 0.0
 
 
+def test_scripted_rear_vehicle_keeps_its_speed_behind_a_braking_host() -> None:
+    """reacts_to_host = False: the paper's Ro/Rd, which keep their scripted speed."""
+    specs = [VehicleSpec("ro", 0, -(4.5 + 60.0), 25.0, reacts_to_host=False),
+             VehicleSpec("rd", 0, -(4.5 + 200.0), 25.0, reacts_to_host=False)]
+    tr = Traffic(specs, 3.5, 2)
+    t = 0.0
+    while t < 3.0:  # the host brakes at 2 m/s^2 from 25 m/s 60 m ahead of Ro
+        host = Body(25.0 * t - t**2, 25.0 - 2.0 * t, 4.5, 0.0, 1.8)
+        tr.advance(t, DT, host)
+        t += DT
+    assert tr.vehicles[0].v_mps == pytest.approx(25.0)
+    reactive = Traffic([VehicleSpec("ro", 0, -(4.5 + 60.0), 25.0)], 3.5, 2)
+    t = 0.0
+    while t < 3.0:
+        reactive.advance(t, DT, Body(25.0 * t - t**2, 25.0 - 2.0 * t, 4.5, 0.0, 1.8))
+        t += DT
+    assert reactive.vehicles[0].v_mps < 24.0
+
+
 def test_vehicles_in_other_lanes_are_ignored_until_they_overlap() -> None:
     slow = VehicleSpec("slow", 1, 30.0, 10.0)
     fast = VehicleSpec("fast", 0, 0.0, 20.0)
