@@ -25,7 +25,10 @@ TRUTH_COLUMNS = (
 ECU_COLUMNS = ("mode", "a_des_mps2", "throttle_deg", "brake_pa", "lambda_lo", "lambda_ld",
                "warning", "warning_mask", "ecu_valid", "ecu_inputs_valid", "degraded",
                "ecu_rejects", "ecu_input_valid", "ecu_spoofed", "watchdog", "takeover",
-               "time_gap_eff_s", "cmd_lockout")  # cmd_lockout: second ECU_CMD sender, obeyed nobody
+               "time_gap_eff_s", "cmd_lockout",  # cmd_lockout: second ECU_CMD sender, obeyed nobody
+               # ECU_WEIGHTS: the applied plan (0 none, 1 following, 2 cruising) and the
+               # tracking weights the MPC used for Lo, Ld and the set speed
+               "mpc_plan", "w_lo_eff", "w_ld_eff", "w_cc_eff")
 TRACE_COLUMNS = (*TRUTH_COLUMNS, *ECU_COLUMNS)
 STRING_COLUMNS = frozenset({"mode", "lc_phase"})
 

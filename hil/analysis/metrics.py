@@ -349,22 +349,13 @@ def manoeuvre_roles(
 
 
 def effective_weights(rows: Sequence[Row]) -> dict[str, np.ndarray]:
-    """The weights the MPC's tracking cost actually carried, from the trace.
-
-    The trace logs the fuzzy (or 0/1) weights the controller put into its request
-    (``lambda_lo``/``lambda_ld``). The MPC tracks Lo only while Lo is in the request: in LCACC
-    once H's centre is across the line (``lc_phase`` crossed) Lo leaves it
-    (``lcacc_ecu.core.controller``: ``origin = not (m and s.crossed)``), so Lo's effective
-    weight is 0 there; the set-speed term carries ``lambda_cc = max(0, 1 - lo - ld)``
-    (``lcacc_ecu.core.mpc``). Not visible in the trace: which of the following and the
-    cruising plan won the ACC arbitration.
-    """
-    lo = column(rows, "lambda_lo")
-    ld = column(rows, "lambda_ld")
-    across = np.array([r["mode"] == "LCACC" and r["lc_phase"] in ("crossed", "done")
-                       for r in rows], dtype=bool)
-    lo = np.where(across, 0.0, lo)
-    return {"lo": lo, "ld": ld, "cc": np.maximum(0.0, 1.0 - lo - ld)}
+    """The weights the MPC's tracking cost used in the applied plan (``w_lo_eff``,
+    ``w_ld_eff``, ``w_cc_eff``: ECU_WEIGHTS, after the ACC arbitration), where ``lambda_lo`` /
+    ``lambda_ld`` are the weight system's outputs. NaN for a trace without them."""
+    if not rows or "w_lo_eff" not in rows[0]:
+        nan = np.full(len(rows), np.nan)
+        return {"lo": nan, "ld": nan, "cc": nan}
+    return {k: column(rows, f"w_{k}_eff") for k in ("lo", "ld", "cc")}
 
 
 def divergence_time(a_t: np.ndarray, a_cmd: np.ndarray, a_modes: Sequence[str],

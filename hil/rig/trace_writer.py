@@ -37,6 +37,10 @@ def ecu_columns(cmd: EcuCommand) -> dict[str, Any]:
         "degraded": cmd.degraded if cmd.valid else 0,
         "takeover": int(cmd.takeover and cmd.valid),
         "time_gap_eff_s": cmd.time_gap_s if cmd.valid else math.nan,
+        "mpc_plan": cmd.plan if cmd.valid else 0,
+        "w_lo_eff": cmd.weights_eff[0] if cmd.valid else math.nan,
+        "w_ld_eff": cmd.weights_eff[1] if cmd.valid else math.nan,
+        "w_cc_eff": cmd.weights_eff[2] if cmd.valid else math.nan,
     }
 
 

@@ -57,11 +57,12 @@ ECU_CONSUMED: tuple[str, ...] = (
 )
 #: Messages the ECU sends. Any received frame with one of these IDs is foreign (neither
 #: SocketCAN nor the embedded bus loops a node's own frames back): a spoofing attempt.
-ECU_TRANSMITTED: tuple[str, ...] = ("ECU_CMD", "ECU_STATUS", "ECU_DIAG")
+ECU_TRANSMITTED: tuple[str, ...] = ("ECU_CMD", "ECU_STATUS", "ECU_WEIGHTS", "ECU_DIAG")
 #: The ECU's receive filter: what it consumes plus its own IDs, to detect spoofing.
 ECU_RECEIVE: tuple[str, ...] = (*ECU_CONSUMED, *ECU_TRANSMITTED)
 #: Messages the plant (HIL rig) reads.
-PLANT_CONSUMED: tuple[str, ...] = ("ECU_CMD", "ECU_STATUS", "ECU_DIAG", "HIL_INJECT")
+PLANT_CONSUMED: tuple[str, ...] = ("ECU_CMD", "ECU_STATUS", "ECU_WEIGHTS", "ECU_DIAG",
+                                   "HIL_INJECT")
 
 
 class SolverStatus(IntEnum):
@@ -130,6 +131,9 @@ class EcuCommand:
     degraded: int = 0  # Outputs.degraded (core.types.Degraded bits)
     takeover: bool = False  # Outputs.takeover: takeover request to the driver
     time_gap_s: float = math.nan  # Outputs.time_gap_s: the time gap the ECU targets
+    # ECU_WEIGHTS (Outputs.plan, Outputs.weights_eff): NaN until received and while stale
+    plan: int = 0
+    weights_eff: tuple[float, float, float] = (math.nan, math.nan, math.nan)
     valid: bool = False  # both frames passed supervision and are fresh
     age_s: float = math.inf
 
@@ -272,7 +276,7 @@ class Contract:
             SET_SPEED=d.set_speed_mps, TIME_GAP=d.time_gap_s, STYLE=d.style))
 
     def encode_outputs(self, out: Outputs, step: int) -> list[can.Message]:
-        """ECU_CMD (with the lock-step ``step`` echo, modulo 2**16) and ECU_STATUS."""
+        """ECU_CMD (with the lock-step ``step`` echo, modulo 2**16), ECU_STATUS, ECU_WEIGHTS."""
         if out.solver_fallback:
             status = SolverStatus.FALLBACK
         elif out.solver_ok:
@@ -287,7 +291,10 @@ class Contract:
             SOLVER_STATUS=int(status), VALID=int(out.valid), LAMBDA_LO=out.lambda_lo,
             LAMBDA_LD=out.lambda_ld, LANE_PROGRESS=out.lane_progress,
             DEGRADED=out.degraded & 0x7F, TAKEOVER=int(out.takeover), TIME_GAP=out.time_gap_s))
-        return [cmd, st]
+        w_lo, w_ld, w_cc = out.weights_eff
+        weights = self._sat("ECU_WEIGHTS", dict(PLAN=int(out.plan), W_LO=w_lo, W_LD=w_ld,
+                                                W_CC=w_cc))
+        return [cmd, st, weights]
 
     def encode_diag(self, d: EcuDiagnostics) -> list[can.Message]:
         """The four ECU_DIAG pages (timing, rejects, validity, security); back to back."""
@@ -393,6 +400,11 @@ def command_from(sup: Supervisor, now_s: float) -> EcuCommand:
         return EcuCommand(age_s=max(cmd.age_s, st.age_s))
     c, s = cmd.values, st.values
     valid, age = _both(cmd, st)
+    w = sup.get("ECU_WEIGHTS", now_s)
+    fresh = bool(w.values) and w.valid
+    plan = int(w.values["PLAN"]) if fresh else 0
+    weights = (w.values["W_LO"], w.values["W_LD"], w.values["W_CC"]) if fresh \
+        else (math.nan, math.nan, math.nan)
     return EcuCommand(
         throttle_deg=c["THROTTLE_ANGLE"], brake_pressure_pa=c["BRAKE_PRESSURE"],
         a_des_mps2=c["A_DES"], step=int(c["STEP"]), mode=Mode(int(s["MODE"])),
@@ -400,7 +412,7 @@ def command_from(sup: Supervisor, now_s: float) -> EcuCommand:
         lambda_lo=s["LAMBDA_LO"], lambda_ld=s["LAMBDA_LD"], lane_progress=s["LANE_PROGRESS"],
         solver_status=SolverStatus(int(s["SOLVER_STATUS"])), inputs_valid=bool(s["VALID"]),
         degraded=int(s["DEGRADED"]), takeover=bool(s["TAKEOVER"]), time_gap_s=s["TIME_GAP"],
-        valid=valid, age_s=age,
+        plan=plan, weights_eff=weights, valid=valid, age_s=age,
     )
 
 

@@ -54,12 +54,24 @@ from lcacc_ecu.core import lane
 from lcacc_ecu.core.envelope import Takeover, command_limits, next_takeover, required_decel
 from lcacc_ecu.core.inverse import InverseModel
 from lcacc_ecu.core.modes import ModeConditions, ModeState, degraded_flags, next_state
-from lcacc_ecu.core.mpc import Mpc, MpcRequest, MpcResult, Timer, VehiclePrediction
+from lcacc_ecu.core.mpc import (
+    Mpc,
+    MpcRequest,
+    MpcResult,
+    Timer,
+    VehiclePrediction,
+    tracking_weights,
+)
 from lcacc_ecu.core.params import Params
 from lcacc_ecu.core.tracks import TrackEstimate, smooth_speed, smooth_track
-from lcacc_ecu.core.types import Inputs, Mode, ObjectTrack, Outputs
-from lcacc_ecu.core.warning import LaneChangeAssessment, assess_lane_change
-from lcacc_ecu.core.weights import FollowingWeights, acc_baseline_weights, fuzzy_inputs
+from lcacc_ecu.core.types import Inputs, Mode, ObjectTrack, Outputs, Plan
+from lcacc_ecu.core.warning import LaneChangeAssessment, assess_lane_change, eq11_unreachable
+from lcacc_ecu.core.weights import (
+    FollowingWeights,
+    acc_baseline_weights,
+    fuzzy_inputs,
+    neglect_lo,
+)
 
 
 def _finite(*values: float) -> bool:
@@ -239,6 +251,8 @@ class Controller:
             gap, rel = fuzzy_inputs(inputs.lo.gap_m if lo_ok else None,
                                     inputs.ld.gap_m if ld_ok else None)
             lam = self._weights.weights(progress, gap, rel)
+            lam = (lam[0] if lo_ok else 0.0, lam[1] if ld_ok else 0.0)
+            return neglect_lo(lam) if s.crossed and ld_ok else lam
         return (lam[0] if lo_ok else 0.0, lam[1] if ld_ok else 0.0)
 
     def _authority(self, s: ModeState, inputs: Inputs, origin: bool, takeover: Takeover
@@ -282,8 +296,10 @@ class Controller:
         lam_lo, lam_ld = self._lambdas(s, inputs, progress)
         v_set = min(d.set_speed_mps, p.modes.v_set_max_mps, s.cap_mps)
         m = s.manoeuvre
-        # Once H's centre is across the line, the origin lane's vehicles are beside H's path,
-        # not in it: Lo and Ro stop constraining (the fuzzy weights already neglect Lo there).
+        # Once H's centre is across the line, Lo is beside H's path, not in it: it stops
+        # constraining and the weight system neglects it (weights.neglect_lo). Ro constrains
+        # for the whole manoeuvre: until the change is complete H can still return in front
+        # of it (modes rule 7, aborted), the paper's reason for Ro's safety index.
         origin = not (m and s.crossed)
         a_lo, a_hi, jerk, takeover, need = self._authority(s, inputs, origin, takeover)
         req = MpcRequest(
@@ -294,7 +310,7 @@ class Controller:
             time_gap_s=tau_s,
             lo=prediction(inputs.lo) if origin else None,
             ld=prediction(inputs.ld) if m else None,
-            ro=prediction(inputs.ro) if m and origin else None,
+            ro=prediction(inputs.ro) if m else None,
             rd=prediction(inputs.rd) if m else None,
             lambda_lo=lam_lo,
             lambda_ld=lam_ld,
@@ -305,17 +321,20 @@ class Controller:
         )
         return req, takeover, need
 
-    def _solve(self, req: MpcRequest) -> MpcResult:
+    def _solve(self, req: MpcRequest) -> tuple[MpcResult, Plan]:
         """ACC arbitration: following the leaders or cruising at the set speed, whichever
         asks for less acceleration (a production ACC's min(a_cc, a_follow)). The cruising plan
         keeps every safety constraint; it governs while the leaders are far, so the set speed
-        is a tracking target, not a bound the follower leans on (which chattered)."""
+        is a tracking target, not a bound the follower leans on (which chattered). Returns
+        the applied plan and which one it is."""
         follow, cruise = self.mpc_pair(req.time_gap_s)
         if req.lambda_lo + req.lambda_ld <= 0.0:
-            return cruise.solve(req)
+            return cruise.solve(req), Plan.CRUISING
         following = follow.solve(req)
         cruising = cruise.solve(without_weights(req))
-        return cruising if cruising.a_des < following.a_des else following
+        if cruising.a_des < following.a_des:
+            return cruising, Plan.CRUISING
+        return following, Plan.FOLLOWING
 
     def _brake_ramp(self, target: float, u_prev: float, speed_mps: float, gear: int
                     ) -> tuple[float, float, float]:
@@ -360,6 +379,11 @@ class Controller:
         v_h = host.speed_mps if _finite(host.speed_mps) else 0.0
         assessment = assess_lane_change(v_h, inputs.lo, inputs.ld, inputs.ro, inputs.rd,
                                         inputs.driver.style, p.mss, hold_gap(tau, v_h, p))
+        sf = p.safety
+        late = eq11_unreachable(v_h, inputs.ld, inputs.rd, sf,
+                                min(sf.thw_ld, sf.leader_thw_fraction * tau), p.mss.eq11_reach_s)
+        if late:
+            assessment = dataclasses.replace(assessment, safe=False, mask=assessment.mask | late)
         cond = mode_conditions(inputs, assessment, p)
         prev, s = mem.state, next_state(mem.state, cond, p)
         u_prev, a_model, a_corr = mem.u_prev, mem.a_model, mem.a_corr
@@ -380,6 +404,7 @@ class Controller:
 
         progress = self._progress(s, inputs)
         lam = (0.0, 0.0)
+        plan, weights_eff = Plan.NONE, (0.0, 0.0, 0.0)
         result: MpcResult | None = None
         if s.mode == Mode.OFF:
             a_des, throttle, brake = 0.0, 0.0, 0.0
@@ -398,7 +423,8 @@ class Controller:
             req, takeover, need = self._request(s, inputs, progress, tau, v_est, a_model,
                                                 u_prev, takeover)
             lam = (req.lambda_lo, req.lambda_ld)
-            result = self._solve(req)
+            result, plan = self._solve(req)
+            weights_eff = tracking_weights(req) if plan == Plan.FOLLOWING else (0.0, 0.0, 1.0)
             a_des = result.a_des
             if takeover.active:  # brake at least as the kinematics require, with margin
                 e = p.envelope
@@ -441,4 +467,6 @@ class Controller:
             degraded=int(degraded_flags(s, cond)),
             takeover=takeover.active and s.mode in (Mode.CC, Mode.ACC, Mode.LCACC),
             time_gap_s=tau,
+            plan=plan,
+            weights_eff=weights_eff,
         )

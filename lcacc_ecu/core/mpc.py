@@ -109,6 +109,15 @@ class MpcRequest:
     gentle_recovery: bool = True
 
 
+def tracking_weights(req: MpcRequest) -> tuple[float, float, float]:
+    """The weights the tracking cost gives Lo, Ld and the set speed for ``req``: each leader's
+    lambda clamped to [0, 1], 0 for an absent leader (it cannot be tracked), and
+    ``lambda_cc = max(0, 1 - lambda_lo - lambda_ld)``."""
+    lam_lo = min(max(req.lambda_lo, 0.0), 1.0) if req.lo is not None else 0.0
+    lam_ld = min(max(req.lambda_ld, 0.0), 1.0) if req.ld is not None else 0.0
+    return lam_lo, lam_ld, max(0.0, 1.0 - lam_lo - lam_ld)
+
+
 @dataclass(frozen=True, slots=True)
 class MpcResult:
     """First input to apply, the whole plan, and how the solver fared."""
@@ -347,8 +356,7 @@ class Mpc:
         if not math.isfinite(sum(d) + req.v_h + req.lambda_lo + req.lambda_ld):
             raise ValueError("non-finite value")
         lo_on, ld_on = req.lo is not None, req.ld is not None
-        lam_lo = min(max(req.lambda_lo, 0.0), 1.0) if lo_on else 0.0
-        lam_ld = min(max(req.lambda_ld, 0.0), 1.0) if ld_on else 0.0
+        lam_lo, lam_ld, lam_cc = tracking_weights(req)
         # eq. 6 with ISO 15622's time gap (clearance / speed); the shortfall the tracking term
         # sees is capped, so a short gap opens gradually instead of all at once
         d_des = max(req.time_gap_s * (v_h + self._T * a_h), self._d_safe)
@@ -361,7 +369,6 @@ class Mpc:
             raise ValueError("non-finite value")
         self._write_input_bounds(u_prev)
         lam_s = lam_lo + lam_ld
-        lam_cc = max(0.0, 1.0 - lam_s)
         lam_v = lam_s + lam_cc
         maps, y, P = self._maps, self._y, self.P
         f_u = self._f[:P]

@@ -36,6 +36,14 @@ class Lane(IntEnum):
     RIGHT = 2
 
 
+class Plan(IntEnum):
+    """Which MPC plan was applied this cycle (ECU_WEIGHTS.PLAN)."""
+
+    NONE = 0  # no MPC: OFF, FAULT, hold
+    FOLLOWING = 1  # the plan that follows the leaders
+    CRUISING = 2  # the plan that cruises at the set speed (ACC arbitration, or no leader)
+
+
 class Role(IntEnum):
     """The four surrounding vehicles of the paper; value = bit index in warning masks."""
 
@@ -169,3 +177,7 @@ class Outputs:
     degraded: int = 0  # Degraded bits of this cycle
     takeover: bool = False  # takeover request: the situation needs more than ACC authority
     time_gap_s: float = 1.5  # the time gap the ECU targets (the driver's, clamped)
+    # the tracking-cost weights of the applied plan (lo, ld, set speed): what the MPC used,
+    # where lambda_lo/lambda_ld are the weight system's outputs (mpc.tracking_weights)
+    plan: Plan = Plan.NONE
+    weights_eff: tuple[float, float, float] = (0.0, 0.0, 0.0)

@@ -104,6 +104,14 @@ def fuzzy_inputs(lo_gap_m: float | None, ld_gap_m: float | None) -> tuple[float,
     return lo_gap_m, ld_gap_m - lo_gap_m
 
 
+def neglect_lo(lam: tuple[float, float]) -> tuple[float, float]:
+    """The weights once H's centre is across the lane line: "After successfully crossing the
+    lane mark, H will neglect Lo and just follow Ld instead" (paper section III-B). Lo's
+    weight goes to Ld (capped at 1), so the tracking weight stays with the leaders instead of
+    falling to the set-speed term, as it does when the manoeuvre ends in ACC on the new Lo."""
+    return 0.0, min(1.0, lam[0] + lam[1])
+
+
 def acc_baseline_weights(progress: float) -> tuple[float, float]:
     """Section 8 baseline: follow Lo (1, 0) before the lane line (p < 0.5), then Ld (0, 1)."""
     return (0.0, 1.0) if progress >= 0.5 else (1.0, 0.0)

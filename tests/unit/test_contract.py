@@ -32,6 +32,7 @@ from lcacc_ecu.core.types import (
     Mode,
     ObjectTrack,
     Outputs,
+    Plan,
     Role,
     TurnSignal,
 )
@@ -173,6 +174,23 @@ def test_outputs_round_trip_to_the_plant() -> None:
     assert cmd.lambda_lo == pytest.approx(0.4) and cmd.lambda_ld == pytest.approx(0.6)
     assert cmd.lane_progress == pytest.approx(0.55)
     assert cmd.solver_status is SolverStatus.OK and cmd.inputs_valid
+
+
+def test_effective_weights_reach_the_plant_and_read_nan_without_the_frame() -> None:
+    out = outputs(plan=Plan.FOLLOWING, weights_eff=(0.0, 0.7, 0.3))
+    plant = Supervisor(PLANT_CONSUMED)
+    frames = Contract().encode_outputs(out, step=3)
+    assert [f.arbitration_id for f in frames][2] == message_id("ECU_WEIGHTS")
+    for f in frames:
+        assert plant.feed(f, 1.0)
+    cmd = command_from(plant, 1.0)
+    assert cmd.plan == Plan.FOLLOWING
+    assert cmd.weights_eff == pytest.approx((0.0, 0.7, 0.3), abs=0.004)
+    old = Supervisor(PLANT_CONSUMED)  # an ECU that does not send ECU_WEIGHTS
+    for f in frames[:2]:
+        old.feed(f, 1.0)
+    cmd = command_from(old, 1.0)
+    assert cmd.valid and cmd.plan == 0 and all(math.isnan(w) for w in cmd.weights_eff)
 
 
 @pytest.mark.parametrize(

@@ -17,6 +17,7 @@ from lcacc_ecu.core.types import (
     Mode,
     ObjectTrack,
     Outputs,
+    Plan,
     Role,
     TurnSignal,
 )
@@ -271,8 +272,10 @@ def test_lane_change_weights_follow_progress_to_completion() -> None:
     assert prog == pytest.approx([0.0, 0.9 / 3.5, 1.6 / 3.5, 1.9 / 3.5, 2.6 / 3.5, 3.15 / 3.5])
     lam_lo = [o.lambda_lo for o in outs[:6]]
     assert lam_lo[0] == pytest.approx(1.0) and outs[0].lambda_ld == pytest.approx(0.0)
-    assert max(lam_lo[3:]) < min(lam_lo[:3])  # Lo loses weight once the line is crossed
-    assert outs[5].lambda_ld > 0.8 and outs[5].lambda_lo < 0.2
+    # once the line is crossed the weight system neglects Lo and gives its weight to Ld
+    assert lam_lo[3:] == [0.0, 0.0, 0.0] and min(lam_lo[:3]) > 0.0
+    assert [o.lambda_ld for o in outs[3:6]] == pytest.approx([1.0, 1.0, 1.0])
+    assert all(o.weights_eff[0] == 0.0 for o in outs[3:6])
     assert (outs[6].lambda_lo, outs[6].lambda_ld) == (1.0, 0.0)  # ACC on the (new) Lo
 
 
@@ -311,7 +314,7 @@ def test_gas_pedal_suppresses_braking() -> None:
 
 
 @pytest.mark.parametrize(("crossed", "lo_constrains"), [(False, True), (True, False)])
-def test_origin_lane_vehicles_stop_constraining_once_the_line_is_crossed(
+def test_lo_stops_constraining_once_the_line_is_crossed_ro_until_the_change_ends(
         crossed: bool, lo_constrains: bool) -> None:
     from lcacc_ecu.core.modes import ModeState
 
@@ -322,8 +325,22 @@ def test_origin_lane_vehicles_stop_constraining_once_the_line_is_crossed(
                  ld=obj(30.0, 23.0), ro=obj(20.0, 20.0), rd=obj(35.0, 21.0))
     req = ctrl.request(state, inp, 0.6 if crossed else 0.4)
     assert (req.lo is not None) is lo_constrains
-    assert (req.ro is not None) is lo_constrains
+    assert req.ro is not None  # H may still return in front of Ro until the change is complete
     assert req.ld is not None and req.rd is not None  # the destination lane always counts
+    assert (req.lambda_lo == 0.0) is crossed
+
+
+def test_effective_weights_are_those_of_the_applied_plan() -> None:
+    ctrl = Controller(P)
+    far = Inputs(t_s=0.0, host=host(25.0), camera=camera(), driver=driver(set_speed_mps=25.0),
+                 lo=obj(110.0, 30.0))  # a far, faster Lo at the set speed: cruising wins
+    out = [ctrl.step(dataclasses.replace(far, t_s=0.05 * k)) for k in range(3)][-1]
+    assert out.mode == Mode.ACC and (out.lambda_lo, out.lambda_ld) == (1.0, 0.0)
+    assert out.plan == Plan.CRUISING and out.weights_eff == (0.0, 0.0, 1.0)
+    ctrl = Controller(P)
+    close = dataclasses.replace(far, lo=obj(20.0, 22.0))  # close and slower: following wins
+    out = [ctrl.step(dataclasses.replace(close, t_s=0.05 * k)) for k in range(3)][-1]
+    assert out.plan == Plan.FOLLOWING and out.weights_eff == (1.0, 0.0, 0.0)
 
 
 def test_inner_acceleration_loop_removes_a_persistent_shortfall() -> None:
