@@ -65,7 +65,7 @@ from lcacc_ecu.core.mpc import (
 from lcacc_ecu.core.params import Params
 from lcacc_ecu.core.tracks import TrackEstimate, smooth_speed, smooth_track
 from lcacc_ecu.core.types import Inputs, Mode, ObjectTrack, Outputs, Plan
-from lcacc_ecu.core.warning import LaneChangeAssessment, assess_lane_change, eq11_unreachable
+from lcacc_ecu.core.warning import LaneChangeAssessment, assess_lane_change
 from lcacc_ecu.core.weights import (
     FollowingWeights,
     acc_baseline_weights,
@@ -379,11 +379,6 @@ class Controller:
         v_h = host.speed_mps if _finite(host.speed_mps) else 0.0
         assessment = assess_lane_change(v_h, inputs.lo, inputs.ld, inputs.ro, inputs.rd,
                                         inputs.driver.style, p.mss, hold_gap(tau, v_h, p))
-        sf = p.safety
-        late = eq11_unreachable(v_h, inputs.ld, inputs.rd, sf,
-                                min(sf.thw_ld, sf.leader_thw_fraction * tau), p.mss.eq11_reach_s)
-        if late:
-            assessment = dataclasses.replace(assessment, safe=False, mask=assessment.mask | late)
         cond = mode_conditions(inputs, assessment, p)
         prev, s = mem.state, next_state(mem.state, cond, p)
         u_prev, a_model, a_corr = mem.u_prev, mem.a_model, mem.a_corr

@@ -317,12 +317,6 @@ class Mss(_Section):
                                  "gap the ECU itself holds (time gap x speed): following at the "
                                  "ECU's own distance must not refuse a change (0.9: the +-10 % "
                                  "steady-state tolerance)", gt=0.0, le=1.0)
-    eq11_reach_s: float = p(5.0, "chosen", "the lane change is safe only if Ld and Rd are at "
-                            "their eq. 11 safe distance (the MPC's safety index) now or, at "
-                            "constant speeds, within this time: one lane change (the driver "
-                            "model's 5 s; drivers' mean ~4.6 s, Toledo and Zohar 2007), so the "
-                            "warning never admits a state the MPC's own index rejects for good",
-                            gt=0.0)
     style_min: float = p(0.5, "chosen", "most aggressive c_style accepted", gt=0.0)
     style_max: float = p(2.0, "chosen", "most conservative c_style accepted", gt=0.0)
 

@@ -3,11 +3,6 @@
 Each surrounding vehicle gets a required gap (its MSS scaled by the driver's style c_style), the
 actual gap and the margin between them. A lane change is safe when no margin is negative. A
 vehicle that is absent (or not usable) imposes nothing: required 0, actual +inf, never at fault.
-
-The MSS (eq. 1-2, tau = ``mss.tau_*``) is a safety spacing; the MPC's safety index (eq. 11,
-Table II means) asks for more. :func:`eq11_unreachable` makes the two consistent: the
-destination lane's Ld and Rd must be at their eq. 11 distance now or reach it within one lane
-change at constant speeds (``mss.eq11_reach_s``), else the change is unsafe too.
 """
 
 from __future__ import annotations
@@ -15,7 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from lcacc_ecu.core.params import Mss, Safety
+from lcacc_ecu.core.params import Mss
 from lcacc_ecu.core.types import ObjectTrack, Role
 
 
@@ -112,24 +107,3 @@ def assess_lane_change(
         if sp.margin_m < 0.0:
             mask |= bit
     return LaneChangeAssessment(safe=mask == 0, mask=mask, spacing=spacing)
-
-
-def eq11_unreachable(v_h: float, ld: ObjectTrack, rd: ObjectTrack, sf: Safety, thw_ld_s: float,
-                     horizon_s: float) -> int:
-    """Mask (bits ``Role.LD``, ``Role.RD``) of the destination-lane vehicles whose eq. 11 margin
-    is negative now and stays so for ``horizon_s`` at constant speeds.
-
-    At constant speeds eq. 11's safe distance is constant and the gap changes at the opening
-    speed, so the best margin within the horizon is ``gap - safe + max(0, opening) * horizon``.
-    ``thw_ld_s``: the THW the MPC uses for Ld (Table II floored below the tracking target).
-    """
-    mask = 0
-    if ld.usable:
-        safe = max(thw_ld_s * v_h, sf.ttc_ld * (v_h - ld.speed_mps))
-        if ld.gap_m - safe + max(0.0, ld.speed_mps - v_h) * horizon_s < 0.0:
-            mask |= 1 << int(Role.LD)
-    if rd.usable:
-        safe = max(sf.thw_rd * rd.speed_mps, sf.ttc_rd * (rd.speed_mps - v_h))
-        if rd.gap_m - safe + max(0.0, v_h - rd.speed_mps) * horizon_s < 0.0:
-            mask |= 1 << int(Role.RD)
-    return mask

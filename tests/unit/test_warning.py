@@ -7,12 +7,11 @@ import math
 
 import pytest
 
-from lcacc_ecu.core.params import Mss, Safety
+from lcacc_ecu.core.params import Mss
 from lcacc_ecu.core.types import ObjectTrack, Role
 from lcacc_ecu.core.warning import (
     assess_lane_change,
     clip_style,
-    eq11_unreachable,
     mss_ld,
     mss_lo,
     mss_rd,
@@ -113,20 +112,3 @@ def test_absent_and_invalid_vehicles_never_at_fault() -> None:
 def test_zero_gap_present_vehicle_is_at_fault() -> None:
     a = assess_lane_change(25.0, ABSENT, ABSENT, track(0.0, 25.0), ABSENT, 1.0, P)
     assert a.mask == 1 << Role.RO
-
-
-def test_eq11_must_be_reachable_within_one_lane_change() -> None:
-    sf = Safety()
-    h = 25.0
-    # Rd 40 m back at H's speed: eq. 11 asks 1.78 x 25 = 44.5 m and nothing closes the shortfall
-    same = track(40.0, h)
-    assert eq11_unreachable(h, ABSENT, same, sf, 1.2, 5.0) == 1 << Role.RD
-    # 2 m/s slower: 1.78 x 23 = 40.9 m asked, 0.9 m missing, the gap opens 10 m within 5 s
-    slower = track(40.0, h - 2.0)
-    assert eq11_unreachable(h, ABSENT, slower, sf, 1.2, 5.0) == 0
-    assert eq11_unreachable(h, ABSENT, slower, sf, 1.2, 0.4) == 1 << Role.RD
-    # Ld 20 m ahead, 4 m/s faster: 1.2 x 25 = 30 m needed, reached after 2.5 s
-    ld = track(20.0, h + 4.0)
-    assert eq11_unreachable(h, ld, ABSENT, sf, 1.2, 5.0) == 0
-    assert eq11_unreachable(h, ld, ABSENT, sf, 1.2, 2.0) == 1 << Role.LD
-    assert eq11_unreachable(h, ABSENT, ABSENT, sf, 1.2, 5.0) == 0  # absent: free
