@@ -32,7 +32,10 @@ What each mode commands:
   follows nobody (weights 0/0: the MPC tracks the set speed) but a present Lo still constrains.
   During a manoeuvre (LCACC, or CC inside a manoeuvre) Ld, Ro and Rd are passed too, so their
   safety constraints apply; outside a manoeuvre they are not (rear vehicles constrain only in
-  LCACC). A leader beyond the ACC work range gets weight 0. With ``controller = "acc"`` (the
+  LCACC). Once H's centre is across the line Lo leaves the request and the weight system gives
+  its weight to Ld (weights.neglect_lo); Ro stays until the change is complete. A leader beyond
+  the ACC work range gets weight 0. ``Outputs.plan``/``weights_eff``: the plan the arbitration
+  applied and its tracking weights (ECU_WEIGHTS). With ``controller = "acc"`` (the
   section-8 baseline) the weights are 0/1 around the line and the safety index is off.
 - The MPC's host acceleration a_h is the state of the lag model a_x = K_g/(T_g s + 1) a_x_des
   driven by the applied a_x_des (exact ZOH per cycle), started from the measured acceleration

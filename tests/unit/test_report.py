@@ -18,7 +18,7 @@ def test_report_from_stored_run(tmp_path: Path) -> None:
     comparison = compare_runs(load_scenario("s1"), runs, tmp_path,
                               commands=["lcacc compare s1 --out out/compare-s1"])
     stored = json.loads((tmp_path / "comparison.json").read_text())
-    assert stored["scenario"] == "s1"
+    assert stored["scenario"] == "s1" and stored["rear_traffic"] is None  # not recorded
     assert set(stored["runs"]) == {"lcacc", "acc"}
     assert stored["runs"]["lcacc"]["controller"] == "lcacc"
     assert len(stored["claims"]) == len(S1_CLAIMS) == len(comparison["claims"])
