@@ -400,11 +400,12 @@ def command_from(sup: Supervisor, now_s: float) -> EcuCommand:
         return EcuCommand(age_s=max(cmd.age_s, st.age_s))
     c, s = cmd.values, st.values
     valid, age = _both(cmd, st)
-    w = sup.get("ECU_WEIGHTS", now_s)
-    fresh = bool(w.values) and w.valid
-    plan = int(w.values["PLAN"]) if fresh else 0
-    weights = (w.values["W_LO"], w.values["W_LD"], w.values["W_CC"]) if fresh \
-        else (math.nan, math.nan, math.nan)
+    supervised = "ECU_WEIGHTS" in sup.consumed  # a supervisor may watch CMD and STATUS only
+    w = sup.get("ECU_WEIGHTS", now_s) if supervised else None
+    fresh = w is not None and bool(w.values) and w.valid
+    plan = int(w.values["PLAN"]) if w is not None and fresh else 0
+    weights = (w.values["W_LO"], w.values["W_LD"], w.values["W_CC"]) \
+        if w is not None and fresh else (math.nan, math.nan, math.nan)
     return EcuCommand(
         throttle_deg=c["THROTTLE_ANGLE"], brake_pressure_pa=c["BRAKE_PRESSURE"],
         a_des_mps2=c["A_DES"], step=int(c["STEP"]), mode=Mode(int(s["MODE"])),

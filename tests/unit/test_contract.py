@@ -191,6 +191,10 @@ def test_effective_weights_reach_the_plant_and_read_nan_without_the_frame() -> N
         old.feed(f, 1.0)
     cmd = command_from(old, 1.0)
     assert cmd.valid and cmd.plan == 0 and all(math.isnan(w) for w in cmd.weights_eff)
+    pair_only = Supervisor(["ECU_CMD", "ECU_STATUS"])  # a monitor that does not watch it
+    for f in frames:
+        pair_only.feed(f, 1.0)
+    assert command_from(pair_only, 1.0).valid
 
 
 @pytest.mark.parametrize(
