@@ -79,6 +79,7 @@ class RunConfig:
     lockstep_timeout_s: float = 10.0  # the ECU waits this long for a paused time master
     rt: RtRequest = field(default_factory=RtRequest)  # --rt: the ECU's priority, plant one below
     state_dir: Path | None = None  # the ECU's DTC memory; None: the run folder
+    rear_traffic: str | None = None  # plant --rear-traffic; None: as the scenario file says
 
 
 @dataclass
@@ -282,6 +283,7 @@ def run(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
                 "--trace", str(work / "trace.csv"), "--result", str(work / "plant.json"),
                 *watchdog, *(["--params", cfg.params_file] if cfg.params_file else []),
                 *rt_argv(cfg.rt, below=1),
+                *(["--rear-traffic", cfg.rear_traffic] if cfg.rear_traffic else []),
             ),
             work / "plant.log",
         )
