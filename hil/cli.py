@@ -93,9 +93,11 @@ def scenarios_command() -> None:
 @click.option("--lockstep-timeout", type=click.FloatRange(min=0.1, max=3600.0), default=10.0,
               show_default=True, help="Lock-step: the ECU waits this long for a paused plant "
               "(debugger, SIGSTOP) before taking its safe state.")
+@click.option("--inproc", is_flag=True, help="Plant and ECU in this one process on a python-can "
+              "virtual bus, lock-step (same trace as two processes, no start-up cost).")
 def run_command(scenario: str, bus_opts: BusOptions, controller: str, clock: str,
                 out_dir: Path | None, params_file: str | None, solver: str | None,
-                quiet: bool, lockstep_timeout: float) -> None:
+                quiet: bool, lockstep_timeout: float, inproc: bool) -> None:
     """Run SCENARIO (a built-in name or a TOML file) with the ECU and plant as processes.
 
     Writes bus.blf, trace.csv and summary.json to the results folder (moved into place at the
@@ -109,7 +111,12 @@ def run_command(scenario: str, bus_opts: BusOptions, controller: str, clock: str
     out = out_dir or Path("out") / f"{sc.name}-{controller}"
     cfg = RunConfig(sc, scenario, controller, clock, bus_opts, out, params_file, solver,
                     progress=not quiet, lockstep_timeout_s=lockstep_timeout)
-    result = run(cfg)
+    if inproc:
+        from hil.rig.inproc import run_inproc
+
+        result = run_inproc(cfg, stop_on_signals())
+    else:
+        result = run(cfg)
     s = result.summary
     if result.error:
         click.echo(f"error: {result.error}", err=True)

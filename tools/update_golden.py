@@ -13,7 +13,7 @@ import tempfile
 from pathlib import Path
 
 GOLDEN = Path(__file__).resolve().parent.parent / "tests" / "data" / "golden"
-SCENARIOS = ("s1", "s2")
+SCENARIOS = ("s1", "s2", "fault_tour")  # fault_tour: pins the in-process run too
 
 
 def record(name: str, out: Path) -> bytes:

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -79,8 +80,10 @@ class PlantNode:
         watchdog_s: float | None = None,
         trace_path: Path | None = None,
         result_path: Path | None = None,
+        now: Callable[[], float] = time.monotonic,
     ) -> None:
         self.bus = bus
+        self._now = now  # the lock-step waits' clock (hil.rig.inproc: the bus's virtual time)
         self.result_path = result_path  # flushed every RESULT_FLUSH_S while running
         self._next_flush = time.monotonic() + RESULT_FLUSH_S
         self.scenario = scenario
@@ -200,8 +203,8 @@ class PlantNode:
 
     def _wait_for_ecu(self, stop: threading.Event, timeout_s: float = ECU_START_TIMEOUT_S) -> bool:
         """Lock-step start: wait until the ECU is on the bus (its command frames appear)."""
-        end = time.monotonic() + timeout_s
-        while not stop.is_set() and time.monotonic() < end:
+        end = self._now() + timeout_s
+        while not stop.is_set() and self._now() < end:
             msg = self.bus.recv(timeout=0.1)
             if msg is not None and msg.arbitration_id == self._cmd_id:
                 return True
@@ -237,10 +240,10 @@ class PlantNode:
 
     def _await_command(self, step: int, t: float, stop: threading.Event) -> bool:
         """Receive until ECU_CMD echoes ``step``; False on timeout."""
-        end = time.monotonic() + self.step_timeout_s
+        end = self._now() + self.step_timeout_s
         want = step & 0xFFFF
         while not stop.is_set():
-            remaining = end - time.monotonic()
+            remaining = end - self._now()
             if remaining <= 0:
                 # past the deadline, first take what has already arrived: a plant that was
                 # itself paused (debugger, SIGSTOP) finds the ECU's answer waiting, and the

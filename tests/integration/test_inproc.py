@@ -1,0 +1,44 @@
+"""`lcacc run --inproc` gives the two-process lock-step run's trace byte for byte.
+
+The references are the golden traces, recorded by two-process runs (tools/update_golden.py):
+s1, s2 and fault_tour (every frame-fault kind, one after another).
+"""
+
+from __future__ import annotations
+
+import gzip
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+
+from hil.cli import main
+from hil.rig.inproc import run_inproc
+from hil.rig.launcher import RunConfig
+from hil.scenario.schema import load_scenario
+
+GOLDEN = Path(__file__).resolve().parent.parent / "data" / "golden"
+
+
+@pytest.mark.parametrize("name", ["s1", "s2", "fault_tour"])
+def test_inproc_trace_is_the_two_process_trace(tmp_path: Path, name: str) -> None:
+    result = run_inproc(RunConfig(load_scenario(name), name, out_dir=tmp_path / "out"))
+    got = (tmp_path / "out" / "trace.csv").read_bytes()
+    want = gzip.decompress((GOLDEN / f"{name}.trace.csv.gz").read_bytes())
+    assert got == want, f"{name}: in-process trace differs from the two-process golden trace"
+    s = result.summary
+    assert s["completed"] and s["inproc"] and s["error"] is None
+    assert s["passed"] and result.exit_code == 0
+    assert s["frames"]["sent"] > 0 and s["frames"]["received"] > 0
+    assert s["plant"]["ecu_timeouts"] == 0
+
+
+def test_inproc_refuses_a_fault_on_the_sync_frame(tmp_path: Path) -> None:
+    text = (Path(__file__).resolve().parents[2] / "hil" / "scenario" / "builtin"
+            / "cruise.toml").read_text()
+    sc = tmp_path / "sync_drop.toml"
+    sc.write_text(text + '\n[[faults]]\nmessage = "HIL_SYNC"\nkind = "drop"\nat_s = 1.0\n'
+                  'duration_s = 0.5\n')
+    res = CliRunner().invoke(main, ["run", str(sc), "--inproc", "--out", str(tmp_path / "o")])
+    assert res.exit_code == 2, res.output
+    assert "HIL_SYNC" in res.output and "without --inproc" in res.output
