@@ -8,15 +8,15 @@ binds a frame to its message ("a data ID per message") while the counter is chec
 
 The CRC itself is computed by ``cantools.autosar.apply_profile2_crc`` / ``check_profile2_crc``;
 this module only attaches the metadata those functions read and names the signals. The per-frame
-hot paths (:func:`protect_id`, :func:`crc_ok_id`) call cantools' ``compute_profile2_crc`` with
-the message's data ID looked up once (:func:`fixed_data_id`) instead of the message object: the
-same CRC over the same bytes, without re-reading the E2E metadata on every frame.
+hot paths (:func:`protect_id`, :func:`crc_ok_id`) take the message's data ID looked up once
+(:func:`fixed_data_id`) and compute the same CRC-8H2F over the same bytes with a 256-entry table
+(:func:`crc8h2f`, ~1 us a frame instead of ~7 us through ``crccheck``; tests check it against
+cantools' ``compute_profile2_crc``): the in-process loop computes ~33 CRCs per step.
 """
 
 from __future__ import annotations
 
 from cantools.autosar import apply_profile2_crc, check_profile2_crc
-from cantools.autosar.end_to_end import compute_profile2_crc
 from cantools.database.can import Database, Message
 from cantools.database.can.formats.arxml import AutosarEnd2EndProperties, AutosarMessageSpecifics
 
@@ -26,6 +26,29 @@ COUNTER_MODULO = 16  # profile 2 alive counter: 4 bits
 PROFILE_ATTRIBUTE = "E2EProfile"
 DATA_ID_ATTRIBUTE = "E2EDataID"
 PROFILE_2 = "Profile2"
+CRC8H2F_POLY, CRC8H2F_INIT, CRC8H2F_XOR = 0x2F, 0xFF, 0xFF  # AUTOSAR CRC-8H2F (Crc8Autosar)
+
+
+def _crc8_table(poly: int) -> tuple[int, ...]:
+    """Register after shifting each byte value through the MSB-first polynomial ``poly``."""
+    table = []
+    for byte in range(256):
+        reg = byte
+        for _ in range(8):
+            reg = ((reg << 1) ^ poly) & 0xFF if reg & 0x80 else (reg << 1) & 0xFF
+        table.append(reg)
+    return tuple(table)
+
+
+_CRC8H2F = _crc8_table(CRC8H2F_POLY)
+
+
+def crc8h2f(payload: bytes, data_id: int) -> int:
+    """Profile 2 CRC of a whole payload: CRC-8H2F over bytes 1.. followed by the data ID."""
+    table, crc = _CRC8H2F, CRC8H2F_INIT
+    for byte in payload[1:]:
+        crc = table[crc ^ byte]
+    return table[crc ^ (data_id & 0xFF)] ^ CRC8H2F_XOR
 
 
 def _attribute(message: Message, name: str) -> object | None:
@@ -118,7 +141,7 @@ def protect(payload: bytes, message: Message) -> bytes:
 
 def protect_id(payload: bytes, data_id: int) -> bytes:
     """:func:`protect` for a payload of the message's length, with its :func:`fixed_data_id`."""
-    return bytes((compute_profile2_crc(payload, data_id),)) + payload[1:]
+    return bytes((crc8h2f(payload, data_id),)) + payload[1:]
 
 
 def crc_ok(payload: bytes, message: Message) -> bool:
@@ -128,7 +151,7 @@ def crc_ok(payload: bytes, message: Message) -> bool:
 
 def crc_ok_id(payload: bytes, data_id: int) -> bool:
     """:func:`crc_ok` for a payload of the message's length, with its :func:`fixed_data_id`."""
-    return compute_profile2_crc(payload, data_id) == payload[0]
+    return len(payload) >= 2 and crc8h2f(payload, data_id) == payload[0]
 
 
 def counter_of(payload: bytes) -> int:

@@ -1,0 +1,71 @@
+"""Benchmark `lcacc run --inproc`: x real time of whole runs, in a warm process and from the CLI.
+
+    .venv/bin/python tools/bench_inproc.py s1 --repeat 5            # the README's figures
+    .venv/bin/python tools/bench_inproc.py s1 --profile 25          # + cProfile's top functions
+
+"warm": :func:`hil.rig.inproc.run_inproc` called in this process (what a sweep worker pays per
+variant: set-up, loop, judging, result files); the first call also pays the lazy start-up (DBC,
+solver set-up). "cli": ``python -m hil run SCENARIO --inproc`` as a new process (interpreter and
+imports included). Minimum and median over ``--repeat`` runs; the machine's load moves them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import pstats
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from hil.rig.inproc import run_inproc
+from hil.rig.launcher import RunConfig
+from hil.scenario.schema import load_scenario
+
+
+def _warm(name: str, out: Path) -> float:
+    started = time.perf_counter()
+    run_inproc(RunConfig(load_scenario(name), name, out_dir=out, progress=False))
+    return time.perf_counter() - started
+
+
+def _cli(name: str, out: Path) -> float:
+    started = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "hil", "run", name, "--inproc", "-q", "--out",
+                    str(out)], check=True, capture_output=True)
+    return time.perf_counter() - started
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("scenario", nargs="?", default="s1")
+    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--profile", type=int, default=0, metavar="N",
+                    help="also profile one warm run and print its top N functions")
+    args = ap.parse_args(argv)
+    sim_s = load_scenario(args.scenario).duration_s
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "out"
+        first = _warm(args.scenario, out)
+        warm = [_warm(args.scenario, out) for _ in range(args.repeat)]
+        cli = [_cli(args.scenario, out) for _ in range(args.repeat)]
+        for label, times in (("warm", warm), ("cli", cli)):
+            best, med = min(times), statistics.median(times)
+            print(f"{args.scenario} {label:<5} {sim_s:.0f} s simulated: min {best:.3f} s "
+                  f"({sim_s / best:.1f}x), median {med:.3f} s ({sim_s / med:.1f}x) "
+                  f"over {len(times)} runs")
+        print(f"{args.scenario} first warm run in this process: {first:.3f} s")
+        if args.profile:
+            profiler = cProfile.Profile()
+            profiler.enable()
+            _warm(args.scenario, out)
+            profiler.disable()
+            pstats.Stats(profiler).sort_stats("tottime").print_stats(args.profile)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
