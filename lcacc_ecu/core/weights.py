@@ -151,6 +151,9 @@ def membership_sets(p: Fuzzy) -> dict[str, tuple[tuple[str, Trapezoid], ...]]:
     }
 
 
+_TABLES: dict[Fuzzy, tuple[Any, ...]] = {}  # compiled tables by their parameters
+
+
 class FollowingWeights:
     """The fuzzy weight system, built once from :class:`Fuzzy` parameters."""
 
@@ -242,6 +245,14 @@ class FollowingWeights:
 
     # --- the compiled table -------------------------------------------------------------
     def _build_table(self) -> None:
+        """The table for these parameters, compiled once per process (~35 ms): a sweep worker
+        builds a controller per variant, nearly always with the same fuzzy parameters."""
+        cached = _TABLES.get(self.p)
+        if cached is None:
+            cached = _TABLES[self.p] = self._compile_table()
+        self.axes, self.table_lo, self.table_ld, self._flat, self._ax = cached
+
+    def _compile_table(self) -> tuple[Any, ...]:
         p = self.p
         axes = (
             np.linspace(0.0, 1.0, p.grid_phase),
@@ -266,13 +277,14 @@ class FollowingWeights:
             num = sum(acc[k][g] * self._peaks[i] for i, g in enumerate(GRADES))
             den = sum(acc[k][g] for g in GRADES)
             tables.append(num / den)
-        self.axes = axes
-        self.table_lo, self.table_ld = tables
+        for arr in (*axes, *tables):
+            arr.setflags(write=False)  # shared by every instance with these parameters
         # Flat Python lists: scalar indexing of lists is several times faster than of ndarrays.
-        self._flat = (self.table_lo.ravel().tolist(), self.table_ld.ravel().tolist())
-        self._ax = tuple(
+        flat = (tables[0].ravel().tolist(), tables[1].ravel().tolist())
+        ax_scale = tuple(
             (float(ax[0]), (len(ax) - 1) / float(ax[-1] - ax[0]), len(ax) - 1) for ax in axes
         )
+        return axes, tables[0], tables[1], flat, ax_scale
 
     def weights(self, progress: float, gap_lo_m: float, rel_ld_lo_m: float) -> tuple[float, float]:
         """(lambda_lo, lambda_ld) by trilinear interpolation of the compiled table.
