@@ -70,7 +70,7 @@ def test_every_core_module_is_checked():
 
 HIL = Path(__file__).resolve().parents[2] / "hil"
 #: The rig's wings and which other wings each may import: one direction of flow,
-#: trace <- plant <- judge <- scenario <- analysis <- rig <- cli.
+#: trace <- plant <- judge <- scenario <- analysis <- rig <- sweep <- cli.
 WING_IMPORTS = {
     "trace": set(),
     "plant": {"trace"},
@@ -78,6 +78,7 @@ WING_IMPORTS = {
     "scenario": {"plant", "judge"},
     "analysis": {"trace", "judge", "scenario"},
     "rig": {"trace", "plant", "judge", "scenario", "analysis"},
+    "sweep": {"trace", "plant", "judge", "scenario", "analysis", "rig"},
 }
 
 

@@ -1,0 +1,242 @@
+"""Sweep spec files: a base scenario, controllers and axes -> the variants to run.
+
+A spec (docs/sweeps.md) names a base scenario (built-in name, or a scenario file relative to
+the spec's folder), the controllers, and axes: dotted paths into the scenario's TOML data
+(``vehicles.rd.speed_kmh`` addresses the vehicle named ``rd``; a number addresses a list
+entry: ``vehicles.lo.events.0.at_s``). ``values`` axes form a cartesian grid; ``range`` (uniform)
+and ``choice`` axes are drawn ``samples`` times from ``seed``, and every grid point gets the
+same draws. Every variant is validated as a scenario here, so a bad value fails the spec
+(:class:`SpecError`, naming the file and the field) before anything runs.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import itertools
+import json
+import random
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import tomli_w
+
+from hil.scenario.schema import ScenarioError, builtin_names, scenario_from_dict
+
+CONTROLLERS = ("lcacc", "acc")
+SPEC_KEYS = {"base", "controllers", "samples", "seed", "axes", "description"}
+AXIS_KINDS = ("values", "range", "choice")
+
+
+class SpecError(ValueError):
+    """A spec file is unusable; the message names the file, the field and the problem."""
+
+    def __init__(self, file: str, field: str, problem: str) -> None:
+        super().__init__(f"{file}: {field}: {problem}" if field else f"{file}: {problem}")
+
+
+@dataclass(frozen=True)
+class Axis:
+    path: str
+    kind: str  # values | range | choice
+    spec: tuple[Any, ...]  # the values, (lo, hi), or the choices
+
+
+@dataclass(frozen=True)
+class Variant:
+    """One scenario of the sweep: its id, the axis values and the scenario file's data."""
+
+    id: str
+    values: dict[str, Any]  # axis path -> value
+    data: dict[str, Any]  # the scenario as TOML data (``name`` = the id)
+
+    def toml(self) -> str:
+        return tomli_w.dumps(self.data)
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    file: str
+    base: str
+    base_data: dict[str, Any]
+    controllers: tuple[str, ...]
+    samples: int
+    seed: int
+    axes: tuple[Axis, ...]
+
+    def variants(self) -> list[Variant]:
+        """Grid x draws, in a fixed order; each validated as a scenario (SpecError if not)."""
+        grid = [a for a in self.axes if a.kind == "values"]
+        drawn = [a for a in self.axes if a.kind != "values"]
+        rng = random.Random(self.seed)
+        draws: list[dict[str, Any]] = [{}]
+        if drawn:
+            draws = [{a.path: _draw(rng, a) for a in drawn} for _ in range(self.samples)]
+        out = []
+        for point in itertools.product(*(a.spec for a in grid)):
+            for draw in draws:
+                values = {a.path: v for a, v in zip(grid, point, strict=True)} | draw
+                out.append(self._variant({a.path: values[a.path] for a in self.axes}))
+        return out
+
+    def _variant(self, values: dict[str, Any]) -> Variant:
+        data = copy.deepcopy(self.base_data)
+        for i, axis in enumerate(self.axes):
+            try:
+                set_path(data, axis.path, values[axis.path])
+            except KeyError as exc:
+                raise SpecError(self.file, f"axes[{i}].path", exc.args[0]) from None
+        data.pop("name", None)
+        digest = hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()
+        vid = f"v{digest[:10]}"
+        data = {"name": vid, **data}
+        try:
+            scenario_from_dict(data, f"{self.file} variant {vid}")
+        except ScenarioError as exc:
+            where = ", ".join(f"{k} = {v!r}" for k, v in values.items())
+            raise SpecError(self.file, "axes", f"the variant {where} is no valid scenario: "
+                            f"{exc}") from None
+        return Variant(vid, values, data)
+
+
+def _draw(rng: random.Random, axis: Axis) -> Any:
+    if axis.kind == "range":
+        return rng.uniform(*axis.spec)
+    return rng.choice(axis.spec)
+
+
+def set_path(data: dict[str, Any], path: str, value: Any) -> None:
+    """Set ``path`` (dotted; list entries by ``name`` or index) in TOML data; a missing last
+    key or table is created (the scenario's validation rejects unknown ones)."""
+    parts = path.split(".")
+    node: Any = data
+    for depth, part in enumerate(parts):
+        last = depth == len(parts) - 1
+        here = ".".join(parts[: depth + 1])
+        if isinstance(node, list):
+            node_item = _list_entry(node, part, here)
+            if last:
+                raise KeyError(f"{path!r} ends at a list entry, not a value")
+            node = node_item
+            continue
+        if not isinstance(node, dict):
+            raise KeyError(f"{here!r}: {'.'.join(parts[:depth])!r} is a value, not a table")
+        if last:
+            node[part] = value
+        else:
+            node = node.setdefault(part, {})
+
+
+def _list_entry(items: list[Any], key: str, here: str) -> Any:
+    if key.isdigit():
+        if int(key) < len(items):
+            return items[int(key)]
+        raise KeyError(f"{here!r}: only {len(items)} entries")
+    for item in items:
+        if isinstance(item, dict) and item.get("name") == key:
+            return item
+    names = [i.get("name") for i in items if isinstance(i, dict) and "name" in i]
+    raise KeyError(f"{here!r}: no entry named {key!r} (names: {', '.join(map(str, names))})")
+
+
+def _number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _axis(file: str, i: int, raw: Any) -> Axis:
+    at = f"axes[{i}]"
+    if not isinstance(raw, dict):
+        raise SpecError(file, at, "must be a table ([[axes]])")
+    unknown = set(raw) - {"path", *AXIS_KINDS}
+    if unknown:
+        raise SpecError(file, f"{at}.{sorted(unknown)[0]}", "unknown key (known: path, values, "
+                        "range, choice)")
+    path = raw.get("path")
+    if not isinstance(path, str) or not path or any(not p for p in path.split(".")):
+        raise SpecError(file, f"{at}.path", f"must be a dotted path like 'host.speed_kmh' "
+                        f"(got {path!r})")
+    kinds = [k for k in AXIS_KINDS if k in raw]
+    if len(kinds) != 1:
+        raise SpecError(file, at, "needs exactly one of values = [...], range = [lo, hi], "
+                        f"choice = [...] (got {', '.join(kinds) or 'none'})")
+    kind = kinds[0]
+    spec = raw[kind]
+    if not isinstance(spec, list) or not spec:
+        raise SpecError(file, f"{at}.{kind}", "must be a non-empty list")
+    if kind == "range":
+        if len(spec) != 2 or not all(_number(v) for v in spec) or not spec[0] < spec[1]:
+            raise SpecError(file, f"{at}.range", f"must be [lo, hi] numbers with lo < hi "
+                            f"(got {spec!r})")
+        spec = [float(v) for v in spec]
+    return Axis(path, kind, tuple(spec))
+
+
+def _base(file: Path, base: Any) -> dict[str, Any]:
+    if not isinstance(base, str) or not base:
+        raise SpecError(str(file), "base", "must be a built-in scenario name or a scenario file")
+    if base in builtin_names():
+        from importlib import resources
+
+        text = (resources.files("hil.scenario") / "builtin" / f"{base}.toml").read_text()
+        where = f"{base}.toml (built-in)"
+    else:
+        path = file.parent / base
+        if not path.is_file():
+            raise SpecError(str(file), "base", f"{base!r} is no built-in scenario and no file "
+                            f"{path} (built-ins: {', '.join(builtin_names())})")
+        text, where = path.read_text(encoding="utf-8"), str(path)
+    try:
+        data = tomllib.loads(text)
+        scenario_from_dict(data, where)
+    except (tomllib.TOMLDecodeError, ScenarioError) as exc:
+        raise SpecError(str(file), "base", f"{base!r} is no valid scenario: {exc}") from None
+    return data
+
+
+def load_spec(path: str | Path) -> SweepSpec:
+    """Read and check a spec file; :class:`SpecError` names the file and the field."""
+    file = Path(path)
+    name = str(file)
+    try:
+        raw = tomllib.loads(file.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise SpecError(name, "", f"cannot read it: {exc.strerror or exc}") from None
+    except UnicodeDecodeError as exc:
+        raise SpecError(name, "", f"not UTF-8 text (byte {exc.start})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise SpecError(name, "", f"not valid TOML: {exc}") from None
+    unknown = sorted(set(raw) - SPEC_KEYS)
+    if unknown:
+        raise SpecError(name, unknown[0], f"unknown key (known: {', '.join(sorted(SPEC_KEYS))})")
+    if "base" not in raw:
+        raise SpecError(name, "base", "is required (a built-in scenario name or a file)")
+    controllers = raw.get("controllers", ["lcacc"])
+    if (not isinstance(controllers, list) or not controllers
+            or any(c not in CONTROLLERS for c in controllers)
+            or len(set(controllers)) != len(controllers)):
+        raise SpecError(name, "controllers", f"must be a non-empty list of distinct "
+                        f"{' / '.join(CONTROLLERS)} (got {controllers!r})")
+    samples, seed = raw.get("samples", 0), raw.get("seed", 0)
+    for key, v in (("samples", samples), ("seed", seed)):
+        if not isinstance(v, int) or isinstance(v, bool) or v < 0:
+            raise SpecError(name, key, f"must be an integer >= 0 (got {v!r})")
+    axes_raw = raw.get("axes", [])
+    if not isinstance(axes_raw, list):
+        raise SpecError(name, "axes", "must be a list of [[axes]] tables")
+    axes = tuple(_axis(name, i, a) for i, a in enumerate(axes_raw))
+    seen: set[str] = set()
+    for i, a in enumerate(axes):
+        if a.path in seen:
+            raise SpecError(name, f"axes[{i}].path", f"{a.path!r} is already an axis")
+        seen.add(a.path)
+    random_axes = [i for i, a in enumerate(axes) if a.kind != "values"]
+    if random_axes and samples == 0:
+        raise SpecError(name, f"axes[{random_axes[0]}]", "a range/choice axis is drawn "
+                        "`samples` times: set samples > 0 (or use values = [...])")
+    if samples and not random_axes:
+        raise SpecError(name, "samples", "has no range/choice axis to draw")
+    spec = SweepSpec(name, raw["base"], _base(file, raw["base"]), tuple(controllers), samples,
+                     seed, axes)
+    return spec
