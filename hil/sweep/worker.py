@@ -9,6 +9,7 @@ exception, so one bad variant never stops the sweep.
 
 from __future__ import annotations
 
+import os
 import tempfile
 import time
 import traceback
@@ -47,6 +48,13 @@ def summary_row(summary: dict[str, Any]) -> dict[str, Any]:
     return row
 
 
+def scratch_dir() -> str | None:
+    """Where a run's throw-away results folder goes: RAM (/dev/shm) when there is one, so the
+    run's atomic, fsynced result files cost no disk flush; else the system's temp folder."""
+    shm = "/dev/shm"
+    return shm if os.path.isdir(shm) and os.access(shm, os.W_OK) else None
+
+
 def run_variant(task: dict[str, Any]) -> dict[str, Any]:
     """Run ``task`` ({key, variant, controller, toml, values}); its row, never an exception."""
     started = time.perf_counter()
@@ -57,7 +65,7 @@ def run_variant(task: dict[str, Any]) -> dict[str, Any]:
         from hil.rig.launcher import RunConfig
         from hil.scenario.schema import load_scenario
 
-        with tempfile.TemporaryDirectory(prefix="lcacc-sweep-") as tmp:
+        with tempfile.TemporaryDirectory(prefix="lcacc-sweep-", dir=scratch_dir()) as tmp:
             path = Path(tmp) / f"{task['variant']}.toml"
             path.write_text(task["toml"], encoding="utf-8")
             cfg = RunConfig(load_scenario(path), str(path), task["controller"],
