@@ -161,6 +161,10 @@ def sweep_command(spec: Path, out_dir: Path, workers: int | None, scheduler: str
         result = run_sweep(sweep_spec, opts, lambda text: click.echo(text, err=True))
     except (SpecError, EngineError) as exc:
         raise ConfigError(str(exc)) from exc
+    except KeyboardInterrupt:
+        click.echo(f"sweep: interrupted; the finished runs are kept in {out_dir / 'rows'} "
+                   "(--resume goes on with the rest)", err=True)
+        sys.exit(130)
     s = result.stats
     click.echo(f"sweep: {s['runs']} runs ({s['variants']} variants): {s['passed']} passed, "
                f"{s['failed']} failed, {s['errors']} errors in {s['wall_s']:.1f} s "

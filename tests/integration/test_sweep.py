@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import json
 import math
-import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -82,29 +82,36 @@ def test_a_variant_file_reruns_to_its_row_bit_exactly(local_sweep: Path, tmp_pat
                      value if value is not None else None), column
 
 
-def test_resume_runs_only_the_missing_rows(local_sweep: Path, tmp_path: Path) -> None:
-    """An interrupted sweep: one row missing, one half-written (a kill mid-write)."""
-    out = tmp_path / "resumed"
-    shutil.copytree(local_sweep, out)
-    for name in ("results.parquet", "results.csv", "sweep.json", "report.md"):
-        (out / name).unlink()
+def test_an_interrupted_sweep_resumes_without_losing_a_finished_row(tmp_path: Path) -> None:
+    """SIGINT mid-sweep (exit 130, finished rows kept), one row then half-written as by a
+    kill mid-write, and --resume runs only what is missing."""
+    out = tmp_path / "six"
+    spec = str(DATA / "six.toml")
+    proc = subprocess.Popen([sys.executable, "-m", "hil", "sweep", spec, "--out", str(out),
+                             "--workers", "1"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and len(list((out / "rows").glob("*.json"))) < 2:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
     rows = sorted((out / "rows").glob("*.json"))
-    kept = {p.name: p.read_text() for p in rows[2:]}
-    rows[0].unlink()
-    rows[1].write_text(rows[1].read_text()[:20])
-    refused = sweep(str(DATA / "small.toml"), "--out", str(out), "--workers", "1", "-q")
+    assert 2 <= len(rows) < 6, "the sweep ended before it could be interrupted"
+    assert not (out / "results.parquet").exists()
+    rows[0].write_text(rows[0].read_text()[:20])
+    kept = {p.name: p.read_text() for p in rows[1:]}
+    refused = sweep(spec, "--out", str(out), "--workers", "1", "-q")
     assert refused.returncode == 2 and "--resume" in refused.stderr
-    proc = sweep(str(DATA / "small.toml"), "--out", str(out), "--workers", "1", "--resume")
-    assert proc.returncode == 1, proc.stderr
-    assert "2 of 4 runs already" in proc.stderr
+    done = sweep(spec, "--out", str(out), "--workers", "1", "--resume")
+    assert done.returncode == 0, done.stderr
+    assert f"{len(kept)} of 6 runs already" in done.stderr
     stats = json.loads((out / "sweep.json").read_text())
-    assert stats["resumed"] == 2 and stats["runs"] == 4
+    assert stats["resumed"] == len(kept) and stats["runs"] == 6 and stats["passed"] == 6
     assert {p.name: p.read_text() for p in (out / "rows").glob("*.json")
             if p.name in kept} == kept  # finished rows untouched
-    cols = ["variant", "controller", "passed", "check.min_speed_kmh", "min_gap_m.lo"]
-    before = pd.read_parquet(local_sweep / "results.parquet")[cols]
-    after = pd.read_parquet(out / "results.parquet")[cols]
-    pd.testing.assert_frame_equal(before, after)
+    df = pd.read_parquet(out / "results.parquet")
+    assert sorted(df["vehicles.lo.speed_kmh"]) == [85, 86, 87, 88, 89, 90]
 
 
 def _free_port() -> int:
