@@ -6,13 +6,15 @@
 "warm": :func:`hil.rig.inproc.run_inproc` called in this process (what a sweep worker pays per
 variant: set-up, loop, judging, result files); the first call also pays the lazy start-up (DBC,
 solver set-up). "cli": ``python -m hil run SCENARIO --inproc`` as a new process (interpreter and
-imports included). Minimum and median over ``--repeat`` runs; the machine's load moves them.
+imports included). Minimum and median over ``--repeat`` runs; the machine's load moves them,
+so the warm runs' process CPU time is printed too.
 """
 
 from __future__ import annotations
 
 import argparse
 import cProfile
+import os
 import pstats
 import statistics
 import subprocess
@@ -25,10 +27,13 @@ from hil.rig.inproc import run_inproc
 from hil.rig.launcher import RunConfig
 from hil.scenario.schema import load_scenario
 
+CPU: list[float] = []  # process CPU seconds of each warm run (less moved by other processes)
+
 
 def _warm(name: str, out: Path) -> float:
-    started = time.perf_counter()
+    started, cpu = time.perf_counter(), time.process_time()
     run_inproc(RunConfig(load_scenario(name), name, out_dir=out, progress=False))
+    CPU.append(time.process_time() - cpu)
     return time.perf_counter() - started
 
 
@@ -57,6 +62,9 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{args.scenario} {label:<5} {sim_s:.0f} s simulated: min {best:.3f} s "
                   f"({sim_s / best:.1f}x), median {med:.3f} s ({sim_s / med:.1f}x) "
                   f"over {len(times)} runs")
+        cpu = min(CPU[1:])
+        print(f"{args.scenario} warm  CPU time: min {cpu:.3f} s ({sim_s / cpu:.1f}x real time "
+              f"per CPU second); load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
         print(f"{args.scenario} first warm run in this process: {first:.3f} s")
         if args.profile:
             profiler = cProfile.Profile()
