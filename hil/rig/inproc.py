@@ -176,6 +176,8 @@ def run_inproc(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
             frames += ecu.bus.bus.sent
         ecu_bus.shutdown()
         plant_bus.shutdown()
+    if stop.is_set():
+        error = None  # interrupted, as a signalled two-process run reports it
     summary = build_summary(cfg, cfg.bus, work, time.monotonic() - started, frames, error)
     summary["inproc"] = True
     summary["interrupted"] = stop.signal_name if stop.is_set() else None

@@ -194,8 +194,8 @@ def run_sweep(spec: SweepSpec, opts: SweepOptions, echo: Echo) -> SweepResult:
             new_rows = _run_tasks(client, todo, out, Progress(len(tasks), len(done), echo,
                                                              opts.progress))
     wall = time.monotonic() - started
-    rows = [done.get(t["key"]) or next(r for r in new_rows if r["key"] == t["key"])
-            for t in tasks]
+    by_key = done | {r["key"]: r for r in new_rows}
+    rows = [by_key[t["key"]] for t in tasks]
     stats = _stats(spec, variants, rows, new_rows, workers, scheduler, wall)
     stats["resumed"] = len(done)
     write_results(spec, out, rows, stats)
