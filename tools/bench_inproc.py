@@ -2,6 +2,7 @@
 
     .venv/bin/python tools/bench_inproc.py s1 --repeat 5            # the README's figures
     .venv/bin/python tools/bench_inproc.py s1 --profile 25          # + cProfile's top functions
+    .venv/bin/python tools/bench_inproc.py s1 --breakdown           # + wall time per part
 
 "warm": :func:`hil.rig.inproc.run_inproc` called in this process (what a sweep worker pays per
 variant: set-up, loop, judging, result files); the first call also pays the lazy start-up (DBC,
@@ -44,10 +45,55 @@ def _cli(name: str, out: Path) -> float:
     return time.perf_counter() - started
 
 
+#: (module, object, attribute, label): the parts --breakdown times (nested parts overlap:
+#: the controller is inside the ECU cycle, the bus send inside both nodes' encode-and-send).
+PARTS = (
+    ("lcacc_ecu.node", "EcuNode", "cycle", "ECU cycle (supervise, controller, encode, send)"),
+    ("lcacc_ecu.core.controller", "Controller", "step", "  of which controller.step"),
+    ("hil.plant.simulation", "Simulation", "advance", "plant simulation (substeps)"),
+    ("hil.rig.plant_node", "PlantNode", "sensor_frames", "plant frame encoding"),
+    ("can.interfaces.virtual", "VirtualBus", "send", "python-can virtual bus send (both)"),
+    ("hil.rig.plant_node", "PlantNode", "_write_row", "trace rows"),
+    ("lcacc_ecu.node", "EcuNode", "__init__", "ECU construction"),
+    ("hil.rig.plant_node", "PlantNode", "__init__", "plant construction"),
+    ("hil.rig.inproc", None, "build_summary", "judging + summary"),
+)
+
+
+def breakdown(name: str, out: Path) -> tuple[float, dict[str, float]]:
+    """One warm run with each of PARTS timed (a few % of timer overhead)."""
+    import functools
+    import importlib
+
+    spent: dict[str, float] = {}
+    restore = []
+    for module, owner, attr, label in PARTS:
+        target = importlib.import_module(module)
+        target = getattr(target, owner) if owner else target
+        original = getattr(target, attr)
+
+        def timed(*a, _f=original, _label=label, **k):
+            t = time.perf_counter()
+            try:
+                return _f(*a, **k)
+            finally:
+                spent[_label] = spent.get(_label, 0.0) + time.perf_counter() - t
+
+        setattr(target, attr, functools.wraps(original)(timed))
+        restore.append((target, attr, original))
+    try:
+        total = _warm(name, out)
+    finally:
+        for target, attr, original in restore:
+            setattr(target, attr, original)
+    return total, spent
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("scenario", nargs="?", default="s1")
     ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--breakdown", action="store_true", help="time the parts of one warm run")
     ap.add_argument("--profile", type=int, default=0, metavar="N",
                     help="also profile one warm run and print its top N functions")
     args = ap.parse_args(argv)
@@ -66,6 +112,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{args.scenario} warm  CPU time: min {cpu:.3f} s ({sim_s / cpu:.1f}x real time "
               f"per CPU second); load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
         print(f"{args.scenario} first warm run in this process: {first:.3f} s")
+        if args.breakdown:
+            total, spent = breakdown(args.scenario, out)
+            print(f"{args.scenario} one warm run, {total:.3f} s, by part:")
+            for label, sec in spent.items():
+                print(f"  {label:<48} {sec:6.3f} s  {100 * sec / total:4.0f} %")
         if args.profile:
             profiler = cProfile.Profile()
             profiler.enable()
