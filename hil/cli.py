@@ -155,6 +155,9 @@ def sweep_command(spec: Path, out_dir: Path, workers: int | None, scheduler: str
     from hil.sweep.engine import EngineError, SweepOptions, run_sweep
     from hil.sweep.spec import SpecError, load_spec
 
+    if scheduler and (workers or dashboard):
+        raise click.UsageError("--workers/--dashboard start a LocalCluster; with --scheduler the "
+                               "cluster's own workers (and dashboard) serve the sweep")
     try:
         sweep_spec = load_spec(spec)
         opts = SweepOptions(out_dir, workers, scheduler, resume, dashboard, progress=not quiet)

@@ -98,6 +98,13 @@ def test_cli_exits_2_on_a_bad_spec(tmp_path: Path) -> None:
     assert not (tmp_path / "o").exists()
 
 
+def test_cli_refuses_local_cluster_options_with_a_scheduler(tmp_path: Path) -> None:
+    res = CliRunner().invoke(main, ["sweep", str(DATA / "small.toml"), "--out",
+                                    str(tmp_path / "o"), "--scheduler", "tcp://127.0.0.1:1",
+                                    "--workers", "2"])
+    assert res.exit_code == 2 and "--scheduler" in res.output
+
+
 def test_shipped_specs_are_valid() -> None:
     root = DATA.parents[2] / "sweeps"
     specs = sorted(root.glob("*.toml"))
