@@ -70,9 +70,11 @@ def run_variant(task: dict[str, Any]) -> dict[str, Any]:
             path.write_text(task["toml"], encoding="utf-8")
             cfg = RunConfig(load_scenario(path), str(path), task["controller"],
                             out_dir=Path(tmp) / "out", progress=False)
+            run_started = time.perf_counter()
             result = run_inproc(cfg)
+            run_s = time.perf_counter() - run_started  # the whole run: set-up to results
         row |= summary_row(result.summary)
-        row["run_wall_s"] = result.summary.get("wall_time_s")
+        row["run_wall_s"] = run_s
     except Exception as exc:  # a variant's failure is its row, not the sweep's end
         row |= {"passed": False, "completed": False, "collision": None,
                 "error": f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=-4)}"}
