@@ -41,7 +41,7 @@ def measure(workers: int, tasks: list[dict], warm: list[dict]) -> dict:
     from dask.distributed import Client, LocalCluster
 
     with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address=None, silence_logs=logging.ERROR) as cluster, \
+                      dashboard_address=None, silence_logs=logging.CRITICAL) as cluster, \
             Client(cluster) as client:
         names = list(client.scheduler_info()["workers"])
         warmups = [client.submit(run_variant, t, key=f"warm-{i}", workers=[w], pure=False)

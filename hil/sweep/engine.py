@@ -104,7 +104,7 @@ def dask_client(opts: SweepOptions):
             cluster = LocalCluster(n_workers=opts.workers or os.cpu_count() or 1,
                                    threads_per_worker=1, processes=True, host="127.0.0.1",
                                    dashboard_address=opts.dashboard,
-                                   silence_logs=logging.ERROR)
+                                   silence_logs=logging.CRITICAL)
             client = Client(cluster)
     except (OSError, TimeoutError, ValueError, RuntimeError) as exc:
         if cluster is not None:
