@@ -103,10 +103,12 @@ def scenarios_command() -> None:
               help="The ECU's DTC memory folder (default: the results folder, dtc.json).")
 @rt_options(DEFAULT_PRIORITY, "SCHED_FIFO priority of the ECU; the plant runs one below, "
             "the embedded bus two below", min_priority=3)
+@click.option("--inproc", is_flag=True, help="Plant and ECU in this one process on a python-can "
+              "virtual bus, lock-step (same trace as two processes, no start-up cost).")
 def run_command(scenario: str, bus_opts: BusOptions, controller: str, clock: str,
                 out_dir: Path | None, params_file: str | None, solver: str | None,
                 quiet: bool, lockstep_timeout: float, state_dir: Path | None,
-                rt_request) -> None:
+                rt_request, inproc: bool) -> None:
     """Run SCENARIO (a built-in name or a TOML file) with the ECU and plant as processes.
 
     Writes bus.blf, trace.csv and summary.json to the results folder (moved into place at the
@@ -123,7 +125,12 @@ def run_command(scenario: str, bus_opts: BusOptions, controller: str, clock: str
     cfg = RunConfig(sc, scenario, controller, clock, bus_opts, out, params_file, solver,
                     progress=not quiet, lockstep_timeout_s=lockstep_timeout, rt=rt_request,
                     state_dir=state_dir)
-    result = run(cfg)
+    if inproc:
+        from hil.rig.inproc import run_inproc
+
+        result = run_inproc(cfg, stop_on_signals())
+    else:
+        result = run(cfg)
     s = result.summary
     if result.error:
         click.echo(f"error: {result.error}", err=True)
@@ -143,6 +150,47 @@ def run_command(scenario: str, bus_opts: BusOptions, controller: str, clock: str
     click.echo(f"{s['scenario']} [{controller}, {clock}]: {s['sim_time_s']:.1f} s simulated in "
                f"{s['wall_time_s']:.1f} s ({s['realtime_factor']}x real time), "
                f"{'PASSED' if s['passed'] else 'FAILED'} -> {out / 'summary.json'}")
+    sys.exit(result.exit_code)
+
+
+@main.command("sweep")
+@click.argument("spec", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path),
+              required=True, help="Results folder (results.parquet/.csv, report.md, ...).")
+@click.option("--workers", type=click.IntRange(min=1), default=None,
+              help="LocalCluster worker processes (default: CPU count).")
+@click.option("--scheduler", default=None, metavar="ADDRESS",
+              help="Join this Dask cluster (tcp://HOST:PORT) instead of starting one.")
+@click.option("--resume", is_flag=True, help="Skip the runs whose rows are already in --out.")
+@click.option("--dashboard", default=None, metavar="ADDRESS",
+              help="LocalCluster: serve Dask's dashboard here (e.g. 127.0.0.1:8787).")
+@click.option("--quiet", "-q", is_flag=True, help="No progress, only the verdict.")
+def sweep_command(spec: Path, out_dir: Path, workers: int | None, scheduler: str | None,
+                  resume: bool, dashboard: str | None, quiet: bool) -> None:
+    """Run every variant of the sweep SPEC (TOML, docs/sweeps.md) on Dask, in-process runs.
+
+    Exit 0 all runs passed, 1 any failed or errored, 2 bad spec or engine error.
+    """
+    from hil.sweep.engine import EngineError, SweepOptions, run_sweep
+    from hil.sweep.spec import SpecError, load_spec
+
+    if scheduler and (workers or dashboard):
+        raise click.UsageError("--workers/--dashboard start a LocalCluster; with --scheduler the "
+                               "cluster's own workers (and dashboard) serve the sweep")
+    try:
+        sweep_spec = load_spec(spec)
+        opts = SweepOptions(out_dir, workers, scheduler, resume, dashboard, progress=not quiet)
+        result = run_sweep(sweep_spec, opts, lambda text: click.echo(text, err=True))
+    except (SpecError, EngineError) as exc:
+        raise ConfigError(str(exc)) from exc
+    except KeyboardInterrupt:
+        click.echo(f"sweep: interrupted; the finished runs are kept in {out_dir / 'rows'} "
+                   "(--resume goes on with the rest)", err=True)
+        sys.exit(130)
+    s = result.stats
+    click.echo(f"sweep: {s['runs']} runs ({s['variants']} variants): {s['passed']} passed, "
+               f"{s['failed']} failed, {s['errors']} errors in {s['wall_s']:.1f} s "
+               f"-> {out_dir / 'report.md'}")
     sys.exit(result.exit_code)
 
 

@@ -18,6 +18,7 @@ from __future__ import annotations
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -100,8 +101,10 @@ class PlantNode:
         trace_path: Path | None = None,
         result_path: Path | None = None,
         rt: RtState | None = None,
+        now: Callable[[], float] = time.monotonic,
     ) -> None:
         self.bus = bus
+        self._now = now  # the lock-step waits' clock (hil.rig.inproc: the bus's virtual time)
         self.result_path = result_path  # flushed every RESULT_FLUSH_S while running
         self._next_flush = time.monotonic() + RESULT_FLUSH_S
         self._writer = BackgroundJson()
@@ -228,8 +231,8 @@ class PlantNode:
         """Start-up: wait until the ECU is on the bus (a frame ``frame_id`` appears); ``keep``:
         supervise what arrives meanwhile (the first step then has the ECU's command). Raises
         :class:`EcuMissing` after ``timeout_s``."""
-        end = time.monotonic() + timeout_s
-        while not stop.is_set() and time.monotonic() < end:
+        end = self._now() + timeout_s
+        while not stop.is_set() and self._now() < end:
             msg = self.bus.recv(timeout=0.1)
             if msg is not None and keep:
                 self._receive(msg, self.sim.t_s)
@@ -268,10 +271,10 @@ class PlantNode:
 
     def _await_command(self, step: int, t: float, stop: threading.Event) -> bool:
         """Receive until ECU_CMD echoes ``step``; False on timeout."""
-        end = time.monotonic() + self.step_timeout_s
+        end = self._now() + self.step_timeout_s
         want = step & 0xFFFF
         while not stop.is_set():
-            remaining = end - time.monotonic()
+            remaining = end - self._now()
             if remaining <= 0:
                 # past the deadline, first take what has already arrived: a plant that was
                 # itself paused (debugger, SIGSTOP) finds the ECU's answer waiting, and the
