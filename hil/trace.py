@@ -25,7 +25,9 @@ TRUTH_COLUMNS = (
 ECU_COLUMNS = ("mode", "a_des_mps2", "throttle_deg", "brake_pa", "lambda_lo", "lambda_ld",
                "warning", "warning_mask", "ecu_valid", "ecu_inputs_valid", "degraded",
                "ecu_rejects", "ecu_input_valid", "ecu_spoofed", "watchdog", "takeover",
-               "time_gap_eff_s", "cmd_lockout")  # cmd_lockout: second ECU_CMD sender, obeyed nobody
+               "time_gap_eff_s", "cmd_lockout",  # cmd_lockout: second ECU_CMD sender, obeyed nobody
+               # radar/V2V fusion (docs/v2v.md): ECU_STATUS.COOP, ECU_DIAG page V2V
+               "coop", "sources", "v2v_age_lo_s", "v2v_loss")
 TRACE_COLUMNS = (*TRUTH_COLUMNS, *ECU_COLUMNS)
 STRING_COLUMNS = frozenset({"mode", "lc_phase"})
 

@@ -50,14 +50,17 @@ from lcacc_ecu.can.contract import (
     ECU_CONSUMED,
     ECU_TRANSMITTED,
     OBJ_MESSAGES,
+    V2V_MESSAGES,
     Contract,
     EcuDiagnostics,
     inputs_from,
+    sources_from,
 )
 from lcacc_ecu.can.dbc import load_database
 from lcacc_ecu.can.supervision import Supervisor
 from lcacc_ecu.clock import Clock, Tick
 from lcacc_ecu.core.controller import Controller
+from lcacc_ecu.core.fusion import RadarEstimate, V2VLossMeter, fuse_role, source_mask
 from lcacc_ecu.core.params import Params
 from lcacc_ecu.core.types import Degraded, Inputs, Mode, Outputs, Role
 from lcacc_ecu.stats import percentiles
@@ -209,6 +212,13 @@ class EcuNode:
         self._last_t = 0.0
         specs = message_specs(db)
         self._obj_roles = {db.get_message_by_name(n).frame_id: r for r, n in OBJ_MESSAGES.items()}
+        self._v2v_ids = frozenset(db.get_message_by_name(n).frame_id
+                                  for n in V2V_MESSAGES.values())
+        self._radar_est: tuple[RadarEstimate | None, ...] = (None,) * len(Role)
+        v2v_cycle = db.get_message_by_name(V2V_MESSAGES[Role.LO]).cycle_time or 100
+        self.v2v_loss = V2VLossMeter(v2v_cycle / 1e3, params.fusion.loss_window_s)
+        self._loss = 0.0
+        self._tracks: tuple = ()
         self.foreign = guard.ForeignSender({i: specs[i] for i in self._own_ids})
         self.plausibility = guard.Plausibility()
         self.safe = guard.SafeReaction(params)
@@ -278,6 +288,7 @@ class EcuNode:
         own = self._own_ids
         self._last_t = tick.t_s
         fresh: dict[Role, bool] = {}
+        v2v_frames = 0
         for msg, rx_t in tick.frames:
             if msg.arbitration_id in own and not msg.is_extended_id:
                 stats.spoofed += 1
@@ -292,11 +303,14 @@ class EcuNode:
             if accepted and role is not None:
                 self.plausibility.payload(role, msg.data)
                 fresh[role] = True
-        raw_inputs = inputs_from(self.supervisor, tick.t_s)
+            v2v_frames += accepted and msg.arbitration_id in self._v2v_ids
         if tick.step is not None and stats.lockstep_cycles == 0:
             # the run starts at the master's first sync: forget the cycles run alone before it
             # (their number depends on machine load), so a lock-step run is deterministic
             self.controller.reset()
+            self._radar_est = (None,) * len(Role)
+            self.v2v_loss = V2VLossMeter(self.v2v_loss.period_s, self.v2v_loss.window_s)
+        raw_inputs = inputs_from(self.supervisor, tick.t_s, self._fuse(tick.t_s, v2v_frames))
         self.plausibility.update(raw_inputs, tick.t_s, fresh)
         inputs = self.plausibility.apply(raw_inputs)
         outputs = self._secure(inputs, self.controller.step(inputs))
@@ -320,6 +334,9 @@ class EcuNode:
                     foreign=self.foreign.latched,
                     bus_disturbed=self._disturbed_since is not None,
                     sync_ignored=getattr(getattr(self.clock, "_decode_sync", None), "ignored", 0),
+                    v2v_age_s=tuple(t.v2v_age_s for t in self._tracks),
+                    v2v_loss=self._loss,
+                    sources=source_mask(self._tracks),
                 )
             )
         for frame in frames:
@@ -333,6 +350,24 @@ class EcuNode:
         stats.tick_times_s.append(time.monotonic())
         stats.modes[outputs.mode.name] = stats.modes.get(outputs.mode.name, 0) + 1
         stats.degraded_cycles += outputs.degraded != 0
+
+    def _fuse(self, now_s: float, v2v_frames: int) -> tuple:
+        """This cycle's fused tracks (core.fusion) from the radar and V2V frames, and the V2V
+        loss rate over the fusion's window (expected: one message per role with a track)."""
+        host = self.supervisor.get("HOST_STATE", now_s)
+        v_h, a_h = host.values.get("SPEED", 0.0), host.values.get("ACCEL", 0.0)
+        fp = self.params.fusion
+        tracks, estimates = [], []
+        for role, (radar, v2v), est in zip(Role, sources_from(self.supervisor, now_s),
+                                           self._radar_est, strict=True):
+            track, new = fuse_role(est, radar, v2v, v_h, a_h, now_s, role, fp)
+            tracks.append(track)
+            estimates.append(new)
+        self._radar_est = tuple(estimates)
+        self._tracks = tuple(tracks)
+        self._loss = self.v2v_loss.update(now_s, self.params.timing.T,
+                                          sum(t.usable for t in tracks), v2v_frames)
+        return self._tracks
 
     def _secure(self, inputs: Inputs, outputs: Outputs) -> Outputs:
         """The shell's security reaction over the core's outputs (module docstring)."""

@@ -1,34 +1,42 @@
-"""Sensors: radar + V2V object tracks per role, host state, lane camera and driver inputs.
+"""Sensors: radar and V2V per role (two real sources), host state, lane camera, driver inputs.
 
-Object tracks get a range limit, seeded Gaussian noise, a latency of whole steps (a delay line)
-and seeded frame dropouts; host state gets seeded noise; camera and driver inputs are exact.
-The random streams come from ``numpy.random.SeedSequence(seed)`` and draw a fixed number of
-samples every step, so a run's noise depends only on the seed and the step count.
+The radar (hil/plant/radar.py: fields of view, gap/relative-speed noise, latency, dropouts) and
+the V2V channel (hil/plant/v2v.py: message rate, latency, Gilbert-Elliott loss, GNSS error)
+report each role vehicle independently; host state gets seeded noise; camera and driver inputs
+are exact. The random streams come from ``numpy.random.SeedSequence(seed)``: the radar and the
+host draw a fixed number of samples every step, the V2V channel per sender, so a run depends
+only on the seed and the traffic.
 """
 
 from __future__ import annotations
 
-from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from lcacc_ecu.core.types import DriverInputs, HostState, Lane, LaneCamera, ObjectTrack, Role
+from hil.plant.radar import Radar, RadarSpec, RadarTruth
+from hil.plant.v2v import V2VChannel, V2VSpec, V2VTruth
+from lcacc_ecu.core.types import (
+    DriverInputs,
+    HostState,
+    Lane,
+    LaneCamera,
+    RadarObject,
+    Role,
+    V2VObject,
+)
 
 
 @dataclass(frozen=True)
 class SensorSpec:
-    """Sensor imperfections of one scenario (all off by default, range 150 m)."""
+    """Sensor imperfections of one scenario (``[sensors]``, ``[sensors.radar]``,
+    ``[sensors.v2v]``)."""
 
-    range_m: float = 150.0  # radar/V2V range: objects farther away are reported absent
-    gap_noise_m: float = 0.0  # standard deviations
-    speed_noise_mps: float = 0.0
-    accel_noise_mps2: float = 0.0
-    host_speed_noise_mps: float = 0.0
+    host_speed_noise_mps: float = 0.0  # standard deviations
     host_accel_noise_mps2: float = 0.0
-    latency_s: float = 0.0  # rounded to whole steps
-    dropout: float = 0.0  # probability that a track frame is not sent in a step
     default_side: str = "left"  # destination lane outside a manoeuvre
+    radar: RadarSpec = field(default_factory=RadarSpec)
+    v2v: V2VSpec = field(default_factory=V2VSpec)
 
 
 @dataclass(frozen=True)
@@ -40,6 +48,8 @@ class TrackTruth:
     accel_mps2: float
     lane: Lane
     object_id: int
+    lateral_m: float = 0.0  # centre-to-centre lateral offset (radar field of view)
+    v2v: bool = True  # the vehicle sends V2V messages
 
 
 @dataclass(frozen=True)
@@ -52,12 +62,13 @@ class HostTruth:
 
 @dataclass(frozen=True)
 class SensorReadings:
-    """What the sensors emit this step (after latency/noise/dropout)."""
+    """What the sensors emit this step (None: no frame this step)."""
 
     host: HostState
     camera: LaneCamera
     driver: DriverInputs
-    tracks: dict[Role, ObjectTrack | None]  # None = frame dropped this step (not sent)
+    radar: dict[Role, RadarObject | None]  # None = frame dropped this step (not sent)
+    v2v: dict[Role, V2VObject | None]  # None = no message relayed this step
 
 
 class Sensors:
@@ -66,29 +77,10 @@ class Sensors:
     def __init__(self, spec: SensorSpec, step_s: float, seed: int) -> None:
         self.spec = spec
         self.step_s = step_s
-        self.latency_steps = round(spec.latency_s / step_s)
-        noise_seq, drop_seq = np.random.SeedSequence(seed).spawn(2)
-        self._noise = np.random.default_rng(noise_seq)
-        self._drop = np.random.default_rng(drop_seq)
-        self._line: deque[dict[Role, ObjectTrack]] = deque(maxlen=self.latency_steps + 1)
-
-    def _track(self, truth: TrackTruth | None, v_host: float, n: list[float]) -> ObjectTrack:
-        s = self.spec
-        age = self.latency_steps * self.step_s  # data age when the frame leaves
-        if truth is None or truth.gap_m > s.range_m:
-            return ObjectTrack(present=False, valid=True, age_s=age)
-        speed = max(truth.speed_mps + s.speed_noise_mps * n[1], 0.0)
-        return ObjectTrack(
-            present=True,
-            valid=True,
-            age_s=age,
-            gap_m=max(truth.gap_m + s.gap_noise_m * n[0], 0.0),
-            rel_speed_mps=truth.speed_mps - v_host + s.speed_noise_mps * n[2],
-            speed_mps=speed,
-            accel_mps2=truth.accel_mps2 + s.accel_noise_mps2 * n[3],
-            lane=truth.lane,
-            object_id=truth.object_id,
-        )
+        radar_seq, host_seq = np.random.SeedSequence(seed).spawn(2)
+        self.radar = Radar(spec.radar, step_s, radar_seq)
+        self.v2v = V2VChannel(spec.v2v, step_s, seed)
+        self._noise = np.random.default_rng(host_seq)
 
     def measure(
         self,
@@ -96,18 +88,19 @@ class Sensors:
         tracks: dict[Role, TrackTruth | None],
         camera: LaneCamera,
         driver: DriverInputs,
+        t_s: float = 0.0,
     ) -> SensorReadings:
-        """Readings for this step; call exactly once per step."""
+        """Readings for this step at time ``t_s``; call exactly once per step."""
         s = self.spec
-        # Plain floats (tolist): the same values and IEEE arithmetic as numpy scalars, cheaper.
-        n = self._noise.standard_normal((len(Role) + 1, 4)).tolist()
-        drops = self._drop.random(len(Role)).tolist()
-        self._line.append({r: self._track(tracks.get(r), host.speed_mps, n[r]) for r in Role})
-        delayed = self._line[0]  # oldest: latency_steps old once the line has filled
-        out: dict[Role, ObjectTrack | None] = {
-            r: (None if drops[r] < s.dropout else delayed[r]) for r in Role
-        }
-        h = n[len(Role)]
+        v_h = host.speed_mps
+        radar_truth = {r: None if t is None else RadarTruth(t.gap_m, t.lateral_m,
+                                                             t.speed_mps - v_h, t.lane,
+                                                             t.object_id)
+                       for r, t in tracks.items()}
+        v2v_truth = {r: None if t is None else V2VTruth(t.object_id, t.gap_m, t.speed_mps,
+                                                         t.accel_mps2, t.v2v)
+                     for r, t in tracks.items()}
+        h = self._noise.standard_normal(2).tolist()
         host_state = HostState(
             valid=True,
             age_s=0.0,
@@ -116,4 +109,6 @@ class Sensors:
             engine_speed_rpm=host.engine_rpm,
             gear=host.gear,
         )
-        return SensorReadings(host=host_state, camera=camera, driver=driver, tracks=out)
+        return SensorReadings(host=host_state, camera=camera, driver=driver,
+                              radar=self.radar.measure(radar_truth),
+                              v2v=self.v2v.measure(t_s, v2v_truth))

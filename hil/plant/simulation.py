@@ -209,13 +209,14 @@ class Simulation:
             tracks[role] = TrackTruth(
                 gap_m=role_gap(v, self.t_s, host), speed_mps=v.v_mps, accel_mps2=v.a_mps2,
                 lane=Lane.OWN if rel == 0 else (Lane.LEFT if rel > 0 else Lane.RIGHT),
-                object_id=self._ids[v.name],
+                object_id=self._ids[v.name], lateral_m=v.y_m(self.t_s) - host.y_m,
+                v2v=v.spec.v2v,
             )
         cam = LaneCamera(valid=True, age_s=0.0, lat_offset_m=offset,
                          lane_width_m=sc.lane_width_m, lane_index=index)
         truth = HostTruth(self.host.speed_mps, self.host.accel_mps2, self.host.engine_rpm,
                           self.host.gear)
-        return self.sensors.measure(truth, tracks, cam, self.driver.inputs())
+        return self.sensors.measure(truth, tracks, cam, self.driver.inputs(), self.t_s)
 
     def readings(self) -> SensorReadings:
         """What the sensors emit at ``t_s`` (computed once per step, so calls are free)."""

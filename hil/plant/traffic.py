@@ -74,6 +74,7 @@ class VehicleSpec:
     width_m: float = 1.8
     events: tuple[Event, ...] = ()
     idm: IdmParams = field(default_factory=IdmParams)
+    v2v: bool = True  # broadcasts V2V messages (False: seen by radar only)
 
 
 @dataclass(frozen=True)

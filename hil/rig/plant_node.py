@@ -113,13 +113,17 @@ class PlantNode:
 
     # -- frames ---------------------------------------------------------------------------
     def sensor_frames(self, readings: SensorReadings, step: int) -> list[can.Message]:
-        """The frames due at ``step``; a dropped track (None) is not sent."""
+        """The frames due at ``step``: radar at its cycle (a dropped report, None, is not sent),
+        V2V whenever the channel relayed a message."""
         c, every = self.contract, self._every
         frames: list[can.Message] = []
         for role, name in _ROLE_MESSAGES.items():
-            track = readings.tracks.get(role)
-            if track is not None and step % every[name] == 0:
-                frames += c.encode_track(role, track)
+            radar = readings.radar.get(role)
+            if radar is not None and step % every[name] == 0:
+                frames.append(c.encode_radar(role, radar))
+        for role, message in readings.v2v.items():  # relayed when a message arrived
+            if message is not None:
+                frames.append(c.encode_v2v(role, message))
         if step % every["HOST_STATE"] == 0:
             frames.append(c.encode_host(readings.host))
         if step % every["LANE_CAMERA"] == 0:

@@ -37,13 +37,16 @@ def ecu_columns(cmd: EcuCommand) -> dict[str, Any]:
         "degraded": cmd.degraded if cmd.valid else 0,
         "takeover": int(cmd.takeover and cmd.valid),
         "time_gap_eff_s": cmd.time_gap_s if cmd.valid else math.nan,
+        "coop": int(cmd.coop and cmd.valid),
     }
 
 
-def diagnostics_columns(diag: EcuDiagnostics) -> dict[str, int]:
+def diagnostics_columns(diag: EcuDiagnostics) -> dict[str, float]:
     """The ECU's last ECU_DIAG as trace columns (rejects of unknown IDs not counted)."""
     return {"ecu_rejects": sum(v for k, v in diag.rejected.items() if k != "unknown"),
-            "ecu_input_valid": diag.input_valid_mask, "ecu_spoofed": diag.spoofed}
+            "ecu_input_valid": diag.input_valid_mask, "ecu_spoofed": diag.spoofed,
+            "sources": diag.sources, "v2v_age_lo_s": diag.v2v_age_s[0],
+            "v2v_loss": diag.v2v_loss}
 
 
 class TraceWriter:

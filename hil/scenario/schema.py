@@ -34,8 +34,10 @@ from hil.plant.driver import (
     DriverSpec,
     LaneChangePlan,
 )
+from hil.plant.radar import RadarSpec
 from hil.plant.sensors import SensorSpec
 from hil.plant.traffic import BrakeEvent, IdmParams, LaneChangeEvent, SpeedEvent, VehicleSpec
+from hil.plant.v2v import V2VSpec
 from hil.scenario.faults import FaultError, FaultSpec, check_fault
 from lcacc_ecu.can.contract import FaultKind, InjectCommand
 
@@ -235,8 +237,9 @@ def _vehicles(root: _Table, sc: dict[str, Any]) -> tuple[VehicleSpec, ...]:
         x = half + gap if gap > 0 else -half + gap
         events = tuple(_vehicle_event(e, sc["duration_s"], sc["lanes"]) for e in t.tables("events"))
         idm = _idm(t.table("idm"))
+        v2v = t.bool_("v2v", True)
         t.done()
-        out.append(VehicleSpec(name, lane, x, speed, length, width, events, idm))
+        out.append(VehicleSpec(name, lane, x, speed, length, width, events, idm, v2v))
     _check_overlaps(root, out, sc)
     return tuple(out)
 
@@ -310,18 +313,51 @@ def _setting_value(e: _Table, kind: str) -> float:
     return e.num("value", gt=0.0)
 
 
+def _radar(t: _Table) -> RadarSpec:
+    d = RadarSpec()
+    spec = RadarSpec(
+        front_range_m=t.num("front_range_m", d.front_range_m, gt=0.0, le=1000.0),
+        front_fov_deg=t.num("front_fov_deg", d.front_fov_deg, gt=0.0, le=180.0),
+        near_range_m=t.num("near_range_m", d.near_range_m, ge=0.0, le=1000.0),
+        near_fov_deg=t.num("near_fov_deg", d.near_fov_deg, gt=0.0, le=180.0),
+        rear_range_m=t.num("rear_range_m", d.rear_range_m, ge=0.0, le=1000.0),
+        rear_fov_deg=t.num("rear_fov_deg", d.rear_fov_deg, gt=0.0, le=180.0),
+        gap_noise_m=t.num("gap_noise_m", d.gap_noise_m, ge=0.0, le=50.0),
+        rel_speed_noise_mps=t.num("rel_speed_noise_mps", d.rel_speed_noise_mps, ge=0.0, le=10.0),
+        latency_s=t.num("latency_s", d.latency_s, ge=0.0, le=2.0),
+        dropout=t.num("dropout", d.dropout, ge=0.0, lt=1.0),
+    )
+    t.done()
+    return spec
+
+
+def _v2v(t: _Table) -> V2VSpec:
+    d = V2VSpec()
+    spec = V2VSpec(
+        rate_hz=t.num("rate_hz", d.rate_hz, ge=1.0, le=50.0),
+        latency_s=t.num("latency_s", d.latency_s, ge=0.0, le=2.0),
+        latency_jitter_s=t.num("latency_jitter_s", d.latency_jitter_s, ge=0.0, le=2.0),
+        loss=t.num("loss", d.loss, ge=0.0, lt=1.0),
+        burst_length=t.num("burst_length", d.burst_length, ge=1.0, le=1000.0),
+        distance_loss=t.num("distance_loss", d.distance_loss, ge=0.0, le=1.0),
+        range_m=t.num("range_m", d.range_m, gt=0.0, le=5000.0),
+        gnss_error_m=t.num("gnss_error_m", d.gnss_error_m, ge=0.0, le=50.0),
+        gnss_tau_s=t.num("gnss_tau_s", d.gnss_tau_s, gt=0.0, le=3600.0),
+        speed_noise_mps=t.num("speed_noise_mps", d.speed_noise_mps, ge=0.0, le=10.0),
+        accel_noise_mps2=t.num("accel_noise_mps2", d.accel_noise_mps2, ge=0.0, le=10.0),
+    )
+    t.done()
+    return spec
+
+
 def _sensors(t: _Table) -> SensorSpec:
     d = SensorSpec()
     spec = SensorSpec(
-        range_m=t.num("range_m", d.range_m, gt=0.0, le=1000.0),
-        gap_noise_m=t.num("gap_noise_m", d.gap_noise_m, ge=0.0),
-        speed_noise_mps=t.num("speed_noise_mps", d.speed_noise_mps, ge=0.0),
-        accel_noise_mps2=t.num("accel_noise_mps2", d.accel_noise_mps2, ge=0.0),
         host_speed_noise_mps=t.num("host_speed_noise_mps", d.host_speed_noise_mps, ge=0.0),
         host_accel_noise_mps2=t.num("host_accel_noise_mps2", d.host_accel_noise_mps2, ge=0.0),
-        latency_s=t.num("latency_s", d.latency_s, ge=0.0, le=2.0),
-        dropout=t.num("dropout", d.dropout, ge=0.0, lt=1.0),
         default_side=t.str_("default_side", d.default_side, ("left", "right")),
+        radar=_radar(t.table("radar")),
+        v2v=_v2v(t.table("v2v")),
     )
     t.done()
     return spec

@@ -12,8 +12,10 @@ Non-finite values raise :class:`~lcacc_ecu.can.codec.EncodeError` (a producer bu
 Consumer side: :func:`inputs_from` (ECU) and :func:`command_from` / :func:`diagnostics_from` /
 :func:`injection_from` (plant) read a :class:`~lcacc_ecu.can.supervision.Supervisor` that was fed
 the node's consumed messages (:data:`ECU_CONSUMED`, :data:`PLANT_CONSUMED`). Every group carries
-``valid`` and ``age_s``: a track is valid only when its OBJ frame is valid and, for a present
-object, its V2V frame is valid and reports the same OBJECT_ID; its age is the older of the two.
+``valid`` and ``age_s``. The two sources of a role are read separately (:func:`radar_from`,
+:func:`v2v_from`: the V2V age is its time on the bus plus the message's AGE) and fused into the
+role's track by ``lcacc_ecu.core.fusion`` (the node keeps the fusion's memory; without one,
+:func:`inputs_from` fuses statelessly).
 """
 
 from __future__ import annotations
@@ -39,8 +41,10 @@ from lcacc_ecu.core.types import (
     Mode,
     ObjectTrack,
     Outputs,
+    RadarObject,
     Role,
     TurnSignal,
+    V2VObject,
 )
 
 OBJ_MESSAGES: dict[Role, str] = {r: f"OBJ_{r.name}" for r in Role}
@@ -109,6 +113,7 @@ class DiagPage(IntEnum):
     REJECTS = 1
     VALIDITY = 2
     SECURITY = 3
+    V2V = 4
 
 
 @dataclass(frozen=True, slots=True)
@@ -130,6 +135,7 @@ class EcuCommand:
     degraded: int = 0  # Outputs.degraded (core.types.Degraded bits)
     takeover: bool = False  # Outputs.takeover: takeover request to the driver
     time_gap_s: float = math.nan  # Outputs.time_gap_s: the time gap the ECU targets
+    coop: bool = False  # Outputs.coop: the leaders are known by V2V (LCACC weights)
     valid: bool = False  # both frames passed supervision and are fresh
     age_s: float = math.inf
 
@@ -150,6 +156,9 @@ class EcuDiagnostics:
     bus_disturbed: bool = False  # minimal-risk hold during a bus disturbance
     e2e_trips: int = 0
     sync_ignored: int = 0
+    v2v_age_s: tuple[float, float, float, float] = (math.inf,) * 4  # per Role (V2V page)
+    v2v_loss: float = 0.0  # fraction of the expected V2V messages that did not arrive
+    sources: int = 0  # 2 bits per role: core.types.Source of each fused track
     valid: bool = False  # set when read from the bus
     age_s: float = math.inf
 
@@ -167,6 +176,9 @@ class EcuDiagnostics:
         foreign: bool = False,
         bus_disturbed: bool = False,
         sync_ignored: int = 0,
+        v2v_age_s: tuple[float, float, float, float] = (math.inf,) * 4,
+        v2v_loss: float = 0.0,
+        sources: int = 0,
     ) -> EcuDiagnostics:
         """The ECU node's own diagnostics from its supervisor and its timing measurements."""
         return cls(
@@ -182,6 +194,9 @@ class EcuDiagnostics:
             bus_disturbed=bus_disturbed,
             e2e_trips=sum(sup.e2e_trips.values()),
             sync_ignored=sync_ignored,
+            v2v_age_s=v2v_age_s,
+            v2v_loss=v2v_loss,
+            sources=sources,
         )
 
 
@@ -236,18 +251,32 @@ class Contract:
             clamped[name] = lo if v < lo else (hi if v > hi else v)
         return self.encoder.encode_in_range(message, clamped)
 
+    def encode_radar(self, role: Role, r: RadarObject) -> can.Message:
+        """OBJ_xx: the radar's report of one role (absent: PRESENT 0, every other signal 0)."""
+        if not r.present:
+            obj = dict(PRESENT=0, LANE=0, GAP=0.0, REL_SPEED=0.0, OBJECT_ID=0)
+        else:
+            obj = dict(PRESENT=1, LANE=int(r.lane), GAP=r.gap_m, REL_SPEED=r.rel_speed_mps,
+                       OBJECT_ID=int(r.object_id) % 256)
+        return self._sat(OBJ_MESSAGES[Role(role)], obj)
+
+    def encode_v2v(self, role: Role, m: V2VObject) -> can.Message:
+        """V2V_xx: one relayed V2V message of the role's vehicle, AGE = its age when sent."""
+        return self._sat(V2V_MESSAGES[Role(role)], dict(
+            SPEED=m.speed_mps, ACCEL=m.accel_mps2, AGE=m.age_s, GAP=m.gap_m,
+            OBJECT_ID=int(m.object_id) % 256))
+
     def encode_track(self, role: Role, t: ObjectTrack) -> list[can.Message]:
-        """OBJ_xx (radar) and V2V_xx (speed, acceleration) of one role."""
+        """OBJ_xx and V2V_xx of one role from one track (both sources agree, age 0): test
+        equipment and benchmarks; the plant sends its two sources separately."""
         role = Role(role)
         if not t.present:
-            obj = dict(PRESENT=0, LANE=0, GAP=0.0, REL_SPEED=0.0, OBJECT_ID=0)
-            v2v = dict(SPEED=0.0, ACCEL=0.0, OBJECT_ID=0)
-        else:
-            oid = int(t.object_id) % 256
-            obj = dict(PRESENT=1, LANE=int(t.lane), GAP=t.gap_m, REL_SPEED=t.rel_speed_mps,
-                       OBJECT_ID=oid)
-            v2v = dict(SPEED=t.speed_mps, ACCEL=t.accel_mps2, OBJECT_ID=oid)
-        return [self._sat(OBJ_MESSAGES[role], obj), self._sat(V2V_MESSAGES[role], v2v)]
+            return [self.encode_radar(role, RadarObject()),
+                    self._sat(V2V_MESSAGES[role], dict(SPEED=0.0, ACCEL=0.0, AGE=0.0, GAP=0.0,
+                                                       OBJECT_ID=0))]
+        radar = RadarObject(True, True, 0.0, t.gap_m, t.rel_speed_mps, t.lane, t.object_id)
+        v2v = V2VObject(True, 0.0, t.speed_mps, t.accel_mps2, t.gap_m, t.object_id)
+        return [self.encode_radar(role, radar), self.encode_v2v(role, v2v)]
 
     def encode_tracks(self, tracks: Mapping[Role, ObjectTrack]) -> list[can.Message]:
         """All roles in Role order; a role missing from ``tracks`` is sent as absent."""
@@ -285,12 +314,12 @@ class Contract:
         st = self._sat("ECU_STATUS", dict(
             MODE=int(out.mode), WARNING=int(out.warning), WARNING_MASK=out.warning_mask & 0xF,
             SOLVER_STATUS=int(status), VALID=int(out.valid), LAMBDA_LO=out.lambda_lo,
-            LAMBDA_LD=out.lambda_ld, LANE_PROGRESS=out.lane_progress,
+            LAMBDA_LD=out.lambda_ld, LANE_PROGRESS=out.lane_progress, COOP=int(out.coop),
             DEGRADED=out.degraded & 0x7F, TAKEOVER=int(out.takeover), TIME_GAP=out.time_gap_s))
         return [cmd, st]
 
     def encode_diag(self, d: EcuDiagnostics) -> list[can.Message]:
-        """The four ECU_DIAG pages (timing, rejects, validity, security); back to back."""
+        """The five ECU_DIAG pages (timing, rejects, validity, security, V2V); back to back."""
         timing = self._sat("ECU_DIAG", dict(PAGE=DiagPage.TIMING, COMPUTE_TIME=d.compute_time_us,
                                             LATENESS=d.lateness_us,
                                             DEADLINE_MISSES=d.deadline_misses))
@@ -306,7 +335,10 @@ class Contract:
                                               FOREIGN=int(d.foreign),
                                               BUS_DISTURBED=int(d.bus_disturbed),
                                               E2E_TRIPS=d.e2e_trips, SYNC_IGNORED=d.sync_ignored))
-        return [timing, rejects, validity, security]
+        ages = {f"V2V_AGE_{r.name}": min(a, 5.1) for r, a in zip(Role, d.v2v_age_s, strict=True)}
+        v2v = self._sat("ECU_DIAG", dict(PAGE=DiagPage.V2V, **ages, V2V_LOSS=100.0 * d.v2v_loss,
+                                         SOURCES=d.sources & 0xFF))
+        return [timing, rejects, validity, security, v2v]
 
     def encode_sync(self, step: int, sim_time_s: float) -> can.Message:
         """HIL_SYNC: step modulo 2**24, simulated time rounded to 1 ms (E2E protected)."""
@@ -339,28 +371,48 @@ def _both(a: Received, b: Received) -> tuple[bool, float]:
     return a.valid and b.valid, max(a.age_s, b.age_s)
 
 
-def track_from(sup: Supervisor, role: Role, now_s: float) -> ObjectTrack:
-    """One role's ObjectTrack from OBJ_xx + V2V_xx."""
+def radar_from(sup: Supervisor, role: Role, now_s: float) -> RadarObject:
+    """One role's radar report from OBJ_xx (never seen: invalid)."""
     obj = sup.get(OBJ_MESSAGES[role], now_s)
-    if not obj.values:
-        return ObjectTrack()
     o = obj.values
+    if not o:
+        return RadarObject()
     if not o["PRESENT"]:
-        return ObjectTrack(present=False, valid=obj.valid, age_s=obj.age_s)
-    v2v = sup.get(V2V_MESSAGES[role], now_s)
-    w = v2v.values
-    valid, age = _both(obj, v2v)
-    valid = valid and bool(w) and w["OBJECT_ID"] == o["OBJECT_ID"]
-    return ObjectTrack(
-        present=True, valid=valid, age_s=age, gap_m=o["GAP"], rel_speed_mps=o["REL_SPEED"],
-        speed_mps=w.get("SPEED", 0.0), accel_mps2=w.get("ACCEL", 0.0), lane=Lane(int(o["LANE"])),
-        object_id=int(o["OBJECT_ID"]),
-    )
+        return RadarObject(present=False, valid=obj.valid, age_s=obj.age_s)
+    return RadarObject(True, obj.valid, obj.age_s, o["GAP"], o["REL_SPEED"], Lane(int(o["LANE"])),
+                       int(o["OBJECT_ID"]))
 
 
-def inputs_from(sup: Supervisor, now_s: float) -> Inputs:
+def v2v_from(sup: Supervisor, role: Role, now_s: float) -> V2VObject:
+    """One role's latest V2V message from V2V_xx; its age = time on the bus + AGE."""
+    r = sup.get(V2V_MESSAGES[role], now_s)
+    w = r.values
+    if not w:
+        return V2VObject()
+    return V2VObject(r.valid, r.age_s + w.get("AGE", 0.0), w["SPEED"], w["ACCEL"],
+                     w.get("GAP", 0.0), int(w["OBJECT_ID"]))
+
+
+def sources_from(sup: Supervisor, now_s: float) -> tuple[tuple[RadarObject, V2VObject], ...]:
+    """(radar, V2V) of every role, in Role order: the fusion's input."""
+    return tuple((radar_from(sup, r, now_s), v2v_from(sup, r, now_s)) for r in Role)
+
+
+def track_from(sup: Supervisor, role: Role, now_s: float) -> ObjectTrack:
+    """One role's track from OBJ_xx + V2V_xx, fused without memory (core.fusion)."""
+    from lcacc_ecu.core.fusion import FusionParams, fuse_role
+
+    host = sup.get("HOST_STATE", now_s).values
+    track, _ = fuse_role(None, radar_from(sup, role, now_s), v2v_from(sup, role, now_s),
+                         host.get("SPEED", 0.0), host.get("ACCEL", 0.0), now_s, role,
+                         FusionParams())
+    return track
+
+
+def inputs_from(sup: Supervisor, now_s: float,
+                tracks: tuple[ObjectTrack, ...] | None = None) -> Inputs:
     """The controller's Inputs at ``now_s`` from an ECU supervisor (never-seen groups: defaults
-    with valid False and age inf)."""
+    with valid False and age inf); ``tracks``: the fused tracks (None: fused without memory)."""
     r = sup.get("HOST_STATE", now_s)
     v = r.values
     host = HostState(valid=r.valid, age_s=r.age_s, speed_mps=v["SPEED"], accel_mps2=v["ACCEL"],
@@ -377,7 +429,7 @@ def inputs_from(sup: Supervisor, now_s: float) -> Inputs:
         acc_main=bool(v["ACC_MAIN"]), set_speed_mps=v["SET_SPEED"], time_gap_s=v["TIME_GAP"],
         style=v["STYLE"], brake_pedal=bool(v["BRAKE_PEDAL"]), gas_pedal=bool(v["GAS_PEDAL"]),
     ) if v else DriverInputs()
-    lo, ld, ro, rd = (track_from(sup, role, now_s) for role in Role)
+    lo, ld, ro, rd = tracks if tracks is not None else (track_from(sup, r, now_s) for r in Role)
     return Inputs(t_s=now_s, host=host, camera=camera, driver=driver, lo=lo, ld=ld, ro=ro, rd=rd)
 
 
@@ -400,7 +452,7 @@ def command_from(sup: Supervisor, now_s: float) -> EcuCommand:
         lambda_lo=s["LAMBDA_LO"], lambda_ld=s["LAMBDA_LD"], lane_progress=s["LANE_PROGRESS"],
         solver_status=SolverStatus(int(s["SOLVER_STATUS"])), inputs_valid=bool(s["VALID"]),
         degraded=int(s["DEGRADED"]), takeover=bool(s["TAKEOVER"]), time_gap_s=s["TIME_GAP"],
-        valid=valid, age_s=age,
+        coop=bool(s.get("COOP", 0)), valid=valid, age_s=age,
     )
 
 
@@ -418,6 +470,8 @@ def diagnostics_from(sup: Supervisor, now_s: float) -> EcuDiagnostics:
         spoofed=int(v.get("SPOOFED", 0)), implausible_mask=int(v.get("IMPLAUSIBLE", 0)),
         foreign=bool(v.get("FOREIGN", 0)), bus_disturbed=bool(v.get("BUS_DISTURBED", 0)),
         e2e_trips=int(v.get("E2E_TRIPS", 0)), sync_ignored=int(v.get("SYNC_IGNORED", 0)),
+        v2v_age_s=tuple(v.get(f"V2V_AGE_{role.name}", math.inf) for role in Role),
+        v2v_loss=v.get("V2V_LOSS", 0.0) / 100.0, sources=int(v.get("SOURCES", 0)),
         valid=r.valid, age_s=r.age_s,
     )
 

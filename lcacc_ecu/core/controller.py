@@ -52,6 +52,7 @@ from dataclasses import dataclass, field
 
 from lcacc_ecu.core import lane
 from lcacc_ecu.core.envelope import Takeover, command_limits, next_takeover, required_decel
+from lcacc_ecu.core.fusion import cooperative
 from lcacc_ecu.core.inverse import InverseModel
 from lcacc_ecu.core.modes import ModeConditions, ModeState, degraded_flags, next_state
 from lcacc_ecu.core.mpc import Mpc, MpcRequest, MpcResult, Timer, VehiclePrediction
@@ -233,8 +234,8 @@ class Controller:
             lam = (1.0, 0.0)
         elif s.mode != Mode.LCACC:
             lam = (0.0, 0.0)
-        elif p.controller == "acc":
-            lam = acc_baseline_weights(progress)
+        elif p.controller == "acc" or not cooperative(inputs.lo, inputs.ld):
+            lam = acc_baseline_weights(progress)  # radar alone: the ACC's switch (fusion.py)
         else:
             gap, rel = fuzzy_inputs(inputs.lo.gap_m if lo_ok else None,
                                     inputs.ld.gap_m if ld_ok else None)
@@ -441,4 +442,5 @@ class Controller:
             degraded=int(degraded_flags(s, cond)),
             takeover=takeover.active and s.mode in (Mode.CC, Mode.ACC, Mode.LCACC),
             time_gap_s=tau,
+            coop=cooperative(inputs.lo, inputs.ld),
         )

@@ -187,6 +187,28 @@ class Tracks(_Section):
 
 
 @dataclass(frozen=True)
+class Fusion(_Section):
+    """Radar + V2V fusion per role (fusion.py, docs/v2v.md)."""
+
+    _prefix = "fusion"
+    v2v_max_age_s: float = p(0.6, "chosen", "V2V values older than this are stale: the bus "
+                             "timeout (2.5 x 100 ms) plus the largest age V2V_xx.AGE carries "
+                             "(0.35 s)", gt=0.0)
+    v2v_only_margin_m: float = p(3.0, "chosen", "a vehicle seen by V2V alone (outside the radar's "
+                                 "view) is placed this much closer: 3 sigma of a 1 m relative GNSS "
+                                 "error, so its safety constraints hold with a wider margin",
+                                 ge=0.0)
+    radar_alpha: float = p(0.2, "chosen", "radar-only object speed filter (alpha-beta on host "
+                           "speed + relative speed): position gain per radar frame", gt=0.0,
+                           le=1.0)
+    radar_beta: float = p(0.022, "chosen", "... and its rate gain, Benedict-Bordner "
+                          "alpha^2/(2-alpha): ~0.35 s time constant, 0.15 m/s^2 std of the "
+                          "acceleration estimate at 0.2 m/s relative-speed noise", gt=0.0, le=1.0)
+    loss_window_s: float = p(2.0, "chosen", "window of the V2V loss rate in ECU_DIAG (20 "
+                             "messages at 10 Hz)", gt=0.0)
+
+
+@dataclass(frozen=True)
 class Safety(_Section):
     """Safe THW/TTC per car-following pair (eq. 11, Table II means)."""
 
@@ -313,6 +335,11 @@ class Mss(_Section):
                            "(eq. 1 a_max)", lt=0.0)
     slower_threshold_mps: float = p(5.0 / 3.6, "paper", "Rd 'obviously slower' than H: 5 km/h",
                                     ge=0.0)
+    est_accel_margin_mps2: float = p(0.5, "chosen", "a vehicle whose acceleration is estimated "
+                                     "(radar only, no fresh V2V) enters eq. 1 with its speed "
+                                     "after tau_re at that acceleration made this much worse (a "
+                                     "leader braking, a rear vehicle accelerating harder): ~3 "
+                                     "sigma of the estimate (fusion.py)", ge=0.0)
     hold_gap_fraction: float = p(0.9, "chosen", "the Lo term never demands more than this x the "
                                  "gap the ECU itself holds (time gap x speed): following at the "
                                  "ECU's own distance must not refuse a change (0.9: the +-10 % "
@@ -465,6 +492,7 @@ class Params:
     following: Following = field(default_factory=Following)
     tracking: Tracking = field(default_factory=Tracking)
     tracks: Tracks = field(default_factory=Tracks)
+    fusion: Fusion = field(default_factory=Fusion)
     safety: Safety = field(default_factory=Safety)
     comfort: Comfort = field(default_factory=Comfort)
     envelope: Envelope = field(default_factory=Envelope)

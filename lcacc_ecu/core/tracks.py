@@ -6,7 +6,8 @@ acceleration) predicted one cycle ahead and corrected towards the measurement wi
 estimate unbiased on a braking or closing object, so smoothing costs little reaction time; an
 acceleration that jumps beyond the noise (a leader starting to brake) is followed at once. A
 new object (another OBJECT_ID, or a measurement outside the gates around the prediction), an
-absent or an invalid track restarts the estimate from the measurement. Pure: the estimate is a
+absent or an invalid track restarts the estimate from the measurement. The input is the fused
+track (fusion.py); its source and V2V age pass through. Pure: the estimate is a
 value the controller keeps; time enters as ``T``.
 """
 
@@ -61,5 +62,5 @@ def smooth_track(prev: TrackEstimate | None, meas: ObjectTrack, v_h: float, T: f
     est = TrackEstimate(meas.object_id, gap, speed, accel)
     # the constructor, not dataclasses.replace: this runs four times a cycle (~5 us saved each)
     out = ObjectTrack(meas.present, meas.valid, meas.age_s, gap, speed - v_h, speed, accel,
-                      meas.lane, meas.object_id)
+                      meas.lane, meas.object_id, meas.source, meas.v2v_age_s)
     return out, est

@@ -45,6 +45,19 @@ class Role(IntEnum):
     RD = 3  # rear, destination lane
 
 
+class Source(IntFlag):
+    """Which sensors a fused track's values come from (ECU_DIAG page V2V.SOURCES, 2 bits a role).
+
+    RADAR: gap and relative speed measured by radar; V2V: the object's speed and acceleration
+    from a fresh V2V message (extrapolated by its age). RADAR alone: speed = host + relative
+    speed, acceleration estimated from the radar history; V2V alone: the gap from GNSS
+    positions, shortened by a safety margin (lcacc_ecu/core/fusion.py, docs/v2v.md)."""
+
+    NONE = 0
+    RADAR = 1
+    V2V = 2
+
+
 class Degraded(IntFlag):
     """Inputs lost while the system is engaged (ECU_STATUS.DEGRADED; policy: docs/faults.md)."""
 
@@ -75,11 +88,40 @@ class ObjectTrack:
     accel_mps2: float = 0.0
     lane: Lane = Lane.OWN
     object_id: int = 0
+    source: int = Source.RADAR | Source.V2V  # what the values come from (default: the paper's)
+    v2v_age_s: float = 0.0  # age of the V2V speed/acceleration (inf: none used)
 
     @property
     def usable(self) -> bool:
         """Present and passed supervision: the only tracks the algorithm may use."""
         return self.present and self.valid
+
+
+@dataclass(frozen=True, slots=True)
+class RadarObject:
+    """One role's radar report (OBJ_xx): gap and relative speed, no acceleration."""
+
+    present: bool = False
+    valid: bool = False
+    age_s: float = float("inf")
+    gap_m: float = 0.0
+    rel_speed_mps: float = 0.0
+    lane: Lane = Lane.OWN
+    object_id: int = 0
+
+
+@dataclass(frozen=True, slots=True)
+class V2VObject:
+    """One role's latest V2V message (V2V_xx, an SAE J2735 basic safety message relayed by the
+    on-board unit): the sender's own speed and acceleration and the gap from the two GNSS
+    positions, all as of ``age_s`` ago (the message's latency plus its time on the bus)."""
+
+    valid: bool = False
+    age_s: float = float("inf")
+    speed_mps: float = 0.0
+    accel_mps2: float = 0.0
+    gap_m: float = 0.0
+    object_id: int = 0
 
 
 @dataclass(frozen=True, slots=True)
@@ -169,3 +211,4 @@ class Outputs:
     degraded: int = 0  # Degraded bits of this cycle
     takeover: bool = False  # takeover request: the situation needs more than ACC authority
     time_gap_s: float = 1.5  # the time gap the ECU targets (the driver's, clamped)
+    coop: bool = True  # the leaders are known by V2V: the LCACC's weights (else radar ACC's)

@@ -3,6 +3,10 @@
 Each surrounding vehicle gets a required gap (its MSS scaled by the driver's style c_style), the
 actual gap and the margin between them. A lane change is safe when no margin is negative. A
 vehicle that is absent (or not usable) imposes nothing: required 0, actual +inf, never at fault.
+Eq. 1 takes the vehicles' speeds; for a track whose acceleration is only estimated (radar alone,
+no fresh V2V: core.fusion) it takes the speed that acceleration, made ``est_accel_margin_mps2``
+worse, reaches after the reaction time ``tau_re`` when that is the more demanding (a leader
+slower, a rear vehicle faster): the warning stays on the safe side of the estimate's error.
 """
 
 from __future__ import annotations
@@ -11,7 +15,7 @@ import math
 from dataclasses import dataclass
 
 from lcacc_ecu.core.params import Mss
-from lcacc_ecu.core.types import ObjectTrack, Role
+from lcacc_ecu.core.types import ObjectTrack, Role, Source
 
 
 @dataclass(frozen=True)
@@ -66,6 +70,17 @@ def mss_lo(v_h: float, p: Mss) -> float:
     return p.tau_lo * v_h
 
 
+def mss_speed(track: ObjectTrack, rear: bool, p: Mss) -> float:
+    """The speed eq. 1 uses for ``track`` (module docstring)."""
+    if track.source & Source.V2V:
+        return track.speed_mps
+    if rear:
+        a = track.accel_mps2 + p.est_accel_margin_mps2
+        return track.speed_mps + max(a, 0.0) * p.tau_re
+    a = track.accel_mps2 - p.est_accel_margin_mps2
+    return max(track.speed_mps + min(a, 0.0) * p.tau_re, 0.0)
+
+
 def clip_style(style: float, p: Mss) -> float:
     """c_style of eq. 2 limited to [style_min, style_max]; a non-finite value means nominal 1."""
     if not math.isfinite(style):
@@ -98,9 +113,9 @@ def assess_lane_change(
     lo_required = min(c * mss_lo(v_h, p), p.hold_gap_fraction * hold_gap_m)
     spacing = (
         _spacing(lo, lo_required, 1.0),
-        _spacing(ld, mss_ld(v_h, ld.speed_mps, p), c),
-        _spacing(ro, mss_ro(ro.speed_mps, p), c),
-        _spacing(rd, mss_rd(v_h, rd.speed_mps, p), c),
+        _spacing(ld, mss_ld(v_h, mss_speed(ld, False, p), p), c),
+        _spacing(ro, mss_ro(mss_speed(ro, True, p), p), c),
+        _spacing(rd, mss_rd(v_h, mss_speed(rd, True, p), p), c),
     )
     mask = 0
     for bit, sp in zip(_BITS, spacing, strict=True):

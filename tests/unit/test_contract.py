@@ -21,6 +21,7 @@ from lcacc_ecu.can.contract import (
     inputs_from,
     message_id,
     sync_decoder,
+    v2v_from,
     valid_mask,
 )
 from lcacc_ecu.can.supervision import KINDS, Supervisor
@@ -33,7 +34,9 @@ from lcacc_ecu.core.types import (
     ObjectTrack,
     Outputs,
     Role,
+    Source,
     TurnSignal,
+    V2VObject,
 )
 
 T = 0.05
@@ -119,22 +122,38 @@ def test_validity_is_per_group() -> None:
     assert inp.camera.age_s == pytest.approx(0.25)
 
 
-def test_track_invalid_when_v2v_missing_or_for_another_object() -> None:
+def test_track_falls_back_to_radar_when_v2v_is_missing_or_for_another_object() -> None:
     sup, c = Supervisor(ECU_CONSUMED), Contract()
     obj, v2v = c.encode_track(Role.LO, LD)
+    sup.feed(c.encode_host(HOST), 0.0)
     sup.feed(obj, 0.0)
     lo = inputs_from(sup, 0.0).lo
-    assert lo.present and not lo.valid and math.isinf(lo.age_s)
+    assert lo.usable and lo.source == Source.RADAR and math.isinf(lo.v2v_age_s)
+    assert lo.speed_mps == pytest.approx(22.22 + 1.25)  # host + relative speed
     other = Contract().encode_track(Role.LO, ObjectTrack(present=True, gap_m=5.0, object_id=7))
     sup.feed(other[1], 0.0)  # V2V of object 7 while the radar tracks 42
-    assert not inputs_from(sup, 0.0).lo.valid
+    assert inputs_from(sup, 0.0).lo.source == Source.RADAR
     assert not sup.feed(v2v, T)  # counter 0 again on V2V_LO: a repeat, rejected
     for k in (1, 2):  # in sequence on both streams; V2V_LO needs 2 good frames after the repeat
         for f in c.encode_track(Role.LO, LD):
             assert sup.feed(f, k * T)
-        assert inputs_from(sup, k * T).lo.valid == (k == 2)
+        assert inputs_from(sup, k * T).lo.source == (Source.RADAR | Source.V2V if k == 2
+                                                     else Source.RADAR)
     lo = inputs_from(sup, 2 * T).lo
     assert lo.usable and lo.object_id == 42 and lo.speed_mps == pytest.approx(23.61)
+    assert lo.v2v_age_s == 0.0
+
+
+def test_v2v_frame_carries_age_and_gnss_gap() -> None:
+    sup, c = Supervisor(ECU_CONSUMED), Contract()
+    msg = V2VObject(True, 0.15, 20.0, -1.0, 33.3, 5)
+    assert sup.feed(c.encode_v2v(Role.LD, msg), 1.0)
+    got = v2v_from(sup, Role.LD, 1.05)
+    assert got.valid and got.age_s == pytest.approx(0.2)  # 0.15 s old when sent + 0.05 s
+    assert got.gap_m == pytest.approx(33.3, abs=0.0625 / 2)
+    assert (got.speed_mps, got.accel_mps2, got.object_id) == (20.0, -1.0, 5)
+    assert decode(c.encode_v2v(Role.LD, V2VObject(True, 1.0, 20.0, 0.0, 0.0, 5)))[1]["AGE"] \
+        == pytest.approx(0.35)  # saturates at the signal's range
 
 
 def test_producer_saturates_to_the_dbc_ranges() -> None:
@@ -196,13 +215,19 @@ def test_diagnostics_round_trip_and_saturate() -> None:
     assert d.input_valid_mask == (1 << len(ECU_CONSUMED)) - 1
     plant = Supervisor(PLANT_CONSUMED)
     frames = Contract().encode_diag(d)
-    assert len(frames) == 4  # timing, rejects, validity, security
+    assert len(frames) == 5  # timing, rejects, validity, security, V2V
     for f in frames:
         assert plant.feed(f, 0.0)
     got = diagnostics_from(plant, 0.0)
     assert got.valid and got.compute_time_us == 1235 and got.lateness_us == 65535
     assert got.deadline_misses == 3 and got.rejected["unknown"] == 1
     assert got.input_valid_mask == 0xFFF
+    v2v = EcuDiagnostics(v2v_age_s=(0.1, math.inf, 0.5, 0.04), v2v_loss=0.3, sources=0b11_01)
+    for f in Contract().encode_diag(v2v):
+        assert plant.feed(f, 0.1)
+    got = diagnostics_from(plant, 0.1)
+    assert got.v2v_age_s == pytest.approx((0.1, 5.1, 0.5, 0.04))  # none: saturated at 5.1 s
+    assert got.v2v_loss == pytest.approx(0.3) and got.sources == 0b1101
     big = EcuDiagnostics(rejected={"crc": 999})
     assert decode(Contract().encode_diag(big)[1])[1]["REJ_CRC"] == 255
 

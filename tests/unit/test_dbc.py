@@ -144,11 +144,11 @@ def test_worst_case_frame_bits_by_hand() -> None:
 
 def test_bus_load_from_the_dbc() -> None:
     db = load_database()
-    assert frames_per_cycle(db.get_message_by_name("ECU_DIAG")) == 4
+    assert frames_per_cycle(db.get_message_by_name("ECU_DIAG")) == 5
     assert frames_per_cycle(db.get_message_by_name("OBJ_LO")) == 1
     assert "HIL_INJECT" not in {x.name for x in message_loads(db)}
-    # 14 messages at 50 ms (20 frames/s) + 4 ECU_DIAG pages at 100 ms, 135 bits each
-    expected = (14 * 20 + 4 * 10) * 135 / 500_000
+    # 10 messages at 50 ms (20 frames/s), 4 V2V_xx + 5 ECU_DIAG pages at 100 ms, 135 bits each
+    expected = (10 * 20 + 4 * 10 + 5 * 10) * 135 / 500_000
     assert bus_load(db) == pytest.approx(expected)
     assert bus_load(db) <= 0.30
     assert bus_load(db, bitrate=125_000) == pytest.approx(4 * expected)
@@ -160,7 +160,7 @@ def test_table_lists_every_message_with_units() -> None:
         assert f"| {name} |" in table
     assert "| 0x200 | OBJ_LO | RADAR_V2V | 50 | 8 | P2, ID 32 |" in table
     assert "`GAP` 0..250 m" in table
-    assert "8.6 % of 500 kbit/s" in table
+    assert "7.8 % of 500 kbit/s" in table
 
 
 def test_readme_table_is_in_sync() -> None:

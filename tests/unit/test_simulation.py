@@ -20,9 +20,9 @@ def p_ecu(r: SensorReadings) -> ActuatorCommand:
     """A P controller on speed (set speed, capped by a crude follow of Lo)."""
     v = r.host.speed_mps
     target = r.driver.set_speed_mps
-    lo = r.tracks[Role.LO]
+    lo = r.radar[Role.LO]
     if lo is not None and lo.present:
-        target = min(target, lo.speed_mps + 0.2 * (lo.gap_m - (1.5 * v + 5.0)))
+        target = min(target, v + lo.rel_speed_mps + 0.2 * (lo.gap_m - (1.5 * v + 5.0)))
     e = target - v
     return ActuatorCommand(throttle_deg=max(0.0, 10.0 + 8.0 * e),
                            brake_pressure_pa=max(0.0, -e) * 1.5e6, valid=True)
@@ -115,8 +115,9 @@ def test_driving_into_lo_is_a_collision_and_ends_the_run() -> None:
 def test_readings_are_core_types_and_absent_roles_are_reported_absent() -> None:
     sim = Simulation(load_scenario("lead_emergency_brake"), Params())
     r = sim.readings()
-    assert r.tracks[Role.LO].present and r.tracks[Role.LO].gap_m == pytest.approx(37.5)
-    assert not r.tracks[Role.LD].present and not r.tracks[Role.RO].present
+    assert r.radar[Role.LO].present and r.radar[Role.LO].gap_m == pytest.approx(37.5)
+    assert not r.radar[Role.LD].present and not r.radar[Role.RO].present
+    assert r.v2v[Role.LD] is None and r.v2v[Role.RO] is None  # nobody there to send
     assert r.camera.lane_index == 0 and r.camera.lane_width_m == 3.5
     assert math.isnan(sim.truth()["gap_ld_m"])
 

@@ -1,0 +1,159 @@
+"""Radar + V2V fusion (core/fusion.py) and its fallbacks, against hand computations."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import pytest
+
+from lcacc_ecu.core.controller import Controller
+from lcacc_ecu.core.fusion import (
+    FusionParams,
+    RadarEstimate,
+    V2VLossMeter,
+    cooperative,
+    fuse_role,
+    source_mask,
+)
+from lcacc_ecu.core.params import Mss, Params
+from lcacc_ecu.core.types import (
+    Lane,
+    ObjectTrack,
+    RadarObject,
+    Role,
+    Source,
+    V2VObject,
+)
+from lcacc_ecu.core.warning import assess_lane_change, mss_speed
+
+P = FusionParams()
+RADAR = RadarObject(True, True, 0.0, 30.0, -2.0, Lane.OWN, 7)
+V2V = V2VObject(True, 0.2, 18.0, -1.0, 31.0, 7)
+V_H, A_H = 20.0, 0.0
+
+
+def fuse(radar: RadarObject = RADAR, v2v: V2VObject = V2V, role: Role = Role.LO,
+         prev: RadarEstimate | None = None, now: float = 10.0):
+    return fuse_role(prev, radar, v2v, V_H, A_H, now, role, P)
+
+
+def test_both_sources_gap_from_radar_speed_from_v2v_extrapolated_by_its_age() -> None:
+    t, est = fuse()
+    assert t.usable and t.source == Source.RADAR | Source.V2V
+    assert (t.gap_m, t.rel_speed_mps) == (30.0, -2.0)  # radar
+    assert t.speed_mps == pytest.approx(18.0 - 1.0 * 0.2)  # 17.8: v + a * age
+    assert t.accel_mps2 == -1.0 and t.v2v_age_s == 0.2 and t.age_s == 0.0
+    assert est == RadarEstimate(7, 10.0, 18.0, -1.0)  # filter started, held at V2V's accel
+
+
+@pytest.mark.parametrize("v2v", [
+    V2VObject(),  # never received
+    dataclasses.replace(V2V, valid=False),  # timed out
+    dataclasses.replace(V2V, age_s=0.61),  # older than fusion.v2v_max_age_s (0.6)
+    dataclasses.replace(V2V, object_id=8),  # another vehicle's (role handover)
+])
+def test_stale_or_foreign_v2v_leaves_a_radar_only_track(v2v: V2VObject) -> None:
+    t, _ = fuse(v2v=v2v)
+    assert t.usable and t.source == Source.RADAR and math.isinf(t.v2v_age_s)
+    assert t.speed_mps == 18.0  # host 20 + relative -2
+    assert t.accel_mps2 == 0.0  # a new filter knows no acceleration yet
+
+
+def test_radar_only_acceleration_is_the_alpha_beta_filter_by_hand() -> None:
+    prev = RadarEstimate(7, 9.95, 18.5, -0.5)  # last radar frame 50 ms ago
+    t, est = fuse(v2v=V2VObject(), prev=prev)
+    pred = 18.5 + 0.05 * -0.5  # 18.475
+    res = 18.0 - pred  # -0.475
+    assert est is not None
+    assert est.speed_mps == pytest.approx(pred + 0.2 * res)  # alpha 0.2: 18.38
+    assert est.accel_mps2 == pytest.approx(-0.5 + 0.022 / 0.05 * res)  # beta 0.022: -0.709
+    assert t.accel_mps2 == est.accel_mps2 and t.speed_mps == 18.0
+    _, again = fuse(v2v=V2VObject(), prev=est)  # the same radar frame: not used twice
+    assert again == est
+
+
+def test_the_filter_converges_on_a_braking_leader() -> None:
+    est, v_obj = None, 20.0
+    for k in range(120):  # 6 s of a leader braking at 2 m/s^2 behind a constant host
+        v_obj -= 2.0 * 0.05
+        radar = RadarObject(True, True, 0.0, 40.0, v_obj - V_H, Lane.OWN, 7)
+        t, est = fuse_role(est, radar, V2VObject(), V_H, 0.0, k * 0.05, Role.LO, P)
+    assert t.accel_mps2 == pytest.approx(-2.0, abs=0.05)
+
+
+def test_v2v_loss_hands_over_without_a_jump_in_acceleration() -> None:
+    _, est = fuse()
+    t, _ = fuse(v2v=V2VObject(), prev=est, now=10.05)
+    assert t.source == Source.RADAR
+    # the filter continues from V2V's -1.0; one residual of 18 - (18 - 0.05) = 0.05 m/s
+    assert t.accel_mps2 == pytest.approx(-1.0 + 0.022 / 0.05 * 0.05)
+
+
+def test_v2v_only_gap_extrapolated_and_shortened_by_the_margin() -> None:
+    unseen = RadarObject(present=False, valid=True, age_s=0.0)
+    t, est = fuse(radar=unseen, role=Role.LD)
+    # rel over the age: (18 - 0.5 * 1 * 0.2) - 20 = -2.1 m/s; gap 31 - 2.1 * 0.2 - 3 m margin
+    assert t.usable and t.source == Source.V2V and est is None
+    assert t.gap_m == pytest.approx(31.0 - 2.1 * 0.2 - 3.0)
+    assert t.speed_mps == pytest.approx(17.8) and t.rel_speed_mps == pytest.approx(-2.2)
+    rear, _ = fuse(radar=unseen, role=Role.RD)  # behind: a slower Rd falls back, gap grows
+    assert rear.gap_m == pytest.approx(31.0 + 2.1 * 0.2 - 3.0)
+
+
+def test_failed_radar_is_not_bridged_and_nothing_seen_is_absent() -> None:
+    failed, _ = fuse(radar=dataclasses.replace(RADAR, valid=False))
+    assert failed.present and not failed.valid
+    absent, _ = fuse(radar=RadarObject(present=False, valid=True, age_s=0.0), v2v=V2VObject())
+    assert absent == ObjectTrack(present=False, valid=True, age_s=0.0)
+
+
+def test_cooperative_and_source_mask() -> None:
+    both = ObjectTrack(True, True, 0.0, 30.0, 0.0, 20.0)  # default source: radar + V2V
+    radar = dataclasses.replace(both, source=Source.RADAR)
+    assert cooperative(both, both) and not cooperative(both, radar)
+    assert cooperative(both, ObjectTrack())  # an absent leader needs no V2V
+    v2v = dataclasses.replace(both, source=Source.V2V)
+    assert source_mask((both, radar, ObjectTrack(), v2v)) == 0b10_00_01_11
+
+
+def test_loss_meter_by_hand() -> None:
+    m = V2VLossMeter(period_s=0.1, window_s=1.0)
+    for k in range(20):  # 1 s, 2 roles present: 20 messages expected, one every other cycle
+        got = m.update(k * 0.05, 0.05, 2, 1 if k % 2 else 0)  # 10 received
+    assert got == pytest.approx(0.5)
+    for k in range(20, 40):
+        got = m.update(k * 0.05, 0.05, 2, 1)
+    assert got == 0.0  # every cycle one of two (2 x 0.5 expected): nothing lost
+
+
+def test_mss_uses_the_estimated_acceleration_with_its_margin() -> None:
+    p = Mss()
+    ld = ObjectTrack(True, True, 0.0, 30.0, -2.0, 18.0, -1.0, source=Source.RADAR)
+    # leader slower after tau_re at a - margin: 18 + (-1 - 0.5) * 0.8 = 16.8 m/s
+    assert mss_speed(ld, False, p) == pytest.approx(18.0 - 1.5 * p.tau_re)
+    rd = ObjectTrack(True, True, 0.0, 30.0, 2.0, 22.0, 0.2, source=Source.RADAR)
+    assert mss_speed(rd, True, p) == pytest.approx(22.0 + 0.7 * p.tau_re)  # faster
+    coasting = dataclasses.replace(rd, accel_mps2=-1.0)  # -1 + 0.5 < 0: its own speed
+    assert mss_speed(coasting, True, p) == 22.0
+    assert mss_speed(dataclasses.replace(ld, source=Source.RADAR | Source.V2V), False, p) == 18.0
+    fresh = dataclasses.replace(rd, source=Source.RADAR | Source.V2V)
+    a = assess_lane_change(20.0, ObjectTrack(), ObjectTrack(), ObjectTrack(), fresh, 1.0, p)
+    b = assess_lane_change(20.0, ObjectTrack(), ObjectTrack(), ObjectTrack(), rd, 1.0, p)
+    assert b.spacing[Role.RD].required_m > a.spacing[Role.RD].required_m  # wider when estimated
+
+
+def test_lcacc_weights_fall_back_to_the_radar_acc_switch_without_v2v() -> None:
+    ctrl = Controller(Params())
+    from lcacc_ecu.core.modes import ModeState
+    from lcacc_ecu.core.types import Inputs, Mode
+    from lcacc_ecu.core.weights import acc_baseline_weights
+
+    s = ModeState(mode=Mode.LCACC)
+    lo = ObjectTrack(True, True, 0.0, 30.0, 0.0, 20.0)
+    ld = ObjectTrack(True, True, 0.0, 40.0, 0.0, 20.0)
+    coop = ctrl._lambdas(s, Inputs(0.0, lo=lo, ld=ld), 0.3)
+    radar_ld = dataclasses.replace(ld, source=Source.RADAR)
+    fallback = ctrl._lambdas(s, Inputs(0.0, lo=lo, ld=radar_ld), 0.3)
+    assert fallback == acc_baseline_weights(0.3) == (1.0, 0.0)  # Lo until the line
+    assert coop != fallback  # the fuzzy weights blend Ld in already
