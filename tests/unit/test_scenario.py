@@ -8,7 +8,9 @@ from typing import Any
 
 import pytest
 
+from hil.plant.radar import RadarSpec
 from hil.plant.traffic import BrakeEvent, LaneChangeEvent, SpeedEvent
+from hil.plant.v2v import V2VSpec
 from hil.scenario.schema import ScenarioError, builtin_names, load_scenario, scenario_from_dict
 
 BASE: dict[str, Any] = {
@@ -78,6 +80,20 @@ def test_minimal_scenario_gets_the_documented_defaults() -> None:
     assert sc.driver.set_speed_mps == pytest.approx(25.0)  # defaults to the host's speed
     assert sc.sensors.default_side == "left" and sc.plant["mass_factor"] == 1.0
     assert sc.vehicles[1].x_m == pytest.approx(-(4.5 + 20.0))
+    assert sc.sensors.radar == RadarSpec() and sc.sensors.v2v == V2VSpec()
+    assert sc.sensors.v2v.rate_hz == 10.0 and sc.sensors.v2v.loss == 0.0
+    assert all(v.v2v for v in sc.vehicles)
+
+
+def test_both_sources_and_unequipped_vehicles_are_read() -> None:
+    data = with_("sensors", {"radar": {"front_fov_deg": 12.0, "gap_noise_m": 0.3},
+                             "v2v": {"loss": 0.3, "burst_length": 4.0, "latency_s": 0.2}})
+    data["vehicles"][0]["v2v"] = False
+    sc = scenario_from_dict(data, "x.toml")
+    assert sc.sensors.radar.front_fov_deg == 12.0 and sc.sensors.radar.gap_noise_m == 0.3
+    v = sc.sensors.v2v
+    assert (v.loss, v.burst_length, v.latency_s, v.rate_hz) == (0.3, 4.0, 0.2, 10.0)
+    assert not sc.vehicles[0].v2v and sc.vehicles[1].v2v
 
 
 @pytest.mark.parametrize(("path", "value", "field", "problem"), [

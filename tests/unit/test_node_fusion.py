@@ -1,0 +1,69 @@
+"""The ECU node fuses radar and V2V and reports the V2V age, loss rate and source mix on
+ECU_DIAG (page V2V) and the cooperative weights on ECU_STATUS.COOP."""
+
+from __future__ import annotations
+
+import can
+import pytest
+
+from lcacc_ecu.can.codec import decode
+from lcacc_ecu.can.contract import Contract, message_id
+from lcacc_ecu.clock import Tick
+from lcacc_ecu.core.params import Params
+from lcacc_ecu.core.types import (
+    DriverInputs,
+    HostState,
+    LaneCamera,
+    RadarObject,
+    Role,
+    V2VObject,
+)
+from lcacc_ecu.node import EcuNode
+
+T = 0.05
+HOST = HostState(True, 0.0, 25.0, 0.0, 2000.0, 5)
+CAM = LaneCamera(True, 0.0, 0.0, 3.5, 0)
+DRV = DriverInputs(True, 0.0, acc_main=True, set_speed_mps=25.0, time_gap_s=1.5)
+
+
+def test_v2v_loss_and_sources_reach_ecu_diag_and_status() -> None:
+    channel = "test-node-fusion"
+    ecu_bus = can.Bus(interface="virtual", channel=channel)
+    listener = can.Bus(interface="virtual", channel=channel)
+    node = EcuNode(ecu_bus, Params(), clock=None)  # type: ignore[arg-type]
+    sender = Contract()
+    diag_id, status_id = message_id("ECU_DIAG"), message_id("ECU_STATUS")
+    pages: list[dict] = []
+    status: list[dict] = []
+    try:
+        for k in range(80):  # 4 s: V2V at 10 Hz for 2 s, then lost
+            t = k * T
+            frames = [sender.encode_host(HOST), sender.encode_camera(CAM),
+                      sender.encode_driver(DRV),
+                      sender.encode_radar(Role.LO, RadarObject(True, True, 0.0, 37.5, 0.0,
+                                                               object_id=3))]
+            frames += [sender.encode_radar(r, RadarObject(False, True, 0.0))
+                       for r in (Role.LD, Role.RO, Role.RD)]
+            if k % 2 == 0 and t < 2.0:
+                frames.append(sender.encode_v2v(Role.LO, V2VObject(True, 0.05, 25.0, 0.0,
+                                                                    38.0, 3)))
+            node.cycle(Tick(k, t, [(f, t) for f in frames]))
+            while (msg := listener.recv(timeout=0.0)) is not None:
+                name, values = decode(msg)
+                if msg.arbitration_id == diag_id and values["PAGE"] == 4:
+                    pages.append({"t": t, **values})
+                elif msg.arbitration_id == status_id:
+                    status.append({"t": t, **values})
+    finally:
+        ecu_bus.shutdown()
+        listener.shutdown()
+    before = [p for p in pages if 1.5 <= p["t"] < 2.0]
+    after = [p for p in pages if p["t"] >= 3.9]
+    assert before and after
+    assert all(p["SOURCES"] == 0b11 for p in before)  # Lo: radar + V2V
+    assert all(p["V2V_AGE_LO"] <= 0.12 for p in before)  # 0.05 s AGE + up to one cycle
+    assert all(p["V2V_LOSS"] <= 10 for p in before)
+    assert after[-1]["SOURCES"] == 0b01  # radar only
+    assert after[-1]["V2V_AGE_LO"] == pytest.approx(5.1)  # none: saturated
+    assert after[-1]["V2V_LOSS"] == 100  # no message for the last 2 s
+    assert status[-1]["COOP"] == 0 and any(s["COOP"] == 1 for s in status if s["t"] < 2.0)
