@@ -17,7 +17,10 @@ the plant step at which its slot falls (its content is that step's truth). Each 
   sender (std ``gnss_error_m``, correlation time ``gnss_tau_s``).
 
 The OBU relays, per role, the newest message of the role's current vehicle that arrived this
-step (one V2V_xx frame, with the message's age); a role without a V2V vehicle gets no frame.
+step (one V2V_xx frame, with the message's age). When the role's vehicle changes or leaves (or
+is not equipped) it sends one frame with OBJECT_ID 0, "nobody in this role sends V2V", so the
+ECU does not keep the previous vehicle's messages for the role until they time out; after
+that a role without a V2V vehicle gets no frames.
 All draws come from per-sender generators seeded by (scenario seed, object id): a run's channel
 depends only on the seed and the traffic.
 """
@@ -84,6 +87,7 @@ class V2VChannel:
         self.step_s = step_s
         self._seed = seed
         self._senders: dict[int, _Sender] = {}
+        self._relayed: dict[Role, int] = {}  # object id last relayed per role (0: cleared)
         p_bg = 1.0 / spec.burst_length
         self._p_bg = p_bg
         self._p_gb = min(spec.loss * p_bg / (1.0 - spec.loss), 1.0) if spec.loss < 1.0 else 1.0
@@ -131,6 +135,10 @@ class V2VChannel:
         out: dict[Role, V2VObject | None] = dict.fromkeys(Role)
         for role in Role:
             t = truths.get(role)
+            oid = t.object_id if t is not None and t.equipped else 0
+            if self._relayed.get(role, 0) not in (0, oid):  # the role's sender changed
+                self._relayed[role] = 0
+                out[role] = V2VObject(valid=True, age_s=0.0)  # OBJECT_ID 0: role cleared
             if t is None or not t.equipped:
                 continue
             s = self._sender(t.object_id)
@@ -146,6 +154,7 @@ class V2VChannel:
             if tx <= s.relayed_tx_s:
                 continue  # overtaken: a newer message was already relayed
             s.relayed_tx_s = tx
+            self._relayed[role] = t.object_id
             out[role] = V2VObject(True, t_s - tx, msg.speed_mps, msg.accel_mps2, msg.gap_m,
                                   msg.object_id)
         return out

@@ -3,8 +3,9 @@
 Per role and cycle (``fuse_role``), from the radar report (OBJ_xx: gap, relative speed) and the
 latest V2V message (V2V_xx: the sender's speed, acceleration and GNSS gap, ``age_s`` old):
 
-- **V2V fresh**: valid, not older than ``fusion.v2v_max_age_s`` and, when the radar sees an
-  object, from the same OBJECT_ID. Its values are extrapolated by their age at constant
+- **V2V fresh**: valid, of an object (OBJECT_ID 0 is the on-board unit's "nobody in this role
+  sends V2V"), not older than ``fusion.v2v_max_age_s`` and, when the radar sees an object, from
+  the same OBJECT_ID. Its values are extrapolated by their age at constant
   acceleration: ``v = v_msg + a_msg age``.
 - **Radar + V2V** (``Source.RADAR | Source.V2V``): gap and relative speed from the radar, speed and
   acceleration from V2V (the paper's assumption).
@@ -72,8 +73,9 @@ def _radar_filter(prev: RadarEstimate | None, r: RadarObject, v_host: float, now
 
 def v2v_fresh(w: V2VObject, r: RadarObject, p: FusionParams) -> bool:
     """V2V usable for this role: valid, young enough, and of the radar's object if it sees one."""
-    if not (w.valid and w.age_s <= p.v2v_max_age_s and math.isfinite(w.age_s)):
-        return False
+    if not (w.valid and w.object_id != 0 and w.age_s <= p.v2v_max_age_s
+            and math.isfinite(w.age_s)):
+        return False  # OBJECT_ID 0: the OBU says nobody in this role sends V2V
     return not r.present or not r.valid or w.object_id == r.object_id
 
 

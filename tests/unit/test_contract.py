@@ -214,7 +214,8 @@ def test_diagnostics_round_trip_and_saturate() -> None:
     assert d.rejected == {**dict.fromkeys(KINDS, 0), "unknown": 1}
     assert d.input_valid_mask == (1 << len(ECU_CONSUMED)) - 1
     plant = Supervisor(PLANT_CONSUMED)
-    frames = Contract().encode_diag(d)
+    diag_sender = Contract()
+    frames = diag_sender.encode_diag(d)
     assert len(frames) == 5  # timing, rejects, validity, security, V2V
     for f in frames:
         assert plant.feed(f, 0.0)
@@ -223,7 +224,7 @@ def test_diagnostics_round_trip_and_saturate() -> None:
     assert got.deadline_misses == 3 and got.rejected["unknown"] == 1
     assert got.input_valid_mask == 0xFFF
     v2v = EcuDiagnostics(v2v_age_s=(0.1, math.inf, 0.5, 0.04), v2v_loss=0.3, sources=0b11_01)
-    for f in Contract().encode_diag(v2v):
+    for f in diag_sender.encode_diag(v2v):
         assert plant.feed(f, 0.1)
     got = diagnostics_from(plant, 0.1)
     assert got.v2v_age_s == pytest.approx((0.1, 5.1, 0.5, 0.04))  # none: saturated at 5.1 s

@@ -52,6 +52,7 @@ def test_both_sources_gap_from_radar_speed_from_v2v_extrapolated_by_its_age() ->
     dataclasses.replace(V2V, valid=False),  # timed out
     dataclasses.replace(V2V, age_s=0.61),  # older than fusion.v2v_max_age_s (0.6)
     dataclasses.replace(V2V, object_id=8),  # another vehicle's (role handover)
+    V2VObject(True, 0.0),  # OBJECT_ID 0: the OBU cleared the role
 ])
 def test_stale_or_foreign_v2v_leaves_a_radar_only_track(v2v: V2VObject) -> None:
     t, _ = fuse(v2v=v2v)
@@ -104,8 +105,9 @@ def test_v2v_only_gap_extrapolated_and_shortened_by_the_margin() -> None:
 def test_failed_radar_is_not_bridged_and_nothing_seen_is_absent() -> None:
     failed, _ = fuse(radar=dataclasses.replace(RADAR, valid=False))
     assert failed.present and not failed.valid
-    absent, _ = fuse(radar=RadarObject(present=False, valid=True, age_s=0.0), v2v=V2VObject())
-    assert absent == ObjectTrack(present=False, valid=True, age_s=0.0)
+    for v2v in (V2VObject(), V2VObject(True, 0.0)):  # none, or the role cleared
+        absent, _ = fuse(radar=RadarObject(present=False, valid=True, age_s=0.0), v2v=v2v)
+        assert absent == ObjectTrack(present=False, valid=True, age_s=0.0)
 
 
 def test_cooperative_and_source_mask() -> None:

@@ -49,7 +49,7 @@ def test_v2v_loss_and_sources_reach_ecu_diag_and_status() -> None:
                                                                     38.0, 3)))
             node.cycle(Tick(k, t, [(f, t) for f in frames]))
             while (msg := listener.recv(timeout=0.0)) is not None:
-                name, values = decode(msg)
+                _, values = decode(msg)
                 if msg.arbitration_id == diag_id and values["PAGE"] == 4:
                     pages.append({"t": t, **values})
                 elif msg.arbitration_id == status_id:

@@ -189,3 +189,16 @@ def test_the_channel_is_deterministic_per_seed() -> None:
     b = run_channel(spec, 500, seed=9)[1]
     c = run_channel(spec, 500, seed=10)[1]
     assert a == b and a != c
+
+
+def test_a_role_whose_sender_leaves_is_cleared_with_object_id_0() -> None:
+    ch = V2VChannel(EXACT_V2V, 0.05, 1)
+    lo = V2VTruth(object_id=3, gap_m=30.0, speed_mps=20.0, accel_mps2=0.0)
+    got = [ch.measure(k * 0.05, {Role.LO: lo})[Role.LO] for k in range(4)]
+    assert any(m is not None and m.object_id == 3 for m in got)
+    cleared = ch.measure(0.2, {Role.LO: None})[Role.LO]  # Lo cut out: nobody there
+    assert cleared is not None and cleared.object_id == 0 and cleared.valid
+    assert ch.measure(0.25, {Role.LO: None})[Role.LO] is None  # once, then silence
+    unequipped = V2VTruth(object_id=4, gap_m=30.0, speed_mps=20.0, accel_mps2=0.0,
+                          equipped=False)
+    assert ch.measure(0.3, {Role.LO: unequipped})[Role.LO] is None  # already cleared

@@ -71,8 +71,9 @@ def test_s1_roles_relabel_at_completion(s1_rows: list[dict]) -> None:
 
 def test_same_scenario_and_commands_give_identical_truth_rows() -> None:
     sc = dataclasses.replace(load_scenario("s1"), duration_s=12.0)
-    sc = dataclasses.replace(sc, sensors=dataclasses.replace(sc.sensors, gap_noise_m=0.3,
-                                                             dropout=0.1))
+    radar = dataclasses.replace(sc.sensors.radar, gap_noise_m=0.3, dropout=0.1)
+    v2v = dataclasses.replace(sc.sensors.v2v, loss=0.3, burst_length=3.0, gnss_error_m=1.0)
+    sc = dataclasses.replace(sc, sensors=dataclasses.replace(sc.sensors, radar=radar, v2v=v2v))
     a, b = run(Simulation(sc, Params())), run(Simulation(sc, Params()))
     assert len(a) == len(b) == 240
     for ra, rb in zip(a, b, strict=True):
