@@ -15,6 +15,9 @@ exponential backoff and carries on; losses and reconnections are counted in the 
 Statistics are written atomically (a temporary file renamed into place) at exit and every
 ``STATS_FLUSH_S`` while running, so a node killed with SIGKILL still leaves its last stats.
 
+Radar + V2V fusion (``lcacc_ecu.core.fusion``, docs/v2v.md) turns each role's OBJ_xx and V2V_xx
+into one track; the node keeps the radar filters and measures the V2V loss rate (ECU_DIAG).
+
 Bus security (``lcacc_ecu.guard``, docs/security.md) sits between supervision and the core:
 implausible tracks are handed to the core as invalid; a CRC-valid foreign sender of the ECU's
 own IDs locks the ECU out until restart (disengaged, takeover request, minimal-risk braking);
@@ -62,7 +65,7 @@ from lcacc_ecu.clock import Clock, Tick
 from lcacc_ecu.core.controller import Controller
 from lcacc_ecu.core.fusion import RadarEstimate, V2VLossMeter, fuse_role, source_mask
 from lcacc_ecu.core.params import Params
-from lcacc_ecu.core.types import Degraded, Inputs, Mode, Outputs, Role
+from lcacc_ecu.core.types import Degraded, Inputs, Mode, ObjectTrack, Outputs, Role
 from lcacc_ecu.stats import percentiles
 
 SAMPLES_KEPT = 72_000  # timing samples kept per series: one hour at 20 Hz
@@ -218,7 +221,7 @@ class EcuNode:
         v2v_cycle = db.get_message_by_name(V2V_MESSAGES[Role.LO]).cycle_time or 100
         self.v2v_loss = V2VLossMeter(v2v_cycle / 1e3, params.fusion.loss_window_s)
         self._loss = 0.0
-        self._tracks: tuple = ()
+        self._tracks: tuple[ObjectTrack, ...] = ()
         self.foreign = guard.ForeignSender({i: specs[i] for i in self._own_ids})
         self.plausibility = guard.Plausibility()
         self.safe = guard.SafeReaction(params)
@@ -351,7 +354,7 @@ class EcuNode:
         stats.modes[outputs.mode.name] = stats.modes.get(outputs.mode.name, 0) + 1
         stats.degraded_cycles += outputs.degraded != 0
 
-    def _fuse(self, now_s: float, v2v_frames: int) -> tuple:
+    def _fuse(self, now_s: float, v2v_frames: int) -> tuple[ObjectTrack, ...]:
         """This cycle's fused tracks (core.fusion) from the radar and V2V frames, and the V2V
         loss rate over the fusion's window (expected: one message per role with a track)."""
         host = self.supervisor.get("HOST_STATE", now_s)

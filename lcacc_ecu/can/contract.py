@@ -32,6 +32,7 @@ from lcacc_ecu.can import e2e
 from lcacc_ecu.can.codec import Encoder
 from lcacc_ecu.can.dbc import load_database
 from lcacc_ecu.can.supervision import KINDS, Received, Supervisor
+from lcacc_ecu.core.fusion import FusionParams, fuse_role
 from lcacc_ecu.core.types import (
     DriverInputs,
     HostState,
@@ -400,8 +401,6 @@ def sources_from(sup: Supervisor, now_s: float) -> tuple[tuple[RadarObject, V2VO
 
 def track_from(sup: Supervisor, role: Role, now_s: float) -> ObjectTrack:
     """One role's track from OBJ_xx + V2V_xx, fused without memory (core.fusion)."""
-    from lcacc_ecu.core.fusion import FusionParams, fuse_role
-
     host = sup.get("HOST_STATE", now_s).values
     track, _ = fuse_role(None, radar_from(sup, role, now_s), v2v_from(sup, role, now_s),
                          host.get("SPEED", 0.0), host.get("ACCEL", 0.0), now_s, role,
