@@ -195,7 +195,7 @@ def test_multiplexed_pages_merge_including_the_security_page() -> None:
     values = sup.get("ECU_DIAG", 0.0).values
     assert values["COMPUTE_TIME"] == 900 and values["INPUT_VALID"] == 0xFFF
     m = load_database().get_message_by_name("ECU_DIAG")
-    page3 = bytes([0, 0x30 | 2, 0, 0, 1, 0, 0, 0])  # PAGE 3 (2 bits: every value defined)
+    page3 = bytes([0, 0x30 | 2, 0, 0, 1, 0, 0, 0])  # PAGE 3 (bits 12-14; 4 = V2V page)
     assert sup.feed(can.Message(arbitration_id=m.frame_id, is_extended_id=False,
                                 data=e2e.protect(page3, m)), 0.0)
     assert sup.get("ECU_DIAG", 0.0).values["FOREIGN"] == 1
