@@ -35,6 +35,7 @@ from __future__ import annotations
 import contextlib
 import itertools
 import json
+import math
 import os
 import sys
 import threading
@@ -337,7 +338,8 @@ class EcuNode:
                     foreign=self.foreign.latched,
                     bus_disturbed=self._disturbed_since is not None,
                     sync_ignored=getattr(getattr(self.clock, "_decode_sync", None), "ignored", 0),
-                    v2v_age_s=tuple(t.v2v_age_s for t in self._tracks),
+                    v2v_age_s=tuple(t.v2v_age_s if t.usable else math.inf
+                                    for t in self._tracks),
                     v2v_loss=self._loss,
                     sources=source_mask(self._tracks),
                 )

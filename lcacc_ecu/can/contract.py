@@ -157,7 +157,7 @@ class EcuDiagnostics:
     bus_disturbed: bool = False  # minimal-risk hold during a bus disturbance
     e2e_trips: int = 0
     sync_ignored: int = 0
-    v2v_age_s: tuple[float, float, float, float] = (math.inf,) * 4  # per Role (V2V page)
+    v2v_age_s: tuple[float, float, float, float] = (math.inf,) * 4  # per Role, inf: no V2V
     v2v_loss: float = 0.0  # fraction of the expected V2V messages that did not arrive
     sources: int = 0  # 2 bits per role: core.types.Source of each fused track
     valid: bool = False  # set when read from the bus
@@ -336,7 +336,8 @@ class Contract:
                                               FOREIGN=int(d.foreign),
                                               BUS_DISTURBED=int(d.bus_disturbed),
                                               E2E_TRIPS=d.e2e_trips, SYNC_IGNORED=d.sync_ignored))
-        ages = {f"V2V_AGE_{r.name}": min(a, 5.1) for r, a in zip(Role, d.v2v_age_s, strict=True)}
+        ages = {f"V2V_AGE_{r.name}": min(a, V2V_AGE_NONE_S)
+                for r, a in zip(Role, d.v2v_age_s, strict=True)}
         v2v = self._sat("ECU_DIAG", dict(PAGE=DiagPage.V2V, **ages, V2V_LOSS=100.0 * d.v2v_loss,
                                          SOURCES=d.sources & 0xFF))
         return [timing, rejects, validity, security, v2v]
@@ -469,10 +470,18 @@ def diagnostics_from(sup: Supervisor, now_s: float) -> EcuDiagnostics:
         spoofed=int(v.get("SPOOFED", 0)), implausible_mask=int(v.get("IMPLAUSIBLE", 0)),
         foreign=bool(v.get("FOREIGN", 0)), bus_disturbed=bool(v.get("BUS_DISTURBED", 0)),
         e2e_trips=int(v.get("E2E_TRIPS", 0)), sync_ignored=int(v.get("SYNC_IGNORED", 0)),
-        v2v_age_s=tuple(v.get(f"V2V_AGE_{role.name}", math.inf) for role in Role),
+        v2v_age_s=tuple(_v2v_age(v.get(f"V2V_AGE_{role.name}")) for role in Role),
         v2v_loss=v.get("V2V_LOSS", 0.0) / 100.0, sources=int(v.get("SOURCES", 0)),
         valid=r.valid, age_s=r.age_s,
     )
+
+
+V2V_AGE_NONE_S = 5.1  # ECU_DIAG.V2V_AGE_xx at its maximum: no V2V for the role (or older)
+
+
+def _v2v_age(value: float | None) -> float:
+    """A V2V age from ECU_DIAG: the saturated maximum (and a page not yet seen) reads inf."""
+    return math.inf if value is None or value >= V2V_AGE_NONE_S - 1e-6 else value
 
 
 def injection_from(values: Mapping[str, float]) -> Injection:

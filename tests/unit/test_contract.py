@@ -227,7 +227,7 @@ def test_diagnostics_round_trip_and_saturate() -> None:
     for f in diag_sender.encode_diag(v2v):
         assert plant.feed(f, 0.1)
     got = diagnostics_from(plant, 0.1)
-    assert got.v2v_age_s == pytest.approx((0.1, 5.1, 0.5, 0.04))  # none: saturated at 5.1 s
+    assert got.v2v_age_s == pytest.approx((0.1, math.inf, 0.5, 0.04))  # none: sent as 5.1 s
     assert got.v2v_loss == pytest.approx(0.3) and got.sources == 0b1101
     big = EcuDiagnostics(rejected={"crc": 999})
     assert decode(Contract().encode_diag(big)[1])[1]["REJ_CRC"] == 255
