@@ -28,7 +28,9 @@ ECU_COLUMNS = ("mode", "a_des_mps2", "throttle_deg", "brake_pa", "lambda_lo", "l
                "time_gap_eff_s", "cmd_lockout",  # cmd_lockout: second ECU_CMD sender, obeyed nobody
                # ECU_WEIGHTS: the applied plan (0 none, 1 following, 2 cruising) and the
                # tracking weights the MPC used for Lo, Ld and the set speed
-               "mpc_plan", "w_lo_eff", "w_ld_eff", "w_cc_eff")
+               "mpc_plan", "w_lo_eff", "w_ld_eff", "w_cc_eff",
+               # radar/V2V fusion (docs/v2v.md): ECU_STATUS.COOP, ECU_DIAG page V2V
+               "coop", "sources", "v2v_age_lo_s", "v2v_loss")
 TRACE_COLUMNS = (*TRUTH_COLUMNS, *ECU_COLUMNS)
 STRING_COLUMNS = frozenset({"mode", "lc_phase"})
 

@@ -77,6 +77,7 @@ class VehicleSpec:
     events: tuple[Event, ...] = ()
     idm: IdmParams = field(default_factory=IdmParams)
     reacts_to_host: bool = True  # False: the host is not among the bodies it follows
+    v2v: bool = True  # broadcasts V2V messages (False: seen by radar only)
 
 
 @dataclass(frozen=True)

@@ -43,13 +43,16 @@ def ecu_columns(cmd: EcuCommand) -> dict[str, Any]:
         "w_lo_eff": cmd.weights_eff[0] if cmd.valid else math.nan,
         "w_ld_eff": cmd.weights_eff[1] if cmd.valid else math.nan,
         "w_cc_eff": cmd.weights_eff[2] if cmd.valid else math.nan,
+        "coop": int(cmd.coop and cmd.valid),
     }
 
 
-def diagnostics_columns(diag: EcuDiagnostics) -> dict[str, int]:
+def diagnostics_columns(diag: EcuDiagnostics) -> dict[str, float]:
     """The ECU's last ECU_DIAG as trace columns (rejects of unknown IDs not counted)."""
     return {"ecu_rejects": sum(v for k, v in diag.rejected.items() if k != "unknown"),
-            "ecu_input_valid": diag.input_valid_mask, "ecu_spoofed": diag.spoofed}
+            "ecu_input_valid": diag.input_valid_mask, "ecu_spoofed": diag.spoofed,
+            "sources": diag.sources, "v2v_age_lo_s": diag.v2v_age_s[0],
+            "v2v_loss": diag.v2v_loss}
 
 
 class TraceWriter:
