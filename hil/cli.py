@@ -93,14 +93,18 @@ def scenarios_command() -> None:
 @click.option("--lockstep-timeout", type=click.FloatRange(min=0.1, max=3600.0), default=10.0,
               show_default=True, help="Lock-step: the ECU waits this long for a paused plant "
               "(debugger, SIGSTOP) before taking its safe state.")
+@click.option("--log", "logs", multiple=True, type=click.Path(dir_okay=False, path_type=Path),
+              help="Also log the bus to this file (repeatable); format from the extension: "
+              ".blf .asc .log .trc .csv (text ones also .gz), .mf4 with the [mf4] extra.")
 def run_command(scenario: str, bus_opts: BusOptions, controller: str, clock: str,
                 out_dir: Path | None, params_file: str | None, solver: str | None,
-                quiet: bool, lockstep_timeout: float) -> None:
+                quiet: bool, lockstep_timeout: float, logs: tuple[Path, ...]) -> None:
     """Run SCENARIO (a built-in name or a TOML file) with the ECU and plant as processes.
 
     Writes bus.blf, trace.csv and summary.json to the results folder (moved into place at the
-    end: the previous results stay until then). Exit 0 passed, 1 failed, 2 configuration
-    error, 130/143 interrupted by SIGINT/SIGTERM (summary.json says how far it got).
+    end: the previous results stay until then). Bus logs are stamped in simulated time in
+    lock-step (HIL_SYNC.SIM_TIME), in wall time in real time. Exit 0 passed, 1 failed,
+    2 configuration error, 130/143 interrupted by SIGINT/SIGTERM (summary.json says how far it got).
     """
     from hil.rig.launcher import RunConfig, run
 
@@ -108,7 +112,7 @@ def run_command(scenario: str, bus_opts: BusOptions, controller: str, clock: str
     _params(params_file)
     out = out_dir or Path("out") / f"{sc.name}-{controller}"
     cfg = RunConfig(sc, scenario, controller, clock, bus_opts, out, params_file, solver,
-                    progress=not quiet, lockstep_timeout_s=lockstep_timeout)
+                    progress=not quiet, lockstep_timeout_s=lockstep_timeout, logs=logs)
     result = run(cfg)
     s = result.summary
     if result.error:
@@ -304,3 +308,47 @@ def compare_command(scenario: str, bus_opts: BusOptions, clock: str, out_dir: Pa
     click.echo(claims_table(result.comparison["claims"]))
     click.echo(f"{sc.name}: comparison -> {out / 'report.md'}")
     sys.exit(result.exit_code)
+
+
+@main.command("replay")
+@click.argument("log", type=click.Path(path_type=Path))
+@click.option("--controller", type=click.Choice(["lcacc", "acc"]), default=None,
+              help="The recorded ECU's controller (default: the parameters' own, LCACC).")
+@params_option("TOML file of the recorded ECU's parameters.")
+@solver_option
+@click.option("--tolerance", type=click.FloatRange(min=0.0), default=0.0, show_default=True,
+              help="Largest |recorded - replayed| of a signal (physical units) that counts as "
+              "identical.")
+@click.option("--json", "as_json", is_flag=True, help="Print the diff as one JSON object.")
+def replay_command(log: Path, controller: str | None, params_file: str | None,
+                   solver: str | None, tolerance: float, as_json: bool) -> None:
+    """Replay LOG's ECU inputs through a fresh ECU and diff its ECU_CMD/ECU_STATUS.
+
+    LOG: a bus log of `lcacc run` (any --log format) or of a foreign peer. Exit 0 identical
+    (within --tolerance), 1 divergent, 2 unusable log.
+    """
+    import json
+
+    from hil.rig.replay import ReplayError, replay_log
+    from lcacc_ecu.cli import load_ecu_params
+
+    params = load_ecu_params(params_file, controller, solver)
+    try:
+        result = replay_log(log, params, tolerance)
+    except ReplayError as exc:
+        raise ConfigError(f"cannot replay {exc}") from exc
+    if as_json:
+        click.echo(json.dumps(result, indent=1))
+    else:
+        click.echo(f"{log}: {result['cycles']} cycles "
+                   f"({'lock-step' if result['lockstep'] else 'real time'}), "
+                   f"{result['commands_identical']}/{result['commands_compared']} commands "
+                   f"identical, {result['commands_missing']} missing")
+        for sig, d in result["max_abs_diff"].items():
+            if d:
+                click.echo(f"  max |diff| {sig}: {d:g}")
+        first = result["first_divergence"]
+        if first:
+            click.echo(f"  first divergence at t = {first['t_s']} s: {first['signal']} recorded "
+                       f"{first['recorded']}, replayed {first['replayed']}")
+    sys.exit(0 if result["identical"] else 1)

@@ -1,7 +1,8 @@
 """`lcacc run`: bus + ECU process + plant process, then the run's results.
 
 The launcher owns the bus (an embedded loopback server unless the user names an interface),
-logs every frame on it to ``bus.blf``, starts the two nodes as separate OS processes, shows
+logs every frame on it to ``bus.blf`` and each ``--log`` file (``hil.rig.bus_log``: simulated
+time in lock-step), starts the two nodes as separate OS processes, shows
 progress from the HIL sync frames, stops everything in order, and turns the plant's trace,
 the ECU's statistics and the scenario's expectations into ``summary.json``.
 
@@ -37,6 +38,7 @@ import can
 
 from hil.analysis.summary import clean_json, trace_metrics
 from hil.judge.expectations import judge, measure
+from hil.rig.bus_log import BusLog, LogFormatError, channel_name, log_format
 from hil.rig.bus_server import EmbeddedBus
 from hil.rig.processes import Node, child_env, describe_exit, python_module_argv, wait_any
 from hil.rig.run_params import run_params
@@ -55,6 +57,7 @@ RESULT_FILES = ("trace.csv", "ecu_stats.json", "plant.json", "bus.blf", "ecu.log
 #: Exit status of the plant when it cannot write its trace or results (hil.cli plant).
 PLANT_DISK_FULL = 6
 STOP_TIMEOUT_S = 2.5  # interrupted: SIGTERM -> SIGKILL for the nodes, every node gone in < 3 s
+DRAIN_MAX_S = 10.0  # after the nodes stopped: the bus logs catch up with the queued frames
 FINISH_TIMEOUT_S = 15.0  # a completed run: the nodes' exit (stats written) on a loaded machine
 
 
@@ -73,6 +76,7 @@ class RunConfig:
     progress: bool = True
     watchdog_s: float | None = None  # plant watchdog; None: the scenario's watchdog_s
     lockstep_timeout_s: float = 10.0  # the ECU waits this long for a paused time master
+    logs: tuple[Path, ...] = ()  # --log files besides bus.blf, format from the extension
 
 
 @dataclass
@@ -105,7 +109,7 @@ def _read_json(path: Path) -> dict[str, Any]:
 
 
 class _SafeListener(can.Listener):
-    """Wraps the BLF writer: a full disk ends the bus log (noted), not the notifier thread."""
+    """Wraps the bus log writers: a full disk ends the bus log (noted), not the notifier thread."""
 
     def __init__(self, inner: can.Listener) -> None:
         self.inner = inner
@@ -147,6 +151,7 @@ class Prepared:
     work: Path  # the hidden folder the run writes into
     bus_opts: BusOptions  # what the nodes are told
     log_bus: can.BusABC | None  # the launcher's own bus (None: embedded, opened later)
+    bus_log: BusLog  # bus.blf and the --log files, open
 
 
 def partial_dir(out: Path) -> Path:
@@ -163,6 +168,14 @@ def preflight(cfg: RunConfig) -> Prepared:
         raise ConfigError(f"the ECU's timing.T = {params.timing.T:g} s ({where}) must equal the "
                           f"scenario's step_s = {step:g} s ({cfg.scenario.source}): lock-step runs "
                           "one ECU cycle per plant step")
+    for path in cfg.logs:
+        try:
+            log_format(path)
+        except LogFormatError as exc:
+            raise ConfigError(str(exc)) from exc
+        if path.is_dir() or not path.parent.is_dir():
+            raise ConfigError(f"--log {path}: " + ("is a folder" if path.is_dir()
+                                                   else f"folder {path.parent} does not exist"))
     log_bus = None
     bus_opts = cfg.bus
     if not wants_embedded_bus(cfg.bus):
@@ -201,7 +214,15 @@ def preflight(cfg: RunConfig) -> Prepared:
             log_bus.shutdown()
         raise ConfigError(f"--out {out}: cannot write a results folder there: "
                           f"{_disk_text(exc)}") from exc
-    return Prepared(work, bus_opts, log_bus)
+    try:
+        bus_log = BusLog([work / "bus.blf", *cfg.logs], lockstep=cfg.clock == "lockstep",
+                         channel=channel_name(bus_opts.interface, bus_opts.channel))
+    except OSError as exc:
+        if log_bus is not None:
+            log_bus.shutdown()
+        shutil.rmtree(work, ignore_errors=True)
+        raise ConfigError(f"a bus log cannot be written: {_disk_text(exc)}") from exc
+    return Prepared(work, bus_opts, log_bus, bus_log)
 
 
 def publish(work: Path, out: Path) -> None:
@@ -233,7 +254,7 @@ def run(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
     bus_opts = prep.bus_opts
     ecu = plant = None
     notifier = None
-    blf: _SafeListener | None = None
+    blf = _SafeListener(prep.bus_log)
     progress = _SyncProgress()
     error: str | None = None
     ecu_code: int | None = 0
@@ -248,7 +269,6 @@ def run(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
             where = f"; URL also in {work / 'bus.url'} while it runs" if embedded else ""
             print(f"bus: {join} (lcacc monitor {join}; lcacc inject {join} ...{where})",
                   file=sys.stderr)
-        blf = _SafeListener(can.BLFWriter(work / "bus.blf"))
         notifier = can.Notifier(log_bus, [blf, progress], timeout=0.05)  # quick stop()
         # the secret URL goes to the nodes in their environment (private to the user), not in
         # their argv (which every local user can read in /proc/PID/cmdline)
@@ -286,7 +306,10 @@ def run(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
                            STOP_TIMEOUT_S if stop.is_set() else FINISH_TIMEOUT_S)
         ecu_code = codes.get("ecu", 0)
         if notifier is not None:
-            notifier.stop()
+            _drain(progress, 1.0 if stop.is_set() else DRAIN_MAX_S)
+            notifier.stop()  # stops the bus logs too
+        else:
+            blf.stop()
         if log_bus is not None:
             log_bus.shutdown()
         if embedded:
@@ -298,8 +321,8 @@ def run(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
         error = f"ecu: {describe_exit(ecu_code)} at shutdown\n{ecu.tail() if ecu else ''}"
     if error is not None and not error.startswith("disk full") and _disk_full(work):
         error = f"disk full in {work.parent} ({error.splitlines()[0]})"
-    if blf is not None and blf.error and not interrupted:
-        error = (error + "\n" if error else "") + f"bus.blf incomplete: {blf.error}"
+    if blf.error and not interrupted:
+        error = (error + "\n" if error else "") + f"bus log incomplete: {blf.error}"
     wall = time.monotonic() - started
     summary = build_summary(cfg, bus_opts, work, wall, progress.frames, error)
     summary["interrupted"] = interrupted
@@ -320,6 +343,16 @@ def run(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
         summary["error"] = error
         code = code if interrupted else 1
     return RunResult(summary, code, error)
+
+
+def _drain(progress: _SyncProgress, max_s: float, quiet_s: float = 0.2) -> None:
+    """Let the logger catch up with the frames still queued on its bus (a loaded machine lags
+    by hundreds of frames): wait until none arrived for ``quiet_s``, at most ``max_s``."""
+    end = time.monotonic() + max_s
+    seen = -1
+    while seen != progress.frames and time.monotonic() < end:
+        seen = progress.frames
+        time.sleep(quiet_s)
 
 
 def stop_nodes(nodes: list[Node], timeout_s: float = STOP_TIMEOUT_S) -> dict[str, int]:

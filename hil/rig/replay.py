@@ -1,0 +1,234 @@
+"""`lcacc replay`: a recorded drive's inputs through a fresh ECU, its commands diffed.
+
+openpilot's process_replay idea on a CAN log: the frames the ECU consumes (sensor, V2V, host,
+camera, driver frames and, in lock-step, HIL_SYNC) are fed in log order through an
+:class:`lcacc_ecu.node.EcuNode` in this process - the node's own cycle, supervision and clock,
+not a copy - and the ECU_CMD/ECU_STATUS it sends are compared signal by signal with the
+recorded ones (their E2E CRC and alive counter excluded: the counter's phase depends on how
+many cycles the recorded ECU ran before the log began).
+
+Two ways to cut the log into ECU cycles:
+
+- lock-step (the log has genuine HIL_SYNC frames): the node's :class:`LockstepClock` reads
+  the log as its bus, one cycle per sync; the recorded answer to sync k is the ECU_CMD/
+  ECU_STATUS between sync k and sync k+1. The comparison is exact.
+- real time (no sync: a real-time run or a foreign peer): one cycle per recorded ECU_CMD, at
+  its timestamp, on the frames logged since the previous one. Reception times inside a cycle
+  are the log's, so the result is as close as the log's timestamps are to what the ECU saw:
+  use ``--tolerance``.
+
+Frames with the ECU's own IDs are never fed (the log cannot tell a spoofer from the ECU).
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import can
+
+from lcacc_ecu.can.contract import ECU_CONSUMED, message_id, sync_decoder
+from lcacc_ecu.can.dbc import load_database
+from lcacc_ecu.clock import LockstepClock, Tick
+from lcacc_ecu.core.params import Params
+from lcacc_ecu.node import EcuNode
+
+COMPARED = ("ECU_CMD", "ECU_STATUS")
+E2E_SIGNALS = frozenset({"CRC", "COUNTER"})
+
+
+class ReplayError(ValueError):
+    """The log cannot be replayed (unreadable, unknown format, no ECU commands in it)."""
+
+
+def read_log(path: Path) -> list[can.Message]:
+    """Every frame of a log python-can reads (.blf .asc .log .trc .csv .mf4, text also .gz)."""
+    if not path.is_file():
+        raise ReplayError(f"{path}: no such file")
+    try:
+        with can.LogReader(path) as reader:
+            return [m for m in reader if not (m.is_error_frame or m.is_remote_frame)]
+    except Exception as exc:  # unknown suffix, corrupt file: each reader raises its own kinds
+        raise ReplayError(f"{path}: not a readable CAN log ({type(exc).__name__}: {exc})") from exc
+
+
+@dataclass
+class Cycle:
+    """One ECU cycle: its time and the recorded and replayed frames per compared message."""
+
+    t_s: float
+    recorded: dict[str, can.Message] = field(default_factory=dict)
+    replayed: dict[str, can.Message] = field(default_factory=dict)
+
+
+class _LogBus:
+    """The log as the ECU's bus: ``recv`` returns the consumed frames in order, ``send``
+    files the ECU's frames under the current cycle. Sets ``stop`` at the end of the log."""
+
+    def __init__(self, frames: list[can.Message], stop: threading.Event,
+                 cycles: list[Cycle]) -> None:
+        self._frames: Iterator[can.Message] = iter(frames)
+        self._stop = stop
+        self._cycles = cycles
+        self._names = {message_id(n): n for n in COMPARED}
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        msg = next(self._frames, None)
+        if msg is None:
+            self._stop.set()
+        return msg
+
+    def send(self, msg: can.Message) -> None:
+        name = self._names.get(msg.arbitration_id)
+        if name is not None and self._cycles:
+            self._cycles[-1].replayed.setdefault(name, msg)
+
+    def shutdown(self) -> None:
+        pass
+
+
+def _split(frames: list[can.Message]) -> tuple[list[can.Message], list[Cycle], bool]:
+    """The frames to feed, the recorded cycles (without replayed frames yet), lock-step?
+
+    Lock-step: an ECU_CMD belongs to the cycle of the sync its STEP echoes (the plant goes on
+    as soon as it has the command, so the ECU_STATUS sent right after it may land after the
+    next sync); an ECU_STATUS to the cycle of the ECU_CMD before it (one sender keeps order).
+    """
+    consumed = {message_id(n) for n in ECU_CONSUMED}
+    compared = {message_id(n): n for n in COMPARED}
+    sync_id = message_id("HIL_SYNC")
+    decode = sync_decoder()
+    feed = [m for m in frames if m.arbitration_id in consumed and not m.is_extended_id]
+    lockstep = any(decode(m) is not None for m in feed if m.arbitration_id == sync_id)
+    cmd = load_database().get_message_by_name("ECU_CMD")
+    cycles: list[Cycle] = []
+    steps: list[int] = []
+    last_cmd: Cycle | None = None
+    decode = sync_decoder()
+    for m in frames:
+        if m.is_extended_id:
+            continue
+        if lockstep and m.arbitration_id == sync_id:
+            sync = decode(m)
+            if sync is not None:
+                cycles.append(Cycle(sync[1]))
+                steps.append(sync[0] % 65536)
+            continue
+        name = compared.get(m.arbitration_id)
+        if name is None:
+            continue
+        if name == "ECU_CMD":
+            last_cmd = None
+            if not lockstep:
+                cycles.append(Cycle(m.timestamp))
+                last_cmd = cycles[-1]
+            else:
+                try:
+                    step = cmd.decode(bytes(m.data), decode_choices=False)["STEP"]
+                except Exception:  # a malformed command answers no step
+                    continue
+                for i in range(len(cycles) - 1, max(-1, len(cycles) - 4), -1):
+                    if steps[i] == step:
+                        last_cmd = cycles[i]
+                        break
+        if last_cmd is not None:
+            last_cmd.recorded.setdefault(name, m)
+    return feed, cycles, lockstep
+
+
+def replay(frames: list[can.Message], params: Params) -> tuple[list[Cycle], bool]:
+    """Feed ``frames`` through a fresh ECU; the cycles with recorded and replayed frames."""
+    feed, recorded, lockstep = _split(frames)
+    if not any(c.recorded for c in recorded):
+        raise ReplayError("no ECU_CMD/ECU_STATUS in the log: nothing to compare")
+    if not feed:
+        raise ReplayError("no frame the ECU consumes in the log: nothing to replay")
+    stop = threading.Event()
+    cycles: list[Cycle] = []
+    bus = _LogBus(feed, stop, cycles)
+    if lockstep:
+        clock = LockstepClock(sync_decoder(), params.timing.T, master_timeout_s=math.inf)
+        node = EcuNode(bus, params, clock)  # type: ignore[arg-type]
+        original = node.cycle
+
+        def cycle(tick: Tick) -> None:
+            cycles.append(Cycle(tick.t_s))
+            original(tick)
+
+        node.cycle = cycle  # type: ignore[method-assign]
+        node.run(stop)
+        # the n-th sync's recorded answer against the n-th replayed cycle
+        for rec, rep in zip(recorded, cycles, strict=False):
+            rec.replayed = rep.replayed
+        return recorded[:len(cycles)], True
+    node = EcuNode(bus, params, clock=None)  # type: ignore[arg-type]
+    t0 = frames[0].timestamp
+    pending = iter(feed)
+    nxt = next(pending, None)
+    for i, rec in enumerate(recorded):
+        batch = []
+        while nxt is not None and nxt.timestamp <= rec.t_s:
+            batch.append((nxt, nxt.timestamp - t0))
+            nxt = next(pending, None)
+        cycles.append(Cycle(rec.t_s - t0))
+        node.cycle(Tick(i + 1, rec.t_s - t0, batch))
+        rec.replayed = cycles[-1].replayed
+        rec.t_s -= t0
+    return recorded, False
+
+
+def diff(cycles: list[Cycle], tolerance: float = 0.0) -> dict[str, Any]:
+    """{cycles, commands_compared, commands_identical, max_abs_diff, first_divergence}."""
+    db = load_database()
+    messages = {n: db.get_message_by_name(n) for n in COMPARED}
+    max_abs: dict[str, float] = {}
+    compared = identical = missing = 0
+    first: dict[str, Any] | None = None
+    for c in cycles:
+        for name, msg in messages.items():
+            rec, rep = c.recorded.get(name), c.replayed.get(name)
+            if rec is None and rep is None:
+                continue
+            if rec is None or rep is None:
+                missing += 1
+                if first is None:
+                    first = {"t_s": round(c.t_s, 6), "signal": name,
+                             "recorded": None if rec is None else "frame",
+                             "replayed": None if rep is None else "frame"}
+                continue
+            compared += 1
+            a = msg.decode(bytes(rec.data), decode_choices=False)
+            b = msg.decode(bytes(rep.data), decode_choices=False)
+            same = True
+            for sig, va in a.items():
+                if sig in E2E_SIGNALS:
+                    continue
+                d = abs(float(b[sig]) - float(va))
+                key = f"{name}.{sig}"
+                max_abs[key] = max(max_abs.get(key, 0.0), d)
+                if d > tolerance:
+                    same = False
+                    if first is None:
+                        first = {"t_s": round(c.t_s, 6), "signal": key,
+                                 "recorded": va, "replayed": b[sig]}
+            identical += same
+    return {
+        "cycles": len(cycles),
+        "commands_compared": compared,
+        "commands_identical": identical,
+        "commands_missing": missing,
+        "tolerance": tolerance,
+        "max_abs_diff": {k: round(v, 9) for k, v in sorted(max_abs.items())},
+        "first_divergence": first,
+        "identical": first is None,
+    }
+
+
+def replay_log(path: Path, params: Params, tolerance: float = 0.0) -> dict[str, Any]:
+    """Read, replay and diff one log; raises :class:`ReplayError` for an unusable log."""
+    cycles, lockstep = replay(read_log(path), params)
+    return {"log": str(path), "lockstep": lockstep, **diff(cycles, tolerance)}
