@@ -1,7 +1,20 @@
-"""Regenerate the golden lock-step traces that tests/integration/test_golden_traces.py pins.
+"""Regenerate the golden lock-step references that the integration tests pin.
 
-Run it only for a deliberate behaviour change (a controller or plant change), and say in the
-commit why the traces moved:  python tools/update_golden.py [NAME ...]
+Per scenario (s1, s2) one lock-step run on the embedded bus gives both references:
+
+- ``tests/data/golden/NAME.trace.csv.gz``: the closed-loop trace, pinned byte for byte by
+  tests/integration/test_golden_traces.py;
+- ``tests/data/golden/NAME.bus.log.gz``: the run's bus log (candump format, simulated time)
+  reduced to what the ECU consumes and its ECU_CMD/ECU_STATUS, pinned by
+  tests/integration/test_golden_logs.py: `lcacc replay` of it must be identical.
+
+Run it only for a deliberate behaviour change (a controller or plant change):
+
+    python tools/update_golden.py [NAME ...]
+
+Before overwriting, it replays the old reference log through the current ECU and prints the
+diff summary (commands identical, largest difference per signal, first divergence): put that
+summary and why the behaviour changed into the commit message.
 """
 
 from __future__ import annotations
@@ -12,8 +25,19 @@ import sys
 import tempfile
 from pathlib import Path
 
-GOLDEN = Path(__file__).resolve().parent.parent / "tests" / "data" / "golden"
+import can
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from hil.rig.replay import ReplayError, replay_log  # noqa: E402
+from lcacc_ecu.can.contract import ECU_CONSUMED, message_id  # noqa: E402
+from lcacc_ecu.core.params import Params  # noqa: E402
+
+GOLDEN = ROOT / "tests" / "data" / "golden"
 SCENARIOS = ("s1", "s2")
+#: What the reference log keeps: the ECU's inputs and the commands replay compares.
+LOG_IDS = frozenset(message_id(n) for n in (*ECU_CONSUMED, "ECU_CMD", "ECU_STATUS"))
 
 
 def record(name: str, out: Path) -> bytes:
@@ -23,14 +47,51 @@ def record(name: str, out: Path) -> bytes:
     return (out / "trace.csv").read_bytes()
 
 
+def reference_log(blf: Path, dest: Path) -> int:
+    """Write the reduced candump log of ``blf`` to ``dest`` (gzip without a timestamp, so
+    the same frames give the same bytes); returns the number of frames kept."""
+    kept = 0
+    with can.BLFReader(blf) as reader, gzip.GzipFile(dest, "wb", mtime=0) as gz:
+        import io
+
+        text = io.TextIOWrapper(gz, encoding="ascii", newline="\n")
+        writer = can.CanutilsLogWriter(text)
+        for msg in reader:
+            if msg.arbitration_id in LOG_IDS and not msg.is_extended_id:
+                writer.on_message_received(msg)
+                kept += 1
+        text.flush()
+        text.detach()
+    return kept
+
+
+def summary(result: dict) -> str:
+    """One paragraph of a replay diff, for the commit message."""
+    diffs = ", ".join(f"{k} {v:g}" for k, v in result["max_abs_diff"].items() if v) or "none"
+    first = result["first_divergence"]
+    where = (f"; first divergence at t = {first['t_s']} s: {first['signal']} "
+             f"{first['recorded']} -> {first['replayed']}") if first else ""
+    return (f"{result['commands_identical']}/{result['commands_compared']} commands identical, "
+            f"{result['commands_missing']} missing; max |diff|: {diffs}{where}")
+
+
 def main(names: list[str]) -> None:
     GOLDEN.mkdir(parents=True, exist_ok=True)
     for name in names or SCENARIOS:
+        old_log = GOLDEN / f"{name}.bus.log.gz"
+        if old_log.exists():
+            try:
+                print(f"{name}: old reference log replayed through the current ECU: "
+                      f"{summary(replay_log(old_log, Params()))}")
+            except ReplayError as exc:
+                print(f"{name}: old reference log unusable: {exc}")
         with tempfile.TemporaryDirectory() as tmp:
             data = record(name, Path(tmp))
+            kept = reference_log(Path(tmp) / "bus.blf", old_log)
         (GOLDEN / f"{name}.trace.csv.gz").write_bytes(gzip.compress(data, mtime=0))
         rows = data.count(b"\n") - 1
-        print(f"{name}: {len(data)} bytes, {rows} rows")
+        print(f"{name}: trace {len(data)} bytes, {rows} rows; bus log {kept} frames, "
+              f"{old_log.stat().st_size} bytes gzipped")
 
 
 if __name__ == "__main__":

@@ -22,11 +22,13 @@ decided by ID: no interface tells which process sent a frame.
 from __future__ import annotations
 
 import copy
+import gzip
 import importlib.util
 from collections.abc import Iterable
 from pathlib import Path
 
 import can
+from can.io.generic import TextIOMessageReader, TextIOMessageWriter
 
 from lcacc_ecu.can.contract import ECU_CONSUMED, message_id, sync_decoder
 
@@ -56,6 +58,31 @@ def log_format(path: Path) -> str:
     return fmt
 
 
+def open_writer(path: Path) -> can.Listener:
+    """python-can's writer for ``path`` by its extension; ``NAME.x.asc.gz`` works too (python-can
+    alone takes a .gz name with exactly two suffixes)."""
+    fmt = log_format(path)
+    if path.suffix.lower() != ".gz":
+        return can.Logger(path)
+    from can.io.logger import MESSAGE_WRITERS
+
+    writer = MESSAGE_WRITERS[fmt]
+    return writer(file=gzip.open(path, "wt" if issubclass(writer, TextIOMessageWriter) else "wb"))
+
+
+def open_reader(path: Path) -> can.io.generic.MessageReader:
+    """python-can's reader for ``path`` by its extension, ``NAME.x.asc.gz`` included."""
+    if path.suffix.lower() != ".gz" or len(path.suffixes) == 2:
+        return can.LogReader(path)
+    from can.io.player import MESSAGE_READERS
+
+    fmt = path.suffixes[-2].lower()
+    if fmt not in MESSAGE_READERS:
+        raise ValueError(f"No read support for unknown log format {''.join(path.suffixes)}")
+    reader = MESSAGE_READERS[fmt]
+    return reader(gzip.open(path, "rt" if issubclass(reader, TextIOMessageReader) else "rb"))
+
+
 def channel_name(interface: str | None, channel: str | None) -> str:
     """The channel frames are logged on: the SocketCAN device, else ``can0``."""
     if interface == "socketcan" and channel:
@@ -70,7 +97,7 @@ class BusLog(can.Listener):
         self.writers: list[can.Listener] = []
         try:
             for path in paths:
-                self.writers.append(can.Logger(path))
+                self.writers.append(open_writer(path))
         except BaseException:
             self.stop()
             raise

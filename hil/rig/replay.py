@@ -31,6 +31,7 @@ from typing import Any
 
 import can
 
+from hil.rig.bus_log import open_reader
 from lcacc_ecu.can.contract import ECU_CONSUMED, message_id, sync_decoder
 from lcacc_ecu.can.dbc import load_database
 from lcacc_ecu.clock import LockstepClock, Tick
@@ -50,7 +51,7 @@ def read_log(path: Path) -> list[can.Message]:
     if not path.is_file():
         raise ReplayError(f"{path}: no such file")
     try:
-        with can.LogReader(path) as reader:
+        with open_reader(path) as reader:
             return [m for m in reader if not (m.is_error_frame or m.is_remote_frame)]
     except Exception as exc:  # unknown suffix, corrupt file: each reader raises its own kinds
         raise ReplayError(f"{path}: not a readable CAN log ({type(exc).__name__}: {exc})") from exc

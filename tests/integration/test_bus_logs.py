@@ -9,13 +9,13 @@ import json
 import can
 import pytest
 
-from hil.rig.bus_log import RIG_SENT
+from hil.rig.bus_log import RIG_SENT, log_format, open_reader
 from hil.rig.replay import ReplayError, replay_log
 from hil.trace import read_trace
 from lcacc_ecu.can.contract import message_id
 from lcacc_ecu.core.params import Params
 
-FORMATS = ["x.asc", "x.log", "x.trc", "x.csv", "x.asc.gz"]
+FORMATS = ["x.asc", "x.log", "x.trc", "x.csv", "x.asc.gz", "x.run.log.gz"]
 if importlib.util.find_spec("asammdf") is not None:
     FORMATS.append("x.mf4")
 DIRECTION = (".blf", ".asc", ".log", ".trc", ".mf4")  # formats with a Tx/Rx field
@@ -33,7 +33,7 @@ def logged(cli, tmp_path_factory):
 
 
 def frames(path):
-    with can.LogReader(path) as reader:
+    with open_reader(path) as reader:
         return list(reader)
 
 
@@ -67,7 +67,7 @@ def test_every_format_holds_the_same_frames_with_channel_and_direction(logged):
     for path in paths:
         msgs = frames(path)
         assert [(m.arbitration_id, bytes(m.data)) for m in msgs] == ref, path.name
-        fmt = path.suffixes[0]
+        fmt = log_format(path)
         if fmt in DIRECTION:
             assert all(m.is_rx == (m.arbitration_id not in RIG_SENT) for m in msgs), path.name
             assert any(m.arbitration_id == ecu_cmd and m.is_rx for m in msgs)
