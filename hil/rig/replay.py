@@ -36,7 +36,7 @@ from lcacc_ecu.can.contract import ECU_CONSUMED, message_id, sync_decoder
 from lcacc_ecu.can.dbc import load_database
 from lcacc_ecu.clock import LockstepClock, Tick
 from lcacc_ecu.core.params import Params
-from lcacc_ecu.node import EcuNode
+from lcacc_ecu.node import UNSYNCED_STEP, EcuNode
 
 COMPARED = ("ECU_CMD", "ECU_STATUS")
 E2E_SIGNALS = frozenset({"CRC", "COUNTER"})
@@ -92,6 +92,14 @@ class _LogBus:
         pass
 
 
+def _step(cmd: Any, msg: can.Message) -> int | None:
+    """ECU_CMD.STEP of ``msg``; None for a malformed frame."""
+    try:
+        return int(cmd.decode(bytes(msg.data), decode_choices=False)["STEP"])
+    except Exception:
+        return None
+
+
 def _split(frames: list[can.Message]) -> tuple[list[can.Message], list[Cycle], bool]:
     """The frames to feed, the recorded cycles (without replayed frames yet), lock-step?
 
@@ -104,8 +112,12 @@ def _split(frames: list[can.Message]) -> tuple[list[can.Message], list[Cycle], b
     sync_id = message_id("HIL_SYNC")
     decode = sync_decoder()
     feed = [m for m in frames if m.arbitration_id in consumed and not m.is_extended_id]
-    lockstep = any(decode(m) is not None for m in feed if m.arbitration_id == sync_id)
     cmd = load_database().get_message_by_name("ECU_CMD")
+    # lock-step: the log has genuine syncs and the recorded ECU answered them (a real-time
+    # plant sends syncs too, a real-time ECU answers no step)
+    lockstep = any(decode(m) is not None for m in feed if m.arbitration_id == sync_id) and any(
+        _step(cmd, m) not in (None, UNSYNCED_STEP) for m in frames
+        if m.arbitration_id == cmd.frame_id and not m.is_extended_id)
     cycles: list[Cycle] = []
     steps: list[int] = []
     last_cmd: Cycle | None = None
@@ -128,10 +140,7 @@ def _split(frames: list[can.Message]) -> tuple[list[can.Message], list[Cycle], b
                 cycles.append(Cycle(m.timestamp))
                 last_cmd = cycles[-1]
             else:
-                try:
-                    step = cmd.decode(bytes(m.data), decode_choices=False)["STEP"]
-                except Exception:  # a malformed command answers no step
-                    continue
+                step = _step(cmd, m)
                 for i in range(len(cycles) - 1, max(-1, len(cycles) - 4), -1):
                     if steps[i] == step:
                         last_cmd = cycles[i]
