@@ -54,3 +54,19 @@ def test_injected_set_speed_reaches_the_driver_inputs_on_the_bus(cli, tmp_path):
     # SI on the bus (HIL_INJECT.VALUE in m/s, 0.01 resolution): km/h only at the CLI
     assert [i[1] for i in injections] == ["set_speed"]
     assert injections[0][2] == pytest.approx(110 / 3.6, abs=0.005)
+
+
+def test_send_puts_raw_frames_on_the_bus_at_the_period(cli):
+    with EmbeddedBus() as eb:
+        bus = eb.local_bus()
+        try:
+            proc = cli("send", "-i", "remote", "-c", eb.url, "123#DEADBEEF", "--count", "3",
+                       "--period", "20")
+            assert proc.returncode == 0, proc.stderr
+            got = [bus.recv(2.0) for _ in range(3)]
+        finally:
+            bus.shutdown()
+    assert [(m.arbitration_id, bytes(m.data)) for m in got] == [(0x123, b"\xde\xad\xbe\xef")] * 3
+    assert got[2].timestamp - got[0].timestamp >= 0.035  # two periods of 20 ms, on deadlines
+    bad = cli("send", "-i", "remote", "-c", "ws://127.0.0.1:9/x", "12#00")
+    assert bad.returncode == 2 and "3 hex digits" in bad.stderr
