@@ -1,0 +1,113 @@
+"""The DBC with the field's other tools: every signal commented, the attributes canmatrix's
+exporters expect, conversion to ARXML/KCD/JSON/XLSX/FIBEX, KCD and JSON decode-identical."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cantools
+import pytest
+
+from lcacc_ecu.can.dbc import DBC_PATH, load_database
+
+GOLDEN_LOG = Path(__file__).resolve().parents[1] / "data" / "golden" / "s1.bus.log.gz"
+
+
+def test_every_signal_and_message_has_a_comment():
+    db = load_database()
+    missing = [f"{m.name}.{s.name}" for m in db.messages for s in m.signals if not s.comment]
+    assert missing == []
+    assert all(m.comment for m in db.messages)
+
+
+def test_the_attributes_exporters_read_are_defined():
+    db = cantools.database.load_file(str(DBC_PATH), strict=True)
+    defs = db.dbc.attribute_definitions
+    for name in ("GenMsgCycleTime", "GenMsgDelayTime", "GenMsgStartDelayTime",
+                 "GenMsgSendType", "GenSigStartValue"):
+        assert name in defs, name
+        assert defs[name].default_value is not None, name
+    assert defs["GenSigStartValue"].kind == "SG_"
+
+
+def sample_frames() -> list:
+    """Real frames of every message kind: the s1 reference log, one per distinct payload, and
+    the four ECU_DIAG pages (the reference log leaves ECU_DIAG out)."""
+    from hil.rig.replay import read_log
+    from lcacc_ecu.can.contract import Contract, EcuDiagnostics
+
+    diag = EcuDiagnostics(compute_time_us=812, lateness_us=35, deadline_misses=2,
+                          rejected={"crc": 3, "counter": 1, "dlc": 0, "range": 4, "timeout": 1,
+                                    "unknown": 9},
+                          input_valid_mask=0xFFF, lost_frames=5, spoofed=1,
+                          implausible_mask=0x21, e2e_trips=2, sync_ignored=7)
+    seen, out = set(), []
+    for m in [*read_log(GOLDEN_LOG), *Contract().encode_diag(diag)]:
+        key = (m.arbitration_id, bytes(m.data))
+        if key not in seen:
+            seen.add(key)
+            out.append(m)
+    return out
+
+
+@pytest.fixture(scope="module")
+def matrix():
+    formats = pytest.importorskip("canmatrix.formats")
+    return formats, formats.loadp_flat(str(DBC_PATH))
+
+
+@pytest.mark.parametrize("ext", ["arxml", "kcd", "json", "xlsx", "xml"])  # xml: FIBEX
+def test_canmatrix_exports_without_error(matrix, tmp_path, ext):
+    formats, db = matrix
+    out = tmp_path / f"lcacc.{ext}"
+    formats.dumpp({"": db}, str(out))
+    assert out.stat().st_size > 1000
+
+
+def round_trip(matrix, tmp_path, ext: str) -> cantools.database.Database:
+    """DBC -> canmatrix -> ``ext`` -> canmatrix -> DBC -> cantools. JSON with canconvert's
+    --jsonExportAll: the default JSON export leaves out multiplexing, ranges and cycle times."""
+    formats, db = matrix
+    there = tmp_path / f"lcacc.{ext}"
+    formats.dumpp({"": db}, str(there), jsonExportAll=True)
+    back = tmp_path / "back.dbc"
+    formats.dumpp({"": formats.loadp_flat(str(there))}, str(back))
+    return cantools.database.load_file(str(back), strict=False)
+
+
+def assert_decode_identical(trip: cantools.database.Database, names: set[str]) -> None:
+    orig = load_database()
+    frames = [m for m in sample_frames()
+              if orig.get_message_by_frame_id(m.arbitration_id).name in names]
+    assert {orig.get_message_by_frame_id(m.arbitration_id).name for m in frames} == names
+    for m in frames:
+        want = orig.decode_message(m.arbitration_id, bytes(m.data), decode_choices=False)
+        got = trip.decode_message(m.arbitration_id, bytes(m.data), decode_choices=False)
+        assert got == pytest.approx(want), hex(m.arbitration_id)
+    for name in names:  # the layout itself, not only the sampled values
+        a, b = orig.get_message_by_name(name), trip.get_message_by_name(name)
+        assert (b.frame_id, b.length, b.cycle_time) == (a.frame_id, a.length, a.cycle_time)
+        assert [(s.name, s.start, s.length, s.is_signed, s.scale, s.offset, s.multiplexer_ids)
+                for s in a.signals] == \
+            [(s.name, s.start, s.length, s.is_signed, s.scale, s.offset, s.multiplexer_ids)
+             for s in b.signals], name
+
+
+#: every message the s1 run sends (HIL_INJECT is not in its log)
+SENT = {m.name for m in load_database().messages} - {"HIL_INJECT"}
+
+
+def test_kcd_round_trip_decodes_identically(matrix, tmp_path):
+    assert_decode_identical(round_trip(matrix, tmp_path, "kcd"), SENT)
+
+
+def test_json_round_trip_decodes_identically(matrix, tmp_path):
+    assert_decode_identical(round_trip(matrix, tmp_path, "json"), SENT - {"ECU_DIAG"})
+
+
+@pytest.mark.xfail(strict=True, reason="canmatrix 1.2's JSON loader assigns Signal.multiplex "
+                   "without its setter (mux_val stays None) and skips value 0: ECU_DIAG comes "
+                   "back unmultiplexed (its JSON export is complete). Strict: passes once "
+                   "canmatrix is fixed - then fold ECU_DIAG into the test above.")
+def test_json_round_trip_keeps_the_multiplexed_pages(matrix, tmp_path):
+    assert_decode_identical(round_trip(matrix, tmp_path, "json"), {"ECU_DIAG"})
