@@ -387,3 +387,37 @@ def send_command(frame: str, bus_opts: BusOptions, count: int, period_ms: float)
     finally:
         bus.shutdown()
     click.echo(f"sent {sent} x {frame}", err=True)
+
+
+@main.command("calibrate")
+@click.argument("log", type=click.Path(path_type=Path))
+@click.option("--out", "out_path", type=click.Path(dir_okay=False, path_type=Path),
+              required=True, help="Parameter file to write ([vehicle] section; lcacc ecu "
+              "--params and lcacc run --params read it).")
+@params_option("TOML file of the ECU's parameters the drive was recorded with (the start "
+               "of the fit and the values kept).")
+@click.option("--json", "as_json", is_flag=True, help="Print the fit as one JSON object.")
+def calibrate_command(log: Path, out_path: Path, params_file: str | None, as_json: bool) -> None:
+    """Fit the ECU's inverse longitudinal model (torque curve scale, engine drag, brake gain,
+    rolling resistance) to the drive recorded in LOG (ECU_CMD + HOST_STATE) by least squares.
+
+    Exit 0 fitted, 2 unusable log.
+    """
+    import json
+
+    from hil.rig.calibrate import CalibrationError, calibrate_log, params_toml
+
+    params = _params(params_file)
+    check_writable(out_path, "--out")
+    try:
+        result = calibrate_log(log, params)
+    except CalibrationError as exc:
+        raise ConfigError(f"cannot calibrate from {exc}") from exc
+    out_path.write_text(params_toml(result.pop("vehicle"), log.name, result))
+    if as_json:
+        click.echo(json.dumps(result, indent=1))
+    else:
+        fitted = ", ".join(f"{k} {v:g}" for k, v in result["fitted"].items())
+        click.echo(f"{log}: {result['samples']} steps; rms acceleration error "
+                   f"{result['rms_error_before_mps2']} -> {result['rms_error_after_mps2']} m/s^2 "
+                   f"({fitted}) -> {out_path}")
