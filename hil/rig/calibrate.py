@@ -10,9 +10,10 @@ forward_accel`). Per step that is
 
 and scipy's least squares (soft-L1 loss: gear shifts and the brake's dead time are outliers,
 not signal) fits theta = (scale of the full-load torque curve, engine drag torque, brake gain,
-rolling-resistance coefficient) with the vehicle's mass, ratios and CdA kept: the forces are
-only known relative to the mass. Samples at standstill (< 1 m/s) or across a gear change are
-left out. The result is a parameter file ``lcacc ecu --params`` reads (section ``vehicle``).
+rolling-resistance coefficient, throttle progression exponent) with the vehicle's mass, ratios
+and CdA kept: the forces are only known relative to the mass. Samples at standstill (< 1 m/s)
+or across a gear change are left out. The result is a parameter file ``lcacc ecu --params``
+reads (section ``vehicle``).
 """
 
 from __future__ import annotations
@@ -33,7 +34,8 @@ from lcacc_ecu.core.params import Params, Vehicle
 
 MIN_SPEED_MPS = 1.0
 MIN_SAMPLES = 50
-FITTED = ("torque_scale", "engine_drag_torque_nm", "brake_gain_n_per_pa", "f_roll")
+FITTED = ("torque_scale", "engine_drag_torque_nm", "brake_gain_n_per_pa", "f_roll",
+          "throttle_exponent")
 
 
 class CalibrationError(ValueError):
@@ -85,10 +87,11 @@ def samples_from_log(path: Path) -> Samples:
 
 def vehicle_with(base: Vehicle, theta: np.ndarray) -> Vehicle:
     """``base`` with the fitted values ``theta`` (order of :data:`FITTED`)."""
-    scale, drag, brake, f_roll = (float(x) for x in theta)
+    scale, drag, brake, f_roll, exponent = (float(x) for x in theta)
     return dataclasses.replace(
         base, engine_max_torque_nm=tuple(t * scale for t in base.engine_max_torque_nm),
-        engine_drag_torque_nm=drag, brake_gain_n_per_pa=brake, f_roll=f_roll)
+        engine_drag_torque_nm=drag, brake_gain_n_per_pa=brake, f_roll=f_roll,
+        throttle_exponent=exponent)
 
 
 def predicted(v: Vehicle, s: Samples, lag: float) -> np.ndarray:
@@ -107,13 +110,14 @@ def calibrate(s: Samples, params: Params) -> dict[str, Any]:
     """Fit :data:`FITTED`; returns the fitted Vehicle and the fit errors before and after."""
     base = params.vehicle
     lag = 1.0 - math.exp(-params.timing.T / params.powertrain.T_g)
-    x0 = np.array([1.0, base.engine_drag_torque_nm, base.brake_gain_n_per_pa, base.f_roll])
-    scales = np.array([1.0, 10.0, 1e-3, 0.01])  # the solver works on order-one unknowns
+    x0 = np.array([1.0, base.engine_drag_torque_nm, base.brake_gain_n_per_pa, base.f_roll,
+                   base.throttle_exponent])
+    scales = np.array([1.0, 10.0, 1e-3, 0.01, 1.0])  # the solver works on order-one unknowns
 
     def residual(z: np.ndarray) -> np.ndarray:
         return predicted(vehicle_with(base, z * scales), s, lag) - s.accel_next_mps2
 
-    bounds = ([0.2, 0.0, 0.1, 0.0], [5.0, 20.0, 10.0, 5.0])
+    bounds = ([0.2, 0.0, 0.1, 0.0, 0.3], [5.0, 20.0, 10.0, 5.0, 4.0])
     fit = least_squares(residual, x0 / scales, bounds=bounds,
                         loss="soft_l1", f_scale=0.1)
     fitted = vehicle_with(base, fit.x * scales)
@@ -128,7 +132,8 @@ def calibrate(s: Samples, params: Params) -> dict[str, Any]:
         "fitted": {"torque_scale": round(float(fit.x[0]), 4),
                    "engine_drag_torque_nm": round(fitted.engine_drag_torque_nm, 3),
                    "brake_gain_n_per_pa": float(f"{fitted.brake_gain_n_per_pa:.5g}"),
-                   "f_roll": round(fitted.f_roll, 5)},
+                   "f_roll": round(fitted.f_roll, 5),
+                   "throttle_exponent": round(fitted.throttle_exponent, 4)},
         "converged": bool(fit.success),
     }
 
@@ -142,7 +147,8 @@ def params_toml(v: Vehicle, source: str, result: dict[str, Any]) -> str:
             f"engine_max_torque_nm = [{torque}]\n"
             f"engine_drag_torque_nm = {v.engine_drag_torque_nm:.6g}\n"
             f"brake_gain_n_per_pa = {v.brake_gain_n_per_pa:.6g}\n"
-            f"f_roll = {v.f_roll:.6g}\n")
+            f"f_roll = {v.f_roll:.6g}\n"
+            f"throttle_exponent = {v.throttle_exponent:.6g}\n")
 
 
 def calibrate_log(path: Path, params: Params) -> dict[str, Any]:

@@ -32,7 +32,7 @@ def synthetic_drive(truth, n: int = 600, seed: int = 1) -> Samples:
     model, with 0.02 m/s^2 of measurement noise."""
     rng = np.random.default_rng(seed)
     lag = 1.0 - math.exp(-0.05 / Params().powertrain.T_g)
-    throttle = np.where(rng.random(n) < 0.6, rng.uniform(0, 60, n), 0.0)
+    throttle = np.where(rng.random(n) < 0.6, rng.uniform(0, 90, n), 0.0)
     brake = np.where(throttle == 0, rng.uniform(0, 3e6, n), 0.0)
     speed = rng.uniform(5, 35, n)
     gear = np.clip(np.round(speed / 6), 1, 6)
@@ -45,13 +45,14 @@ def synthetic_drive(truth, n: int = 600, seed: int = 1) -> Samples:
 
 def test_the_fit_recovers_a_deviated_car():
     base = Params()
-    truth = vehicle_with(base.vehicle, np.array([0.75, 35.0, 1.1e-3, 0.016]))
+    truth = vehicle_with(base.vehicle, np.array([0.75, 35.0, 1.1e-3, 0.016, 1.2]))
     result = calibrate(synthetic_drive(truth), base)
     fit = result["fitted"]
     assert fit["torque_scale"] == pytest.approx(0.75, rel=0.03)
     assert fit["engine_drag_torque_nm"] == pytest.approx(35.0, rel=0.1)
     assert fit["brake_gain_n_per_pa"] == pytest.approx(1.1e-3, rel=0.03)
     assert fit["f_roll"] == pytest.approx(0.016, abs=0.003)
+    assert fit["throttle_exponent"] == pytest.approx(1.2, rel=0.05)
     assert result["rms_error_after_mps2"] < 0.025 < result["rms_error_before_mps2"]
     assert result["converged"]
 
@@ -79,12 +80,13 @@ def test_unusable_logs(tmp_path):
 
 def test_params_toml_round_trips(tmp_path):
     base = Params()
-    v = vehicle_with(base.vehicle, np.array([0.9, 20.0, 1.4e-3, 0.011]))
+    v = vehicle_with(base.vehicle, np.array([0.9, 20.0, 1.4e-3, 0.011, 1.3]))
     path = tmp_path / "v.toml"
     path.write_text(params_toml(v, "x.blf", {"samples": 1, "rms_error_before_mps2": 0.1,
                                              "rms_error_after_mps2": 0.05}))
     got = load_params(path).vehicle
     assert got.engine_drag_torque_nm == pytest.approx(20.0)
     assert got.brake_gain_n_per_pa == pytest.approx(1.4e-3)
+    assert got.throttle_exponent == pytest.approx(1.3)
     want = tuple(round(0.9 * t) for t in base.vehicle.engine_max_torque_nm)
     assert got.engine_max_torque_nm == want
