@@ -421,3 +421,46 @@ def calibrate_command(log: Path, out_path: Path, params_file: str | None, as_jso
         click.echo(f"{log}: {result['samples']} steps; rms acceleration error "
                    f"{result['rms_error_before_mps2']} -> {result['rms_error_after_mps2']} m/s^2 "
                    f"({fitted}) -> {out_path}")
+
+
+@main.command("bus")
+@click.option("--url-dir", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Also write the URL to DIR/bus.url (mode 0600) for the other commands.")
+@click.option("--log", "logs", multiple=True, type=click.Path(dir_okay=False, path_type=Path),
+              help="Log the bus to this file (repeatable; formats as lcacc run --log).")
+@click.option("--clock", type=click.Choice(CLOCKS), default="realtime", show_default=True,
+              help="Log timestamps: wall time, or the SIM_TIME of HIL_SYNC frames (lockstep).")
+def bus_command(url_dir: Path | None, logs: tuple[Path, ...], clock: str) -> None:
+    """Run the embedded loopback bus on its own (as `lcacc run` does), until Ctrl-C.
+
+    Prints the URL (it carries the bus's secret) on stdout; every node, tool or foreign peer
+    joins with python-can's remote interface: -i remote -c URL.
+    """
+    import can
+
+    from hil.rig.bus_log import BusLog, LogFormatError, log_format
+    from hil.rig.bus_server import EmbeddedBus
+
+    for path in logs:
+        try:
+            log_format(path)
+        except LogFormatError as exc:
+            raise ConfigError(str(exc)) from exc
+    stop = stop_on_signals()
+    bus_log = BusLog(logs, lockstep=clock == "lockstep") if logs else None
+    if url_dir is not None and not url_dir.is_dir():
+        raise ConfigError(f"--url-dir {url_dir}: no such folder")
+    with EmbeddedBus() as embedded:
+        if url_dir is not None:
+            embedded.write_url(url_dir)
+        local = embedded.local_bus()
+        notifier = can.Notifier(local, [bus_log], timeout=0.05) if bus_log else None
+        click.echo(embedded.url)
+        click.echo(f"bus: -i remote -c {embedded.url} (Ctrl-C ends it)", err=True)
+        sys.stdout.flush()
+        try:
+            stop.wait()
+        finally:
+            if notifier is not None:
+                notifier.stop()
+            local.shutdown()

@@ -12,10 +12,13 @@ Two ways to cut the log into ECU cycles:
 - lock-step (the log has genuine HIL_SYNC frames): the node's :class:`LockstepClock` reads
   the log as its bus, one cycle per sync; the recorded answer to sync k is the ECU_CMD/
   ECU_STATUS between sync k and sync k+1. The comparison is exact.
-- real time (no sync: a real-time run or a foreign peer): one cycle per recorded ECU_CMD, at
-  its timestamp, on the frames logged since the previous one. Reception times inside a cycle
-  are the log's, so the result is as close as the log's timestamps are to what the ECU saw:
-  use ``--tolerance``.
+- real time (no answered sync: a real-time run or a foreign peer): one cycle per recorded
+  ECU_CMD, at its timestamp, on the frames logged since the previous one. Reception times are
+  the logger's, not the ECU's: a frame that reached the ECU just after its deadline but
+  before it sent the command sits in the wrong cycle, and the cycle times carry the
+  commands' jitter (compute time, bus latency). A real-time replay is close, not guaranteed
+  exact: on a quiet machine a foreign peer's session replayed identically (200/200), on a
+  loaded one half the commands differed slightly; use ``--tolerance``.
 
 Frames with the ECU's own IDs are never fed (the log cannot tell a spoofer from the ECU).
 """
