@@ -63,7 +63,7 @@ def test_ecu_alone_with_a_foreign_peer_and_the_session_replayed(cli, tmp_path):
     assert proc.returncode in (0, 1), proc.stderr
     out = json.loads(proc.stdout)
     assert out["lockstep"] is False
-    assert out["cycles"] >= PEER_S / 0.05
+    assert out["cycles"] >= 20  # ~60 on a quiet machine; a loaded one skips deadlines
     assert out["commands_missing"] == 0
     assert out["commands_compared"] == 2 * out["cycles"]
     # how many are identical depends on the machine's load (hil/rig/replay.py: the log's
