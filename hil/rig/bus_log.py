@@ -21,7 +21,6 @@ decided by ID: no interface tells which process sent a frame.
 
 from __future__ import annotations
 
-import copy
 import gzip
 import importlib.util
 from collections.abc import Iterable
@@ -108,7 +107,9 @@ class BusLog(can.Listener):
         self._sync_t: float | None = None  # simulated time of the last genuine sync
 
     def on_message_received(self, msg: can.Message) -> None:
-        out = copy.copy(msg)
+        # restamped in place, not copied (a copy costs more than the BLF write): the other
+        # listeners of the launcher's notifier read only IDs and payloads
+        out = msg
         out.channel = self.channel
         out.is_rx = msg.arbitration_id not in RIG_SENT or msg.is_extended_id
         if not self.lockstep:
