@@ -105,9 +105,10 @@ def test_json_round_trip_decodes_identically(matrix, tmp_path):
     assert_decode_identical(round_trip(matrix, tmp_path, "json"), SENT - {"ECU_DIAG"})
 
 
-@pytest.mark.xfail(strict=True, reason="canmatrix 1.2's JSON loader assigns Signal.multiplex "
-                   "without its setter (mux_val stays None) and skips value 0: ECU_DIAG comes "
-                   "back unmultiplexed (its JSON export is complete). Strict: passes once "
-                   "canmatrix is fixed - then fold ECU_DIAG into the test above.")
+@pytest.mark.xfail(strict=True, reason="canmatrix's JSON loader (1.2, 1.3.3) assigns "
+                   "Signal.multiplex without its setter (mux_val stays None) and skips "
+                   "value 0: ECU_DIAG comes back unmultiplexed (its JSON export is "
+                   "complete). Strict: passes once canmatrix is fixed - then fold ECU_DIAG "
+                   "into the test above.")
 def test_json_round_trip_keeps_the_multiplexed_pages(matrix, tmp_path):
     assert_decode_identical(round_trip(matrix, tmp_path, "json"), {"ECU_DIAG"})
