@@ -306,7 +306,8 @@ def run(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
                            STOP_TIMEOUT_S if stop.is_set() else FINISH_TIMEOUT_S)
         ecu_code = codes.get("ecu", 0)
         if notifier is not None:
-            _drain(progress, 1.0 if stop.is_set() else DRAIN_MAX_S)
+            if not stop.is_set():  # interrupted: stop now (< 3 s), the log may miss the tail
+                _drain(progress, DRAIN_MAX_S)
             notifier.stop()  # stops the bus logs too
         else:
             blf.stop()
