@@ -105,15 +105,19 @@ def scenarios_command() -> None:
             "the embedded bus two below", min_priority=3)
 @click.option("--inproc", is_flag=True, help="Plant and ECU in this one process on a python-can "
               "virtual bus, lock-step (same trace as two processes, no start-up cost).")
+@click.option("--log", "logs", multiple=True, type=click.Path(dir_okay=False, path_type=Path),
+              help="Also log the bus to this file (repeatable); format from the extension: "
+              ".blf .asc .log .trc .csv (text ones also .gz), .mf4 with the [mf4] extra.")
 def run_command(scenario: str, bus_opts: BusOptions, controller: str, clock: str,
                 out_dir: Path | None, params_file: str | None, solver: str | None,
                 quiet: bool, lockstep_timeout: float, state_dir: Path | None,
-                rt_request, inproc: bool) -> None:
+                rt_request, inproc: bool, logs: tuple[Path, ...]) -> None:
     """Run SCENARIO (a built-in name or a TOML file) with the ECU and plant as processes.
 
     Writes bus.blf, trace.csv and summary.json to the results folder (moved into place at the
-    end: the previous results stay until then). Exit 0 passed, 1 failed, 2 configuration
-    error, 130/143 interrupted by SIGINT/SIGTERM (summary.json says how far it got).
+    end: the previous results stay until then). Bus logs are stamped in simulated time in
+    lock-step (HIL_SYNC.SIM_TIME), in wall time in real time. Exit 0 passed, 1 failed,
+    2 configuration error, 130/143 interrupted by SIGINT/SIGTERM (summary.json says how far it got).
     """
     from hil.rig.launcher import RunConfig, run
     from lcacc_ecu.rt import FIX_HINT
@@ -124,7 +128,7 @@ def run_command(scenario: str, bus_opts: BusOptions, controller: str, clock: str
     out = out_dir or Path("out") / f"{sc.name}-{controller}"
     cfg = RunConfig(sc, scenario, controller, clock, bus_opts, out, params_file, solver,
                     progress=not quiet, lockstep_timeout_s=lockstep_timeout, rt=rt_request,
-                    state_dir=state_dir)
+                    state_dir=state_dir, logs=logs)
     if inproc:
         from hil.rig.inproc import run_inproc
 
@@ -390,3 +394,159 @@ def compare_command(scenario: str, bus_opts: BusOptions, clock: str, out_dir: Pa
     click.echo(claims_table(result.comparison["claims"]))
     click.echo(f"{sc.name}: comparison -> {out / 'report.md'}")
     sys.exit(result.exit_code)
+
+
+@main.command("replay")
+@click.argument("log", type=click.Path(path_type=Path))
+@click.option("--controller", type=click.Choice(["lcacc", "acc"]), default=None,
+              help="The recorded ECU's controller (default: the parameters' own, LCACC).")
+@params_option("TOML file of the recorded ECU's parameters.")
+@solver_option
+@click.option("--tolerance", type=click.FloatRange(min=0.0), default=0.0, show_default=True,
+              help="Largest |recorded - replayed| of a signal (physical units) that counts as "
+              "identical.")
+@click.option("--json", "as_json", is_flag=True, help="Print the diff as one JSON object.")
+def replay_command(log: Path, controller: str | None, params_file: str | None,
+                   solver: str | None, tolerance: float, as_json: bool) -> None:
+    """Replay LOG's ECU inputs through a fresh ECU and diff its ECU_CMD/ECU_STATUS.
+
+    LOG: a bus log of `lcacc run` (any --log format) or of a foreign peer. Exit 0 identical
+    (within --tolerance), 1 divergent, 2 unusable log.
+    """
+    import json
+
+    from hil.rig.replay import ReplayError, replay_log
+    from lcacc_ecu.cli import load_ecu_params
+
+    params = load_ecu_params(params_file, controller, solver)
+    try:
+        result = replay_log(log, params, tolerance)
+    except ReplayError as exc:
+        raise ConfigError(f"cannot replay {exc}") from exc
+    if as_json:
+        click.echo(json.dumps(result, indent=1))
+    else:
+        click.echo(f"{log}: {result['cycles']} cycles "
+                   f"({'lock-step' if result['lockstep'] else 'real time'}), "
+                   f"{result['commands_identical']}/{result['commands_compared']} commands "
+                   f"identical, {result['commands_missing']} missing")
+        for sig, d in result["max_abs_diff"].items():
+            if d:
+                click.echo(f"  max |diff| {sig}: {d:g}")
+        first = result["first_divergence"]
+        if first:
+            click.echo(f"  first divergence at t = {first['t_s']} s: {first['signal']} recorded "
+                       f"{first['recorded']}, replayed {first['replayed']}")
+    sys.exit(0 if result["identical"] else 1)
+
+
+@main.command("send")
+@click.argument("frame")
+@bus_options
+@click.option("--count", type=click.IntRange(min=1), default=1, show_default=True,
+              help="Send the frame this many times.")
+@click.option("--period", "period_ms", type=click.FloatRange(min=0.0), default=100.0,
+              show_default=True, help="Milliseconds between frames (with --count).")
+def send_command(frame: str, bus_opts: BusOptions, count: int, period_ms: float) -> None:
+    """Send one raw FRAME in can-utils cansend syntax: 123#DEADBEEF, 1F334455#11.22,
+    123#R, 213##311223344 (CAN FD). The data goes out as given: no CRC, no counter."""
+    import time
+
+    from hil.rig.cansend import FrameSyntaxError, parse_frame
+
+    try:
+        msg = parse_frame(frame)
+    except FrameSyntaxError as exc:
+        raise click.BadParameter(str(exc), param_hint="FRAME") from exc
+    bus = _open(bus_opts)
+    stop = stop_on_signals()
+    sent = 0
+    start = time.monotonic()
+    try:
+        while sent < count and not stop.is_set():
+            if sent:  # absolute deadlines: the period does not drift with the send time
+                stop.wait(max(0.0, start + sent * period_ms / 1e3 - time.monotonic()))
+                if stop.is_set():
+                    break
+            bus.send(msg)
+            sent += 1
+    finally:
+        bus.shutdown()
+    click.echo(f"sent {sent} x {frame}", err=True)
+
+
+@main.command("calibrate")
+@click.argument("log", type=click.Path(path_type=Path))
+@click.option("--out", "out_path", type=click.Path(dir_okay=False, path_type=Path),
+              required=True, help="Parameter file to write ([vehicle] section; lcacc ecu "
+              "--params and lcacc run --params read it).")
+@params_option("TOML file of the ECU's parameters the drive was recorded with (the start "
+               "of the fit and the values kept).")
+@click.option("--json", "as_json", is_flag=True, help="Print the fit as one JSON object.")
+def calibrate_command(log: Path, out_path: Path, params_file: str | None, as_json: bool) -> None:
+    """Fit the ECU's inverse longitudinal model (torque curve scale, engine drag, brake gain,
+    rolling resistance) to the drive recorded in LOG (ECU_CMD + HOST_STATE) by least squares.
+
+    Exit 0 fitted, 2 unusable log.
+    """
+    import json
+
+    from hil.rig.calibrate import CalibrationError, calibrate_log, params_toml
+
+    params = _params(params_file)
+    check_writable(out_path, "--out")
+    try:
+        result = calibrate_log(log, params)
+    except CalibrationError as exc:
+        raise ConfigError(f"cannot calibrate from {exc}") from exc
+    out_path.write_text(params_toml(result.pop("vehicle"), log.name, result))
+    if as_json:
+        click.echo(json.dumps(result, indent=1))
+    else:
+        fitted = ", ".join(f"{k} {v:g}" for k, v in result["fitted"].items())
+        click.echo(f"{log}: {result['samples']} steps; rms acceleration error "
+                   f"{result['rms_error_before_mps2']} -> {result['rms_error_after_mps2']} m/s^2 "
+                   f"({fitted}) -> {out_path}")
+
+
+@main.command("bus")
+@click.option("--url-dir", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Also write the URL to DIR/bus.url (mode 0600) for the other commands.")
+@click.option("--log", "logs", multiple=True, type=click.Path(dir_okay=False, path_type=Path),
+              help="Log the bus to this file (repeatable; formats as lcacc run --log).")
+@click.option("--clock", type=click.Choice(CLOCKS), default="realtime", show_default=True,
+              help="Log timestamps: wall time, or the SIM_TIME of HIL_SYNC frames (lockstep).")
+def bus_command(url_dir: Path | None, logs: tuple[Path, ...], clock: str) -> None:
+    """Run the embedded loopback bus on its own (as `lcacc run` does), until Ctrl-C.
+
+    Prints the URL (it carries the bus's secret) on stdout; every node, tool or foreign peer
+    joins with python-can's remote interface: -i remote -c URL.
+    """
+    import can
+
+    from hil.rig.bus_log import BusLog, LogFormatError, log_format
+    from hil.rig.bus_server import EmbeddedBus
+
+    for path in logs:
+        try:
+            log_format(path)
+        except LogFormatError as exc:
+            raise ConfigError(str(exc)) from exc
+    stop = stop_on_signals()
+    bus_log = BusLog(logs, lockstep=clock == "lockstep") if logs else None
+    if url_dir is not None and not url_dir.is_dir():
+        raise ConfigError(f"--url-dir {url_dir}: no such folder")
+    with EmbeddedBus() as embedded:
+        if url_dir is not None:
+            embedded.write_url(url_dir)
+        local = embedded.local_bus()
+        notifier = can.Notifier(local, [bus_log], timeout=0.05) if bus_log else None
+        click.echo(embedded.url)
+        click.echo(f"bus: -i remote -c {embedded.url} (Ctrl-C ends it)", err=True)
+        sys.stdout.flush()
+        try:
+            stop.wait()
+        finally:
+            if notifier is not None:
+                notifier.stop()
+            local.shutdown()
