@@ -161,7 +161,7 @@ def test_table_lists_every_message_with_units() -> None:
         assert f"| {name} |" in table
     assert "| 0x200 | OBJ_LO | RADAR_V2V | 50 | 8 | P2, ID 32 |" in table
     assert "`GAP` 0..250 m" in table
-    assert "9.2 % of 500 kbit/s" in table
+    assert "8.4 % of 500 kbit/s" in table
 
 
 def test_readme_table_is_in_sync() -> None:

@@ -32,17 +32,25 @@ def test_the_attributes_exporters_read_are_defined():
 
 def sample_frames() -> list:
     """Real frames of every message kind: the s1 reference log, one per distinct payload, and
-    the four ECU_DIAG pages (the reference log leaves ECU_DIAG out)."""
+    the ECU_DIAG pages and an ECU_WEIGHTS frame (the reference log leaves both out)."""
     from hil.rig.replay import read_log
     from lcacc_ecu.can.contract import Contract, EcuDiagnostics
+    from lcacc_ecu.core.types import Mode, Outputs, Plan
 
     diag = EcuDiagnostics(compute_time_us=812, lateness_us=35, deadline_misses=2,
                           rejected={"crc": 3, "counter": 1, "dlc": 0, "range": 4, "timeout": 1,
                                     "unknown": 9},
                           input_valid_mask=0xFFF, lost_frames=5, spoofed=1,
                           implausible_mask=0x21, e2e_trips=2, sync_ignored=7)
+    out_ = Outputs(mode=Mode.LCACC, a_des_mps2=-0.5, throttle_deg=0.0,
+                   brake_pressure_pa=2e5, lambda_lo=0.3, lambda_ld=0.6, warning=False,
+                   warning_mask=0, mss_margin_m=(1.0, 2.0, 3.0, 4.0), lane_progress=0.4,
+                   solver_ok=True, solver_fallback=False, solver_iterations=5,
+                   solver_time_us=90.0, valid=True, plan=Plan.FOLLOWING,
+                   weights_eff=(0.3, 0.6, 0.1))
+    weights = Contract().encode_outputs(out_, 7)[2]
     seen, out = set(), []
-    for m in [*read_log(GOLDEN_LOG), *Contract().encode_diag(diag)]:
+    for m in [*read_log(GOLDEN_LOG), *Contract().encode_diag(diag), weights]:
         key = (m.arbitration_id, bytes(m.data))
         if key not in seen:
             seen.add(key)
