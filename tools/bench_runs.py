@@ -93,7 +93,7 @@ def one_run(scenario: str, clock: str, bus: BusOptions, solver: str | None,
         "plant_period_mean_ms": s.get("plant_period_mean_ms"),
         "plant_deadline_misses": s.get("plant_deadline_misses"),
         "watchdog_trips": (s.get("watchdog") or {}).get("trips"),
-        "policy": "/".join(str((r or {}).get("policy", "?")) for r in s["rt"].values()),
+        "policy": "/".join(r["policy"] for r in s["rt"].values() if r),  # ECU/plant[/bus]
         "passed": s["passed"],
     }
 
@@ -114,7 +114,7 @@ def _ms(us: float | None) -> str:
 
 def realtime_table(rows: list[dict[str, Any]]) -> str:
     """ECU and plant timing of the real-time runs (lateness in ms: p50 / p99 / max)."""
-    lines = ["| scenario | --rt | 2 busy loops | policy (ECU/plant) | simulated s "
+    lines = ["| scenario | --rt | 2 busy loops | policy (ECU/plant/bus relay) | simulated s "
              "| ECU lateness ms | ECU period ms | ECU misses | plant lateness ms "
              "| plant period ms | plant misses | watchdog trips |",
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
