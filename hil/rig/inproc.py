@@ -137,6 +137,8 @@ def check_inproc(cfg: RunConfig) -> None:
         raise ConfigError("--inproc brings its own virtual bus: drop -i/-c/--can-config")
     if cfg.clock != "lockstep":
         raise ConfigError("--inproc runs lock-step only (--clock lockstep)")
+    if cfg.logs:
+        raise ConfigError("--inproc writes no bus log: drop --log, or run without --inproc")
 
 
 def run_inproc(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:

@@ -42,3 +42,10 @@ def test_inproc_refuses_a_fault_on_the_sync_frame(tmp_path: Path) -> None:
     res = CliRunner().invoke(main, ["run", str(sc), "--inproc", "--out", str(tmp_path / "o")])
     assert res.exit_code == 2, res.output
     assert "HIL_SYNC" in res.output and "without --inproc" in res.output
+
+
+def test_inproc_refuses_a_bus_log_it_would_not_write(tmp_path: Path) -> None:
+    res = CliRunner().invoke(main, ["run", "s1", "--inproc", "--log", str(tmp_path / "x.asc"),
+                                    "--out", str(tmp_path / "o")])
+    assert res.exit_code == 2, res.output
+    assert "--log" in res.output and not (tmp_path / "o").exists()
