@@ -69,7 +69,7 @@ from lcacc_ecu.can.contract import (
 )
 from lcacc_ecu.can.dbc import load_database
 from lcacc_ecu.can.supervision import Supervisor
-from lcacc_ecu.clock import Clock, Tick
+from lcacc_ecu.clock import Clock, LockstepClock, Tick
 from lcacc_ecu.core.controller import Controller
 from lcacc_ecu.core.fusion import RadarEstimate, V2VLossMeter, fuse_role, source_mask
 from lcacc_ecu.core.params import Params
@@ -338,7 +338,13 @@ class EcuNode:
         # lock-step: diagnostics on the master's step count, so their phase does not depend on
         # how many cycles the ECU ran on its own before the plant started (machine load); the
         # +1 keeps the phase the pinned s1/s2 traces were recorded with
-        if (tick.step + 1 if tick.step is not None else stats.cycles) % self._diag_every == 0:
+        # lock-step before the first sync: no diagnostics either, since what they would report
+        # depends on whether the plant's first frames beat its first sync (a load race the
+        # plant's first trace row would record)
+        before_master = isinstance(self.clock, LockstepClock) and stats.lockstep_cycles == 0 \
+            and tick.step is None
+        if not before_master and \
+                (tick.step + 1 if tick.step is not None else stats.cycles) % self._diag_every == 0:
             frames += self.contract.encode_diag(
                 EcuDiagnostics.from_supervisor(
                     self.supervisor,

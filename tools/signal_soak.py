@@ -40,8 +40,10 @@ def _alive(pid: int) -> bool:
 
 
 def interrupt_once(out: Path, target: str, sig_name: str, times: int,
-                   scenario: str = "s2") -> str | None:
-    """One interrupted run; returns a problem or None."""
+                   scenario: str = "s2", max_stop_s: float = 3.0) -> str | None:
+    """One interrupted run; returns a problem or None. ``max_stop_s``: the stop time this
+    soak holds the launcher to (nodes SIGKILLed after STOP_TIMEOUT_S 2.5 s); the test suite
+    passes a hang bound instead, since a loaded machine stretches every stop."""
     sig = getattr(signal, sig_name)
     proc = subprocess.Popen([sys.executable, "-m", "hil", "run", scenario, "-q", "--out",
                              str(out)], start_new_session=True, stdout=subprocess.DEVNULL,
@@ -75,7 +77,7 @@ def interrupt_once(out: Path, target: str, sig_name: str, times: int,
         return f"orphan node(s) {left}"
     if proc.returncode != 128 + sig:
         return f"exit {proc.returncode}, not {128 + sig}: {err.strip()[-300:]}"
-    if took > 3.0:
+    if took > max_stop_s:
         return f"took {took:.1f} s to stop"
     summary = json.loads((out / "summary.json").read_text())
     if summary["completed"] or summary["interrupted"] != sig_name or summary["passed"]:

@@ -22,7 +22,9 @@ pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="re
 @pytest.mark.parametrize(("target", "sig", "times"), WAYS,
                          ids=[f"{t}-{s}-x{n}" for t, s, n in WAYS])
 def test_interrupted_run_stops_every_node_and_says_so(tmp_path, target, sig, times):
-    assert interrupt_once(tmp_path / "out", target, sig, times) is None
+    # stops, not how fast: the 3 s stop time is the soak's to report (a timed assertion would
+    # flake on a shared machine); 10 s still catches a node that never exits
+    assert interrupt_once(tmp_path / "out", target, sig, times, max_stop_s=10.0) is None
 
 
 def test_disk_full_is_exit_1_and_says_so(tmp_path):

@@ -28,19 +28,25 @@ def test_injected_set_speed_reaches_the_driver_inputs_on_the_bus(cli, tmp_path):
         plant = _start("hil", "plant", "s1", *join, "--result", str(result))
         sup = Supervisor(["DRIVER_INPUTS"])
         try:
-            def set_speed_kmh(wait_s: float) -> float | None:
+            def wait_set_speed_kmh(want: float, wait_s: float) -> float | None:
+                """The DRIVER_INPUTS set speed once it reads ``want`` (or the last one read
+                when ``wait_s`` runs out): a deadline, not a fixed window, since a loaded
+                machine starts the nodes slowly."""
                 end = time.monotonic() + wait_s
                 value = None
                 while time.monotonic() < end:
                     msg = bus.recv(0.2)
                     if msg is not None and sup.feed(msg, time.monotonic()):
                         value = sup.get("DRIVER_INPUTS", time.monotonic()).values["SET_SPEED"]
+                        if abs(value * 3.6 - want) < 0.1:
+                            break
                 return None if value is None else value * 3.6
 
-            assert set_speed_kmh(4.0) == pytest.approx(80.0, abs=0.1)  # s1 keeps 80 km/h throughout
+            # s1 keeps 80 km/h throughout
+            assert wait_set_speed_kmh(80.0, 30.0) == pytest.approx(80.0, abs=0.1)
             proc = cli("inject", *join, "set-speed", "110")
             assert proc.returncode == 0, proc.stderr
-            assert set_speed_kmh(1.5) == pytest.approx(110.0, abs=0.1)
+            assert wait_set_speed_kmh(110.0, 10.0) == pytest.approx(110.0, abs=0.1)
             mon = cli("monitor", *join, "--duration", "1.2", "--interval", "1.0")
             assert mon.returncode == 0
             assert "DRIVER_INPUTS" in mon.stdout and "ECU_CMD" in mon.stdout
