@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 import pytest
+from node_procs import start_node, stop_nodes
 from udsoncan.exceptions import NegativeResponseException, TimeoutException
 from udsoncan.services import DiagnosticSessionControl, ECUReset
 
@@ -27,23 +28,6 @@ pytestmark = pytest.mark.filterwarnings(
 EXTENDED = DiagnosticSessionControl.Session.extendedDiagnosticSession
 POLLER = Path(__file__).resolve().parent / "uds_poller.py"
 OBJ_LO_TIMEOUT = 0xD10087
-
-
-def _start(*args: str, log: Path | None = None) -> subprocess.Popen[bytes]:
-    out = log.open("wb") if log is not None else subprocess.DEVNULL
-    return subprocess.Popen([sys.executable, "-m", *args], stdout=out, stderr=subprocess.STDOUT)
-
-
-def _stop(*procs: subprocess.Popen[bytes]) -> None:
-    for p in procs:
-        if p.poll() is None:
-            p.send_signal(signal.SIGTERM)
-    for p in procs:
-        try:
-            p.wait(10)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait()
 
 
 def _tester_bus(url: str):
@@ -91,13 +75,14 @@ def ecu_on_bus(tmp_path):
     """A standalone ECU (real time) on an embedded bus: (url, state dir, stats file)."""
     state, stats = tmp_path / "state", tmp_path / "ecu.json"
     with EmbeddedBus() as eb:
-        ecu = _start("lcacc_ecu", "ecu", "-i", "remote", "-c", eb.url, "--state-dir", str(state),
-                     "--stats-out", str(stats), "--serial", "SN-TEST", log=tmp_path / "ecu.log")
+        ecu = start_node("lcacc_ecu", "ecu", "-i", "remote", "-c", eb.url, "--state-dir",
+                         str(state), "--stats-out", str(stats), "--serial", "SN-TEST",
+                         log=tmp_path / "ecu.log")
         try:
             _wait_ready(eb.url)
             yield eb.url, state, stats
         finally:
-            _stop(ecu)
+            stop_nodes(ecu)
 
 
 def test_every_service_over_isotp_on_the_embedded_bus(ecu_on_bus) -> None:
@@ -167,7 +152,7 @@ def test_dtc_from_fault_lo_lost_persists_across_a_kill_and_restart_and_clears(
     (state / "dtc.json").write_bytes((out / "dtc.json").read_bytes())
     with EmbeddedBus() as eb:
         join = ("-i", "remote", "-c", eb.url)
-        ecu = _start("lcacc_ecu", "ecu", *join, "--state-dir", str(state))
+        ecu = start_node("lcacc_ecu", "ecu", *join, "--state-dir", str(state))
         restarted = None
         try:
             _wait_ready(eb.url)
@@ -186,11 +171,11 @@ def test_dtc_from_fault_lo_lost_persists_across_a_kill_and_restart_and_clears(
             time.sleep(1.0)  # written within FLUSH_S of the change
             ecu.send_signal(signal.SIGKILL)
             ecu.wait(5)
-            restarted = _start("lcacc_ecu", "ecu", *join, "--state-dir", str(state))
+            restarted = start_node("lcacc_ecu", "ecu", *join, "--state-dir", str(state))
             _wait_ready(eb.url)
             assert "D10087" not in [d["dtc"] for d in _read_dtcs(eb.url, 0x08)]
         finally:
-            _stop(*(p for p in (ecu, restarted) if p is not None))
+            stop_nodes(*(p for p in (ecu, restarted) if p is not None))
     assert "D10087" not in json.loads((state / "dtc.json").read_text())["dtcs"]
 
 
@@ -203,18 +188,18 @@ def test_a_100hz_tester_leaves_the_lockstep_loop_unchanged(run_scenario, tmp_pat
     seen = tmp_path / "poller.json"
     with EmbeddedBus() as eb:
         join = ("-i", "remote", "-c", eb.url, "--clock", "lockstep")
-        ecu = _start("lcacc_ecu", "ecu", *join, "--stats-out", str(stats), "--state-dir",
-                     str(tmp_path))
+        ecu = start_node("lcacc_ecu", "ecu", *join, "--stats-out", str(stats), "--state-dir",
+                         str(tmp_path))
         _wait_ready(eb.url)
         poller = subprocess.Popen([sys.executable, str(POLLER), eb.url, "100", str(seen)],
                                   stdout=subprocess.PIPE, text=True)
         assert poller.stdout is not None and poller.stdout.readline().strip() == "ready"
-        plant = _start("hil", "plant", "fault_lo_lost", *join, "--result", str(result),
-                       "--trace", str(trace), log=tmp_path / "plant.log")
+        plant = start_node("hil", "plant", "fault_lo_lost", *join, "--result", str(result),
+                           "--trace", str(trace), log=tmp_path / "plant.log")
         try:
             assert plant.wait(120) == 0
         finally:
-            _stop(poller, plant, ecu)
+            stop_nodes(poller, plant, ecu)
     assert json.loads(result.read_text())["watchdog"]["trips"] == 0
     assert trace.read_bytes() == (ref_dir / "trace.csv").read_bytes()
     s = json.loads(stats.read_text())

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import can
 import pytest
+from node_procs import start_node, stop_nodes
 
 from hil.rig.bus_server import EmbeddedBus
 from hil.rig.injector import flood_plan
@@ -26,23 +27,6 @@ from lcacc_ecu.can.supervision import WINDOW_ERRORS, WINDOW_FRAMES
 from lcacc_ecu.core.params import Params
 
 FAULT_SCENARIOS = ("fault_tour", "fault_lo_lost", "fault_host_loss", "fault_camera_lost")
-
-
-def _start(*args: str, log: Path | None = None) -> subprocess.Popen[bytes]:
-    out = log.open("wb") if log is not None else subprocess.DEVNULL
-    return subprocess.Popen([sys.executable, "-m", *args], stdout=out, stderr=subprocess.STDOUT)
-
-
-def _stop(*procs: subprocess.Popen[bytes]) -> None:
-    for p in procs:
-        if p.poll() is None:
-            p.send_signal(signal.SIGTERM)
-    for p in procs:
-        try:
-            p.wait(10)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait()
 
 
 @pytest.fixture(scope="module")
@@ -121,8 +105,8 @@ def test_ecu_keeps_cycling_and_within_limits_under_100k_random_frames(tmp_path) 
                     commands.append(cmd.decode(bytes(msg.data), decode_choices=False))
 
         listener = threading.Thread(target=listen, daemon=True)
-        ecu = _start("lcacc_ecu", "ecu", "-i", "remote", "-c", eb.url, "--stats-out",
-                     str(stats), log=tmp_path / "ecu.log")
+        ecu = start_node("lcacc_ecu", "ecu", "-i", "remote", "-c", eb.url, "--stats-out",
+                         str(stats), log=tmp_path / "ecu.log")
         try:
             listener.start()
             end = time.monotonic() + 30
@@ -141,7 +125,7 @@ def test_ecu_keeps_cycling_and_within_limits_under_100k_random_frames(tmp_path) 
             assert len(commands) >= before + 20
             assert ecu.poll() is None
         finally:
-            _stop(ecu)
+            stop_nodes(ecu)
             done.set()
             listener.join(2)
             tx.shutdown()
@@ -170,9 +154,9 @@ def test_ecu_killed_and_restarted_trips_the_plant_watchdog_then_the_loop_resumes
     with EmbeddedBus() as eb:
         join = ("-i", "remote", "-c", eb.url, "--clock", "lockstep")
         watch = eb.local_bus()
-        ecu = _start("lcacc_ecu", "ecu", *join)
-        plant = _start("hil", "plant", "fault_lo_lost", *join, "--result", str(result),
-                       "--trace", str(trace), log=tmp_path / "plant.log")
+        ecu = start_node("lcacc_ecu", "ecu", *join)
+        plant = start_node("hil", "plant", "fault_lo_lost", *join, "--result", str(result),
+                           "--trace", str(trace), log=tmp_path / "plant.log")
         restarted = None
         try:
             sync = load_database().get_message_by_name("HIL_SYNC")
@@ -185,10 +169,10 @@ def test_ecu_killed_and_restarted_trips_the_plant_watchdog_then_the_loop_resumes
             assert sim >= 3.0
             ecu.send_signal(signal.SIGKILL)
             ecu.wait(5)
-            restarted = _start("lcacc_ecu", "ecu", *join)
+            restarted = start_node("lcacc_ecu", "ecu", *join)
             assert plant.wait(120) == 0
         finally:
-            _stop(*(p for p in (plant, ecu, restarted) if p is not None))
+            stop_nodes(*(p for p in (plant, ecu, restarted) if p is not None))
             watch.shutdown()
     wd = json.loads(result.read_text())["watchdog"]
     assert wd["trips"] >= 1 and wd["recoveries"] >= 1 and wd["steps_without_command"] >= 1
@@ -208,8 +192,8 @@ def test_live_fault_injection_and_flood_reach_the_ecu(cli, tmp_path) -> None:
     result, stats = tmp_path / "plant.json", tmp_path / "ecu.json"
     with EmbeddedBus() as eb:
         join = ("-i", "remote", "-c", eb.url)
-        ecu = _start("lcacc_ecu", "ecu", *join, "--stats-out", str(stats))
-        plant = _start("hil", "plant", "cruise", *join, "--result", str(result))
+        ecu = start_node("lcacc_ecu", "ecu", *join, "--stats-out", str(stats))
+        plant = start_node("hil", "plant", "cruise", *join, "--result", str(result))
         try:
             time.sleep(4.0)  # both up, ECU engaged
             proc = cli("inject", *join, "fault", "crc", "OBJ_RD", "--duration", "0.5")
@@ -218,7 +202,7 @@ def test_live_fault_injection_and_flood_reach_the_ecu(cli, tmp_path) -> None:
             assert proc.returncode == 0 and "flooded 5000 frames" in proc.stderr, proc.stderr
             time.sleep(1.0)
         finally:
-            _stop(plant, ecu)
+            stop_nodes(plant, ecu)
     plant_result = json.loads(result.read_text())
     (fault,) = plant_result["faults"]
     assert (fault["message"], fault["kind"], fault["duration_s"]) == ("OBJ_RD", "crc", 0.5)
