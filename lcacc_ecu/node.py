@@ -213,9 +213,10 @@ class EcuNode:
         self._log = log or (lambda text: print(text, file=sys.stderr, flush=True))
         self._next_flush = time.monotonic() + STATS_FLUSH_S
         self._writer = BackgroundJson()
-        diag_msg = load_database().get_message_by_name("ECU_DIAG")
-        self._diag_every = max(1, round((diag_msg.cycle_time or 100) / 1e3 / params.timing.T))
         db = load_database()
+        diag_cycle_ms = db.get_message_by_name("ECU_DIAG").cycle_time or 100
+        self._diag_every = max(1, round(diag_cycle_ms / 1e3 / params.timing.T))
+        self._lockstep = isinstance(clock, LockstepClock)
         self._own_ids = frozenset(db.get_message_by_name(n).frame_id for n in ECU_TRANSMITTED)
         self._last_t = 0.0
         specs = message_specs(db)
@@ -341,8 +342,7 @@ class EcuNode:
         # lock-step before the first sync: no diagnostics either, since what they would report
         # depends on whether the plant's first frames beat its first sync (a load race the
         # plant's first trace row would record)
-        before_master = isinstance(self.clock, LockstepClock) and stats.lockstep_cycles == 0 \
-            and tick.step is None
+        before_master = self._lockstep and stats.lockstep_cycles == 0 and tick.step is None
         if not before_master and \
                 (tick.step + 1 if tick.step is not None else stats.cycles) % self._diag_every == 0:
             frames += self.contract.encode_diag(
