@@ -45,7 +45,8 @@ def test_websocket_only_on_the_secret_path_and_never_with_an_origin(bus_server) 
     secret = bus_server.url.split(str(bus_server.port), 1)[1]
     assert len(secret) > 1 + 128 // 6  # >= 128 bits of token_urlsafe
     assert _get(bus_server, "/", **ws) == 404  # missing token
-    assert _get(bus_server, secret[:-1] + "x", **ws) == 404  # wrong token
+    wrong = secret[:-1] + ("y" if secret[-1] == "x" else "x")  # differs in its last character
+    assert _get(bus_server, wrong, **ws) == 404  # wrong token
     assert _get(bus_server, secret, Origin="http://evil.example", **ws) == 403
     with pytest.raises(Exception):  # noqa: B017 (the client asserts on the status)
         can.Bus(interface="remote", channel=f"ws://127.0.0.1:{bus_server.port}/")
