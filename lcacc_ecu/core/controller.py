@@ -20,7 +20,10 @@ What each mode commands:
 - Hold (engaged, host/driver inputs transiently lost, ``ModeState.holding``): zero throttle;
   a_x_des ramps within the jerk limit to min(last a_x_des, 0): braking is kept, acceleration
   ends (the car coasts). Realised by the brake alone from the last good speed and gear.
-- Lo lost: the MPC's set speed is capped at ``ModeState.cap_mps`` (the speed when Lo was lost).
+- Lo lost: CC, the MPC's set speed capped at ``ModeState.cap_mps`` (the speed when Lo was
+  lost, lowered to the coasted Lo's speed). For ``tracks.coast_s`` Lo's last estimate is
+  predicted on, still braking if it was (tracks.py): it constrains the MPC and the takeover
+  kinematics as a present Lo does in CC, so a leader lost while braking is not driven into.
 - Every cycle first smooths the object tracks and the host speed (tracks.py) and derives the
   time gap the ECU targets (the driver's, clamped and rounded; eq. 11's leader THW floors are
   ordered below it, one MPC pair per gap).
@@ -95,8 +98,9 @@ def prediction(track: ObjectTrack) -> VehiclePrediction | None:
 
 
 def in_range(track: ObjectTrack, p: Params) -> bool:
-    """Usable and within the ACC work range (a leader the ACC may follow)."""
-    return track.usable and track.gap_m <= p.modes.acc_range_m
+    """Measured (valid, present) and within the ACC work range: a leader the ACC may follow.
+    A coasted track (tracks.py) only constrains."""
+    return track.present and track.valid and track.gap_m <= p.modes.acc_range_m
 
 
 def effective_time_gap(driver_gap_s: float, p: Params) -> float:
@@ -163,6 +167,7 @@ def mode_conditions(
         ld_invalid=not inputs.ld.valid,
         lc_safe=assessment.safe and all(t.valid for t in tracks),
         rear_lost=not (inputs.ro.valid and inputs.rd.valid),
+        lo_coast_mps=inputs.lo.speed_mps if inputs.lo.coasted else math.inf,
     )
 
 
@@ -366,8 +371,9 @@ class Controller:
         v_h = v_est if v_est is not None else 0.0
         smoothed = []
         estimates = []
-        for est, track in zip(tracks, (inputs.lo, inputs.ld, inputs.ro, inputs.rd), strict=True):
-            out, new = smooth_track(est, track, v_h, T, tp)
+        for i, (est, track) in enumerate(zip(tracks, (inputs.lo, inputs.ld, inputs.ro, inputs.rd),
+                                             strict=True)):
+            out, new = smooth_track(est, track, v_h, T, tp, coast=i == 0)  # Lo: rule 5
             smoothed.append(out)
             estimates.append(new)
         return (Inputs(inputs.t_s, inputs.host, inputs.camera, inputs.driver, *smoothed),

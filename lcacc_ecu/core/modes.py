@@ -20,8 +20,10 @@ this order every cycle:
    see controller.py); one cycle more -> FAULT. A transient whole-bus stall thereby costs no
    FAULT, a lasting loss does.
 5. Lo track lost (its frames invalid or missing, whether or not it reported a vehicle): CC
-   with the set speed capped at the speed when Lo was lost (``ModeState.cap_mps``), released
-   when Lo is valid again.
+   with the set speed capped at the speed when Lo was lost (``ModeState.cap_mps``), lowered
+   to the coasted Lo's predicted speed while the controller predicts it (tracks.py: a Lo lost
+   while braking is assumed to go on braking, so the cap never lets H drive faster than the
+   leader it lost), released when Lo is valid again.
 6. No manoeuvre: turn signal on -> if the lane change is safe (eq. 1-2, every track valid) and
    the camera is OK, start the manoeuvre; if unsafe (or a track is lost), warning on and keep
    following Lo, re-assessed every cycle while the signal stays on. A signal still on after a
@@ -99,6 +101,7 @@ class ModeConditions(NamedTuple):
     ld_invalid: bool  # Ld track lost: not valid (present or not)
     lc_safe: bool  # eq. 1-2 safe and every track valid
     rear_lost: bool = False  # Ro or Rd track not valid
+    lo_coast_mps: float = math.inf  # the lost Lo's predicted speed (tracks.py), inf: none
 
 
 _OFF = ModeState()
@@ -113,7 +116,7 @@ def _cap(s: ModeState, c: ModeConditions) -> float:
     """Rule 5: the speed cap while Lo is lost (taken once, when it is lost)."""
     if not c.lo_invalid:
         return math.inf
-    return s.cap_mps if math.isfinite(s.cap_mps) else c.speed_mps
+    return min(s.cap_mps if math.isfinite(s.cap_mps) else c.speed_mps, c.lo_coast_mps)
 
 
 def _follow(s: ModeState, c: ModeConditions, signal_hold: bool) -> ModeState:

@@ -181,6 +181,10 @@ class Tracks(_Section):
                                "noise) ...", gt=0.0)
     accel_jump_gain: float = p(0.6, "chosen", "... and is taken with this gain: s2's Lo brake "
                                "at 1.5 m/s^2 is followed within two cycles", gt=0.0, le=1.0)
+    coast_s: float = p(2.0, "chosen", "a lost Lo track is predicted on this long, braking as it "
+                       "was (modes rule 5): the ~2 s a driver needs to react to the takeover "
+                       "request; a 5 m/s^2 leader whose track dropped 0.3 s into its braking was "
+                       "hit at 1.0 s time gap without it", ge=0.0)
     host_speed_gain: float = p(0.1, "chosen", "host speed correction per cycle, predicted with "
                                "the measured acceleration: noisy_sensors' a_des std 0.13 -> "
                                "0.05 m/s^2 with the track gains above", gt=0.0, le=1.0)

@@ -6,17 +6,25 @@ acceleration) predicted one cycle ahead and corrected towards the measurement wi
 estimate unbiased on a braking or closing object, so smoothing costs little reaction time; an
 acceleration that jumps beyond the noise (a leader starting to brake) is followed at once. A
 new object (another OBJECT_ID, or a measurement outside the gates around the prediction), an
-absent or an invalid track restarts the estimate from the measurement. The input is the fused
-track (fusion.py); its source and V2V age pass through. Pure: the estimate is a
-value the controller keeps; time enters as ``T``.
+absent track restarts the estimate from the measurement. The input is the fused track
+(fusion.py); its source and V2V age pass through. Pure: the estimate is a value the controller
+keeps; time enters as ``T``.
+
+A *lost* track (its frames invalid or missing) whose role may coast (Lo: modes rule 5) is
+predicted on from its last estimate for up to ``tracks.coast_s``, with the acceleration it had
+if that was braking and 0 otherwise (never an acceleration it cannot be seen doing): a leader
+that was braking when its radar track dropped is assumed to go on braking. The prediction comes
+out ``coasted`` (not ``valid``): it constrains the MPC and the takeover kinematics, but nobody
+follows it and no lane change is assessed safe on it.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from lcacc_ecu.core.params import Tracks
-from lcacc_ecu.core.types import ObjectTrack
+from lcacc_ecu.core.types import Lane, ObjectTrack, Source
 
 
 @dataclass(frozen=True, slots=True)
@@ -27,6 +35,7 @@ class TrackEstimate:
     gap_m: float
     speed_mps: float
     accel_mps2: float
+    coast_s: float = 0.0  # how long the estimate has been predicted without a measurement
 
 
 def smooth_speed(prev: float | None, speed_mps: float, accel_mps2: float, T: float,
@@ -38,10 +47,29 @@ def smooth_speed(prev: float | None, speed_mps: float, accel_mps2: float, T: flo
     return max(pred + gain * (speed_mps - pred), 0.0)
 
 
+def coast_track(prev: TrackEstimate | None, meas: ObjectTrack, v_h: float, T: float,
+                p: Tracks) -> tuple[ObjectTrack, TrackEstimate | None]:
+    """A lost track predicted one cycle on from ``prev`` (see the module docstring), or the
+    measurement itself once there is nothing left to predict from."""
+    if prev is None or prev.coast_s + T > p.coast_s + 1e-9:
+        return meas, None
+    accel = min(prev.accel_mps2, 0.0)
+    speed = max(prev.speed_mps + T * accel, 0.0)
+    gap = max(prev.gap_m + T * (prev.speed_mps - v_h), 0.0)
+    accel = accel if speed > 0.0 else 0.0
+    est = TrackEstimate(prev.object_id, gap, speed, accel, prev.coast_s + T)
+    out = ObjectTrack(True, False, meas.age_s, gap, speed - v_h, speed, accel, Lane.OWN,
+                      prev.object_id, Source.NONE, math.inf, True)
+    return out, est
+
+
 def smooth_track(prev: TrackEstimate | None, meas: ObjectTrack, v_h: float, T: float,
-                 p: Tracks) -> tuple[ObjectTrack, TrackEstimate | None]:
-    """(the track the algorithm uses, the estimate to keep) for one cycle's measurement."""
+                 p: Tracks, *, coast: bool = False) -> tuple[ObjectTrack, TrackEstimate | None]:
+    """(the track the algorithm uses, the estimate to keep) for one cycle's measurement;
+    ``coast``: a lost measurement is predicted on (:func:`coast_track`)."""
     if not meas.usable:
+        if coast and not meas.valid:
+            return coast_track(prev, meas, v_h, T, p)
         return meas, None
     gap = speed = 0.0
     if prev is not None and prev.object_id == meas.object_id:

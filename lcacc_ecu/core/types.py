@@ -98,11 +98,13 @@ class ObjectTrack:
     object_id: int = 0
     source: int = Source.RADAR | Source.V2V  # what the values come from (default: the paper's)
     v2v_age_s: float = 0.0  # age of the V2V speed/acceleration (inf: none used)
+    coasted: bool = False  # a lost track predicted on from its last estimate (tracks.py)
 
     @property
     def usable(self) -> bool:
-        """Present and passed supervision: the only tracks the algorithm may use."""
-        return self.present and self.valid
+        """Present and passed supervision, or a lost track's prediction (``coasted``): what
+        may constrain the algorithm. Only a ``valid`` track is followed or judged safe."""
+        return self.present and (self.valid or self.coasted)
 
 
 @dataclass(frozen=True, slots=True)

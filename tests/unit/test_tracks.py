@@ -73,3 +73,40 @@ def test_the_smoothed_track_keeps_every_other_field() -> None:
     assert out == dataclasses.replace(meas, gap_m=est.gap_m, speed_mps=est.speed_mps,
                                       accel_mps2=est.accel_mps2,
                                       rel_speed_mps=est.speed_mps - 22.0)
+
+
+def test_a_lost_lo_is_coasted_braking_as_it_was() -> None:
+    """Rule 5: the last estimate predicted on, its deceleration kept; coasted, not valid."""
+    prev = TrackEstimate(7, 20.0, 20.0, -4.0)
+    lost = ObjectTrack(present=False, valid=False, age_s=0.3)
+    out, est = smooth_track(prev, lost, 24.0, T, P, coast=True)
+    assert est == TrackEstimate(7, pytest.approx(20.0 + T * (20.0 - 24.0)),  # 19.8 m
+                                pytest.approx(20.0 - T * 4.0), -4.0, pytest.approx(T))
+    assert out.coasted and not out.valid and out.usable and out.object_id == 7
+    assert out.speed_mps == pytest.approx(19.8) and out.accel_mps2 == -4.0
+    assert out.rel_speed_mps == pytest.approx(19.8 - 24.0) and out.age_s == 0.3
+
+
+def test_a_coasted_track_never_accelerates_stops_at_zero_and_ends_after_coast_s() -> None:
+    out, est = smooth_track(TrackEstimate(7, 30.0, 20.0, 1.5), ObjectTrack(), 20.0, T, P,
+                            coast=True)
+    assert out.coasted and est.accel_mps2 == 0.0 and est.speed_mps == 20.0  # no acceleration
+    out, est = smooth_track(TrackEstimate(7, 5.0, 0.1, -4.0), ObjectTrack(), 0.0, T, P,
+                            coast=True)
+    assert est.speed_mps == 0.0 and est.accel_mps2 == 0.0  # stopped, not reversing
+    est = TrackEstimate(7, 30.0, 20.0, -1.0)
+    steps = 0
+    while True:
+        out, est = smooth_track(est, ObjectTrack(), 20.0, T, P, coast=True)
+        if est is None:
+            break
+        steps += 1
+    assert steps == round(P.coast_s / T) and not out.usable  # 2.0 s: 40 cycles, then lost
+
+
+def test_only_a_lost_track_is_coasted_not_an_absent_one_or_another_role() -> None:
+    prev = TrackEstimate(7, 30.0, 20.0, -1.0)
+    absent = ObjectTrack(present=False, valid=True)  # the radar sees nobody: a cut-out
+    assert smooth_track(prev, absent, 20.0, T, P, coast=True) == (absent, None)
+    lost = ObjectTrack(present=True, valid=False)
+    assert smooth_track(prev, lost, 20.0, T, P) == (lost, None)  # coast=False (Ld, Ro, Rd)
