@@ -6,8 +6,9 @@ time; the scenario's and live-injected frame faults (``hil.rig.frame_faults``) d
 the way out. In lock-step the plant then waits up to the watchdog time (at least
 ``LOCKSTEP_MIN_WAIT_S``) for the ECU's command frame echoing that counter; in real time it paces
 itself on absolute deadlines and applies the latest good command, once the ECU is up: the
-first step waits for the ECU's first ECU_STATUS (start-up handshake, so the watchdog does not
-trip at t = 0 because the plant stepped before the ECU's first command). The command passes the
+first step waits for the ECU's first ECU_CMD, the frame that closes an ECU cycle (start-up
+handshake, so the watchdog does not trip at t = 0 because the plant stepped before the ECU's
+first command). The command passes the
 plant's watchdog (``hil.rig.watchdog``) to the simulation; live ``lcacc inject`` frames are
 applied by ``hil.rig.live_inject``; each step appends one row to the trace
 (``hil.rig.trace_writer``). Statistics, watchdog and faults go to plant.json.
@@ -297,7 +298,7 @@ class PlantNode:
         return False
 
     def _run_realtime(self, stop: threading.Event) -> None:
-        self._wait_for_ecu(stop, self._status_id, keep=True)  # the start-up handshake
+        self._wait_for_ecu(stop, self._cmd_id, keep=True)  # the start-up handshake
         clock = RealTimeClock(self.scenario.step_s, on_slack=self.stats.rt.gc.slack)
         step = 0
         stats = self.stats

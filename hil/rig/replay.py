@@ -106,9 +106,9 @@ def _step(cmd: Any, msg: can.Message) -> int | None:
 def _split(frames: list[can.Message]) -> tuple[list[can.Message], list[Cycle], bool]:
     """The frames to feed, the recorded cycles (without replayed frames yet), lock-step?
 
-    Lock-step: an ECU_CMD belongs to the cycle of the sync its STEP echoes (the plant goes on
-    as soon as it has the command, so the ECU_STATUS sent right after it may land after the
-    next sync); an ECU_STATUS to the cycle of the ECU_CMD before it (one sender keeps order).
+    An ECU_STATUS belongs to the cycle of the ECU_CMD after it: the ECU sends the command last,
+    it closes the cycle (one sender keeps order). Lock-step: an ECU_CMD belongs to the cycle of
+    the sync its STEP echoes; real time: each ECU_CMD makes a cycle.
     """
     consumed = {message_id(n) for n in ECU_CONSUMED}
     compared = {message_id(n): n for n in COMPARED}
@@ -123,7 +123,7 @@ def _split(frames: list[can.Message]) -> tuple[list[can.Message], list[Cycle], b
         if m.arbitration_id == cmd.frame_id and not m.is_extended_id)
     cycles: list[Cycle] = []
     steps: list[int] = []
-    last_cmd: Cycle | None = None
+    pending: dict[str, can.Message] = {}  # the frames sent before this cycle's ECU_CMD
     decode = sync_decoder()
     for m in frames:
         if m.is_extended_id:
@@ -137,19 +137,24 @@ def _split(frames: list[can.Message]) -> tuple[list[can.Message], list[Cycle], b
         name = compared.get(m.arbitration_id)
         if name is None:
             continue
-        if name == "ECU_CMD":
-            last_cmd = None
-            if not lockstep:
-                cycles.append(Cycle(m.timestamp))
-                last_cmd = cycles[-1]
-            else:
-                step = _step(cmd, m)
-                for i in range(len(cycles) - 1, max(-1, len(cycles) - 4), -1):
-                    if steps[i] == step:
-                        last_cmd = cycles[i]
-                        break
-        if last_cmd is not None:
-            last_cmd.recorded.setdefault(name, m)
+        if name != "ECU_CMD":
+            pending.setdefault(name, m)
+            continue
+        owner: Cycle | None = None
+        if not lockstep:
+            cycles.append(Cycle(m.timestamp))
+            owner = cycles[-1]
+        else:
+            step = _step(cmd, m)
+            for i in range(len(cycles) - 1, max(-1, len(cycles) - 4), -1):
+                if steps[i] == step:
+                    owner = cycles[i]
+                    break
+        if owner is not None:
+            owner.recorded.setdefault(name, m)
+            for other, frame in pending.items():
+                owner.recorded.setdefault(other, frame)
+        pending = {}
     return feed, cycles, lockstep
 
 

@@ -306,7 +306,10 @@ class Contract:
             SET_SPEED=d.set_speed_mps, TIME_GAP=d.time_gap_s, STYLE=d.style))
 
     def encode_outputs(self, out: Outputs, step: int) -> list[can.Message]:
-        """ECU_CMD (with the lock-step ``step`` echo, modulo 2**16), ECU_STATUS, ECU_WEIGHTS."""
+        """ECU_STATUS, ECU_WEIGHTS, then ECU_CMD (with the lock-step ``step`` echo, modulo
+        2**16). The command closes the cycle: a lock-step master steps as soon as it has the
+        echo, so this cycle's status must already be on the bus (sent after it, the trace's
+        mode and takeover columns were one cycle older than its a_des)."""
         if out.solver_fallback:
             status = SolverStatus.FALLBACK
         elif out.solver_ok:
@@ -324,7 +327,7 @@ class Contract:
         w_lo, w_ld, w_cc = out.weights_eff
         weights = self._sat("ECU_WEIGHTS", dict(PLAN=int(out.plan), W_LO=w_lo, W_LD=w_ld,
                                                 W_CC=w_cc))
-        return [cmd, st, weights]
+        return [st, weights, cmd]
 
     def encode_diag(self, d: EcuDiagnostics) -> list[can.Message]:
         """The five ECU_DIAG pages (timing, rejects, validity, security, V2V); back to back."""

@@ -61,17 +61,18 @@ def test_fault_tour_detects_every_kind_but_stuck(fault_runs) -> None:
 
 def test_host_loss_is_held_then_faults_then_recovers(fault_runs) -> None:
     modes = fault_runs["fault_host_loss"]["modes"]
-    assert [m for _, m in modes] == ["OFF", "ACC", "FAULT", "ACC"]
+    # engaged from the first row: it holds the status of the ECU's answer to step 0
+    assert [m for _, m in modes] == ["ACC", "FAULT", "ACC"]
     p = Params().modes
-    fault_at, back_at = modes[2][0], modes[3][0]
+    fault_at, back_at = modes[1][0], modes[2][0]
     # crc from 12.0 s: invalid at the first bad frame, held hold_cycles, then FAULT
-    assert fault_at == pytest.approx(12.05 + p.hold_cycles * 0.05, abs=0.051)
+    assert fault_at == pytest.approx(12.0 + p.hold_cycles * 0.05, abs=0.026)
     # good again at 14.0 s; 2 s of bad CRCs filled the E2E window (docs/security.md): valid
     # once fewer than WINDOW_ERRORS of the last WINDOW_FRAMES are bad, then
-    # fault_recover_cycles good cycles
+    # fault_recover_cycles good cycles (the first of them the cycle that clears the window)
     clear = WINDOW_FRAMES - WINDOW_ERRORS + 1  # good frames until the window clears
-    assert back_at == pytest.approx(14.0 + clear * 0.05 + p.fault_recover_cycles * 0.05,
-                                    abs=0.051)
+    assert back_at == pytest.approx(14.0 + (clear - 1 + p.fault_recover_cycles - 1) * 0.05,
+                                    abs=0.026)
 
 
 def _random_frame(rng: random.Random, messages: list) -> can.Message:

@@ -111,7 +111,7 @@ def _ecu_frames():
                   lambda_lo=0.5, lambda_ld=0.5, warning=False, warning_mask=0,
                   mss_margin_m=(math.inf,) * 4, lane_progress=0.0, solver_ok=True,
                   solver_fallback=False, solver_iterations=1, solver_time_us=1.0, valid=True)
-    return Contract().encode_outputs(out, 0xFFFF)  # ECU_CMD, ECU_STATUS
+    return Contract().encode_outputs(out, 0xFFFF)  # ECU_STATUS, ECU_WEIGHTS, ECU_CMD
 
 
 def _plant(frames):
@@ -121,12 +121,12 @@ def _plant(frames):
 
 def test_handshake_keeps_the_ecus_first_command_for_step_0():
     plant = _plant(_ecu_frames())
-    plant._wait_for_ecu(threading.Event(), plant._status_id, keep=True, timeout_s=1.0)
+    plant._wait_for_ecu(threading.Event(), plant._cmd_id, keep=True, timeout_s=1.0)
     cmd = command_from(plant.supervisor, plant.sim.t_s)
     assert cmd.age_s <= plant.watchdog.timeout_s and cmd.throttle_deg == pytest.approx(3.0)
 
 
 def test_handshake_times_out_with_a_clear_error():
     plant = _plant([])
-    with pytest.raises(EcuMissing, match="no ECU_STATUS frame of the ECU on the bus within 0 s"):
-        plant._wait_for_ecu(threading.Event(), plant._status_id, keep=True, timeout_s=0.2)
+    with pytest.raises(EcuMissing, match="no ECU_CMD frame of the ECU on the bus within 0 s"):
+        plant._wait_for_ecu(threading.Event(), plant._cmd_id, keep=True, timeout_s=0.2)

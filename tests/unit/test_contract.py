@@ -166,7 +166,7 @@ def test_producer_saturates_to_the_dbc_ranges() -> None:
     assert obj["OBJECT_ID"] == 300 % 256 == v2v["OBJECT_ID"]
     assert v2v["SPEED"] == pytest.approx(69.45) and v2v["ACCEL"] == pytest.approx(-15.0)
     cmd = decode(c.encode_outputs(outputs(throttle_deg=120.0, brake_pressure_pa=-5.0,
-                                          lane_progress=3.0), 1)[0])[1]
+                                          lane_progress=3.0), 1)[-1])[1]
     assert cmd["THROTTLE_ANGLE"] == pytest.approx(90.0) and cmd["BRAKE_PRESSURE"] == 0.0
     with pytest.raises(EncodeError, match="finite"):
         c.encode_host(HostState(speed_mps=math.nan))
@@ -195,18 +195,26 @@ def test_outputs_round_trip_to_the_plant() -> None:
     assert cmd.solver_status is SolverStatus.OK and cmd.inputs_valid
 
 
+def test_the_command_frame_closes_the_cycle() -> None:
+    """A lock-step master steps on the ECU_CMD echo: the cycle's status and weights are sent
+    before it, so what the trace records with a command is that command's own cycle."""
+    frames = Contract().encode_outputs(outputs(), step=5)
+    assert [f.arbitration_id for f in frames] == [
+        message_id("ECU_STATUS"), message_id("ECU_WEIGHTS"), message_id("ECU_CMD")]
+
+
 def test_effective_weights_reach_the_plant_and_read_nan_without_the_frame() -> None:
     out = outputs(plan=Plan.FOLLOWING, weights_eff=(0.0, 0.7, 0.3))
     plant = Supervisor(PLANT_CONSUMED)
     frames = Contract().encode_outputs(out, step=3)
-    assert [f.arbitration_id for f in frames][2] == message_id("ECU_WEIGHTS")
+    assert [f.arbitration_id for f in frames][1] == message_id("ECU_WEIGHTS")
     for f in frames:
         assert plant.feed(f, 1.0)
     cmd = command_from(plant, 1.0)
     assert cmd.plan == Plan.FOLLOWING
     assert cmd.weights_eff == pytest.approx((0.0, 0.7, 0.3), abs=0.004)
     old = Supervisor(PLANT_CONSUMED)  # an ECU that does not send ECU_WEIGHTS
-    for f in frames[:2]:
+    for f in (frames[0], frames[2]):
         old.feed(f, 1.0)
     cmd = command_from(old, 1.0)
     assert cmd.valid and cmd.plan == 0 and all(math.isnan(w) for w in cmd.weights_eff)
@@ -222,13 +230,13 @@ def test_effective_weights_reach_the_plant_and_read_nan_without_the_frame() -> N
      (True, True, SolverStatus.FALLBACK), (False, False, SolverStatus.FAILED)],
 )
 def test_solver_status_mapping(ok: bool, fallback: bool, status: SolverStatus) -> None:
-    st = Contract().encode_outputs(outputs(solver_ok=ok, solver_fallback=fallback), 0)[1]
+    st = Contract().encode_outputs(outputs(solver_ok=ok, solver_fallback=fallback), 0)[0]
     assert decode(st)[1]["SOLVER_STATUS"] == status
 
 
 def test_diagnostics_round_trip_and_saturate() -> None:
     sup = ecu_after(2)
-    own = Contract().encode_outputs(outputs(), 0)[0]
+    own = Contract().encode_outputs(outputs(), 0)[-1]
     assert own.arbitration_id == message_id("ECU_CMD")
     assert not sup.feed(own, 2 * T)  # the ECU does not consume its own command: unknown
     d = EcuDiagnostics.from_supervisor(sup, 2 * T - 0.01, compute_time_us=1234.6,

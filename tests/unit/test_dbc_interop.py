@@ -48,7 +48,7 @@ def sample_frames() -> list:
                    solver_ok=True, solver_fallback=False, solver_iterations=5,
                    solver_time_us=90.0, valid=True, plan=Plan.FOLLOWING,
                    weights_eff=(0.3, 0.6, 0.1))
-    weights = Contract().encode_outputs(out_, 7)[2]
+    weights = Contract().encode_outputs(out_, 7)[1]
     seen, out = set(), []
     for m in [*read_log(GOLDEN_LOG), *Contract().encode_diag(diag), weights]:
         key = (m.arbitration_id, bytes(m.data))

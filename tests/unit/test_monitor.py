@@ -30,7 +30,7 @@ def test_pages_rates_and_e2e_errors():
         clock.t += 0.05
         stats.on_message_received(contract.encode_host(host))  # 20 Hz as the DBC says
         # ECU_CMD twice per cycle (40 Hz instead of 20), the same frame: counter repeated
-        for frame in contract.encode_outputs(_outputs(), step)[:1] * 2:
+        for frame in contract.encode_outputs(_outputs(), step)[-1:] * 2:
             stats.on_message_received(frame)
         if step % 2 == 0:  # ECU_DIAG every 100 ms: four pages back to back
             for frame in contract.encode_diag(EcuDiagnostics()):

@@ -36,7 +36,7 @@ def with_answers(frames: list[can.Message], cycles) -> list[can.Message]:
             out.append(m)
             continue
         c = next(it)
-        for name in ("ECU_CMD", "ECU_STATUS"):
+        for name in ("ECU_STATUS", "ECU_CMD"):  # the ECU's order: the command closes the cycle
             r = c.replayed[name]
             out.append(can.Message(timestamp=m.timestamp, arbitration_id=r.arbitration_id,
                                    data=r.data, is_extended_id=False))
