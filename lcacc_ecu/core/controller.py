@@ -438,11 +438,14 @@ class Controller:
                 a_des = min(a_des, floor)
             pt = p.powertrain
             # inner loop: the car should accelerate as the lag model says; integrate the miss
-            corr = a_corr + pt.accel_ki * p.timing.T * (a_model - host.accel_mps2)
-            a_corr = min(max(corr, -pt.accel_corr_max), pt.accel_corr_max)
+            miss = a_model - host.accel_mps2
+            corr = min(max(a_corr + pt.accel_ki * p.timing.T * miss, -pt.accel_corr_max),
+                       pt.accel_corr_max)
             a_model += self._lag * (pt.K_g * a_des - a_model)
             throttle, brake, actuator = self._inverse.actuate(
-                a_des + a_corr, host.speed_mps, host.gear, host.engine_speed_rpm, actuator)
+                a_des + corr, host.speed_mps, host.gear, host.engine_speed_rpm, actuator)
+            if not self._inverse.saturated(throttle, brake, miss):
+                a_corr = corr  # conditional integration: no windup against a saturated pedal
             u_prev = a_des
         if cond.driver_ok and inputs.driver.gas_pedal:
             brake = 0.0  # driver override, also over the FAULT ramp

@@ -139,6 +139,13 @@ class InverseModel:
         throttle, brake, self._last = self.actuate(a_des, speed_mps, gear, engine_rpm, self._last)
         return throttle, brake
 
+    def saturated(self, throttle_deg: float, brake_pa: float, miss_mps2: float) -> bool:
+        """The actuator is at its stop in the direction the car falls short (``miss_mps2`` > 0:
+        accelerates less than wanted): integrating that miss would only wind up."""
+        p = self.p
+        return ((miss_mps2 > 0.0 and throttle_deg >= p.throttle_max_deg)
+                or (miss_mps2 < 0.0 and brake_pa >= p.brake_max_pa))
+
     def actuate(
         self, a_des: float, speed_mps: float, gear: int, engine_rpm: float, last: str | None
     ) -> tuple[float, float, str | None]:

@@ -107,7 +107,9 @@ class Powertrain(_Section):
         "mass) in ~2 s, far slower than the 3 Hz shift/bus noise", ge=0.0
     )
     accel_corr_max: float = p(
-        1.5, "chosen", "the loop's correction of a_x_des is clamped here (anti-windup)", ge=0.0
+        1.5, "chosen", "the loop's correction of a_x_des is clamped here; it does not integrate "
+        "while the throttle (brake) is at its stop and the car falls short (anti-windup: full "
+        "throttle at 108 km/h wound it up and overshot the set speed by 2.3 km/h)", ge=0.0
     )
 
 

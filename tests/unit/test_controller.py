@@ -362,3 +362,20 @@ def test_inner_acceleration_loop_removes_a_persistent_shortfall() -> None:
     for _ in range(400):
         ctrl.step(inp)
     assert ctrl.memory.a_corr == pytest.approx(-P.powertrain.accel_corr_max)  # clamped, no windup
+
+
+def test_inner_loop_does_not_wind_up_against_a_fully_open_throttle() -> None:
+    """At 108 km/h the engine cannot give the 1.9 m/s^2 asked for: the throttle is at its stop
+    and the shortfall is no calibration error. Integrating it anyway wound the correction up to
+    its clamp and kept the throttle open after a_des fell (a follow behind a 119 km/h leader
+    overshot the 120.8 km/h set speed by 2.3 km/h); it stops growing once the throttle is full."""
+    absent = ObjectTrack(present=False, valid=True)
+    inp = Inputs(t_s=0.0, host=host(30.0, 0.0), camera=camera(),
+                 driver=driver(set_speed_mps=40.0), lo=absent, ld=absent, ro=absent, rd=absent)
+    ctrl = Controller(P)
+    corr = []
+    for k in range(200):
+        out = ctrl.step(dataclasses.replace(inp, t_s=0.05 * k))
+        corr.append(ctrl.memory.a_corr)
+    assert out.throttle_deg == P.vehicle.throttle_max_deg and out.a_des_mps2 > 1.5
+    assert corr[-1] == corr[40] < 0.1 * P.powertrain.accel_corr_max  # held, not wound up
