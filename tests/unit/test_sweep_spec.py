@@ -111,3 +111,12 @@ def test_shipped_specs_are_valid() -> None:
     assert len([s for s in specs if load_spec(s).axes]) >= 2
     for path in specs:
         assert load_spec(path).variants()
+
+
+SHIPPED = sorted((Path(__file__).resolve().parents[2] / "sweeps").glob("*.toml"))
+
+
+@pytest.mark.parametrize("path", SHIPPED, ids=[p.stem for p in SHIPPED])
+def test_every_shipped_sweep_spec_loads_and_its_variants_are_valid_scenarios(path: Path) -> None:
+    variants = load_spec(path).variants()  # validates every variant as a scenario
+    assert variants and len({v.id for v in variants}) == len(variants)
