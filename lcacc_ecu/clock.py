@@ -110,6 +110,11 @@ class LockstepClock:
         self.longest_silence_s = 0.0  # the longest wait for a sync once the master had ticked
         self._now = now
 
+    @property
+    def syncs_ignored(self) -> int:
+        """HIL_SYNC frames the decoder refused (forged, replayed: ECU_DIAG.SYNC_IGNORED)."""
+        return getattr(self._decode_sync, "ignored", 0)
+
     def ticks(self, bus: can.BusABC, stop: threading.Event) -> Iterator[Tick]:
         now = self._now
         frames: list[tuple[can.Message, float]] = []

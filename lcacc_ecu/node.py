@@ -356,7 +356,7 @@ class EcuNode:
                     implausible_mask=self.plausibility.mask,
                     foreign=self.foreign.latched,
                     bus_disturbed=self._disturbed_since is not None,
-                    sync_ignored=getattr(getattr(self.clock, "_decode_sync", None), "ignored", 0),
+                    sync_ignored=getattr(self.clock, "syncs_ignored", 0),
                     v2v_age_s=tuple(t.v2v_age_s if t.usable else math.inf
                                     for t in self._tracks),
                     v2v_loss=self._loss,
@@ -491,7 +491,7 @@ class EcuNode:
             "bus_disturbances": self._disturbances,
             "implausible": dict(self.plausibility.events),
             "e2e_trips": {k: v for k, v in self.supervisor.e2e_trips.items() if v},
-            "sync_ignored": getattr(getattr(self.clock, "_decode_sync", None), "ignored", 0),
+            "sync_ignored": getattr(self.clock, "syncs_ignored", 0),
         }
 
     def _stats_doc(self) -> dict[str, Any]:
