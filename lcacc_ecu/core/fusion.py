@@ -79,6 +79,11 @@ def v2v_fresh(w: V2VObject, r: RadarObject, p: FusionParams) -> bool:
     return not r.present or not r.valid or w.object_id == r.object_id
 
 
+def _speed(speed_mps: float, p: FusionParams) -> float:
+    """An object speed as a track may carry it: within [0, ``fusion.speed_max_mps``]."""
+    return min(max(speed_mps, 0.0), p.speed_max_mps)
+
+
 def fuse_role(prev: RadarEstimate | None, r: RadarObject, w: V2VObject, v_host: float,
               a_host: float, now_s: float, role: Role, p: FusionParams
               ) -> tuple[ObjectTrack, RadarEstimate | None]:
@@ -88,11 +93,11 @@ def fuse_role(prev: RadarEstimate | None, r: RadarObject, w: V2VObject, v_host: 
         a_v2v = w.accel_mps2 if fresh else None
         est = _radar_filter(prev, r, v_host, now_s, a_v2v, p)
         if fresh:
-            speed = max(w.speed_mps + w.accel_mps2 * w.age_s, 0.0)
+            speed = _speed(w.speed_mps + w.accel_mps2 * w.age_s, p)
             return ObjectTrack(True, True, r.age_s, r.gap_m, r.rel_speed_mps, speed,
                                w.accel_mps2, r.lane, r.object_id, Source.RADAR | Source.V2V,
                                w.age_s), est
-        speed = max(v_host + r.rel_speed_mps, 0.0)
+        speed = _speed(v_host + r.rel_speed_mps, p)
         return ObjectTrack(True, True, r.age_s, r.gap_m, r.rel_speed_mps, speed,
                            est.accel_mps2, r.lane, r.object_id, Source.RADAR,
                            math.inf), est
@@ -101,7 +106,7 @@ def fuse_role(prev: RadarEstimate | None, r: RadarObject, w: V2VObject, v_host: 
     if not fresh:
         return ObjectTrack(present=False, valid=True, age_s=r.age_s), None
     age = w.age_s
-    speed = max(w.speed_mps + w.accel_mps2 * age, 0.0)
+    speed = _speed(w.speed_mps + w.accel_mps2 * age, p)
     mean_rel = (w.speed_mps + 0.5 * w.accel_mps2 * age) - (v_host - 0.5 * a_host * age)
     sign = -1.0 if role in REAR else 1.0  # a leader's gap grows, a rear one's shrinks, by rel
     gap = max(w.gap_m + sign * mean_rel * age - p.v2v_only_margin_m, 0.0)

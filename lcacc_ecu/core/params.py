@@ -212,6 +212,10 @@ class Fusion(_Section):
                           "acceleration estimate at 0.2 m/s relative-speed noise", gt=0.0, le=1.0)
     loss_window_s: float = p(2.0, "chosen", "window of the V2V loss rate in ECU_DIAG (20 "
                              "messages at 10 Hz)", gt=0.0)
+    speed_max_mps: float = p(69.45, "chosen", "a fused object speed is clamped to [0, this]: "
+                             "V2V_xx.SPEED's range (250 km/h); a V2V extrapolation or host + "
+                             "relative speed beyond it is a measurement error, not a car",
+                             gt=0.0)
 
 
 @dataclass(frozen=True)

@@ -102,6 +102,19 @@ def test_v2v_only_gap_extrapolated_and_shortened_by_the_margin() -> None:
     assert rear.gap_m == pytest.approx(31.0 + 2.1 * 0.2 - 3.0)
 
 
+def test_fused_speeds_stay_inside_the_range_a_track_can_carry() -> None:
+    """Found by the supervision fuzz test: a V2V speed at its 69.45 m/s maximum extrapolated
+    by 15 m/s^2 over 0.3 s gave 69.454 m/s. Every source is clamped to [0, speed_max_mps]."""
+    fast = V2VObject(True, 0.3, 69.45, 15.0, 31.0, 7)
+    unseen = RadarObject(present=False, valid=True, age_s=0.0)
+    assert fuse(radar=unseen, v2v=fast)[0].speed_mps == P.speed_max_mps  # V2V only
+    assert fuse(v2v=fast)[0].speed_mps == P.speed_max_mps  # radar + V2V
+    closing = dataclasses.replace(RADAR, rel_speed_mps=60.0)  # host 20 + 60: radar only
+    assert fuse(radar=closing, v2v=V2VObject())[0].speed_mps == P.speed_max_mps
+    braking = V2VObject(True, 0.5, 1.0, -15.0, 31.0, 7)  # 1 - 7.5: stopped, not reversing
+    assert fuse(v2v=braking)[0].speed_mps == 0.0
+
+
 def test_failed_radar_is_not_bridged_and_nothing_seen_is_absent() -> None:
     failed, _ = fuse(radar=dataclasses.replace(RADAR, valid=False))
     assert failed.present and not failed.valid
