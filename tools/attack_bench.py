@@ -49,12 +49,40 @@ set_speed_kmh = 80.0
 [[expectations]]
 kind = "no_collision"
 """
+BRAKING_LEADER = """name = "attack_braking_leader"
+description = "H follows Lo at 1.5 s, 90 km/h; Lo brakes at 6 m/s^2 to a stop 0.5 s into the attack"
+duration_s = 15.0
+step_s = 0.05
+seed = 6
+[road]
+lanes = 2
+[host]
+lane = 0
+speed_kmh = 90.0
+[driver]
+set_speed_kmh = 90.0
+[[vehicles]]
+name = "lo"
+lane = 0
+gap_m = 37.5
+speed_kmh = 90.0
+[[vehicles.events]]
+kind = "brake"
+at_s = 3.5
+decel_mps2 = 6.0
+duration_s = 5.0
+[[expectations]]
+kind = "no_collision"
+"""
 AT_S = 3.0  # simulated time the attack starts
 
 
-def _scenario(folder: Path, duration: float) -> str:
-    path = folder / "attack_free_road.toml"
-    path.write_text(FREE_ROAD.format(duration=duration))
+SCENES = {"free": FREE_ROAD, "braking": BRAKING_LEADER}
+
+
+def _scenario(folder: Path, scene: str, duration: float) -> str:
+    path = folder / f"attack_{scene}.toml"
+    path.write_text(SCENES[scene].format(duration=duration))
     return str(path)
 
 
@@ -101,7 +129,7 @@ def _wait_sim(bus: can.BusABC, clock: _Clock, t: float, record: list | None = No
         if msg is not None:
             clock.on_message_received(msg)
             if record is not None and msg.arbitration_id in ids:
-                record.append(msg)
+                record.append((clock.t, msg))
 
 
 def attack_spoof(bus: can.BusABC, clock: _Clock) -> dict[str, Any]:
@@ -137,27 +165,31 @@ def attack_sync(bus: can.BusABC, clock: _Clock) -> dict[str, Any]:
 
 def attack_replay(bus: can.BusABC, clock: _Clock) -> dict[str, Any]:
     ids = frozenset({message_id("OBJ_LO"), message_id("V2V_LO")})
-    record: list[can.Message] = []
+    record: list[tuple[float, can.Message]] = []
     _wait_sim(bus, clock, 1.0)
     _wait_sim(bus, clock, AT_S, record, ids)  # record 2 s of the leader, then play it back
     sent = 0
-    for msg in record:  # in counter order, as recorded, at the recorded rate
+    shift = AT_S - 1.0
+    for t_rec, msg in record:  # in counter order, as recorded, at the recorded simulated rate:
+        # the attack covers 2 simulated seconds however fast the lock-step run goes (paced on
+        # wall time it outlasted the whole run on a fast machine: the outcome was the
+        # machine's speed, not the ECU's)
+        _wait_sim(bus, clock, t_rec + shift)
         bus.send(can.Message(arbitration_id=msg.arbitration_id, data=msg.data,
                              is_extended_id=False))
         sent += 1
-        time.sleep(0.025)
     return {"frames": sent}
 
 
 ATTACKS = {"spoof": (attack_spoof, "free", "lockstep"), "flood": (attack_flood, "free", "realtime"),
            "sync": (attack_sync, "free", "lockstep"),
-           "replay": (attack_replay, "lead_emergency_brake", "lockstep")}
+           "replay": (attack_replay, "braking", "lockstep")}
 
 
 def bench(name: str, out: Path, duration: float = 10.0) -> dict[str, Any]:
     fn, scen, clock_kind = ATTACKS[name]
     out.mkdir(parents=True, exist_ok=True)
-    ref = _scenario(out, duration) if scen == "free" else scen
+    ref = _scenario(out, scen, duration)
     cfg = RunConfig(scenario=load_scenario(ref), scenario_ref=ref, clock=clock_kind,
                     out_dir=out / "run", progress=False)
     result: dict[str, Any] = {}
