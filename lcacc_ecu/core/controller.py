@@ -31,7 +31,10 @@ What each mode commands:
   current speed, or the hard limits while a takeover request stands, when the command is also
   at least the kinematically required deceleration). While following, a plan that follows and
   one that cruises at the set speed are both solved and the smaller first input wins (ACC
-  arbitration). ACC follows Lo only (weights 1/0, Lo's safety constraint). CC
+  arbitration, :func:`arbitrate`: first inputs within ``solver.plan_tie_mps2`` of each other
+  are a tie that the horizon, then the plan applied last cycle decides, so rounding never
+  picks the plan). ACC
+  follows Lo only (weights 1/0, Lo's safety constraint). CC
   follows nobody (weights 0/0: the MPC tracks the set speed) but a present Lo still constrains.
   During a manoeuvre (LCACC, or CC inside a manoeuvre) Ld, Ro and Rd are passed too, so their
   safety constraints apply; outside a manoeuvre they are not (rear vehicles constrain only in
@@ -136,6 +139,26 @@ def without_weights(req: MpcRequest) -> MpcRequest:
                       req.jerk_mps3, req.gentle_recovery)
 
 
+def arbitrate(following: tuple[float, ...], cruising: tuple[float, ...], previous: Plan,
+              tie_mps2: float) -> Plan:
+    """Which plan the ACC arbitration applies, from the two plans' inputs over the horizon:
+    the one whose first input asks for less acceleration (a production ACC's min(a_cc,
+    a_follow)) by more than ``tie_mps2``. Closer than that the first inputs are a tie - both
+    plans on the same jerk ramp or bound, apart by solver and BLAS rounding only (1e-13 m/s^2
+    one way on one CPU's kernels, the other way on another's) - and the plan that asks for
+    less over the whole horizon (its mean input, by more than ``tie_mps2``) governs. Two plans
+    alike over the horizon (both braking at the jerk limit for a close leader's safety bound)
+    keep the plan applied last cycle; from no plan (engaging) the following plan governs, as
+    the leader's bound is what shapes both."""
+    for f, c in ((following[0], cruising[0]),
+                 (sum(following) / len(following), sum(cruising) / len(cruising))):
+        if c < f - tie_mps2:
+            return Plan.CRUISING
+        if f < c - tie_mps2:
+            return Plan.FOLLOWING
+    return previous if previous in (Plan.FOLLOWING, Plan.CRUISING) else Plan.FOLLOWING
+
+
 def rd_closing_inside(rd: ObjectTrack, v_h: float, p: Params) -> bool:
     """Rd usable, faster than H and inside its eq. 11 safe distance to H."""
     if not rd.usable or rd.speed_mps <= v_h:
@@ -187,6 +210,7 @@ class ControllerMemory:
     actuator: str | None = None  # the inverse model's actuator in charge (inverse.py)
     tracks: tuple[TrackEstimate | None, ...] = (None,) * 4  # lo, ld, ro, rd (tracks.py)
     v_est: float | None = None  # smoothed host speed (for the MPC)
+    plan: Plan = Plan.NONE  # the plan the ACC arbitration applied last cycle (its tie rule)
 
 
 class Controller:
@@ -330,20 +354,20 @@ class Controller:
         )
         return req, takeover, need
 
-    def _solve(self, req: MpcRequest) -> tuple[MpcResult, Plan]:
+    def _solve(self, req: MpcRequest, previous: Plan) -> tuple[MpcResult, Plan]:
         """ACC arbitration: following the leaders or cruising at the set speed, whichever
-        asks for less acceleration (a production ACC's min(a_cc, a_follow)). The cruising plan
-        keeps every safety constraint; it governs while the leaders are far, so the set speed
-        is a tracking target, not a bound the follower leans on (which chattered). Returns
-        the applied plan and which one it is."""
+        asks for less acceleration (:func:`arbitrate`; ``previous``: the plan applied last
+        cycle). The cruising plan keeps every safety constraint; it governs while the leaders
+        are far, so the set speed is a tracking target, not a bound the follower leans on
+        (which chattered). Returns the applied plan and which one it is."""
         follow, cruise = self.mpc_pair(req.time_gap_s)
         if req.lambda_lo + req.lambda_ld <= 0.0:
             return cruise.solve(req), Plan.CRUISING
         following = follow.solve(req)
         cruising = cruise.solve(without_weights(req))
-        if cruising.a_des < following.a_des:
-            return cruising, Plan.CRUISING
-        return following, Plan.FOLLOWING
+        plan = arbitrate(following.plan, cruising.plan, previous,
+                         self.params.solver.plan_tie_mps2)
+        return (cruising, plan) if plan == Plan.CRUISING else (following, plan)
 
     def _brake_ramp(self, target: float, u_prev: float, speed_mps: float, gear: int
                     ) -> tuple[float, float, float]:
@@ -428,7 +452,7 @@ class Controller:
             req, takeover, need = self._request(s, inputs, progress, tau, v_est, a_model,
                                                 u_prev, takeover)
             lam = (req.lambda_lo, req.lambda_ld)
-            result, plan = self._solve(req)
+            result, plan = self._solve(req, mem.plan)
             weights_eff = tracking_weights(req) if plan == Plan.FOLLOWING else (0.0, 0.0, 1.0)
             a_des = result.a_des
             if takeover.active:  # brake at least as the kinematics require, with margin
@@ -452,7 +476,7 @@ class Controller:
         self._memory = ControllerMemory(
             state=s, u_prev=u_prev, a_model=a_model, a_corr=a_corr, last_speed=last_speed,
             last_gear=last_gear, takeover=takeover, actuator=actuator, tracks=tracks,
-            v_est=v_est)
+            v_est=v_est, plan=plan)
 
         sp = assessment.spacing
         return Outputs(

@@ -440,6 +440,12 @@ class Solver(_Section):
     certificate_tol: float = p(1e-6, "chosen", "largest KKT residual (primal, dual, "
                                "complementarity) of an accepted OSQP solution: polished ones "
                                "reach ~1e-9, a wrong active set ~1e-2", gt=0.0)
+    plan_tie_mps2: float = p(1e-3, "chosen", "ACC arbitration: first inputs of the following "
+                             "and the cruising plan closer than this are a tie and the plan "
+                             "applied last cycle stays; a tenth of A_DES's 0.01 m/s^2 bus "
+                             "resolution, far above solver noise (DAQP ~1e-12, the BLAS kernel "
+                             "of the CPU ~1e-13): which plan applies never hinges on rounding",
+                             gt=0.0, le=0.01)
 
 
 @dataclass(frozen=True)
