@@ -3,11 +3,15 @@
 The plant writes it (:data:`TRUTH_COLUMNS` from the simulation's truth, :data:`ECU_COLUMNS`
 as the plant decoded the ECU's frames), the judge and the analysis read it back with
 :func:`read_trace`. Numbers are floats, :data:`STRING_COLUMNS` stay strings.
+:func:`first_difference` compares a trace with a reference field by field (the golden tests).
 """
 
 from __future__ import annotations
 
 import csv
+import io
+import math
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -33,6 +37,73 @@ ECU_COLUMNS = ("mode", "a_des_mps2", "throttle_deg", "brake_pa", "lambda_lo", "l
                "coop", "sources", "v2v_age_lo_s", "v2v_loss")
 TRACE_COLUMNS = (*TRUTH_COLUMNS, *ECU_COLUMNS)
 STRING_COLUMNS = frozenset({"mode", "lc_phase"})
+#: Columns that hold a decision, a count, a flag or a name: equal or different, never close.
+DISCRETE_COLUMNS = frozenset({
+    "t_s", "lane_index", "turn_signal", "gear", "collision", "lc_phase", "origin_lane",
+    "dest_lane", "acc_main", "pedal_brake", "pedal_gas", "mode", "warning", "warning_mask",
+    "ecu_valid", "ecu_inputs_valid", "degraded", "ecu_rejects", "ecu_input_valid",
+    "ecu_spoofed", "watchdog", "takeover", "cmd_lockout", "mpc_plan", "coop", "sources",
+})
+#: How close a float column must stay to its reference (``math.isclose``): the last bits a
+#: CPU's libm or BLAS kernels round differently, amplified by a closed loop, and no more - a
+#: behaviour change moves a bus-quantised command by its resolution (A_DES 0.01 m/s^2) and the
+#: truth after it by far more than this.
+FLOAT_REL_TOL, FLOAT_ABS_TOL = 1e-9, 1e-6
+
+
+@dataclass(frozen=True)
+class TraceDifference:
+    """Where a trace first departs from its reference (``row`` 1 is the first data row)."""
+
+    row: int
+    t_s: str
+    column: str
+    got: str
+    want: str
+
+    def __str__(self) -> str:
+        where = f"row {self.row} (t = {self.t_s} s)" if self.row else "the header"
+        return (f"first difference at {where}, column {self.column}: got {self.got}, "
+                f"want {self.want}")
+
+
+def _same(column: str, got: str, want: str) -> bool:
+    if got == want:
+        return True
+    if column in DISCRETE_COLUMNS:
+        return False
+    try:
+        g, w = float(got), float(want)
+    except ValueError:
+        return False
+    if math.isnan(g) or math.isnan(w):
+        return math.isnan(g) and math.isnan(w)
+    return math.isclose(g, w, rel_tol=FLOAT_REL_TOL, abs_tol=FLOAT_ABS_TOL)
+
+
+def first_difference(got: str, want: str) -> TraceDifference | None:
+    """Compare two trace.csv texts field by field (openpilot's process_replay way): the same
+    columns, the same rows, :data:`DISCRETE_COLUMNS` exactly, the other columns within
+    :data:`FLOAT_REL_TOL`/:data:`FLOAT_ABS_TOL`. None when they agree."""
+    g_rows, w_rows = list(csv.reader(io.StringIO(got))), list(csv.reader(io.StringIO(want)))
+    g_head, w_head = (g_rows or [[]])[0], (w_rows or [[]])[0]
+    if g_head != w_head:
+        missing = [c for c in w_head if c not in g_head] or "none"
+        extra = [c for c in g_head if c not in w_head] or "none"
+        return TraceDifference(0, "", "columns", f"added {extra}", f"missing {missing}, "
+                               "or the reference's order")
+    t = g_head.index("t_s") if "t_s" in g_head else 0
+    for row, (g, w) in enumerate(zip(g_rows[1:], w_rows[1:], strict=False), start=1):
+        t_s = w[t] if t < len(w) else ""
+        for column, gv, wv in zip(g_head, g, w, strict=False):
+            if not _same(column, gv, wv):
+                return TraceDifference(row, t_s, column, gv, wv)
+        if len(g) != len(w):
+            return TraceDifference(row, t_s, "fields", f"{len(g)} fields", f"{len(w)} fields")
+    if len(g_rows) != len(w_rows):
+        return TraceDifference(min(len(g_rows), len(w_rows)), "", "rows",
+                               f"{len(g_rows) - 1} rows", f"{len(w_rows) - 1} rows")
+    return None
 
 
 def read_trace(path: Path) -> list[dict[str, Any]]:

@@ -31,6 +31,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from hil.rig.replay import ReplayError, replay_log  # noqa: E402
+from hil.trace import first_difference  # noqa: E402
 from lcacc_ecu.can.contract import ECU_CONSUMED, message_id  # noqa: E402
 from lcacc_ecu.core.params import Params  # noqa: E402
 
@@ -92,7 +93,11 @@ def main(names: list[str]) -> None:
         with tempfile.TemporaryDirectory() as tmp:
             data = record(name, Path(tmp))
             kept = reference_log(Path(tmp) / "bus.blf", old_log) if logged else 0
-        (GOLDEN / f"{name}.trace.csv.gz").write_bytes(gzip.compress(data, mtime=0))
+        trace = GOLDEN / f"{name}.trace.csv.gz"
+        if trace.exists():
+            diff = first_difference(data.decode(), gzip.decompress(trace.read_bytes()).decode())
+            print(f"{name}: new trace against the old reference: {diff or 'equal'}")
+        trace.write_bytes(gzip.compress(data, mtime=0))
         rows = data.count(b"\n") - 1
         log = (f"; bus log {kept} frames, {old_log.stat().st_size} bytes gzipped"
                if logged else "")

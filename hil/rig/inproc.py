@@ -146,7 +146,7 @@ def run_inproc(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
     check_inproc(cfg)
     stop = stop or StopFlag()
     started = time.monotonic()
-    work = preflight(cfg).work  # no bus named: preflight opens none
+    work = preflight(cfg, bus_log=False).work  # no bus named: preflight opens none
     cfg = replace(cfg, bus=BusOptions("virtual", f"lcacc-inproc-{uuid.uuid4().hex}", None))
     ecu_params = load_ecu_params(cfg.params_file, cfg.controller, cfg.solver)
     vt = VirtualTime()

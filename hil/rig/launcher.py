@@ -158,16 +158,17 @@ class Prepared:
     work: Path  # the hidden folder the run writes into
     bus_opts: BusOptions  # what the nodes are told
     log_bus: can.BusABC | None  # the launcher's own bus (None: embedded, opened later)
-    bus_log: BusLog  # bus.blf and the --log files, open
+    bus_log: BusLog | None  # bus.blf and the --log files, open (None: asked for none)
 
 
 def partial_dir(out: Path) -> Path:
     return out.parent / f".{out.name}.partial-{os.getpid()}"
 
 
-def preflight(cfg: RunConfig) -> Prepared:
+def preflight(cfg: RunConfig, *, bus_log: bool = True) -> Prepared:
     """Everything that can be wrong with the request, checked before anything starts or is
-    deleted; a problem raises :class:`ConfigError` (exit 2) naming it."""
+    deleted; a problem raises :class:`ConfigError` (exit 2) naming it. ``bus_log``: open
+    bus.blf and the --log files (an in-process run has no bus to log)."""
     params = run_params(cfg.params_file)
     step = cfg.scenario.step_s
     if abs(params.timing.T - step) > 1e-9:
@@ -221,15 +222,17 @@ def preflight(cfg: RunConfig) -> Prepared:
             log_bus.shutdown()
         raise ConfigError(f"--out {out}: cannot write a results folder there: "
                           f"{_disk_text(exc)}") from exc
+    if not bus_log:
+        return Prepared(work, bus_opts, log_bus, None)
     try:
-        bus_log = BusLog([work / "bus.blf", *cfg.logs], lockstep=cfg.clock == "lockstep",
-                         channel=channel_name(bus_opts.interface, bus_opts.channel))
+        log = BusLog([work / "bus.blf", *cfg.logs], lockstep=cfg.clock == "lockstep",
+                     channel=channel_name(bus_opts.interface, bus_opts.channel))
     except OSError as exc:
         if log_bus is not None:
             log_bus.shutdown()
         shutil.rmtree(work, ignore_errors=True)
         raise ConfigError(f"a bus log cannot be written: {_disk_text(exc)}") from exc
-    return Prepared(work, bus_opts, log_bus, bus_log)
+    return Prepared(work, bus_opts, log_bus, log)
 
 
 def publish(work: Path, out: Path) -> None:
@@ -254,6 +257,7 @@ def run(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
     Raises :class:`ConfigError` before anything starts when the request cannot work."""
     stop = stop or stop_on_signals()
     prep = preflight(cfg)
+    assert prep.bus_log is not None  # asked for by default
     work, out = prep.work, cfg.out_dir
     started = time.monotonic()
     embedded = None

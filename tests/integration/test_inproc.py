@@ -1,7 +1,9 @@
-"""`lcacc run --inproc` gives the two-process lock-step run's trace byte for byte.
+"""`lcacc run --inproc` gives the two-process lock-step run's trace.
 
-The references are the golden traces, recorded by two-process runs (tools/update_golden.py):
-s1, s2 and fault_tour (every frame-fault kind, one after another).
+Byte for byte against a two-process run on the same machine (s1); field by field
+(:func:`hil.trace.first_difference`) against the golden traces, recorded by two-process runs on
+whatever machine last regenerated them (tools/update_golden.py): s1, s2 and fault_tour (every
+frame-fault kind, one after another).
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from hil.cli import main
 from hil.rig.inproc import run_inproc
 from hil.rig.launcher import RunConfig
 from hil.scenario.schema import load_scenario
+from hil.trace import first_difference
 
 GOLDEN = Path(__file__).resolve().parent.parent / "data" / "golden"
 
@@ -23,14 +26,24 @@ GOLDEN = Path(__file__).resolve().parent.parent / "data" / "golden"
 @pytest.mark.parametrize("name", ["s1", "s2", "fault_tour"])
 def test_inproc_trace_is_the_two_process_trace(tmp_path: Path, name: str) -> None:
     result = run_inproc(RunConfig(load_scenario(name), name, out_dir=tmp_path / "out"))
-    got = (tmp_path / "out" / "trace.csv").read_bytes()
-    want = gzip.decompress((GOLDEN / f"{name}.trace.csv.gz").read_bytes())
-    assert got == want, f"{name}: in-process trace differs from the two-process golden trace"
+    got = (tmp_path / "out" / "trace.csv").read_text()
+    want = gzip.decompress((GOLDEN / f"{name}.trace.csv.gz").read_bytes()).decode()
+    diff = first_difference(got, want)
+    assert diff is None, f"{name}: in-process trace against the two-process golden one: {diff}"
     s = result.summary
     assert s["completed"] and s["inproc"] and s["error"] is None
+    assert not (tmp_path / "out" / "bus.blf").exists()  # no bus to log, so no (empty) log
     assert s["passed"] and result.exit_code == 0
     assert s["frames"]["sent"] > 0 and s["frames"]["received"] > 0
     assert s["plant"]["ecu_timeouts"] == 0
+
+
+def test_inproc_trace_is_byte_identical_to_a_two_process_run_here(run_scenario,
+                                                                    tmp_path: Path) -> None:
+    _, _, two_process = run_scenario("s1")
+    run_inproc(RunConfig(load_scenario("s1"), "s1", out_dir=tmp_path / "out"))
+    got = (tmp_path / "out" / "trace.csv").read_bytes()
+    assert got == (two_process / "trace.csv").read_bytes()
 
 
 def test_inproc_refuses_a_fault_on_the_sync_frame(tmp_path: Path) -> None:
