@@ -113,14 +113,29 @@ class GuardedBus:
             raise BusLost(f"{type(exc).__name__}: {exc}") from exc
 
     def shutdown(self) -> None:
-        with contextlib.suppress(Exception):
+        try:
             self.bus.shutdown()
+        except Exception:
+            # a lost connection fails its own close (python-can-remote's RemoteBus raises
+            # OSError on the dead socket before python-can marks the bus shut down, and its
+            # finaliser then tries again and prints a traceback): finish python-can's part
+            with contextlib.suppress(Exception):
+                can.BusABC.shutdown(self.bus)
 
 
 class _NoBus:
-    """Stand-in while the bus is lost: sends go nowhere, nothing is received."""
+    """Stand-in while the bus is lost: sends go nowhere, nothing is received, and shutting it
+    down (the ECU stopped before the bus came back) is a no-op."""
+
+    channel_info = "no bus (lost, reconnecting)"
 
     def send(self, msg: can.Message) -> None:
+        pass
+
+    def recv(self, timeout: float | None = None) -> None:
+        return None
+
+    def shutdown(self) -> None:
         pass
 
 
