@@ -88,6 +88,14 @@ def _random_frame(rng: random.Random, messages: list) -> can.Message:
                        dlc=len(data))
 
 
+def _received(stats: Path) -> int:
+    """Frames the ECU had read at its last periodic stats flush (0 before the first)."""
+    try:
+        return json.loads(stats.read_text())["frames"]["received"]
+    except (OSError, ValueError, KeyError):
+        return 0
+
+
 def test_ecu_keeps_cycling_and_within_limits_under_100k_random_frames(tmp_path) -> None:
     db = load_database()
     consumed = [db.get_message_by_name(n) for n in ECU_CONSUMED if n != "HIL_SYNC"]
@@ -125,6 +133,12 @@ def test_ecu_keeps_cycling_and_within_limits_under_100k_random_frames(tmp_path) 
                 time.sleep(0.05)
             assert len(commands) >= before + 20
             assert ecu.poll() is None
+            # the whole flood reaches the ECU before it is stopped: on a loaded machine the
+            # backlog outlasts those 20 cycles (97,669 of 100,000 read once); the periodic
+            # --stats-out flush (every 2 s) says when all have been read
+            end = time.monotonic() + 60
+            while _received(stats) < n_frames and time.monotonic() < end:
+                time.sleep(0.2)
         finally:
             stop_nodes(ecu)
             done.set()
