@@ -15,6 +15,12 @@ trusts nobody by default. Compared with python-can-remote's own handler:
 - a request carrying an ``Origin`` header is refused (403): no browser page can join the bus;
 - server-side periodic tasks (``periodic_start``) are refused: a client cannot make the
   server flood the bus for it after it has gone;
+- every frame a client sends is checked as python-can checks a frame (``Message(check=True)``:
+  an 11/29-bit ID, a DLC and length that CAN or CAN FD can carry, flags that go together)
+  before it reaches the bus; a frame that fails, or that cannot even be decoded, is dropped,
+  counted (``refused_frames``) and answered with an error, and the relay goes on. Before, an
+  ID over 32 bits or a DLC above 255 made every other client's relay fail to encode it and
+  stop for good: one frame made every node deaf;
 - the client's bus configuration is ignored except ``can_filters`` and
   ``receive_own_messages`` (which only shape what that client receives): a client cannot
   reconfigure the server's bus;
@@ -31,6 +37,7 @@ import json
 import logging
 import os
 import secrets
+import struct
 import threading
 from pathlib import Path
 from types import TracebackType
@@ -56,10 +63,42 @@ class _Refused(Exception):
     """A client request the hardened server does not serve."""
 
 
+#: What decoding or encoding a malformed frame raises (bytearray, struct, python-can's check).
+_FRAME_ERRORS = (ValueError, TypeError, OverflowError, struct.error)
+
+
+def frame_problem(msg: can.Message) -> str | None:
+    """Why ``msg`` is no frame a CAN (FD) bus can carry, as python-can's own check words it
+    (``Message(check=True)``); None for a good frame."""
+    try:
+        can.Message(arbitration_id=msg.arbitration_id, is_extended_id=msg.is_extended_id,
+                    is_remote_frame=msg.is_remote_frame, is_error_frame=msg.is_error_frame,
+                    dlc=msg.dlc, data=msg.data, is_fd=msg.is_fd,
+                    bitrate_switch=msg.bitrate_switch,
+                    error_state_indicator=msg.error_state_indicator, check=True)
+    except _FRAME_ERRORS as exc:
+        return str(exc) or type(exc).__name__
+    return None
+
+
 class _GuardedProtocol(RemoteServerProtocol):
     """The server side of one client: frames only; periodic tasks are refused."""
 
     server_stats: dict[str, int]  # set per server (a subclass each), see _HardenedServer
+
+    def _refuse_frame(self, problem: str) -> None:
+        self.server_stats["refused_frames"] += 1
+        log.warning("bus client frame refused: %s", problem)
+        self.send("error", f"frame refused by the lcacc bus: {problem}")
+
+    def recv(self, timeout: float | None = None) -> Any:
+        """The client's next event; a frame the base protocol cannot even decode (a short
+        binary frame, data bytes over 255) is refused here instead of ending the session."""
+        try:
+            return super().recv(timeout)
+        except _FRAME_ERRORS as exc:
+            self._refuse_frame(f"undecodable ({type(exc).__name__}: {exc})")
+            return None
 
     def _receive_from_client(self) -> None:
         while self.running:
@@ -70,12 +109,36 @@ class _GuardedProtocol(RemoteServerProtocol):
             if event is None:
                 continue
             if isinstance(event, can.Message):
-                self.bus.send(event)
+                problem = frame_problem(event)
+                if problem is None:
+                    self.bus.send(event)
+                else:
+                    self._refuse_frame(problem)
                 continue
             kind = event.get("type") if isinstance(event, dict) else None
             self.server_stats["refused_events"] += 1
             log.warning("bus client event %r refused (only frames are served)", kind)
             self.send("error", f"{kind!r} refused by the lcacc bus: send frames only")
+
+    def _send_to_client(self) -> None:
+        """The relay to this client: a frame it cannot encode is dropped and counted
+        (``unsendable_frames``), never the end of the relay (the base class's thread died on
+        it and left its client deaf)."""
+        while self.running:
+            try:
+                msg = self.bus.recv(0.5)
+            except Exception as exc:
+                log.debug("bus relay receive failed", exc_info=True)
+                self.send_error(exc)
+                continue
+            if msg is None:
+                continue
+            try:
+                self.send_msg(msg)
+            except _FRAME_ERRORS:
+                self.server_stats["unsendable_frames"] += 1
+                log.warning("bus relay dropped a frame it cannot encode: %r", msg)
+        self.bus.shutdown()
 
 
 class _HardenedHandler(ClientRequestHandler):
@@ -177,7 +240,8 @@ class _HardenedServer(can_remote.RemoteServer):
         self.max_clients = max_clients
         self._admitted = 0
         self._lock = threading.Lock()
-        self.stats = {"refused_http": 0, "refused_events": 0, "refused_full": 0, "clients": 0}
+        self.stats = {"refused_http": 0, "refused_events": 0, "refused_full": 0,
+                      "refused_frames": 0, "unsendable_frames": 0, "clients": 0}
         self.protocol_class = type("_Protocol", (_GuardedProtocol,), {"server_stats": self.stats})
         super().__init__(host, port, **config)
         self.RequestHandlerClass = _HardenedHandler

@@ -222,3 +222,53 @@ def test_safe_reaction_coasts_on_a_free_road_and_brakes_for_a_braking_leader() -
     assert max(abs(a) for a in a_free) == 0.0
     # leader from 20 m/s at -5 m/s^2 stops after 40 m; 22 m/s in 68 m needs ~3.6 m/s^2
     assert -7.0 <= min(a_behind) < -3.4  # brakes as far as the last valid situation requires
+
+
+def test_a_malformed_frame_is_refused_and_every_relay_goes_on(bus_server) -> None:
+    """An ID over 32 bits, a DLC over 255, 300 data bytes, a short binary frame: each used to
+    stop every other client's relay for good (their encoder raised); now each is refused,
+    counted and answered, and the next good frame still reaches everyone."""
+    attacker = can.Bus(interface="remote", channel=bus_server.url)
+    node = can.Bus(interface="remote", channel=bus_server.url)
+    good = can.Message(arbitration_id=0x130, data=bytes(range(8)), is_extended_id=False)
+    base = {"timestamp": 0.0, "is_extended_id": False, "is_remote_frame": False,
+            "is_error_frame": False}
+    bad = [
+        {**base, "arbitration_id": 2**33, "dlc": 8, "data": [0] * 8},
+        {**base, "arbitration_id": 0x130, "dlc": 300, "data": [0] * 8},
+        {**base, "arbitration_id": 0x130, "dlc": 8, "data": [0] * 300},
+        {**base, "arbitration_id": 0x900, "dlc": 1, "data": [0]},  # 12 bits on an 11-bit ID
+        {**base, "arbitration_id": 0x130, "dlc": 1, "data": [300]},  # no byte
+    ]
+    try:
+        for payload in bad:
+            attacker.remote_protocol.send("message", payload)
+        attacker.remote_protocol._ws.send(bytearray([1, 0, 0]))  # a binary frame cut short
+        attacker.send(good)
+        got = node.recv(2.0)
+        assert got is not None and got.arbitration_id == 0x130 and bytes(got.data) == good.data
+        assert node.recv(0.3) is None  # nothing bad was relayed
+        for _ in range(20):  # the refusals reach the server's counter in order
+            if bus_server.stats["refused_frames"] == len(bad) + 1:
+                break
+            node.recv(0.05)
+        assert bus_server.stats["refused_frames"] == len(bad) + 1
+        node.send(good)  # and the attacker's own relay still works
+        with pytest.raises(Exception, match="refused"):
+            for _ in range(20):
+                attacker.recv(0.1)
+    finally:
+        attacker.shutdown()
+        node.shutdown()
+
+
+def test_frame_problem_is_python_cans_own_check() -> None:
+    from hil.rig.bus_server import frame_problem
+
+    assert frame_problem(can.Message(arbitration_id=0x7FF, data=bytes(8),
+                                     is_extended_id=False)) is None
+    assert frame_problem(can.Message(arbitration_id=0x1FFFFFFF, data=bytes(64), is_fd=True,
+                                     is_extended_id=True)) is None
+    assert "2^11" in frame_problem(can.Message(arbitration_id=0x800, is_extended_id=False))
+    assert frame_problem(can.Message(arbitration_id=1, data=bytes(9),
+                                     is_extended_id=False)) is not None
