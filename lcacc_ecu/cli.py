@@ -14,7 +14,7 @@ from pathlib import Path
 
 import click
 
-from lcacc_ecu.can.bus import open_bus
+from lcacc_ecu.can.bus import open_bus, redact
 from lcacc_ecu.can.contract import ECU_RECEIVE
 from lcacc_ecu.cli_options import (
     CleanGroup,
@@ -187,7 +187,7 @@ def ecu_command(bus_opts, clock: str, controller: str | None, params_file: str |
                    reopen=reopen if reconnect else None, stats_path=stats_out, diag=link,
                    wrap_bus=tap)
     node.stats.rt = rt_state
-    click.echo(f"ecu: {params.controller} on {bus.channel_info}, clock {clock}"
+    click.echo(f"ecu: {params.controller} on {redact(bus.channel_info)}, clock {clock}"
                f"{rt_banner(rt_state)}, diagnostics 0x7E0/0x7E8, state "
                f"{store_dir or 'in memory only'}", err=True)
     writer.start()

@@ -8,11 +8,12 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import click
 
-from lcacc_ecu.can.bus import BusError, BusOptions, open_bus
+from lcacc_ecu.can.bus import BusError, BusOptions, open_bus, redact
 
 
 class ConfigError(click.ClickException):
@@ -76,7 +77,7 @@ def bus_open_error(opts: BusOptions, exc: BaseException) -> ConfigError:
     else:
         hint = "check --interface/--channel, CAN_* variables and the python-can config file"
     text = " ".join(text.split())
-    return ConfigError(f"cannot open the CAN bus ({_describe(opts)}): {text} - {hint}")
+    return ConfigError(redact(f"cannot open the CAN bus ({_describe(opts)}): {text} - {hint}"))
 
 
 def open_cli_bus(opts: BusOptions, consumed: Any = None, ids: Any = None) -> Any:
@@ -102,6 +103,22 @@ def check_writable(path: Any, what: str) -> None:
         raise ConfigError(f"{what} {p}: not writable (permissions)")
 
 
+def read_channel_file(path: Path, channel: str | None) -> str:
+    """The channel named by ``--channel-file`` (its first line); a usage error (exit 2) when
+    -c is given too, or the file is unreadable or empty."""
+    if channel is not None:
+        raise click.UsageError("give the channel with -c or --channel-file, not both")
+    try:
+        text = path.read_text(encoding="utf-8", errors="replace").strip()
+    except OSError as exc:
+        raise click.BadParameter(f"{path}: {exc.strerror or exc}",
+                                 param_hint="'--channel-file'") from exc
+    if not text:
+        raise click.BadParameter(f"{path} is empty (a run's bus.url holds its URL while the "
+                                 "run lasts)", param_hint="'--channel-file'")
+    return text.splitlines()[0].strip()
+
+
 def bus_options(func: Callable[..., Any]) -> Callable[..., Any]:
     """Add --interface/--channel/--bitrate/--can-config and pass ``bus_opts: BusOptions``."""
 
@@ -117,6 +134,13 @@ def bus_options(func: Callable[..., Any]) -> Callable[..., Any]:
         "-c",
         default=None,
         help="Channel of that interface, e.g. vcan0, can0, PCAN_USBBUS1, ws://127.0.0.1:PORT/.",
+    )
+    @click.option(
+        "--channel-file",
+        type=click.Path(dir_okay=False, path_type=Path),
+        default=None,
+        help="Read the channel from this file, e.g. a run's bus.url: a secret URL given with "
+        "-c is in the command line, which every local user can read (ps).",
     )
     @click.option(
         "--bitrate",
@@ -136,10 +160,13 @@ def bus_options(func: Callable[..., Any]) -> Callable[..., Any]:
         *args: Any,
         interface: str | None,
         channel: str | None,
+        channel_file: Path | None,
         bitrate: int | None,
         can_config: str | None,
         **kwargs: Any,
     ) -> Any:
+        if channel_file is not None:
+            channel = read_channel_file(channel_file, channel)
         opts = BusOptions(interface=interface, channel=channel, bitrate=bitrate, config=can_config)
         return func(*args, bus_opts=opts, **kwargs)
 

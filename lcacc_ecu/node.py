@@ -54,6 +54,7 @@ from typing import Any
 import can
 
 from lcacc_ecu import guard
+from lcacc_ecu.can.bus import redact
 from lcacc_ecu.can.codec import message_specs
 from lcacc_ecu.can.contract import (
     ECU_CONSUMED,
@@ -271,7 +272,8 @@ class EcuNode:
                 self.stats.bus_losses += 1
                 if self.reopen is None:
                     raise
-                self._log(f"ecu: bus lost ({exc}); safe state, reconnecting with backoff")
+                self._log(f"ecu: bus lost ({redact(str(exc))}); safe state, reconnecting "
+                          "with backoff")
                 if not self._reconnect(stop):
                     return self.stats
                 self.stats.reconnects += 1

@@ -39,7 +39,7 @@ import can
 from hil.analysis.summary import clean_json, trace_metrics
 from hil.judge.expectations import judge, measure
 from hil.rig.bus_log import BusLog, LogFormatError, channel_name, log_format
-from hil.rig.bus_server import EmbeddedBus
+from hil.rig.bus_server import URL_FILE, EmbeddedBus
 from hil.rig.processes import Node, child_env, describe_exit, python_module_argv, wait_any
 from hil.rig.run_params import run_params
 from hil.scenario.schema import Scenario
@@ -280,8 +280,11 @@ def run(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
             log_bus = embedded.local_bus()
             embedded.write_url(work)  # the URL carries the run's secret: kept 0600
         if cfg.progress:
-            join = f"-i {bus_opts.interface} -c {bus_opts.channel}"
-            where = f"; URL also in {work / 'bus.url'} while it runs" if embedded else ""
+            # the secret URL itself stays off the screen and out of the commands suggested
+            # (a -c URL would be in their argv, readable by every local user)
+            join = (f"-i remote --channel-file {work / URL_FILE}" if embedded
+                    else f"-i {bus_opts.interface} -c {bus_opts.channel}")
+            where = "; the file (0600) holds the URL while the run lasts" if embedded else ""
             print(f"bus: {join} (lcacc monitor {join}; lcacc inject {join} ...{where})",
                   file=sys.stderr)
         notifier = can.Notifier(log_bus, [blf, progress], timeout=0.05)  # quick stop()

@@ -48,7 +48,10 @@ class Node:
                 self.process.send_signal(signal.SIGTERM)
 
     def start(self, env: dict[str, str] | None = None) -> Node:
-        self._log = self.log_path.open("wb")
+        # owner only: a node's log is the user's business (docs/security.md)
+        fd = os.open(self.log_path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+        os.fchmod(fd, 0o600)  # an older log of the same name kept its mode
+        self._log = os.fdopen(fd, "wb")
         preexec = _die_with_parent if sys.platform.startswith("linux") else None
         self.process = subprocess.Popen(  # our own interpreter and module
             self.argv,

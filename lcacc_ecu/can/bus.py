@@ -18,6 +18,7 @@ The ``remote`` interface (python-can-remote) works as any other: ``BusOptions("r
 
 from __future__ import annotations
 
+import re
 import socket
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -34,6 +35,16 @@ NEEDS_CHANNEL: frozenset[str] = frozenset({"remote", "socketcan", "udp_multicast
 
 #: A filter no frame of the 11-bit contract matches (extended ID 0): "consume nothing".
 _NOTHING = {"can_id": 0, "can_mask": 0x1FFFFFFF, "extended": True}
+
+
+_URL_SECRET = re.compile(r"(wss?://[^/\s]+/)[^\s,;'\")]+")
+
+
+def redact(text: str) -> str:
+    """``text`` with the path of every websocket URL in it replaced by ``<secret>``: the
+    embedded bus's path is its capability, and logs, banners and error messages are read by
+    more eyes than the owner's (docs/security.md)."""
+    return _URL_SECRET.sub(r"\1<secret>", text)
 
 
 class BusError(ValueError):
