@@ -26,6 +26,7 @@ from lcacc_ecu.cli_options import (
     check_writable,
     open_cli_bus,
     params_option,
+    profile_option,
     rt_options,
     solver_option,
 )
@@ -44,13 +45,13 @@ def _load(ref: str):
         raise ConfigError(str(exc)) from exc
 
 
-def _params(params_file: str | None) -> Params:
+def _params(params_file: str | None, profile: str = "product") -> Params:
     """The run's parameters; a bad file fails before any process starts (exit 2)."""
     from hil.rig.run_params import run_params
     from lcacc_ecu.core.params import ParamError
 
     try:
-        return run_params(params_file)
+        return run_params(params_file, profile)
     except ParamError as exc:
         raise ConfigError(f"bad parameter file: {exc}") from exc
     except (UnicodeDecodeError, RecursionError, ValueError, OSError) as exc:
@@ -94,6 +95,7 @@ def scenarios_command() -> None:
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path),
               default=None, help="Results folder (default: out/SCENARIO-CONTROLLER).")
 @params_option("TOML file overriding ECU parameters.")
+@profile_option("product")
 @solver_option
 @click.option("--quiet", "-q", is_flag=True, help="No progress line, only the verdict.")
 @click.option("--lockstep-timeout", type=click.FloatRange(min=0.1, max=3600.0), default=10.0,
@@ -109,7 +111,7 @@ def scenarios_command() -> None:
               help="Also log the bus to this file (repeatable); format from the extension: "
               ".blf .asc .log .trc .csv (text ones also .gz), .mf4 with the [mf4] extra.")
 def run_command(scenario: str, bus_opts: BusOptions, controller: str, clock: str,
-                out_dir: Path | None, params_file: str | None, solver: str | None,
+                out_dir: Path | None, params_file: str | None, profile: str, solver: str | None,
                 quiet: bool, lockstep_timeout: float, state_dir: Path | None,
                 rt_request, inproc: bool, logs: tuple[Path, ...]) -> None:
     """Run SCENARIO (a built-in name or a TOML file) with the ECU and plant as processes.
@@ -124,11 +126,11 @@ def run_command(scenario: str, bus_opts: BusOptions, controller: str, clock: str
 
     check_rt_clock(rt_request, clock)
     sc = _load(scenario)
-    _params(params_file)
+    _params(params_file, profile)
     out = out_dir or Path("out") / f"{sc.name}-{controller}"
     cfg = RunConfig(sc, scenario, controller, clock, bus_opts, out, params_file, solver,
                     progress=not quiet, lockstep_timeout_s=lockstep_timeout, rt=rt_request,
-                    state_dir=state_dir, logs=logs)
+                    state_dir=state_dir, logs=logs, profile=profile)
     if inproc:
         from hil.rig.inproc import run_inproc
 
@@ -144,14 +146,16 @@ def run_command(scenario: str, bus_opts: BusOptions, controller: str, clock: str
         click.echo("warning: --rt not fully applied (" + "; ".join(
             f"{n}: {why}" for n, why in refused.items()) + f"): {FIX_HINT}", err=True)
     if s.get("interrupted"):
-        click.echo(f"{s['scenario']} [{controller}, {clock}]: interrupted by {s['interrupted']} "
+        click.echo(f"{s['scenario']} [{controller}, {profile}, {clock}]: interrupted by "
+                   f"{s['interrupted']} "
                    f"after {s['sim_time_s']:.1f} s simulated: partial results "
                    f"(completed: false) -> {out / 'summary.json'}", err=True)
         sys.exit(result.exit_code)
     for check in s["checks"]:
         mark = "PASS" if check["passed"] else "FAIL"
         click.echo(f"  {mark} {check['name']}: {check['value']} (limit {check['limit']})")
-    click.echo(f"{s['scenario']} [{controller}, {clock}]: {s['sim_time_s']:.1f} s simulated in "
+    click.echo(f"{s['scenario']} [{controller}, {profile}, {clock}]: {s['sim_time_s']:.1f} s "
+               f"simulated in "
                f"{s['wall_time_s']:.1f} s ({s['realtime_factor']}x real time), "
                f"{'PASSED' if s['passed'] else 'FAILED'} -> {out / 'summary.json'}")
     sys.exit(result.exit_code)
@@ -212,13 +216,15 @@ def sweep_command(spec: Path, out_dir: Path, workers: int | None, scheduler: str
               "Default: the scenario's watchdog_s (0.3 s).")
 @params_option("TOML file overriding ECU parameters (the ECU's --params file: the driver "
                "completes a lane change by its modes.lane_done_offset_m).")
+@profile_option("product")
 @click.option("--rear-traffic", type=click.Choice(("reactive", "scripted")), default=None,
               help="Vehicles behind the host: reactive (IDM, brake for H) or scripted (keep "
               "their scripted speeds, the paper's Ro/Rd). Default: as the scenario file says.")
 @rt_options(DEFAULT_PRIORITY - 1, "SCHED_FIFO priority of the plant, one below the ECU's")
 def plant_command(scenario: str, bus_opts: BusOptions, clock: str, trace_path: Path | None,
                   result_path: Path | None, watchdog: float | None,
-                  params_file: str | None, rear_traffic: str | None, rt_request) -> None:
+                  params_file: str | None, profile: str, rear_traffic: str | None,
+                  rt_request) -> None:
     """Run the plant simulator for SCENARIO on a bus (time master in lock-step).
 
     In real time the plant starts stepping once the ECU's first ECU_STATUS is on the bus."""
@@ -231,7 +237,7 @@ def plant_command(scenario: str, bus_opts: BusOptions, clock: str, trace_path: P
     sc = _load(scenario)
     if rear_traffic is not None:
         sc = with_rear_traffic(sc, rear_traffic)
-    params = _params(params_file)
+    params = _params(params_file, profile)
     if abs(params.timing.T - sc.step_s) > 1e-9:
         raise ConfigError(f"the ECU's timing.T = {params.timing.T:g} s must equal the "
                           f"scenario's step_s = {sc.step_s:g} s ({sc.source})")
@@ -361,13 +367,14 @@ def monitor_command(bus_opts: BusOptions, duration: float | None, interval: floa
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path),
               default=None, help="Results folder (default: out/compare-SCENARIO).")
 @params_option("TOML file overriding ECU parameters (both runs).")
+@profile_option("product")
 @solver_option
 @click.option("--quiet", "-q", is_flag=True, help="No progress line, only the claim table.")
 @click.option("--rear-traffic", type=click.Choice(("reactive", "scripted")), default=None,
               help="Vehicles behind the host in both runs. Default: the scenario's [compare] "
               "rear_traffic (s1, s2: scripted, as the paper's Ro/Rd keep their speeds).")
 def compare_command(scenario: str, bus_opts: BusOptions, clock: str, out_dir: Path | None,
-                    params_file: str | None, solver: str | None, quiet: bool,
+                    params_file: str | None, profile: str, solver: str | None, quiet: bool,
                     rear_traffic: str | None) -> None:
     """Run SCENARIO with LCACC and with conventional ACC and judge the paper's claims.
 
@@ -381,11 +388,11 @@ def compare_command(scenario: str, bus_opts: BusOptions, clock: str, out_dir: Pa
     from hil.rig.compare import CompareConfig, compare
 
     sc = _load(scenario)
-    _params(params_file)
+    _params(params_file, profile)
     out = out_dir or Path("out") / f"compare-{sc.name}"
     command = shlex.join(["lcacc", *sys.argv[1:]])
     cfg = CompareConfig(sc, scenario, out, bus_opts, clock, params_file, solver,
-                        progress=not quiet, command=command,
+                        progress=not quiet, command=command, profile=profile,
                         rear_traffic=rear_traffic or sc.compare_rear_traffic)
     result = compare(cfg)
     for name, error in result.errors.items():
@@ -401,13 +408,14 @@ def compare_command(scenario: str, bus_opts: BusOptions, clock: str, out_dir: Pa
 @click.option("--controller", type=click.Choice(["lcacc", "acc"]), default=None,
               help="The recorded ECU's controller (default: the parameters' own, LCACC).")
 @params_option("TOML file of the recorded ECU's parameters.")
+@profile_option("product")
 @solver_option
 @click.option("--tolerance", type=click.FloatRange(min=0.0), default=0.0, show_default=True,
               help="Largest |recorded - replayed| of a signal (physical units) that counts as "
               "identical.")
 @click.option("--json", "as_json", is_flag=True, help="Print the diff as one JSON object.")
 def replay_command(log: Path, controller: str | None, params_file: str | None,
-                   solver: str | None, tolerance: float, as_json: bool) -> None:
+                   profile: str, solver: str | None, tolerance: float, as_json: bool) -> None:
     """Replay LOG's ECU inputs through a fresh ECU and diff its ECU_CMD/ECU_STATUS.
 
     LOG: a bus log of `lcacc run` (any --log format) or of a foreign peer. Exit 0 identical
@@ -418,7 +426,7 @@ def replay_command(log: Path, controller: str | None, params_file: str | None,
     from hil.rig.replay import ReplayError, replay_log
     from lcacc_ecu.cli import load_ecu_params
 
-    params = load_ecu_params(params_file, controller, solver)
+    params = load_ecu_params(params_file, controller, solver, profile)
     try:
         result = replay_log(log, params, tolerance)
     except ReplayError as exc:

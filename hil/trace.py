@@ -33,16 +33,18 @@ ECU_COLUMNS = ("mode", "a_des_mps2", "throttle_deg", "brake_pa", "lambda_lo", "l
                # ECU_WEIGHTS: the applied plan (0 none, 1 following, 2 cruising) and the
                # tracking weights the MPC used for Lo, Ld and the set speed
                "mpc_plan", "w_lo_eff", "w_ld_eff", "w_cc_eff",
+               "profile",  # ECU_WEIGHTS.PROFILE: the calibration the ECU runs (--profile)
                # radar/V2V fusion (docs/v2v.md): ECU_STATUS.COOP, ECU_DIAG page V2V
                "coop", "sources", "v2v_age_lo_s", "v2v_loss")
 TRACE_COLUMNS = (*TRUTH_COLUMNS, *ECU_COLUMNS)
-STRING_COLUMNS = frozenset({"mode", "lc_phase"})
+STRING_COLUMNS = frozenset({"mode", "lc_phase", "profile"})
 #: Columns that hold a decision, a count, a flag or a name: equal or different, never close.
 DISCRETE_COLUMNS = frozenset({
     "t_s", "lane_index", "turn_signal", "gear", "collision", "lc_phase", "origin_lane",
     "dest_lane", "acc_main", "pedal_brake", "pedal_gas", "mode", "warning", "warning_mask",
     "ecu_valid", "ecu_inputs_valid", "degraded", "ecu_rejects", "ecu_input_valid",
     "ecu_spoofed", "watchdog", "takeover", "cmd_lockout", "mpc_plan", "coop", "sources",
+    "profile",
 })
 #: How close a float column must stay to its reference (``math.isclose``): the last bits a
 #: CPU's libm or BLAS kernels round differently, amplified by a closed loop, and no more - a

@@ -24,11 +24,12 @@ from lcacc_ecu.cli_options import (
     check_writable,
     open_cli_bus,
     params_option,
+    profile_option,
     rt_options,
     solver_option,
 )
 from lcacc_ecu.clock import Clock, LockstepClock, RealTimeClock
-from lcacc_ecu.config import load_params
+from lcacc_ecu.config import load_params, load_profile
 from lcacc_ecu.core.params import ParamError, Params
 from lcacc_ecu.rt import DEFAULT_PRIORITY
 
@@ -36,10 +37,11 @@ CLOCKS = ("realtime", "lockstep")
 
 
 def load_ecu_params(params_file: str | None, controller: str | None,
-                    solver: str | None) -> Params:
-    """Package defaults, then the file, then command-line choices; errors exit 2."""
+                    solver: str | None, profile: str = "product") -> Params:
+    """The profile's calibration, then the file, then command-line choices; errors exit 2."""
     try:
-        params = load_params(params_file) if params_file else Params()
+        base = load_profile(profile)
+        params = load_params(params_file, base) if params_file else base
     except ParamError as exc:
         raise ConfigError(f"bad parameter file: {exc}") from exc
     except (UnicodeDecodeError, RecursionError, ValueError, OSError) as exc:
@@ -136,6 +138,7 @@ def stop_on_signals() -> StopFlag:
 @click.option("--controller", type=click.Choice(["lcacc", "acc"]), default=None,
               help="LCACC (default) or the paper's conventional-ACC baseline.")
 @params_option()
+@profile_option("product")
 @solver_option
 @click.option("--stats-out", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Write the node's timing and frame statistics here as JSON on exit.")
@@ -156,7 +159,7 @@ def stop_on_signals() -> StopFlag:
               "ASCII characters).")
 @rt_options(DEFAULT_PRIORITY, "SCHED_FIFO priority of the ECU")
 def ecu_command(bus_opts, clock: str, controller: str | None, params_file: str | None,
-                solver: str | None, stats_out: Path | None, max_cycles: int | None,
+                profile: str, solver: str | None, stats_out: Path | None, max_cycles: int | None,
                 lockstep_timeout: float, reconnect: bool, state_dir: Path | None,
                 vin: str | None, serial: str | None, rt_request) -> None:
     """Run the LCACC ECU on a CAN bus, with its UDS diagnostic server (docs/diagnostics.md)."""
@@ -166,7 +169,7 @@ def ecu_command(bus_opts, clock: str, controller: str | None, params_file: str |
     from lcacc_ecu.node import BusLost, EcuNode
 
     check_rt_clock(rt_request, clock)
-    params = load_ecu_params(params_file, controller, solver)
+    params = load_ecu_params(params_file, controller, solver, profile)
     vin, serial = check_identity(vin or diag_ecu.DEFAULT_VIN, serial or diag_ecu.DEFAULT_SERIAL)
     if stats_out:
         check_writable(stats_out, "--stats-out")
@@ -187,7 +190,8 @@ def ecu_command(bus_opts, clock: str, controller: str | None, params_file: str |
                    reopen=reopen if reconnect else None, stats_path=stats_out, diag=link,
                    wrap_bus=tap)
     node.stats.rt = rt_state
-    click.echo(f"ecu: {params.controller} on {redact(bus.channel_info)}, clock {clock}"
+    click.echo(f"ecu: {params.controller} on {redact(bus.channel_info)}, profile "
+               f"{params.profile}, clock {clock}"
                f"{rt_banner(rt_state)}, diagnostics 0x7E0/0x7E8, state "
                f"{store_dir or 'in memory only'}", err=True)
     writer.start()

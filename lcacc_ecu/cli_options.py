@@ -14,6 +14,7 @@ from typing import Any
 import click
 
 from lcacc_ecu.can.bus import BusError, BusOptions, open_bus, redact
+from lcacc_ecu.core.params import PROFILES
 
 
 class ConfigError(click.ClickException):
@@ -183,6 +184,15 @@ def params_option(help_text: str = "TOML file overriding controller parameters."
     """``--params FILE`` (as ``params_file``): the controller parameter overrides."""
     return click.option("--params", "params_file", type=click.Path(exists=True, dir_okay=False),
                         default=None, help=help_text)
+
+
+def profile_option(default: str):
+    """``--profile`` (as ``profile``): which shipped calibration (lcacc_ecu/profiles/) the ECU
+    runs; ``--params`` overrides values of it."""
+    return click.option("--profile", type=click.Choice(PROFILES), default=default,
+                        show_default=True,
+                        help="Calibration: 'product' (this ECU) or 'paper' (the paper's "
+                        "controller as written: eq. 6, one dual-target MPC, no ISO envelope).")
 
 
 def bus_argv(opts: BusOptions) -> list[str]:

@@ -87,7 +87,8 @@ def render_report(comparison: Mapping[str, Any], figures: Sequence[str],
         f"counted ({undecidable} undecidable by construction, not counted). *direction*: "
         "the paper's direction (LCACC earlier / smaller / higher than ACC); *ratio*: our "
         "LCACC-vs-ACC difference over the paper's; *holds* needs the direction and, where "
-        f"the paper gives a number, a ratio from {lo:g} to {hi:g}. Rear traffic: "
+        f"the paper gives a number, a ratio from {lo:g} to {hi:g}. ECU profile: "
+        f"{comparison.get('profile') or 'not recorded'}; rear traffic: "
         f"{comparison.get('rear_traffic') or 'not recorded'}. Definitions: "
         "`hil/analysis/metrics.py`, `hil/analysis/claims.py`, docs/compare.md.",
         "",

@@ -44,6 +44,7 @@ class CompareConfig:
     progress: bool = True
     command: str = ""  # the command line, for the report
     rear_traffic: str = "reactive"  # vehicles behind H (hil.scenario.schema.REAR_TRAFFIC)
+    profile: str = "product"  # the ECU's calibration in both runs (--profile)
 
 
 @dataclass
@@ -86,6 +87,7 @@ def compare_runs(scenario: Scenario, run_dirs: dict[str, Path], out_dir: Path,
         else []
     comparison = {
         "scenario": scenario.name,
+        "profile": params.profile,  # the ECU's calibration in both runs
         "rear_traffic": rear_traffic,  # None: not recorded (re-rendered from stored runs)
         "claims": claims,
         "runs": summaries,
@@ -114,10 +116,12 @@ def compare(cfg: CompareConfig) -> CompareResult:
         run_dirs[name] = cfg.out_dir / name
         result = run(RunConfig(scenario, cfg.scenario_ref, name, cfg.clock, cfg.bus,
                                run_dirs[name], cfg.params_file, cfg.solver,
-                               progress=cfg.progress, rear_traffic=cfg.rear_traffic))
+                               progress=cfg.progress, rear_traffic=cfg.rear_traffic,
+                               profile=cfg.profile))
         errors[name] = result.error
         completed = completed and bool(result.summary.get("completed"))
     commands = [cfg.command] if cfg.command else []
-    comparison = compare_runs(scenario, run_dirs, cfg.out_dir, run_params(cfg.params_file),
+    comparison = compare_runs(scenario, run_dirs, cfg.out_dir,
+                              run_params(cfg.params_file, cfg.profile),
                               commands, cfg.rear_traffic)
     return CompareResult(comparison, 0 if completed else 1, errors)

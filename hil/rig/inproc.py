@@ -148,7 +148,7 @@ def run_inproc(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
     started = time.monotonic()
     work = preflight(cfg, bus_log=False).work  # no bus named: preflight opens none
     cfg = replace(cfg, bus=BusOptions("virtual", f"lcacc-inproc-{uuid.uuid4().hex}", None))
-    ecu_params = load_ecu_params(cfg.params_file, cfg.controller, cfg.solver)
+    ecu_params = load_ecu_params(cfg.params_file, cfg.controller, cfg.solver, cfg.profile)
     vt = VirtualTime()
     ecu_bus = open_bus(cfg.bus, consumed=ECU_RECEIVE)
     plant_bus = open_bus(cfg.bus, consumed=PLANT_CONSUMED)
@@ -161,7 +161,7 @@ def run_inproc(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
         ecu = EcuNode(ecu_port, ecu_params, clock)
         loop = _Loop(ecu, ecu_port, clock.ticks(ecu_port, stop))
         plant_port = Port(plant_bus, vt, before_recv=loop.answer)
-        plant = PlantNode(plant_port, cfg.scenario, run_params(cfg.params_file),
+        plant = PlantNode(plant_port, cfg.scenario, run_params(cfg.params_file, cfg.profile),
                           clock="lockstep", watchdog_s=cfg.watchdog_s,
                           trace_path=work / "trace.csv", now=vt.now)
         loop.start()

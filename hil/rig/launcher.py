@@ -84,6 +84,7 @@ class RunConfig:
     state_dir: Path | None = None  # the ECU's DTC memory; None: the run folder
     rear_traffic: str | None = None  # plant --rear-traffic; None: as the scenario file says
     logs: tuple[Path, ...] = ()  # --log files besides bus.blf, format from the extension
+    profile: str = "product"  # --profile: the ECU's calibration (lcacc_ecu/profiles/)
 
 
 @dataclass
@@ -169,7 +170,7 @@ def preflight(cfg: RunConfig, *, bus_log: bool = True) -> Prepared:
     """Everything that can be wrong with the request, checked before anything starts or is
     deleted; a problem raises :class:`ConfigError` (exit 2) naming it. ``bus_log``: open
     bus.blf and the --log files (an in-process run has no bus to log)."""
-    params = run_params(cfg.params_file)
+    params = run_params(cfg.params_file, cfg.profile)
     step = cfg.scenario.step_s
     if abs(params.timing.T - step) > 1e-9:
         where = f"parameter file {cfg.params_file}" if cfg.params_file else "the default parameters"
@@ -292,7 +293,7 @@ def run(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
         # their argv (which every local user can read in /proc/PID/cmdline)
         node_bus = replace(bus_opts, channel=None) if embedded else bus_opts
         common = [*bus_argv(node_bus), "--clock", cfg.clock]
-        ecu_args = ["ecu", *common, "--controller", cfg.controller,
+        ecu_args = ["ecu", *common, "--controller", cfg.controller, "--profile", cfg.profile,
                     "--stats-out", str(work / "ecu_stats.json"),
                     "--lockstep-timeout", str(cfg.lockstep_timeout_s),
                     "--state-dir", str(cfg.state_dir or work)]
@@ -308,6 +309,7 @@ def run(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
             python_module_argv(
                 "hil", "plant", cfg.scenario_ref, *common,
                 "--trace", str(work / "trace.csv"), "--result", str(work / "plant.json"),
+                "--profile", cfg.profile,
                 *watchdog, *(["--params", cfg.params_file] if cfg.params_file else []),
                 *rt_argv(cfg.rt, below=1),
                 *(["--rear-traffic", cfg.rear_traffic] if cfg.rear_traffic else []),
@@ -449,7 +451,7 @@ def build_summary(
     rows = read_trace(trace_path) if trace_path.exists() else []
     ecu = _read_json(out / "ecu_stats.json")
     plant = _read_json(out / "plant.json")
-    params = run_params(cfg.params_file)
+    params = run_params(cfg.params_file, cfg.profile)
     results, blocks = judge(cfg.scenario.expectations, rows, params) if rows else ([], {})
     for o in cfg.scenario.opt_outs if rows else ():
         blocks[o.kind] = {**measure(o.kind, rows, params), "judged": False, "reason": o.reason}
@@ -461,6 +463,7 @@ def build_summary(
     return {
         "scenario": cfg.scenario.name,
         "controller": cfg.controller,
+        "profile": cfg.profile,
         "clock": cfg.clock,
         "interface": bus_opts.interface,
         "channel": "embedded" if wants_embedded_bus(cfg.bus) else bus_opts.channel,

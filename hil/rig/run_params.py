@@ -9,11 +9,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from lcacc_ecu.config import load_params
+from lcacc_ecu.config import load_params, load_profile
 from lcacc_ecu.core.params import Params
 
 
-def run_params(params_file: str | Path | None) -> Params:
-    """The overrides of ``params_file`` on the package defaults; the defaults without a file.
-    A bad file raises ``lcacc_ecu.core.params.ParamError``."""
-    return load_params(params_file) if params_file else Params()
+def run_params(params_file: str | Path | None, profile: str = "product") -> Params:
+    """The overrides of ``params_file`` on the profile's calibration (``--profile``); the
+    profile alone without a file. A bad file raises ``lcacc_ecu.core.params.ParamError``."""
+    base = load_profile(profile)
+    return load_params(params_file, base) if params_file else base

@@ -44,6 +44,7 @@ def ecu_columns(cmd: EcuCommand) -> dict[str, Any]:
         "w_ld_eff": cmd.weights_eff[1] if cmd.valid else math.nan,
         "w_cc_eff": cmd.weights_eff[2] if cmd.valid else math.nan,
         "coop": int(cmd.coop and cmd.valid),
+        "profile": cmd.profile if cmd.valid and cmd.profile else "none",
     }
 
 

@@ -33,6 +33,7 @@ from lcacc_ecu.can.codec import Encoder
 from lcacc_ecu.can.dbc import load_database
 from lcacc_ecu.can.supervision import KINDS, Received, Supervisor
 from lcacc_ecu.core.fusion import FusionParams, fuse_role
+from lcacc_ecu.core.params import PROFILES
 from lcacc_ecu.core.types import (
     DriverInputs,
     HostState,
@@ -140,6 +141,7 @@ class EcuCommand:
     # ECU_WEIGHTS (Outputs.plan, Outputs.weights_eff): NaN until received and while stale
     plan: int = 0
     weights_eff: tuple[float, float, float] = (math.nan, math.nan, math.nan)
+    profile: str | None = None  # ECU_WEIGHTS.PROFILE: the calibration (Params.profile)
     coop: bool = False  # Outputs.coop: the leaders are known by V2V (LCACC weights)
     valid: bool = False  # both frames passed supervision and are fresh
     age_s: float = math.inf
@@ -326,7 +328,7 @@ class Contract:
             DEGRADED=out.degraded & 0x7F, TAKEOVER=int(out.takeover), TIME_GAP=out.time_gap_s))
         w_lo, w_ld, w_cc = out.weights_eff
         weights = self._sat("ECU_WEIGHTS", dict(PLAN=int(out.plan), W_LO=w_lo, W_LD=w_ld,
-                                                W_CC=w_cc))
+                                                W_CC=w_cc, PROFILE=PROFILES.index(out.profile)))
         return [st, weights, cmd]
 
     def encode_diag(self, d: EcuDiagnostics) -> list[can.Message]:
@@ -459,6 +461,7 @@ def command_from(sup: Supervisor, now_s: float) -> EcuCommand:
     w = sup.get("ECU_WEIGHTS", now_s) if supervised else None
     fresh = w is not None and bool(w.values) and w.valid
     plan = int(w.values["PLAN"]) if w is not None and fresh else 0
+    profile = PROFILES[int(w.values["PROFILE"])] if w is not None and fresh else None
     weights = (w.values["W_LO"], w.values["W_LD"], w.values["W_CC"]) \
         if w is not None and fresh else (math.nan, math.nan, math.nan)
     return EcuCommand(
@@ -468,7 +471,8 @@ def command_from(sup: Supervisor, now_s: float) -> EcuCommand:
         lambda_lo=s["LAMBDA_LO"], lambda_ld=s["LAMBDA_LD"], lane_progress=s["LANE_PROGRESS"],
         solver_status=SolverStatus(int(s["SOLVER_STATUS"])), inputs_valid=bool(s["VALID"]),
         degraded=int(s["DEGRADED"]), takeover=bool(s["TAKEOVER"]), time_gap_s=s["TIME_GAP"],
-        plan=plan, weights_eff=weights, coop=bool(s.get("COOP", 0)), valid=valid, age_s=age,
+        plan=plan, weights_eff=weights, profile=profile, coop=bool(s.get("COOP", 0)),
+        valid=valid, age_s=age,
     )
 
 

@@ -118,8 +118,12 @@ def effective_time_gap(driver_gap_s: float, p: Params) -> float:
 
 
 def hold_gap(tau_s: float, speed_mps: float, p: Params) -> float:
-    """The gap the ECU holds behind a leader at ``speed_mps`` (eq. 6 as ISO's time gap)."""
-    return max(tau_s * speed_mps, p.following.d_safe)
+    """The gap the ECU holds behind a leader at ``speed_mps``: eq. 6 as ISO's time gap,
+    max(tau v, d_safe), or as the paper writes it, tau v + d_safe (``following.gap_model``)."""
+    f = p.following
+    if f.gap_model == "eq6":
+        return tau_s * speed_mps + f.d_safe
+    return max(tau_s * speed_mps, f.d_safe)
 
 
 def leader_floor_params(p: Params, tau_s: float) -> Params:
@@ -296,6 +300,8 @@ class Controller:
         while a takeover request stands."""
         p, v = self.params, inputs.host.speed_mps
         e = p.envelope
+        if not e.iso_limits:  # the paper's bounds: comfort alone, nobody to hand over to
+            return p.comfort.a_min, p.comfort.a_max, p.comfort.j_max, takeover, 0.0
         lim = command_limits(v, e)
         need = 0.0
         for track, used in ((inputs.lo, origin), (inputs.ld, s.manoeuvre)):
@@ -307,7 +313,7 @@ class Controller:
         if takeover.active:
             return -e.hard_decel_mps2, a_hi, e.hard_jerk_mps3, takeover, need
         a_lo = max(p.comfort.a_min, -lim.decel_mps2)
-        if s.manoeuvre and rd_closing_inside(inputs.rd, v, p):
+        if e.rd_brake_bound and s.manoeuvre and rd_closing_inside(inputs.rd, v, p):
             a_lo = max(a_lo, -e.rd_brake_mps2)
         return a_lo, a_hi, min(p.comfort.j_max, lim.jerk_mps3), takeover, need
 
@@ -363,6 +369,8 @@ class Controller:
         follow, cruise = self.mpc_pair(req.time_gap_s)
         if req.lambda_lo + req.lambda_ld <= 0.0:
             return cruise.solve(req), Plan.CRUISING
+        if not self.params.modes.plan_arbitration:  # the paper's one dual-target MPC
+            return follow.solve(req), Plan.FOLLOWING
         following = follow.solve(req)
         cruising = cruise.solve(without_weights(req))
         plan = arbitrate(following.plan, cruising.plan, previous,
@@ -502,4 +510,5 @@ class Controller:
             plan=plan,
             weights_eff=weights_eff,
             coop=cooperative(inputs.lo, inputs.ld),
+            profile=p.profile,
         )

@@ -177,6 +177,7 @@ class Mpc:
         self._du = cf.j_max * T
         self._w_dd, self._w_dv, self._w_a = tr.w_dd, tr.w_dv, tr.w_a
         self._d_safe = params.following.d_safe
+        self._eq6 = params.following.gap_model == "eq6"  # d_des = tau v + d_safe as written
         self._close_cap = tr.max_close_error_m
         self.n = P + N_SLACK
         # Per-vehicle constraint coefficients on the host speed, order [lo, ld, ro, rd].
@@ -359,7 +360,8 @@ class Mpc:
         lam_lo, lam_ld, lam_cc = tracking_weights(req)
         # eq. 6 with ISO 15622's time gap (clearance / speed); the shortfall the tracking term
         # sees is capped, so a short gap opens gradually instead of all at once
-        d_des = max(req.time_gap_s * (v_h + self._T * a_h), self._d_safe)
+        d_des = req.time_gap_s * (v_h + self._T * a_h)
+        d_des = d_des + self._d_safe if self._eq6 else max(d_des, self._d_safe)
         gaps = [veh.gap_m for veh, lam in ((req.lo, lam_lo), (req.ld, lam_ld))
                 if veh is not None and lam > 0.0]
         if gaps:

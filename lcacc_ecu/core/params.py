@@ -15,6 +15,9 @@ from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field, fields
 from typing import Any
 
+#: The shipped calibrations (lcacc_ecu/profiles/NAME.toml); the first is the default.
+PROFILES = ("product", "paper")
+
 
 class ParamError(ValueError):
     """A parameter value broke a rule; ``field`` is the dotted name (``mss.tau_re``)."""
@@ -115,9 +118,13 @@ class Powertrain(_Section):
 
 @dataclass(frozen=True)
 class Following(_Section):
-    """d_des = max(tau * v_h, d_safe) (eq. 6 read as ISO 15622's time gap, see docs)."""
+    """d_des = max(tau * v_h, d_safe) (eq. 6 read as ISO 15622's time gap, see docs), or eq. 6
+    as written, tau * v_h + d_safe (``gap_model = "eq6"``, the paper profile)."""
 
     _prefix = "following"
+    gap_model: str = p("time_gap", "chosen", "'time_gap': d_des = max(tau v, d_safe), ISO "
+                       "15622's time gap as the driver selects it; 'eq6': the paper's tau v + "
+                       "d_safe (the paper profile)", choices=("time_gap", "eq6"))
     tau: float = p(1.5, "chosen", "default time gap; the driver's time-gap setting overrides it",
                    gt=0.0, le=5.0)
     tau_min_s: float = p(0.8, "chosen", "shortest supported time gap: ISO 15622's minimum "
@@ -286,6 +293,13 @@ class Envelope(_Section):
     """ISO 15622:2018 limits on automatic commands, and the takeover request beyond them."""
 
     _prefix = "envelope"
+    iso_limits: bool = p(True, "chosen", "commands inside ISO 15622's speed-dependent limits, "
+                         "with a takeover request beyond them; false (the paper profile): "
+                         "comfort.a_min..a_max and j_max alone, no takeover request (the paper "
+                         "has neither)")
+    rd_brake_bound: bool = p(True, "chosen", "bound H's braking mid-manoeuvre in front of a "
+                             "closing Rd (rd_brake_mps2); false (the paper profile): the paper "
+                             "has no such bound")
     v_low_mps: float = p(5.0, "chosen", "ISO 15622: the low-speed limits apply below 5 m/s",
                          ge=0.0)
     v_high_mps: float = p(20.0, "chosen", "ISO 15622: the high-speed limits apply above 20 m/s; "
@@ -398,6 +412,10 @@ class Modes(_Section):
     """Mode logic thresholds (section 1)."""
 
     _prefix = "modes"
+    plan_arbitration: bool = p(True, "chosen", "while following, a plan that cruises at the set "
+                               "speed is solved beside the following one and the smaller first "
+                               "input wins (a production ACC's min(a_cc, a_follow)); false (the "
+                               "paper profile): the paper's one dual-target MPC")
     acc_range_m: float = p(120.0, "chosen", "ACC work range: a leader beyond it is not followed "
                            "(typical radar follow range)", gt=0.0)
     lane_done_offset_m: float = p(0.3, "chosen", "lane change complete when within this of the "
@@ -501,6 +519,10 @@ class Vehicle(_Section):
 class Params:
     """All controller parameters; ``controller`` selects LCACC or the conventional-ACC baseline."""
 
+    profile: str = p("product", "chosen", "the calibration's name, reported on the bus "
+                     "(ECU_WEIGHTS.PROFILE), in the summary and the trace: 'product' (these "
+                     "defaults) or 'paper' (the shipped lcacc_ecu/profiles/paper.toml: the "
+                     "paper's controller as written)", choices=PROFILES)
     controller: str = p("lcacc", "chosen", "the paper's system; 'acc' is its section-8 baseline",
                         choices=("lcacc", "acc"))
     timing: Timing = field(default_factory=Timing)
@@ -519,18 +541,21 @@ class Params:
     vehicle: Vehicle = field(default_factory=Vehicle)
 
     def __post_init__(self) -> None:
-        f = next(f for f in fields(self) if f.name == "controller")
-        _check_rules("controller", self.controller, f.metadata["rules"])
+        for name in _TOP_LEVEL:
+            f = next(f for f in fields(self) if f.name == name)
+            _check_rules(name, getattr(self, name), f.metadata["rules"])
 
     def replace(self, **changes: Any) -> Params:
         """Copy with top-level fields or whole sections replaced."""
         return dataclasses.replace(self, **changes)
 
 
+#: The parameters that are no section: plain values at the top of a parameter file.
+_TOP_LEVEL = ("profile", "controller")
 _SECTION_TYPES: dict[str, type] = {
     f.name: f.default_factory  # type: ignore[misc]
     for f in fields(Params)
-    if f.name != "controller"
+    if f.name not in _TOP_LEVEL
 }
 
 
@@ -564,11 +589,11 @@ def params_from_dict(data: Mapping[str, Any], base: Params | None = None) -> Par
     base = base or Params()
     changes: dict[str, Any] = {}
     for key, value in data.items():
-        if key == "controller":
-            changes["controller"] = _coerce("controller", value, base.controller)
+        if key in _TOP_LEVEL:
+            changes[key] = _coerce(key, value, getattr(base, key))
             continue
         if key not in _SECTION_TYPES:
-            known = ", ".join(["controller", *_SECTION_TYPES])
+            known = ", ".join([*_TOP_LEVEL, *_SECTION_TYPES])
             raise ParamError(key, f"unknown section (known: {known})")
         if not isinstance(value, Mapping):
             raise ParamError(key, "must be a table of parameters")
@@ -587,8 +612,9 @@ def params_from_dict(data: Mapping[str, Any], base: Params | None = None) -> Par
 def describe(params: Params | None = None) -> Iterator[tuple[str, Any, str, str]]:
     """Yield (dotted name, value, source, reason) for every parameter, for docs and ``--help``."""
     params = params or Params()
-    cf = next(f for f in fields(params) if f.name == "controller")
-    yield "controller", params.controller, cf.metadata["source"], cf.metadata["reason"]
+    for name in _TOP_LEVEL:
+        f = next(f for f in fields(params) if f.name == name)
+        yield name, getattr(params, name), f.metadata["source"], f.metadata["reason"]
     for sname in _SECTION_TYPES:
         section = getattr(params, sname)
         for f in fields(section):

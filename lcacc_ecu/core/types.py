@@ -226,3 +226,4 @@ class Outputs:
     plan: Plan = Plan.NONE
     weights_eff: tuple[float, float, float] = (0.0, 0.0, 0.0)
     coop: bool = True  # the leaders are known by V2V: the LCACC's weights (else radar ACC's)
+    profile: str = "product"  # the calibration that computed this (Params.profile)

@@ -62,3 +62,15 @@ def test_inproc_refuses_a_bus_log_it_would_not_write(tmp_path: Path) -> None:
                                     "--out", str(tmp_path / "o")])
     assert res.exit_code == 2, res.output
     assert "--log" in res.output and not (tmp_path / "o").exists()
+
+
+def test_the_paper_profile_is_reported_on_the_bus_in_the_trace_and_the_summary(
+        tmp_path: Path) -> None:
+    result = run_inproc(RunConfig(load_scenario("s1"), "s1", out_dir=tmp_path / "paper",
+                                  profile="paper"))
+    assert result.summary["profile"] == "paper" and result.summary["completed"]
+    rows = (tmp_path / "paper" / "trace.csv").read_text().splitlines()
+    col = rows[0].split(",").index("profile")
+    assert {r.split(",")[col] for r in rows[1:]} == {"paper"}  # ECU_WEIGHTS.PROFILE each cycle
+    product = gzip.decompress((GOLDEN / "s1.trace.csv.gz").read_bytes()).decode().splitlines()
+    assert {r.split(",")[col] for r in product[1:]} == {"product"}

@@ -98,8 +98,8 @@ def test_rig_wings_import_only_downstream_wings():
         assert not bad, f"{path.relative_to(HIL)} ({wing}) imports {sorted(bad)}"
 
 
-#: The one place in hil/ that builds the default controller parameters: "the run's params
-#: file or the defaults". Everything else gets the run's Params handed in.
+#: The one place in hil/ that turns "the run's profile and params file" into Params (through
+#: lcacc_ecu.config.load_profile; no Params() of its own). Everything else gets them handed in.
 PARAMS_DEFAULTS_AT = {"rig/run_params.py"}
 
 
@@ -126,4 +126,4 @@ def test_hil_builds_default_params_in_one_place_only():
             found[rel] = lines
     assert not found, f"Params() outside {sorted(PARAMS_DEFAULTS_AT)}: {found}"
     for rel in PARAMS_DEFAULTS_AT:
-        assert _default_params_calls(HIL / rel), f"{rel} no longer builds the defaults"
+        assert "load_profile(" in (HIL / rel).read_text(), f"{rel} no longer loads the profile"
