@@ -62,16 +62,19 @@ def project_version() -> str:
         return "unknown"
 
 
-def run_key(variant: Variant, controller: str, project: str) -> str:
-    """The resume key: the variant's scenario file, the controller, the project version."""
-    text = f"{project}\n{controller}\n{variant.toml()}"
+def run_key(variant: Variant, controller: str, project: str, profile: str = "product") -> str:
+    """The resume key: the variant's scenario file, the controller and profile, the project
+    version (the product profile keys as before profiles existed: old results resume)."""
+    who = controller if profile == "product" else f"{controller}\n{profile}"
+    text = f"{project}\n{who}\n{variant.toml()}"
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 def tasks_for(spec: SweepSpec, variants: list[Variant]) -> list[dict[str, Any]]:
     project = project_version()
-    return [{"key": run_key(v, c, project), "variant": v.id, "controller": c, "toml": v.toml(),
-             "values": v.values} for v in variants for c in spec.controllers]
+    return [{"key": run_key(v, c, project, spec.profile), "variant": v.id, "controller": c,
+             "profile": spec.profile, "toml": v.toml(), "values": v.values}
+            for v in variants for c in spec.controllers]
 
 
 def _write_atomic(path: Path, text: str) -> None:
@@ -121,7 +124,8 @@ def dask_client(opts: SweepOptions):
 
 def _error_row(task: dict[str, Any], exc: BaseException) -> dict[str, Any]:
     return {"key": task["key"], "variant": task["variant"], "controller": task["controller"],
-            **task["values"], "passed": False, "completed": False, "collision": None,
+            "profile": task.get("profile", "product"), **task["values"], "passed": False,
+            "completed": False, "collision": None,
             "error": f"{type(exc).__name__}: {exc} (the run's worker died or Dask gave up)",
             "wall_s": None}
 

@@ -24,9 +24,10 @@ from typing import Any
 import tomli_w
 
 from hil.scenario.schema import ScenarioError, builtin_names, scenario_from_dict
+from lcacc_ecu.core.params import PROFILES
 
 CONTROLLERS = ("lcacc", "acc")
-SPEC_KEYS = {"base", "controllers", "samples", "seed", "axes", "description"}
+SPEC_KEYS = {"base", "controllers", "profile", "samples", "seed", "axes", "description"}
 AXIS_KINDS = ("values", "range", "choice")
 
 
@@ -65,6 +66,7 @@ class SweepSpec:
     samples: int
     seed: int
     axes: tuple[Axis, ...]
+    profile: str = "product"  # the ECU's calibration in every run (lcacc_ecu/profiles/)
 
     def variants(self) -> list[Variant]:
         """Grid x draws, in a fixed order; each validated as a scenario (SpecError if not)."""
@@ -218,6 +220,10 @@ def load_spec(path: str | Path) -> SweepSpec:
             or len(set(controllers)) != len(controllers)):
         raise SpecError(name, "controllers", f"must be a non-empty list of distinct "
                         f"{' / '.join(CONTROLLERS)} (got {controllers!r})")
+    profile = raw.get("profile", "product")
+    if profile not in PROFILES:
+        raise SpecError(name, "profile", f"must be one of {' / '.join(PROFILES)} "
+                        f"(got {profile!r})")
     samples, seed = raw.get("samples", 0), raw.get("seed", 0)
     for key, v in (("samples", samples), ("seed", seed)):
         if not isinstance(v, int) or isinstance(v, bool) or v < 0:
@@ -238,5 +244,5 @@ def load_spec(path: str | Path) -> SweepSpec:
     if samples and not random_axes:
         raise SpecError(name, "samples", "has no range/choice axis to draw")
     spec = SweepSpec(name, raw["base"], _base(file, raw["base"]), tuple(controllers), samples,
-                     seed, axes)
+                     seed, axes, profile)
     return spec

@@ -58,8 +58,10 @@ def scratch_dir() -> str | None:
 def run_variant(task: dict[str, Any]) -> dict[str, Any]:
     """Run ``task`` ({key, variant, controller, toml, values}); its row, never an exception."""
     started = time.perf_counter()
+    profile = task.get("profile", "product")
     row: dict[str, Any] = {"key": task["key"], "variant": task["variant"],
-                           "controller": task["controller"], **task["values"]}
+                           "controller": task["controller"], "profile": profile,
+                           **task["values"]}
     try:
         from hil.rig.inproc import run_inproc
         from hil.rig.launcher import RunConfig
@@ -69,7 +71,7 @@ def run_variant(task: dict[str, Any]) -> dict[str, Any]:
             path = Path(tmp) / f"{task['variant']}.toml"
             path.write_text(task["toml"], encoding="utf-8")
             cfg = RunConfig(load_scenario(path), str(path), task["controller"],
-                            out_dir=Path(tmp) / "out", progress=False)
+                            out_dir=Path(tmp) / "out", progress=False, profile=profile)
             run_started = time.perf_counter()
             result = run_inproc(cfg)
             run_s = time.perf_counter() - run_started  # the whole run: set-up to results

@@ -65,6 +65,7 @@ def test_set_path_indexes_lists_and_names_what_is_missing() -> None:
     ('base = "nope"\n', "base", "no built-in scenario"),
     ('base = "s1"\ncontrollers = ["mpc"]\n', "controllers", "lcacc / acc"),
     ('base = "s1"\nsamples = -1\n', "samples", "integer >= 0"),
+    ('base = "s1"\nprofile = "thesis"\n', "profile", "product / paper"),
     ('base = "s1"\n[[axes]]\npath = "host.speed_kmh"\nrange = [2, 1]\nvalues = [1]\n',
      "axes[0]", "exactly one of"),
     ('base = "s1"\nsamples = 2\n[[axes]]\npath = "host.speed_kmh"\nrange = [90, 80]\n',
@@ -120,3 +121,16 @@ SHIPPED = sorted((Path(__file__).resolve().parents[2] / "sweeps").glob("*.toml")
 def test_every_shipped_sweep_spec_loads_and_its_variants_are_valid_scenarios(path: Path) -> None:
     variants = load_spec(path).variants()  # validates every variant as a scenario
     assert variants and len({v.id for v in variants}) == len(variants)
+
+
+def test_the_profile_reaches_every_task_and_keys_it(tmp_path: Path) -> None:
+    from hil.sweep.engine import tasks_for
+
+    product = load_spec(_spec(tmp_path, 'base = "s1"\ncontrollers = ["lcacc", "acc"]\n'))
+    paper = load_spec(_spec(tmp_path, 'base = "s1"\ncontrollers = ["lcacc", "acc"]\n'
+                            'profile = "paper"\n'))
+    assert product.profile == "product" and paper.profile == "paper"
+    a, b = tasks_for(product, product.variants()), tasks_for(paper, paper.variants())
+    assert {t["profile"] for t in a} == {"product"} and {t["profile"] for t in b} == {"paper"}
+    # the same variant and controller under another calibration is another run to resume
+    assert not {t["key"] for t in a} & {t["key"] for t in b}
