@@ -35,6 +35,22 @@ def test_scenarios_lists_the_builtins(cli):
     names = [line.split()[0] for line in proc.stdout.splitlines()]
     assert {"s1", "s2", "cruise", "unsafe_lane_change", "aborted_lane_change",
             "lead_emergency_brake", "cut_in"} <= set(names)
+    # one aligned column of durations, and every line says what its scenario tests (the four
+    # fault scenarios all read "Degradation", the label their descriptions start with)
+    assert len({line.index(" s  ") for line in proc.stdout.splitlines()}) == 1
+    what = {line.split()[0]: line.split(" s  ", 1)[1] for line in proc.stdout.splitlines()}
+    assert "Degradation" not in what.values() and len(set(what.values())) == len(what)
+    assert what["fault_lo_lost"].startswith("The Lo radar track is dropped for 2 s")
+    assert what["fault_host_loss"].endswith("then valid again")  # no cut inside (...)
+
+
+def test_headline_skips_a_label_and_never_cuts_inside_parentheses() -> None:
+    from hil.cli import headline
+
+    assert headline("Paper S1, two leading vehicles (tracking): H cruises. More.") == \
+        "Paper S1, two leading vehicles (tracking)"
+    assert headline("Degradation: a track (held: 2 s) is lost. Then...") == \
+        "A track (held: 2 s) is lost"
 
 
 def test_bad_parameter_file_exits_2_before_any_process_starts(cli, tmp_path):
