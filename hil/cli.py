@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import errno
 import sys
+import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -144,8 +145,8 @@ def run_command(scenario: str, bus_opts: BusOptions, controller: str, clock: str
     """Run SCENARIO (a built-in name or a TOML file) with the ECU and plant as processes.
 
     Writes bus.blf, trace.csv and summary.json to the results folder (moved into place at the
-    end: the previous results stay until then). Bus logs are stamped in simulated time in
-    lock-step (HIL_SYNC.SIM_TIME), in wall time in real time. Exit 0 passed, 1 failed,
+    end: the previous results stay until then). Bus logs are stamped at the run's start plus
+    simulated time in lock-step (HIL_SYNC.SIM_TIME), in wall time in real time. Exit 0 passed, 1 failed,
     2 configuration error, 130/143 interrupted by SIGINT/SIGTERM (summary.json says how far it got).
     """
     from hil.rig.launcher import RunConfig, run
@@ -568,7 +569,8 @@ def bus_command(url_dir: Path | None, logs: tuple[Path, ...], clock: str) -> Non
         except LogFormatError as exc:
             raise ConfigError(str(exc)) from exc
     stop = stop_on_signals()
-    bus_log = BusLog(logs, lockstep=clock == "lockstep") if logs else None
+    bus_log = BusLog(logs, lockstep=clock == "lockstep",
+                     epoch_s=round(time.time(), 3)) if logs else None
     if url_dir is not None and not url_dir.is_dir():
         raise ConfigError(f"--url-dir {url_dir}: no such folder")
     with EmbeddedBus() as embedded:

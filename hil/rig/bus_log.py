@@ -4,9 +4,12 @@
 :func:`can.Logger` picks the writer from the extension (.blf .asc .log .trc .csv, .mf4 with
 the optional ``asammdf``; the text formats also as ``.gz``).
 
-Timestamps: in real time the wall clock of reception. In lock-step the drive's simulated time
-(HIL_SYNC.SIM_TIME), so ``python -m can.player`` replays a lock-step log at the drive's pace
-and the log's times equal the trace's ``t_s``: the plant sends step k's sensor frames, then
+Timestamps: in real time the wall clock of reception. In lock-step the run's start on the wall
+clock (``epoch_s``, summary.json ``bus_log.epoch_s``) plus the drive's simulated time
+(HIL_SYNC.SIM_TIME): every tool's time axis and file header show when the run happened
+(stamped at 1970 + t_s, can-utils' log2asc repeated its header and asammdf put the axis at
+-1.8e9 s), ``python -m can.player`` replays a lock-step log at the drive's pace, and a frame's
+time minus ``epoch_s`` is the trace's ``t_s``: the plant sends step k's sensor frames, then
 sync k; the ECU answers sync k. A frame between sync k and sync k+1 therefore belongs to step k
 (the ECU's answer) until the first frame the plant sends for step k+1, and from there on to
 step k+1. Frames are held until the next sync decides (one step at most) and written in bus
@@ -92,7 +95,8 @@ def channel_name(interface: str | None, channel: str | None) -> str:
 class BusLog(can.Listener):
     """Writes every received frame to each writer, restamped (module docstring)."""
 
-    def __init__(self, paths: Iterable[Path], *, lockstep: bool, channel: str = "can0") -> None:
+    def __init__(self, paths: Iterable[Path], *, lockstep: bool, channel: str = "can0",
+                 epoch_s: float = 0.0) -> None:
         self.writers: list[can.Listener] = []
         try:
             for path in paths:
@@ -102,6 +106,7 @@ class BusLog(can.Listener):
             raise
         self.lockstep = lockstep
         self.channel = channel
+        self.epoch_s = epoch_s  # lock-step: a frame's time is epoch_s + simulated time
         self._decode_sync = sync_decoder()
         self._held: list[can.Message] = []
         self._sync_t: float | None = None  # simulated time of the last genuine sync
@@ -119,7 +124,7 @@ class BusLog(can.Listener):
         if sync is None:
             self._held.append(out)
             return
-        t = sync[1]
+        t = self.epoch_s + sync[1]
         stamp = t if self._sync_t is None else self._sync_t
         for held in self._held:
             if held.arbitration_id in _PLANT_STEP and not held.is_extended_id:
@@ -137,7 +142,7 @@ class BusLog(can.Listener):
     def stop(self) -> None:
         """Write the frames after the last sync (stamped with its time) and close the files."""
         for held in self._held:
-            held.timestamp = self._sync_t or 0.0
+            held.timestamp = self._sync_t if self._sync_t is not None else self.epoch_s
             self._write(held)
         self._held = []
         for writer in self.writers:

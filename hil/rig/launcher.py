@@ -227,7 +227,8 @@ def preflight(cfg: RunConfig, *, bus_log: bool = True) -> Prepared:
         return Prepared(work, bus_opts, log_bus, None)
     try:
         log = BusLog([work / "bus.blf", *cfg.logs], lockstep=cfg.clock == "lockstep",
-                     channel=channel_name(bus_opts.interface, bus_opts.channel))
+                     channel=channel_name(bus_opts.interface, bus_opts.channel),
+                     epoch_s=round(time.time(), 3))  # lock-step: run start + simulated time
     except OSError as exc:
         if log_bus is not None:
             log_bus.shutdown()
@@ -354,6 +355,9 @@ def run(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
     summary = build_summary(cfg, bus_opts, work, wall, progress.frames, error)
     summary["interrupted"] = interrupted
     summary["rt"]["bus"] = bus_rt.as_dict() if bus_rt is not None else None
+    # how the bus logs are stamped: lock-step, epoch_s + the trace's t_s; real time, wall time
+    summary["bus_log"] = {"clock": "simulated" if prep.bus_log.lockstep else "wall",
+                          "epoch_s": prep.bus_log.epoch_s if prep.bus_log.lockstep else None}
     code = 0 if summary["passed"] else 1
     if interrupted:
         code = 128 + (stop.signum or signal.SIGINT)

@@ -1,10 +1,13 @@
-"""Bus logs of `lcacc run`: simulated time in lock-step, channel, direction, every format;
-`lcacc replay` of those logs through a fresh ECU."""
+"""Bus logs of `lcacc run`: the run's start plus simulated time in lock-step, channel,
+direction, every format, as stock tools read them; `lcacc replay` of those logs through a
+fresh ECU."""
 
 from __future__ import annotations
 
 import importlib.util
 import json
+import shutil
+import subprocess
 
 import can
 import pytest
@@ -37,21 +40,80 @@ def frames(path):
         return list(reader)
 
 
-def test_lockstep_logs_are_stamped_in_simulated_time(logged):
+def test_lockstep_logs_are_stamped_at_the_run_start_plus_simulated_time(logged):
     run, paths = logged
     rows = read_trace(run / "trace.csv")
+    summary = json.loads((run / "summary.json").read_text())
+    epoch = summary["bus_log"]["epoch_s"]
+    assert summary["bus_log"]["clock"] == "simulated"
+    assert abs(epoch - (run / "summary.json").stat().st_mtime) < 600  # today, not 1970
     sync = load_sync()
     for path in paths:
         msgs = frames(path)
         stamps = [m.timestamp for m in msgs]
         assert stamps == sorted(stamps), path.name
+        # python-can's ASC reader gives times relative to the file's start (its header holds
+        # the date); every other reader the absolute time
+        base = 0.0 if log_format(path) == ".asc" else epoch
         syncs = [m for m in msgs if m.arbitration_id == sync.frame_id]
         assert len(syncs) == len(rows)
         for m, row in zip(syncs, rows, strict=True):  # HIL_SYNC at its own SIM_TIME = t_s
             sim = sync.decode(bytes(m.data))["SIM_TIME"]
-            assert m.timestamp == pytest.approx(sim, abs=1e-5) == float(row["t_s"])
+            assert m.timestamp - base == pytest.approx(sim, abs=1e-3)
+            assert sim == pytest.approx(float(row["t_s"]), abs=1e-5)
         # 20 s of drive span 20 s of log (not the 4 s of wall time the run took)
         assert stamps[-1] - stamps[0] == pytest.approx(19.95, abs=1e-3)
+
+
+def test_headers_show_when_the_run_happened(logged):
+    import datetime
+
+    run, paths = logged
+    epoch = json.loads((run / "summary.json").read_text())["bus_log"]["epoch_s"]
+    start = datetime.datetime.fromtimestamp(epoch)
+    asc = next(p for p in paths if p.name == "x.asc").read_text().splitlines()
+    assert asc[0].startswith("date ") and start.strftime("%b %d") in asc[0]
+    assert any(line.startswith("Begin Triggerblock") and start.strftime("%H:%M:%S") in line
+               for line in asc[:6])
+    with can.BLFReader(run / "bus.blf") as blf:
+        assert abs(blf.start_timestamp - epoch) < 1.0
+        assert blf.stop_timestamp - blf.start_timestamp == pytest.approx(19.95, abs=0.01)
+    mf4 = next((p for p in paths if p.suffix == ".mf4"), None)
+    if mf4 is not None:  # asammdf's time axis: the measurement's start plus 0..19.95 s
+        from asammdf import MDF
+
+        mdf = MDF(mf4)
+        try:
+            assert abs(mdf.start_time.timestamp() - epoch) < 1.0
+        finally:
+            mdf.close()
+
+
+@pytest.mark.skipif(shutil.which("log2asc") is None, reason="can-utils not installed")
+def test_can_utils_convert_the_log_with_one_header_and_the_frames_in_place(logged, tmp_path):
+    """can-utils' log2asc repeated its header 310 times and put 10,426 frames 1 s early on
+    logs stamped at 1970 + t_s; asc2log takes its output back to the same frames, spaced as
+    recorded (asc2log cannot read the date back without an en_US locale: it restarts the log
+    at the current time, its own limitation)."""
+    _, paths = logged
+    log = next(p for p in paths if p.name == "x.log")
+    asc = tmp_path / "x.asc"
+    subprocess.run(["log2asc", "-I", str(log), "-O", str(asc), "can0"], check=True)
+    text = asc.read_text().splitlines()
+    assert sum(line.startswith("date ") for line in text) == 1
+    original = frames(log)
+    rows = [line.split() for line in text if line[:1] == " " and " d " in line]
+    assert len(rows) == len(original)
+    for row, m in zip(rows, original, strict=True):  # ASC times: seconds since the first frame
+        assert float(row[0]) == pytest.approx(m.timestamp - original[0].timestamp, abs=2e-6)
+    back = tmp_path / "back.log"
+    subprocess.run(["asc2log", "-I", str(asc), "-O", str(back)], check=True,
+                   capture_output=True)
+    again = [line.split() for line in back.read_text().splitlines()]
+    assert [r[2] for r in again] == [f"{m.arbitration_id:03X}#{bytes(m.data).hex().upper()}"
+                                     for m in original]
+    t = [float(r[0].strip("()")) for r in again]
+    assert t[-1] - t[0] == pytest.approx(19.95, abs=1e-3)
 
 
 def load_sync():
