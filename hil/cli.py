@@ -146,8 +146,9 @@ def run_command(scenario: str, bus_opts: BusOptions, controller: str, clock: str
 
     Writes bus.blf, trace.csv and summary.json to the results folder (moved into place at the
     end: the previous results stay until then). Bus logs are stamped at the run's start plus
-    simulated time in lock-step (HIL_SYNC.SIM_TIME), in wall time in real time. Exit 0 passed, 1 failed,
-    2 configuration error, 130/143 interrupted by SIGINT/SIGTERM (summary.json says how far it got).
+    simulated time in lock-step (HIL_SYNC.SIM_TIME), in wall time in real time. Exit 0 passed,
+    1 failed, 2 configuration error, 130/143 interrupted by SIGINT/SIGTERM (summary.json says
+    how far it got).
     """
     from hil.rig.launcher import RunConfig, run
     from lcacc_ecu.rt import FIX_HINT

@@ -56,9 +56,13 @@ class _Tester:
             with uds_client(bus, self.timeout_s) as client:
                 result = action(client)
         except NegativeResponseException as exc:
+            from lcacc_ecu.diag.server import REFUSAL_REASONS
+
             r = exc.response
+            reason = REFUSAL_REASONS.get((r.service.request_id(), r.code))
             self._fail(f"negative response to {r.service.get_name()}: {r.code_name} "
-                       f"(0x{r.code:02X})", {"nrc": r.code, "nrc_name": r.code_name})
+                       f"(0x{r.code:02X})" + (f": {reason}" if reason else ""),
+                       {"nrc": r.code, "nrc_name": r.code_name, "reason": reason})
         except TimeoutException:
             self._fail(f"no response from the ECU (0x7E0 -> 0x7E8) within {self.timeout_s:g} s:"
                        " is `lcacc ecu` running on this bus?", {"error": "timeout"})

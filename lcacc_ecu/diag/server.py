@@ -44,6 +44,35 @@ _SILENT_FUNCTIONAL = (Code.ServiceNotSupported, Code.SubFunctionNotSupported,
                       Code.ServiceNotSupportedInActiveSession)
 
 
+#: Why this ECU answers (service ID, negative response code): UDS carries no reason text, so
+#: `lcacc diag` prints these beside the code. One entry per refusal the services below raise.
+REFUSAL_REASONS: dict[tuple[int, int], str] = {
+    (0x10, Code.SubFunctionNotSupported): "sessions 01 (default) and 03 (extended) only",
+    (0x11, Code.SubFunctionNotSupported): "only ECUReset hard (01) is supported",
+    (0x11, Code.ConditionsNotCorrect): "the ECU never restarts while it controls the car: "
+    "it must be disengaged (mode OFF or FAULT)",
+    (0x22, Code.RequestOutOfRange): "the ECU has no such data identifier (`lcacc diag read "
+    "--help` lists them)",
+    (0x22, Code.IncorrectMessageLengthOrInvalidFormat): "a read names whole 2-byte DIDs",
+    (0x27, Code.ServiceNotSupportedInActiveSession): "SecurityAccess needs the extended "
+    "session: lcacc diag session extended",
+    (0x27, Code.RequestSequenceError): "a key needs a seed requested first",
+    (0x27, Code.InvalidKey): "wrong key for the seed",
+    (0x27, Code.ExceedNumberOfAttempts): "too many wrong keys: SecurityAccess is locked for a "
+    "while",
+    (0x27, Code.RequiredTimeDelayNotExpired): "SecurityAccess is locked after wrong keys: wait "
+    "and request a seed again",
+    (0x2E, Code.RequestOutOfRange): "only the calibration time gap (cal_time_gap, 0x0110) is "
+    "writable, in the extended session, within following.tau_min_s..tau_max_s",
+    (0x2E, Code.SecurityAccessDenied): "a write needs SecurityAccess: lcacc diag unlock",
+    (0x2E, Code.ConditionsNotCorrect): "calibration is written only while the ECU is "
+    "disengaged (mode OFF or FAULT)",
+    (0x14, Code.RequestOutOfRange): "only the group of all DTCs (FFFFFF) can be cleared",
+    (0x19, Code.RequestOutOfRange): "no such DTC or record number",
+    (0x19, Code.SubFunctionNotSupported): "report types 01, 02, 04 and 06 only",
+}
+
+
 class Nrc(Exception):
     def __init__(self, code: int) -> None:
         super().__init__(f"NRC 0x{code:02X}")

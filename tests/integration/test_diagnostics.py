@@ -85,6 +85,27 @@ def ecu_on_bus(tmp_path):
             stop_nodes(ecu)
 
 
+def test_lcacc_diag_names_why_the_ecu_refused(ecu_on_bus, cli) -> None:
+    """UDS carries a code, not a reason: the CLI prints this ECU's reason beside it."""
+    url, _, _ = ecu_on_bus
+    res = cli("diag", "-i", "remote", "-c", url, "write", "cal_time_gap", "0.5")
+    assert res.returncode == 1
+    assert "RequestOutOfRange (0x31): only the calibration time gap" in res.stderr
+    res = cli("diag", "-i", "remote", "-c", url, "--json", "write", "cal_time_gap", "0.5")
+    doc = json.loads(res.stdout)
+    assert doc["nrc"] == 0x31 and "tau_min_s" in doc["reason"]
+
+
+def test_every_refusal_reason_names_a_real_service_and_code() -> None:
+    from udsoncan import Response
+
+    from lcacc_ecu.diag.server import REFUSAL_REASONS
+
+    services = {0x10, 0x11, 0x14, 0x19, 0x22, 0x27, 0x2E, 0x3E}
+    for (sid, code), text in REFUSAL_REASONS.items():
+        assert sid in services and Response.Code.get_name(code) and text
+
+
 def test_every_service_over_isotp_on_the_embedded_bus(ecu_on_bus) -> None:
     url, state, stats = ecu_on_bus
     bus = _tester_bus(url)
