@@ -22,6 +22,7 @@ from lcacc_ecu.cli import CLOCKS, ECU_COMMANDS, disk_error_text, params_file_err
 from lcacc_ecu.cli_options import (
     CleanGroup,
     ConfigError,
+    FiniteFloatRange,
     bus_options,
     check_rt_clock,
     check_writable,
@@ -126,7 +127,7 @@ def _split_outside_parentheses(text: str, sep: str) -> list[str]:
 @profile_option("product")
 @solver_option
 @click.option("--quiet", "-q", is_flag=True, help="No progress line, only the verdict.")
-@click.option("--lockstep-timeout", type=click.FloatRange(min=0.1, max=3600.0), default=10.0,
+@click.option("--lockstep-timeout", type=FiniteFloatRange(min=0.1, max=3600.0), default=10.0,
               show_default=True, help="Lock-step: the ECU waits this long for a paused plant "
               "(debugger, SIGSTOP) before taking its safe state.")
 @click.option("--state-dir", type=click.Path(file_okay=False, path_type=Path), default=None,
@@ -239,7 +240,7 @@ def sweep_command(spec: Path, out_dir: Path, workers: int | None, scheduler: str
               default=None, help="Write the per-cycle trace CSV here.")
 @click.option("--result", "result_path", type=click.Path(dir_okay=False, path_type=Path),
               default=None, help="Write the plant's statistics here as JSON.")
-@click.option("--watchdog", "--step-timeout", "watchdog", type=click.FloatRange(min=0.01),
+@click.option("--watchdog", "--step-timeout", "watchdog", type=FiniteFloatRange(min=0.01),
               default=None, help="Plant watchdog: no ECU command for this many seconds -> "
               "throttle released, ECU brake faded out (lock-step: the wait per step). "
               "Default: the scenario's watchdog_s (0.3 s).")
@@ -328,9 +329,9 @@ DRIVER_INPUTS = ("turn-signal", "set-speed", "time-gap", "style", "acc", "pedal"
 @main.command("inject", help=INJECT_HELP)
 @click.argument("what", type=click.Choice([*DRIVER_INPUTS, "fault", "flood"]))
 @click.argument("args", nargs=-1, required=True)
-@click.option("--duration", type=float, default=None,
+@click.option("--duration", type=FiniteFloatRange(min=0.0), default=None,
               help="fault: seconds (0 = until released; default 0); flood: seconds (default 1).")
-@click.option("--value", type=float, default=0.0, show_default=True,
+@click.option("--value", type=FiniteFloatRange(), default=0.0, show_default=True,
               help="fault: the kind's parameter (delay steps, noise bits).")
 @click.option("--seed", type=int, default=0, show_default=True, help="flood: random seed.")
 @bus_options
@@ -372,9 +373,9 @@ def inject_command(what: str, args: tuple[str, ...], duration: float | None, val
 
 @main.command("monitor")
 @bus_options
-@click.option("--duration", type=click.FloatRange(min=0.1), default=None,
+@click.option("--duration", type=FiniteFloatRange(min=0.1), default=None,
               help="Stop after this many seconds (default: until Ctrl-C).")
-@click.option("--interval", type=click.FloatRange(min=0.1), default=1.0, show_default=True,
+@click.option("--interval", type=FiniteFloatRange(min=0.1), default=1.0, show_default=True,
               help="Seconds between table refreshes.")
 def monitor_command(bus_opts: BusOptions, duration: float | None, interval: float) -> None:
     """Decode the live bus with the DBC: per-ID rate, age and latest values."""
@@ -439,7 +440,7 @@ def compare_command(scenario: str, bus_opts: BusOptions, clock: str, out_dir: Pa
 @params_option("TOML file of the recorded ECU's parameters.")
 @profile_option("product")
 @solver_option
-@click.option("--tolerance", type=click.FloatRange(min=0.0), default=0.0, show_default=True,
+@click.option("--tolerance", type=FiniteFloatRange(min=0.0), default=0.0, show_default=True,
               help="Largest |recorded - replayed| of a signal (physical units) that counts as "
               "identical.")
 @click.option("--json", "as_json", is_flag=True, help="Print the diff as one JSON object.")
@@ -482,7 +483,7 @@ def replay_command(log: Path, controller: str | None, params_file: str | None,
 @bus_options
 @click.option("--count", type=click.IntRange(min=1), default=1, show_default=True,
               help="Send the frame this many times.")
-@click.option("--period", "period_ms", type=click.FloatRange(min=0.0), default=100.0,
+@click.option("--period", "period_ms", type=FiniteFloatRange(min=0.0), default=100.0,
               show_default=True, help="Milliseconds between frames (with --count).")
 def send_command(frame: str, bus_opts: BusOptions, count: int, period_ms: float) -> None:
     """Send one raw FRAME in can-utils cansend syntax: 123#DEADBEEF, 1F334455#11.22,

@@ -11,7 +11,7 @@ import click
 
 from lcacc_ecu.can.bus import BusOptions
 from lcacc_ecu.cli import stop_on_signals
-from lcacc_ecu.cli_options import ConfigError, bus_options, open_cli_bus
+from lcacc_ecu.cli_options import ConfigError, FiniteFloatRange, bus_options, open_cli_bus
 
 
 def _did(text: str) -> int:
@@ -84,7 +84,7 @@ class _Tester:
 
 @click.group("diag")
 @bus_options
-@click.option("--timeout", type=click.FloatRange(min=0.05, max=60.0), default=1.0,
+@click.option("--timeout", type=FiniteFloatRange(min=0.05, max=60.0), default=1.0,
               show_default=True, help="Seconds to wait for each response (P2 client).")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 @click.pass_context
@@ -210,9 +210,9 @@ def unlock_command(t: _Tester) -> None:
 
 
 @diag_command.command("tester-present")
-@click.option("--period", type=click.FloatRange(min=0.01, max=60.0), default=2.0,
+@click.option("--period", type=FiniteFloatRange(min=0.01, max=60.0), default=2.0,
               show_default=True, help="Seconds between TesterPresent requests.")
-@click.option("--duration", type=click.FloatRange(min=0.0), default=None,
+@click.option("--duration", type=FiniteFloatRange(min=0.0), default=None,
               help="Stop after this many seconds (default: until Ctrl-C).")
 @click.pass_obj
 def tester_present_command(t: _Tester, period: float, duration: float | None) -> None:

@@ -19,6 +19,7 @@ from lcacc_ecu.can.contract import ECU_RECEIVE
 from lcacc_ecu.cli_options import (
     CleanGroup,
     ConfigError,
+    FiniteFloatRange,
     bus_options,
     check_rt_clock,
     check_writable,
@@ -144,7 +145,7 @@ def stop_on_signals() -> StopFlag:
               help="Write the node's timing and frame statistics here as JSON on exit.")
 @click.option("--max-cycles", type=click.IntRange(min=1), default=None,
               help="Stop after this many cycles (default: until SIGINT/SIGTERM).")
-@click.option("--lockstep-timeout", type=click.FloatRange(min=0.1, max=3600.0), default=10.0,
+@click.option("--lockstep-timeout", type=FiniteFloatRange(min=0.1, max=3600.0), default=10.0,
               show_default=True,
               help="Lock-step: wait this long for a paused time master (debugger, SIGSTOP) "
               "before taking the safe state; shorter pauses leave the run unchanged.")
@@ -297,9 +298,9 @@ def bench_can_command(frames: int, as_json: bool) -> None:
 
 
 @click.command("rt-check")
-@click.option("--duration", type=click.FloatRange(min=0.1, max=3600.0), default=5.0,
+@click.option("--duration", type=FiniteFloatRange(min=0.1, max=3600.0), default=5.0,
               show_default=True, help="Seconds of the loop per mode (normal, then --rt).")
-@click.option("--period", type=click.FloatRange(min=0.1, max=1000.0), default=10.0,
+@click.option("--period", type=FiniteFloatRange(min=0.1, max=1000.0), default=10.0,
               show_default=True, help="Loop period in milliseconds.")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 def rt_check_command(duration: float, period: float, as_json: bool) -> None:

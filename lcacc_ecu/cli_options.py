@@ -7,6 +7,7 @@ CAN_CHANNEL / CAN_BITRATE environment variables) inside :func:`lcacc_ecu.can.bus
 from __future__ import annotations
 
 import functools
+import math
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -102,6 +103,19 @@ def check_writable(path: Any, what: str) -> None:
         raise ConfigError(f"{what} {p}: folder {parent} does not exist")
     if not os.access(parent, os.W_OK | os.X_OK) or (p.exists() and not os.access(p, os.W_OK)):
         raise ConfigError(f"{what} {p}: not writable (permissions)")
+
+
+class FiniteFloatRange(click.FloatRange):
+    """click's FloatRange without NaN and infinity, which pass its comparisons (a
+    ``--lockstep-timeout nan`` was accepted and meant 'never')."""
+
+    name = "finite float range"
+
+    def convert(self, value: Any, param: Any, ctx: Any) -> Any:
+        rv = super().convert(value, param, ctx)
+        if not math.isfinite(rv):
+            self.fail(f"{value!r} is not a finite number.", param, ctx)
+        return rv
 
 
 def read_channel_file(path: Path, channel: str | None) -> str:

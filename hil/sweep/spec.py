@@ -29,6 +29,7 @@ from lcacc_ecu.core.params import PROFILES
 CONTROLLERS = ("lcacc", "acc")
 SPEC_KEYS = {"base", "controllers", "profile", "samples", "seed", "axes", "description"}
 AXIS_KINDS = ("values", "range", "choice")
+MAX_SAMPLES = 100_000  # random draws per spec: about a day of runs on a 2-core machine
 
 
 class SpecError(ValueError):
@@ -228,6 +229,9 @@ def load_spec(path: str | Path) -> SweepSpec:
     for key, v in (("samples", samples), ("seed", seed)):
         if not isinstance(v, int) or isinstance(v, bool) or v < 0:
             raise SpecError(name, key, f"must be an integer >= 0 (got {v!r})")
+    if samples > MAX_SAMPLES:  # 1e8 ended in a MemoryError while the variants were drawn
+        raise SpecError(name, "samples", f"must be at most {MAX_SAMPLES} (got {samples}): "
+                        "split a larger space into several specs")
     axes_raw = raw.get("axes", [])
     if not isinstance(axes_raw, list):
         raise SpecError(name, "axes", "must be a list of [[axes]] tables")

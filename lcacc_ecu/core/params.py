@@ -135,7 +135,8 @@ class Following(_Section):
                           "resolution ECU_STATUS.TIME_GAP reports)", gt=0.0)
     d_safe: float = p(5.0, "chosen", "standstill distance, typical of production ACC; at speed "
                       "the time gap alone sets the distance (paper: tau v + d_safe, which held "
-                      "0.18 s more than selected at 100 km/h, 0.36 s at 50 km/h)", ge=0.0)
+                      "0.18 s more than selected at 100 km/h, 0.36 s at 50 km/h); at most 20 m "
+                      "(1e12 braked to a stop with every check passing)", ge=0.0, le=20.0)
 
     def _rules(self) -> Iterator[tuple[bool, str, str]]:
         yield self.tau_min_s <= self.tau <= self.tau_max_s, "tau", \
@@ -322,8 +323,9 @@ class Envelope(_Section):
                          gt=0.0)
     takeover_on: float = p(0.8, "chosen", "takeover request when the required deceleration "
                            "exceeds this fraction of the ECU's limit at the current speed: the "
-                           "actuator lag makes the real need larger than the kinematic one",
-                           gt=0.0)
+                           "actuator lag makes the real need larger than the kinematic one; at "
+                           "most 1: a request beyond the ECU's own limit comes too late (1e9 "
+                           "meant none, and a collision)", gt=0.0, le=1.0)
     takeover_brake_factor: float = p(1.3, "chosen", "while a takeover request stands the command "
                                      "is at least this x the required deceleration (lag and "
                                      "the leader's own braking; a 60 -> 35 km/h cut-in at 10 m "
@@ -451,7 +453,8 @@ class Solver(_Section):
                        "to find the active set on ~90 % of the benchmark's steps", gt=0.0)
     eps_rel: float = p(1e-3, "chosen", "relative tolerance of that first solve", ge=0.0)
     max_iter: int = p(4000, "chosen", "OSQP iteration budget per step, refinements included "
-                      "(~8 ms); DAQP's iteration limit", ge=1)
+                      "(~8 ms); DAQP's iteration limit; at most 100000 (~200 ms, beyond any "
+                      "cycle; 1e15 overflowed the solver's integer)", ge=1, le=100_000)
     refine_eps: tuple[float, ...] = p(
         (1e-4, 1e-5, 1e-6), "chosen", "OSQP eps_abs (eps_rel 0) of the continued ADMM solves "
         "tried in turn while a polished solution fails its KKT certificate", gt=0.0)
