@@ -123,7 +123,7 @@ class _GuardedProtocol(RemoteServerProtocol):
     def _send_to_client(self) -> None:
         """The relay to this client: a frame it cannot encode is dropped and counted
         (``unsendable_frames``), never the end of the relay (the base class's thread died on
-        it and left its client deaf)."""
+        it and left its client deaf); a client that went away ends it without a traceback."""
         while self.running:
             try:
                 msg = self.bus.recv(0.5)
@@ -138,6 +138,9 @@ class _GuardedProtocol(RemoteServerProtocol):
             except _FRAME_ERRORS:
                 self.server_stats["unsendable_frames"] += 1
                 log.warning("bus relay dropped a frame it cannot encode: %r", msg)
+            except (OSError, WebsocketClosed):  # the client went away: its relay ends quietly
+                log.debug("bus client gone while relaying", exc_info=True)
+                self.running = False
         self.bus.shutdown()
 
 
