@@ -70,6 +70,7 @@ from lcacc_ecu.core.mpc import (
     MpcResult,
     Timer,
     VehiclePrediction,
+    desired_gap,
     tracking_weights,
 )
 from lcacc_ecu.core.params import Params
@@ -118,12 +119,8 @@ def effective_time_gap(driver_gap_s: float, p: Params) -> float:
 
 
 def hold_gap(tau_s: float, speed_mps: float, p: Params) -> float:
-    """The gap the ECU holds behind a leader at ``speed_mps``: eq. 6 as ISO's time gap,
-    max(tau v, d_safe), or as the paper writes it, tau v + d_safe (``following.gap_model``)."""
-    f = p.following
-    if f.gap_model == "eq6":
-        return tau_s * speed_mps + f.d_safe
-    return max(tau_s * speed_mps, f.d_safe)
+    """The gap the ECU holds behind a leader at ``speed_mps`` (the MPC's d_des, mpc.py)."""
+    return desired_gap(tau_s, speed_mps, p.following)
 
 
 def leader_floor_params(p: Params, tau_s: float) -> Params:

@@ -50,7 +50,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from lcacc_ecu.core.hostmodel import horizon, predict_vehicles
-from lcacc_ecu.core.params import Params
+from lcacc_ecu.core.params import Following, Params
 from lcacc_ecu.core.qp import INF, BackendFactory, QpBackend, make_backend
 from lcacc_ecu.core.qpmaps import (
     C_VSET,
@@ -107,6 +107,14 @@ class MpcRequest:
     # constraint management of a leader's violated safety bound: comfortable (a cut-in) or,
     # False while a takeover request stands, as fast as the authority allows
     gentle_recovery: bool = True
+
+
+def desired_gap(tau_s: float, speed_mps: float, f: Following) -> float:
+    """d_des at ``speed_mps``: eq. 6 as ISO's time gap, max(tau v, d_safe), or as the paper
+    writes it, tau v + d_safe (``following.gap_model = "eq6"``)."""
+    if f.gap_model == "eq6":
+        return tau_s * speed_mps + f.d_safe
+    return max(tau_s * speed_mps, f.d_safe)
 
 
 def tracking_weights(req: MpcRequest) -> tuple[float, float, float]:
@@ -176,8 +184,7 @@ class Mpc:
         self._a_min, self._a_max = cf.a_min, cf.a_max
         self._du = cf.j_max * T
         self._w_dd, self._w_dv, self._w_a = tr.w_dd, tr.w_dv, tr.w_a
-        self._d_safe = params.following.d_safe
-        self._eq6 = params.following.gap_model == "eq6"  # d_des = tau v + d_safe as written
+        self._following = params.following
         self._close_cap = tr.max_close_error_m
         self.n = P + N_SLACK
         # Per-vehicle constraint coefficients on the host speed, order [lo, ld, ro, rd].
@@ -360,8 +367,7 @@ class Mpc:
         lam_lo, lam_ld, lam_cc = tracking_weights(req)
         # eq. 6 with ISO 15622's time gap (clearance / speed); the shortfall the tracking term
         # sees is capped, so a short gap opens gradually instead of all at once
-        d_des = req.time_gap_s * (v_h + self._T * a_h)
-        d_des = d_des + self._d_safe if self._eq6 else max(d_des, self._d_safe)
+        d_des = desired_gap(req.time_gap_s, v_h + self._T * a_h, self._following)
         gaps = [veh.gap_m for veh, lam in ((req.lo, lam_lo), (req.ld, lam_ld))
                 if veh is not None and lam > 0.0]
         if gaps:
