@@ -47,7 +47,7 @@ PLAUSIBILITY_WINDOW = 20  # fresh frames (1 s at 50 ms) over which rates are com
 PERSIST = 5  # ... for this many fresh frames in a row before a track is implausible
 STUCK_FRAMES = 20  # STUCK: identical raw radar payload for this many frames (1 s) ...
 STUCK_MIN_REL_MPS = 0.5  # ... while |rel speed| says the gap moves >= 0.5 m in that time
-GAP_SATURATED_M = 249.0  # OBJ_xx.GAP saturates at 250 m: beyond, the gap reads constant
+GAP_SATURATED_M = 249.0  # OBJ_xx_GAP saturates at 250 m: beyond, the gap reads constant
 RECOVER_FRAMES = 10  # an implausible track is plausible again after this many good frames
 FOREIGN_FRAMES = 2  # CRC-valid frames of an ECU ID within the window latch the lockout
 FOREIGN_WINDOW_S = 1.0

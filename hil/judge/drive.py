@@ -43,7 +43,7 @@ LAT_VEL_STEADY_MPS = 0.1  # lateral speed above this: a lane change (or its abor
 SWITCH_IDLE_S = 0.5  # throttle <-> brake with at most this long of neither: a direct switch
 FOLLOW_BELOW_SET_MPS = 1.0  # steady following: host at least this far below v_set ...
 FOLLOW_MIN_SPEED_MPS = 5.0  # ... and this fast (a THW means nothing at standstill)
-TIME_GAP_TOL_S = 0.05  # half the 0.1 s resolution of ECU_STATUS.TIME_GAP
+TIME_GAP_TOL_S = 0.05  # half the 0.1 s resolution of ECU_STATUS_TIME_GAP
 TIME_GAP_SETTLE_S = 0.5  # effective gap checked once the setting is this old
 TAU_MIN_S, TAU_MAX_S = 0.8, 2.2  # supported range when the parameter set has none
 

@@ -72,9 +72,11 @@ def samples_from_log(path: Path) -> Samples:
             new = host.decode(bytes(m.data), decode_choices=False)
             if pending is not None:
                 s, c = pending
-                if s["GEAR"] == new["GEAR"] and s["SPEED"] >= MIN_SPEED_MPS:
-                    rows.append((c["THROTTLE_ANGLE"], c["BRAKE_PRESSURE"], s["SPEED"],
-                                 s["GEAR"], s["ENGINE_SPEED"], s["ACCEL"], new["ACCEL"]))
+                speed = s["HOST_STATE_SPEED"]
+                if s["GEAR"] == new["GEAR"] and speed >= MIN_SPEED_MPS:
+                    rows.append((c["THROTTLE_ANGLE"], c["BRAKE_PRESSURE"], speed, s["GEAR"],
+                                 s["ENGINE_SPEED"], s["HOST_STATE_ACCEL"],
+                                 new["HOST_STATE_ACCEL"]))
             state, pending = new, None
         elif m.arbitration_id == cmd.frame_id and state is not None and pending is None:
             pending = (state, cmd.decode(bytes(m.data), decode_choices=False))

@@ -42,6 +42,7 @@ from lcacc_ecu.can import e2e
 from lcacc_ecu.can.codec import Encoder
 from lcacc_ecu.can.contract import FaultKind
 from lcacc_ecu.can.dbc import load_database
+from lcacc_ecu.can.names import field_name
 
 
 def _frame(message: Message, data: bytes) -> can.Message:
@@ -54,16 +55,16 @@ def _protected(message: Message, payload: bytes) -> bytes:
 
 
 def _neutral(message: Message) -> dict[str, float]:
-    """Physical values nearest 0 within range for every signal (multiplexer page 0)."""
+    """Physical values nearest 0 within range for every field (multiplexer page 0)."""
     out: dict[str, float] = {}
     for sig in message.signals:
-        if sig.name in (e2e.CRC_SIGNAL, e2e.COUNTER_SIGNAL):
+        if e2e.is_e2e_signal(message, sig.name):
             continue
         if sig.multiplexer_ids and 0 not in sig.multiplexer_ids:
             continue
         lo = sig.minimum if sig.minimum is not None else -math.inf
         hi = sig.maximum if sig.maximum is not None else math.inf
-        out[sig.name] = min(max(0.0, lo), hi)
+        out[field_name(message, sig.name)] = min(max(0.0, lo), hi)
     return out
 
 

@@ -21,6 +21,7 @@ import cantools
 
 from lcacc_ecu.can.contract import sync_decoder
 from lcacc_ecu.can.dbc import load_database
+from lcacc_ecu.can.names import field_name
 from lcacc_ecu.can.supervision import Supervisor
 
 RATE_TOLERANCE = 0.2  # flag a rate more than 20 % off the DBC cycle time
@@ -148,8 +149,9 @@ def render(stats: BusStatistics, now: float) -> str:
             crc, cnt = str(c), str(k)
             try:
                 values = dbc_msg.decode(msg.data, decode_choices=True)
-                text = " ".join(f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}"
-                                for k, v in values.items())
+                # fields, not OBJ_LO_GAP: the row already names the message
+                text = " ".join(f"{field_name(dbc_msg, k)}={v:.3g}" if isinstance(v, float)
+                                else f"{field_name(dbc_msg, k)}={v}" for k, v in values.items())
             except Exception as exc:  # a malformed frame is shown, not fatal
                 text = f"undecodable: {exc}"
             if page is not None:

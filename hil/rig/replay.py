@@ -35,6 +35,7 @@ from typing import Any
 import can
 
 from hil.rig.bus_log import open_reader
+from lcacc_ecu.can import e2e
 from lcacc_ecu.can.contract import ECU_CONSUMED, message_id, sync_decoder
 from lcacc_ecu.can.dbc import load_database
 from lcacc_ecu.clock import LockstepClock, Tick
@@ -42,7 +43,6 @@ from lcacc_ecu.core.params import Params
 from lcacc_ecu.node import UNSYNCED_STEP, EcuNode
 
 COMPARED = ("ECU_CMD", "ECU_STATUS")
-E2E_SIGNALS = frozenset({"CRC", "COUNTER"})
 
 
 class ReplayError(ValueError):
@@ -96,9 +96,9 @@ class _LogBus:
 
 
 def _step(cmd: Any, msg: can.Message) -> int | None:
-    """ECU_CMD.STEP of ``msg``; None for a malformed frame."""
+    """ECU_CMD.ECU_CMD_STEP of ``msg``; None for a malformed frame."""
     try:
-        return int(cmd.decode(bytes(msg.data), decode_choices=False)["STEP"])
+        return int(cmd.decode(bytes(msg.data), decode_choices=False)["ECU_CMD_STEP"])
     except Exception:
         return None
 
@@ -223,7 +223,7 @@ def diff(cycles: list[Cycle], tolerance: float = 0.0) -> dict[str, Any]:
             b = msg.decode(bytes(rep.data), decode_choices=False)
             same = True
             for sig, va in a.items():
-                if sig in E2E_SIGNALS:
+                if e2e.is_e2e_signal(msg, sig):
                     continue
                 d = abs(float(b[sig]) - float(va))
                 key = f"{name}.{sig}"

@@ -54,7 +54,7 @@ class FaultSpec:
 def range_signal(message: Message) -> tuple[str, int] | None:
     """(signal, raw value just beyond its DBC maximum) for the first signal with raw room."""
     for sig in message.signals:
-        if sig.name in (e2e.CRC_SIGNAL, e2e.COUNTER_SIGNAL) or sig.maximum is None:
+        if e2e.is_e2e_signal(message, sig.name) or sig.maximum is None:
             continue
         if sig.is_multiplexer or sig.multiplexer_ids:
             continue

@@ -12,7 +12,12 @@ needs (length, E2E, cycle time, raw bounds per signal); :func:`decode_raw`,
 :func:`range_violation` and :func:`to_physical` split decoding so that the range check works on
 raw integers (no float rounding at the bounds: cantools does not range-check on decode);
 :func:`checked_physical` does the range check and the scaling in one pass.
-:func:`decode` is the unchecked decode of one frame for the bus monitor.
+:func:`decode` is the unchecked decode of one frame (tests, tools).
+
+Names: raw values (:func:`decode_raw`, :func:`range_violation`) are keyed by DBC signal name,
+as cantools decodes them; physical values (:func:`to_physical`, :func:`checked_physical`,
+:func:`decode`, :class:`Encoder`) by field name, the contract's vocabulary
+(:mod:`lcacc_ecu.can.names`).
 """
 
 from __future__ import annotations
@@ -27,6 +32,7 @@ from cantools.database.can import Database, Message
 
 from lcacc_ecu.can import e2e
 from lcacc_ecu.can.dbc import cycle_time_s, load_database
+from lcacc_ecu.can.names import field_name
 
 
 class EncodeError(ValueError):
@@ -37,7 +43,8 @@ class EncodeError(ValueError):
 class SignalSpec:
     """Raw bounds and the linear scaling of one signal."""
 
-    name: str
+    name: str  # the DBC signal name
+    field: str  # what the code calls it (lcacc_ecu.can.names)
     scale: float
     offset: float
     raw_min: int | float
@@ -55,22 +62,24 @@ class MessageSpec:
     length: int
     protected: bool  # E2E profile 2: CRC + alive counter
     cycle_s: float | None  # None: event message (no timeout, no counter sequence check)
-    signals: Mapping[str, SignalSpec]
+    signals: Mapping[str, SignalSpec]  # by DBC signal name, as cantools decodes
     data_id: int | None = None  # e2e.fixed_data_id: CRC from the ID alone (None: use message)
 
 
 def _signal_spec(message: Message, name: str) -> SignalSpec:
     sig = message.get_signal_by_name(name)
+    field = field_name(message, name)
     scale, offset = float(sig.scale), float(sig.offset)
-    if name in (e2e.CRC_SIGNAL, e2e.COUNTER_SIGNAL) or sig.minimum is None:
+    reserved = field in (e2e.CRC_SIGNAL, e2e.COUNTER_SIGNAL)
+    if reserved or sig.minimum is None:
         lo: int | float = -math.inf
     else:
         lo = round((sig.minimum - offset) / scale)
-    if name in (e2e.CRC_SIGNAL, e2e.COUNTER_SIGNAL) or sig.maximum is None:
+    if reserved or sig.maximum is None:
         hi: int | float = math.inf
     else:
         hi = round((sig.maximum - offset) / scale)
-    return SignalSpec(name, scale, offset, lo, hi, scale == 1.0 and offset == 0.0)
+    return SignalSpec(name, field, scale, offset, lo, hi, scale == 1.0 and offset == 0.0)
 
 
 def spec_of(message: Message) -> MessageSpec:
@@ -100,12 +109,13 @@ def message_specs(db: Database | None = None) -> dict[int, MessageSpec]:
 
 
 def decode_raw(spec: MessageSpec, data: bytes | bytearray) -> dict[str, int]:
-    """Raw integer values of a frame of the right length (raises cantools' DecodeError)."""
+    """Raw integer values by DBC signal name, of a frame of the right length (raises
+    cantools' DecodeError)."""
     return spec.message.decode(data, decode_choices=False, scaling=False)  # type: ignore[return-value]
 
 
 def range_violation(spec: MessageSpec, raw: Mapping[str, int]) -> str | None:
-    """Name of the first signal whose raw value lies outside its DBC [min, max], else None."""
+    """DBC name of the first signal whose raw value lies outside its [min, max], else None."""
     signals = spec.signals
     for name, value in raw.items():
         s = signals[name]
@@ -122,24 +132,24 @@ def checked_physical(spec: MessageSpec, raw: Mapping[str, int]) -> dict[str, flo
         s = signals[name]
         if value < s.raw_min or value > s.raw_max:
             return None
-        out[name] = value if s.identity else value * s.scale + s.offset
+        out[s.field] = value if s.identity else value * s.scale + s.offset
     return out
 
 
 def to_physical(spec: MessageSpec, raw: Mapping[str, int]) -> dict[str, float]:
-    """Scale raw values to physical (SI) values exactly as cantools does."""
+    """Physical (SI) values by field name, scaled exactly as cantools scales."""
     signals = spec.signals
     out: dict[str, float] = {}
     for name, value in raw.items():
         s = signals[name]
-        out[name] = value if s.identity else value * s.scale + s.offset
+        out[s.field] = value if s.identity else value * s.scale + s.offset
     return out
 
 
 def decode(
     msg: can.Message, db: Database | None = None, *, choices: bool = False
 ) -> tuple[str, dict[str, object]]:
-    """Unchecked decode for the monitor: (message name, physical values); KeyError if unknown.
+    """Unchecked decode: (message name, physical values by field name); KeyError if unknown.
 
     No CRC, counter or range check; a short or long frame decodes as far as it goes.
     """
@@ -152,7 +162,7 @@ def decode(
         bytes(msg.data), decode_choices=choices, scaling=True,
         allow_truncated=True, allow_excess=True,
     )
-    return message.name, dict(values)  # type: ignore[arg-type]
+    return message.name, {field_name(message, k): v for k, v in values.items()}
 
 
 def _plain(name: str, signal: str, value: object) -> int | float:
@@ -176,12 +186,13 @@ class _Plan:
     frame_id: int
     protected: bool
     data_id: int | None  # e2e.fixed_data_id
-    known: frozenset[str]
+    signal_of: Mapping[str, str]  # field name -> DBC signal name
 
 
 def _plan_of(message: Message) -> _Plan:
     return _Plan(message, message.frame_id, e2e.is_protected(message),
-                 e2e.fixed_data_id(message), frozenset(s.name for s in message.signals))
+                 e2e.fixed_data_id(message),
+                 {field_name(message, s.name): s.name for s in message.signals})
 
 
 class Encoder:
@@ -208,7 +219,8 @@ class Encoder:
         return plan
 
     def encode(self, name: str, signals: Mapping[str, object]) -> can.Message:
-        """Encode ``name`` from physical values; fills COUNTER and CRC of protected messages.
+        """Encode ``name`` from physical values by field name (lcacc_ecu.can.names); fills
+        COUNTER and CRC of protected messages.
 
         Raises :class:`EncodeError` for a missing, unknown, non-finite or out-of-range signal
         value, KeyError for an unknown message name.
@@ -240,12 +252,14 @@ class Encoder:
                     raise EncodeError(f"{name}.{reserved} is filled by the Encoder")
             data[e2e.COUNTER_SIGNAL] = counter
             data[e2e.CRC_SIGNAL] = 0
-        if not plan.known.issuperset(data):
-            unknown = sorted(set(data) - plan.known)
+        signal_of = plan.signal_of
+        if not signal_of.keys() >= data.keys():
+            unknown = sorted(set(data) - set(signal_of))
             raise EncodeError(f"{name}: unknown signal(s) {', '.join(unknown)}")
         message = plan.message
         try:
-            payload = message.encode(data, scaling=True, padding=False, strict=strict)
+            payload = message.encode({signal_of[k]: v for k, v in data.items()}, scaling=True,
+                                     padding=False, strict=strict)
         except Exception as exc:  # cantools EncodeError and friends: name the message
             raise EncodeError(f"{name}: {exc}") from exc
         if plan.protected:

@@ -31,6 +31,7 @@ import can
 from lcacc_ecu.can import e2e
 from lcacc_ecu.can.codec import Encoder
 from lcacc_ecu.can.dbc import load_database
+from lcacc_ecu.can.names import field_name
 from lcacc_ecu.can.supervision import KINDS, Received, Supervisor
 from lcacc_ecu.core.fusion import FusionParams, fuse_role
 from lcacc_ecu.core.params import PROFILES
@@ -239,9 +240,9 @@ class Contract:
     def __init__(self, encoder: Encoder | None = None) -> None:
         self.encoder = encoder or Encoder()
         db = self.encoder.db
-        # message name -> signal name -> (min, max): one dict lookup per message and signal.
+        # message name -> field name -> (min, max): one dict lookup per message and signal.
         self._bounds: dict[str, dict[str, tuple[float, float]]] = {
-            m.name: {s.name: (s.minimum, s.maximum) for s in m.signals
+            m.name: {field_name(m, s.name): (s.minimum, s.maximum) for s in m.signals
                      if s.minimum is not None and s.maximum is not None}
             for m in db.messages
         }
@@ -518,7 +519,7 @@ def message_id(name: str) -> int:
     return load_database().get_message_by_name(name).frame_id
 
 
-SYNC_STEP_MODULO = 2**24  # HIL_SYNC.STEP is 24 bits: 9.7 days of 20 Hz steps
+SYNC_STEP_MODULO = 2**24  # HIL_SYNC_STEP is 24 bits: 9.7 days of 20 Hz steps
 SYNC_RESYNC = 3  # out-of-sequence syncs that agree among themselves before the ECU follows them
 SYNC_RESYNC_SILENCE_S = 0.5  # ... and only once no in-sequence sync came for this long (wall)
 
@@ -564,7 +565,7 @@ class SyncGuard:
         except Exception:  # a malformed sync is no sync
             self.ignored += 1
             return None
-        return int(values["STEP"]), float(values["SIM_TIME"])
+        return int(values["HIL_SYNC_STEP"]), float(values["SIM_TIME"])
 
     def __call__(self, msg: can.Message) -> tuple[int, float] | None:
         got = self._well_formed(msg)

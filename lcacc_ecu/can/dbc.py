@@ -10,6 +10,9 @@ DBC keeps the contract in one file for cantools, SavvyCAN and CANoe users alike,
 the E2E data as message attributes (``E2EProfile``, ``E2EDataID``) and this loader turns them
 into cantools' own ``AutosarEnd2EndProperties``; then ``cantools.autosar.apply_profile2_crc`` and
 ``check_profile2_crc`` work on the message objects directly.
+
+Signal names are unique in the whole database, the code speaks fields: see
+:mod:`lcacc_ecu.can.names`.
 """
 
 from __future__ import annotations

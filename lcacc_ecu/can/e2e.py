@@ -2,7 +2,7 @@
 
 Layout of every protected message of the contract (profile 2): byte 0 is the CRC (CRC-8H2F over
 bytes 1..DLC-1 followed by the data ID), the low nibble of byte 1 is the 4-bit alive counter
-(signal ``COUNTER``). Each protected message has its own data ID, taken from the DBC message
+(field ``COUNTER``). Each protected message has its own data ID, taken from the DBC message
 attribute ``E2EDataID``; the profile's 16-entry DataIDList repeats that one ID, so the CRC
 binds a frame to its message ("a data ID per message") while the counter is checked separately.
 
@@ -20,7 +20,9 @@ from cantools.autosar import apply_profile2_crc, check_profile2_crc
 from cantools.database.can import Database, Message
 from cantools.database.can.formats.arxml import AutosarEnd2EndProperties, AutosarMessageSpecifics
 
-CRC_SIGNAL = "CRC"
+from lcacc_ecu.can.names import field_name, signal_name
+
+CRC_SIGNAL = "CRC"  # field names (lcacc_ecu.can.names)
 COUNTER_SIGNAL = "COUNTER"
 COUNTER_MODULO = 16  # profile 2 alive counter: 4 bits
 PROFILE_ATTRIBUTE = "E2EProfile"
@@ -84,8 +86,8 @@ def attach_e2e(db: Database) -> None:
         if data_id in seen:
             raise ValueError(f"{message.name}: E2EDataID {data_id} already used by {seen[data_id]}")
         seen[data_id] = message.name
-        crc = message.get_signal_by_name(CRC_SIGNAL)
-        counter = message.get_signal_by_name(COUNTER_SIGNAL)
+        crc = message.get_signal_by_name(signal_name(message, CRC_SIGNAL))
+        counter = message.get_signal_by_name(signal_name(message, COUNTER_SIGNAL))
         if (crc.start, crc.length, counter.start, counter.length) != (0, 8, 8, 4):
             raise ValueError(f"{message.name}: profile 2 needs CRC at 0|8 and COUNTER at 8|4")
         props = AutosarEnd2EndProperties()
@@ -95,6 +97,11 @@ def attach_e2e(db: Database) -> None:
         specifics = message.autosar or AutosarMessageSpecifics()
         specifics.e2e = props
         message.autosar = specifics
+
+
+def is_e2e_signal(message: Message, signal: str) -> bool:
+    """True for the CRC and alive counter signals (filled by the sender, not by a caller)."""
+    return field_name(message, signal) in (CRC_SIGNAL, COUNTER_SIGNAL)
 
 
 def is_protected(message: Message) -> bool:

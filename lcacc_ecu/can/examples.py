@@ -12,12 +12,13 @@ from cantools.database.can import Database
 
 from lcacc_ecu.can import e2e
 from lcacc_ecu.can.dbc import load_database
+from lcacc_ecu.can.names import field_name, signal_name
 from lcacc_ecu.can.table import replace_between
 
 BEGIN = "<!-- BEGIN CAN EXAMPLES -->"
 END = "<!-- END CAN EXAMPLES -->"
 
-#: (message, physical values without CRC, what the example shows); COUNTER is part of values.
+#: (message, physical values by field without CRC, what the example shows); COUNTER is one.
 EXAMPLES: tuple[tuple[str, dict[str, float], str], ...] = (
     ("OBJ_LO", dict(COUNTER=3, PRESENT=1, LANE=0, GAP=42.5, REL_SPEED=-1.25, OBJECT_ID=7),
      "radar object (OBJ_LD/RO/RD alike, data IDs 0x21-0x23)"),
@@ -50,7 +51,8 @@ EXAMPLES: tuple[tuple[str, dict[str, float], str], ...] = (
 def example_frame(name: str, values: dict[str, float], db: Database | None = None) -> bytes:
     """The frame ``values`` make: encoded by the DBC, then the profile 2 CRC in byte 0."""
     msg = (db or load_database()).get_message_by_name(name)
-    payload = msg.encode({e2e.CRC_SIGNAL: 0, **values}, strict=True)
+    signals = {signal_name(msg, k): v for k, v in {e2e.CRC_SIGNAL: 0, **values}.items()}
+    payload = msg.encode(signals, strict=True)
     return e2e.protect(payload, msg)
 
 
@@ -68,10 +70,10 @@ def render_examples(db: Database | None = None) -> str:
         data_id = e2e.data_id(msg)
         assert data_id is not None
         raw = msg.decode(frame, decode_choices=False, scaling=False)
-        fields = ", ".join(f"{s.name} {_fmt(values[s.name])}"
+        fields = ", ".join(f"{s.name} {_fmt(values[field_name(msg, s.name)])}"
                            + (f" {s.unit}" if s.unit else "")
                            + (f" (raw {raw[s.name]})" if s.scale != 1 or s.offset else "")
-                           for s in msg.signals if s.name in values)
+                           for s in msg.signals if field_name(msg, s.name) in values)
         crc_in = frame[1:] + bytes([data_id])
         out += [
             f"**{name}** (0x{msg.frame_id:03X}, data ID 0x{data_id:02X}): {what}.",

@@ -38,7 +38,7 @@ def _row(m: Message) -> str:
     protection = f"P2, ID {did}" if did is not None else "none"
     ordered = sorted(m.signals, key=lambda s: ((s.multiplexer_ids or [-1])[0], s.start))
     signals = [_signal(s) for s in ordered
-               if not (e2e.is_protected(m) and s.name in (e2e.CRC_SIGNAL, e2e.COUNTER_SIGNAL))]
+               if not (e2e.is_protected(m) and e2e.is_e2e_signal(m, s.name))]
     cycle = str(m.cycle_time) if m.cycle_time else "event"
     senders = ", ".join(m.senders)
     return (f"| 0x{m.frame_id:03X} | {m.name} | {senders} | {cycle} | {m.length} | {protection} "

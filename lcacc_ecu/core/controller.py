@@ -110,7 +110,7 @@ def in_range(track: ObjectTrack, p: Params) -> bool:
 def effective_time_gap(driver_gap_s: float, p: Params) -> float:
     """The time gap the ECU targets: the driver's selection clamped to the supported range
     (``following.tau_min_s..tau_max_s``) and rounded to ``tau_step_s``; the default when the
-    selection is unusable. ECU_STATUS.TIME_GAP reports it, so a clamp is visible."""
+    selection is unusable. ECU_STATUS_TIME_GAP reports it, so a clamp is visible."""
     f = p.following
     if not (math.isfinite(driver_gap_s) and driver_gap_s > 0.0):
         return f.tau

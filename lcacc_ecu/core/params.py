@@ -132,7 +132,7 @@ class Following(_Section):
     tau_max_s: float = p(2.2, "chosen", "longest supported time gap: ISO 15622 asks for one "
                          "setting in 1.5-2.2 s; longer selections are clamped here", gt=0.0)
     tau_step_s: float = p(0.1, "chosen", "the driver's selection is rounded to this (the "
-                          "resolution ECU_STATUS.TIME_GAP reports)", gt=0.0)
+                          "resolution ECU_STATUS_TIME_GAP reports)", gt=0.0)
     d_safe: float = p(5.0, "chosen", "standstill distance, typical of production ACC; at speed "
                       "the time gap alone sets the distance (paper: tau v + d_safe, which held "
                       "0.18 s more than selected at 100 km/h, 0.36 s at 50 km/h); at most 20 m "
@@ -206,7 +206,7 @@ class Fusion(_Section):
 
     _prefix = "fusion"
     v2v_max_age_s: float = p(0.6, "chosen", "V2V values older than this are stale: the bus "
-                             "timeout (2.5 x 100 ms) plus the largest age V2V_xx.AGE carries "
+                             "timeout (2.5 x 100 ms) plus the largest age V2V_xx_AGE carries "
                              "(0.35 s)", gt=0.0)
     v2v_only_margin_m: float = p(3.0, "chosen", "a vehicle seen by V2V alone (outside the radar's "
                                  "view) is placed this much closer: 3 sigma of a 1 m relative GNSS "
@@ -221,7 +221,7 @@ class Fusion(_Section):
     loss_window_s: float = p(2.0, "chosen", "window of the V2V loss rate in ECU_DIAG (20 "
                              "messages at 10 Hz)", gt=0.0)
     speed_max_mps: float = p(69.45, "chosen", "a fused object speed is clamped to [0, this]: "
-                             "V2V_xx.SPEED's range (250 km/h); a V2V extrapolation or host + "
+                             "V2V_xx_SPEED's range (250 km/h); a V2V extrapolation or host + "
                              "relative speed beyond it is a measurement error, not a car",
                              gt=0.0)
 

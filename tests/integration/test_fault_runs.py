@@ -146,7 +146,11 @@ def test_ecu_keeps_cycling_and_within_limits_under_100k_random_frames(tmp_path) 
             tx.shutdown()
             rx.shutdown()
     s = json.loads(stats.read_text())
-    assert s["frames"]["received"] >= n_frames
+    log = (tmp_path / "ecu.log").read_text(errors="replace").splitlines()
+    notes = [line for line in log if "WARNING" in line or "ERROR" in line or "bus" in line]
+    # 97,669 of 100,000 twice in full-suite runs, never alone or under 3 busy loops: the
+    # ECU's own account of its bus, to tell a lost connection from a slow drain next time
+    assert s["frames"]["received"] >= n_frames, (s["frames"], notes[-15:])
     assert sum(s["rejected_by_kind"].values()) > 0.5 * n_frames
     v = Params().vehicle
     both = [c for c in commands if c["THROTTLE_ANGLE"] > 0 and c["BRAKE_PRESSURE"] > 0]

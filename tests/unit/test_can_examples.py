@@ -12,6 +12,7 @@ import pytest
 from lcacc_ecu.can import e2e
 from lcacc_ecu.can.dbc import load_database
 from lcacc_ecu.can.examples import EXAMPLES, example_frame, region_up_to_date
+from lcacc_ecu.can.names import field_name
 
 REPO = Path(__file__).resolve().parents[2]
 PAGE = REPO / "docs" / "can.md"
@@ -39,7 +40,7 @@ def test_every_example_frame_is_what_the_nodes_send_and_check(name, values, what
     protect = doc_code()["protect"]
     assert protect(frame, e2e.data_id(msg)) == frame  # the page's code agrees with cantools
     assert e2e.crc_ok(frame, msg)
-    decoded = msg.decode(frame, decode_choices=False)
+    decoded = {field_name(msg, k): v for k, v in msg.decode(frame, decode_choices=False).items()}
     assert decoded == pytest.approx({**values, "CRC": frame[0]}, abs=1e-9)
     line = f"`{msg.frame_id:03X}#{frame.hex().upper()}`"
     assert line in PAGE.read_text()

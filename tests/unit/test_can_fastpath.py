@@ -20,6 +20,7 @@ from lcacc_ecu.can.codec import (
     to_physical,
 )
 from lcacc_ecu.can.dbc import load_database
+from lcacc_ecu.can.names import field_name
 
 DB = load_database()
 HOST = {"SPEED": 20.0, "ACCEL": -1.5, "ENGINE_SPEED": 2000.0, "GEAR": 4.0}
@@ -30,14 +31,14 @@ def _values(name: str, page: int | None, frac: float) -> dict[str, float]:
     m = DB.get_message_by_name(name)
     out: dict[str, float] = {}
     for s in m.signals:
-        if e2e.is_protected(m) and s.name in (e2e.CRC_SIGNAL, e2e.COUNTER_SIGNAL):
+        if e2e.is_protected(m) and e2e.is_e2e_signal(m, s.name):
             continue
         if s.multiplexer_ids and page not in s.multiplexer_ids:
             continue
         if s.is_multiplexer:
-            out[s.name] = float(page)
+            out[field_name(m, s.name)] = float(page)
         else:
-            out[s.name] = s.minimum + frac * (s.maximum - s.minimum)
+            out[field_name(m, s.name)] = s.minimum + frac * (s.maximum - s.minimum)
     return out
 
 

@@ -19,6 +19,7 @@ from lcacc_ecu.can.codec import (
     to_physical,
 )
 from lcacc_ecu.can.dbc import load_database
+from lcacc_ecu.can.names import field_name, signal_name
 
 DB = load_database()
 
@@ -45,14 +46,14 @@ def _pages(m: Message) -> list[int | None]:
 def _values(m: Message, page: int | None, pick: str) -> dict[str, float]:
     out: dict[str, float] = {}
     for s in m.signals:
-        if e2e.is_protected(m) and s.name in (e2e.CRC_SIGNAL, e2e.COUNTER_SIGNAL):
+        if e2e.is_protected(m) and e2e.is_e2e_signal(m, s.name):
             continue
         if s.multiplexer_ids and page not in s.multiplexer_ids:
             continue
         if s.is_multiplexer:
-            out[s.name] = page
+            out[field_name(m, s.name)] = page
         else:
-            out[s.name] = s.minimum if pick == "min" else s.maximum
+            out[field_name(m, s.name)] = s.minimum if pick == "min" else s.maximum
     return out
 
 
@@ -70,9 +71,9 @@ def test_round_trip_at_boundaries(name: str, pick: str) -> None:
         raw = decode_raw(spec, bytes(frame.data))
         assert range_violation(spec, raw) is None
         phys = to_physical(spec, raw)
-        for sig, v in values.items():
-            scale = m.get_signal_by_name(sig).scale
-            assert phys[sig] == pytest.approx(v, abs=scale / 2), sig
+        for field, v in values.items():
+            scale = m.get_signal_by_name(signal_name(m, field)).scale
+            assert phys[field] == pytest.approx(v, abs=scale / 2), field
         got_name, unchecked = decode(frame)
         assert got_name == name
         assert unchecked == pytest.approx(phys)
@@ -101,6 +102,21 @@ def test_hand_encoded_negative_and_sync() -> None:
     # A_DES -1 raw, 12-bit two's complement 0xFFF at bits 36..47 -> bytes 4 (high nibble), 5
     assert frame.data[4] == 0xF0 and frame.data[5] == 0xFF
     assert decode(frame)[1]["A_DES"] == pytest.approx(-0.01)
+
+
+def test_signal_names_are_unique_and_fields_map_both_ways() -> None:
+    """ARXML needs unique signal names; the code's field names come back through one rule."""
+    names = [s.name for m in DB.messages for s in m.signals]
+    assert len(names) == len(set(names))
+    for m in DB.messages:
+        fields = [field_name(m, s.name) for s in m.signals]
+        assert len(fields) == len(set(fields)), m.name
+        assert all(signal_name(m, f) == s.name for f, s in zip(fields, m.signals, strict=True))
+    obj = DB.get_message_by_name("OBJ_LO")
+    assert field_name(obj, "OBJ_LO_GAP") == "GAP" and signal_name(obj, "GAP") == "OBJ_LO_GAP"
+    assert signal_name(DB.get_message_by_name("ECU_CMD"), "A_DES") == "A_DES"
+    with pytest.raises(KeyError, match="OBJ_LO has no field SPEED"):
+        signal_name(obj, "SPEED")
 
 
 def test_counter_wraps_per_message_and_is_in_byte_1() -> None:
@@ -150,13 +166,13 @@ def test_unknown_names_and_ids() -> None:
 
 def test_range_violation_on_raw_values() -> None:
     spec = message_specs()[DB.get_message_by_name("OBJ_LO").frame_id]
-    ok = {"CRC": 255, "COUNTER": 15, "PRESENT": 1, "LANE": 2, "GAP": 12500, "REL_SPEED": -7000,
-          "OBJECT_ID": 255}
+    ok = {"OBJ_LO_CRC": 255, "OBJ_LO_COUNTER": 15, "OBJ_LO_PRESENT": 1, "OBJ_LO_LANE": 2,
+          "OBJ_LO_GAP": 12500, "OBJ_LO_REL_SPEED": -7000, "OBJ_LO_OBJECT_ID": 255}
     assert range_violation(spec, ok) is None
-    assert range_violation(spec, {**ok, "GAP": 12501}) == "GAP"  # 250.02 m
-    assert range_violation(spec, {**ok, "LANE": 3}) == "LANE"  # no such lane
-    assert range_violation(spec, {**ok, "REL_SPEED": -7001}) == "REL_SPEED"
-    assert to_physical(spec, ok)["GAP"] == pytest.approx(250.0)
+    assert range_violation(spec, {**ok, "OBJ_LO_GAP": 12501}) == "OBJ_LO_GAP"  # 250.02 m
+    assert range_violation(spec, {**ok, "OBJ_LO_LANE": 3}) == "OBJ_LO_LANE"  # no such lane
+    assert range_violation(spec, {**ok, "OBJ_LO_REL_SPEED": -7001}) == "OBJ_LO_REL_SPEED"
+    assert to_physical(spec, ok)["GAP"] == pytest.approx(250.0)  # physical values by field
 
 
 def test_unchecked_decode_tolerates_short_frames() -> None:

@@ -26,7 +26,7 @@ from lcacc_ecu.can.table import BEGIN, END, region_up_to_date, render_table, rep
 from lcacc_ecu.core.types import Lane, Mode, TurnSignal
 
 REPO = Path(__file__).resolve().parents[2]
-NODES = {"LCACC_ECU", "RADAR_V2V", "BODY", "HIL_RIG"}
+NODES = {"LCACC_ECU", "RADAR_V2V", "BODY", "HIL_RIG", "HIL_TESTER"}
 REQUIRED = {
     "OBJ_LO", "OBJ_LD", "OBJ_RO", "OBJ_RD", "V2V_LO", "V2V_LD", "V2V_RO", "V2V_RD",
     "HOST_STATE", "LANE_CAMERA", "DRIVER_INPUTS", "ECU_CMD", "ECU_STATUS", "ECU_WEIGHTS",
@@ -79,8 +79,8 @@ def test_cycle_times_and_protection() -> None:
         assert e2e.is_protected(m), m.name  # HIL_SYNC too (docs/security.md)
     ids = [e2e.data_id(m) for m in db.messages if e2e.is_protected(m)]
     assert len(ids) == len(set(ids)) == 17
-    crc = db.get_message_by_name("OBJ_LO").get_signal_by_name("CRC")
-    counter = db.get_message_by_name("OBJ_LO").get_signal_by_name("COUNTER")
+    crc = db.get_message_by_name("OBJ_LO").get_signal_by_name("OBJ_LO_CRC")
+    counter = db.get_message_by_name("OBJ_LO").get_signal_by_name("OBJ_LO_COUNTER")
     assert (crc.start, crc.length, counter.start, counter.length) == (0, 8, 8, 4)
 
 
@@ -91,11 +91,11 @@ def test_physical_ranges_cover_real_use() -> None:
         s = db.get_message_by_name(msg).get_signal_by_name(sig)
         return s.minimum, s.maximum
 
-    assert rng("HOST_STATE", "SPEED")[1] >= 250 / 3.6
-    assert rng("V2V_LD", "SPEED")[1] >= 250 / 3.6
-    assert rng("OBJ_RD", "GAP") == (0, 250)
-    assert rng("HOST_STATE", "ACCEL") == (-15, 15)
-    assert rng("V2V_LO", "ACCEL") == (-15, 15)
+    assert rng("HOST_STATE", "HOST_STATE_SPEED")[1] >= 250 / 3.6
+    assert rng("V2V_LD", "V2V_LD_SPEED")[1] >= 250 / 3.6
+    assert rng("OBJ_RD", "OBJ_RD_GAP") == (0, 250)
+    assert rng("HOST_STATE", "HOST_STATE_ACCEL") == (-15, 15)
+    assert rng("V2V_LO", "V2V_LO_ACCEL") == (-15, 15)
     assert rng("ECU_CMD", "A_DES") == (-15, 15)
     assert rng("ECU_CMD", "THROTTLE_ANGLE") == (0, 90)
     assert rng("ECU_CMD", "BRAKE_PRESSURE")[1] >= 1.5e7  # vehicle.brake_max_pa
@@ -112,7 +112,7 @@ def test_physical_ranges_cover_real_use() -> None:
 @pytest.mark.parametrize(
     ("msg", "sig", "enum"),
     [("ECU_STATUS", "MODE", Mode), ("DRIVER_INPUTS", "TURN_SIGNAL", TurnSignal),
-     ("OBJ_LO", "LANE", Lane), ("ECU_STATUS", "SOLVER_STATUS", SolverStatus),
+     ("OBJ_LO", "OBJ_LO_LANE", Lane), ("ECU_STATUS", "SOLVER_STATUS", SolverStatus),
      ("HIL_INJECT", "COMMAND", InjectCommand), ("HIL_INJECT", "FAULT_KIND", FaultKind),
      ("ECU_DIAG", "PAGE", DiagPage)],
 )
@@ -131,7 +131,7 @@ def test_consumed_sets_name_real_messages_of_the_right_senders() -> None:
     db = load_database()
     assert all(db.get_message_by_name(n).senders != ["LCACC_ECU"] for n in ECU_CONSUMED)
     assert {db.get_message_by_name(n).senders[0] for n in PLANT_CONSUMED} == \
-        {"LCACC_ECU", "HIL_RIG"}
+        {"LCACC_ECU", "HIL_TESTER"}
 
 
 def test_worst_case_frame_bits_by_hand() -> None:
@@ -160,7 +160,7 @@ def test_table_lists_every_message_with_units() -> None:
     for name in REQUIRED:
         assert f"| {name} |" in table
     assert "| 0x200 | OBJ_LO | RADAR_V2V | 50 | 8 | P2, ID 32 |" in table
-    assert "`GAP` 0..250 m" in table
+    assert "`OBJ_LO_GAP` 0..250 m" in table
     assert "8.4 % of 500 kbit/s" in table
 
 

@@ -1,5 +1,6 @@
 """The DBC with the field's other tools: every signal commented, the attributes canmatrix's
-exporters expect, conversion to ARXML/KCD/JSON/XLSX/FIBEX, KCD and JSON decode-identical."""
+exporters expect, conversion to ARXML/KCD/JSON/XLSX/FIBEX, and the round trips through ARXML,
+KCD and JSON decode the golden log identically."""
 
 from __future__ import annotations
 
@@ -83,7 +84,15 @@ def round_trip(matrix, tmp_path, ext: str) -> cantools.database.Database:
     return cantools.database.load_file(str(back), strict=False)
 
 
-def assert_decode_identical(trip: cantools.database.Database, names: set[str]) -> None:
+def layout(m) -> list[tuple]:
+    return [(s.name, s.start, s.length, s.is_signed, s.scale, s.offset, s.multiplexer_ids)
+            for s in m.signals]
+
+
+def assert_decode_identical(trip: cantools.database.Database, names: set[str], *,
+                            meta: bool = True) -> None:
+    """Every sampled frame of ``names`` decodes to the same values through ``trip``, whose
+    layouts are the DBC's; ``meta``: also the message names and cycle times."""
     orig = load_database()
     frames = [m for m in sample_frames()
               if orig.get_message_by_frame_id(m.arbitration_id).name in names]
@@ -93,12 +102,12 @@ def assert_decode_identical(trip: cantools.database.Database, names: set[str]) -
         got = trip.decode_message(m.arbitration_id, bytes(m.data), decode_choices=False)
         assert got == pytest.approx(want), hex(m.arbitration_id)
     for name in names:  # the layout itself, not only the sampled values
-        a, b = orig.get_message_by_name(name), trip.get_message_by_name(name)
-        assert (b.frame_id, b.length, b.cycle_time) == (a.frame_id, a.length, a.cycle_time)
-        assert [(s.name, s.start, s.length, s.is_signed, s.scale, s.offset, s.multiplexer_ids)
-                for s in a.signals] == \
-            [(s.name, s.start, s.length, s.is_signed, s.scale, s.offset, s.multiplexer_ids)
-             for s in b.signals], name
+        a = orig.get_message_by_name(name)
+        b = trip.get_message_by_frame_id(a.frame_id)
+        assert b.length == a.length, name
+        if meta:
+            assert (b.name, b.cycle_time) == (a.name, a.cycle_time)
+        assert layout(a) == layout(b), name
 
 
 #: every message the s1 run sends (HIL_INJECT is not in its log)
@@ -107,6 +116,37 @@ SENT = {m.name for m in load_database().messages} - {"HIL_INJECT"}
 
 def test_kcd_round_trip_decodes_identically(matrix, tmp_path):
     assert_decode_identical(round_trip(matrix, tmp_path, "kcd"), SENT)
+
+
+def test_arxml_round_trip_decodes_identically(matrix, tmp_path):
+    """AUTOSAR needs a signal name to be unique in the cluster: with a name shared by two
+    layouts (the DBC before issue 28) the way back gave ECU_CMD's STEP HIL_SYNC's 24 bits, and
+    a message sent and received by one node (HIL_INJECT before HIL_TESTER) made two ports of
+    one name.
+    canmatrix's ARXML loader renames frames FRAME_<name> and drops GenMsgCycleTime (meta)."""
+    trip = round_trip(matrix, tmp_path, "arxml")
+    assert_decode_identical(trip, SENT - {"ECU_DIAG"}, meta=False)
+    assert {m.name for m in trip.messages} == {f"FRAME_{m.name}" for m in load_database().messages}
+
+
+@pytest.mark.xfail(strict=True, reason="canmatrix 1.2's ARXML export writes a simply "
+                   "multiplexed frame as a flat I-PDU (no MULTIPLEXED-I-PDU): ECU_DIAG's pages "
+                   "come back as overlapping plain signals. Strict: passes once canmatrix "
+                   "exports multiplexing - then fold ECU_DIAG into the test above.")
+def test_arxml_round_trip_keeps_the_multiplexed_pages(matrix, tmp_path):
+    assert_decode_identical(round_trip(matrix, tmp_path, "arxml"), {"ECU_DIAG"}, meta=False)
+
+
+@pytest.mark.xfail(strict=True, raises=cantools.database.UnsupportedDatabaseFormatError,
+                   reason="canmatrix 1.2 writes AUTOSAR 4 SW-BASE-TYPEs without the "
+                   "BASE-TYPE-ENCODING cantools 45 requires. Strict: passes once either "
+                   "side gives way - then load canmatrix's ARXML in the test above too.")
+def test_cantools_reads_the_arxml_canmatrix_writes(matrix, tmp_path):
+    formats, db = matrix
+    there = tmp_path / "lcacc.arxml"
+    formats.dumpp({"": db}, str(there))
+    assert_decode_identical(cantools.database.load_file(str(there), strict=False), SENT,
+                            meta=False)
 
 
 def test_json_round_trip_decodes_identically(matrix, tmp_path):

@@ -135,7 +135,7 @@ def test_range_fault_sets_a_raw_value_beyond_the_dbc_maximum() -> None:
     out = run(FrameFaults([FaultSpec("HOST_STATE", K.RANGE)]), host_frames(2))
     raw = DB.get_message_by_name("HOST_STATE").decode(bytes(only(out)[0][0].data),
                                                        scaling=False)
-    assert raw["SPEED"] == 6946  # 69.45 m/s / 0.01 + 1
+    assert raw["HOST_STATE_SPEED"] == 6946  # 69.45 m/s / 0.01 + 1
     counts = supervised(out).counters["HOST_STATE"]
     assert counts["range"] == 2 and counts["crc"] == 0
 

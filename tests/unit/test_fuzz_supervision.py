@@ -18,6 +18,7 @@ from hypothesis import strategies as st
 from lcacc_ecu.can import e2e
 from lcacc_ecu.can.contract import ECU_CONSUMED, Contract, inputs_from
 from lcacc_ecu.can.dbc import load_database
+from lcacc_ecu.can.names import signal_name
 from lcacc_ecu.can.supervision import Supervisor
 from lcacc_ecu.core.controller import Controller
 from lcacc_ecu.core.params import Params
@@ -67,7 +68,7 @@ def assert_in_dbc_ranges(sup: Supervisor, now: float) -> None:
     for message in CONSUMED:
         values = sup.get(message.name, now).values
         for name, value in values.items():
-            sig = message.get_signal_by_name(name)
+            sig = message.get_signal_by_name(signal_name(message, name))
             assert math.isfinite(value), (message.name, name)
             assert sig.minimum - 1e-9 <= value <= sig.maximum + 1e-9, (message.name, name, value)
 

@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 from lcacc_ecu.can import e2e
 from lcacc_ecu.can.codec import Encoder
 from lcacc_ecu.can.dbc import load_database
+from lcacc_ecu.can.names import signal_name
 from lcacc_ecu.can.supervision import KINDS, Supervisor
 
 HOST = {"SPEED": 20.0, "ACCEL": 0.5, "ENGINE_SPEED": 2000.0, "GEAR": 4}
@@ -30,7 +31,8 @@ def with_data(msg: can.Message, data: bytes) -> can.Message:
 def protected_raw(name: str, raw: dict[str, int], counter: int = 0) -> can.Message:
     """A frame with a correct CRC around arbitrary raw values (bypasses encode checks)."""
     m = load_database().get_message_by_name(name)
-    payload = m.encode({**raw, "CRC": 0, "COUNTER": counter}, scaling=False, strict=False)
+    raw = {signal_name(m, k): v for k, v in {**raw, "CRC": 0, "COUNTER": counter}.items()}
+    payload = m.encode(raw, scaling=False, strict=False)
     return can.Message(arbitration_id=m.frame_id, is_extended_id=False,
                        data=e2e.protect(payload, m))
 
