@@ -68,7 +68,12 @@ def main(argv: list[str] | None = None) -> int:
         if fit.returncode != 0:
             print(fit.stderr, file=sys.stderr)
             return 1
-        print("fit:", json.dumps(json.loads(fit.stdout)))
+        result = json.loads(fit.stdout)
+        for name, p in result["parameters"].items():
+            lo, hi = p["ci95"]
+            how = "fitted" if p["identified"] else "nominal kept (not identifiable)"
+            print(f"fit: {name} {p['estimate']:.4g} (95 % {lo:.4g} .. {hi:.4g}) -> "
+                  f"{p['written']:.4g} {how}")
         runs["deviated car, calibrated ECU"] = (str(DEVIATED), vehicle, out / "calibrated")
         lcacc("run", str(DEVIATED), "--quiet", "--out", str(out / "calibrated"),
               "--params", str(vehicle))
