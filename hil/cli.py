@@ -139,14 +139,19 @@ def _split_outside_parentheses(text: str, sep: str) -> list[str]:
 @click.option("--log", "logs", multiple=True, type=click.Path(dir_okay=False, path_type=Path),
               help="Also log the bus to this file (repeatable); format from the extension: "
               ".blf .asc .log .trc .csv (text ones also .gz), .mf4 with the [mf4] extra.")
+@click.option("--hold", is_flag=True, help="Keep the rig up after the scenario: the verdict "
+              "is taken at its end, then the ECU, the plant (in real time, no more trace "
+              "rows) and the bus stay up for a tester (lcacc diag, monitor, inject) until "
+              "Ctrl-C.")
 def run_command(scenario: str, bus_opts: BusOptions, controller: str, clock: str,
                 out_dir: Path | None, params_file: str | None, profile: str, solver: str | None,
                 quiet: bool, lockstep_timeout: float, state_dir: Path | None,
-                rt_request, inproc: bool, logs: tuple[Path, ...]) -> None:
+                rt_request, inproc: bool, logs: tuple[Path, ...], hold: bool) -> None:
     """Run SCENARIO (a built-in name or a TOML file) with the ECU and plant as processes.
 
     Writes bus.blf, trace.csv and summary.json to the results folder (moved into place at the
-    end: the previous results stay until then). Bus logs are stamped at the run's start plus
+    end: the previous results stay until then; --hold: the verdict is the scenario's end's,
+    the results move when the hold ends). Bus logs are stamped at the run's start plus
     simulated time in lock-step (HIL_SYNC.SIM_TIME), in wall time in real time. Exit 0 passed,
     1 failed, 2 configuration error, 130/143 interrupted by SIGINT/SIGTERM (summary.json says
     how far it got).
@@ -155,12 +160,15 @@ def run_command(scenario: str, bus_opts: BusOptions, controller: str, clock: str
     from lcacc_ecu.rt import FIX_HINT
 
     check_rt_clock(rt_request, clock)
+    if hold and inproc:
+        raise click.UsageError("--hold keeps the ECU and plant processes up for a tester; "
+                               "--inproc has none: drop one of them")
     sc = _load(scenario)
     _params(params_file, profile)
     out = out_dir or Path("out") / f"{sc.name}-{controller}"
     cfg = RunConfig(sc, scenario, controller, clock, bus_opts, out, params_file, solver,
                     progress=not quiet, lockstep_timeout_s=lockstep_timeout, rt=rt_request,
-                    state_dir=state_dir, logs=logs, profile=profile)
+                    state_dir=state_dir, logs=logs, profile=profile, hold=hold)
     if inproc:
         from hil.rig.inproc import run_inproc
 
@@ -188,6 +196,10 @@ def run_command(scenario: str, bus_opts: BusOptions, controller: str, clock: str
                f"simulated in "
                f"{s['wall_time_s']:.1f} s ({s['realtime_factor']}x real time), "
                f"{'PASSED' if s['passed'] else 'FAILED'} -> {out / 'summary.json'}")
+    if s.get("hold"):
+        h = s["hold"]
+        click.echo(f"held {h['held_s']:.1f} s after the scenario, ended by {h['ended_by']}"
+                   + (f"; {h['error'].splitlines()[0]}" if h["error"] else ""))
     sys.exit(result.exit_code)
 
 
@@ -250,11 +262,14 @@ def sweep_command(spec: Path, out_dir: Path, workers: int | None, scheduler: str
 @click.option("--rear-traffic", type=click.Choice(("reactive", "scripted")), default=None,
               help="Vehicles behind the host: reactive (IDM, brake for H) or scripted (keep "
               "their scripted speeds, the paper's Ro/Rd). Default: as the scenario file says.")
+@click.option("--hold", is_flag=True, help="After the scenario, keep the bus and the world "
+              "going in real time (no more trace rows) until stopped: a tester's session "
+              "outlives the scenario.")
 @rt_options(DEFAULT_PRIORITY - 1, "SCHED_FIFO priority of the plant, one below the ECU's")
 def plant_command(scenario: str, bus_opts: BusOptions, clock: str, trace_path: Path | None,
                   result_path: Path | None, watchdog: float | None,
                   params_file: str | None, profile: str, rear_traffic: str | None,
-                  rt_request) -> None:
+                  hold: bool, rt_request) -> None:
     """Run the plant simulator for SCENARIO on a bus (time master in lock-step).
 
     In real time the plant starts stepping once the ECU's first ECU_STATUS is on the bus."""
@@ -279,7 +294,8 @@ def plant_command(scenario: str, bus_opts: BusOptions, clock: str, trace_path: P
     rt_state = rt.apply(rt_request, lambda text: click.echo(text, err=True), "plant")
     try:
         node = PlantNode(bus, sc, params, clock=clock, watchdog_s=watchdog,
-                         trace_path=trace_path, result_path=result_path, rt=rt_state)
+                         trace_path=trace_path, result_path=result_path, rt=rt_state,
+                         hold=hold)
     except OSError as exc:
         bus.shutdown()
         raise ConfigError(f"--trace {trace_path}: {disk_error_text(exc)}") from exc

@@ -97,6 +97,7 @@ class Simulation:
         self.step_s = sc.step_s
         self.t_s = 0.0
         self.done = False
+        self.held = False  # lcacc run --hold: the world goes on past the scenario's end
         self.collision = False
         self._steps = 0
         self._n_sub = max(1, round(sc.step_s / SUBSTEP_S))
@@ -163,7 +164,7 @@ class Simulation:
 
     def advance(self, cmd: ActuatorCommand) -> None:
         """One ECU period under ``cmd``: driver, traffic + host dynamics, lateral, sensors."""
-        if self.done:
+        if self.done and not self.held:
             return
         t0 = self.t_s
         throttle, brake = self._applied = self._actuators(cmd)
@@ -178,7 +179,7 @@ class Simulation:
         self._steps += 1
         self.t_s = self._steps * self.step_s
         self._drive(cmd.warning)
-        self.done = self.collision or self.t_s >= self.scenario.duration_s - 1e-9
+        self.done = self.done or self.collision or self.t_s >= self.scenario.duration_s - 1e-9
         self._readings = self._measure()
 
     def _drive(self, warning: bool) -> None:

@@ -85,6 +85,7 @@ class RunConfig:
     rear_traffic: str | None = None  # plant --rear-traffic; None: as the scenario file says
     logs: tuple[Path, ...] = ()  # --log files besides bus.blf, format from the extension
     profile: str = "product"  # --profile: the ECU's calibration (lcacc_ecu/profiles/)
+    hold: bool = False  # --hold: the rig stays up after the scenario until stopped
 
 
 @dataclass
@@ -270,6 +271,7 @@ def run(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
     blf = _SafeListener(prep.bus_log)
     progress = _SyncProgress()
     error: str | None = None
+    held: dict[str, Any] | None = None  # --hold: the verdict at the scenario's end
     ecu_code: int | None = 0
     bus_rt: rt.RtState | None = None
     try:
@@ -314,6 +316,7 @@ def run(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
                 *watchdog, *(["--params", cfg.params_file] if cfg.params_file else []),
                 *rt_argv(cfg.rt, below=1),
                 *(["--rear-traffic", cfg.rear_traffic] if cfg.rear_traffic else []),
+                *(["--hold"] if cfg.hold else []),
             ),
             work / "plant.log",
         )
@@ -325,7 +328,9 @@ def run(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
         if not stop.is_set():
             plant.start(env)
         if not stop.is_set():
-            error = _supervise(cfg, ecu, plant, progress, stop)
+            error = _supervise(cfg, ecu, plant, progress, stop, work / "plant.json")
+        if error is None and cfg.hold and not stop.is_set() and plant.returncode is None:
+            held = _hold(cfg, bus_opts, work, started, progress, ecu, plant, stop, embedded)
     finally:
         codes = stop_nodes([n for n in (ecu, plant) if n is not None and n.started],
                            STOP_TIMEOUT_S if stop.is_set() else FINISH_TIMEOUT_S)
@@ -342,7 +347,9 @@ def run(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
             embedded.close()
         if bus_rt is not None:
             rt.revert(bus_rt)  # judging the run is no real-time work
-    interrupted = stop.signal_name if stop.is_set() else None
+    interrupted = stop.signal_name if stop.is_set() and held is None else None
+    if held is not None:  # a signal is how a hold ends; a node that died meanwhile is not
+        return _finish_hold(held, work, out, stop, codes)
     if interrupted:
         error = None
     elif error is None and ecu_code not in (0, -15):
@@ -408,9 +415,10 @@ def wants_embedded_bus(opts: BusOptions) -> bool:
 
 
 def _supervise(cfg: RunConfig, ecu: Node, plant: Node, progress: _SyncProgress,
-               stop: StopFlag) -> str | None:
-    """Wait for the plant to finish; report a node that dies first. Returns an error or None
-    (also when ``stop`` is set: the caller reports the interruption)."""
+               stop: StopFlag, plant_result: Path) -> str | None:
+    """Wait for the plant to finish (held: for its plant.json to say the scenario completed);
+    report a node that dies first. Returns an error or None (also when ``stop`` is set: the
+    caller reports the interruption)."""
     duration = cfg.scenario.duration_s
     show = cfg.progress and sys.stderr.isatty()
     last_shown = 0.0
@@ -425,6 +433,10 @@ def _supervise(cfg: RunConfig, ecu: Node, plant: Node, progress: _SyncProgress,
             print(f"\r{cfg.scenario.name}: {progress.sim_time_s:6.1f} / {duration:.1f} s "
                   f"simulated ({pct:3.0f} %)", end="", file=sys.stderr, flush=True)
             last_shown = time.monotonic()
+        if dead is None and cfg.hold and _read_json(plant_result).get("completed"):
+            if show:
+                print(file=sys.stderr)
+            return None
         if dead is None:
             continue
         if show:
@@ -436,6 +448,51 @@ def _supervise(cfg: RunConfig, ecu: Node, plant: Node, progress: _SyncProgress,
         other = "plant" if dead is ecu else "ecu"
         return (f"{dead.name} died ({describe_exit(dead.returncode)}); stopped the {other}.\n"
                 f"last lines of {dead.name}.log:\n{dead.tail()}")
+
+
+def _hold(cfg: RunConfig, bus_opts: BusOptions, work: Path, started: float,
+          progress: _SyncProgress, ecu: Node, plant: Node, stop: StopFlag,
+          embedded: EmbeddedBus | None) -> dict[str, Any]:
+    """The scenario is over and judged; keep the ECU, the plant and the bus up until a signal
+    (or a node's death). Returns the verdict as it stood at the scenario's end, with the
+    hold's account added by :func:`_finish_hold`."""
+    summary = build_summary(cfg, bus_opts, work, time.monotonic() - started, progress.frames,
+                            None)
+    join = (f"-i remote --channel-file {work / URL_FILE}" if embedded
+            else f"-i {bus_opts.interface} -c {bus_opts.channel}")
+    verdict = "PASSED" if summary["passed"] else "FAILED"
+    print(f"{cfg.scenario.name}: scenario over at {summary['sim_time_s']:.1f} s, {verdict}; "
+          f"the rig stays up (lcacc diag {join} read vin; lcacc monitor {join}); Ctrl-C ends "
+          "the hold",
+          file=sys.stderr, flush=True)
+    held_at = time.monotonic()
+    dead = None
+    while not stop.is_set() and dead is None:
+        dead = wait_any([ecu, plant], time.monotonic() + 0.5, stop=stop)
+    error = None
+    if dead is not None:
+        error = (f"{dead.name} died during the hold ({describe_exit(dead.returncode)})\n"
+                 f"{dead.tail()}")
+    summary["hold"] = {"held_s": round(time.monotonic() - held_at, 3),
+                       "ended_by": stop.signal_name if stop.is_set() else f"{dead.name} died",
+                       "error": error}
+    return summary
+
+
+def _finish_hold(summary: dict[str, Any], work: Path, out: Path, stop: StopFlag,
+                 codes: dict[str, int]) -> RunResult:
+    """summary.json of a held run: the scenario's verdict; exit 1 also when a node died or
+    failed to stop during the hold (the device under test failing its tester)."""
+    hold = summary["hold"]
+    bad = {n: c for n, c in codes.items() if c not in (0, -15)}
+    if hold["error"] is None and bad:
+        hold["error"] = "; ".join(f"{n}: {describe_exit(c)} at shutdown" for n, c in bad.items())
+    summary["interrupted"] = None
+    error = hold["error"]
+    code = 0 if summary["passed"] and error is None else 1
+    write_json_atomic(work / "summary.json", clean_json(summary))
+    publish(work, out)
+    return RunResult(summary, code, error)
 
 
 #: Default kinds whose result block is a top-level summary entry (under the kind's name).

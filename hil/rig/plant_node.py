@@ -16,6 +16,7 @@ applied by ``hil.rig.live_inject``; each step appends one row to the trace
 
 from __future__ import annotations
 
+import sys
 import threading
 import time
 from collections import deque
@@ -103,8 +104,11 @@ class PlantNode:
         result_path: Path | None = None,
         rt: RtState | None = None,
         now: Callable[[], float] = time.monotonic,
+        hold: bool = False,
     ) -> None:
         self.bus = bus
+        self.hold = hold  # keep the rig up after the scenario (lcacc run --hold)
+        self.held_since: float | None = None  # monotonic time the hold began
         self._now = now  # the lock-step waits' clock (hil.rig.inproc: the bus's virtual time)
         self.result_path = result_path  # flushed every RESULT_FLUSH_S while running
         self._next_flush = time.monotonic() + RESULT_FLUSH_S
@@ -186,17 +190,45 @@ class PlantNode:
 
     # -- loops ----------------------------------------------------------------------------
     def run(self, stop: threading.Event) -> int:
-        """Run to the end of the scenario (0), or until stopped (4)."""
+        """Run to the end of the scenario (0), or until stopped (4). Held (``hold``), the
+        scenario's end freezes its results and the world goes on until stopped (0)."""
         if self.clock == "lockstep":
             self._run_lockstep(stop)
         else:
             self._run_realtime(stop)
+        if self.held_since is not None:
+            return 0
+        self._finish_scenario()
+        return 0 if self.sim.done else 4
+
+    def _finish_scenario(self) -> None:
         if self.stats.loop_started is not None:
             self.stats.loop_s = time.perf_counter() - self.stats.loop_started
         if self.sim.collision and self._last_cmd is not None:
             self._write_row(self._last_cmd)  # the impact ends the run: record its state too
         self.stats.completed = self.sim.done
-        return 0 if self.sim.done else 4
+
+    def _scenario_over(self) -> bool:
+        """The loop ends: the scenario is done, and not held. A hold begins here: the trace
+        and plant.json are closed as they stand at the scenario's end (what the run is judged
+        on), the simulation goes on in real time with no more rows until stopped. A collision
+        ends a held run too: there is nothing left to keep up."""
+        if not self.sim.done or self.held_since is not None:
+            return False
+        if not self.hold or self.sim.collision:
+            return True
+        self._finish_scenario()
+        if self._trace is not None:
+            self._trace.close()
+            self._trace = None
+        if self.result_path is not None:
+            self.write_result(self.result_path)
+            self.result_path = None  # frozen: the hold does not rewrite the verdict's input
+        self.sim.held = True
+        self.held_since = time.monotonic()
+        print(f"plant: scenario over at {self.sim.t_s:.2f} s; holding the rig up until stopped",
+              file=sys.stderr, flush=True)
+        return False
 
     def _step(self, step: int, cmd: EcuCommand, current: bool) -> None:
         """Apply ``cmd`` (``current``: the ECU's command is not older than the watchdog)."""
@@ -254,7 +286,13 @@ class PlantNode:
         step = 0
         self.stats.loop_started = time.perf_counter()
         silent = 0
-        while not self.sim.done and not stop.is_set():
+        next_step = time.monotonic()
+        while not self._scenario_over() and not stop.is_set():
+            if self.held_since is not None:  # held: the master keeps real time, not pace
+                next_step += self.scenario.step_s
+                stop.wait(max(0.0, next_step - time.monotonic()))
+            else:
+                next_step = time.monotonic()
             t = self.sim.t_s
             frames = self.sensor_frames(self.sim.readings(), step)
             frames.append(self.contract.encode_sync(step, t))
@@ -315,16 +353,17 @@ class PlantNode:
             cmd = command_from(self.supervisor, t)
             self._step(step, cmd, cmd.age_s <= self.watchdog.timeout_s)
             step += 1
-            if self.sim.done:
+            if self._scenario_over():
                 break
             self._send([*self.sensor_frames(self.sim.readings(), step),
                         self.contract.encode_sync(step, self.sim.t_s)], step)
 
     def close(self, result_path: Path | None) -> None:
-        """Flush the trace and write the plant's statistics."""
+        """Flush the trace and write the plant's statistics (held: written at the
+        scenario's end already, and kept as they were then)."""
         if self._trace is not None:
             self._trace.close()
-        if result_path is not None:
+        if result_path is not None and self.held_since is None:
             self.write_result(result_path)
 
     def write_result(self, result_path: Path) -> None:
