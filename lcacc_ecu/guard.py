@@ -7,7 +7,8 @@ Pure like the core (time and frames enter as values), owned by the node:
   (``ObjectTrack.valid`` False), with its own reason bit in ECU_DIAG page SECURITY:
   ``REL`` radar relative speed vs V2V speed minus host speed; ``GAP_RATE`` the change of the
   radar gap vs the radar relative speed; ``ACCEL`` V2V acceleration vs the change of V2V speed;
-  ``STUCK`` the raw radar payload unchanged while the relative speed says the gap must move.
+  ``STUCK`` the raw radar payload unchanged while the relative speed says the gap must move
+  (radar tracks only: the radar's frame of a V2V-only track is its constant "no object").
   This catches replayed, stuck and forged-but-valid frames.
 - **Foreign sender** of the ECU's own IDs with a *valid* E2E CRC (someone can command the
   actuators): ``FOREIGN_FRAMES`` such frames within ``FOREIGN_WINDOW_S`` latch a lockout until
@@ -38,7 +39,7 @@ from lcacc_ecu.can import e2e
 from lcacc_ecu.can.codec import MessageSpec
 from lcacc_ecu.core.envelope import command_limits, required_decel
 from lcacc_ecu.core.params import Params
-from lcacc_ecu.core.types import Inputs, Mode, ObjectTrack, Outputs, Role
+from lcacc_ecu.core.types import Inputs, Mode, ObjectTrack, Outputs, Role, Source
 
 REL_TOL_MPS = 2.0  # REL: |rel - (v_v2v - v_host)| beyond this ... (noise 0.2 m/s std, 0.1 s lag)
 ACCEL_TOL_MPS2 = 1.5  # ACCEL: |mean a_v2v - dv/dt| over the window beyond this
@@ -122,8 +123,11 @@ class Plausibility:
                     found |= Implausible.GAP_RATE
                 if abs((t.speed_mps - v0) / dt - mean_acc) > ACCEL_TOL_MPS2 and t.speed_mps > 0.5:
                     found |= Implausible.ACCEL
+        # the radar's own frames only: a V2V-only track's radar frame is the constant "no
+        # object", which is no frozen sensor (issue 30: a leader beyond the front radar's or an
+        # Rd beyond the rear radar's range was thrown away as STUCK)
         if s.same_payload >= STUCK_FRAMES and abs(t.rel_speed_mps) >= STUCK_MIN_REL_MPS \
-                and in_range:
+                and in_range and t.source & Source.RADAR:
             found |= Implausible.STUCK
         return found
 

@@ -72,7 +72,7 @@ from lcacc_ecu.can.dbc import load_database
 from lcacc_ecu.can.supervision import Supervisor
 from lcacc_ecu.clock import Clock, LockstepClock, Tick
 from lcacc_ecu.core.controller import Controller
-from lcacc_ecu.core.fusion import RadarEstimate, V2VLossMeter, fuse_role, source_mask
+from lcacc_ecu.core.fusion import RoleMemory, V2VLossMeter, fuse_role, source_mask
 from lcacc_ecu.core.params import Params
 from lcacc_ecu.core.types import Degraded, Inputs, Mode, ObjectTrack, Outputs, Role
 from lcacc_ecu.diag.link import DiagLink, Live
@@ -242,7 +242,7 @@ class EcuNode:
         self.diag = diag
         self._v2v_ids = frozenset(db.get_message_by_name(n).frame_id
                                   for n in V2V_MESSAGES.values())
-        self._radar_est: tuple[RadarEstimate | None, ...] = (None,) * len(Role)
+        self._fusion: tuple[RoleMemory | None, ...] = (None,) * len(Role)
         v2v_cycle = db.get_message_by_name(V2V_MESSAGES[Role.LO]).cycle_time or 100
         self.v2v_loss = V2VLossMeter(v2v_cycle / 1e3, params.fusion.loss_window_s)
         self._loss = 0.0
@@ -343,7 +343,7 @@ class EcuNode:
             # the run starts at the master's first sync: forget the cycles run alone before it
             # (their number depends on machine load), so a lock-step run is deterministic
             self.controller.reset()
-            self._radar_est = (None,) * len(Role)
+            self._fusion = (None,) * len(Role)
             self.v2v_loss = V2VLossMeter(self.v2v_loss.period_s, self.v2v_loss.window_s)
         raw_inputs = inputs_from(self.supervisor, tick.t_s, self._fuse(tick.t_s, v2v_frames))
         self.plausibility.update(raw_inputs, tick.t_s, fresh)
@@ -445,12 +445,12 @@ class EcuNode:
         v_h, a_h = host.values.get("SPEED", 0.0), host.values.get("ACCEL", 0.0)
         fp = self.params.fusion
         tracks, estimates = [], []
-        for role, (radar, v2v), est in zip(Role, sources_from(self.supervisor, now_s),
-                                           self._radar_est, strict=True):
-            track, new = fuse_role(est, radar, v2v, v_h, a_h, now_s, role, fp)
+        for role, (radar, v2v), memory in zip(Role, sources_from(self.supervisor, now_s),
+                                              self._fusion, strict=True):
+            track, new = fuse_role(memory, radar, v2v, v_h, a_h, now_s, role, fp)
             tracks.append(track)
             estimates.append(new)
-        self._radar_est = tuple(estimates)
+        self._fusion = tuple(estimates)
         self._tracks = tuple(tracks)
         self._loss = self.v2v_loss.update(now_s, self.params.timing.T,
                                           sum(t.usable for t in tracks), v2v_frames)

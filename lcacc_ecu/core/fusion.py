@@ -19,13 +19,21 @@ latest V2V message (V2V_xx: the sender's speed, acceleration and GNSS gap, ``age
   relative speed over it, shortened by ``v2v_only_margin_m`` (a wider safety margin: every gap
   constraint and the MSS then hold against a vehicle that much closer).
 - Radar invalid (timed out, faulty): the track is invalid, whatever V2V says (a failed sensor is
-  a fault to report, not to bridge silently). Neither source: absent.
+  a fault to report, not to bridge silently).
+- **Unverified**: a V2V-only vehicle in the radar's blind zone (gap <= ``fusion.blind_zone_m``:
+  beside the host) whose V2V then goes silent, corrupt or stale is present and invalid, as
+  behind a lost sensor, not absent: the driver was let change lanes into it (issue 25). The
+  role is verified empty again only on evidence: the on-board unit's "nobody in this role"
+  (a valid V2V message with OBJECT_ID 0), the radar taking the role over, or V2V back. A
+  vehicle whose V2V is lost farther away is absent as before: it cannot come close without
+  crossing the radar's view.
+- Neither source: absent.
 
 ``cooperative`` says whether the leaders the LCACC blends are known by V2V: when not, the
 controller falls back to the radar ACC's target switch (weights.acc_baseline_weights).
 The MSS warning treats a radar-only track's estimated acceleration with a margin
 (warning.mss_speed, ``mss.est_accel_margin_mps2``).
-Pure: the filter state is a value the caller keeps; time enters as ``now_s``.
+Pure: the memory (:class:`RoleMemory`) is a value the caller keeps; time enters as ``now_s``.
 """
 
 from __future__ import annotations
@@ -37,8 +45,8 @@ from dataclasses import dataclass, field
 from lcacc_ecu.core.params import Fusion as FusionParams
 from lcacc_ecu.core.types import Lane, ObjectTrack, RadarObject, Role, Source, V2VObject
 
-__all__ = ["FusionParams", "RadarEstimate", "V2VLossMeter", "cooperative", "fuse_role",
-           "source_mask"]
+__all__ = ["FusionParams", "RadarEstimate", "RoleMemory", "V2VLossMeter", "cooperative",
+           "fuse_role", "source_mask"]
 
 REAR = (Role.RO, Role.RD)
 
@@ -51,6 +59,14 @@ class RadarEstimate:
     t_meas_s: float  # time of the radar measurement last used
     speed_mps: float
     accel_mps2: float
+
+
+@dataclass(frozen=True, slots=True)
+class RoleMemory:
+    """What the fusion keeps of one role between cycles."""
+
+    radar: RadarEstimate | None = None  # the radar-only acceleration filter
+    blind_id: int = 0  # OBJECT_ID of a V2V-only vehicle last seen in the blind zone (0: none)
 
 
 def _radar_filter(prev: RadarEstimate | None, r: RadarObject, v_host: float, now_s: float,
@@ -84,35 +100,42 @@ def _speed(speed_mps: float, p: FusionParams) -> float:
     return min(max(speed_mps, 0.0), p.speed_max_mps)
 
 
-def fuse_role(prev: RadarEstimate | None, r: RadarObject, w: V2VObject, v_host: float,
+def fuse_role(prev: RoleMemory | None, r: RadarObject, w: V2VObject, v_host: float,
               a_host: float, now_s: float, role: Role, p: FusionParams
-              ) -> tuple[ObjectTrack, RadarEstimate | None]:
-    """(the fused track, the radar filter to keep) of one role this cycle."""
+              ) -> tuple[ObjectTrack, RoleMemory]:
+    """(the fused track, the memory to keep) of one role this cycle."""
+    prev = prev or RoleMemory()
     fresh = v2v_fresh(w, r, p)
     if r.valid and r.present:
         a_v2v = w.accel_mps2 if fresh else None
-        est = _radar_filter(prev, r, v_host, now_s, a_v2v, p)
+        est = _radar_filter(prev.radar, r, v_host, now_s, a_v2v, p)
         if fresh:
             speed = _speed(w.speed_mps + w.accel_mps2 * w.age_s, p)
             return ObjectTrack(True, True, r.age_s, r.gap_m, r.rel_speed_mps, speed,
                                w.accel_mps2, r.lane, r.object_id, Source.RADAR | Source.V2V,
-                               w.age_s), est
+                               w.age_s), RoleMemory(est)
         speed = _speed(v_host + r.rel_speed_mps, p)
         return ObjectTrack(True, True, r.age_s, r.gap_m, r.rel_speed_mps, speed,
                            est.accel_mps2, r.lane, r.object_id, Source.RADAR,
-                           math.inf), est
+                           math.inf), RoleMemory(est)
     if not r.valid:
-        return ObjectTrack(present=r.present, valid=False, age_s=r.age_s), None
+        return (ObjectTrack(present=r.present, valid=False, age_s=r.age_s),
+                RoleMemory(blind_id=prev.blind_id))
     if not fresh:
-        return ObjectTrack(present=False, valid=True, age_s=r.age_s), None
+        if prev.blind_id and not (w.valid and w.object_id == 0):  # not "nobody", silence
+            return (ObjectTrack(present=True, valid=False, age_s=w.age_s,
+                                object_id=prev.blind_id, source=Source.NONE,
+                                v2v_age_s=w.age_s), prev)
+        return ObjectTrack(present=False, valid=True, age_s=r.age_s), RoleMemory()
     age = w.age_s
     speed = _speed(w.speed_mps + w.accel_mps2 * age, p)
     mean_rel = (w.speed_mps + 0.5 * w.accel_mps2 * age) - (v_host - 0.5 * a_host * age)
     sign = -1.0 if role in REAR else 1.0  # a leader's gap grows, a rear one's shrinks, by rel
     gap = max(w.gap_m + sign * mean_rel * age - p.v2v_only_margin_m, 0.0)
     # the lane is not measured without radar (informational only: the role says the lane)
-    return ObjectTrack(True, True, age, gap, speed - v_host, speed, w.accel_mps2, Lane.OWN,
-                       w.object_id, Source.V2V, age), None
+    blind = w.object_id if gap <= p.blind_zone_m else 0
+    return (ObjectTrack(True, True, age, gap, speed - v_host, speed, w.accel_mps2, Lane.OWN,
+                        w.object_id, Source.V2V, age), RoleMemory(blind_id=blind))
 
 
 def cooperative(*leaders: ObjectTrack) -> bool:

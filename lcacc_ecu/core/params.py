@@ -212,6 +212,11 @@ class Fusion(_Section):
                                  "view) is placed this much closer: 3 sigma of a 1 m relative GNSS "
                                  "error, so its safety constraints hold with a wider margin",
                                  ge=0.0)
+    blind_zone_m: float = p(10.0, "chosen", "a V2V-only vehicle this close (beside the host, "
+                            "where no radar looks; the corner radars see from ~1 m behind, the "
+                            "front beams from ~3.5 m ahead, plus v2v_only_margin_m and the GNSS "
+                            "error) whose V2V goes silent is unverified, not gone", ge=0.0,
+                            le=50.0)
     radar_alpha: float = p(0.2, "chosen", "radar-only object speed filter (alpha-beta on host "
                            "speed + relative speed): position gain per radar frame", gt=0.0,
                            le=1.0)

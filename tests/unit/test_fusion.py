@@ -11,6 +11,7 @@ from lcacc_ecu.core.controller import Controller
 from lcacc_ecu.core.fusion import (
     FusionParams,
     RadarEstimate,
+    RoleMemory,
     V2VLossMeter,
     cooperative,
     fuse_role,
@@ -34,8 +35,11 @@ V_H, A_H = 20.0, 0.0
 
 
 def fuse(radar: RadarObject = RADAR, v2v: V2VObject = V2V, role: Role = Role.LO,
-         prev: RadarEstimate | None = None, now: float = 10.0):
-    return fuse_role(prev, radar, v2v, V_H, A_H, now, role, P)
+         prev: RadarEstimate | RoleMemory | None = None, now: float = 10.0):
+    """(track, radar filter kept) of one cycle; ``prev`` a filter or a whole memory."""
+    memory = prev if isinstance(prev, RoleMemory) or prev is None else RoleMemory(prev)
+    track, kept = fuse_role(memory, radar, v2v, V_H, A_H, now, role, P)
+    return track, kept.radar
 
 
 def test_both_sources_gap_from_radar_speed_from_v2v_extrapolated_by_its_age() -> None:
@@ -79,7 +83,9 @@ def test_the_filter_converges_on_a_braking_leader() -> None:
     for k in range(120):  # 6 s of a leader braking at 2 m/s^2 behind a constant host
         v_obj -= 2.0 * 0.05
         radar = RadarObject(True, True, 0.0, 40.0, v_obj - V_H, Lane.OWN, 7)
-        t, est = fuse_role(est, radar, V2VObject(), V_H, 0.0, k * 0.05, Role.LO, P)
+        t, memory = fuse_role(RoleMemory(est), radar, V2VObject(), V_H, 0.0, k * 0.05, Role.LO,
+                              P)
+        est = memory.radar
     assert t.accel_mps2 == pytest.approx(-2.0, abs=0.05)
 
 
@@ -172,3 +178,37 @@ def test_lcacc_weights_fall_back_to_the_radar_acc_switch_without_v2v() -> None:
     fallback = ctrl._lambdas(s, Inputs(0.0, lo=lo, ld=radar_ld), 0.3)
     assert fallback == acc_baseline_weights(0.3) == (1.0, 0.0)  # Lo until the line
     assert coop != fallback  # the fuzzy weights blend Ld in already
+
+
+BLIND = RadarObject(present=False, valid=True, age_s=0.0)  # the radar works and sees nobody
+BESIDE = V2VObject(True, 0.1, 22.0, 0.0, 4.0, 9)  # Rd beside the host, by V2V alone
+
+
+def test_a_blind_zone_vehicle_whose_v2v_goes_silent_is_unverified_not_gone() -> None:
+    """Issue 25: a dropped V2V_RD made the Rd beside the host absent and the driver changed
+    lanes into it. Silence now leaves it present and invalid (the lane change is refused as
+    for a lost sensor) until evidence says the role is empty."""
+    seen, memory = fuse_role(None, BLIND, BESIDE, 22.0, 0.0, 10.0, Role.RD, P)
+    assert seen.usable and seen.source == Source.V2V and memory.blind_id == 9
+    for silent in (dataclasses.replace(BESIDE, valid=False),  # timed out, or bad CRCs
+                   dataclasses.replace(BESIDE, age_s=0.7)):  # stale
+        lost, kept = fuse_role(memory, BLIND, silent, 22.0, 0.0, 10.3, Role.RD, P)
+        assert lost.present and not lost.valid and not lost.usable
+        assert lost.object_id == 9 and lost.source == Source.NONE and kept == memory
+    # evidence of an empty role: the OBU's "nobody", or the radar taking the role over
+    gone, cleared = fuse_role(memory, BLIND, V2VObject(True, 0.0), 22.0, 0.0, 10.3, Role.RD, P)
+    assert not gone.present and gone.valid and cleared.blind_id == 0
+    radar = RadarObject(True, True, 0.0, 6.0, 0.5, Lane.LEFT, 9)
+    by_radar, mem = fuse_role(memory, radar, dataclasses.replace(BESIDE, valid=False), 22.0,
+                              0.0, 10.3, Role.RD, P)
+    assert by_radar.valid and by_radar.source == Source.RADAR and mem.blind_id == 0
+
+
+def test_a_far_vehicle_whose_v2v_is_lost_is_absent_as_before() -> None:
+    """Beyond the blind zone a vehicle cannot come close unseen: the radar reports it first."""
+    far = V2VObject(True, 0.1, 30.0, 0.0, 120.0, 5)  # a fast Rd 120 m back, beyond 80 m radar
+    _, memory = fuse_role(None, BLIND, far, 22.0, 0.0, 10.0, Role.RD, P)
+    assert memory.blind_id == 0
+    lost, _ = fuse_role(memory, BLIND, dataclasses.replace(far, valid=False), 22.0, 0.0, 10.3,
+                        Role.RD, P)
+    assert not lost.present and lost.valid
