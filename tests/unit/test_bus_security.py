@@ -16,7 +16,7 @@ from lcacc_ecu.can.codec import Encoder, message_specs
 from lcacc_ecu.can.contract import Contract, SyncGuard
 from lcacc_ecu.can.dbc import load_database
 from lcacc_ecu.can.supervision import Supervisor
-from lcacc_ecu.core.types import HostState, Inputs, ObjectTrack, Role
+from lcacc_ecu.core.types import HostState, Inputs, ObjectTrack, RadarObject, Role, Source
 
 
 @pytest.fixture
@@ -170,6 +170,22 @@ def test_stuck_payload_while_the_gap_must_move_is_implausible() -> None:
         p.payload(Role.LO, bytes(frame.data))
         p.update(_inputs(k * 0.05, 22.0, 40.0, -2.0, 20.0, 0.0), k * 0.05, {Role.LO: True})
     assert p.flags(Role.LO) & guard.Implausible.STUCK
+
+
+def test_a_v2v_only_track_is_not_stuck_on_the_radars_constant_no_object_frame() -> None:
+    """Issue 30: a leader 230 m ahead (beyond the front radar) known by V2V, closing at 3 m/s:
+    the radar's OBJ_LO says "no object" every frame, identical bytes by design. STUCK read
+    that as a frozen sensor and threw the leader away."""
+    p, c = guard.Plausibility(), Contract()
+    nobody = c.encode_radar(Role.LO, RadarObject())
+    for k in range(60):
+        t = k * 0.05
+        p.payload(Role.LO, bytes(nobody.data))
+        lo = ObjectTrack(True, True, 0.0, 230.0 - 3.0 * t, -3.0, 22.0, 0.0, object_id=4,
+                         source=Source.V2V, v2v_age_s=0.1)
+        p.update(Inputs(t_s=t, host=HostState(True, 0.0, 25.0, 0.0, 2000.0, 5), lo=lo), t,
+                 {Role.LO: True})
+    assert not p.flags(Role.LO)
 
 
 def test_ecu_latches_on_a_crc_valid_foreign_sender_only() -> None:
