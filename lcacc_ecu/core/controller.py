@@ -264,6 +264,17 @@ class Controller:
             pair = self._mpcs[tau_s] = (Mpc(p, timer=self._timer), Mpc(p, timer=self._timer))
         return pair
 
+    def build_all_time_gaps(self) -> int:
+        """Build the MPC pair of every time gap the driver can select (``tau_min_s`` to
+        ``tau_max_s`` by ``tau_step_s``) now, so none is built inside a real-time loop: a
+        first use cost ~50 ms, a 286 ms stall under --rt at start-up (issue 26). Returns how
+        many pairs exist."""
+        f = self.params.following
+        n = round((f.tau_max_s - f.tau_min_s) / f.tau_step_s)
+        for k in range(n + 1):
+            self.mpc_pair(effective_time_gap(f.tau_min_s + k * f.tau_step_s, self.params))
+        return len(self._mpcs)
+
     # --- the pieces ---------------------------------------------------------------------
     def _progress(self, s: ModeState, inputs: Inputs) -> float:
         if not s.manoeuvre:

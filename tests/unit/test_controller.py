@@ -379,3 +379,18 @@ def test_inner_loop_does_not_wind_up_against_a_fully_open_throttle() -> None:
         corr.append(ctrl.memory.a_corr)
     assert out.throttle_deg == P.vehicle.throttle_max_deg and out.a_des_mps2 > 1.5
     assert corr[-1] == corr[40] < 0.1 * P.powertrain.accel_corr_max  # held, not wound up
+
+
+def test_every_selectable_time_gap_is_built_before_a_real_time_loop() -> None:
+    """Issue 26: the MPC pair of a time gap was built on its first use, inside the loop (a
+    286 ms stall at the start of an --rt run; a driver's time-gap button pays ~50 ms). Built
+    up front, no selection makes another: 0.5 clamps to 0.8, 1.04 rounds to 1.0, 3.0 to 2.2."""
+    ctrl = Controller(P)
+    assert ctrl.build_all_time_gaps() == 15  # 0.8 .. 2.2 s by 0.1 s
+    pairs = {tau: ctrl.mpc_pair(tau) for tau in (0.8, 1.0, 1.9, 2.2)}
+    for k, gap in enumerate((0.5, 1.04, 1.87, 3.0) * 5):
+        ctrl.step(Inputs(t_s=k * P.timing.T, host=host(25.0),
+                         driver=driver(time_gap_s=gap, set_speed_mps=25.0),
+                         camera=camera(), lo=obj(40.0, 25.0)))
+    assert ctrl.build_all_time_gaps() == 15
+    assert all(ctrl.mpc_pair(tau) is pair for tau, pair in pairs.items())
