@@ -15,11 +15,18 @@ latest V2V message (V2V_xx: the sender's speed, acceleration and GNSS gap, ``age
   filter runs too, its acceleration held at the V2V value, so a V2V loss hands over without a
   jump; a new object (other OBJECT_ID) restarts it at acceleration 0.
 - **V2V only** (the radar works and sees nothing in that role: the vehicle is outside every
-  field of view, e.g. beside the host): the GNSS gap extrapolated by the age with the mean
-  relative speed over it, shortened by ``v2v_only_margin_m`` (a wider safety margin: every gap
-  constraint and the MSS then hold against a vehicle that much closer).
+  field of view, e.g. beside the host, or beyond the radars' range): the GNSS gap
+  extrapolated by the age with the mean relative speed over it, shortened by
+  ``v2v_only_margin_m`` (a wider safety margin: every gap constraint and the MSS then hold
+  against a vehicle that much closer).
 - Radar invalid (timed out, faulty): the track is invalid, whatever V2V says (a failed sensor is
   a fault to report, not to bridge silently).
+- **Implausible**: a V2V-only vehicle claimed where the radar looks (``radar_looks``: the own
+  lane up to ``fusion.radar_front_view_m`` / ``radar_rear_view_m``, the adjacent lane beyond
+  the blind zone) while the radar, working, sees nothing there: present and invalid, as a
+  lost sensor (no hard braking for it: an Lo caps CC at the speed of the moment). Issue 25: 60
+  forged, valid V2V_LO frames braked the car at -7 m/s^2 from 100 km/h to a standstill on an
+  empty road.
 - **Unverified**: a V2V-only vehicle in the radar's blind zone (gap <= ``fusion.blind_zone_m``:
   beside the host) whose V2V then goes silent, corrupt or stale is present and invalid, as
   behind a lost sensor, not absent: the driver was let change lanes into it (issue 25). The
@@ -46,7 +53,7 @@ from lcacc_ecu.core.params import Fusion as FusionParams
 from lcacc_ecu.core.types import Lane, ObjectTrack, RadarObject, Role, Source, V2VObject
 
 __all__ = ["FusionParams", "RadarEstimate", "RoleMemory", "V2VLossMeter", "cooperative",
-           "fuse_role", "source_mask"]
+           "fuse_role", "radar_looks", "source_mask"]
 
 REAR = (Role.RO, Role.RD)
 
@@ -95,6 +102,15 @@ def v2v_fresh(w: V2VObject, r: RadarObject, p: FusionParams) -> bool:
     return not r.present or not r.valid or w.object_id == r.object_id
 
 
+def radar_looks(role: Role, gap_m: float, p: FusionParams) -> bool:
+    """The radar covers this gap in this role: the own lane from the bumper on, the adjacent
+    lane beyond the blind zone beside the host, up to the radar's view (front or rear)."""
+    view = p.radar_rear_view_m if role in REAR else p.radar_front_view_m
+    if role in (Role.LO, Role.RO):  # straight ahead / behind: no blind zone
+        return gap_m <= view
+    return p.blind_zone_m < gap_m <= view
+
+
 def _speed(speed_mps: float, p: FusionParams) -> float:
     """An object speed as a track may carry it: within [0, ``fusion.speed_max_mps``]."""
     return min(max(speed_mps, 0.0), p.speed_max_mps)
@@ -132,6 +148,9 @@ def fuse_role(prev: RoleMemory | None, r: RadarObject, w: V2VObject, v_host: flo
     mean_rel = (w.speed_mps + 0.5 * w.accel_mps2 * age) - (v_host - 0.5 * a_host * age)
     sign = -1.0 if role in REAR else 1.0  # a leader's gap grows, a rear one's shrinks, by rel
     gap = max(w.gap_m + sign * mean_rel * age - p.v2v_only_margin_m, 0.0)
+    if radar_looks(role, gap, p):  # the radar sees nothing where V2V claims a car: a forgery
+        return (ObjectTrack(present=True, valid=False, age_s=age, object_id=w.object_id,
+                            source=Source.NONE, v2v_age_s=age), RoleMemory())
     # the lane is not measured without radar (informational only: the role says the lane)
     blind = w.object_id if gap <= p.blind_zone_m else 0
     return (ObjectTrack(True, True, age, gap, speed - v_host, speed, w.accel_mps2, Lane.OWN,

@@ -217,6 +217,13 @@ class Fusion(_Section):
                             "front beams from ~3.5 m ahead, plus v2v_only_margin_m and the GNSS "
                             "error) whose V2V goes silent is unverified, not gone", ge=0.0,
                             le=50.0)
+    radar_front_view_m: float = p(180.0, "chosen", "the front radar looks this far (its beams "
+                                  "reach 200 m; 20 m left for the GNSS error and "
+                                  "v2v_only_margin_m): a V2V-only vehicle claimed nearer, "
+                                  "outside the blind zone, where the radar sees nothing is "
+                                  "implausible", gt=0.0, le=1000.0)
+    radar_rear_view_m: float = p(70.0, "chosen", "... and the rear corner radars (80 m)", gt=0.0,
+                                 le=1000.0)
     radar_alpha: float = p(0.2, "chosen", "radar-only object speed filter (alpha-beta on host "
                            "speed + relative speed): position gain per radar frame", gt=0.0,
                            le=1.0)

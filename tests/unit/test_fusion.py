@@ -15,6 +15,7 @@ from lcacc_ecu.core.fusion import (
     V2VLossMeter,
     cooperative,
     fuse_role,
+    radar_looks,
     source_mask,
 )
 from lcacc_ecu.core.params import Mss, Params
@@ -99,13 +100,34 @@ def test_v2v_loss_hands_over_without_a_jump_in_acceleration() -> None:
 
 def test_v2v_only_gap_extrapolated_and_shortened_by_the_margin() -> None:
     unseen = RadarObject(present=False, valid=True, age_s=0.0)
-    t, est = fuse(radar=unseen, role=Role.LD)
-    # rel over the age: (18 - 0.5 * 1 * 0.2) - 20 = -2.1 m/s; gap 31 - 2.1 * 0.2 - 3 m margin
+    far = dataclasses.replace(V2V, gap_m=231.0)  # beyond the front radar's 200 m
+    t, est = fuse(radar=unseen, v2v=far, role=Role.LD)
+    # rel over the age: (18 - 0.5 * 1 * 0.2) - 20 = -2.1 m/s; gap 231 - 2.1 * 0.2 - 3 m margin
     assert t.usable and t.source == Source.V2V and est is None
-    assert t.gap_m == pytest.approx(31.0 - 2.1 * 0.2 - 3.0)
+    assert t.gap_m == pytest.approx(231.0 - 2.1 * 0.2 - 3.0)
     assert t.speed_mps == pytest.approx(17.8) and t.rel_speed_mps == pytest.approx(-2.2)
-    rear, _ = fuse(radar=unseen, role=Role.RD)  # behind: a slower Rd falls back, gap grows
-    assert rear.gap_m == pytest.approx(31.0 + 2.1 * 0.2 - 3.0)
+    behind = dataclasses.replace(V2V, gap_m=131.0)  # beyond the corner radars' 80 m
+    rear, _ = fuse(radar=unseen, v2v=behind, role=Role.RD)  # a slower Rd falls back
+    assert rear.gap_m == pytest.approx(131.0 + 2.1 * 0.2 - 3.0)
+
+
+@pytest.mark.parametrize(("role", "gap", "looks"), [
+    (Role.LO, 0.0, True), (Role.LO, 180.0, True), (Role.LO, 181.0, False),
+    (Role.LD, 10.0, False), (Role.LD, 10.5, True), (Role.LD, 180.0, True),
+    (Role.RO, 70.0, True), (Role.RO, 71.0, False), (Role.RD, 9.0, False), (Role.RD, 40.0, True),
+])
+def test_where_the_radar_looks(role: Role, gap: float, looks: bool) -> None:
+    assert radar_looks(role, gap, P) is looks
+
+
+def test_a_v2v_car_where_the_radar_looks_and_sees_nothing_is_implausible() -> None:
+    """Issue 25's phantom: valid V2V_LO frames claiming a car 31 m ahead on an empty road
+    braked the car at -7 m/s^2 to a standstill. The working radar sees nothing there: the
+    track is invalid (a lost Lo: CC capped at the speed of the moment, no braking for it)."""
+    phantom, memory = fuse_role(None, RadarObject(present=False, valid=True, age_s=0.0), V2V,
+                                V_H, A_H, 10.0, Role.LO, P)
+    assert phantom.present and not phantom.valid and not phantom.usable
+    assert phantom.source == Source.NONE and memory == RoleMemory()
 
 
 def test_fused_speeds_stay_inside_the_range_a_track_can_carry() -> None:
@@ -113,7 +135,8 @@ def test_fused_speeds_stay_inside_the_range_a_track_can_carry() -> None:
     by 15 m/s^2 over 0.3 s gave 69.454 m/s. Every source is clamped to [0, speed_max_mps]."""
     fast = V2VObject(True, 0.3, 69.45, 15.0, 31.0, 7)
     unseen = RadarObject(present=False, valid=True, age_s=0.0)
-    assert fuse(radar=unseen, v2v=fast)[0].speed_mps == P.speed_max_mps  # V2V only
+    far = dataclasses.replace(fast, gap_m=250.0)  # V2V only: beyond the radar
+    assert fuse(radar=unseen, v2v=far)[0].speed_mps == P.speed_max_mps
     assert fuse(v2v=fast)[0].speed_mps == P.speed_max_mps  # radar + V2V
     closing = dataclasses.replace(RADAR, rel_speed_mps=60.0)  # host 20 + 60: radar only
     assert fuse(radar=closing, v2v=V2VObject())[0].speed_mps == P.speed_max_mps

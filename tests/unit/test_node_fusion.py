@@ -67,3 +67,40 @@ def test_v2v_loss_and_sources_reach_ecu_diag_and_status() -> None:
     assert after[-1]["V2V_AGE_LO"] == pytest.approx(5.1)  # none: saturated
     assert after[-1]["V2V_LOSS"] == 100  # no message for the last 2 s
     assert status[-1]["COOP"] == 0 and any(s["COOP"] == 1 for s in status if s["t"] < 2.0)
+
+
+def test_a_forged_v2v_phantom_on_an_empty_road_costs_no_braking() -> None:
+    """Issue 25: 60 valid V2V_LO frames over 6 s claiming a slow car 30 m ahead, where the
+    working radar sees nothing, braked the car at -7 m/s^2 from 100 km/h to a standstill. The
+    claim is implausible: Lo lost (DEGRADED LO: CC capped at the speed of the moment)."""
+    channel = "test-node-phantom"
+    ecu_bus = can.Bus(interface="virtual", channel=channel)
+    listener = can.Bus(interface="virtual", channel=channel)
+    node = EcuNode(ecu_bus, Params(), clock=None)  # type: ignore[arg-type]
+    plant, attacker = Contract(), Contract()
+    cmd_id, status_id = message_id("ECU_CMD"), message_id("ECU_STATUS")
+    host = HostState(True, 0.0, 27.8, 0.0, 2500.0, 6)
+    driver = DriverInputs(True, 0.0, acc_main=True, set_speed_mps=27.8, time_gap_s=1.5)
+    a_des: list[float] = []
+    degraded: list[int] = []
+    try:
+        for k in range(200):  # 10 s; the phantom from 2 s to 8 s at 10 Hz
+            t = k * T
+            frames = [plant.encode_host(host), plant.encode_camera(CAM),
+                      plant.encode_driver(driver)]
+            frames += [plant.encode_radar(r, RadarObject(False, True, 0.0)) for r in Role]
+            if k % 2 == 0 and 2.0 <= t < 8.0:
+                frames.append(attacker.encode_v2v(Role.LO, V2VObject(True, 0.05, 14.0, 0.0,
+                                                                      30.0, 9)))
+            node.cycle(Tick(k, t, [(f, t) for f in frames]))
+            while (msg := listener.recv(timeout=0.0)) is not None:
+                _, values = decode(msg)
+                if msg.arbitration_id == cmd_id and t >= 2.0:
+                    a_des.append(values["A_DES"])
+                elif msg.arbitration_id == status_id and 2.5 <= t < 8.0:
+                    degraded.append(int(values["DEGRADED"]))
+    finally:
+        ecu_bus.shutdown()
+        listener.shutdown()
+    assert a_des and min(a_des) > -1.0  # before: -7 m/s^2
+    assert degraded and all(d & 1 for d in degraded)  # Degraded.LO: the claim is not trusted
