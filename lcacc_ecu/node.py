@@ -432,8 +432,12 @@ class EcuNode:
         if restart.controller is not None:
             self.controller, self.params = restart.controller, restart.params
         self.controller.reset()
-        self.foreign = guard.ForeignSender(self._own_specs)
+        # the foreign-sender lockout is kept: latched until the process restarts, so an
+        # unauthenticated ECUReset neither lifts it nor erases it from the statistics; the
+        # plausibility checks start over, their record of events stays
+        events = self.plausibility.events
         self.plausibility = guard.Plausibility()
+        self.plausibility.events = events
         self.safe = guard.SafeReaction(self.params)
         self._core_mode = Mode.OFF
         self._disturbed_since = None

@@ -40,6 +40,28 @@ def test_a_requested_restart_is_taken_at_the_next_cycle_with_a_new_operation_cyc
     node.bus.shutdown()
 
 
+def test_an_ecu_reset_does_not_lift_the_foreign_sender_lockout() -> None:
+    """Issue 25: an unauthenticated UDS ECUReset lifted the "latched until restart" lockout
+    and erased it from the statistics. A CRC-valid forger of ECU_CMD latches it; the reset
+    restarts the controller, and the lockout (and its record) stays until the process
+    restarts."""
+    from lcacc_ecu.can.codec import Encoder
+
+    node, link = _node("diag-node-lockout")
+    forger = Encoder()
+    forged = [forger.encode("ECU_CMD", {"THROTTLE_ANGLE": 0.0, "BRAKE_PRESSURE": 0.0,
+                                        "A_DES": 0.0, "STEP": k}) for k in range(2)]
+    node.cycle(Tick(1, 0.05, [(forged[0], 0.05), (forged[1], 0.06)]))
+    assert node.foreign.latched
+    latched_at = node.foreign.latched_at_s
+    link.request_restart(Restart(node.params))
+    node.cycle(Tick(2, 0.10))
+    assert node.stats.restarts == 1
+    assert node.foreign.latched and node.foreign.latched_at_s == latched_at
+    assert node.security_report()["foreign_sender"]["latched_at_s"] == latched_at
+    node.bus.shutdown()
+
+
 def test_diagnostic_frames_are_served_inside_recv_and_never_reach_supervision() -> None:
     node, link = _node("diag-node-tap")
     tester_bus = can.Bus(interface="virtual", channel="diag-node-tap")
