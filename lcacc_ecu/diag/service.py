@@ -22,6 +22,7 @@ WriteDataByIdentifier was answered. It wakes only when there is such work.
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 from collections import deque
@@ -38,6 +39,41 @@ from lcacc_ecu.diag.store import StateStore
 
 BUSY_WAIT_S = 0.001  # receive timeout while a multi-frame response is being sent
 FLUSH_S = 0.2  # at most this often a DTC memory write
+ISOTP_LOGGER = "lcacc.isotp"  # can-isotp logs every protocol error as a warning here
+LOG_BURST = 5  # ... of which this many per LOG_PERIOD_S reach the log (all are counted)
+LOG_PERIOD_S = 60.0
+
+
+class RateLimit(logging.Filter):
+    """Lets ``burst`` records through per ``period_s`` and drops the rest; the next record let
+    through says how many were dropped. A tester's malformed ISO-TP frames grew ecu.log by
+    ~33 KB/s without bound (issue 25); the errors stay counted in ``isotp_errors``."""
+
+    def __init__(self, burst: int = LOG_BURST, period_s: float = LOG_PERIOD_S,
+                 now: Callable[[], float] = time.monotonic) -> None:
+        super().__init__()
+        self.burst, self.period_s, self._now = burst, period_s, now
+        self._window_end = -float("inf")
+        self._passed = 0
+        self.dropped = 0  # since the last record let through
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        t = self._now()
+        if t >= self._window_end:
+            self._window_end, self._passed = t + self.period_s, 0
+        if self._passed >= self.burst:
+            self.dropped += 1
+            return False
+        self._passed += 1
+        if self.dropped:
+            record.msg, record.args = f"{record.getMessage()} ({self.dropped} more dropped)", ()
+            self.dropped = 0
+        return True
+
+
+_isotp_log = logging.getLogger(ISOTP_LOGGER)
+if not any(isinstance(f, RateLimit) for f in _isotp_log.filters):
+    _isotp_log.addFilter(RateLimit())
 
 
 class DiagTap:
@@ -65,7 +101,8 @@ class DiagTap:
         return isotp.TransportLayerLogic(
             rxfn=lambda: queue.popleft() if queue else None, txfn=tx,
             address=isotp.Address(isotp.AddressingMode.Normal_11bits, txid=RESPONSE, rxid=rxid),
-            error_handler=self._on_error, params={**ISOTP_PARAMS, "listen_mode": listen})
+            error_handler=self._on_error,
+            params={**ISOTP_PARAMS, "listen_mode": listen, "logger_name": ISOTP_LOGGER})
 
     def _on_error(self, error: Exception) -> None:
         self.isotp_errors += 1

@@ -90,3 +90,32 @@ def test_diagnostic_frames_are_served_inside_recv_and_never_reach_supervision() 
         tester_bus.shutdown()
         node.bus.shutdown()
     assert isinstance(node.bus.inner, GuardedBus)
+
+
+def test_malformed_iso_tp_frames_are_counted_and_their_log_is_bounded(caplog) -> None:
+    """Issue 25: each malformed ISO-TP frame was a warning line in ecu.log (~33 KB/s under a
+    flood, without bound). Every error stays counted; at most LOG_BURST lines a minute."""
+    import logging
+
+    from lcacc_ecu.diag.service import ISOTP_LOGGER, LOG_BURST, RateLimit
+
+    node, link = _node("diag-node-isotp-flood")
+    tester_bus = can.Bus(interface="virtual", channel="diag-node-isotp-flood")
+    try:
+        with caplog.at_level(logging.WARNING, logger=ISOTP_LOGGER):
+            for _ in range(300):  # consecutive frames with no first frame before them
+                tester_bus.send(can.Message(arbitration_id=PHYSICAL_REQUEST,
+                                            data=b"\x21" + bytes(7), is_extended_id=False))
+            for _ in range(400):
+                node.bus.recv(timeout=0.002)
+    finally:
+        tester_bus.shutdown()
+        node.bus.shutdown()
+    assert link.counters["isotp_errors"] == 300
+    assert len([r for r in caplog.records if "isotp" in r.name]) <= LOG_BURST  # was 300
+    clock = [0.0]
+    limit = RateLimit(burst=2, period_s=10.0, now=lambda: clock[0])
+    record = logging.LogRecord(ISOTP_LOGGER, logging.WARNING, __file__, 1, "bad frame", (), None)
+    assert [limit.filter(record) for _ in range(4)] == [True, True, False, False]
+    clock[0] = 10.0  # the next window: let through, with the count of what was dropped
+    assert limit.filter(record) and record.getMessage() == "bad frame (2 more dropped)"
