@@ -19,7 +19,9 @@ Pure like the core (time and frames enter as values), owned by the node:
   standstill, and when the bus is clean again for ``CLEAN_CYCLES`` the controller restarts
   (it re-engages as from OFF when the driver still has the system on).
 - **Minimal-risk reaction** (:class:`SafeReaction`): throttle closed; the brake only as far as
-  the last valid situation requires: the last valid Lo track extrapolated (an unobserved leader
+  the situation requires: the Lo track and host state as they are while their own frames are
+  clean (a flood on the driver inputs says nothing about the radar), else the last valid Lo
+  track extrapolated (an unobserved leader
   is assumed to brake at the envelope's hard deceleration until it stops, or harder if it was
   already; the host integrates its own command), its required
   deceleration (``envelope.required_decel``) capped at the hard deceleration; on a free road
@@ -248,23 +250,32 @@ class SafeReaction:
         if outputs is not None:
             self._a = outputs.a_des_mps2
 
-    def command(self, inputs: Inputs, sensors_trusted: bool) -> tuple[float, float, float]:
-        """(a_des, throttle, brake) this cycle; ``sensors_trusted``: the current Lo/host are
-        usable (a lockout with a clean bus), else the last valid situation is extrapolated."""
+    def command(self, inputs: Inputs, host_trusted: bool,
+                lo_trusted: bool | None = None) -> tuple[float, float, float]:
+        """(a_des, throttle, brake) this cycle. ``host_trusted`` / ``lo_trusted`` (default: as
+        the host): the current host state / Lo track is usable - a lockout with a clean bus,
+        or, in a bus disturbance, an input whose own frames are clean - and is used when valid;
+        otherwise the last valid situation is extrapolated. A trusted, valid Lo also becomes
+        the last valid situation, so an extrapolation starts from the newest picture."""
         p = self.p
         t = inputs.t_s
+        lo_trusted = host_trusted if lo_trusted is None else lo_trusted
         dt = p.timing.T if self._t is None else max(0.0, t - self._t)
         self._t = t
-        if sensors_trusted and inputs.host.valid:
+        if host_trusted and inputs.host.valid:
             self._v_host, self._gear = inputs.host.speed_mps, inputs.host.gear
         else:
             self._v_host = max(0.0, self._v_host + self._a * dt)
         need = 0.0
-        if sensors_trusted and inputs.lo.valid:
+        observed = lo_trusted and inputs.lo.valid
+        if observed:
             lo = inputs.lo
             if lo.present:
                 need = required_decel(lo.gap_m, self._v_host, lo.speed_mps, lo.accel_mps2,
                                       p.envelope.min_gap_m)
+                self._last = _Situation(t, lo.gap_m, lo.speed_mps, lo.accel_mps2)
+            else:
+                self._last = _Situation(t, None, 0.0, 0.0)
         elif self._last is not None and self._last.gap_m is not None:
             # the leader is unobserved from here: assume it may brake as hard as a car may
             # (the envelope's hard deceleration) unless it was braking harder already
@@ -278,7 +289,8 @@ class SafeReaction:
             gap = s.gap_m + x_l - self._travel
             need = required_decel(gap, self._v_host, v_l, s.a_lead if v_l > 0 else 0.0,
                                   p.envelope.min_gap_m)
-        self._travel += self._v_host * dt
+        # the host's travel since the last valid picture (none since one taken now)
+        self._travel = 0.0 if observed else self._travel + self._v_host * dt
         hard = p.envelope.hard_decel_mps2
         target = -min(need, hard) if need > 0 else 0.0
         limits = command_limits(self._v_host, p.envelope)

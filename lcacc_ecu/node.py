@@ -469,7 +469,7 @@ class EcuNode:
         self._core_mode = core_mode
         if self.foreign.latched:  # lockout until restart: disengaged, takeover request
             self.safe.start(t)
-            a, thr, brk = self.safe.command(inputs, sensors_trusted=True)
+            a, thr, brk = self.safe.command(inputs, host_trusted=True)
             return guard.override(outputs, a, thr, brk, Mode.OFF)
         sup = self.supervisor
         # disturbed: a needed input tripped the E2E window, or is invalid with bad frames in it,
@@ -496,7 +496,13 @@ class EcuNode:
             self._clean = 0
             self.safe.start(t)
         self._clean = 0 if disturbed else self._clean + 1
-        a, thr, brk = self.safe.command(inputs, sensors_trusted=False)
+        # an input whose own frames are clean is as trustworthy as ever (a flood on the driver
+        # inputs says nothing about the radar); one with bad frames in its window may be
+        # replayed, so its last clean picture is extrapolated (issue 25: the leader, still
+        # valid on the radar at 80 km/h, was extrapolated as braking at 7 m/s^2)
+        clean = {n: not (sup.e2e_tripped(n) or sup.bad_in_window(n)) for n in guard.NEEDED}
+        a, thr, brk = self.safe.command(inputs, host_trusted=clean["HOST_STATE"],
+                                        lo_trusted=clean["OBJ_LO"] and clean["V2V_LO"])
         out = guard.override(outputs, a, thr, brk, self._engaged_mode)
         out = replace_degraded(out, outputs.degraded | Degraded.HOLD)
         if self._clean >= guard.CLEAN_CYCLES:  # the bus is clean again: restart the controller

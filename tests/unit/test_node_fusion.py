@@ -104,3 +104,46 @@ def test_a_forged_v2v_phantom_on_an_empty_road_costs_no_braking() -> None:
         listener.shutdown()
     assert a_des and min(a_des) > -1.0  # before: -7 m/s^2
     assert degraded and all(d & 1 for d in degraded)  # Degraded.LO: the claim is not trusted
+
+
+def test_a_disturbance_on_the_driver_inputs_does_not_brake_for_a_leader_the_radar_shows() -> None:
+    """Issue 25: in a bus disturbance the minimal-risk reaction extrapolated the leader as
+    braking at 7 m/s^2 (~-4 m/s^2 for the whole disturbance, 25 km/h lost in 2 s) although
+    clean, valid radar and V2V frames kept showing it cruising. Bad frames on DRIVER_INPUTS
+    say nothing about Lo: it is used while its own frames are clean."""
+    channel = "test-node-disturbance"
+    ecu_bus = can.Bus(interface="virtual", channel=channel)
+    listener = can.Bus(interface="virtual", channel=channel)
+    node = EcuNode(ecu_bus, Params(), clock=None)  # type: ignore[arg-type]
+    plant = Contract()
+    cmd_id, status_id = message_id("ECU_CMD"), message_id("ECU_STATUS")
+    host = HostState(True, 0.0, 22.0, 0.0, 2000.0, 5)
+    a_des: list[float] = []
+    takeover: list[int] = []
+    try:
+        for k in range(160):  # 8 s: following 40 m behind a 22 m/s leader; bad frames 3-6 s
+            t = k * T
+            frames = [plant.encode_host(host), plant.encode_camera(CAM), plant.encode_driver(DRV),
+                      plant.encode_radar(Role.LO, RadarObject(True, True, 0.0, 40.0, 0.0,
+                                                              object_id=3))]
+            frames += [plant.encode_radar(r, RadarObject(False, True, 0.0))
+                       for r in (Role.LD, Role.RO, Role.RD)]
+            if k % 2 == 0:
+                frames.append(plant.encode_v2v(Role.LO, V2VObject(True, 0.05, 22.0, 0.0, 40.0,
+                                                                  3)))
+            if 3.0 <= t < 6.0:  # two corrupt DRIVER_INPUTS frames a cycle: the E2E window trips
+                good = plant.encode_driver(DRV)
+                frames += [can.Message(arbitration_id=good.arbitration_id, is_extended_id=False,
+                                       data=bytes([good.data[0] ^ 0xFF, *good.data[1:]]))] * 2
+            node.cycle(Tick(k, t, [(f, t) for f in frames]))
+            while (msg := listener.recv(timeout=0.0)) is not None:
+                _, values = decode(msg)
+                if msg.arbitration_id == cmd_id and 3.0 <= t < 6.5:
+                    a_des.append(values["A_DES"])
+                elif msg.arbitration_id == status_id and 3.0 <= t < 6.0:
+                    takeover.append(int(values["TAKEOVER"]))
+    finally:
+        ecu_bus.shutdown()
+        listener.shutdown()
+    assert any(takeover)  # the disturbance was seen: the minimal-risk reaction commanded
+    assert a_des and min(a_des) > -1.0  # before: about -4 m/s^2 throughout
