@@ -1,11 +1,14 @@
-"""The scenario battery: every battery scenario, LCACC on the embedded bus, passes its checks.
+"""The scenario battery: every battery scenario, LCACC, passes its checks.
 
 The battery (``tools/battery_table.py``'s ``BATTERY``, the files in hil/scenario/builtin) covers
 what ACC and lane-change users test: each time-gap setting, set speed above traffic, city speeds,
 grades, noisy sensors, cut-ins and cut-outs, stop and go, lane changes left/right/into an empty
 lane, a leader braking and a rear car accelerating mid-manoeuvre, a turn-signal flicker
-(docs/battery.md). The runs selected are started together, two at a time (each run is an ECU and
-a plant process in lock-step, about one core), when the first test asks for one.
+(docs/battery.md). The runs selected are started together, two at a time, when the first test
+asks for one. In-process (`lcacc run --inproc`): the same trace as the ECU and plant processes
+on the embedded bus (test_inproc.py pins that against the golden two-process traces), without
+~1 s of process start-up per node and run (the whole battery 123 s -> 55 s in CI). The
+two-process path has its own tests (test_run_embedded.py, test_golden_traces.py).
 """
 
 from __future__ import annotations
@@ -33,8 +36,9 @@ MAX_SIMULATED_S = 60.0  # CI budget: the whole battery in ~2 min on 2 cores
 
 
 def _run(name: str, out: Path) -> dict:
-    proc = subprocess.run([sys.executable, "-m", "hil", "run", name, "--quiet", "--out",
-                           str(out)], capture_output=True, text=True, timeout=300, check=False)
+    proc = subprocess.run([sys.executable, "-m", "hil", "run", name, "--inproc", "--quiet",
+                           "--out", str(out)], capture_output=True, text=True, timeout=300,
+                          check=False)
     summary = out / "summary.json"
     if not summary.exists():
         return {"passed": False, "checks": [], "error": f"exit {proc.returncode}: "
