@@ -286,8 +286,7 @@ def run(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
         if cfg.progress:
             # the secret URL itself stays off the screen and out of the commands suggested
             # (a -c URL would be in their argv, readable by every local user)
-            join = (f"-i remote --channel-file {work / URL_FILE}" if embedded
-                    else f"-i {bus_opts.interface} -c {bus_opts.channel}")
+            join = _join_options(bus_opts, work, embedded is not None)
             where = "; the file (0600) holds the URL while the run lasts" if embedded else ""
             print(f"bus: {join} (lcacc monitor {join}; lcacc inject {join} ...{where})",
                   file=sys.stderr)
@@ -450,6 +449,14 @@ def _supervise(cfg: RunConfig, ecu: Node, plant: Node, progress: _SyncProgress,
                 f"last lines of {dead.name}.log:\n{dead.tail()}")
 
 
+def _join_options(bus_opts: BusOptions, work: Path, embedded: bool) -> str:
+    """The bus options a third tool joins this run with: the embedded bus by its URL file
+    (the secret URL stays off the screen and out of argv), any other bus as named."""
+    if embedded:
+        return f"-i remote --channel-file {work / URL_FILE}"
+    return f"-i {bus_opts.interface} -c {bus_opts.channel}"
+
+
 def _hold(cfg: RunConfig, bus_opts: BusOptions, work: Path, started: float,
           progress: _SyncProgress, ecu: Node, plant: Node, stop: StopFlag,
           embedded: EmbeddedBus | None) -> dict[str, Any]:
@@ -458,8 +465,7 @@ def _hold(cfg: RunConfig, bus_opts: BusOptions, work: Path, started: float,
     hold's account added by :func:`_finish_hold`."""
     summary = build_summary(cfg, bus_opts, work, time.monotonic() - started, progress.frames,
                             None)
-    join = (f"-i remote --channel-file {work / URL_FILE}" if embedded
-            else f"-i {bus_opts.interface} -c {bus_opts.channel}")
+    join = _join_options(bus_opts, work, embedded is not None)
     verdict = "PASSED" if summary["passed"] else "FAILED"
     print(f"{cfg.scenario.name}: scenario over at {summary['sim_time_s']:.1f} s, {verdict}; "
           f"the rig stays up (lcacc diag {join} read vin; lcacc monitor {join}); Ctrl-C ends "

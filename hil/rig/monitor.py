@@ -103,6 +103,10 @@ class BusStatistics(can.Listener):
         return counts.get("crc", 0), counts.get("counter", 0)
 
 
+def _show(value: object) -> str:
+    return f"{value:.3g}" if isinstance(value, float) else f"{value}"
+
+
 def _multiplexer(message: cantools.database.can.Message) -> tuple[int, int] | None:
     """(start bit, length) of a little-endian multiplexer signal, None if not multiplexed."""
     for sig in message.signals:
@@ -150,8 +154,7 @@ def render(stats: BusStatistics, now: float) -> str:
             try:
                 values = dbc_msg.decode(msg.data, decode_choices=True)
                 # fields, not OBJ_LO_GAP: the row already names the message
-                text = " ".join(f"{field_name(dbc_msg, k)}={v:.3g}" if isinstance(v, float)
-                                else f"{field_name(dbc_msg, k)}={v}" for k, v in values.items())
+                text = " ".join(f"{field_name(dbc_msg, k)}={_show(v)}" for k, v in values.items())
             except Exception as exc:  # a malformed frame is shown, not fatal
                 text = f"undecodable: {exc}"
             if page is not None:

@@ -286,13 +286,11 @@ class PlantNode:
         step = 0
         self.stats.loop_started = time.perf_counter()
         silent = 0
-        next_step = time.monotonic()
+        next_held = 0.0
         while not self._scenario_over() and not stop.is_set():
             if self.held_since is not None:  # held: the master keeps real time, not pace
-                next_step += self.scenario.step_s
-                stop.wait(max(0.0, next_step - time.monotonic()))
-            else:
-                next_step = time.monotonic()
+                next_held = max(next_held, self.held_since) + self.scenario.step_s
+                stop.wait(max(0.0, next_held - time.monotonic()))
             t = self.sim.t_s
             frames = self.sensor_frames(self.sim.readings(), step)
             frames.append(self.contract.encode_sync(step, t))

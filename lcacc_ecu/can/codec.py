@@ -241,25 +241,27 @@ class Encoder:
         for k, v in values.items():
             if v != v:  # NaN: saturation passes it through, it must not reach the bus
                 raise EncodeError(f"{name}.{k}: value must be finite (got {v!r})")
-        return self._encode(plan, name, dict(values), strict=False)
+        return self._encode(plan, name, values, strict=False)
 
-    def _encode(self, plan: _Plan, name: str, data: dict[str, int | float], *,
+    def _encode(self, plan: _Plan, name: str, data: Mapping[str, int | float], *,
                 strict: bool) -> can.Message:
+        """Encode ``data`` (by field, not modified) into one frame: the one dict cantools
+        gets is keyed by DBC signal name, with COUNTER and CRC added."""
         counter = self._counters.get(name, 0)
-        if plan.protected:
-            for reserved in (e2e.CRC_SIGNAL, e2e.COUNTER_SIGNAL):
-                if reserved in data:
-                    raise EncodeError(f"{name}.{reserved} is filled by the Encoder")
-            data[e2e.COUNTER_SIGNAL] = counter
-            data[e2e.CRC_SIGNAL] = 0
         signal_of = plan.signal_of
         if not signal_of.keys() >= data.keys():
             unknown = sorted(set(data) - set(signal_of))
             raise EncodeError(f"{name}: unknown signal(s) {', '.join(unknown)}")
+        signals = {signal_of[k]: v for k, v in data.items()}
+        if plan.protected:
+            for reserved in (e2e.CRC_SIGNAL, e2e.COUNTER_SIGNAL):
+                if reserved in data:
+                    raise EncodeError(f"{name}.{reserved} is filled by the Encoder")
+            signals[signal_of[e2e.COUNTER_SIGNAL]] = counter
+            signals[signal_of[e2e.CRC_SIGNAL]] = 0
         message = plan.message
         try:
-            payload = message.encode({signal_of[k]: v for k, v in data.items()}, scaling=True,
-                                     padding=False, strict=strict)
+            payload = message.encode(signals, scaling=True, padding=False, strict=strict)
         except Exception as exc:  # cantools EncodeError and friends: name the message
             raise EncodeError(f"{name}: {exc}") from exc
         if plan.protected:

@@ -3,11 +3,13 @@ ECU_DIAG (page V2V) and the cooperative weights on ECU_STATUS.COOP."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import can
 import pytest
 
 from lcacc_ecu.can.codec import decode
-from lcacc_ecu.can.contract import Contract, message_id
+from lcacc_ecu.can.contract import Contract
 from lcacc_ecu.clock import Tick
 from lcacc_ecu.core.params import Params
 from lcacc_ecu.core.types import (
@@ -26,37 +28,43 @@ CAM = LaneCamera(True, 0.0, 0.0, 3.5, 0)
 DRV = DriverInputs(True, 0.0, acc_main=True, set_speed_mps=25.0, time_gap_s=1.5)
 
 
-def test_v2v_loss_and_sources_reach_ecu_diag_and_status() -> None:
-    channel = "test-node-fusion"
+def drive(channel: str, steps: int,
+          frames_at: Callable[[int, float], list[can.Message]]) -> list[tuple[float, str, dict]]:
+    """Cycle an ECU node (lock-step ticks, no clock) on a virtual bus with ``frames_at(k, t)``
+    each step; every frame it sends, decoded: (t, message name, values by field)."""
     ecu_bus = can.Bus(interface="virtual", channel=channel)
     listener = can.Bus(interface="virtual", channel=channel)
     node = EcuNode(ecu_bus, Params(), clock=None)  # type: ignore[arg-type]
-    sender = Contract()
-    diag_id, status_id = message_id("ECU_DIAG"), message_id("ECU_STATUS")
-    pages: list[dict] = []
-    status: list[dict] = []
+    sent: list[tuple[float, str, dict]] = []
     try:
-        for k in range(80):  # 4 s: V2V at 10 Hz for 2 s, then lost
+        for k in range(steps):
             t = k * T
-            frames = [sender.encode_host(HOST), sender.encode_camera(CAM),
-                      sender.encode_driver(DRV),
-                      sender.encode_radar(Role.LO, RadarObject(True, True, 0.0, 37.5, 0.0,
-                                                               object_id=3))]
-            frames += [sender.encode_radar(r, RadarObject(False, True, 0.0))
-                       for r in (Role.LD, Role.RO, Role.RD)]
-            if k % 2 == 0 and t < 2.0:
-                frames.append(sender.encode_v2v(Role.LO, V2VObject(True, 0.05, 25.0, 0.0,
-                                                                    38.0, 3)))
-            node.cycle(Tick(k, t, [(f, t) for f in frames]))
+            node.cycle(Tick(k, t, [(f, t) for f in frames_at(k, t)]))
             while (msg := listener.recv(timeout=0.0)) is not None:
-                _, values = decode(msg)
-                if msg.arbitration_id == diag_id and values["PAGE"] == 4:
-                    pages.append({"t": t, **values})
-                elif msg.arbitration_id == status_id:
-                    status.append({"t": t, **values})
+                name, values = decode(msg)
+                sent.append((t, name, values))
     finally:
         ecu_bus.shutdown()
         listener.shutdown()
+    return sent
+
+
+def test_v2v_loss_and_sources_reach_ecu_diag_and_status() -> None:
+    sender = Contract()
+
+    def frames(k: int, t: float) -> list[can.Message]:  # 4 s: V2V at 10 Hz for 2 s, then lost
+        out = [sender.encode_host(HOST), sender.encode_camera(CAM), sender.encode_driver(DRV),
+               sender.encode_radar(Role.LO, RadarObject(True, True, 0.0, 37.5, 0.0,
+                                                        object_id=3))]
+        out += [sender.encode_radar(r, RadarObject(False, True, 0.0))
+                for r in (Role.LD, Role.RO, Role.RD)]
+        if k % 2 == 0 and t < 2.0:
+            out.append(sender.encode_v2v(Role.LO, V2VObject(True, 0.05, 25.0, 0.0, 38.0, 3)))
+        return out
+
+    sent = drive("test-node-fusion", 80, frames)
+    pages = [{"t": t, **v} for t, n, v in sent if n == "ECU_DIAG" and v["PAGE"] == 4]
+    status = [{"t": t, **v} for t, n, v in sent if n == "ECU_STATUS"]
     before = [p for p in pages if 1.5 <= p["t"] < 2.0]
     after = [p for p in pages if p["t"] >= 3.9]
     assert before and after
@@ -73,35 +81,20 @@ def test_a_forged_v2v_phantom_on_an_empty_road_costs_no_braking() -> None:
     """Issue 25: 60 valid V2V_LO frames over 6 s claiming a slow car 30 m ahead, where the
     working radar sees nothing, braked the car at -7 m/s^2 from 100 km/h to a standstill. The
     claim is implausible: Lo lost (DEGRADED LO: CC capped at the speed of the moment)."""
-    channel = "test-node-phantom"
-    ecu_bus = can.Bus(interface="virtual", channel=channel)
-    listener = can.Bus(interface="virtual", channel=channel)
-    node = EcuNode(ecu_bus, Params(), clock=None)  # type: ignore[arg-type]
     plant, attacker = Contract(), Contract()
-    cmd_id, status_id = message_id("ECU_CMD"), message_id("ECU_STATUS")
     host = HostState(True, 0.0, 27.8, 0.0, 2500.0, 6)
     driver = DriverInputs(True, 0.0, acc_main=True, set_speed_mps=27.8, time_gap_s=1.5)
-    a_des: list[float] = []
-    degraded: list[int] = []
-    try:
-        for k in range(200):  # 10 s; the phantom from 2 s to 8 s at 10 Hz
-            t = k * T
-            frames = [plant.encode_host(host), plant.encode_camera(CAM),
-                      plant.encode_driver(driver)]
-            frames += [plant.encode_radar(r, RadarObject(False, True, 0.0)) for r in Role]
-            if k % 2 == 0 and 2.0 <= t < 8.0:
-                frames.append(attacker.encode_v2v(Role.LO, V2VObject(True, 0.05, 14.0, 0.0,
-                                                                      30.0, 9)))
-            node.cycle(Tick(k, t, [(f, t) for f in frames]))
-            while (msg := listener.recv(timeout=0.0)) is not None:
-                _, values = decode(msg)
-                if msg.arbitration_id == cmd_id and t >= 2.0:
-                    a_des.append(values["A_DES"])
-                elif msg.arbitration_id == status_id and 2.5 <= t < 8.0:
-                    degraded.append(int(values["DEGRADED"]))
-    finally:
-        ecu_bus.shutdown()
-        listener.shutdown()
+
+    def frames(k: int, t: float) -> list[can.Message]:  # 10 s; the phantom 2-8 s at 10 Hz
+        out = [plant.encode_host(host), plant.encode_camera(CAM), plant.encode_driver(driver)]
+        out += [plant.encode_radar(r, RadarObject(False, True, 0.0)) for r in Role]
+        if k % 2 == 0 and 2.0 <= t < 8.0:
+            out.append(attacker.encode_v2v(Role.LO, V2VObject(True, 0.05, 14.0, 0.0, 30.0, 9)))
+        return out
+
+    sent = drive("test-node-phantom", 200, frames)
+    a_des = [v["A_DES"] for t, n, v in sent if n == "ECU_CMD" and t >= 2.0]
+    degraded = [int(v["DEGRADED"]) for t, n, v in sent if n == "ECU_STATUS" and 2.5 <= t < 8.0]
     assert a_des and min(a_des) > -1.0  # before: -7 m/s^2
     assert degraded and all(d & 1 for d in degraded)  # Degraded.LO: the claim is not trusted
 
@@ -111,39 +104,25 @@ def test_a_disturbance_on_the_driver_inputs_does_not_brake_for_a_leader_the_rada
     braking at 7 m/s^2 (~-4 m/s^2 for the whole disturbance, 25 km/h lost in 2 s) although
     clean, valid radar and V2V frames kept showing it cruising. Bad frames on DRIVER_INPUTS
     say nothing about Lo: it is used while its own frames are clean."""
-    channel = "test-node-disturbance"
-    ecu_bus = can.Bus(interface="virtual", channel=channel)
-    listener = can.Bus(interface="virtual", channel=channel)
-    node = EcuNode(ecu_bus, Params(), clock=None)  # type: ignore[arg-type]
     plant = Contract()
-    cmd_id, status_id = message_id("ECU_CMD"), message_id("ECU_STATUS")
     host = HostState(True, 0.0, 22.0, 0.0, 2000.0, 5)
-    a_des: list[float] = []
-    takeover: list[int] = []
-    try:
-        for k in range(160):  # 8 s: following 40 m behind a 22 m/s leader; bad frames 3-6 s
-            t = k * T
-            frames = [plant.encode_host(host), plant.encode_camera(CAM), plant.encode_driver(DRV),
-                      plant.encode_radar(Role.LO, RadarObject(True, True, 0.0, 40.0, 0.0,
-                                                              object_id=3))]
-            frames += [plant.encode_radar(r, RadarObject(False, True, 0.0))
-                       for r in (Role.LD, Role.RO, Role.RD)]
-            if k % 2 == 0:
-                frames.append(plant.encode_v2v(Role.LO, V2VObject(True, 0.05, 22.0, 0.0, 40.0,
-                                                                  3)))
-            if 3.0 <= t < 6.0:  # two corrupt DRIVER_INPUTS frames a cycle: the E2E window trips
-                good = plant.encode_driver(DRV)
-                frames += [can.Message(arbitration_id=good.arbitration_id, is_extended_id=False,
-                                       data=bytes([good.data[0] ^ 0xFF, *good.data[1:]]))] * 2
-            node.cycle(Tick(k, t, [(f, t) for f in frames]))
-            while (msg := listener.recv(timeout=0.0)) is not None:
-                _, values = decode(msg)
-                if msg.arbitration_id == cmd_id and 3.0 <= t < 6.5:
-                    a_des.append(values["A_DES"])
-                elif msg.arbitration_id == status_id and 3.0 <= t < 6.0:
-                    takeover.append(int(values["TAKEOVER"]))
-    finally:
-        ecu_bus.shutdown()
-        listener.shutdown()
+
+    def frames(k: int, t: float) -> list[can.Message]:  # 8 s behind a 22 m/s leader at 40 m
+        out = [plant.encode_host(host), plant.encode_camera(CAM), plant.encode_driver(DRV),
+               plant.encode_radar(Role.LO, RadarObject(True, True, 0.0, 40.0, 0.0,
+                                                       object_id=3))]
+        out += [plant.encode_radar(r, RadarObject(False, True, 0.0))
+                for r in (Role.LD, Role.RO, Role.RD)]
+        if k % 2 == 0:
+            out.append(plant.encode_v2v(Role.LO, V2VObject(True, 0.05, 22.0, 0.0, 40.0, 3)))
+        if 3.0 <= t < 6.0:  # two corrupt DRIVER_INPUTS frames a cycle: the E2E window trips
+            good = plant.encode_driver(DRV)
+            out += [can.Message(arbitration_id=good.arbitration_id, is_extended_id=False,
+                                data=bytes([good.data[0] ^ 0xFF, *good.data[1:]]))] * 2
+        return out
+
+    sent = drive("test-node-disturbance", 160, frames)
+    a_des = [v["A_DES"] for t, n, v in sent if n == "ECU_CMD" and 3.0 <= t < 6.5]
+    takeover = [int(v["TAKEOVER"]) for t, n, v in sent if n == "ECU_STATUS" and 3.0 <= t < 6.0]
     assert any(takeover)  # the disturbance was seen: the minimal-risk reaction commanded
     assert a_des and min(a_des) > -1.0  # before: about -4 m/s^2 throughout
