@@ -175,12 +175,15 @@ class Tracks(_Section):
     gap_gain: float = p(0.1, "chosen", "gap correction per cycle (~0.5 s), predicted with the "
                         "estimated relative speed: radar gap noise of 0.5 m reached the MPC as "
                         "+-0.1 m/s^2 unfiltered", gt=0.0, le=1.0)
-    speed_gain: float = p(0.08, "chosen", "object speed correction per cycle (~0.6 s), predicted "
+    speed_gain: float = p(0.05, "chosen", "object speed correction per cycle (~1 s), predicted "
                           "with the estimated acceleration: 0.2 m/s of speed noise made a_des "
-                          "chatter at the MPC's 0.75 (m/s^2)/(m/s)", gt=0.0, le=1.0)
-    accel_gain: float = p(0.15, "chosen", "object acceleration correction per cycle (~0.3 s): a "
-                          "braking leader's onset within a few cycles (lead_emergency_brake and "
-                          "cut_out_stopped keep the same minimum gap as unfiltered)",
+                          "chatter at the MPC's 0.75 (m/s^2)/(m/s); with accel_gain below, "
+                          "noisy_sensors' a_des std over its whole 35 s follow 0.060 -> 0.044 "
+                          "m/s^2 (was 0.08)", gt=0.0, le=1.0)
+    accel_gain: float = p(0.07, "chosen", "object acceleration correction per cycle (~0.7 s; "
+                          "was 0.15): 0.3 m/s^2 of V2V noise leaves ~0.06 m/s^2 in the estimate; "
+                          "a braking leader's onset is a jump, taken by accel_jump_* at once "
+                          "(lead_emergency_brake's minimum gap 4.36 -> 4.23 m)",
                           gt=0.0, le=1.0)
     gap_gate_m: float = p(5.0, "chosen", "a gap this far from the prediction is another object "
                           "(10 sigma of 0.5 m radar noise): the estimate restarts", gt=0.0)

@@ -29,6 +29,9 @@ PAPER_SWITCHES = {
     "envelope.rd_brake_bound": False,
     "safety.leader_thw_fraction": 1.0,
     "tracking.max_close_error_m": 1000.0,
+    # the object filter the paper's figures were reproduced with (the product's is lower)
+    "tracks.speed_gain": 0.08,
+    "tracks.accel_gain": 0.15,
 }
 
 
