@@ -20,6 +20,7 @@ summary and why the behaviour changed into the commit message.
 from __future__ import annotations
 
 import gzip
+import json
 import subprocess
 import sys
 import tempfile
@@ -49,9 +50,11 @@ def record(name: str, out: Path) -> bytes:
     return (out / "trace.csv").read_bytes()
 
 
-def reference_log(blf: Path, dest: Path) -> int:
+def reference_log(blf: Path, dest: Path, epoch_s: float) -> int:
     """Write the reduced candump log of ``blf`` to ``dest`` (gzip without a timestamp, so
-    the same frames give the same bytes); returns the number of frames kept."""
+    the same frames give the same bytes); returns the number of frames kept. Frames are
+    stamped in simulated time: the run's BLF carries ``epoch_s`` + simulated time, which
+    would make every regeneration differ and puts the drive at a wall-clock date."""
     kept = 0
     with can.BLFReader(blf) as reader, gzip.GzipFile(dest, "wb", mtime=0) as gz:
         import io
@@ -60,6 +63,7 @@ def reference_log(blf: Path, dest: Path) -> int:
         writer = can.CanutilsLogWriter(text)
         for msg in reader:
             if msg.arbitration_id in LOG_IDS and not msg.is_extended_id:
+                msg.timestamp = round(msg.timestamp - epoch_s, 6)
                 writer.on_message_received(msg)
                 kept += 1
         text.flush()
@@ -92,7 +96,9 @@ def main(names: list[str]) -> None:
                 print(f"{name}: old reference log unusable: {exc}")
         with tempfile.TemporaryDirectory() as tmp:
             data = record(name, Path(tmp))
-            kept = reference_log(Path(tmp) / "bus.blf", old_log) if logged else 0
+            run = json.loads((Path(tmp) / "summary.json").read_text())
+            epoch = float((run.get("bus_log") or {}).get("epoch_s") or 0.0)
+            kept = reference_log(Path(tmp) / "bus.blf", old_log, epoch) if logged else 0
         trace = GOLDEN / f"{name}.trace.csv.gz"
         if trace.exists():
             diff = first_difference(data.decode(), gzip.decompress(trace.read_bytes()).decode())
