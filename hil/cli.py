@@ -190,7 +190,8 @@ def run_command(scenario: str, bus_opts: BusOptions, controller: str, clock: str
                    f"(completed: false) -> {out / 'summary.json'}", err=True)
         sys.exit(result.exit_code)
     for check in s["checks"]:
-        mark = "PASS" if check["passed"] else "FAIL"
+        mark = ("FAIL" if not check["passed"] else
+                "PASS" if check.get("judged", True) else "NOT JUDGED")
         click.echo(f"  {mark} {check['name']}: {check['value']} (limit {check['limit']})")
     click.echo(f"{s['scenario']} [{controller}, {profile}, {clock}]: {s['sim_time_s']:.1f} s "
                f"simulated in "

@@ -1,18 +1,24 @@
 """Product kinds judged on every run: ISO 15622 following limits, comfort, time gap, no FAULT.
 
 They are ``default`` kinds (:mod:`hil.judge.registry`): every scenario gets them with the
-limits below unless it tightens them or opts out with a written reason. Definitions:
+limits below unless it tightens them or opts out with a written reason. Definitions (the
+whole text: docs/scenarios.md):
 
-- Automatic modes: CC, ACC, LCACC. ISO 15622 is judged on the ECU's command ``a_des_mps2``.
+- Automatic modes: CC, ACC, LCACC. ISO 15622 is judged on the ECU's command ``a_des_mps2``
+  and on the host's measured ``a_host_mps2`` (no pedal pressed).
+- Chatter is counted over all automatic driving, as the most events in any
+  ``EVENT_WINDOW_S``: a controller that hunts is judged wherever it hunts.
 - Steady window (:func:`steady_windows`): a stretch of rows where the situation is constant
   (CC or ACC engaged; no lane change in progress; the same Lo throughout, driving at constant
   speed, or no Lo within the ACC range; set speed and time-gap setting unchanged; no takeover
-  request, pedal, Degraded flag or FAULT), taken from ``SETTLE_S`` after its start (the last
-  change) and from the moment the host has settled (averaged over ``SETTLED_AVG_S``, its speed
-  within ``SETTLED_DV_MPS`` of its reference - the slower of Lo and the set speed, or the set
-  speed without a Lo - and its acceleration within ``SETTLED_ACCEL_MPS2`` of 0), and kept
-  when what remains lasts at least ``STEADY_MIN_S``. Once a window has started it is judged
-  to its end: a controller that hunts stays judged.
+  request, pedal, longitudinal Degraded flag or FAULT), taken from ``SETTLE_S`` after its start
+  (the last change) and from the moment the host has settled (averaged over ``SETTLED_AVG_S``,
+  its speed within ``SETTLED_DV_MPS`` of its reference - the slower of Lo and the set speed,
+  or the set speed without a Lo - and its acceleration within ``SETTLED_ACCEL_MPS2`` of 0),
+  and kept when what remains lasts at least ``STEADY_MIN_S``. Once a window has started it is
+  judged to its end. A situation in which the host reached its reference and never settled
+  is "unsettled" (:func:`unsettled`) and fails on its own.
+- A part that found nothing to measure is "not judged" (value None), never a pass.
 """
 
 from __future__ import annotations
@@ -25,11 +31,15 @@ from typing import Any
 import numpy as np
 
 from hil.judge.registry import Field, Kind, Part, Report, register
+from lcacc_ecu.core.types import Degraded
 
 Row = Mapping[str, Any]
 AUTOMATIC = frozenset({"CC", "ACC", "LCACC"})
 STEADY_MODES = frozenset({"CC", "ACC"})
 IN_LANE_CHANGE = frozenset({"intent", "steering", "crossed"})
+#: Degraded bits that change how the car drives along its lane; LD/REAR/CAMERA only forbid a
+#: lane change, so a follow stays steady while one of them flickers
+LONGITUDINAL_DEGRADED = Degraded.LO | Degraded.HOST | Degraded.DRIVER | Degraded.HOLD
 V_LOW_MPS, V_HIGH_MPS = 5.0, 20.0  # ISO 15622 speed breakpoints
 AVG_ACCEL_S, AVG_JERK_S = 2.0, 1.0  # ISO 15622 averaging windows
 SETTLE_S = 5.0  # a steady window starts this long after the last change ...
@@ -41,6 +51,9 @@ LO_ACCEL_STEADY_MPS2 = 0.1  # |a_lo| below this: Lo drives at constant speed
 LO_JUMP_M = 3.0  # gap change per row beyond the relative motion: another vehicle became Lo
 LAT_VEL_STEADY_MPS = 0.1  # lateral speed above this: a lane change (or its abort) is moving
 SWITCH_IDLE_S = 0.5  # throttle <-> brake with at most this long of neither: a direct switch
+EVENT_WINDOW_S = 10.0  # chatter over all automatic driving: events in any this long ...
+STEADY_SPAN_S = 60.0  # ... and in steady windows: events in any minute (not a rate)
+REVERSAL_SWING_MPS2 = 0.5  # an a_des reversal turns back by more than this
 FOLLOW_BELOW_SET_MPS = 1.0  # steady following: host at least this far below v_set ...
 FOLLOW_MIN_SPEED_MPS = 5.0  # ... and this fast (a THW means nothing at standstill)
 TIME_GAP_TOL_S = 0.05  # half the 0.1 s resolution of ECU_STATUS_TIME_GAP
@@ -71,33 +84,54 @@ def _round(x: float | None, nd: int = 3) -> float | None:
 
 
 # ---------------------------------------------------------------------------- ISO 15622
+ISO_FIGURES = (("decel", "decel_2s"), ("accel", "accel_2s"), ("jerk", "jerk_1s"),
+               ("decel_measured", "decel_2s_measured"), ("accel_measured", "accel_2s_measured"))
+
+
+def _trailing_2s(x: np.ndarray, ok: np.ndarray, i: int, k: int) -> float | None:
+    """Mean of ``x`` over the judged samples of the ``k`` rows up to ``i`` (None: none)."""
+    lo = max(0, i - k + 1)
+    win = x[lo:i + 1][ok[lo:i + 1]]
+    return float(win.mean()) if win.size else None
+
+
 def iso15622(rows: Sequence[Row], p: Mapping[str, Any], ctx: Any = None) -> Report:
     """Speed-dependent limits on the 2 s average of ``a_des`` (deceleration, acceleration)
     and on its 1 s jerk |a(t) - a(t - 1 s)| / 1 s, at each automatic-mode sample whose window
-    holds no takeover request. Window samples outside automatic modes are left out of the
-    average; a jerk sample needs both ends automatic."""
+    holds no takeover request; the same 2 s limits on the host's measured acceleration
+    ``a_host`` where no pedal is pressed either (what the occupants feel, whatever the
+    command). Window samples outside automatic modes are left out of the averages; a jerk
+    sample needs both ends automatic."""
     t = np.array([_f(r, "t_s") for r in rows])
     a = np.array([_f(r, "a_des_mps2") for r in rows])
+    a_host = np.array([_f(r, "a_host_mps2") for r in rows])
     v = np.array([_f(r, "v_host_mps") for r in rows])
     auto = np.array([str(r["mode"]) in AUTOMATIC for r in rows])
+    hands_off = auto & np.array([_f(r, "pedal_brake") == 0 and _f(r, "pedal_gas") == 0
+                                 for r in rows])
     take = np.array([_f(r, "takeover") != 0 for r in rows])
     dt = _dt(t)
     k_avg, k_jerk = max(1, round(AVG_ACCEL_S / dt)), max(1, round(AVG_JERK_S / dt))
-    worst = {"decel": -math.inf, "accel": -math.inf, "jerk": -math.inf}
+    names = [name for name, _ in ISO_FIGURES]
+    worst = dict.fromkeys(names, -math.inf)
     excess = dict(worst)
-    count = dict.fromkeys(worst, 0)
+    count = dict.fromkeys(names, 0)
     exempt = 0
     for i in range(len(rows)):
         if not auto[i]:
             continue
-        lo = max(0, i - k_avg + 1)
-        if take[lo:i + 1].any():
+        if take[max(0, i - k_avg + 1):i + 1].any():
             exempt += 1
             continue
-        win = a[lo:i + 1][auto[lo:i + 1]]
-        mean = float(win.mean())
-        figures = {"decel": (-mean, speed_limit(v[i], p["decel_low_mps2"], p["decel_high_mps2"])),
-                   "accel": (mean, speed_limit(v[i], p["accel_low_mps2"], p["accel_high_mps2"]))}
+        decel = speed_limit(v[i], p["decel_low_mps2"], p["decel_high_mps2"])
+        accel = speed_limit(v[i], p["accel_low_mps2"], p["accel_high_mps2"])
+        mean = _trailing_2s(a, auto, i, k_avg)
+        assert mean is not None  # row i itself is automatic
+        figures = {"decel": (-mean, decel), "accel": (mean, accel)}
+        measured = _trailing_2s(a_host, hands_off, i, k_avg) if hands_off[i] else None
+        if measured is not None:
+            figures["decel_measured"] = (-measured, decel)
+            figures["accel_measured"] = (measured, accel)
         j = i - k_jerk
         if j >= 0 and auto[j] and not take[j:i + 1].any():
             jerk = abs(a[i] - a[j]) / (t[i] - t[j])
@@ -107,17 +141,17 @@ def iso15622(rows: Sequence[Row], p: Mapping[str, Any], ctx: Any = None) -> Repo
             excess[name] = max(excess[name], value - limit)
             if value > limit + 1e-9:
                 count[name] += 1
-    parts = []
-    for name, label in (("decel", "decel_2s"), ("accel", "accel_2s"), ("jerk", "jerk_1s")):
-        judged = math.isfinite(excess[name])
-        parts.append(Part(label, count[name] == 0, excess[name] if judged else None, 0.0))
+    parts = [Part(label, count[name] == 0, excess[name] if math.isfinite(excess[name]) else None,
+                  0.0) for name, label in ISO_FIGURES]
     total = sum(count.values())
+
+    def peak(name: str) -> float | None:
+        w = worst[name]
+        return _round(max(0.0, w) if name != "jerk" else w) if math.isfinite(w) else None
+
     detail = {
-        "decel_2s_max_mps2": _round(max(0.0, worst["decel"]) if math.isfinite(worst["decel"])
-                                    else None),
-        "accel_2s_max_mps2": _round(max(0.0, worst["accel"]) if math.isfinite(worst["accel"])
-                                    else None),
-        "jerk_1s_max_mps3": _round(worst["jerk"]),
+        **{f"{label}_max_{'mps3' if name == 'jerk' else 'mps2'}": peak(name)
+           for name, label in ISO_FIGURES},
         "violations": total,
         "violations_by_limit": count,
         "exempt_takeover_samples": exempt,
@@ -132,11 +166,13 @@ def _limit(name: str, default: float, unit: str, doc: str) -> Field:
 
 register(Kind(
     "iso15622",
-    "ISO 15622:2018 following limits on the ECU's command `a_des` in CC/ACC/LCACC, each "
-    "sample against its host speed's limit (the value below 5 m/s, the value above 20 m/s, "
-    "linear between): 2 s average deceleration and acceleration, 1 s jerk abs(a(t) - "
-    "a(t - 1 s)) / 1 s; samples with a takeover request in their window are exempt. Parts "
-    "`.decel_2s`, `.accel_2s`, `.jerk_1s` (value: worst excess over the limit, <= 0 passes)",
+    "ISO 15622:2018 following limits in CC/ACC/LCACC, each sample against its host speed's "
+    "limit (the value below 5 m/s, the value above 20 m/s, linear between): on the ECU's "
+    "command `a_des` 2 s average deceleration and acceleration, 1 s jerk abs(a(t) - "
+    "a(t - 1 s)) / 1 s; on the host's measured `a_host` (no pedal pressed) the same 2 s "
+    "averages; samples with a takeover request in their window are exempt. Parts "
+    "`.decel_2s`, `.accel_2s`, `.jerk_1s`, `.decel_2s_measured`, `.accel_2s_measured` (value: "
+    "worst excess over the limit, <= 0 passes)",
     (
         _limit("decel_low_mps2", 5.0, "m/s^2", "2 s average deceleration below 5 m/s"),
         _limit("decel_high_mps2", 3.5, "m/s^2", "2 s average deceleration above 20 m/s"),
@@ -162,7 +198,8 @@ def _calm(r: Row, acc_range_m: float) -> bool:
             and _f(r, "turn_signal") == 0
             and abs(_f(r, "lat_vel_mps")) <= LAT_VEL_STEADY_MPS
             and _f(r, "takeover") == 0 and _f(r, "pedal_brake") == 0
-            and _f(r, "pedal_gas") == 0 and _f(r, "degraded") == 0
+            and _f(r, "pedal_gas") == 0
+            and int(_f(r, "degraded")) & LONGITUDINAL_DEGRADED == 0
             and (not _lo_present(r, acc_range_m)
                  or abs(_f(r, "a_lo_mps2")) <= LO_ACCEL_STEADY_MPS2))
 
@@ -217,18 +254,8 @@ def _settled_from(win: Sequence[Row], acc_range_m: float) -> int:
 
 def steady_windows(rows: Sequence[Row], acc_range_m: float) -> list[list[Row]]:
     """The steady windows of the rows (definition: module docstring)."""
-    segments: list[list[Row]] = []
-    for i, r in enumerate(rows):
-        if not _calm(r, acc_range_m):
-            segments.append([])
-            continue
-        if not segments or not segments[-1] or not _same_situation(rows[i - 1], r, acc_range_m):
-            segments.append([])
-        segments[-1].append(r)
     out = []
-    for seg in segments:
-        if not seg:
-            continue
+    for seg in _segments(rows, acc_range_m):
         start = _f(seg[0], "t_s") + SETTLE_S
         win = [r for r in seg if _f(r, "t_s") >= start - 1e-9]
         win = win[_settled_from(win, acc_range_m):]
@@ -237,19 +264,37 @@ def steady_windows(rows: Sequence[Row], acc_range_m: float) -> list[list[Row]]:
     return out
 
 
-def _span_min(win: Sequence[Row]) -> float:
-    """Duration of a window in minutes (rows stand for one step each)."""
-    t = np.array([_f(r, "t_s") for r in win])
-    return len(win) * _dt(t) / 60.0
+def most_within(times: Sequence[float], span_s: float) -> int:
+    """The largest number of events inside any interval of ``span_s`` seconds."""
+    ts = sorted(times)
+    best, j = 0, 0
+    for i, t in enumerate(ts):
+        while ts[j] < t - span_s + 1e-9:
+            j += 1
+        best = max(best, i - j + 1)
+    return best
 
 
-def direct_switches(win: Sequence[Row]) -> int:
-    """Throttle > 0 -> brake > 0 (or back) with at most ``SWITCH_IDLE_S`` of neither between,
-    on the ECU's commands as the plant received them (``throttle_deg``, ``brake_pa``)."""
+def _stretches(rows: Sequence[Row]) -> list[list[Row]]:
+    """Runs of consecutive rows of automatic driving without a pedal: what chatter is
+    counted over (a driver on a pedal commands the car himself)."""
+    out: list[list[Row]] = [[]]
+    for r in rows:
+        if str(r["mode"]) in AUTOMATIC and _f(r, "pedal_brake") == 0 and _f(r, "pedal_gas") == 0:
+            out[-1].append(r)
+        elif out[-1]:
+            out.append([])
+    return [s for s in out if s]
+
+
+def switch_times(win: Sequence[Row]) -> list[float]:
+    """Times of direct throttle > 0 -> brake > 0 switches (or back) with at most
+    ``SWITCH_IDLE_S`` of neither between, on the ECU's commands as the plant received them
+    (``throttle_deg``, ``brake_pa``)."""
     dt = _dt(np.array([_f(r, "t_s") for r in win]))
     last: str | None = None
     last_t = -math.inf
-    n = 0
+    out = []
     for r in win:
         t = _f(r, "t_s")
         now = ("throttle" if _f(r, "throttle_deg") > 0 else
@@ -257,14 +302,59 @@ def direct_switches(win: Sequence[Row]) -> int:
         if now is None:
             continue
         if last is not None and now != last and t - last_t - dt <= SWITCH_IDLE_S + 1e-6:
-            n += 1  # the rows strictly between the two commands had neither
+            out.append(t)  # the rows strictly between the two commands had neither
         last, last_t = now, t
-    return n
+    return out
+
+
+def direct_switches(win: Sequence[Row]) -> int:
+    return len(switch_times(win))
+
+
+def gear_shift_times(win: Sequence[Row]) -> list[float]:
+    return [_f(b, "t_s") for a, b in pairwise(win) if _f(a, "gear") != _f(b, "gear")]
 
 
 def gear_shifts(win: Sequence[Row]) -> int:
-    gears = [_f(r, "gear") for r in win]
-    return sum(1 for a, b in pairwise(gears) if a != b)
+    return len(gear_shift_times(win))
+
+
+def gear_reversal_times(win: Sequence[Row]) -> list[float]:
+    """Times of shifts against the previous one's direction (up after down or down after up):
+    a run of up- or downshifts is ordinary, a reversal is the gearbox turning back."""
+    out, last = [], 0
+    for a, b in pairwise(win):
+        step = _f(b, "gear") - _f(a, "gear")
+        if step:
+            direction = 1 if step > 0 else -1
+            if last and direction != last:
+                out.append(_f(b, "t_s"))
+            last = direction
+    return out
+
+
+def reversal_times(win: Sequence[Row], key: str = "a_des_mps2",
+                   swing: float = REVERSAL_SWING_MPS2) -> list[float]:
+    """Times at which ``key`` turns back by more than ``swing`` from its last extreme after
+    having moved by more than ``swing`` the other way: the turning points of a sawtooth,
+    not the ripple of a command that settles."""
+    out: list[float] = []
+    if not win:
+        return out
+    ext, direction = _f(win[0], key), 0
+    for r in win[1:]:
+        x = _f(r, key)
+        if direction >= 0 and x > ext + (swing if direction == 0 else 0.0):
+            ext, direction = x, 1
+        elif direction <= 0 and x < ext - (swing if direction == 0 else 0.0):
+            ext, direction = x, -1
+        elif direction == 1 and x < ext - swing:
+            out.append(_f(r, "t_s"))
+            ext, direction = x, -1
+        elif direction == -1 and x > ext + swing:
+            out.append(_f(r, "t_s"))
+            ext, direction = x, 1
+    return out
 
 
 def set_speed_overshoot_kmh(rows: Sequence[Row]) -> float | None:
@@ -292,56 +382,126 @@ def set_speed_overshoot_kmh(rows: Sequence[Row]) -> float | None:
     return worst
 
 
+def _chatter(rows: Sequence[Row]) -> dict[str, list[float]]:
+    """Event times over all automatic driving (each stretch counted on its own)."""
+    events: dict[str, list[float]] = {"switches": [], "gear_reversals": [], "reversals": []}
+    for s in _stretches(rows):
+        events["switches"] += switch_times(s)
+        events["gear_reversals"] += gear_reversal_times(s)
+        events["reversals"] += reversal_times(s)
+    return events
+
+
+def _segments(rows: Sequence[Row], acc_range_m: float) -> list[list[Row]]:
+    """Maximal runs of calm rows in the same situation."""
+    segments: list[list[Row]] = []
+    for i, r in enumerate(rows):
+        if not _calm(r, acc_range_m):
+            segments.append([])
+            continue
+        if not segments or not segments[-1] or not _same_situation(rows[i - 1], r, acc_range_m):
+            segments.append([])
+        segments[-1].append(r)
+    return [s for s in segments if s]
+
+
+def unsettled(rows: Sequence[Row], acc_range_m: float) -> list[tuple[float, float]]:
+    """(from, to) of each constant situation in which the host reached its reference (speed
+    error within ``SETTLED_DV_MPS``, from ``SETTLE_S`` after the change) and yet yielded no
+    steady window: it got there and did not stay, the signature of a controller that hunts.
+    A situation the host never reached (still closing, still recovering a gap) is left out."""
+    out = []
+    for seg in _segments(rows, acc_range_m):
+        if steady_windows(seg, acc_range_m):
+            continue
+        start = _f(seg[0], "t_s") + SETTLE_S
+        reached = next((_f(r, "t_s") for r in seg if _f(r, "t_s") >= start - 1e-9
+                        and abs(_speed_error(r, acc_range_m)) <= SETTLED_DV_MPS), None)
+        if reached is not None:
+            out.append((reached, _f(seg[-1], "t_s")))
+    return out
+
+
 def comfort(rows: Sequence[Row], p: Mapping[str, Any], ctx: Any) -> Report:
-    wins = steady_windows(rows, ctx.params.modes.acc_range_m)
-    minutes = sum(_span_min(w) for w in wins)
+    acc_range = ctx.params.modes.acc_range_m
+    wins = steady_windows(rows, acc_range)
+    steady_s = sum(len(w) * _dt(np.array([_f(r, "t_s") for r in w])) for w in wins)
     overshoot = set_speed_overshoot_kmh(rows)
+    driving = _stretches(rows)
+    events = _chatter(rows)
+
+    def most(key: str) -> int | None:
+        return most_within(events[key], EVENT_WINDOW_S) if driving else None
+
     if wins:
-        switches = sum(direct_switches(w) for w in wins) / minutes
-        shifts = sum(gear_shifts(w) for w in wins) / minutes
+        switches = most_within([t for w in wins for t in switch_times(w)], STEADY_SPAN_S)
+        shifts = most_within([t for w in wins for t in gear_shift_times(w)], STEADY_SPAN_S)
         std = max(float(np.std([_f(r, "a_des_mps2") for r in w])) for w in wins)
     else:
         switches = shifts = std = None
+    hunting = unsettled(rows, acc_range)
+    longest = max((b - a for a, b in hunting), default=0.0) if driving else None
 
     def part(name: str, value: float | None, limit: float) -> Part:
         return Part(name, value is None or value <= limit + 1e-9, value, limit)
 
     parts = [
+        part("throttle_brake_switches_10s", most("switches"), p["switches_per_10s"]),
+        part("gear_reversals_10s", most("gear_reversals"), p["gear_reversals_per_10s"]),
+        part("a_des_reversals_10s", most("reversals"), p["a_des_reversals_per_10s"]),
+        part("unsettled_s", longest, p["unsettled_s"]),
         part("throttle_brake_switches_per_min", switches, p["switches_per_min"]),
         part("gear_shifts_per_min", shifts, p["gear_shifts_per_min"]),
         part("a_des_std_steady_mps2", std, p["a_des_std_mps2"]),
         part("set_speed_overshoot_kmh", overshoot, p["overshoot_kmh"]),
     ]
     detail: dict[str, Any] = {
-        "throttle_brake_switches_per_min": _round(switches),
-        "gear_shifts_per_min": _round(shifts),
-        "a_des_std_steady_mps2": _round(std, 4),
-        "set_speed_overshoot_kmh": _round(overshoot),
+        **{x.part: _round(x.value, 4) for x in parts},
+        "throttle_brake_switches": len(events["switches"]),
+        "gear_reversals": len(events["gear_reversals"]),
+        "a_des_reversals": len(events["reversals"]),
+        "unsettled": [[_round(a), _round(b)] for a, b in hunting],
         "steady_windows": [[_round(_f(w[0], "t_s")), _round(_f(w[-1], "t_s"))] for w in wins],
-        "steady_s": _round(minutes * 60.0),
+        "steady_s": _round(steady_s),
         "passed": all(x.passed for x in parts),
     }
     if not wins:
-        detail["note"] = "no steady window: the steady parts are null and pass unjudged"
+        detail["note"] = "no steady window: the steady parts are not judged"
     return Report(parts, detail)
+
+
+def _per(name: str, default: float, unit: str, doc: str) -> Field:
+    return Field(name, "number", doc, default=default, unit=unit, ge=0.0, tighten="le")
 
 
 register(Kind(
     "comfort",
-    "in steady windows (constant situation for >= 5 s, from 5 s after the last change; "
-    "docs below): direct throttle<->brake switches per minute, gear shifts per minute, the "
-    "standard deviation of `a_des` (worst window); over the run in CC/ACC/LCACC: set-speed "
-    "overshoot after reaching v_set from below. Without a steady window the steady parts are "
-    "null and pass",
+    "over all automatic driving (CC/ACC/LCACC, no pedal): the most direct throttle<->brake "
+    "switches, gear reversals (a shift against the previous one's direction) and `a_des` "
+    "reversals (turning back by > 0.5 m/s^2 after moving > 0.5 m/s^2) in any 10 s "
+    "(`.throttle_brake_switches_10s`, `.gear_reversals_10s`, `.a_des_reversals_10s`); the "
+    "longest constant situation in which the host reached its reference speed and yet never "
+    "settled into a steady window (`.unsettled_s`, s); in steady windows (constant situation, "
+    "from 5 s after the last change and the host settled, >= 5 s; docs below): the most "
+    "direct switches and gear shifts in any 60 s and the worst window's standard deviation of "
+    "`a_des`; over the run: set-speed overshoot after reaching v_set from below. Without a "
+    "steady window the steady parts are not judged",
     (
-        Field("switches_per_min", "number", "direct throttle<->brake switches", default=0.0,
-              unit="1/min", ge=0.0, tighten="le"),
-        Field("gear_shifts_per_min", "number", "gear changes", default=2.0, unit="1/min",
-              ge=0.0, tighten="le"),
-        Field("a_des_std_mps2", "number", "std of the command in a steady window",
-              default=0.05, unit="m/s^2", ge=0.0, tighten="le"),
-        Field("overshoot_kmh", "number", "host speed above v_set after reaching it",
-              default=2.0, unit="km/h", ge=0.0, tighten="le"),
+        _per("switches_per_10s", 4.0, "1/10 s",
+             "direct throttle<->brake switches in any 10 s of automatic driving (two "
+             "brake-and-release cycles)"),
+        _per("gear_reversals_per_10s", 4.0, "1/10 s",
+             "gear reversals in any 10 s of automatic driving"),
+        _per("a_des_reversals_per_10s", 6.0, "1/10 s",
+             "a_des reversals in any 10 s of automatic driving (a sawtooth faster than "
+             "one period in 3.3 s)"),
+        _per("unsettled_s", 10.0, "s", "time at the reference without settling"),
+        _per("switches_per_min", 0.0, "1/60 s", "direct throttle<->brake switches in any "
+             "60 s of steady windows"),
+        _per("gear_shifts_per_min", 2.0, "1/60 s", "gear changes in any 60 s of steady "
+             "windows"),
+        _per("a_des_std_mps2", 0.05, "m/s^2", "std of the command in a steady window"),
+        _per("overshoot_kmh", 2.0, "km/h", "host speed above v_set after reaching it"),
     ),
     comfort, default=True,
 ))
@@ -409,7 +569,7 @@ def time_gap(rows: Sequence[Row], p: Mapping[str, Any], ctx: Any) -> Report:
         "passed": all(x.passed for x in parts),
     }
     if worst is None:
-        detail["note"] = "no steady following window: steady_actual is null and passes unjudged"
+        detail["note"] = "no steady following window: steady_actual is not judged"
     return Report(parts, detail)
 
 
@@ -422,7 +582,7 @@ register(Kind(
     "each steady following window (ACC, Lo in range, host >= 1 m/s below v_set and >= 5 m/s), "
     "is within "
     "`tol_rel` of the effective gap (part `.steady_actual`, value: worst relative error; "
-    "null and passing without such a window)",
+    "not judged without such a window)",
     (Field("tol_rel", "number", "relative tolerance of the steady THW", default=0.10,
            gt=0.0, tighten="le"),),
     time_gap, default=True,
@@ -442,7 +602,7 @@ def no_fault_mode(rows: Sequence[Row], p: Mapping[str, Any], ctx: Any = None) ->
     n = sum(1 for r in rows if str(r["mode"]) == "FAULT")
     fault_s = round(n * dt, 3)
     if p.get("expected"):
-        return True, fault_s, None  # reported, not judged: the scenario injects faults
+        return True, fault_s, None, False  # reported, not judged: the scenario injects faults
     return fault_s <= p["max_s"] + 1e-9, fault_s, p["max_s"]
 
 

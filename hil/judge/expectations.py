@@ -5,7 +5,8 @@ trace) and ``mode``/``lc_phase`` as strings. Each kind is registered once
 (:mod:`hil.judge.registry`): this module holds the situational kinds, :mod:`hil.judge.drive`
 the product kinds judged on every run (ISO 15622, comfort, time gap). Each check returns the
 measured ``value`` and the ``limit`` it was held against, so a summary shows by how much a run
-passed or failed. A check over an empty window fails (nothing was shown).
+passed or failed. A check over an empty window fails (nothing was shown); a check that passes
+without a measured value (the role never existed) is reported as not judged, never as a pass.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from hil.judge.registry import (
     ParamProblem,
     Report,
     register,
+    was_judged,
 )
 from lcacc_ecu.can.contract import ECU_CONSUMED, FaultKind
 from lcacc_ecu.core.params import Params
@@ -439,10 +441,12 @@ def judge(expectations: Sequence[Expectation], rows: Sequence[Row],
         if isinstance(out, Report):
             blocks.setdefault(e.kind, out.detail)
             results += [CheckResult(f"{e.name}.{p.part}", bool(p.passed), _num(p.value),
-                                    _num(p.limit)) for p in out.parts]
+                                    _num(p.limit), p.judged and was_judged(p.passed, p.value))
+                        for p in out.parts]
             continue
-        passed, value, limit = out
-        results.append(CheckResult(e.name, bool(passed), _num(value), _num(limit)))
+        passed, value, limit, *judged = out  # a fourth item: judged, said by the check
+        results.append(CheckResult(e.name, bool(passed), _num(value), _num(limit),
+                                   judged[0] if judged else was_judged(passed, value)))
     return results, blocks
 
 

@@ -129,22 +129,33 @@ class OptOut:
 
 @dataclass
 class CheckResult:
-    """Outcome of one expectation (or one part of a multi-part kind: ``name.part``)."""
+    """Outcome of one expectation (or one part of a multi-part kind: ``name.part``).
+
+    ``judged`` False: the check found nothing to measure (the role never existed, no steady
+    window). It does not fail the run, and it is reported as "not judged", never as a pass.
+    """
 
     name: str
     passed: bool
     value: float | None
     limit: float | None
+    judged: bool = True
 
 
 @dataclass
 class Part:
-    """One judged figure of a multi-part kind."""
+    """One figure of a multi-part kind (``judged`` as in :class:`CheckResult`)."""
 
     part: str
     passed: bool
     value: float | None
     limit: float | None
+    judged: bool = True
+
+
+def was_judged(passed: bool, value: float | None) -> bool:
+    """A check that passed without a measured value judged nothing."""
+    return not (passed and value is None)
 
 
 @dataclass

@@ -39,6 +39,14 @@ def test_s1_changes_lane_under_lcacc_and_hands_over_to_acc(run_scenario):
     # never throttle and brake at once, as the plant received them
     assert not any(float(r["throttle_deg"]) > 0 and float(r["brake_pa"]) > 0 for r in rows)
     assert proc.returncode == (0 if s["passed"] else 1)
+    # s1 changes lane 4 s in and recovers its gap to the end: no steady window, so the steady
+    # parts say they judged nothing instead of passing; the chatter over all driving is judged
+    checks = {c["name"]: c for c in s["checks"]}
+    assert s["comfort"]["steady_windows"] == []
+    assert not checks["comfort.a_des_std_steady_mps2"]["judged"]
+    assert "NOT JUDGED comfort.a_des_std_steady_mps2: None" in proc.stdout
+    assert checks["comfort.throttle_brake_switches_10s"]["judged"]
+    assert "PASS comfort.throttle_brake_switches_10s" in proc.stdout
 
 
 def test_s1_lockstep_trace_is_bit_identical_across_runs(cli, run_scenario, tmp_path):

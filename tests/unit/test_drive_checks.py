@@ -79,7 +79,8 @@ def test_iso_counts_violations_and_exempts_a_takeover_window() -> None:
     _, blocks = judge([Expectation("iso15622", "iso15622", KINDS["iso15622"].defaults())],
                       data, P)
     b = blocks["iso15622"]
-    assert b["violations_by_limit"] == {"decel": 60, "accel": 0, "jerk": 0}
+    assert b["violations_by_limit"] == {"decel": 60, "accel": 0, "jerk": 0,
+                                        "decel_measured": 0, "accel_measured": 0}
     assert b["decel_2s_max_mps2"] == 4.0 and b["jerk_1s_max_mps3"] == 0.0 and not b["passed"]
     # a takeover request at t = 0 exempts every sample whose 2 s window holds it: t < 2 s;
     # the 20 samples from 2.0 to 2.95 s still count
@@ -88,9 +89,24 @@ def test_iso_counts_violations_and_exempts_a_takeover_window() -> None:
                       rows(60, v_host_mps=25.0, a_des_mps2=-4.0, takeover=take), P)
     assert blocks["iso15622"]["violations"] == 20
     assert blocks["iso15622"]["exempt_takeover_samples"] == 40
-    # outside automatic modes nothing is judged
-    r = parts("iso15622", rows(60, v_host_mps=25.0, a_des_mps2=-4.0, mode="OFF"))
-    assert r["decel_2s"].passed and r["decel_2s"].value is None
+    # outside automatic modes nothing is judged, and it says so
+    off = evaluate([Expectation("iso15622", "iso15622", KINDS["iso15622"].defaults())],
+                   rows(60, v_host_mps=25.0, a_des_mps2=-4.0, mode="OFF"), P)
+    assert all(r.passed and r.value is None and not r.judged for r in off)
+
+
+def test_iso_judges_the_measured_deceleration_not_only_the_command() -> None:
+    # a gentle command (-1 m/s^2) but the car decelerates at 4 m/s^2 at 25 m/s (limit 3.5):
+    # the command passes, the measured 2 s average fails by 0.5
+    data = rows(60, v_host_mps=25.0, a_des_mps2=-1.0, a_host_mps2=-4.0)
+    r = parts("iso15622", data)
+    assert r["decel_2s"].passed and r["decel_2s"].value == pytest.approx(-2.5)
+    assert not r["decel_2s_measured"].passed
+    assert r["decel_2s_measured"].value == pytest.approx(0.5)
+    assert r["accel_2s_measured"].passed
+    # the driver on the brake pedal: his deceleration, not the ACC's: not judged
+    pedal = parts("iso15622", rows(60, v_host_mps=25.0, a_host_mps2=-4.0, pedal_brake=1.0))
+    assert pedal["decel_2s_measured"].value is None and not pedal["decel_2s_measured"].judged
 
 
 # ---------------------------------------------------------------------------- comfort
@@ -142,24 +158,96 @@ def test_steady_windows_wait_for_the_host_to_settle() -> None:
     assert len(wins) == 1 and wins[0][0]["t_s"] == pytest.approx(5.0)
 
 
-def test_comfort_reports_switches_and_std_in_steady_windows() -> None:
-    # 12 s at 0.1 s, steady from 5 s; throttle -> brake once at 8 s: 1 switch in 7 s x 60
+def test_comfort_counts_steady_switches_in_any_minute_not_as_a_rate() -> None:
+    # 12 s at 0.1 s, steady from 5 s; throttle -> brake once at 8 s: one switch in a minute
+    # (the old per-minute rate of a 7 s window made that 8.6 a minute)
     throttle = [5.0 if i < 80 else 0.0 for i in range(120)]
     brake = [0.0 if i < 80 else 1e4 for i in range(120)]
     a_des = [0.1 if i % 2 else -0.1 for i in range(120)]  # std 0.1 everywhere
     r = parts("comfort", rows(120, dt=0.1, throttle_deg=throttle, brake_pa=brake,
                               a_des_mps2=a_des, v_host_mps=20.0, set_speed_mps=20.0))
-    assert r["throttle_brake_switches_per_min"].value == pytest.approx(60.0 / 7.0)
-    assert not r["throttle_brake_switches_per_min"].passed
+    assert r["throttle_brake_switches_per_min"].value == 1.0
+    assert not r["throttle_brake_switches_per_min"].passed  # none accepted while steady
+    assert r["throttle_brake_switches_10s"].value == 1.0
+    assert r["throttle_brake_switches_10s"].passed
     assert r["a_des_std_steady_mps2"].value == pytest.approx(0.1)
-    assert r["gear_shifts_per_min"].value == 0.0 and r["gear_shifts_per_min"].passed
+    # one ordinary gear shift in a short steady window is one shift, not "9 a minute"
+    gear = [6.0 if i < 100 else 5.0 for i in range(120)]
+    r = parts("comfort", rows(120, dt=0.1, gear=gear, v_host_mps=20.0, set_speed_mps=20.0))
+    assert r["gear_shifts_per_min"].value == 1.0 and r["gear_shifts_per_min"].passed
 
 
-def test_comfort_without_a_steady_window_reports_null_and_passes() -> None:
+def test_comfort_without_a_steady_window_says_not_judged() -> None:
     data = rows(120, dt=0.1, mode="ACC", takeover=1.0)
-    _, blocks = judge([Expectation("comfort", "comfort", KINDS["comfort"].defaults())], data, P)
+    res, blocks = judge([Expectation("comfort", "comfort", KINDS["comfort"].defaults())],
+                        data, P)
     b = blocks["comfort"]
-    assert b["a_des_std_steady_mps2"] is None and b["passed"] and "no steady window" in b["note"]
+    assert b["a_des_std_steady_mps2"] is None and b["passed"] and "not judged" in b["note"]
+    judged = {r.name.split(".", 1)[1]: r.judged for r in res}
+    assert not judged["a_des_std_steady_mps2"] and not judged["gear_shifts_per_min"]
+    # the chatter over all automatic driving is judged all the same
+    assert judged["throttle_brake_switches_10s"] and judged["unsettled_s"]
+
+
+def test_reversals_are_turning_points_beyond_the_swing() -> None:
+    # 0 -> 1.0 (up by > 0.5), 0.6 (0.4 back: not yet), 0.3 (0.7 back: a reversal at 3 s),
+    # 0.2, 0.6 (0.4 up: not), 0.8 (0.6 up: a reversal at 6 s), 0.5 (0.3: not); a ripple of 0.3
+    # never counts
+    a = [0.0, 1.0, 0.6, 0.3, 0.2, 0.6, 0.8, 0.5, 0.8]
+    assert drive.reversal_times(rows(9, dt=1.0, a_des_mps2=a)) == [3.0, 6.0]
+    assert drive.reversal_times(rows(9, dt=1.0, a_des_mps2=[0.0, 0.3] * 4 + [0.0])) == []
+    assert drive.most_within([0.0, 1.0, 9.9, 10.5, 30.0], 10.0) == 3
+
+
+def test_a_sawing_controller_fails_over_all_automatic_driving() -> None:
+    # the follow/cruise limit cycle: a_des -1.0 <-> +1.8 and throttle <-> brake every 0.3 s
+    # (34 switches from 0.3 to 10.2 s),
+    # a gear hunting 5 <-> 6, while closing from far (never a steady window to hide in)
+    period = 12  # rows of 0.05 s
+    saw = [(1.8 if (i // (period // 2)) % 2 else -1.0) for i in range(400)]
+    data = rows(400, mode="ACC", gap_lo_m=lambda t: 150.0 - 2.0 * t, v_lo_mps=20.0,
+                a_lo_mps2=0.0, v_host_mps=22.0, a_des_mps2=saw,
+                throttle_deg=[10.0 if a > 0 else 0.0 for a in saw],
+                brake_pa=[0.0 if a > 0 else 2e4 for a in saw],
+                gear=[6.0 if a > 0 else 5.0 for a in saw])
+    r = parts("comfort", data)
+    assert r["throttle_brake_switches_10s"].value == 34.0
+    assert not r["throttle_brake_switches_10s"].passed
+    assert not r["gear_reversals_10s"].passed and not r["a_des_reversals_10s"].passed
+    assert r["a_des_std_steady_mps2"].value is None  # no steady window: not judged
+    # a smooth approach of the same length passes every chatter part
+    calm = parts("comfort", rows(400, mode="ACC", gap_lo_m=lambda t: 150.0 - 2.0 * t,
+                                 v_lo_mps=20.0, a_lo_mps2=0.0, v_host_mps=22.0))
+    assert all(calm[k].passed and calm[k].value == 0.0
+               for k in ("throttle_brake_switches_10s", "gear_reversals_10s",
+                         "a_des_reversals_10s"))
+
+
+def test_a_host_that_reaches_its_set_speed_and_hunts_fails_unsettled() -> None:
+    # CC at v_set 36 m/s, the host hunting 31 <-> 36 m/s (130 <-> 111 km/h, 4 s period): its
+    # 2 s mean error never comes within 0.5 m/s (-2.5 + 2.5 x 2/pi at best), yet it is within
+    # 0.5 m/s of v_set (cos >= 0.8, 0.41 s either side of each peak) first at 7.6 s
+    hunt = lambda t: 33.5 + 2.5 * math.cos(2 * math.pi * t / 4.0)  # noqa: E731
+    data = rows(600, dt=0.05, v_host_mps=hunt, set_speed_mps=36.0)
+    r = parts("comfort", data)
+    assert r["unsettled_s"].value == pytest.approx(29.95 - 7.6)
+    assert not r["unsettled_s"].passed
+    _, blocks = judge([Expectation("comfort", "comfort", KINDS["comfort"].defaults())], data, P)
+    assert blocks["comfort"]["unsettled"] == [[7.6, 29.95]]
+    # a host still closing in (never at its reference) is not hunting
+    slow = parts("comfort", rows(600, dt=0.05, v_host_mps=30.0, set_speed_mps=36.0))
+    assert slow["unsettled_s"].value == 0.0 and slow["unsettled_s"].passed
+
+
+def test_a_flickering_lane_change_flag_keeps_the_follow_steady() -> None:
+    # LD/REAR lost for one cycle (a radar dropout) only forbid a lane change: the follow stays
+    # one steady window; a lost Lo changes the driving and cuts it
+    flicker = [2.0 if i in (100, 200) else 0.0 for i in range(300)]
+    assert len(drive.steady_windows(rows(300, dt=0.1, v_host_mps=25.0, degraded=flicker),
+                                    120.0)) == 1
+    lost = [1.0 if i in (100, 200) else 0.0 for i in range(300)]
+    # (10 s pieces, each < 5 s once 5 s from its start have passed)
+    assert drive.steady_windows(rows(300, dt=0.1, v_host_mps=25.0, degraded=lost), 120.0) == []
 
 
 def test_overshoot_counts_from_below_not_coming_down_from_above() -> None:
