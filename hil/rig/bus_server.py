@@ -24,21 +24,32 @@ trusts nobody by default. Compared with python-can-remote's own handler:
 - the client's bus configuration is ignored except ``can_filters`` and
   ``receive_own_messages`` (which only shape what that client receives): a client cannot
   reconfigure the server's bus;
-- at most ``max_clients`` clients at once (503 beyond).
+- at most ``max_clients`` clients at once (503 beyond);
+- bounded resources per connection, so no client can exhaust the launcher's memory or threads
+  (issue 25): at most ``MAX_PENDING`` connections still in their HTTP request, each given
+  ``HANDSHAKE_TIMEOUT_S`` for the whole request and for its bus request (a slow-loris is cut,
+  not served one byte at a time); a websocket message announcing more than
+  ``MAX_MESSAGE_BYTES`` is refused from its header, before anything is allocated; a client
+  that stops reading is dropped once a send has waited ``SEND_TIMEOUT_S``, so its backlog
+  never grows without bound (the kernel's own send buffer is bounded by ``tcp_wmem``; capping
+  it lower, at 256 KiB, starved the ECU's relay under a 20k frames/s flood into FAULT).
 
 The python-can ``remote`` interface is unchanged for clients: ``channel`` is the full URL.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hmac
 import itertools
 import json
 import logging
 import os
 import secrets
+import socket
 import struct
 import threading
+import time
 from pathlib import Path
 from types import TracebackType
 from typing import Any
@@ -46,14 +57,19 @@ from typing import Any
 import can
 import can_remote
 from can_remote.server import ClientRequestHandler, RemoteServerProtocol
-from can_remote.websocket import WebsocketClosed
+from can_remote.websocket import WebSocket, WebsocketClosed
 
 _counter = itertools.count()
 log = logging.getLogger(__name__)
 
 TOKEN_BYTES = 24  # 192 bits of secrets.token_urlsafe: a URL nobody guesses
 MAX_CLIENTS = 8  # ECU, plant, a monitor, an injector or two, with room; not a flood of sockets
-HANDSHAKE_TIMEOUT_S = 5.0  # the HTTP request of a connection must arrive within this
+HANDSHAKE_TIMEOUT_S = 5.0  # the HTTP request, and then the bus request, within this each
+MAX_PENDING = 16  # connections still in their HTTP request at once (a slow-loris's ceiling)
+#: The largest websocket message a client may send: a CAN FD frame as JSON is ~400 bytes and
+#: the bus request ~200; the header of a bigger one is refused before any allocation.
+MAX_MESSAGE_BYTES = 4096
+SEND_TIMEOUT_S = 5.0  # a client that has not taken a frame for this long is dropped
 URL_FILE = "bus.url"  # in the run folder, mode 0600
 #: What a client may ask of its own server-side bus: its receive filters and own-frame echo.
 _CLIENT_CONFIG_ALLOWED = frozenset({"receive_own_messages", "can_filters"})
@@ -81,6 +97,31 @@ def frame_problem(msg: can.Message) -> str | None:
     return None
 
 
+class _Oversize(WebsocketClosed):
+    """A client announced a websocket message larger than ``MAX_MESSAGE_BYTES``."""
+
+
+class _BoundedWebSocket(WebSocket):
+    """python-can-remote's websocket with a size limit read from each frame's header (the
+    stock one allocated whatever length a header announced: four 256 MiB headers, +1 GB)."""
+
+    def read_frame(self) -> tuple[int, bytearray]:
+        b1, b2 = self._read_exactly(2)
+        length = b2 & 0x7F
+        if length == 126:
+            (length,) = struct.unpack(">H", self._read_exactly(2))
+        elif length == 127:
+            (length,) = struct.unpack(">Q", self._read_exactly(8))
+        if length > MAX_MESSAGE_BYTES:
+            raise _Oversize(1009, f"message of {length} bytes (at most {MAX_MESSAGE_BYTES})")
+        mask = self._read_exactly(4) if b2 & 0x80 else None
+        data = self._read_exactly(length)
+        if mask is not None:
+            for i, b in enumerate(data):
+                data[i] = b ^ mask[i % 4]
+        return b1 & 0xF, data
+
+
 class _GuardedProtocol(RemoteServerProtocol):
     """The server side of one client: frames only; periodic tasks are refused."""
 
@@ -104,7 +145,15 @@ class _GuardedProtocol(RemoteServerProtocol):
         while self.running:
             try:
                 event = self.recv()
+            except _Oversize as exc:
+                self.server_stats["refused_oversize"] += 1
+                log.warning("bus client dropped: %s", exc.reason)
+                break
             except WebsocketClosed:
+                break
+            except OSError:  # a frame begun and not finished within SEND_TIMEOUT_S, or reset
+                self.server_stats["timed_out"] += 1
+                log.warning("bus client dropped: a message stalled half-sent")
                 break
             if event is None:
                 continue
@@ -138,10 +187,21 @@ class _GuardedProtocol(RemoteServerProtocol):
             except _FRAME_ERRORS:
                 self.server_stats["unsendable_frames"] += 1
                 log.warning("bus relay dropped a frame it cannot encode: %r", msg)
+            except TimeoutError:  # it stopped reading: drop it, its backlog with it
+                self.server_stats["dropped_slow"] += 1
+                log.warning("bus client dropped: it took no frame for %.0f s", SEND_TIMEOUT_S)
+                self.running = False
             except (OSError, WebsocketClosed):  # the client went away: its relay ends quietly
                 log.debug("bus client gone while relaying", exc_info=True)
                 self.running = False
         self.bus.shutdown()
+        _hang_up(self._ws.socket)  # wakes the receive side, which waits on the socket
+
+
+def _hang_up(sock: Any) -> None:
+    """End both directions of a connection (a thread waiting on it sees end of file)."""
+    with contextlib.suppress(OSError):
+        sock.shutdown(socket.SHUT_RDWR)
 
 
 class _HardenedHandler(ClientRequestHandler):
@@ -170,7 +230,10 @@ class _HardenedHandler(ClientRequestHandler):
             return self._deny(400)
         if not self.server.admit():
             return self._deny(503)
-        self.request.settimeout(None)  # the websocket waits with select; no read timeout
+        self.server.promoted(self.request)  # out of the handshake: its deadline no longer applies
+        # the websocket waits with select; the timeout bounds one message's reading once it
+        # has begun and each send (a client that stopped reading), never the waiting
+        self.request.settimeout(SEND_TIMEOUT_S)
         try:
             self.start_websocket()
         finally:
@@ -185,7 +248,7 @@ class _HardenedHandler(ClientRequestHandler):
         self._deny(404)
 
     def start_websocket(self) -> None:
-        from can_remote.websocket import WebSocket, get_accept_key
+        from can_remote.websocket import get_accept_key
 
         self.send_response(101)
         self.send_header("Upgrade", "WebSocket")
@@ -196,7 +259,7 @@ class _HardenedHandler(ClientRequestHandler):
         chosen = "can.binary+json.v1" if "can.binary+json.v1" in offered else "can.json.v1"
         self.send_header("Sec-WebSocket-Protocol", chosen)
         self.end_headers()
-        websocket = WebSocket(None, chosen, sock=self.request)
+        websocket = _BoundedWebSocket(None, chosen, sock=self.request)
         protocol = _make_protocol(self.server, websocket)
         if protocol is None:
             return
@@ -210,7 +273,11 @@ class _HardenedHandler(ClientRequestHandler):
 def _make_protocol(server: _HardenedServer, websocket: Any) -> _GuardedProtocol | None:
     """The protocol with the server's own bus config; the client may only ask for its own
     frames back. None (connection closed) when the client's first event is no bus request."""
-    original = websocket.read
+    original, original_wait = websocket.read, websocket.wait
+
+    def wait_first(timeout: float | None = None) -> bool:  # the bus request comes in time
+        websocket.wait = original_wait
+        return bool(original_wait(HANDSHAKE_TIMEOUT_S if timeout is None else timeout))
 
     def read_first() -> Any:  # filter the bus_request's config before the protocol sees it
         websocket.read = original
@@ -224,13 +291,17 @@ def _make_protocol(server: _HardenedServer, websocket: Any) -> _GuardedProtocol 
         except Exception:
             return data
 
-    websocket.read = read_first
+    websocket.read, websocket.wait = read_first, wait_first
     try:
         return server.protocol_class(server.config, websocket)
+    except _Oversize:
+        server.stats["refused_oversize"] += 1
+        log.warning("bus client dropped: an oversized bus request")
     except Exception:
-        log.debug("bus client sent no valid bus request", exc_info=True)
-        websocket.close()
-        return None
+        server.stats["refused_handshake"] += 1
+        log.debug("bus client sent no valid bus request in time", exc_info=True)
+    _hang_up(websocket.socket)
+    return None
 
 
 class _HardenedServer(can_remote.RemoteServer):
@@ -244,10 +315,50 @@ class _HardenedServer(can_remote.RemoteServer):
         self._admitted = 0
         self._lock = threading.Lock()
         self.stats = {"refused_http": 0, "refused_events": 0, "refused_full": 0,
-                      "refused_frames": 0, "unsendable_frames": 0, "clients": 0}
+                      "refused_frames": 0, "unsendable_frames": 0, "clients": 0,
+                      "refused_pending": 0, "refused_handshake": 0, "refused_oversize": 0,
+                      "timed_out": 0, "dropped_slow": 0}
+        self._pending: dict[Any, float] = {}  # socket -> deadline of its HTTP request
         self.protocol_class = type("_Protocol", (_GuardedProtocol,), {"server_stats": self.stats})
         super().__init__(host, port, **config)
         self.RequestHandlerClass = _HardenedHandler
+
+    def process_request(self, request: Any, client_address: Any) -> None:
+        """A new connection: refused at once beyond ``MAX_PENDING`` still in their request,
+        else served in a thread with a deadline for the whole request (:meth:`reap`)."""
+        with self._lock:
+            self._reap_locked()
+            full = len(self._pending) >= MAX_PENDING
+            if full:
+                self.stats["refused_pending"] += 1
+            else:
+                self._pending[request] = time.monotonic() + HANDSHAKE_TIMEOUT_S
+        if full:
+            self.shutdown_request(request)
+            return
+        super().process_request(request, client_address)
+
+    def promoted(self, request: Any) -> None:
+        with self._lock:
+            self._pending.pop(request, None)
+
+    def shutdown_request(self, request: Any) -> None:
+        self.promoted(request)
+        super().shutdown_request(request)
+
+    def service_actions(self) -> None:  # serve_forever calls it every poll interval
+        with self._lock:
+            self._reap_locked()
+
+    def _reap_locked(self) -> None:
+        """Hang up on connections whose HTTP request is past its deadline: a per-read timeout
+        alone lets a slow-loris hold a thread with one byte every few seconds."""
+        now = time.monotonic()
+        for sock, deadline in list(self._pending.items()):
+            if now > deadline:
+                del self._pending[sock]
+                self.stats["timed_out"] += 1
+                _hang_up(sock)
 
     def admit(self) -> bool:
         with self._lock:

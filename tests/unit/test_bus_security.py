@@ -288,3 +288,139 @@ def test_frame_problem_is_python_cans_own_check() -> None:
     assert "2^11" in frame_problem(can.Message(arbitration_id=0x800, is_extended_id=False))
     assert frame_problem(can.Message(arbitration_id=1, data=bytes(9),
                                      is_extended_id=False)) is not None
+
+
+# ---------------------------------------------------------------------------- resource limits
+def _until(pred, limit_s: float = 20.0) -> bool:
+    """Poll ``pred`` until it holds (a hang guard, not a timing assertion)."""
+    import time
+
+    end = time.monotonic() + limit_s
+    while time.monotonic() < end:
+        if pred():
+            return True
+        time.sleep(0.02)
+    return pred()
+
+
+def _frame(payload: bytes, opcode: int = 0x1) -> bytes:
+    """An unmasked websocket frame (the server accepts both)."""
+    import struct
+
+    n = len(payload)
+    head = bytes([0x80 | opcode])
+    head += bytes([n]) if n < 126 else bytes([126]) + struct.pack(">H", n)
+    return head + payload
+
+
+def _raw_client(eb: EmbeddedBus, bus_request: bool = True, rcvbuf: int | None = None):
+    """A websocket client on a plain socket: upgraded, and with ``bus_request`` joined."""
+    import json
+    import socket
+
+    sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    if rcvbuf is not None:  # before connecting: the window is negotiated with it
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf)
+    sock.settimeout(10)
+    sock.connect(("127.0.0.1", eb.port))
+    path = eb.url.split(str(eb.port), 1)[1]
+    sock.sendall((f"GET {path} HTTP/1.1\r\nHost: x\r\nUpgrade: websocket\r\n"
+                  "Connection: Upgrade\r\nSec-WebSocket-Key: dGhlIHNhbXBsZQ==\r\n"
+                  "Sec-WebSocket-Protocol: can.json.v1\r\n\r\n").encode())
+    head = b""
+    while b"\r\n\r\n" not in head:
+        head += sock.recv(1)
+    assert head.startswith(b"HTTP/1.0 101") or head.startswith(b"HTTP/1.1 101"), head
+    if bus_request:
+        req = {"type": "bus_request", "payload": {"config": {}}}
+        sock.sendall(_frame(json.dumps(req).encode()))
+    return sock
+
+
+def _closed_by_server(sock) -> bool:
+    """Read until the server hangs up (True) or the hang guard's timeout (False)."""
+    try:
+        while sock.recv(65536):
+            pass
+    except TimeoutError:
+        return False
+    except OSError:
+        return True
+    return True
+
+
+def test_a_message_header_announcing_256_mib_is_refused_before_any_allocation() -> None:
+    import struct
+
+    with EmbeddedBus() as eb:
+        for joined in (False, True):  # as the bus request, and later in the session
+            sock = _raw_client(eb, bus_request=joined)
+            sock.sendall(bytes([0x82, 0x80 | 127]) + struct.pack(">Q", 256 << 20) + bytes(4))
+            assert _closed_by_server(sock)
+            sock.close()
+        assert _until(lambda: eb.stats["refused_oversize"] == 2), eb.stats
+        bus = can.Bus(interface="remote", channel=eb.url)  # the server serves on
+        bus.shutdown()
+
+
+def test_a_client_that_stops_reading_is_dropped_and_the_bus_goes_on(monkeypatch) -> None:
+
+    from hil.rig import bus_server as server
+
+    monkeypatch.setattr(server, "SEND_TIMEOUT_S", 0.5)
+    with EmbeddedBus() as eb:
+        deaf = _raw_client(eb, rcvbuf=4096)  # and it never reads again
+        sender = can.Bus(interface="remote", channel=eb.url)
+        listener = can.Bus(interface="remote", channel=eb.url)
+        try:
+            frame = can.Message(arbitration_id=0x130, data=bytes(8), is_extended_id=False)
+
+            def flooded() -> bool:  # ~30 KB as JSON a round: far beyond both buffers
+                for _ in range(200):
+                    sender.send(frame)
+                while listener.recv(0) is not None:
+                    pass
+                return eb.stats["dropped_slow"] == 1
+
+            assert _until(flooded, 30.0), eb.stats
+            sender.send(can.Message(arbitration_id=0x131, data=bytes(8), is_extended_id=False))
+            assert _until(lambda: (m := listener.recv(0.1)) is not None
+                          and m.arbitration_id == 0x131)
+        finally:
+            sender.shutdown()
+            listener.shutdown()
+            deaf.close()
+
+
+def test_an_upgraded_client_without_a_bus_request_frees_its_slot(monkeypatch) -> None:
+    from hil.rig import bus_server as server
+
+    monkeypatch.setattr(server, "HANDSHAKE_TIMEOUT_S", 0.3)
+    with EmbeddedBus(max_clients=1) as eb:
+        silent = _raw_client(eb, bus_request=False)
+        assert _closed_by_server(silent)
+        assert _until(lambda: eb.stats["refused_handshake"] == 1), eb.stats
+        bus = can.Bus(interface="remote", channel=eb.url)  # the one slot is free again
+        bus.shutdown()
+        silent.close()
+
+
+def test_a_slow_loris_is_capped_before_the_handshake_and_cut_at_its_deadline(monkeypatch) -> None:
+    import socket
+
+    from hil.rig import bus_server as server
+
+    monkeypatch.setattr(server, "MAX_PENDING", 4)
+    monkeypatch.setattr(server, "HANDSHAKE_TIMEOUT_S", 0.3)
+    with EmbeddedBus() as eb:
+        socks = []
+        for _ in range(6):  # no secret needed: one header line, then silence
+            s = socket.create_connection(("127.0.0.1", eb.port), timeout=10)
+            s.sendall(b"GET / HTTP/1.1\r\n")
+            socks.append(s)
+        assert all(_closed_by_server(s) for s in socks)  # 2 at once, 4 at their deadline
+        assert eb.stats["refused_pending"] == 2 and eb.stats["timed_out"] == 4, eb.stats
+        bus = can.Bus(interface="remote", channel=eb.url)
+        bus.shutdown()
+        for s in socks:
+            s.close()
