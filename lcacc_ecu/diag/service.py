@@ -10,7 +10,8 @@ threads of its own), answers with :class:`~lcacc_ecu.diag.server.UdsServer` and 
 waiting; every other frame goes to the clock as before. A request is handled between two cycles,
 never inside one; the node's supervision never sees a diagnostic frame (no "unknown" counts).
 The tap changes nothing while no tester talks: the same frames reach the clock in the same
-order, so lock-step runs stay bit-identical.
+order, so lock-step runs stay bit-identical. Diagnostic frames beyond a budget
+(:class:`FrameBudget`) are dropped unserved, so a flood cannot starve the loop.
 
 Physical requests arrive on 0x7E0 (responses and flow control on 0x7E8); functional requests on
 0x7DF (listen-only layer: single frames; answers go out physically).
@@ -42,6 +43,13 @@ FLUSH_S = 0.2  # at most this often a DTC memory write
 ISOTP_LOGGER = "lcacc.isotp"  # can-isotp logs every protocol error as a warning here
 LOG_BURST = 5  # ... of which this many per LOG_PERIOD_S reach the log (all are counted)
 LOG_PERIOD_S = 60.0
+#: Diagnostic frames served per second, and the burst above it. A tester's request is one
+#: frame (plus a flow control per block of a long answer): a 100 Hz poller uses ~100/s. A
+#: flood beyond is dropped and counted (``uds_dropped``) before it costs can-isotp or the
+#: server anything: 1000 requests/s plus malformed frames starved the inputs into FAULT
+#: once in 7 runs (issue 25).
+FRAME_RATE_PER_S = 200.0
+FRAME_BURST = 50
 
 
 class RateLimit(logging.Filter):
@@ -76,11 +84,32 @@ if not any(isinstance(f, RateLimit) for f in _isotp_log.filters):
     _isotp_log.addFilter(RateLimit())
 
 
+class FrameBudget:
+    """Token bucket: ``rate`` frames a second, ``burst`` at once."""
+
+    def __init__(self, rate: float = FRAME_RATE_PER_S, burst: int = FRAME_BURST,
+                 now: Callable[[], float] = time.monotonic) -> None:
+        self.rate, self.burst, self._now = rate, float(burst), now
+        self._tokens, self._t = float(burst), now()
+
+    def take(self) -> bool:
+        t = self._now()
+        self._tokens = min(self.burst, self._tokens + (t - self._t) * self.rate)
+        self._t = t
+        if self._tokens < 1.0:
+            return False
+        self._tokens -= 1.0
+        return True
+
+
 class DiagTap:
     """The node's bus (``recv``/``send``/``shutdown``) with the UDS server inside ``recv``."""
 
-    def __init__(self, inner: Any, server: UdsServer, writer: DiagWriter | None = None) -> None:
+    def __init__(self, inner: Any, server: UdsServer, writer: DiagWriter | None = None,
+                 budget: FrameBudget | None = None) -> None:
         self.inner = inner
+        self.budget = budget or FrameBudget()
+        self.dropped = 0  # diagnostic frames beyond the budget, never served
         self.server = server
         self.writer = writer
         self._phys_q: deque[isotp.CanMessage] = deque()
@@ -122,13 +151,11 @@ class DiagTap:
                 arb = msg.arbitration_id
                 if msg.is_extended_id or arb not in (PHYSICAL_REQUEST, FUNCTIONAL_REQUEST):
                     return msg
-                self.frames += 1
-                frame = isotp.CanMessage(arbitration_id=arb, data=bytes(msg.data),
-                                         extended_id=False)
-                (self._phys_q if arb == PHYSICAL_REQUEST else self._func_q).append(frame)
-                started = time.perf_counter_ns()
-                self._step()
-                self.serve_us.append((time.perf_counter_ns() - started) / 1e3)
+                if self.budget.take():
+                    self._serve(arb, msg)
+                else:  # dropped before it costs anything; the deadline below still holds
+                    self.dropped += 1
+                    self.server.link.counters["uds_dropped"] = self.dropped
             else:
                 self._step()
             if end is not None and time.monotonic() >= end:
@@ -136,6 +163,14 @@ class DiagTap:
 
     def send(self, msg: can.Message) -> None:
         self.inner.send(msg)
+
+    def _serve(self, arb: int, msg: can.Message) -> None:
+        self.frames += 1
+        frame = isotp.CanMessage(arbitration_id=arb, data=bytes(msg.data), extended_id=False)
+        (self._phys_q if arb == PHYSICAL_REQUEST else self._func_q).append(frame)
+        started = time.perf_counter_ns()
+        self._step()
+        self.serve_us.append((time.perf_counter_ns() - started) / 1e3)
 
     def shutdown(self) -> None:
         self.inner.shutdown()

@@ -97,7 +97,7 @@ def test_malformed_iso_tp_frames_are_counted_and_their_log_is_bounded(caplog) ->
     flood, without bound). Every error stays counted; at most LOG_BURST lines a minute."""
     import logging
 
-    from lcacc_ecu.diag.service import ISOTP_LOGGER, LOG_BURST, RateLimit
+    from lcacc_ecu.diag.service import FRAME_BURST, ISOTP_LOGGER, LOG_BURST, RateLimit
 
     node, link = _node("diag-node-isotp-flood")
     tester_bus = can.Bus(interface="virtual", channel="diag-node-isotp-flood")
@@ -111,7 +111,9 @@ def test_malformed_iso_tp_frames_are_counted_and_their_log_is_bounded(caplog) ->
     finally:
         tester_bus.shutdown()
         node.bus.shutdown()
-    assert link.counters["isotp_errors"] == 300
+    # each frame is either served (and its error counted) or dropped beyond the frame budget
+    assert link.counters["isotp_errors"] + link.counters.get("uds_dropped", 0) == 300
+    assert link.counters["isotp_errors"] >= FRAME_BURST
     assert len([r for r in caplog.records if "isotp" in r.name]) <= LOG_BURST  # was 300
     clock = [0.0]
     limit = RateLimit(burst=2, period_s=10.0, now=lambda: clock[0])
@@ -119,3 +121,46 @@ def test_malformed_iso_tp_frames_are_counted_and_their_log_is_bounded(caplog) ->
     assert [limit.filter(record) for _ in range(4)] == [True, True, False, False]
     clock[0] = 10.0  # the next window: let through, with the count of what was dropped
     assert limit.filter(record) and record.getMessage() == "bad frame (2 more dropped)"
+
+
+def test_a_request_flood_is_dropped_beyond_the_frame_budget_and_the_tester_served_after() -> None:
+    """Issue 25 defect 10: UDS had no rate limit; 1000 requests/s plus malformed frames
+    starved the inputs into FAULT once in 7 runs. Beyond the budget a frame is dropped before
+    can-isotp or the server sees it, and recv still returns by its deadline."""
+    from lcacc_ecu.diag.service import FrameBudget
+
+    clock = [0.0]
+    budget = FrameBudget(rate=10.0, burst=3, now=lambda: clock[0])
+    assert [budget.take() for _ in range(4)] == [True, True, True, False]
+    clock[0] = 0.1  # one frame's worth of tokens
+    assert [budget.take(), budget.take()] == [True, False]
+
+    node, link = _node("diag-node-uds-flood")
+    node.bus.budget = FrameBudget(rate=200.0, burst=50, now=lambda: clock[0])  # clock frozen
+    tester_bus = can.Bus(interface="virtual", channel="diag-node-uds-flood")
+    present = can.Message(arbitration_id=PHYSICAL_REQUEST, data=b"\x02\x3e\x00" + bytes(5),
+                          is_extended_id=False)
+    other = can.Message(arbitration_id=0x123, data=bytes(8), is_extended_id=False)
+    try:
+        for _ in range(1000):
+            tester_bus.send(present)
+        tester_bus.send(other)
+        got = None
+        for _ in range(20):  # the other frame comes through the flood
+            got = node.bus.recv(timeout=0.05)
+            if got is not None:
+                break
+        assert got is not None and got.arbitration_id == 0x123
+        assert link.counters["requests"] == 50 and link.counters["uds_dropped"] == 950
+        answers = []
+        while (m := tester_bus.recv(0)) is not None:
+            answers.append(bytes(m.data[:3]))
+        assert answers == [b"\x02\x7e\x00"] * 50  # TesterPresent's positive response
+        clock[0] += 1.0  # the bucket refills: the tester is served again
+        tester_bus.send(present)
+        for _ in range(5):
+            node.bus.recv(timeout=0.01)
+        assert link.counters["requests"] == 51
+    finally:
+        tester_bus.shutdown()
+        node.bus.shutdown()
