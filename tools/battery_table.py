@@ -52,6 +52,7 @@ BATTERY = (
     "lo_brakes_mid_change",
     "rd_accelerates_mid_change",
     "signal_flicker",
+    "signal_while_closing",
 )
 
 

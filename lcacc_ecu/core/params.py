@@ -385,6 +385,11 @@ class Mss(_Section):
                                  "gap the ECU itself holds (time gap x speed): following at the "
                                  "ECU's own distance must not refuse a change (0.9: the +-10 % "
                                  "steady-state tolerance)", gt=0.0, le=1.0)
+    hold_gap_closing_mps: float = p(1.0, "chosen", "... while H closes on Lo no faster than this: "
+                                    "closing faster, H is not at a gap it holds and the gap "
+                                    "shrinks through the manoeuvre, so eq. 1's Lo term counts "
+                                    "whole (closing at 8 m/s 0.95 s behind at the 1.0 s "
+                                    "setting was let change lanes)", ge=0.0)
     style_min: float = p(0.5, "chosen", "most aggressive c_style accepted", gt=0.0)
     style_max: float = p(2.0, "chosen", "most conservative c_style accepted", gt=0.0)
 

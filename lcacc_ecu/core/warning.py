@@ -108,9 +108,12 @@ def assess_lane_change(
     """Eq. 2: d_c = c_style * d_m per vehicle; safe when no usable vehicle is inside its d_c.
 
     The Lo term never asks for more than ``p.hold_gap_fraction`` x ``hold_gap_m``, the gap the
-    ECU itself holds behind Lo: following at its own distance must not refuse a change."""
+    ECU itself holds behind Lo, while H closes on Lo no faster than ``p.hold_gap_closing_mps``:
+    following at its own distance must not refuse a change; closing fast, H is not there."""
     c = clip_style(style, p)
-    lo_required = min(c * mss_lo(v_h, p), p.hold_gap_fraction * hold_gap_m)
+    lo_required = c * mss_lo(v_h, p)
+    if v_h - lo.speed_mps <= p.hold_gap_closing_mps:
+        lo_required = min(lo_required, p.hold_gap_fraction * hold_gap_m)
     spacing = (
         _spacing(lo, lo_required, 1.0),
         _spacing(ld, mss_ld(v_h, mss_speed(ld, False, p), p), c),

@@ -112,3 +112,19 @@ def test_absent_and_invalid_vehicles_never_at_fault() -> None:
 def test_zero_gap_present_vehicle_is_at_fault() -> None:
     a = assess_lane_change(25.0, ABSENT, ABSENT, track(0.0, 25.0), ABSENT, 1.0, P)
     assert a.mask == 1 << Role.RO
+
+
+def test_the_hold_gap_cap_of_the_lo_term_only_while_not_closing() -> None:
+    """Issue 30: following at the 1.0 s setting, eq. 1's Lo term (tau_lo 1.0 s x 25 m/s = 25 m)
+    is capped at 0.9 x the ECU's own gap (0.9 x 25 = 22.5 m), so its own distance never
+    refuses a change. Closing at 8 m/s 23.75 m behind (0.95 s) is no gap the ECU holds: the
+    cap no longer applies and the change is refused for Lo."""
+    hold = 1.0 * 25.0
+    steady = assess_lane_change(25.0, track(23.75, 24.5), ABSENT, ABSENT, ABSENT, 1.0, P, hold)
+    assert steady.safe and steady.spacing[Role.LO].required_m == pytest.approx(22.5)
+    closing = assess_lane_change(25.0, track(23.75, 17.0), ABSENT, ABSENT, ABSENT, 1.0, P, hold)
+    assert not closing.safe and closing.mask == 1 << Role.LO
+    assert closing.spacing[Role.LO].required_m == pytest.approx(25.0)
+    # the threshold (1.0 m/s of closing) belongs to the capped side
+    edge = assess_lane_change(25.0, track(23.75, 24.0), ABSENT, ABSENT, ABSENT, 1.0, P, hold)
+    assert edge.safe
