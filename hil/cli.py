@@ -331,8 +331,10 @@ def plant_command(scenario: str, bus_opts: BusOptions, clock: str, trace_path: P
 INJECT_HELP = """Send a driver input or a frame fault to the plant on a running bus, or flood it.
 
 \b
-  turn-signal left|right|off     set-speed KMH      time-gap SECONDS
-  style C (0.5..2)               acc on|off         pedal brake|gas|release
+  turn-signal left|right|off     set-speed KMH (0..250)    time-gap S (0.5..5)
+  style C (0.1..2.5)             acc on|off                pedal brake|gas|release
+        (the ranges DRIVER_INPUTS carries; the ECU clamps a time gap to 0.8..2.2 s and a
+        style to 0.5..2, and reports what it uses)
   fault KIND MESSAGE [--duration S] [--value X]
         KIND: drop delay duplicate stuck counter crc dlc range noise spoof, or none
         (ends an open fault on MESSAGE); --duration 0 = until released; --value: delay

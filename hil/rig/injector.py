@@ -8,6 +8,7 @@ the injector puts on the bus itself: random frames at a given rate, bounded in r
 
 from __future__ import annotations
 
+import math
 import random
 import threading
 import time
@@ -15,6 +16,7 @@ import time
 import can
 
 from hil.scenario.faults import PLANT_SENT, FaultError, FaultSpec, check_fault
+from lcacc_ecu.can import limits
 from lcacc_ecu.can.contract import (
     ECU_TRANSMITTED,
     Contract,
@@ -33,13 +35,18 @@ _ON_OFF = {"off": 0.0, "on": 1.0}
 _PEDALS = {"brake": InjectCommand.PEDAL_BRAKE, "gas": InjectCommand.PEDAL_GAS}
 
 
-def _number(what: str, value: str, low: float, high: float, unit: str) -> float:
+def _number(what: str, value: str, signal: limits.SignalRange, unit: str,
+            scale: float = 1.0) -> float:
+    """``value`` as a number within the range ``signal`` carries on the bus (in ``unit``,
+    ``scale`` x the signal's), the same range a scenario file is held to."""
     try:
         x = float(value)
     except ValueError:
         raise InjectError(f"{what} needs a number in {unit}, got {value!r}") from None
-    if not low <= x <= high:
-        raise InjectError(f"{what} must be within {low:g}..{high:g} {unit}, got {x:g}")
+    if not math.isfinite(x):
+        raise InjectError(f"{what} must be a finite number in {unit}, got {value!r}")
+    if (problem := signal.problem(x, scale, unit)) is not None:
+        raise InjectError(f"{what} {problem}")
     return x
 
 
@@ -52,11 +59,11 @@ def parse(what: str, value: str) -> tuple[InjectCommand, float]:
             raise InjectError(f"turn-signal takes left, right or off, not {value!r}")
         return InjectCommand.TURN_SIGNAL, _TURN[v]
     if what == "set-speed":
-        return InjectCommand.SET_SPEED, _number(what, v, 0.0, 180.0, "km/h") / 3.6
+        return InjectCommand.SET_SPEED, _number(what, v, limits.set_speed(), "km/h", 3.6) / 3.6
     if what == "time-gap":
-        return InjectCommand.TIME_GAP, _number(what, v, 0.8, 3.0, "s")
+        return InjectCommand.TIME_GAP, _number(what, v, limits.time_gap(), "s")
     if what == "style":
-        return InjectCommand.STYLE, _number(what, v, 0.5, 2.0, "(c_style)")
+        return InjectCommand.STYLE, _number(what, v, limits.style(), "(c_style)")
     if what == "acc":
         if v not in _ON_OFF:
             raise InjectError(f"acc takes on or off, not {value!r}")

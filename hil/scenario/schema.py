@@ -40,6 +40,7 @@ from hil.plant.sensors import SensorSpec
 from hil.plant.traffic import BrakeEvent, IdmParams, LaneChangeEvent, SpeedEvent, VehicleSpec
 from hil.plant.v2v import V2VSpec
 from hil.scenario.faults import FaultError, FaultSpec, check_fault
+from lcacc_ecu.can import limits
 from lcacc_ecu.can.contract import FaultKind, InjectCommand
 
 PLANT_FACTORS = ("mass_factor", "drag_factor", "roll_factor", "torque_factor", "brake_factor")
@@ -130,6 +131,15 @@ class _Table:
         for bound, word, ok in checks:
             if bound is not None and not ok(bound):
                 raise self.error(key, f"must be {word} {bound:g} (got {v:g})")
+        return v
+
+    def on_bus(self, key: str, default: Any, signal: limits.SignalRange, scale: float = 1.0,
+               unit: str | None = None) -> Any:
+        """A number that is sent as ``signal``: within the DBC's range of it (the file gives
+        ``scale`` x the signal's value, e.g. km/h for m/s), never clipped on the bus."""
+        v = self.num(key, default)
+        if key in self.data and (problem := signal.problem(v, scale, unit)) is not None:
+            raise self.error(key, problem)
         return v
 
     def int_(self, key: str, default: Any = _REQUIRED, *, ge: int | None = None,
@@ -297,9 +307,10 @@ def _driver(t: _Table, sc: dict[str, Any], vehicle_names: set[str]) -> DriverSpe
         events.append(DriverEvent(at, InjectCommand[kind.upper()], value, dur))
     spec = DriverSpec(
         acc_main=t.bool_("acc_main", True),
-        set_speed_mps=t.num("set_speed_kmh", sc["host_speed_mps"] * 3.6, ge=0.0, le=250.0) / 3.6,
-        time_gap_s=t.num("time_gap_s", 1.5, gt=0.0, le=5.0),
-        style=t.num("style", 1.0, gt=0.0, le=10.0),
+        set_speed_mps=t.on_bus("set_speed_kmh", sc["host_speed_mps"] * 3.6, limits.set_speed(),
+                               3.6, "km/h") / 3.6,
+        time_gap_s=t.on_bus("time_gap_s", 1.5, limits.time_gap()),
+        style=t.on_bus("style", 1.0, limits.style()),
         events=tuple(events),
         lane_change=_lane_change(t.table("lane_change"), sc, vehicle_names),
     )
@@ -310,8 +321,12 @@ def _driver(t: _Table, sc: dict[str, Any], vehicle_names: set[str]) -> DriverSpe
 def _setting_value(e: _Table, kind: str) -> float:
     if kind == "acc_main":
         return 1.0 if e.bool_("value") else 0.0
-    if kind == "set_speed":
-        return e.num("value", ge=0.0, le=250.0) / 3.6  # km/h in the file, m/s in the driver
+    if kind == "set_speed":  # km/h in the file, m/s in the driver
+        return e.on_bus("value", _REQUIRED, limits.set_speed(), 3.6, "km/h") / 3.6
+    if kind == "time_gap":
+        return e.on_bus("value", _REQUIRED, limits.time_gap())
+    if kind == "style":
+        return e.on_bus("value", _REQUIRED, limits.style())
     if kind.startswith("pedal_"):
         return e.num("value", ge=0.0, le=1.0)
     return e.num("value", gt=0.0)

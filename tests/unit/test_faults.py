@@ -17,6 +17,7 @@ from hil.rig.injector import (
     InjectError,
     fault_frames,
     flood_plan,
+    parse,
 )
 from hil.rig.watchdog import Watchdog
 from hil.scenario.faults import FaultError, FaultSpec, check_fault
@@ -277,6 +278,21 @@ def test_fault_injection_frame_round_trips_to_the_plant() -> None:
     for args in (("melt", "OBJ_LO"), ("crc", "HIL_SYNC"), ("drop", "NOPE"), ("drop", "ECU_CMD")):
         with pytest.raises(InjectError):
             fault_frames(*args)
+
+
+def test_injected_settings_are_held_to_the_ranges_the_bus_carries() -> None:
+    """The injector's own ranges (0.8-3.0 s, 0.5-2.0, 180 km/h) differed from the scenario
+    schema's and the DBC's; now all are the DBC's: a time gap of 4 s is sent (the ECU clamps
+    it and says so), a style of 3 cannot travel on DRIVER_INPUTS and is refused."""
+    assert parse("time-gap", "4") == (InjectCommand.TIME_GAP, 4.0)
+    assert parse("set-speed", "200")[1] == pytest.approx(200 / 3.6)
+    assert parse("style", "0.3") == (InjectCommand.STYLE, 0.3)
+    with pytest.raises(InjectError, match=r"style must be within 0.1..2.5 \(c_style\) \(got 3\)"
+                                          r": the range DRIVER_INPUTS.STYLE carries on the bus"):
+        parse("style", "3")
+    for what, value in (("time-gap", "0.4"), ("set-speed", "251"), ("time-gap", "nan")):
+        with pytest.raises(InjectError, match=what):
+            parse(what, value)
 
 
 def test_flood_is_random_bounded_and_spares_the_rig_channels() -> None:

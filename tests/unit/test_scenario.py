@@ -149,6 +149,15 @@ def test_both_sources_and_unequipped_vehicles_are_read() -> None:
     ("sensors.default_side", "up", "sensors.default_side", "must be one of left, right"),
     ("vehicles[1].name", "lo", "vehicles[1].name", "unique"),
     ("vehicles[1].lane", 5, "vehicles[1].lane", "must be < 2"),
+    # driver settings are held to the ranges DRIVER_INPUTS carries (the DBC), never clipped
+    ("driver.style", 5.0, "driver.style",
+     "must be within 0.1..2.5 (got 5): the range DRIVER_INPUTS.STYLE carries on the bus"),
+    ("driver.time_gap_s", 0.3, "driver.time_gap_s", "must be within 0.5..5 s"),
+    ("driver.set_speed_kmh", 260.0, "driver.set_speed_kmh", "must be within 0..250.02 km/h"),
+    ("driver.events", [{"kind": "style", "at_s": 1.0, "value": 3.0}], "driver.events[0].value",
+     "DRIVER_INPUTS.STYLE"),
+    ("driver.events", [{"kind": "time_gap", "at_s": 1.0, "value": 6.0}],
+     "driver.events[0].value", "DRIVER_INPUTS.DRIVER_INPUTS_TIME_GAP"),
 ])
 def test_every_validation_error_names_file_field_and_problem(path, value, field, problem):
     err = error(with_(path, value))
