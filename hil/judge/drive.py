@@ -47,6 +47,7 @@ STEADY_MIN_S = 5.0  # ... and lasts at least this long
 SETTLED_AVG_S = 2.0  # the host's speed error is averaged over this ...
 SETTLED_DV_MPS = 0.5  # ... and must be within this of its reference for the window to start
 SETTLED_ACCEL_MPS2 = 0.1  # ... with the mean acceleration within this of 0 (not still closing in)
+FAR_BEYOND_GAP_M = 15.0  # Lo this far beyond the held gap is still far (tracking.dd_max)
 LO_ACCEL_STEADY_MPS2 = 0.1  # |a_lo| below this: Lo drives at constant speed
 LO_JUMP_M = 3.0  # gap change per row beyond the relative motion: another vehicle became Lo
 LAT_VEL_STEADY_MPS = 0.1  # lateral speed above this: a lane change (or its abort) is moving
@@ -222,10 +223,18 @@ def _same_situation(prev: Row, r: Row, acc_range_m: float) -> bool:
     return True
 
 
+def _lo_far(r: Row) -> bool:
+    """Lo beyond the gap the ECU holds plus ``FAR_BEYOND_GAP_M``: still to be closed on, so
+    the set speed, not Lo's, is what the host may hold meanwhile."""
+    held = _f(r, "time_gap_eff_s", 0.0) * _f(r, "v_host_mps")
+    return _f(r, "gap_lo_m") > held + FAR_BEYOND_GAP_M
+
+
 def _speed_error(r: Row, acc_range_m: float) -> float:
-    """Host speed minus its reference: the slower of Lo and the set speed, or the set speed."""
+    """Host speed minus its reference: the slower of Lo and the set speed, or the set speed
+    (no Lo in range, or Lo still far ahead)."""
     ref = _f(r, "set_speed_mps")
-    if _lo_present(r, acc_range_m):
+    if _lo_present(r, acc_range_m) and not _lo_far(r):
         ref = min(ref, _f(r, "v_lo_mps"))
     return _f(r, "v_host_mps") - ref
 

@@ -431,3 +431,21 @@ def test_takeover_within_and_no_takeover() -> None:
     never = evaluate([Expectation("no_takeover", "n", {})], data, P)[0]
     assert not never.passed and never.value == 27.0
     assert evaluate([Expectation("no_takeover", "n", {})], rows(40, dt=0.1), P)[0].passed
+
+
+def test_a_host_cruising_at_its_set_speed_behind_a_far_slower_lo_is_settled() -> None:
+    # s2 after its lane change: CC/ACC at v_set 25 m/s, the new Lo 23.6 m/s 75 -> 62 m ahead
+    # (the ECU holds 1.5 x 25 = 37.5 m): the host still closes on it at the set speed, which
+    # is its reference until Lo is within 15 m beyond the held gap - a steady window, and no
+    # "reached Lo's speed and never settled" for the transit through 23.6 on the way up
+    v = lambda t: min(25.0, 22.0 + 1.0 * t)  # noqa: E731
+    data = rows(300, dt=0.1, mode="ACC", v_host_mps=v, gap_lo_m=lambda t: 75.0 - 0.45 * t,
+                v_lo_mps=23.6, a_lo_mps2=0.0)
+    r = parts("comfort", data)
+    assert r["unsettled_s"].value == 0.0
+    wins = drive.steady_windows(data, 120.0)
+    assert len(wins) == 1 and wins[0][0]["t_s"] == pytest.approx(5.0)
+    # the same Lo within the held gap + 15 m: Lo's speed is the reference, the host above it
+    near = rows(300, dt=0.1, mode="ACC", v_host_mps=25.0, gap_lo_m=45.0, v_lo_mps=23.6,
+                a_lo_mps2=0.0)
+    assert drive.steady_windows(near, 120.0) == []
