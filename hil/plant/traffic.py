@@ -6,8 +6,10 @@ event's acceleration, or a fixed deceleration during a brake event); the IDM int
 occupies, the host included. So scripted speeds act as IDM desired speeds, a scripted brake is
 exact for a free leader, and no vehicle drives through what is ahead of it (rear vehicles brake
 for the host, up to ``max_decel_mps2``). A vehicle with ``reacts_to_host = False`` ignores the
-host (not the other traffic): the paper's scripted rear vehicles, which keep their speeds
-whatever H does (``lcacc compare``'s paper traffic, :func:`hil.scenario.schema.paper_traffic`).
+host (not the other traffic); a ``scripted`` one ignores everyone and drives its script: the
+paper's rear vehicles, which keep their speeds whatever happens ahead (``lcacc compare``'s
+paper traffic, :func:`hil.scenario.schema.with_rear_traffic`). It may hit what is ahead of it:
+the plant reports that as a collision, never drives it through.
 
 Positions ``x_m`` are vehicle centres along the road; gaps are bumper to bumper.
 """
@@ -78,6 +80,10 @@ class VehicleSpec:
     idm: IdmParams = field(default_factory=IdmParams)
     reacts_to_host: bool = True  # False: the host is not among the bodies it follows
     v2v: bool = True  # broadcasts V2V messages (False: seen by radar only)
+    #: True: its script alone, whoever is ahead (no IDM term at all): the paper's Ro and Rd in
+    #: ``lcacc compare`` ("the speed of Ro changes to 70 km/h" and nothing else). Following
+    #: the other traffic instead, a Ro that ignored H IDM-followed Lo through H.
+    scripted: bool = False
 
 
 @dataclass(frozen=True)
@@ -234,8 +240,9 @@ class Traffic:
             if host is not None and v.spec.reacts_to_host:
                 others.append(host)
                 other_spans.append(host_span)
-            a = v.free_accel(t_s, dt_s) + self._leader_term(
-                bodies[i], spans[i], others, other_spans, v.spec.idm)
+            a = v.free_accel(t_s, dt_s)
+            if not v.spec.scripted:
+                a += self._leader_term(bodies[i], spans[i], others, other_spans, v.spec.idm)
             accels.append(max(a, -v.spec.idm.max_decel_mps2))
         for v, a in zip(self.vehicles, accels, strict=True):
             _integrate(v, a, dt_s)

@@ -497,9 +497,9 @@ def with_rear_traffic(scenario: Scenario, rear_traffic: str) -> Scenario:
     if rear_traffic not in REAR_TRAFFIC:
         raise ValueError(f"rear traffic must be one of {', '.join(REAR_TRAFFIC)}, "
                          f"got {rear_traffic!r}")
-    reacts = rear_traffic == "reactive"
-    vehicles = tuple(dataclasses.replace(v, reacts_to_host=reacts) if v.x_m < 0 else v
-                     for v in scenario.vehicles)
+    scripted = rear_traffic == "scripted"
+    vehicles = tuple(dataclasses.replace(v, reacts_to_host=not scripted, scripted=scripted)
+                     if v.x_m < 0 else v for v in scenario.vehicles)
     return dataclasses.replace(scenario, vehicles=vehicles)
 
 

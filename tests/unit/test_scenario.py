@@ -201,7 +201,8 @@ def test_rear_traffic_reactive_by_default_scripted_for_the_papers_comparison() -
     assert sc.compare_rear_traffic == "reactive"
     assert all(v.reacts_to_host for v in sc.vehicles)
     scripted = with_rear_traffic(sc, "scripted")
-    assert {v.name: v.reacts_to_host for v in scripted.vehicles} == {"lo": True, "rd": False}
+    assert {v.name: (v.reacts_to_host, v.scripted) for v in scripted.vehicles} == \
+        {"lo": (True, False), "rd": (False, True)}
     assert load_scenario("s2").compare_rear_traffic == "scripted"
     assert all(v.reacts_to_host for v in load_scenario("s2").vehicles)  # `lcacc run`: reactive
     one = scenario_from_dict(with_("vehicles[1].reacts_to_host", False), "x.toml")

@@ -106,6 +106,23 @@ def test_scripted_rear_vehicle_keeps_its_speed_behind_a_braking_host() -> None:
     assert reactive.vehicles[0].v_mps < 24.0
 
 
+def test_a_scripted_rear_vehicle_ignores_everyone_ahead_not_only_the_host() -> None:
+    """Issue 24: the paper's scripted Ro ignored H but IDM-followed Lo, through H (3.8 cm
+    behind H's bumper at 80 km/h in s2). Scripted, it drives its script: 25 m/s behind a
+    vehicle doing 20 m/s, it keeps 25 m/s; following the traffic it would slow to it."""
+    lead = VehicleSpec("lo", 0, 40.0, 20.0)
+    for scripted, expect_slowed in ((True, False), (False, True)):
+        ro = VehicleSpec("ro", 0, -20.0, 25.0, reacts_to_host=False, scripted=scripted)
+        tr = Traffic([lead, ro], 3.5, 2)
+        t = 0.0
+        while t < 4.0:
+            tr.advance(t, DT, None)
+            t += DT
+        assert (tr.vehicles[1].v_mps < 24.0) is expect_slowed
+        if scripted:
+            assert tr.vehicles[1].v_mps == pytest.approx(25.0)
+
+
 def test_vehicles_in_other_lanes_are_ignored_until_they_overlap() -> None:
     slow = VehicleSpec("slow", 1, 30.0, 10.0)
     fast = VehicleSpec("fast", 0, 0.0, 20.0)
