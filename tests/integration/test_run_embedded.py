@@ -39,12 +39,14 @@ def test_s1_changes_lane_under_lcacc_and_hands_over_to_acc(run_scenario):
     # never throttle and brake at once, as the plant received them
     assert not any(float(r["throttle_deg"]) > 0 and float(r["brake_pa"]) > 0 for r in rows)
     assert proc.returncode == (0 if s["passed"] else 1)
-    # s1 changes lane 4 s in and recovers its gap to the end: no steady window, so the steady
-    # parts say they judged nothing instead of passing; the chatter over all driving is judged
+    # s1 never follows steadily (it changes lane 4 s in, then cruises at its set speed behind
+    # a far Ld): the steady time gap says it judged nothing instead of passing; the chatter
+    # over all driving and the steady cruise are judged
     checks = {c["name"]: c for c in s["checks"]}
-    assert s["comfort"]["steady_windows"] == []
-    assert not checks["comfort.a_des_std_steady_mps2"]["judged"]
-    assert "NOT JUDGED comfort.a_des_std_steady_mps2: None" in proc.stdout
+    assert s["time_gap"]["following_windows"] == [] and s["comfort"]["steady_windows"]
+    assert not checks["time_gap.steady_actual"]["judged"]
+    assert "NOT JUDGED time_gap.steady_actual: None" in proc.stdout
+    assert checks["comfort.a_des_std_steady_mps2"]["judged"]
     assert checks["comfort.throttle_brake_switches_10s"]["judged"]
     assert "PASS comfort.throttle_brake_switches_10s" in proc.stdout
 

@@ -384,8 +384,14 @@ def test_a_client_that_stops_reading_is_dropped_and_the_bus_goes_on(monkeypatch)
 
             assert _until(flooded, 30.0), eb.stats
             sender.send(can.Message(arbitration_id=0x131, data=bytes(8), is_extended_id=False))
-            assert _until(lambda: (m := listener.recv(0.1)) is not None
-                          and m.arbitration_id == 0x131)
+
+            def marker_arrived() -> bool:  # drain the listener's backlog of the flood first
+                while (m := listener.recv(0.1)) is not None:
+                    if m.arbitration_id == 0x131:
+                        return True
+                return False
+
+            assert _until(marker_arrived, 30.0)
         finally:
             sender.shutdown()
             listener.shutdown()

@@ -76,8 +76,11 @@ def test_s1_and_s2_are_the_papers_section_9() -> None:
     assert v2["lo"].events == (BrakeEvent(70.0, 1.5, 10.0),)
     assert v2["ld"].x_m == pytest.approx(4.5 + 1.0)
     assert v2["ld"].speed_mps == pytest.approx(80 / 3.6)
-    assert [v2[n].events[0].speed_mps * 3.6 for n in ("ld", "ro", "rd")] == pytest.approx(
-        [85.0, 70.0, 75.0])
+    at_60 = [next(e for e in v2[n].events if e.at_s == 60.0) for n in ("ld", "ro", "rd")]
+    assert [e.speed_mps * 3.6 for e in at_60] == pytest.approx([85.0, 70.0, 75.0])
+    # read: the rear vehicles (90 km/h as written) slow with H to the traffic's 80 km/h first
+    assert all(v2[n].speed_mps == pytest.approx(25.0) for n in ("ro", "rd"))
+    assert all(v2[n].events[0] == SpeedEvent(0.0, 80 / 3.6, 1.0) for n in ("ro", "rd"))
 
 
 def test_minimal_scenario_gets_the_documented_defaults() -> None:
