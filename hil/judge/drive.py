@@ -535,6 +535,17 @@ def following_windows(rows: Sequence[Row], acc_range_m: float) -> list[list[Row]
                    for r in w)]
 
 
+def at_set_speed_windows(rows: Sequence[Row], acc_range_m: float) -> list[list[Row]]:
+    """Steady windows in ACC at the set speed (within 1 m/s) behind a Lo in range and not
+    far: a leader at or above v_set. The host cannot close a longer gap there, but it must
+    not sit closer than its time gap: judged on that side only."""
+    return [w for w in steady_windows(rows, acc_range_m)
+            if all(str(r["mode"]) == "ACC" and _lo_present(r, acc_range_m) and not _lo_far(r)
+                   and _f(r, "v_host_mps") > _f(r, "set_speed_mps") - FOLLOW_BELOW_SET_MPS
+                   and _f(r, "v_host_mps") >= FOLLOW_MIN_SPEED_MPS
+                   for r in w)]
+
+
 def time_gap(rows: Sequence[Row], p: Mapping[str, Any], ctx: Any) -> Report:
     params = ctx.params
     tau_min, tau_max = tau_range(params)
@@ -551,12 +562,14 @@ def time_gap(rows: Sequence[Row], p: Mapping[str, Any], ctx: Any) -> Report:
         err = abs(eff - min(max(sel, tau_min), tau_max)) if math.isfinite(eff) else math.inf
         eff_err = err if eff_err is None else max(eff_err, err)
     wins = following_windows(rows, params.modes.acc_range_m)
+    at_set = at_set_speed_windows(rows, params.modes.acc_range_m)
     worst: tuple[float, float, float, float] | None = None  # rel error, sel, eff, actual
-    for w in wins:
+    for w, closer_only in [(w, False) for w in wins] + [(w, True) for w in at_set]:
         actual = float(np.mean([_f(r, "gap_lo_m") / _f(r, "v_host_mps") for r in w]))
         eff = float(np.mean([_f(r, "time_gap_eff_s", math.nan) for r in w]))
         sel = _f(w[-1], "time_gap_set_s")
-        rel = abs(actual - eff) / eff if math.isfinite(eff) and eff > 0 else math.inf
+        error = max(eff - actual, 0.0) if closer_only else abs(actual - eff)
+        rel = error / eff if math.isfinite(eff) and eff > 0 else math.inf
         if worst is None or rel > worst[0]:
             worst = (rel, sel, eff, actual)
     last = rows[-1]
@@ -575,6 +588,8 @@ def time_gap(rows: Sequence[Row], p: Mapping[str, Any], ctx: Any) -> Report:
         "effective_max_error_s": _round(eff_err, 4),
         "following_windows": [[_round(_f(w[0], "t_s")), _round(_f(w[-1], "t_s"))]
                               for w in wins],
+        "at_set_speed_windows": [[_round(_f(w[0], "t_s")), _round(_f(w[-1], "t_s"))]
+                                 for w in at_set],
         "passed": all(x.passed for x in parts),
     }
     if worst is None:
@@ -589,9 +604,9 @@ register(Kind(
     "0.8-2.2 s) within 0.05 s, in CC/ACC/LCACC once the setting is 0.5 s old (part "
     "`.effective`, value: worst error, s); the measured THW gap_lo / v_host, averaged over "
     "each steady following window (ACC, Lo in range, host >= 1 m/s below v_set and >= 5 m/s), "
-    "is within "
-    "`tol_rel` of the effective gap (part `.steady_actual`, value: worst relative error; "
-    "not judged without such a window)",
+    "is within `tol_rel` of the effective gap, and in a steady window at the set speed behind "
+    "a Lo that is not far, not shorter than it by more than `tol_rel` (part `.steady_actual`, "
+    "value: worst relative error; not judged without such a window)",
     (Field("tol_rel", "number", "relative tolerance of the steady THW", default=0.10,
            gt=0.0, tighten="le"),),
     time_gap, default=True,

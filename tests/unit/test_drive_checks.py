@@ -282,8 +282,15 @@ def test_time_gap_measures_the_steady_thw_against_the_effective_gap() -> None:
     b = blocks["time_gap"]
     assert (b["selected_s"], b["effective_s"], b["steady_actual_s"]) == (1.5, 1.5, 1.6)
     assert b["following_windows"] == [[5.0, 11.9]]
-    # host at v_set (not clearly below it): not "following", nothing measured
-    assert parts("time_gap", _following(set_speed_mps=20.5))["steady_actual"].value is None
+    # host at v_set (not clearly below it) behind a Lo at v_set: it cannot close a longer gap,
+    # so only a shorter one counts - 1.6 s against 1.5 passes with 0; 1.2 s (24 m) is 20 % short
+    at_set = parts("time_gap", _following(set_speed_mps=20.5))["steady_actual"]
+    assert at_set.judged and at_set.value == 0.0 and at_set.passed
+    close = parts("time_gap", _following(set_speed_mps=20.5, gap_lo_m=24.0))["steady_actual"]
+    assert close.value == pytest.approx(0.3 / 1.5) and not close.passed
+    # ... and a Lo far beyond the held gap (30 m + 15 m) is no follow at all: not judged
+    far = parts("time_gap", _following(set_speed_mps=20.5, gap_lo_m=60.0))["steady_actual"]
+    assert far.value is None and not far.judged
     # stopped behind Lo: no THW to measure (and no division by zero)
     stopped = _following(v_host_mps=0.0, v_lo_mps=0.0, gap_lo_m=5.0)
     assert parts("time_gap", stopped)["steady_actual"].value is None
