@@ -11,11 +11,11 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import click
 
 from lcacc_ecu.can.bus import open_bus, redact
-from lcacc_ecu.can.contract import ECU_RECEIVE
 from lcacc_ecu.cli_options import (
     CleanGroup,
     ConfigError,
@@ -29,10 +29,12 @@ from lcacc_ecu.cli_options import (
     rt_options,
     solver_option,
 )
-from lcacc_ecu.clock import Clock, LockstepClock, RealTimeClock
 from lcacc_ecu.config import load_params, load_profile
 from lcacc_ecu.core.params import ParamError, Params
 from lcacc_ecu.rt import DEFAULT_PRIORITY
+
+if TYPE_CHECKING:
+    from lcacc_ecu.clock import Clock
 
 CLOCKS = ("realtime", "lockstep")
 
@@ -69,6 +71,8 @@ def params_file_error(path: str | None, exc: BaseException) -> str:
 
 def make_clock(kind: str, params: Params, lockstep_timeout_s: float = 10.0,
                on_slack: Callable[[float], None] | None = None) -> Clock:
+    from lcacc_ecu.clock import LockstepClock, RealTimeClock
+
     if kind == "lockstep":
         from lcacc_ecu.can.contract import sync_decoder
 
@@ -165,6 +169,7 @@ def ecu_command(bus_opts, clock: str, controller: str | None, params_file: str |
                 vin: str | None, serial: str | None, rt_request) -> None:
     """Run the LCACC ECU on a CAN bus, with its UDS diagnostic server (docs/diagnostics.md)."""
     from lcacc_ecu import rt
+    from lcacc_ecu.can.contract import ECU_RECEIVE
     from lcacc_ecu.diag import ecu as diag_ecu  # heavy imports only for this command
     from lcacc_ecu.diag.addressing import SERVER_RX_IDS
     from lcacc_ecu.node import BusLost, EcuNode

@@ -23,12 +23,11 @@ import socket
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import can
-from cantools.database.can import Database
-
-from lcacc_ecu.can.dbc import load_database
+if TYPE_CHECKING:  # python-can and cantools load when a bus is opened, not with the CLI
+    import can
+    from cantools.database.can import Database
 
 #: Interfaces that cannot guess a channel; a missing one is reported before python-can fails.
 NEEDS_CHANNEL: frozenset[str] = frozenset({"remote", "socketcan", "udp_multicast"})
@@ -64,6 +63,8 @@ class BusOptions:
 def filters_for(names: Iterable[str], db: Database | None = None) -> list[dict[str, Any]]:
     """Exact-match 11-bit ``can_filters`` for the named messages (an empty list of names gives
     a filter that matches no frame of the contract, not python-can's "everything")."""
+    from lcacc_ecu.can.dbc import load_database
+
     db = db or load_database()
     filters: list[dict[str, Any]] = []
     for name in names:
@@ -77,6 +78,8 @@ def filters_for(names: Iterable[str], db: Database | None = None) -> list[dict[s
 
 def _configured_interface(opts: BusOptions) -> Any:
     """The interface python-can would see, for error messages only."""
+    import can
+
     if opts.interface is not None:
         return opts.interface
     for source in (can.rc, can.util.load_environment_config(), can.util.load_file_config(
@@ -88,6 +91,8 @@ def _configured_interface(opts: BusOptions) -> Any:
 
 def resolve_config(opts: BusOptions) -> dict[str, Any]:
     """The merged python-can configuration the bus would be opened with."""
+    import can
+
     if opts.config is not None and not Path(opts.config).is_file():
         raise BusError(f"python-can config file {opts.config!r} does not exist")
     given: dict[str, Any] = {}
@@ -130,6 +135,8 @@ def open_bus(
 ) -> can.BusABC:
     """Open the bus; with ``consumed`` (message names) or ``ids`` (11-bit IDs outside the DBC,
     e.g. diagnostics), receive only those frames (neither: everything)."""
+    import can
+
     cfg = resolve_config(opts)
     id_filters = [{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in ids or ()]
     if consumed is not None:

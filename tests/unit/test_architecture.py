@@ -127,3 +127,15 @@ def test_hil_builds_default_params_in_one_place_only():
     assert not found, f"Params() outside {sorted(PARAMS_DEFAULTS_AT)}: {found}"
     for rel in PARAMS_DEFAULTS_AT:
         assert "load_profile(" in (HIL / rel).read_text(), f"{rel} no longer loads the profile"
+
+
+def test_the_command_line_loads_no_bus_dbc_or_solver_stack_until_a_command_runs():
+    """Issue 26: `lcacc --help` took ~2 s because importing the CLI imported python-can (and
+    with it asammdf and pandas when installed), cantools and the UDS client. Each command now
+    imports what it uses; the import of the CLI itself loads none of them."""
+    heavy = ("can", "cantools", "numpy", "udsoncan", "isotp", "osqp", "skfuzzy", "scipy")
+    code = ("import sys, hil.cli, lcacc_ecu.cli; "
+            f"print(','.join(m for m in {heavy!r} if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.strip()
+    assert out == "", f"importing the CLI loaded {out}"
