@@ -187,7 +187,7 @@ class _GuardedProtocol(RemoteServerProtocol):
             except _FRAME_ERRORS:
                 self.server_stats["unsendable_frames"] += 1
                 log.warning("bus relay dropped a frame it cannot encode: %r", msg)
-            except TimeoutError:  # it stopped reading: drop it, its backlog with it
+            except (TimeoutError, BlockingIOError):  # it stopped reading: drop it and its backlog
                 self.server_stats["dropped_slow"] += 1
                 log.warning("bus client dropped: it took no frame for %.0f s", SEND_TIMEOUT_S)
                 self.running = False
@@ -196,6 +196,13 @@ class _GuardedProtocol(RemoteServerProtocol):
                 self.running = False
         self.bus.shutdown()
         _hang_up(self._ws.socket)  # wakes the receive side, which waits on the socket
+
+
+def _kernel_timeouts(sock: socket.socket, seconds: float) -> None:
+    """Blocking reads and writes of ``sock`` give up after ``seconds`` (EAGAIN)."""
+    tv = struct.pack("ll", int(seconds), int((seconds % 1) * 1e6))
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO, tv)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDTIMEO, tv)
 
 
 def _hang_up(sock: Any) -> None:
@@ -231,9 +238,13 @@ class _HardenedHandler(ClientRequestHandler):
         if not self.server.admit():
             return self._deny(503)
         self.server.promoted(self.request)  # out of the handshake: its deadline no longer applies
-        # the websocket waits with select; the timeout bounds one message's reading once it
-        # has begun and each send (a client that stopped reading), never the waiting
-        self.request.settimeout(SEND_TIMEOUT_S)
+        # the websocket waits with select; the kernel's timeouts bound one message's reading
+        # once it has begun and each send (a client that stopped reading), never the waiting.
+        # Kernel-side (SO_RCVTIMEO/SO_SNDTIMEO on a blocking socket), not Python's settimeout,
+        # which polls before every recv and send: under a 20k frames/s flood that overhead
+        # starved the ECU's relay into FAULT.
+        self.request.settimeout(None)
+        _kernel_timeouts(self.request, SEND_TIMEOUT_S)
         try:
             self.start_websocket()
         finally:
