@@ -1,7 +1,9 @@
 """The ECU and the plant as separate processes on a real SocketCAN vcan0.
 
 s1 in lock-step must give the same result as on the embedded bus, with a bit-identical trace;
-s2 runs in real time; the kernel filters what each node receives; the bus log is complete.
+s1 runs in real time too (a lane change under the wall clock; s2's 95 s were 60 s more of the
+CI's 15 minutes for the same path); the kernel filters what each node receives; the bus log is
+complete.
 """
 
 from __future__ import annotations
@@ -60,12 +62,12 @@ def test_bus_log_on_vcan0_is_complete(s1_runs):
     assert logged == plant_sent + ecu_sent == on_vcan["frames"]["on_bus"]
 
 
-def test_s2_in_real_time_on_vcan0(tmp_path, vcan0):
-    s = lcacc_run("s2", tmp_path, "--interface", "socketcan", "--channel", vcan0,
+def test_s1_in_real_time_on_vcan0(tmp_path, vcan0):
+    s = lcacc_run("s1", tmp_path, "--interface", "socketcan", "--channel", vcan0,
                   "--clock", "realtime")
     assert s["clock"] == "realtime" and s["error"] is None
-    assert s["sim_time_s"] == pytest.approx(95.0)
-    assert s["wall_time_s"] >= 95.0  # paced by absolute deadlines: never faster than real time
+    assert s["sim_time_s"] == pytest.approx(35.0)
+    assert s["wall_time_s"] >= 35.0  # paced by absolute deadlines: never faster than real time
     # (its period and lateness are measured and reported, not asserted: they are the machine's)
     assert s["ecu_period_mean_ms"] is not None and s["ecu_cycles"] > 0
     assert not s["collision"]
