@@ -261,16 +261,20 @@ def _settled_from(win: Sequence[Row], acc_range_m: float) -> int:
     return int(ok[0]) if ok.size else len(win)
 
 
+def _steady_window(seg: Sequence[Row], acc_range_m: float) -> list[Row] | None:
+    """The steady window of one constant situation (``_segments``), or None."""
+    start = _f(seg[0], "t_s") + SETTLE_S
+    win = [r for r in seg if _f(r, "t_s") >= start - 1e-9]
+    win = win[_settled_from(win, acc_range_m):]
+    if win and _f(win[-1], "t_s") - _f(win[0], "t_s") >= STEADY_MIN_S - 1e-9:
+        return win
+    return None
+
+
 def steady_windows(rows: Sequence[Row], acc_range_m: float) -> list[list[Row]]:
     """The steady windows of the rows (definition: module docstring)."""
-    out = []
-    for seg in _segments(rows, acc_range_m):
-        start = _f(seg[0], "t_s") + SETTLE_S
-        win = [r for r in seg if _f(r, "t_s") >= start - 1e-9]
-        win = win[_settled_from(win, acc_range_m):]
-        if win and _f(win[-1], "t_s") - _f(win[0], "t_s") >= STEADY_MIN_S - 1e-9:
-            out.append(win)
-    return out
+    return [w for seg in _segments(rows, acc_range_m)
+            if (w := _steady_window(seg, acc_range_m)) is not None]
 
 
 def most_within(times: Sequence[float], span_s: float) -> int:
@@ -322,10 +326,6 @@ def direct_switches(win: Sequence[Row]) -> int:
 
 def gear_shift_times(win: Sequence[Row]) -> list[float]:
     return [_f(b, "t_s") for a, b in pairwise(win) if _f(a, "gear") != _f(b, "gear")]
-
-
-def gear_shifts(win: Sequence[Row]) -> int:
-    return len(gear_shift_times(win))
 
 
 def gear_reversal_times(win: Sequence[Row]) -> list[float]:
@@ -391,10 +391,10 @@ def set_speed_overshoot_kmh(rows: Sequence[Row]) -> float | None:
     return worst
 
 
-def _chatter(rows: Sequence[Row]) -> dict[str, list[float]]:
-    """Event times over all automatic driving (each stretch counted on its own)."""
+def _chatter(stretches: Sequence[Sequence[Row]]) -> dict[str, list[float]]:
+    """Event times over the stretches of automatic driving (each counted on its own)."""
     events: dict[str, list[float]] = {"switches": [], "gear_reversals": [], "reversals": []}
-    for s in _stretches(rows):
+    for s in stretches:
         events["switches"] += switch_times(s)
         events["gear_reversals"] += gear_reversal_times(s)
         events["reversals"] += reversal_times(s)
@@ -421,7 +421,7 @@ def unsettled(rows: Sequence[Row], acc_range_m: float) -> list[tuple[float, floa
     A situation the host never reached (still closing, still recovering a gap) is left out."""
     out = []
     for seg in _segments(rows, acc_range_m):
-        if steady_windows(seg, acc_range_m):
+        if _steady_window(seg, acc_range_m) is not None:
             continue
         start = _f(seg[0], "t_s") + SETTLE_S
         reached = next((_f(r, "t_s") for r in seg if _f(r, "t_s") >= start - 1e-9
@@ -437,7 +437,7 @@ def comfort(rows: Sequence[Row], p: Mapping[str, Any], ctx: Any) -> Report:
     steady_s = sum(len(w) * _dt(np.array([_f(r, "t_s") for r in w])) for w in wins)
     overshoot = set_speed_overshoot_kmh(rows)
     driving = _stretches(rows)
-    events = _chatter(rows)
+    events = _chatter(driving)
 
     def most(key: str) -> int | None:
         return most_within(events[key], EVENT_WINDOW_S) if driving else None
@@ -525,25 +525,24 @@ def tau_range(params: Any) -> tuple[float, float]:
             float(getattr(following, "tau_max_s", TAU_MAX_S)))
 
 
-def following_windows(rows: Sequence[Row], acc_range_m: float) -> list[list[Row]]:
-    """Steady windows in which the host follows a Lo: ACC, Lo in range, host clearly below
-    v_set and moving (>= 5 m/s) throughout."""
-    return [w for w in steady_windows(rows, acc_range_m)
-            if all(str(r["mode"]) == "ACC" and _lo_present(r, acc_range_m)
-                   and _f(r, "v_host_mps") <= _f(r, "set_speed_mps") - FOLLOW_BELOW_SET_MPS
-                   and _f(r, "v_host_mps") >= FOLLOW_MIN_SPEED_MPS
-                   for r in w)]
-
-
-def at_set_speed_windows(rows: Sequence[Row], acc_range_m: float) -> list[list[Row]]:
-    """Steady windows in ACC at the set speed (within 1 m/s) behind a Lo in range and not
-    far: a leader at or above v_set. The host cannot close a longer gap there, but it must
-    not sit closer than its time gap: judged on that side only."""
-    return [w for w in steady_windows(rows, acc_range_m)
-            if all(str(r["mode"]) == "ACC" and _lo_present(r, acc_range_m) and not _lo_far(r)
-                   and _f(r, "v_host_mps") > _f(r, "set_speed_mps") - FOLLOW_BELOW_SET_MPS
-                   and _f(r, "v_host_mps") >= FOLLOW_MIN_SPEED_MPS
-                   for r in w)]
+def follow_windows(rows: Sequence[Row], acc_range_m: float
+                   ) -> tuple[list[list[Row]], list[list[Row]]]:
+    """The steady windows in which the host follows a Lo in range in ACC, moving (>= 5 m/s)
+    throughout: (clearly below v_set, judged both ways; at v_set within 1 m/s behind a Lo
+    that is not far - a leader at or above v_set: the host cannot close a longer gap there,
+    but must not sit closer than its time gap, judged on that side only)."""
+    below: list[list[Row]] = []
+    at_set: list[list[Row]] = []
+    for w in steady_windows(rows, acc_range_m):
+        if not all(str(r["mode"]) == "ACC" and _lo_present(r, acc_range_m)
+                   and _f(r, "v_host_mps") >= FOLLOW_MIN_SPEED_MPS for r in w):
+            continue
+        margin = [_f(r, "set_speed_mps") - _f(r, "v_host_mps") for r in w]
+        if all(m >= FOLLOW_BELOW_SET_MPS for m in margin):
+            below.append(w)
+        elif all(m < FOLLOW_BELOW_SET_MPS for m in margin) and not any(map(_lo_far, w)):
+            at_set.append(w)
+    return below, at_set
 
 
 def time_gap(rows: Sequence[Row], p: Mapping[str, Any], ctx: Any) -> Report:
@@ -561,8 +560,7 @@ def time_gap(rows: Sequence[Row], p: Mapping[str, Any], ctx: Any) -> Report:
         eff = _f(r, "time_gap_eff_s", math.nan)
         err = abs(eff - min(max(sel, tau_min), tau_max)) if math.isfinite(eff) else math.inf
         eff_err = err if eff_err is None else max(eff_err, err)
-    wins = following_windows(rows, params.modes.acc_range_m)
-    at_set = at_set_speed_windows(rows, params.modes.acc_range_m)
+    wins, at_set = follow_windows(rows, params.modes.acc_range_m)
     worst: tuple[float, float, float, float] | None = None  # rel error, sel, eff, actual
     for w, closer_only in [(w, False) for w in wins] + [(w, True) for w in at_set]:
         actual = float(np.mean([_f(r, "gap_lo_m") / _f(r, "v_host_mps") for r in w]))

@@ -441,7 +441,7 @@ def judge(expectations: Sequence[Expectation], rows: Sequence[Row],
         if isinstance(out, Report):
             blocks.setdefault(e.kind, out.detail)
             results += [CheckResult(f"{e.name}.{p.part}", bool(p.passed), _num(p.value),
-                                    _num(p.limit), p.judged and was_judged(p.passed, p.value))
+                                    _num(p.limit), was_judged(p.passed, p.value))
                         for p in out.parts]
             continue
         passed, value, limit, *judged = out  # a fourth item: judged, said by the check

@@ -144,13 +144,12 @@ class CheckResult:
 
 @dataclass
 class Part:
-    """One figure of a multi-part kind (``judged`` as in :class:`CheckResult`)."""
+    """One figure of a multi-part kind (judged unless it passed without a value)."""
 
     part: str
     passed: bool
     value: float | None
     limit: float | None
-    judged: bool = True
 
 
 def was_judged(passed: bool, value: float | None) -> bool:
