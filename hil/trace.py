@@ -35,7 +35,10 @@ ECU_COLUMNS = ("mode", "a_des_mps2", "throttle_deg", "brake_pa", "lambda_lo", "l
                "mpc_plan", "w_lo_eff", "w_ld_eff", "w_cc_eff",
                "profile",  # ECU_WEIGHTS.PROFILE: the calibration the ECU runs (--profile)
                # radar/V2V fusion (docs/v2v.md): ECU_STATUS.COOP, ECU_DIAG page V2V
-               "coop", "sources", "v2v_age_lo_s", "v2v_loss")
+               "coop", "sources", "v2v_age_lo_s", "v2v_loss",
+               # ECU_AEB: the emergency-brake function's stage (0 off, 1 warning, 2 partial,
+               # 3 full), its demanded deceleration, the required deceleration, the TTC
+               "aeb_stage", "aeb_demand_mps2", "aeb_need_mps2", "ttc_s")
 TRACE_COLUMNS = (*TRUTH_COLUMNS, *ECU_COLUMNS)
 STRING_COLUMNS = frozenset({"mode", "lc_phase", "profile"})
 #: Columns that hold a decision, a count, a flag or a name: equal or different, never close.
@@ -44,7 +47,7 @@ DISCRETE_COLUMNS = frozenset({
     "dest_lane", "acc_main", "pedal_brake", "pedal_gas", "mode", "warning", "warning_mask",
     "ecu_valid", "ecu_inputs_valid", "degraded", "ecu_rejects", "ecu_input_valid",
     "ecu_spoofed", "watchdog", "takeover", "cmd_lockout", "mpc_plan", "coop", "sources",
-    "profile",
+    "profile", "aeb_stage",
 })
 #: How close a float column must stay to its reference (``math.isclose``): the last bits a
 #: CPU's libm or BLAS kernels round differently, amplified by a closed loop, and no more - a

@@ -41,7 +41,7 @@ from lcacc_ecu.can import e2e
 from lcacc_ecu.can.codec import MessageSpec
 from lcacc_ecu.core.envelope import command_limits, required_decel
 from lcacc_ecu.core.params import Params
-from lcacc_ecu.core.types import Inputs, Mode, ObjectTrack, Outputs, Role, Source
+from lcacc_ecu.core.types import AebStage, Inputs, Mode, ObjectTrack, Outputs, Role, Source
 
 REL_TOL_MPS = 2.0  # REL: |rel - (v_v2v - v_host)| beyond this ... (noise 0.2 m/s std, 0.1 s lag)
 ACCEL_TOL_MPS2 = 1.5  # ACCEL: |mean a_v2v - dv/dt| over the window beyond this
@@ -323,4 +323,5 @@ def override(outputs: Outputs, a_des: float, throttle: float, brake: float,
     """The core's outputs with the shell's minimal-risk command and a takeover request."""
     return replace(outputs, mode=mode, a_des_mps2=a_des, throttle_deg=throttle,
                    brake_pressure_pa=brake, takeover=True, valid=False, lambda_lo=0.0,
+                   aeb=AebStage.OFF, aeb_demand_mps2=0.0,
                    lambda_ld=0.0, warning=False)

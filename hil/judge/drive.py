@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from hil.judge.registry import Field, Kind, Part, Report, register
-from lcacc_ecu.core.types import Degraded
+from lcacc_ecu.core.types import AebStage, Degraded
 
 Row = Mapping[str, Any]
 AUTOMATIC = frozenset({"CC", "ACC", "LCACC"})
@@ -99,10 +99,11 @@ def _trailing_2s(x: np.ndarray, ok: np.ndarray, i: int, k: int) -> float | None:
 def iso15622(rows: Sequence[Row], p: Mapping[str, Any], ctx: Any = None) -> Report:
     """Speed-dependent limits on the 2 s average of ``a_des`` (deceleration, acceleration)
     and on its 1 s jerk |a(t) - a(t - 1 s)| / 1 s, at each automatic-mode sample whose window
-    holds no takeover request; the same 2 s limits on the host's measured acceleration
-    ``a_host`` where no pedal is pressed either (what the occupants feel, whatever the
-    command). Window samples outside automatic modes are left out of the averages; a jerk
-    sample needs both ends automatic."""
+    holds no emergency braking (``aeb_stage`` >= 2: beyond the ACC, judged by the ``aeb``
+    kind; a takeover request alone is no exemption); the same 2 s limits on the host's
+    measured acceleration ``a_host`` where no pedal is pressed either (what the occupants
+    feel, whatever the command). Window samples outside automatic modes are left out of the
+    averages; a jerk sample needs both ends automatic."""
     t = np.array([_f(r, "t_s") for r in rows])
     a = np.array([_f(r, "a_des_mps2") for r in rows])
     a_host = np.array([_f(r, "a_host_mps2") for r in rows])
@@ -110,7 +111,7 @@ def iso15622(rows: Sequence[Row], p: Mapping[str, Any], ctx: Any = None) -> Repo
     auto = np.array([str(r["mode"]) in AUTOMATIC for r in rows])
     hands_off = auto & np.array([_f(r, "pedal_brake") == 0 and _f(r, "pedal_gas") == 0
                                  for r in rows])
-    take = np.array([_f(r, "takeover") != 0 for r in rows])
+    take = np.array([_f(r, "aeb_stage") >= AebStage.PARTIAL for r in rows])
     dt = _dt(t)
     k_avg, k_jerk = max(1, round(AVG_ACCEL_S / dt)), max(1, round(AVG_JERK_S / dt))
     names = [name for name, _ in ISO_FIGURES]
@@ -155,7 +156,7 @@ def iso15622(rows: Sequence[Row], p: Mapping[str, Any], ctx: Any = None) -> Repo
            for name, label in ISO_FIGURES},
         "violations": total,
         "violations_by_limit": count,
-        "exempt_takeover_samples": exempt,
+        "exempt_aeb_samples": exempt,
         "passed": total == 0,
     }
     return Report(parts, detail)
@@ -171,7 +172,8 @@ register(Kind(
     "limit (the value below 5 m/s, the value above 20 m/s, linear between): on the ECU's "
     "command `a_des` 2 s average deceleration and acceleration, 1 s jerk abs(a(t) - "
     "a(t - 1 s)) / 1 s; on the host's measured `a_host` (no pedal pressed) the same 2 s "
-    "averages; samples with a takeover request in their window are exempt. Parts "
+    "averages; samples with emergency braking (`aeb_stage` >= 2, the `aeb` kind) in their "
+    "window are exempt. Parts "
     "`.decel_2s`, `.accel_2s`, `.jerk_1s`, `.decel_2s_measured`, `.accel_2s_measured` (value: "
     "worst excess over the limit, <= 0 passes)",
     (

@@ -406,6 +406,7 @@ _kind("degraded", "the ECU reports that `Degraded` bit (ECU_STATUS.DEGRADED) wit
 
 
 # the product kinds judged on every run register themselves too
+from hil.judge import aeb as _aeb  # noqa: E402, F401
 from hil.judge import drive as _drive  # noqa: E402, F401
 
 # ---------------------------------------------------------------------------- evaluation

@@ -502,7 +502,7 @@ def _finish_hold(summary: dict[str, Any], work: Path, out: Path, stop: StopFlag,
 
 
 #: Default kinds whose result block is a top-level summary entry (under the kind's name).
-DEFAULT_BLOCKS = ("iso15622", "comfort", "time_gap")
+DEFAULT_BLOCKS = ("iso15622", "comfort", "time_gap", "aeb")
 
 
 def build_summary(

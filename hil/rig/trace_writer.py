@@ -45,6 +45,10 @@ def ecu_columns(cmd: EcuCommand) -> dict[str, Any]:
         "w_cc_eff": cmd.weights_eff[2] if cmd.valid else math.nan,
         "coop": int(cmd.coop and cmd.valid),
         "profile": cmd.profile if cmd.valid and cmd.profile else "none",
+        "aeb_stage": int(cmd.aeb) if cmd.valid else 0,
+        "aeb_demand_mps2": cmd.aeb_demand_mps2 if cmd.valid else 0.0,
+        "aeb_need_mps2": cmd.aeb_need_mps2 if cmd.valid else math.nan,
+        "ttc_s": cmd.ttc_s if cmd.valid else math.nan,
     }
 
 

@@ -36,6 +36,7 @@ from lcacc_ecu.can.supervision import KINDS, Received, Supervisor
 from lcacc_ecu.core.fusion import FusionParams, fuse_role
 from lcacc_ecu.core.params import PROFILES
 from lcacc_ecu.core.types import (
+    AebStage,
     DriverInputs,
     HostState,
     Inputs,
@@ -64,12 +65,13 @@ ECU_CONSUMED: tuple[str, ...] = (
 )
 #: Messages the ECU sends. Any received frame with one of these IDs is foreign (neither
 #: SocketCAN nor the embedded bus loops a node's own frames back): a spoofing attempt.
-ECU_TRANSMITTED: tuple[str, ...] = ("ECU_CMD", "ECU_STATUS", "ECU_WEIGHTS", "ECU_DIAG")
+ECU_TRANSMITTED: tuple[str, ...] = ("ECU_CMD", "ECU_STATUS", "ECU_WEIGHTS", "ECU_DIAG",
+                                     "ECU_AEB")
 #: The ECU's receive filter: what it consumes plus its own IDs, to detect spoofing.
 ECU_RECEIVE: tuple[str, ...] = (*ECU_CONSUMED, *ECU_TRANSMITTED)
 #: Messages the plant (HIL rig) reads.
 PLANT_CONSUMED: tuple[str, ...] = ("ECU_CMD", "ECU_STATUS", "ECU_WEIGHTS", "ECU_DIAG",
-                                   "HIL_INJECT")
+                                   "ECU_AEB", "HIL_INJECT")
 
 
 class SolverStatus(IntEnum):
@@ -144,6 +146,11 @@ class EcuCommand:
     weights_eff: tuple[float, float, float] = (math.nan, math.nan, math.nan)
     profile: str | None = None  # ECU_WEIGHTS.PROFILE: the calibration (Params.profile)
     coop: bool = False  # Outputs.coop: the leaders are known by V2V (LCACC weights)
+    # ECU_AEB (Outputs.aeb ...): OFF / 0 / NaN until received and while stale
+    aeb: AebStage = AebStage.OFF
+    aeb_demand_mps2: float = 0.0
+    aeb_need_mps2: float = math.nan
+    ttc_s: float = math.nan
     valid: bool = False  # both frames passed supervision and are fresh
     age_s: float = math.inf
 
@@ -309,7 +316,7 @@ class Contract:
             SET_SPEED=d.set_speed_mps, TIME_GAP=d.time_gap_s, STYLE=d.style))
 
     def encode_outputs(self, out: Outputs, step: int) -> list[can.Message]:
-        """ECU_STATUS, ECU_WEIGHTS, then ECU_CMD (with the lock-step ``step`` echo, modulo
+        """ECU_STATUS, ECU_WEIGHTS, ECU_AEB, then ECU_CMD (with the lock-step ``step`` echo, modulo
         2**16). The command closes the cycle: a lock-step master steps as soon as it has the
         echo, so this cycle's status must already be on the bus (sent after it, the trace's
         mode and takeover columns were one cycle older than its a_des)."""
@@ -330,7 +337,9 @@ class Contract:
         w_lo, w_ld, w_cc = out.weights_eff
         weights = self._sat("ECU_WEIGHTS", dict(PLAN=int(out.plan), W_LO=w_lo, W_LD=w_ld,
                                                 W_CC=w_cc, PROFILE=PROFILES.index(out.profile)))
-        return [st, weights, cmd]
+        aeb = self._sat("ECU_AEB", dict(AEB_STAGE=int(out.aeb), AEB_DEMAND=out.aeb_demand_mps2,
+                                        AEB_NEED=out.aeb_need_mps2, AEB_TTC=out.ttc_s))
+        return [st, weights, aeb, cmd]
 
     def encode_diag(self, d: EcuDiagnostics) -> list[can.Message]:
         """The five ECU_DIAG pages (timing, rejects, validity, security, V2V); back to back."""
@@ -465,6 +474,8 @@ def command_from(sup: Supervisor, now_s: float) -> EcuCommand:
     profile = PROFILES[int(w.values["PROFILE"])] if w is not None and fresh else None
     weights = (w.values["W_LO"], w.values["W_LD"], w.values["W_CC"]) \
         if w is not None and fresh else (math.nan, math.nan, math.nan)
+    e = sup.get("ECU_AEB", now_s) if "ECU_AEB" in sup.consumed else None
+    aeb = e.values if e is not None and e.values and e.valid else None
     return EcuCommand(
         throttle_deg=c["THROTTLE_ANGLE"], brake_pressure_pa=c["BRAKE_PRESSURE"],
         a_des_mps2=c["A_DES"], step=int(c["STEP"]), mode=Mode(int(s["MODE"])),
@@ -473,6 +484,10 @@ def command_from(sup: Supervisor, now_s: float) -> EcuCommand:
         solver_status=SolverStatus(int(s["SOLVER_STATUS"])), inputs_valid=bool(s["VALID"]),
         degraded=int(s["DEGRADED"]), takeover=bool(s["TAKEOVER"]), time_gap_s=s["TIME_GAP"],
         plan=plan, weights_eff=weights, profile=profile, coop=bool(s.get("COOP", 0)),
+        aeb=AebStage(int(aeb["AEB_STAGE"])) if aeb else AebStage.OFF,
+        aeb_demand_mps2=aeb["AEB_DEMAND"] if aeb else 0.0,
+        aeb_need_mps2=aeb["AEB_NEED"] if aeb else math.nan,
+        ttc_s=aeb["AEB_TTC"] if aeb else math.nan,
         valid=valid, age_s=age,
     )
 

@@ -40,6 +40,8 @@ EXAMPLES: tuple[tuple[str, dict[str, float], str], ...] = (
      "status: LCACC, a quarter into the change"),
     ("ECU_WEIGHTS", dict(COUNTER=12, PLAN=1, PROFILE=0, W_LO=0.6, W_LD=0.4, W_CC=0.0),
      "the weights the MPC used: the following plan, product profile"),
+    ("ECU_AEB", dict(COUNTER=12, AEB_STAGE=2, AEB_DEMAND=4.55, AEB_NEED=3.5, AEB_TTC=2.9),
+     "emergency braking: partial, 1.3 x the need of 3.5 m/s^2"),
     ("ECU_DIAG", dict(COUNTER=1, PAGE=1, REJ_CRC=2, REJ_COUNTER=1, REJ_DLC=0, REJ_RANGE=0,
                       REJ_TIMEOUT=0, REJ_UNKNOWN=4),
      "diagnostics page 1 (REJECTS); pages 0-4 go back to back, each with the next counter"),

@@ -28,8 +28,9 @@ What each mode commands:
   time gap the ECU targets (the driver's, clamped and rounded; eq. 11's leader THW floors are
   ordered below it, one MPC pair per gap).
 - CC / ACC / LCACC: the MPC, inside this cycle's authority (envelope.py: ISO 15622 at the
-  current speed, or the hard limits while a takeover request stands, when the command is also
-  at least the kinematically required deceleration). While following, a plan that follows and
+  current speed, whatever the takeover request). Braking beyond it is the emergency-brake
+  function's (aeb.py): while it brakes the command is at least its demand, which follows the
+  in-path leaders' required deceleration. While following, a plan that follows and
   one that cruises at the set speed are both solved and the smaller first input wins (ACC
   arbitration, :func:`arbitrate`: first inputs within ``solver.plan_tie_mps2`` of each other
   are a tie that the horizon, then the plan applied last cycle decides, so rounding never
@@ -60,6 +61,7 @@ import math
 from dataclasses import dataclass, field
 
 from lcacc_ecu.core import lane
+from lcacc_ecu.core.aeb import Aeb, next_aeb, time_to_collision
 from lcacc_ecu.core.envelope import Takeover, command_limits, next_takeover, required_decel
 from lcacc_ecu.core.fusion import cooperative
 from lcacc_ecu.core.inverse import InverseModel
@@ -208,6 +210,8 @@ class ControllerMemory:
     last_speed: float = 0.0  # last good host speed and gear (the brake ramps use them)
     last_gear: int = 0
     takeover: Takeover = field(default_factory=Takeover)  # the takeover request (envelope.py)
+    aeb: Aeb = field(default_factory=Aeb)  # the emergency-brake function (aeb.py)
+    kinematic_floor: bool = False  # the command follows the required deceleration (see step)
     actuator: str | None = None  # the inverse model's actuator in charge (inverse.py)
     tracks: tuple[TrackEstimate | None, ...] = (None,) * 4  # lo, ld, ro, rd (tracks.py)
     v_est: float | None = None  # smoothed host speed (for the MPC)
@@ -300,30 +304,40 @@ class Controller:
             return neglect_lo(lam) if s.crossed and ld_ok else lam
         return (lam[0] if lo_ok else 0.0, lam[1] if ld_ok else 0.0)
 
-    def _authority(self, s: ModeState, inputs: Inputs, origin: bool, takeover: Takeover
-                   ) -> tuple[float, float, float, Takeover, float]:
-        """(lowest, highest a_x_des, jerk limit) of this cycle, the takeover request updated
-        from the leaders' required deceleration, and that deceleration. ISO 15622 at the
-        current speed, braking bounded in front of a closing Rd mid-manoeuvre; the hard limits
-        while a takeover request stands."""
+    def _authority(self, s: ModeState, inputs: Inputs, origin: bool, takeover: Takeover,
+                   aeb: Aeb, u_prev: float) -> tuple[float, float, float, Takeover, Aeb, float]:
+        """(lowest, highest a_x_des, jerk limit) of the ACC this cycle, the takeover request and
+        the emergency-brake function updated from the in-path leaders' required deceleration
+        (to keep ``envelope.min_gap_m``), and the deceleration that stops at the standstill
+        distance ``following.d_safe`` (the ACC's, see :meth:`_kinematic_floor`). The ACC stays
+        inside ISO 15622 at the current speed whatever the situation (braking bounded in front
+        of a closing Rd mid-manoeuvre, unless a takeover request stands); braking beyond it is
+        the emergency function's (aeb.py), and a command it left beyond the ACC's limit returns
+        inside at its jerk (at the ACC's, the release over-braked for seconds)."""
         p, v = self.params, inputs.host.speed_mps
         e = p.envelope
         if not e.iso_limits:  # the paper's bounds: comfort alone, nobody to hand over to
-            return p.comfort.a_min, p.comfort.a_max, p.comfort.j_max, takeover, 0.0
+            return p.comfort.a_min, p.comfort.a_max, p.comfort.j_max, takeover, Aeb(), 0.0
         lim = command_limits(v, e)
-        need = 0.0
+        need, ttc, need_stop = 0.0, math.inf, 0.0
         for track, used in ((inputs.lo, origin), (inputs.ld, s.manoeuvre)):
             if used and track.usable:
                 need = max(need, required_decel(track.gap_m, v, track.speed_mps,
                                                 track.accel_mps2, e.min_gap_m))
+                ttc = min(ttc, time_to_collision(track.gap_m, v, track.speed_mps))
+                need_stop = max(need_stop, required_decel(track.gap_m, v, track.speed_mps,
+                                                          track.accel_mps2, p.following.d_safe))
         takeover = next_takeover(takeover, need, lim.decel_mps2, inputs.t_s, e)
-        a_hi = min(p.comfort.a_max, lim.accel_mps2)
-        if takeover.active:
-            return -e.hard_decel_mps2, a_hi, e.hard_jerk_mps3, takeover, need
+        aeb = next_aeb(aeb, need, lim.decel_mps2, takeover.active, ttc, e)
         a_lo = max(p.comfort.a_min, -lim.decel_mps2)
-        if e.rd_brake_bound and s.manoeuvre and rd_closing_inside(inputs.rd, v, p):
+        a_hi = min(p.comfort.a_max, lim.accel_mps2)
+        if e.rd_brake_bound and not takeover.active and s.manoeuvre \
+                and rd_closing_inside(inputs.rd, v, p):
             a_lo = max(a_lo, -e.rd_brake_mps2)
-        return a_lo, a_hi, min(p.comfort.j_max, lim.jerk_mps3), takeover, need
+        jerk = min(p.comfort.j_max, lim.jerk_mps3)
+        if u_prev < -lim.decel_mps2 and not aeb.braking:
+            jerk = e.hard_jerk_mps3
+        return a_lo, a_hi, jerk, takeover, aeb, need_stop
 
     def request(self, s: ModeState, inputs: Inputs, progress: float) -> MpcRequest:
         """The MPC request for an engaged mode (pure given the controller's memory; changes
@@ -331,14 +345,15 @@ class Controller:
         m = self._memory
         tau = effective_time_gap(inputs.driver.time_gap_s, self.params)
         return self._request(s, inputs, progress, tau, m.v_est, m.a_model, m.u_prev,
-                             m.takeover)[0]
+                             m.takeover, m.aeb)[0]
 
     def _request(self, s: ModeState, inputs: Inputs, progress: float, tau_s: float,
-                 v_est: float | None, a_h: float, u_prev: float, takeover: Takeover
-                 ) -> tuple[MpcRequest, Takeover, float]:
+                 v_est: float | None, a_h: float, u_prev: float, takeover: Takeover,
+                 aeb: Aeb) -> tuple[MpcRequest, Takeover, Aeb, float]:
         """The MPC request for the effective time gap ``tau_s`` and the smoothed host speed
-        ``v_est`` (None: the measured one), the updated takeover request and the leaders'
-        required deceleration (see :meth:`_authority`)."""
+        ``v_est`` (None: the measured one), the updated takeover request and emergency-brake
+        function, and the deceleration that stops at the standstill distance (see
+        :meth:`_authority`)."""
         p, d = self.params, inputs.driver
         lam_lo, lam_ld = self._lambdas(s, inputs, progress)
         v_set = min(d.set_speed_mps, p.modes.v_set_max_mps, s.cap_mps)
@@ -348,7 +363,8 @@ class Controller:
         # for the whole manoeuvre: until the change is complete H can still return in front
         # of it (modes rule 7, aborted), the paper's reason for Ro's safety index.
         origin = not (m and s.crossed)
-        a_lo, a_hi, jerk, takeover, need = self._authority(s, inputs, origin, takeover)
+        a_lo, a_hi, jerk, takeover, aeb, need_stop = self._authority(s, inputs, origin,
+                                                                     takeover, aeb, u_prev)
         req = MpcRequest(
             v_h=v_est if v_est is not None else inputs.host.speed_mps,
             a_h=a_h,
@@ -366,7 +382,7 @@ class Controller:
             jerk_mps3=jerk,
             gentle_recovery=not takeover.active,
         )
-        return req, takeover, need
+        return req, takeover, aeb, need_stop
 
     def _solve(self, req: MpcRequest, previous: Plan) -> tuple[MpcResult, Plan]:
         """ACC arbitration: following the leaders or cruising at the set speed, whichever
@@ -395,6 +411,25 @@ class Controller:
         a = u_prev + min(max(target - u_prev, -du), du)
         brake = self._inverse.brake_only(a, speed_mps, gear)
         return a, 0.0, brake
+
+    def _kinematic_floor(self, req: MpcRequest, aeb: Aeb, takeover: Takeover, need_stop: float,
+                         u_prev: float, was_on: bool) -> tuple[float, bool]:
+        """The most a_x_des may be this cycle given the leaders' required deceleration, and
+        whether that floor is on: the emergency function's demand while it brakes (at its
+        jerk); from a takeover request on, ``takeover_brake_factor`` x the deceleration that
+        stops at the standstill distance (``need_stop``), inside the ACC's own authority and
+        jerk, until that is below ``kinematic_floor_off`` x the authority (the request itself
+        ends earlier; the MPC's 0.5 s horizon does not see a stop ahead); otherwise none."""
+        e, T = self.params.envelope, self.params.timing.T
+        if aeb.braking:
+            return max(-aeb.demand_mps2, u_prev - e.hard_jerk_mps3 * T), True
+        if req.a_bounds is None or req.jerk_mps3 is None:
+            return math.inf, False
+        a_lo = req.a_bounds[0]
+        if takeover.active or (was_on and need_stop > -e.kinematic_floor_off * a_lo):
+            return max(-e.takeover_brake_factor * need_stop, a_lo,
+                       u_prev - req.jerk_mps3 * T), True
+        return math.inf, False
 
     # --- the cycle ----------------------------------------------------------------------
     def _smoothed(self, inputs: Inputs, tracks: tuple[TrackEstimate | None, ...],
@@ -433,13 +468,16 @@ class Controller:
         prev, s = mem.state, next_state(mem.state, cond, p)
         u_prev, a_model, a_corr = mem.u_prev, mem.a_model, mem.a_corr
         last_speed, last_gear = mem.last_speed, mem.last_gear
-        takeover, actuator = mem.takeover, mem.actuator
+        takeover, actuator, aeb_prev = mem.takeover, mem.actuator, mem.aeb
+        kinematic = mem.kinematic_floor
         if cond.host_ok:
             last_speed, last_gear = host.speed_mps, host.gear
         if s.mode != prev.mode and s.mode in (Mode.OFF, Mode.FAULT):
             self._reset_mpcs()
             actuator = None
             takeover = Takeover()
+            aeb_prev = Aeb()
+            kinematic = False
         disengaged = (Mode.OFF, Mode.FAULT)
         if prev.mode in disengaged and s.mode not in disengaged:  # engaging (host_ok is guaranteed)
             a_model = host.accel_mps2
@@ -451,6 +489,7 @@ class Controller:
         lam = (0.0, 0.0)
         plan, weights_eff = Plan.NONE, (0.0, 0.0, 0.0)
         result: MpcResult | None = None
+        aeb = Aeb()
         if s.mode == Mode.OFF:
             a_des, throttle, brake = 0.0, 0.0, 0.0
             u_prev = host.accel_mps2 if cond.host_ok else 0.0
@@ -465,17 +504,15 @@ class Controller:
             a_model += self._lag * (p.powertrain.K_g * a_des - a_model)
             u_prev = a_des
         else:
-            req, takeover, need = self._request(s, inputs, progress, tau, v_est, a_model,
-                                                u_prev, takeover)
+            req, takeover, aeb, need_stop = self._request(s, inputs, progress, tau, v_est,
+                                                          a_model, u_prev, takeover, aeb_prev)
             lam = (req.lambda_lo, req.lambda_ld)
             result, plan = self._solve(req, mem.plan)
             weights_eff = tracking_weights(req) if plan == Plan.FOLLOWING else (0.0, 0.0, 1.0)
             a_des = result.a_des
-            if takeover.active:  # brake at least as the kinematics require, with margin
-                e = p.envelope
-                floor = max(-e.takeover_brake_factor * need, -e.hard_decel_mps2,
-                            u_prev - e.hard_jerk_mps3 * p.timing.T)
-                a_des = min(a_des, floor)
+            floor, kinematic = self._kinematic_floor(req, aeb, takeover, need_stop, u_prev,
+                                                     kinematic)
+            a_des = min(a_des, floor)
             pt = p.powertrain
             # inner loop: the car should accelerate as the lag model says; integrate the miss
             miss = a_model - host.accel_mps2
@@ -492,7 +529,7 @@ class Controller:
         self._memory = ControllerMemory(
             state=s, u_prev=u_prev, a_model=a_model, a_corr=a_corr, last_speed=last_speed,
             last_gear=last_gear, takeover=takeover, actuator=actuator, tracks=tracks,
-            v_est=v_est, plan=plan)
+            v_est=v_est, plan=plan, aeb=aeb, kinematic_floor=kinematic)
 
         sp = assessment.spacing
         return Outputs(
@@ -519,4 +556,8 @@ class Controller:
             weights_eff=weights_eff,
             coop=cooperative(inputs.lo, inputs.ld),
             profile=p.profile,
+            aeb=aeb.stage,
+            aeb_demand_mps2=aeb.demand_mps2,
+            aeb_need_mps2=aeb.need_mps2,
+            ttc_s=aeb.ttc_s,
         )

@@ -306,13 +306,14 @@ class Comfort(_Section):
 
 @dataclass(frozen=True)
 class Envelope(_Section):
-    """ISO 15622:2018 limits on automatic commands, and the takeover request beyond them."""
+    """ISO 15622:2018 limits on automatic commands; the takeover request and the emergency-brake
+    function beyond them."""
 
     _prefix = "envelope"
-    iso_limits: bool = p(True, "chosen", "commands inside ISO 15622's speed-dependent limits, "
-                         "with a takeover request beyond them; false (the paper profile): "
-                         "comfort.a_min..a_max and j_max alone, no takeover request (the paper "
-                         "has neither)")
+    iso_limits: bool = p(True, "chosen", "the ACC's commands inside ISO 15622's "
+                         "speed-dependent limits, a takeover request and the emergency-brake "
+                         "function beyond them; false (the paper profile): comfort.a_min..a_max "
+                         "and j_max alone, neither (the paper has none)")
     rd_brake_bound: bool = p(True, "chosen", "bound H's braking mid-manoeuvre in front of a "
                              "closing Rd (rd_brake_mps2); false (the paper profile): the paper "
                              "has no such bound")
@@ -329,9 +330,10 @@ class Envelope(_Section):
     margin: float = p(0.95, "chosen", "commands stay this fraction inside the ISO limits: the "
                       "limits are judged on 1-2 s averages over which the speed, hence the "
                       "limit, changes", gt=0.0, le=1.0)
-    hard_decel_mps2: float = p(7.0, "chosen", "with a takeover request the ECU brakes up to this: "
-                               "most of a dry road's ~9 m/s^2, short of wheel lock", gt=0.0)
-    hard_jerk_mps3: float = p(10.0, "chosen", "jerk allowed with a takeover request: reaches "
+    hard_decel_mps2: float = p(7.0, "chosen", "the emergency-brake function (aeb.py) brakes up "
+                               "to this: most of a dry road's ~9 m/s^2, short of wheel lock",
+                               gt=0.0)
+    hard_jerk_mps3: float = p(10.0, "chosen", "jerk of the emergency-brake function: reaches "
                               "the hard deceleration in 0.7 s", gt=0.0)
     min_gap_m: float = p(2.0, "chosen", "the required deceleration keeps at least this gap to a "
                          "leader (constant decelerations, the leader's own braking included)",
@@ -341,10 +343,30 @@ class Envelope(_Section):
                            "actuator lag makes the real need larger than the kinematic one; at "
                            "most 1: a request beyond the ECU's own limit comes too late (1e9 "
                            "meant none, and a collision)", gt=0.0, le=1.0)
-    takeover_brake_factor: float = p(1.3, "chosen", "while a takeover request stands the command "
-                                     "is at least this x the required deceleration (lag and "
-                                     "the leader's own braking; a 60 -> 35 km/h cut-in at 10 m "
-                                     "kept 0.5 m with the MPC alone)", gt=0.0)
+    takeover_brake_factor: float = p(1.3, "chosen", "the emergency-brake function brakes at this "
+                                     "x the required deceleration, the ACC's kinematic floor at "
+                                     "this x the one to stop at d_safe (lag and the leader's own "
+                                     "braking; a 60 -> 35 km/h cut-in at 10 m kept 0.5 m with "
+                                     "the MPC alone)", gt=0.0)
+    kinematic_floor_off: float = p(0.25, "chosen", "from a takeover request on, the ACC brakes "
+                                   "at least takeover_brake_factor x the deceleration that stops "
+                                   "at following.d_safe (inside its limit) until that is below "
+                                   "this x the limit: ending with the request (takeover_off), "
+                                   "the MPC's 0.5 s horizon alone under-braked and "
+                                   "lead_emergency_brake ended in FULL braking 1.77 m behind the "
+                                   "stopped car; on min_gap_m's need it stopped at 1.99 m, on "
+                                   "d_safe's at 4.98 m", gt=0.0)
+    aeb_on: float = p(1.0, "chosen", "emergency braking starts when the required deceleration "
+                      "exceeds this x the ACC's ISO deceleration limit at the current speed: the "
+                      "ACC alone can no longer keep min_gap_m (UN R152: braking only when the "
+                      "collision cannot be avoided otherwise)", gt=0.0)
+    aeb_off: float = p(0.7, "chosen", "... and ends once it is below this x the limit: the ACC "
+                       "takes over with room (takeover_brake_factor x the need is then inside "
+                       "its limit), no on/off flicker at the threshold", gt=0.0)
+    aeb_full_mps2: float = p(5.0, "chosen", "emergency braking beyond this is the FULL stage, "
+                             "below it PARTIAL (Euro NCAP AEB's partial braking stays under "
+                             "~5 m/s^2; the stage is reported, the demand follows the need)",
+                             gt=0.0)
     takeover_off: float = p(0.5, "chosen", "the request ends when the required deceleration is "
                             "below this fraction of the limit ...", gt=0.0)
     takeover_hold_s: float = p(2.0, "chosen", "... and it was on for at least this long (a "
@@ -358,6 +380,9 @@ class Envelope(_Section):
         yield self.v_low_mps < self.v_high_mps, "v_low_mps", "must be < envelope.v_high_mps"
         yield self.takeover_off < self.takeover_on, "takeover_off", \
             "must be < envelope.takeover_on"
+        yield self.aeb_off < self.aeb_on, "aeb_off", "must be < envelope.aeb_on"
+        yield self.takeover_on <= self.aeb_on, "aeb_on", \
+            "must be >= envelope.takeover_on (the warning comes first)"
 
 
 @dataclass(frozen=True)

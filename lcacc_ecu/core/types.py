@@ -6,6 +6,7 @@ controller turns it into :class:`Outputs`. Nothing here knows about CAN, clocks 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from enum import IntEnum, IntFlag
 
@@ -42,6 +43,15 @@ class Plan(IntEnum):
     NONE = 0  # no MPC: OFF, FAULT, hold
     FOLLOWING = 1  # the plan that follows the leaders
     CRUISING = 2  # the plan that cruises at the set speed (ACC arbitration, or no leader)
+
+
+class AebStage(IntEnum):
+    """What the emergency-brake function does this cycle (ECU_AEB.AEB_STAGE, core/aeb.py)."""
+
+    OFF = 0
+    WARNING = 1  # takeover request: the driver is warned, the ACC brakes within ISO 15622
+    PARTIAL = 2  # braking beyond the ACC's authority, up to envelope.aeb_full_mps2
+    FULL = 3  # braking beyond envelope.aeb_full_mps2, up to envelope.hard_decel_mps2
 
 
 class Role(IntEnum):
@@ -227,3 +237,9 @@ class Outputs:
     weights_eff: tuple[float, float, float] = (0.0, 0.0, 0.0)
     coop: bool = True  # the leaders are known by V2V: the LCACC's weights (else radar ACC's)
     profile: str = "product"  # the calibration that computed this (Params.profile)
+    # the emergency-brake function (core/aeb.py, ECU_AEB): stage, demanded deceleration
+    # (> 0 only while braking), the in-path leaders' required deceleration, time to collision
+    aeb: AebStage = AebStage.OFF
+    aeb_demand_mps2: float = 0.0
+    aeb_need_mps2: float = 0.0
+    ttc_s: float = math.inf

@@ -26,6 +26,7 @@ from lcacc_ecu.can.contract import (
 )
 from lcacc_ecu.can.supervision import KINDS, Supervisor
 from lcacc_ecu.core.types import (
+    AebStage,
     DriverInputs,
     HostState,
     Lane,
@@ -200,7 +201,28 @@ def test_the_command_frame_closes_the_cycle() -> None:
     before it, so what the trace records with a command is that command's own cycle."""
     frames = Contract().encode_outputs(outputs(), step=5)
     assert [f.arbitration_id for f in frames] == [
-        message_id("ECU_STATUS"), message_id("ECU_WEIGHTS"), message_id("ECU_CMD")]
+        message_id("ECU_STATUS"), message_id("ECU_WEIGHTS"), message_id("ECU_AEB"),
+        message_id("ECU_CMD")]
+
+
+def test_the_emergency_brake_state_reaches_the_plant_saturated_to_its_signals() -> None:
+    out = outputs(aeb=AebStage.FULL, aeb_demand_mps2=6.5, aeb_need_mps2=math.inf, ttc_s=0.84)
+    plant = Supervisor(PLANT_CONSUMED)
+    for f in Contract().encode_outputs(out, step=3):
+        assert plant.feed(f, 1.0)
+    cmd = command_from(plant, 1.0)
+    assert cmd.aeb == AebStage.FULL and cmd.aeb_demand_mps2 == pytest.approx(6.5)
+    assert cmd.aeb_need_mps2 == pytest.approx(40.95)  # inf (inside min_gap_m): the DBC maximum
+    assert cmd.ttc_s == pytest.approx(0.8)  # 0.1 s resolution
+    calm = command_from(_fed(outputs()), 1.0)
+    assert calm.aeb == AebStage.OFF and calm.ttc_s == pytest.approx(25.5)  # nobody closes
+
+
+def _fed(out: Outputs) -> Supervisor:
+    plant = Supervisor(PLANT_CONSUMED)
+    for f in Contract().encode_outputs(out, step=3):
+        plant.feed(f, 1.0)
+    return plant
 
 
 def test_effective_weights_reach_the_plant_and_read_nan_without_the_frame() -> None:
@@ -214,10 +236,11 @@ def test_effective_weights_reach_the_plant_and_read_nan_without_the_frame() -> N
     assert cmd.plan == Plan.FOLLOWING
     assert cmd.weights_eff == pytest.approx((0.0, 0.7, 0.3), abs=0.004)
     old = Supervisor(PLANT_CONSUMED)  # an ECU that does not send ECU_WEIGHTS
-    for f in (frames[0], frames[2]):
+    for f in (frames[0], frames[-1]):
         old.feed(f, 1.0)
     cmd = command_from(old, 1.0)
     assert cmd.valid and cmd.plan == 0 and all(math.isnan(w) for w in cmd.weights_eff)
+    assert cmd.aeb == AebStage.OFF and math.isnan(cmd.aeb_need_mps2)  # nor ECU_AEB
     pair_only = Supervisor(["ECU_CMD", "ECU_STATUS"])  # a monitor that does not watch it
     for f in frames:
         pair_only.feed(f, 1.0)

@@ -30,7 +30,7 @@ NODES = {"LCACC_ECU", "RADAR_V2V", "BODY", "HIL_RIG", "HIL_TESTER"}
 REQUIRED = {
     "OBJ_LO", "OBJ_LD", "OBJ_RO", "OBJ_RD", "V2V_LO", "V2V_LD", "V2V_RO", "V2V_RD",
     "HOST_STATE", "LANE_CAMERA", "DRIVER_INPUTS", "ECU_CMD", "ECU_STATUS", "ECU_WEIGHTS",
-    "ECU_DIAG",
+    "ECU_AEB", "ECU_DIAG",
     "HIL_SYNC", "HIL_INJECT",
 }
 
@@ -78,7 +78,7 @@ def test_cycle_times_and_protection() -> None:
             assert m.cycle_time in (50, 100), m.name
         assert e2e.is_protected(m), m.name  # HIL_SYNC too (docs/security.md)
     ids = [e2e.data_id(m) for m in db.messages if e2e.is_protected(m)]
-    assert len(ids) == len(set(ids)) == 17
+    assert len(ids) == len(set(ids)) == 18
     crc = db.get_message_by_name("OBJ_LO").get_signal_by_name("OBJ_LO_CRC")
     counter = db.get_message_by_name("OBJ_LO").get_signal_by_name("OBJ_LO_COUNTER")
     assert (crc.start, crc.length, counter.start, counter.length) == (0, 8, 8, 4)
@@ -148,8 +148,8 @@ def test_bus_load_from_the_dbc() -> None:
     assert frames_per_cycle(db.get_message_by_name("ECU_DIAG")) == 5
     assert frames_per_cycle(db.get_message_by_name("OBJ_LO")) == 1
     assert "HIL_INJECT" not in {x.name for x in message_loads(db)}
-    # 11 messages at 50 ms (20 frames/s), 4 V2V_xx + 5 ECU_DIAG pages at 100 ms, 135 bits each
-    expected = (11 * 20 + 4 * 10 + 5 * 10) * 135 / 500_000
+    # 12 messages at 50 ms (20 frames/s), 4 V2V_xx + 5 ECU_DIAG pages at 100 ms, 135 bits each
+    expected = (12 * 20 + 4 * 10 + 5 * 10) * 135 / 500_000
     assert bus_load(db) == pytest.approx(expected)
     assert bus_load(db) <= 0.30
     assert bus_load(db, bitrate=125_000) == pytest.approx(4 * expected)
@@ -161,7 +161,7 @@ def test_table_lists_every_message_with_units() -> None:
         assert f"| {name} |" in table
     assert "| 0x200 | OBJ_LO | RADAR_V2V | 50 | 8 | P2, ID 32 |" in table
     assert "`OBJ_LO_GAP` 0..250 m" in table
-    assert "8.4 % of 500 kbit/s" in table
+    assert "8.9 % of 500 kbit/s" in table
 
 
 def test_readme_table_is_in_sync() -> None:

@@ -33,10 +33,11 @@ def test_the_attributes_exporters_read_are_defined():
 
 def sample_frames() -> list:
     """Real frames of every message kind: the s1 reference log, one per distinct payload, and
-    the ECU_DIAG pages and an ECU_WEIGHTS frame (the reference log leaves both out)."""
+    the ECU_DIAG pages, an ECU_WEIGHTS and a braking ECU_AEB frame (the reference log leaves
+    the first out and has no emergency braking)."""
     from hil.rig.replay import read_log
     from lcacc_ecu.can.contract import Contract, EcuDiagnostics
-    from lcacc_ecu.core.types import Mode, Outputs, Plan
+    from lcacc_ecu.core.types import AebStage, Mode, Outputs, Plan
 
     diag = EcuDiagnostics(compute_time_us=812, lateness_us=35, deadline_misses=2,
                           rejected={"crc": 3, "counter": 1, "dlc": 0, "range": 4, "timeout": 1,
@@ -48,10 +49,11 @@ def sample_frames() -> list:
                    warning_mask=0, mss_margin_m=(1.0, 2.0, 3.0, 4.0), lane_progress=0.4,
                    solver_ok=True, solver_fallback=False, solver_iterations=5,
                    solver_time_us=90.0, valid=True, plan=Plan.FOLLOWING,
-                   weights_eff=(0.3, 0.6, 0.1))
-    weights = Contract().encode_outputs(out_, 7)[1]
+                   weights_eff=(0.3, 0.6, 0.1), aeb=AebStage.PARTIAL, aeb_demand_mps2=4.4,
+                   aeb_need_mps2=3.38, ttc_s=2.3)
+    weights, aeb = Contract().encode_outputs(out_, 7)[1:3]
     seen, out = set(), []
-    for m in [*read_log(GOLDEN_LOG), *Contract().encode_diag(diag), weights]:
+    for m in [*read_log(GOLDEN_LOG), *Contract().encode_diag(diag), weights, aeb]:
         key = (m.arbitration_id, bytes(m.data))
         if key not in seen:
             seen.add(key)

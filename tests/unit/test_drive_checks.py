@@ -73,7 +73,7 @@ def test_iso_limits_depend_on_speed(v: float, decel: float, accel: float, jerk: 
         assert r["jerk_1s"].value == pytest.approx(j - jerk)
 
 
-def test_iso_counts_violations_and_exempts_a_takeover_window() -> None:
+def test_iso_counts_violations_and_exempts_only_emergency_braking() -> None:
     # 25 m/s, command -4 m/s^2 (limit 3.5) for 3 s: every sample violates the decel limit
     data = rows(60, v_host_mps=25.0, a_des_mps2=-4.0)
     _, blocks = judge([Expectation("iso15622", "iso15622", KINDS["iso15622"].defaults())],
@@ -82,13 +82,17 @@ def test_iso_counts_violations_and_exempts_a_takeover_window() -> None:
     assert b["violations_by_limit"] == {"decel": 60, "accel": 0, "jerk": 0,
                                         "decel_measured": 0, "accel_measured": 0}
     assert b["decel_2s_max_mps2"] == 4.0 and b["jerk_1s_max_mps3"] == 0.0 and not b["passed"]
-    # a takeover request at t = 0 exempts every sample whose 2 s window holds it: t < 2 s;
-    # the 20 samples from 2.0 to 2.95 s still count
-    take = [1.0] + [0.0] * 59
+    # a takeover request alone exempts nothing: the ACC stays inside ISO 15622 whatever it
     _, blocks = judge([Expectation("iso15622", "iso15622", KINDS["iso15622"].defaults())],
-                      rows(60, v_host_mps=25.0, a_des_mps2=-4.0, takeover=take), P)
+                      rows(60, v_host_mps=25.0, a_des_mps2=-4.0, takeover=[1.0] * 60), P)
+    assert blocks["iso15622"]["violations"] == 60
+    # emergency braking (aeb_stage 2) at t = 0 exempts every sample whose 2 s window holds
+    # it: t < 2 s; the 20 samples from 2.0 to 2.95 s still count
+    braking = [2.0] + [0.0] * 59
+    _, blocks = judge([Expectation("iso15622", "iso15622", KINDS["iso15622"].defaults())],
+                      rows(60, v_host_mps=25.0, a_des_mps2=-4.0, aeb_stage=braking), P)
     assert blocks["iso15622"]["violations"] == 20
-    assert blocks["iso15622"]["exempt_takeover_samples"] == 40
+    assert blocks["iso15622"]["exempt_aeb_samples"] == 40
     # outside automatic modes nothing is judged, and it says so
     off = evaluate([Expectation("iso15622", "iso15622", KINDS["iso15622"].defaults())],
                    rows(60, v_host_mps=25.0, a_des_mps2=-4.0, mode="OFF"), P)
@@ -315,7 +319,7 @@ def load(*expectations: dict[str, Any]) -> Any:
 def test_default_kinds_judge_a_scenario_that_lists_none() -> None:
     sc = load({"kind": "no_collision"})
     assert [e.kind for e in sc.expectations] == ["no_collision", "iso15622", "comfort",
-                                                 "time_gap", "no_fault_mode"]
+                                                 "time_gap", "no_fault_mode", "aeb"]
     assert sc.expectations[1].params["decel_high_mps2"] == 3.5
 
 

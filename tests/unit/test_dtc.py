@@ -115,9 +115,9 @@ def test_dtc_numbers_and_the_ecu_table() -> None:
     table = ecu_dtc_table()
     numbers = [d.number for d in table]
     assert len(numbers) == len(set(numbers))
-    # 12 inputs x 5 kinds, 4 tracks with plausibility, deadline, solver, 4 own IDs (ECU_CMD,
-    # ECU_STATUS, ECU_WEIGHTS, ECU_DIAG)
-    assert len(table) == 12 * 5 + 4 + 2 + 4
+    # 12 inputs x 5 kinds, 4 tracks with plausibility, deadline, solver, 5 own IDs (ECU_CMD,
+    # ECU_STATUS, ECU_WEIGHTS, ECU_DIAG, ECU_AEB)
+    assert len(table) == 12 * 5 + 4 + 2 + 5
     assert {d.name for d in table} >= {"OBJ_LO timeout", "OBJ_LO plausibility", "HIL_SYNC crc",
                                        "deadline misses", "solver fallback",
                                        "ECU_CMD spoofed (foreign sender)"}
