@@ -1,5 +1,5 @@
 """`python -m hil ...` = `lcacc ...` (how the launcher starts the plant process)."""
 
-from hil.cli import main
+from hil.cli import entry
 
-main()
+entry()

@@ -18,6 +18,7 @@ import click
 
 from hil.diag_cli import diag_command
 from lcacc_ecu.can.bus import BusOptions
+from lcacc_ecu.can.lean_import import skip_mf4_support
 from lcacc_ecu.cli import CLOCKS, ECU_COMMANDS, disk_error_text, params_file_error, stop_on_signals
 from lcacc_ecu.cli_options import (
     CleanGroup,
@@ -73,6 +74,13 @@ def main() -> None:
 for _cmd in ECU_COMMANDS:
     main.add_command(_cmd)
 main.add_command(diag_command)
+
+
+def entry() -> None:
+    """The ``lcacc`` program (console script, ``python -m hil``): :func:`main` in a process
+    that loads python-can's MF4 support only when the command line names an .mf4 file."""
+    skip_mf4_support(sys.argv[1:])
+    main()
 
 
 @main.command("scenarios")

@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING
 import click
 
 from lcacc_ecu.can.bus import open_bus, redact
+from lcacc_ecu.can.lean_import import skip_mf4_support
 from lcacc_ecu.cli_options import (
     CleanGroup,
     ConfigError,
@@ -332,3 +333,10 @@ def main() -> None:
 
 for _cmd in ECU_COMMANDS:
     main.add_command(_cmd)
+
+
+def entry() -> None:
+    """The ``lcacc-ecu`` program (console script, ``python -m lcacc_ecu``, the launcher's ECU
+    process): :func:`main` without python-can's MF4 support, which the ECU never uses."""
+    skip_mf4_support(sys.argv[1:])
+    main()

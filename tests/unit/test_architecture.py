@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ast
+import importlib.util
 import subprocess
 import sys
 from pathlib import Path
@@ -139,3 +140,20 @@ def test_the_command_line_loads_no_bus_dbc_or_solver_stack_until_a_command_runs(
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout.strip()
     assert out == "", f"importing the CLI loaded {out}"
+
+
+def test_a_node_process_imports_python_can_without_its_mf4_stack_unless_asked():
+    """Issue 26: python-can imports asammdf (and with it pandas, canmatrix) at `import can`
+    when installed: ~1 s of every node's start-up. The process entry points hide it unless
+    the command line names an .mf4 file."""
+    code = ("import sys; from lcacc_ecu.can.lean_import import skip_mf4_support; "
+            "hidden = skip_mf4_support(sys.argv[1:]); import can; "
+            "print(hidden, sys.modules.get('asammdf') is not None, 'canmatrix' in sys.modules)")
+
+    def run(*argv: str) -> list[str]:
+        return subprocess.run([sys.executable, "-c", code, *argv], capture_output=True,
+                              text=True, check=True).stdout.split()
+
+    assert run("run", "s1") == ["True", "False", "False"]
+    if importlib.util.find_spec("asammdf") is not None:  # the [mf4] / [dev] extras
+        assert run("run", "s1", "--log", "OUT.MF4") == ["False", "True", "True"]
