@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import can
@@ -179,6 +179,18 @@ def _plain(name: str, signal: str, value: object) -> int | float:
 
 
 @dataclass(frozen=True, slots=True)
+class _Bits:
+    """Where one signal's raw value goes in the frame (little-endian, not multiplexed)."""
+
+    name: str  # the DBC signal name
+    to_raw: Callable[[float], int | float]  # cantools' own scaling and rounding
+    start: int
+    mask: int
+    raw_min: int
+    raw_max: int
+
+
+@dataclass(frozen=True, slots=True)
 class _Plan:
     """What the encoder needs of one message, looked up once instead of on every frame."""
 
@@ -187,12 +199,46 @@ class _Plan:
     protected: bool
     data_id: int | None  # e2e.fixed_data_id
     signal_of: Mapping[str, str]  # field name -> DBC signal name
+    layout: tuple[_Bits, ...] | None  # None: cantools packs (multiplexed, big-endian, float)
+
+
+def _layout(message: Message) -> tuple[_Bits, ...] | None:
+    """The bit placement of a plain message's signals, for :func:`_pack`."""
+    if message.is_multiplexed():
+        return None
+    bits = []
+    for s in message.signals:
+        if s.byte_order != "little_endian" or s.conversion.is_float:
+            return None
+        mask = (1 << s.length) - 1
+        lo, hi = (-(1 << (s.length - 1)), (1 << (s.length - 1)) - 1) if s.is_signed \
+            else (0, mask)
+        bits.append(_Bits(s.name, s.conversion.numeric_scaled_to_raw, s.start, mask, lo, hi))
+    return tuple(bits)
+
+
+def _pack(layout: tuple[_Bits, ...], signals: Mapping[str, int | float], length: int
+          ) -> bytes | None:
+    """The payload cantools' ``Message.encode(scaling=True, padding=False, strict=False)``
+    gives, as one integer of little-endian bit fields; None when a signal is missing or its
+    raw value does not fit (cantools then raises the error it names)."""
+    word = 0
+    for b in layout:
+        value = signals.get(b.name)
+        if value is None:
+            return None
+        raw = b.to_raw(value)
+        if not b.raw_min <= raw <= b.raw_max:
+            return None
+        word |= (int(raw) & b.mask) << b.start
+    return word.to_bytes(length, "little")
 
 
 def _plan_of(message: Message) -> _Plan:
     return _Plan(message, message.frame_id, e2e.is_protected(message),
                  e2e.fixed_data_id(message),
-                 {field_name(message, s.name): s.name for s in message.signals})
+                 {field_name(message, s.name): s.name for s in message.signals},
+                 _layout(message))
 
 
 class Encoder:
@@ -260,10 +306,14 @@ class Encoder:
             signals[signal_of[e2e.COUNTER_SIGNAL]] = counter
             signals[signal_of[e2e.CRC_SIGNAL]] = 0
         message = plan.message
-        try:
-            payload = message.encode(signals, scaling=True, padding=False, strict=strict)
-        except Exception as exc:  # cantools EncodeError and friends: name the message
-            raise EncodeError(f"{name}: {exc}") from exc
+        payload = None
+        if not strict and plan.layout is not None:  # the per-frame path: no cantools call
+            payload = _pack(plan.layout, signals, message.length)
+        if payload is None:
+            try:
+                payload = message.encode(signals, scaling=True, padding=False, strict=strict)
+            except Exception as exc:  # cantools EncodeError and friends: name the message
+                raise EncodeError(f"{name}: {exc}") from exc
         if plan.protected:
             if plan.data_id is not None:
                 payload = e2e.protect_id(payload, plan.data_id)

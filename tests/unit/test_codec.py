@@ -180,3 +180,37 @@ def test_unchecked_decode_tolerates_short_frames() -> None:
     name, values = decode(can.Message(arbitration_id=frame.arbitration_id, is_extended_id=False,
                                       data=frame.data[:5]))
     assert name == "HIL_SYNC" and values == {"CRC": frame.data[0], "COUNTER": 0, "STEP": 1}
+
+
+_PLAIN = [m for m in DB.messages if not m.is_multiplexed()]
+
+
+@pytest.mark.parametrize("message", _PLAIN, ids=[m.name for m in _PLAIN])
+def test_the_per_frame_packer_gives_cantools_bytes_for_any_in_range_value(message) -> None:
+    """encode_in_range packs plain messages itself (issue 26: cantools' encode was a third of
+    a frame's cost); the bytes must be cantools' own for every value the DBC allows,
+    including the bounds, negative values and values between two raw steps."""
+    import random
+
+    rng = random.Random(message.frame_id)
+    reserved = {e2e.CRC_SIGNAL, e2e.COUNTER_SIGNAL}
+    fields = [s for s in message.signals if field_name(message, s.name) not in reserved]
+    fast, slow = Encoder(DB), Encoder(DB)
+    for k in range(200):
+        values = {}
+        for s in fields:
+            lo = s.minimum if s.minimum is not None else 0.0
+            hi = s.maximum if s.maximum is not None else 0.0
+            pick = (lo, hi, (lo + hi) / 2.0)[k] if k < 3 else rng.uniform(lo, hi)
+            values[field_name(message, s.name)] = pick
+        got = fast.encode_in_range(message.name, values)
+        want = slow.encode(message.name, values)  # cantools, strict
+        assert bytes(got.data) == bytes(want.data), (message.name, values)
+
+
+def test_the_packer_leaves_a_value_that_does_not_fit_to_cantools_error() -> None:
+    with pytest.raises(EncodeError, match="OBJ_LO"):
+        Encoder(DB).encode_in_range("OBJ_LO", dict(PRESENT=1, LANE=0, GAP=1e6, REL_SPEED=0.0,
+                                                   OBJECT_ID=1))
+    with pytest.raises(EncodeError):  # a missing signal
+        Encoder(DB).encode_in_range("OBJ_LO", dict(PRESENT=1, LANE=0, GAP=1.0, OBJECT_ID=1))
