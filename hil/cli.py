@@ -424,7 +424,7 @@ def monitor_command(bus_opts: BusOptions, duration: float | None, interval: floa
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path),
               default=None, help="Results folder (default: out/compare-SCENARIO).")
 @params_option("TOML file overriding ECU parameters (both runs).")
-@profile_option("product")
+@profile_option("paper")
 @solver_option
 @click.option("--quiet", "-q", is_flag=True, help="No progress line, only the claim table.")
 @click.option("--rear-traffic", type=click.Choice(("reactive", "scripted")), default=None,

@@ -61,8 +61,9 @@ def scenario_tables(comparisons: Mapping[str, Comparison]) -> str:
              f"the paper's; *holds*: direction and, where the paper gives a number, a ratio "
              f"from {lo:g} to {hi:g}."]
     for name, c in comparisons.items():
-        parts += ["", f"**{SCENARIOS.get(name, name)}** (`lcacc compare {name}`, rear "
-                  f"traffic {c.get('rear_traffic')}): {headline(c)}.", "",
+        parts += ["", f"**{SCENARIOS.get(name, name)}** (`lcacc compare {name}`, "
+                  f"{c.get('profile') or 'product'} profile, rear traffic "
+                  f"{c.get('rear_traffic')}): {headline(c)}.", "",
                   claims_table(c["claims"])]
     return "\n".join(parts)
 
@@ -73,7 +74,8 @@ def quoted_figures(comparisons: Mapping[str, Comparison]) -> str:
     v = _row(s2, "Minimum speed")
     d = _row(s2, "Peak deceleration")
     a = _row(s1, "Peak acceleration")
-    return (f"`lcacc compare` today: S1 {headline(s1)}, peak acceleration {a['lcacc']:g} "
+    return (f"`lcacc compare` today ({s1.get('profile') or 'product'} profile): S1 "
+            f"{headline(s1)}, peak acceleration {a['lcacc']:g} "
             f"(LCACC) vs {a['acc']:g} m/s^2 (ACC), the paper's 0.4 vs 0.9; S2 {headline(s2)}, "
             f"minimum speed {v['lcacc']:g} vs {v['acc']:g} km/h (the paper's 58 vs 55), peak "
             f"deceleration {d['lcacc']:g} vs {d['acc']:g} m/s^2 (0.5 s mean). Rear traffic "
