@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import json
+import os
 import sys
 import time
+from pathlib import Path
 from typing import Any
 
 import click
@@ -36,8 +38,10 @@ def _mask(text: str) -> int:
 class _Tester:
     """What the group's options say: how to reach the ECU and how to print."""
 
-    def __init__(self, bus_opts: BusOptions, timeout_s: float, as_json: bool) -> None:
+    def __init__(self, bus_opts: BusOptions, timeout_s: float, as_json: bool,
+                 secret: bytes | None = None) -> None:
         self.bus_opts, self.timeout_s, self.as_json = bus_opts, timeout_s, as_json
+        self.secret = secret
 
     def run(self, action, render) -> None:
         """Open the bus, run ``action(client)``, print its result; UDS errors exit 1."""
@@ -48,12 +52,12 @@ class _Tester:
             UnexpectedResponseException,
         )
 
-        from hil.rig.diag_client import uds_client
+        from hil.rig.diag_client import NoSecret, uds_client
         from lcacc_ecu.diag.addressing import RESPONSE
 
         bus = open_cli_bus(self.bus_opts, ids=[RESPONSE])
         try:
-            with uds_client(bus, self.timeout_s) as client:
+            with uds_client(bus, self.timeout_s, secret=self.secret) as client:
                 result = action(client)
         except NegativeResponseException as exc:
             from lcacc_ecu.diag.server import REFUSAL_REASONS
@@ -68,6 +72,8 @@ class _Tester:
                        " is `lcacc ecu` running on this bus?", {"error": "timeout"})
         except (InvalidResponseException, UnexpectedResponseException) as exc:
             self._fail(f"invalid response from the ECU: {exc}", {"error": str(exc)})
+        except NoSecret as exc:
+            self._fail(str(exc), {"error": "no secret"}, status=2)
         finally:
             bus.shutdown()
         if self.as_json:
@@ -75,11 +81,11 @@ class _Tester:
         else:
             render(result)
 
-    def _fail(self, text: str, data: dict[str, Any]) -> None:
+    def _fail(self, text: str, data: dict[str, Any], status: int = 1) -> None:
         if self.as_json:
             click.echo(json.dumps({"ok": False, **data}))
         click.echo(f"error: {text}", err=True)
-        sys.exit(1)
+        sys.exit(status)
 
 
 @click.group("diag")
@@ -87,11 +93,27 @@ class _Tester:
 @click.option("--timeout", type=FiniteFloatRange(min=0.05, max=60.0), default=1.0,
               show_default=True, help="Seconds to wait for each response (P2 client).")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+@click.option("--uds-secret-file", type=click.Path(dir_okay=False, path_type=Path),
+              default=None, help="The ECU's SecurityAccess secret (hex), for `unlock` and "
+              "`write`: a run's RUN/uds.key; default: $LCACC_UDS_SECRET.")
 @click.pass_context
 def diag_command(ctx: click.Context, bus_opts: BusOptions, timeout: float,
-                 as_json: bool) -> None:
+                 as_json: bool, uds_secret_file: Path | None) -> None:
     """UDS (ISO 14229) tester on ISO-TP 0x7E0/0x7E8 (docs/diagnostics.md)."""
-    ctx.obj = _Tester(bus_opts, timeout, as_json)
+    from lcacc_ecu.diag.security import parse_secret, secret_from_env
+
+    try:
+        if uds_secret_file is not None:
+            secret = parse_secret(uds_secret_file.read_text(), f"--uds-secret-file "
+                                  f"{uds_secret_file}")
+        else:
+            secret = secret_from_env(os.environ)
+    except OSError as exc:
+        raise click.BadParameter(f"cannot read it: {exc.strerror}",
+                                 param_hint="--uds-secret-file") from None
+    except ValueError as exc:
+        raise click.UsageError(str(exc)) from None
+    ctx.obj = _Tester(bus_opts, timeout, as_json, secret)
 
 
 @diag_command.command("read-dtc")

@@ -6,6 +6,7 @@ This module never imports `hil`: the ECU ships and runs without the test equipme
 from __future__ import annotations
 
 import dataclasses
+import os
 import signal
 import sys
 import time
@@ -173,9 +174,14 @@ def ecu_command(bus_opts, clock: str, controller: str | None, params_file: str |
     from lcacc_ecu.can.contract import ECU_RECEIVE
     from lcacc_ecu.diag import ecu as diag_ecu  # heavy imports only for this command
     from lcacc_ecu.diag.addressing import SERVER_RX_IDS
+    from lcacc_ecu.diag.security import secret_from_env
     from lcacc_ecu.node import BusLost, EcuNode
 
     check_rt_clock(rt_request, clock)
+    try:
+        uds_secret = secret_from_env(os.environ)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
     params = load_ecu_params(params_file, controller, solver, profile)
     vin, serial = check_identity(vin or diag_ecu.DEFAULT_VIN, serial or diag_ecu.DEFAULT_SERIAL)
     if stats_out:
@@ -192,7 +198,7 @@ def ecu_command(bus_opts, clock: str, controller: str | None, params_file: str |
         click.echo(text, err=True)
 
     rt_state = rt.apply(rt_request, log, "ecu")
-    params, link, tap, writer = diag_ecu.setup(params, store_dir, vin, serial, log)
+    params, link, tap, writer = diag_ecu.setup(params, store_dir, vin, serial, log, uds_secret)
     node = EcuNode(bus, params, make_clock(clock, params, lockstep_timeout, rt_state.gc.slack),
                    reopen=reopen if reconnect else None, stats_path=stats_out, diag=link,
                    wrap_bus=tap)

@@ -37,12 +37,22 @@ SESSIONS = {"default": DiagnosticSessionControl.Session.defaultSession,
 STATUS_NAMES = {int(s): s.name.lower() for s in Status}
 
 
-def _key(level: int, seed: bytes, params: Any = None) -> bytes:
-    return key_for(bytes(seed))
+class NoSecret(RuntimeError):
+    """SecurityAccess asked for without the ECU's secret."""
 
 
-def client_config(timeout_s: float) -> dict[str, Any]:
-    """udsoncan configuration: our DIDs, snapshot/extended data layout, the key algorithm."""
+def _key_algorithm(secret: bytes | None) -> Any:
+    def key(level: int, seed: bytes, params: Any = None) -> bytes:
+        if secret is None:
+            raise NoSecret("SecurityAccess needs the ECU's secret: --uds-secret-file RUN/uds.key "
+                           "or LCACC_UDS_SECRET")
+        return key_for(bytes(seed), secret)
+    return key
+
+
+def client_config(timeout_s: float, secret: bytes | None = None) -> dict[str, Any]:
+    """udsoncan configuration: our DIDs, snapshot/extended data layout, the key algorithm
+    under the ECU's SecurityAccess ``secret`` (lcacc_ecu/diag/security.py)."""
     config = dict(udsoncan.configs.default_client_config)
     config.update({
         "data_identifiers": dids.codecs(),
@@ -53,7 +63,7 @@ def client_config(timeout_s: float) -> dict[str, Any]:
         "use_server_timing": False,
         "extended_data_size": 1,
         "dtc_snapshot_did_size": 2,
-        "security_algo": _key,
+        "security_algo": _key_algorithm(secret),
         "exception_on_unexpected_response": True,
     })
     return config
@@ -61,8 +71,9 @@ def client_config(timeout_s: float) -> dict[str, Any]:
 
 @contextlib.contextmanager
 def uds_client(bus: can.BusABC, timeout_s: float = 1.0,
-           functional: bool = False) -> Iterator[Client]:
-    """A connected udsoncan client on ``bus`` (``functional``: requests to 0x7DF)."""
+           functional: bool = False, secret: bytes | None = None) -> Iterator[Client]:
+    """A connected udsoncan client on ``bus`` (``functional``: requests to 0x7DF; ``secret``:
+    the ECU's SecurityAccess secret, for unlocking)."""
     # udsoncan logs every failed request; the CLI reports them itself (no "last resort" echo)
     logging.getLogger().addHandler(logging.NullHandler())
     notifier = can.Notifier(bus, [], timeout=0.05)
@@ -72,7 +83,8 @@ def uds_client(bus: can.BusABC, timeout_s: float = 1.0,
     stack = isotp.NotifierBasedCanStack(bus, notifier, address=address,
                                         params=dict(ISOTP_PARAMS))
     try:
-        with Client(PythonIsoTpConnection(stack), config=client_config(timeout_s)) as client:
+        with Client(PythonIsoTpConnection(stack),
+                    config=client_config(timeout_s, secret)) as client:
             yield client
     finally:
         notifier.stop()

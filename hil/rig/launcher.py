@@ -26,6 +26,7 @@ from __future__ import annotations
 import errno
 import json
 import os
+import secrets
 import shutil
 import signal
 import sys
@@ -49,13 +50,18 @@ from lcacc_ecu.can.bus import BusError, BusOptions, open_bus, resolve_config
 from lcacc_ecu.can.contract import sync_decoder
 from lcacc_ecu.cli import StopFlag, stop_on_signals
 from lcacc_ecu.cli_options import ConfigError, bus_argv, bus_open_error
+from lcacc_ecu.diag.security import MIN_SECRET_BYTES, SECRET_ENV
 from lcacc_ecu.fsutil import write_json_atomic
 from lcacc_ecu.rt import RtRequest
 from lcacc_ecu.stats import percentiles
 
 #: Every file a run writes into its results folder; summary.json is moved into place last.
 RESULT_FILES = ("trace.csv", "ecu_stats.json", "plant.json", "bus.blf", "ecu.log",
-                "plant.log", "bus.url", "dtc.json", "calibration.json", "summary.json")
+                "plant.log", "bus.url", "uds.key", "dtc.json", "calibration.json",
+                "summary.json")
+#: The run's SecurityAccess secret for the ECU (hex, 0600): what `lcacc diag
+#: --uds-secret-file` reads to unlock this run's ECU (lcacc_ecu/diag/security.py).
+UDS_KEY_FILE = "uds.key"
 #: Exit status of the plant when it cannot write its trace or results (hil.cli plant).
 PLANT_DISK_FULL = 6
 STOP_TIMEOUT_S = 2.5  # interrupted: SIGTERM -> SIGKILL for the nodes, every node gone in < 3 s
@@ -322,8 +328,9 @@ def run(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
         env = child_env()
         if embedded:
             env["CAN_CHANNEL"] = embedded.url
+        ecu_env = {**env, SECRET_ENV: write_uds_secret(work)}
         if not stop.is_set():
-            ecu.start(env)
+            ecu.start(ecu_env)
         if not stop.is_set():
             plant.start(env)
         if not stop.is_set():
@@ -449,6 +456,18 @@ def _supervise(cfg: RunConfig, ecu: Node, plant: Node, progress: _SyncProgress,
                 f"last lines of {dead.name}.log:\n{dead.tail()}")
 
 
+def write_uds_secret(folder: Path) -> str:
+    """A new SecurityAccess secret for this run's ECU, written to ``folder/uds.key`` readable
+    by the owner only (0600); returned as the hex the ECU's environment carries."""
+    text = secrets.token_hex(MIN_SECRET_BYTES)
+    path = folder / UDS_KEY_FILE
+    path.unlink(missing_ok=True)
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    with os.fdopen(fd, "w") as fh:
+        fh.write(text + "\n")
+    return text
+
+
 def _join_options(bus_opts: BusOptions, work: Path, embedded: bool) -> str:
     """The bus options a third tool joins this run with: the embedded bus by its URL file
     (the secret URL stays off the screen and out of argv), any other bus as named."""
@@ -468,8 +487,8 @@ def _hold(cfg: RunConfig, bus_opts: BusOptions, work: Path, started: float,
     join = _join_options(bus_opts, work, embedded is not None)
     verdict = "PASSED" if summary["passed"] else "FAILED"
     print(f"{cfg.scenario.name}: scenario over at {summary['sim_time_s']:.1f} s, {verdict}; "
-          f"the rig stays up (lcacc diag {join} read vin; lcacc monitor {join}); Ctrl-C ends "
-          "the hold",
+          f"the rig stays up (lcacc diag {join} read vin; unlock with --uds-secret-file "
+          f"{work / UDS_KEY_FILE}; lcacc monitor {join}); Ctrl-C ends the hold",
           file=sys.stderr, flush=True)
     held_at = time.monotonic()
     dead = None

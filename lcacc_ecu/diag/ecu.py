@@ -31,11 +31,12 @@ def software_version() -> str:
 
 
 def setup(params: Params, state_dir: Path | None, vin: str, serial: str,
-          log: Callable[[str], None]
+          log: Callable[[str], None], secret: bytes | None = None
           ) -> tuple[Params, DiagLink, Callable[[Any], DiagTap], DiagWriter]:
     """The parameters with the stored calibration applied, the node's link, the wrapper that
     puts the UDS server on the node's bus, and the (not yet started) writer thread.
-    ``state_dir`` None: DTC memory in RAM only."""
+    ``state_dir`` None: DTC memory in RAM only; ``secret``: SecurityAccess's (security.py;
+    None: it cannot be unlocked)."""
     store = StateStore(state_dir, log) if state_dir is not None else None
     tau = store.load_time_gap() if store is not None else None
     if tau is not None:
@@ -50,6 +51,6 @@ def setup(params: Params, state_dir: Path | None, vin: str, serial: str,
     monitor = DtcMonitor(memory, ECU_CONSUMED, ECU_TRANSMITTED, tracks)
     link = DiagLink(memory, monitor, Identity(vin, serial, software_version()), params)
     server = UdsServer(link, lambda p: Controller(p, timer=time.perf_counter_ns),
-                       store.save_time_gap if store is not None else None)
+                       store.save_time_gap if store is not None else None, secret=secret)
     writer = DiagWriter(link, server, store, log)
     return params, link, lambda bus: DiagTap(bus, server, writer), writer

@@ -57,6 +57,8 @@ REFUSAL_REASONS: dict[tuple[int, int], str] = {
     (0x27, Code.ServiceNotSupportedInActiveSession): "SecurityAccess needs the extended "
     "session: lcacc diag session extended",
     (0x27, Code.RequestSequenceError): "a key needs a seed requested first",
+    (0x27, Code.ConditionsNotCorrect): "no SecurityAccess secret on this ECU: start it with "
+    "LCACC_UDS_SECRET (hex, >= 16 bytes); lcacc run makes one per run (RUN/uds.key)",
     (0x27, Code.InvalidKey): "wrong key for the seed",
     (0x27, Code.ExceedNumberOfAttempts): "too many wrong keys: SecurityAccess is locked for a "
     "while",
@@ -88,9 +90,10 @@ class UdsServer:
 
     def __init__(self, link: DiagLink, build_controller: Callable[[Any], Any],
                  save_calibration: Callable[[float], None] | None = None,
-                 random_bytes: Callable[[int], bytes] = os.urandom) -> None:
+                 random_bytes: Callable[[int], bytes] = os.urandom,
+                 secret: bytes | None = None) -> None:
         self.link = link
-        self.security = SecurityAccess(random_bytes)
+        self.security = SecurityAccess(random_bytes, secret)
         self.session = DEFAULT
         self._last_request_s = 0.0
         self._build = build_controller

@@ -22,11 +22,13 @@ from lcacc_ecu.can.bus import BusOptions, open_bus
 from lcacc_ecu.diag import dids
 from lcacc_ecu.diag.addressing import RESPONSE
 from lcacc_ecu.diag.dtc import Status
+from lcacc_ecu.diag.security import SECRET_ENV
 
 pytestmark = pytest.mark.filterwarnings(
     "ignore::pytest.PytestUnhandledThreadExceptionWarning")  # a SIGKILLed client's broken pipe
 EXTENDED = DiagnosticSessionControl.Session.extendedDiagnosticSession
 POLLER = Path(__file__).resolve().parent / "uds_poller.py"
+SECRET = bytes.fromhex("00112233445566778899aabbccddeeff")  # the test ECU's SecurityAccess secret
 OBJ_LO_TIMEOUT = 0xD10087
 
 
@@ -71,8 +73,10 @@ def _nrc(call) -> int:
 
 
 @pytest.fixture
-def ecu_on_bus(tmp_path):
-    """A standalone ECU (real time) on an embedded bus: (url, state dir, stats file)."""
+def ecu_on_bus(tmp_path, monkeypatch):
+    """A standalone ECU (real time) on an embedded bus: (url, state dir, stats file). Its
+    SecurityAccess secret is :data:`SECRET`, in the environment of every tester started here."""
+    monkeypatch.setenv(SECRET_ENV, SECRET.hex())
     state, stats = tmp_path / "state", tmp_path / "ecu.json"
     with EmbeddedBus() as eb:
         ecu = start_node("lcacc_ecu", "ecu", "-i", "remote", "-c", eb.url, "--state-dir",
@@ -110,7 +114,7 @@ def test_every_service_over_isotp_on_the_embedded_bus(ecu_on_bus) -> None:
     url, state, stats = ecu_on_bus
     bus = _tester_bus(url)
     try:
-        with uds_client(bus, 1.0) as client:
+        with uds_client(bus, 1.0, secret=SECRET) as client:
             values = read_dids(client, [dids.VIN, dids.SOFTWARE_VERSION, dids.SERIAL,
                                         dids.MODE, dids.INPUT_VALID, dids.PARAMS_HASH])
             assert values["vin"] == "WLCACC00000000001" and values["serial"] == "SN-TEST"

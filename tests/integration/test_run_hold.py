@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import re
 import signal
 import subprocess
@@ -31,6 +32,18 @@ def test_the_rig_stays_up_after_the_scenario_for_a_uds_tester(tmp_path):
                               capture_output=True, text=True, timeout=60)
         assert diag.returncode == 0, diag.stderr
         assert "LCACC" in diag.stdout.upper()
+        # SecurityAccess needs this run's secret (issue 25): the run folder's uds.key, 0600
+        key = url_file.parent / "uds.key"
+        assert key.stat().st_mode & 0o777 == 0o600
+        tester = [sys.executable, "-m", "hil", "diag", "-i", "remote", "--channel-file",
+                  str(url_file)]
+        env = {k: v for k, v in os.environ.items() if k != "LCACC_UDS_SECRET"}
+        bare = subprocess.run([*tester, "unlock"], capture_output=True, text=True, timeout=60,
+                              env=env)
+        assert bare.returncode == 2 and "secret" in bare.stderr
+        unlocked = subprocess.run([*tester, "--uds-secret-file", str(key), "unlock"],
+                                  capture_output=True, text=True, timeout=60, env=env)
+        assert unlocked.returncode == 0, unlocked.stderr
         assert run.poll() is None  # still holding
     finally:
         run.send_signal(signal.SIGINT)

@@ -4,6 +4,8 @@ connection hands each request to the server directly; time is a value)."""
 from __future__ import annotations
 
 import collections
+import hashlib
+import hmac
 import struct
 
 import pytest
@@ -60,10 +62,13 @@ class Direct(BaseConnection):
         return self.answers.popleft()
 
 
+SECRET = bytes(range(16))  # this test ECU's SecurityAccess secret
+
+
 class Ecu:
     """A server over a link with a DTC memory; ``built`` records calibrated controllers."""
 
-    def __init__(self) -> None:
+    def __init__(self, secret: bytes | None = SECRET) -> None:
         defs = ecu_dtc_table()
         self.memory = DtcMemory(defs)
         self.memory.start_operation_cycle()
@@ -74,7 +79,7 @@ class Ecu:
         self.saved: list[float] = []
         self.seeds = iter(bytes([i, 2, 3, 4]) for i in range(1, 100))
         self.server = UdsServer(self.link, self._build, self.saved.append,
-                                random_bytes=lambda n: next(self.seeds))
+                                random_bytes=lambda n: next(self.seeds), secret=secret)
         self.clock = [100.0]
         self.conn = Direct(self.server, self.clock)
 
@@ -93,7 +98,7 @@ def ecu():
 
 @pytest.fixture
 def client(ecu):
-    with Client(ecu.conn, config=client_config(0.1)) as c:
+    with Client(ecu.conn, config=client_config(0.1, SECRET)) as c:
         yield c
 
 
@@ -157,9 +162,11 @@ def test_read_data_by_identifier(ecu, client) -> None:
 def test_security_access_unlock_and_the_key_algorithm(ecu, client) -> None:
     assert nrc_of(lambda: client.request_seed(1)) == NRC.ServiceNotSupportedInActiveSession
     client.change_session(EXTENDED)
-    # by hand: 0x01020304 ^ 0x4C434143 = 0x4D414247; rotl 7 = 0xA0A12380 | 0x26 = 0xA0A123A6;
-    # + 0x20150000 = 0xC0B623A6
-    assert security.key_for(b"\x01\x02\x03\x04") == bytes.fromhex("c0b623a6")
+    # HMAC-SHA256(secret, seed), first 4 bytes (the stdlib's HMAC is the definition)
+    seed = b"\x01\x02\x03\x04"
+    assert security.key_for(seed, SECRET) == hmac.new(SECRET, seed, hashlib.sha256).digest()[:4]
+    assert security.key_for(seed, SECRET) == bytes.fromhex("dacde259")
+    assert security.key_for(seed, SECRET[::-1]) != security.key_for(seed, SECRET)
     assert nrc_of(lambda: client.send_key(2, b"\x00" * 4)) == NRC.RequestSequenceError
     client.unlock_security_access(1)
     assert ecu.server.security.unlocked
@@ -169,6 +176,24 @@ def test_security_access_unlock_and_the_key_algorithm(ecu, client) -> None:
                                              NRC.IncorrectMessageLengthOrInvalidFormat])
     client.change_session(EXTENDED)  # a session (re)start locks again
     assert not ecu.server.security.unlocked
+
+
+def test_an_ecu_without_a_secret_cannot_be_unlocked_and_another_secret_is_a_wrong_key():
+    bare = Ecu(secret=None)
+    with Client(bare.conn, config=client_config(0.1, SECRET)) as c:
+        c.change_session(EXTENDED)
+        assert nrc_of(lambda: c.request_seed(1)) == NRC.ConditionsNotCorrect
+    other = Ecu()
+    with Client(other.conn, config=client_config(0.1, SECRET[::-1])) as c:
+        c.change_session(EXTENDED)
+        assert nrc_of(lambda: c.unlock_security_access(1)) == NRC.InvalidKey
+        assert not other.server.security.unlocked
+    with pytest.raises(ValueError, match="at least 16 bytes"):
+        security.parse_secret("00ff", "LCACC_UDS_SECRET")
+    with pytest.raises(ValueError, match="hex digits"):
+        security.secret_from_env({"LCACC_UDS_SECRET": "not hex"})
+    assert security.secret_from_env({}) is None
+    assert security.secret_from_env({"LCACC_UDS_SECRET": SECRET.hex()}) == SECRET
 
 
 def test_security_lockout_after_wrong_keys_and_the_delay(ecu, client) -> None:

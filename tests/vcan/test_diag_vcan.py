@@ -5,6 +5,7 @@ keeps the diagnostic IDs out of the node's receive filter."""
 from __future__ import annotations
 
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -17,16 +18,20 @@ from hil.rig.diag_client import read_dids, uds_client, unlock
 from lcacc_ecu.can.bus import BusOptions, open_bus
 from lcacc_ecu.diag import dids
 from lcacc_ecu.diag.addressing import RESPONSE
+from lcacc_ecu.diag.security import SECRET_ENV
+
+SECRET = bytes.fromhex("0123456789abcdef0123456789abcdef")  # this ECU's SecurityAccess secret
 
 
 def test_uds_services_on_vcan0(vcan0, tmp_path) -> None:
     stats = tmp_path / "ecu.json"
     ecu = subprocess.Popen([sys.executable, "-m", "lcacc_ecu", "ecu", "-i", "socketcan", "-c",
                             vcan0, "--state-dir", str(tmp_path), "--stats-out", str(stats)],
-                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                           env={**os.environ, SECRET_ENV: SECRET.hex()})
     bus = open_bus(BusOptions("socketcan", vcan0), ids=[RESPONSE])
     try:
-        with uds_client(bus, 2.0) as client:
+        with uds_client(bus, 2.0, secret=SECRET) as client:
             end = time.monotonic() + 90
             while True:  # until the ECU is up (its first cycles are slow in the UML guest)
                 try:
