@@ -155,10 +155,13 @@ class Tracking(_Section):
                     ge=0.0)
     w_a: float = p(1.0, "chosen", "comfort weight on a_x_des^2, the scale of w_dd/w_dv; larger "
                    "values made the 10-step MPC too weak to close a gap", ge=0.0)
-    max_close_error_m: float = p(5.0, "chosen", "the tracking term sees at most this much "
+    max_close_error_m: float = p(12.0, "chosen", "the tracking term sees at most this much "
                                  "shortfall of the followed leader's gap (d_des capped at gap + "
-                                 "this): a cut-in at 0.5 s opens the gap at ~1.3 m/s instead of "
-                                 "braking -4 m/s^2 for the whole shortfall at once", gt=0.0)
+                                 "this), so a cut-in's gap reopens at a stated pace instead of "
+                                 "braking -4 m/s^2 for the whole shortfall at once: cut_in_110 "
+                                 "(0.55 s ahead) reopens at up to 2.7 m/s, THW back to 1.0 s "
+                                 "6.8 s after the cut-in, peak -2.2 m/s^2; at 5 m it reopened at "
+                                 "1.2 m/s and took 12.7 s", gt=0.0)
     dd_min: float = p(-10.0, "chosen", "driver accepts 10 m closer than d_des", lt=0.0)
     dd_max: float = p(15.0, "chosen", "driver accepts 15 m farther than d_des", gt=0.0)
     dv_min: float = p(-3.0, "chosen", "driver accepts the leader 3 m/s faster", lt=0.0)
