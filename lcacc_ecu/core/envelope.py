@@ -4,7 +4,8 @@ ISO 15622:2018 bounds what an ACC may command on its own: deceleration (5 m/s^2 
 3.5 m/s^2 above 20 m/s), acceleration (4 / 2 m/s^2) and jerk (5 / 2.5 m/s^3), linear in between.
 The MPC's inputs are held inside that envelope at the current speed. When a leader needs more
 than the envelope's deceleration to keep ``min_gap_m`` (:func:`required_decel`), the ECU raises a
-takeover request to the driver and may brake up to its hard limit (:func:`next_takeover`).
+takeover request to the driver (:func:`next_takeover`); braking beyond the envelope is the
+emergency-brake function's (:mod:`lcacc_ecu.core.aeb`), never the ACC's.
 Pure functions of plain values; time enters as ``t_s``.
 """
 
