@@ -1,5 +1,5 @@
 """Files a reader (or a restarted process) must see whole: atomic JSON writes, in the caller's
-thread or from a writer thread of their own."""
+thread or from a writer thread of their own; and secrets only their owner may read."""
 
 from __future__ import annotations
 
@@ -19,6 +19,16 @@ def write_json_atomic(path: Path, data: Any, durable: bool = True,
     machine that may crash. ``sync_dir``: also fsync the folder, so the rename itself survives
     a power cut (NVM-like state, written rarely)."""
     write_text_atomic(path, json.dumps(data, indent=1), durable, sync_dir)
+
+
+def write_private(path: Path, text: str) -> Path:
+    """Write ``text`` to a new ``path`` readable by the owner only (0600 from its creation,
+    never a moment wider; an older file of that name is replaced)."""
+    path.unlink(missing_ok=True)
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    with os.fdopen(fd, "w") as fh:
+        fh.write(text)
+    return path
 
 
 def write_text_atomic(path: Path, text: str, durable: bool = True,

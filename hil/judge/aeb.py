@@ -78,8 +78,9 @@ def aeb(rows: Sequence[Row], p: Mapping[str, Any], ctx: Any = None) -> Report:
     activations = []
     for i in np.flatnonzero(braking & ~np.concatenate(([False], braking[:-1]))):
         limit = speed_limit(v_h[i], p["decel_low_mps2"], p["decel_high_mps2"])
-        ratio = recent(i) / limit
-        activations.append({"t_s": round(float(t[i]), 3), "true_need_mps2": round(recent(i), 3),
+        true_need_now = recent(i)
+        ratio = true_need_now / limit
+        activations.append({"t_s": round(float(t[i]), 3), "true_need_mps2": round(true_need_now, 3),
                             "iso_limit_mps2": round(limit, 3), "need_ratio": round(ratio, 3),
                             "justified": ratio >= p["need_fraction"]})
     unjustified = sum(1 for a in activations if not a["justified"])

@@ -59,6 +59,8 @@ import can_remote
 from can_remote.server import ClientRequestHandler, RemoteServerProtocol
 from can_remote.websocket import WebSocket, WebsocketClosed
 
+from lcacc_ecu.fsutil import write_private
+
 _counter = itertools.count()
 log = logging.getLogger(__name__)
 
@@ -423,12 +425,7 @@ class EmbeddedBus:
 
     def write_url(self, folder: Path) -> Path:
         """Write the URL to ``folder/bus.url``, readable by the owner only (0600)."""
-        path = folder / URL_FILE
-        path.unlink(missing_ok=True)
-        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
-        with os.fdopen(fd, "w") as fh:
-            fh.write(self.url + "\n")
-        return path
+        return write_private(folder / URL_FILE, self.url + "\n")
 
     def local_bus(self, **kwargs: object) -> can.BusABC:
         """A bus object in this process on the server's virtual channel."""

@@ -51,7 +51,7 @@ from lcacc_ecu.can.contract import sync_decoder
 from lcacc_ecu.cli import StopFlag, stop_on_signals
 from lcacc_ecu.cli_options import ConfigError, bus_argv, bus_open_error
 from lcacc_ecu.diag.security import MIN_SECRET_BYTES, SECRET_ENV
-from lcacc_ecu.fsutil import write_json_atomic
+from lcacc_ecu.fsutil import write_json_atomic, write_private
 from lcacc_ecu.rt import RtRequest
 from lcacc_ecu.stats import percentiles
 
@@ -460,11 +460,7 @@ def write_uds_secret(folder: Path) -> str:
     """A new SecurityAccess secret for this run's ECU, written to ``folder/uds.key`` readable
     by the owner only (0600); returned as the hex the ECU's environment carries."""
     text = secrets.token_hex(MIN_SECRET_BYTES)
-    path = folder / UDS_KEY_FILE
-    path.unlink(missing_ok=True)
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
-    with os.fdopen(fd, "w") as fh:
-        fh.write(text + "\n")
+    write_private(folder / UDS_KEY_FILE, text + "\n")
     return text
 
 

@@ -47,16 +47,16 @@ class Aeb:
 def next_aeb(prev: Aeb, need_mps2: float, acc_decel_mps2: float, takeover: bool,
              ttc_s: float, e: Envelope) -> Aeb:
     """The stage after ``prev`` for a required deceleration ``need_mps2``, the ACC's own
-    deceleration limit ``acc_decel_mps2`` at the current speed and the takeover request."""
-    need = need_mps2  # inf (already inside min_gap_m and closing): the hard limit
+    deceleration limit ``acc_decel_mps2`` at the current speed and the takeover request. An
+    infinite need (already inside min_gap_m and closing) brakes at the hard limit."""
     if prev.braking:
-        braking = need >= e.aeb_off * acc_decel_mps2
+        braking = need_mps2 >= e.aeb_off * acc_decel_mps2
     else:
-        braking = need > e.aeb_on * acc_decel_mps2
+        braking = need_mps2 > e.aeb_on * acc_decel_mps2
     if not braking:
         stage = AebStage.WARNING if takeover else AebStage.OFF
         return Aeb(stage, 0.0, need_mps2, ttc_s)
-    demand = min(max(e.takeover_brake_factor * need, acc_decel_mps2), e.hard_decel_mps2)
+    demand = min(max(e.takeover_brake_factor * need_mps2, acc_decel_mps2), e.hard_decel_mps2)
     stage = AebStage.FULL if demand > e.aeb_full_mps2 else AebStage.PARTIAL
     return Aeb(stage, demand, need_mps2, ttc_s)
 
