@@ -51,6 +51,8 @@ BATTERY = (
     "cut_out_reveals_slower",
     "lead_brakes_hard_100",
     "stop_and_go",
+    "approach_stopped_50",
+    "closing_from_far",
     "empty_lane_change",
     "right_lane_change",
     "lo_brakes_mid_change",

@@ -59,6 +59,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 from lcacc_ecu.core import lane
 from lcacc_ecu.core.aeb import Aeb, next_aeb, time_to_collision
@@ -143,7 +144,8 @@ def without_weights(req: MpcRequest) -> MpcRequest:
 
 
 def arbitrate(following: tuple[float, ...], cruising: tuple[float, ...], previous: Plan,
-              tie_mps2: float) -> Plan:
+              tie_mps2: float, weights: list[float] | None = None,
+              hysteresis_mps2: float = 0.0) -> Plan:
     """Which plan the ACC arbitration applies, from the two plans' inputs over the horizon:
     the one whose first input asks for less acceleration (a production ACC's min(a_cc,
     a_follow)) by more than ``tie_mps2``. Closer than that the first inputs are a tie - both
@@ -152,14 +154,33 @@ def arbitrate(following: tuple[float, ...], cruising: tuple[float, ...], previou
     less over the whole horizon (its mean input, by more than ``tie_mps2``) governs. Two plans
     alike over the horizon (both braking at the jerk limit for a close leader's safety bound)
     keep the plan applied last cycle; from no plan (engaging) the following plan governs, as
-    the leader's bound is what shapes both."""
-    for f, c in ((following[0], cruising[0]),
-                 (sum(following) / len(following), sum(cruising) / len(cruising))):
-        if c < f - tie_mps2:
+    the leader's bound is what shapes both. Leaving the plan applied last cycle takes
+    ``hysteresis_mps2`` (``modes.plan_hysteresis_mps2``) instead of the tie: two plans whose
+    first inputs cross back and forth do not swap every few cycles. ``weights``: each
+    input's share of the horizon's time (None: equal steps)."""
+    if weights is None:
+        means = (sum(following) / len(following), sum(cruising) / len(cruising))
+    else:  # a horizon of unequal steps: the mean over time
+        means = (sum(w * u for w, u in zip(weights, following, strict=True)),
+                 sum(w * u for w, u in zip(weights, cruising, strict=True)))
+    # leaving the plan applied last cycle takes the hysteresis on top of the tie
+    leave = max(tie_mps2, hysteresis_mps2)
+    to_cruise = leave if previous == Plan.FOLLOWING else tie_mps2
+    to_follow = leave if previous == Plan.CRUISING else tie_mps2
+    for f, c in ((following[0], cruising[0]), means):
+        if c < f - to_cruise:
             return Plan.CRUISING
-        if f < c - tie_mps2:
+        if f < c - to_follow:
             return Plan.FOLLOWING
     return previous if previous in (Plan.FOLLOWING, Plan.CRUISING) else Plan.FOLLOWING
+
+
+class StopNeed(NamedTuple):
+    """The deceleration that stops at ``following.d_safe`` behind the in-path leaders, and
+    whether one of them stands (slower than ``envelope.stopped_leader_mps``)."""
+
+    decel_mps2: float = 0.0
+    leader_standing: bool = False
 
 
 def rd_closing_inside(rd: ObjectTrack, v_h: float, p: Params) -> bool:
@@ -305,7 +326,8 @@ class Controller:
         return (lam[0] if lo_ok else 0.0, lam[1] if ld_ok else 0.0)
 
     def _authority(self, s: ModeState, inputs: Inputs, origin: bool, takeover: Takeover,
-                   aeb: Aeb, u_prev: float) -> tuple[float, float, float, Takeover, Aeb, float]:
+                   aeb: Aeb, u_prev: float
+                   ) -> tuple[float, float, float, Takeover, Aeb, StopNeed]:
         """(lowest, highest a_x_des, jerk limit) of the ACC this cycle, the takeover request and
         the emergency-brake function updated from the in-path leaders' required deceleration
         (to keep ``envelope.min_gap_m``), and the deceleration that stops at the standstill
@@ -317,16 +339,18 @@ class Controller:
         p, v = self.params, inputs.host.speed_mps
         e = p.envelope
         if not e.iso_limits:  # the paper's bounds: comfort alone, nobody to hand over to
-            return p.comfort.a_min, p.comfort.a_max, p.comfort.j_max, takeover, Aeb(), 0.0
+            return p.comfort.a_min, p.comfort.a_max, p.comfort.j_max, takeover, Aeb(), StopNeed()
         lim = command_limits(v, e)
-        need, ttc, need_stop = 0.0, math.inf, 0.0
+        need, ttc, stop, standing = 0.0, math.inf, 0.0, False
         for track, used in ((inputs.lo, origin), (inputs.ld, s.manoeuvre)):
             if used and track.usable:
                 need = max(need, required_decel(track.gap_m, v, track.speed_mps,
                                                 track.accel_mps2, e.min_gap_m))
                 ttc = min(ttc, time_to_collision(track.gap_m, v, track.speed_mps))
-                need_stop = max(need_stop, required_decel(track.gap_m, v, track.speed_mps,
-                                                          track.accel_mps2, p.following.d_safe))
+                stop = max(stop, required_decel(track.gap_m, v, track.speed_mps,
+                                                track.accel_mps2, p.following.d_safe))
+                standing = standing or track.speed_mps < e.stopped_leader_mps
+        need_stop = StopNeed(stop, standing)
         takeover = next_takeover(takeover, need, lim.decel_mps2, inputs.t_s, e)
         aeb = next_aeb(aeb, need, lim.decel_mps2, takeover.active, ttc, e)
         a_lo = max(p.comfort.a_min, -lim.decel_mps2)
@@ -349,7 +373,7 @@ class Controller:
 
     def _request(self, s: ModeState, inputs: Inputs, progress: float, tau_s: float,
                  v_est: float | None, a_h: float, u_prev: float, takeover: Takeover,
-                 aeb: Aeb) -> tuple[MpcRequest, Takeover, Aeb, float]:
+                 aeb: Aeb) -> tuple[MpcRequest, Takeover, Aeb, StopNeed]:
         """The MPC request for the effective time gap ``tau_s`` and the smoothed host speed
         ``v_est`` (None: the measured one), the updated takeover request and emergency-brake
         function, and the deceleration that stops at the standstill distance (see
@@ -398,7 +422,8 @@ class Controller:
         following = follow.solve(req)
         cruising = cruise.solve(without_weights(req))
         plan = arbitrate(following.plan, cruising.plan, previous,
-                         self.params.solver.plan_tie_mps2)
+                         self.params.solver.plan_tie_mps2, follow.mean_weights,
+                         self.params.modes.plan_hysteresis_mps2)
         return (cruising, plan) if plan == Plan.CRUISING else (following, plan)
 
     def _brake_ramp(self, target: float, u_prev: float, speed_mps: float, gear: int
@@ -412,23 +437,31 @@ class Controller:
         brake = self._inverse.brake_only(a, speed_mps, gear)
         return a, 0.0, brake
 
-    def _kinematic_floor(self, req: MpcRequest, aeb: Aeb, takeover: Takeover, need_stop: float,
-                         u_prev: float, was_on: bool) -> tuple[float, bool]:
+    def _kinematic_floor(self, req: MpcRequest, aeb: Aeb, takeover: Takeover,
+                         need_stop: StopNeed, u_prev: float, was_on: bool
+                         ) -> tuple[float, bool]:
         """The most a_x_des may be this cycle given the leaders' required deceleration, and
-        whether that floor is on: the emergency function's demand while it brakes (at its
-        jerk); from a takeover request on, ``takeover_brake_factor`` x the deceleration that
-        stops at the standstill distance (``need_stop``), inside the ACC's own authority and
-        jerk, until that is below ``kinematic_floor_off`` x the authority (the request itself
-        ends earlier; the MPC's 0.5 s horizon does not see a stop ahead); otherwise none."""
+        whether the takeover floor is on: the emergency function's demand while it brakes (at
+        its jerk); from a takeover request on, ``takeover_brake_factor`` x the deceleration
+        that stops at the standstill distance (``need_stop``), inside the ACC's own authority
+        and jerk, until that is below ``kinematic_floor_off`` x the authority (the request
+        itself ends earlier); while an in-path leader stands, the deceleration that stops at
+        the standstill distance x ``stop_brake_factor`` (about one constant-deceleration
+        stop) - so never a request to accelerate towards a standing car - and at
+        rest at least ``standstill_hold_mps2`` (held until it moves); otherwise none."""
         e, T = self.params.envelope, self.params.timing.T
         if aeb.braking:
             return max(-aeb.demand_mps2, u_prev - e.hard_jerk_mps3 * T), True
         if req.a_bounds is None or req.jerk_mps3 is None:
             return math.inf, False
-        a_lo = req.a_bounds[0]
-        if takeover.active or (was_on and need_stop > -e.kinematic_floor_off * a_lo):
-            return max(-e.takeover_brake_factor * need_stop, a_lo,
-                       u_prev - req.jerk_mps3 * T), True
+        a_lo, ramp = req.a_bounds[0], u_prev - req.jerk_mps3 * T
+        stop = need_stop.decel_mps2
+        if takeover.active or (was_on and stop > -e.kinematic_floor_off * a_lo):
+            return max(-e.takeover_brake_factor * stop, a_lo, ramp), True
+        if need_stop.leader_standing:  # one constant-deceleration stop at d_safe, then held
+            if req.v_h < e.stopped_leader_mps:
+                stop = max(stop, e.standstill_hold_mps2 / e.stop_brake_factor)
+            return max(-e.stop_brake_factor * stop, a_lo, ramp), False
         return math.inf, False
 
     # --- the cycle ----------------------------------------------------------------------
@@ -521,6 +554,10 @@ class Controller:
             a_model += self._lag * (pt.K_g * a_des - a_model)
             throttle, brake, actuator = self._inverse.actuate(
                 a_des + corr, host.speed_mps, host.gear, host.engine_speed_rpm, actuator)
+            if throttle > 0.0 and need_stop.leader_standing:  # never towards a standing car:
+                # coast and brake (a_des <= 0 here: the floor); the coast may brake harder
+                throttle, actuator = 0.0, "brake"
+                brake = self._inverse.brake_only(a_des + corr, host.speed_mps, host.gear)
             if not self._inverse.saturated(throttle, brake, miss):
                 a_corr = corr  # conditional integration: no windup against a saturated pedal
             u_prev = a_des

@@ -147,7 +147,7 @@ def fuse_role(prev: RoleMemory | None, r: RadarObject, w: V2VObject, v_host: flo
     speed = _speed(w.speed_mps + w.accel_mps2 * age, p)
     mean_rel = (w.speed_mps + 0.5 * w.accel_mps2 * age) - (v_host - 0.5 * a_host * age)
     sign = -1.0 if role in REAR else 1.0  # a leader's gap grows, a rear one's shrinks, by rel
-    gap = max(w.gap_m + sign * mean_rel * age - p.v2v_only_margin_m, 0.0)
+    gap = min(max(w.gap_m + sign * mean_rel * age - p.v2v_only_margin_m, 0.0), p.gap_max_m)
     if radar_looks(role, gap, p):  # the radar sees nothing where V2V claims a car: a forgery
         return (ObjectTrack(present=True, valid=False, age_s=age, object_id=w.object_id,
                             source=Source.NONE, v2v_age_s=age), RoleMemory())

@@ -11,10 +11,18 @@ predicted step i = 1..P (eq. 9, 12), with d_des = tau (v_h + T a_h) + d_safe (eq
       + lambda_cc w_dv (v_i - v_ref,i)^2 + w_a u_{i-1}^2,  lambda_cc = max(0, 1 - sum_l lambda_l)
     + sum_k c_k (w_slack e_k^2 + w_slack_lin e_k)
 
-with v_ref,i = max(v_set, v_h - recovery_decel t_i) (see constraint management below),
+with v_ref,i = max(v_set, v_h - recovery_decel t_i) (see constraint management below) and
+d_des,i = min(d_des, gap + max_close_error_m + close_rate_mps t_i) for the followed leaders (a
+reference gap that reopens at a stated pace after a cut-in),
 c_k = 1 for the leaders' safety slacks and the set speed, ``safety.secondary_slack_factor``
 for the others (rear vehicles, tracking range, speed range), so a tailgater or a tracking wish
 never pushes H into its leader or far beyond the set speed.
+
+The horizon (:mod:`lcacc_ecu.core.hostmodel`): the paper's P steps of T, and in the product
+profile a coarse tail (``timing.tail_steps`` of ``tail_dt_s``, one input each; the jerk limit
+of a tail input scales with its step) that sees a stop or a gap recovery seconds ahead. The
+driver's ranges (eq. 10) and the rear vehicles' safety bound the first P steps only; the
+leaders' safety and the set speed span the whole horizon.
 
 The constraint rows (eq. 10, 11, 13: 14 families of P rows, A constant, absent ones at +-INF)
 and the precomputed maps of a step's f and bounds are :mod:`lcacc_ecu.core.qpmaps`'s; this
@@ -49,10 +57,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lcacc_ecu.core.hostmodel import horizon, predict_vehicles
+from lcacc_ecu.core.hostmodel import accel_response, horizon, predict_vehicles
 from lcacc_ecu.core.params import Following, Params
 from lcacc_ecu.core.qp import INF, BackendFactory, QpBackend, make_backend
 from lcacc_ecu.core.qpmaps import (
+    C_LD_TTC,
+    C_LO_TTC,
+    C_V_HI_LD,
+    C_V_HI_LO,
     C_VSET,
     D_AH,
     D_DDES,
@@ -152,12 +164,14 @@ class QpProblem:
 
 
 def clip_plan(plan: np.ndarray | list[float], u_prev: float, a_min: float, a_max: float,
-              du_max: float) -> list[float]:
-    """Clip a plan to the input bounds and, in sequence from ``u_prev``, the jerk limit."""
+              du_max: float, steps: list[float] | None = None) -> list[float]:
+    """Clip a plan to the input bounds and, in sequence from ``u_prev``, the jerk limit
+    (``du_max`` per period; ``steps``: periods before each input, 1 each by default)."""
     out: list[float] = []
     last = u_prev
-    for u in plan:
-        lo, hi = last - du_max, last + du_max
+    for k, u in enumerate(plan):
+        du = du_max if steps is None else du_max * steps[k]
+        lo, hi = last - du, last + du
         lo, hi = (lo if lo > a_min else a_min), (hi if hi < a_max else a_max)
         u = float(u)
         last = lo if u < lo else (hi if u > hi else u)  # min/max calls cost more than this
@@ -171,21 +185,32 @@ class Mpc:
     def __init__(self, params: Params, *, backend_factory: BackendFactory | None = None,
                  timer: Timer | None = None) -> None:
         self._timer = timer
-        T, P = params.timing.T, params.timing.P
+        tm = params.timing
+        T = tm.T
         pt, tr, sf, cf = params.powertrain, params.tracking, params.safety, params.comfort
-        self.P = P
-        hz = self.horizon = horizon(pt.K_g, pt.T_g, T, P)
+        hz = self.horizon = horizon(pt.K_g, pt.T_g, T, tm.P, tm.tail_steps, tm.tail_dt_s)
+        P = self.P = hz.P
+        self._steps = hz.jerk_steps  # periods before each input (its jerk limit's share)
+        self._steps_list = self._steps.tolist()
+        # the plan's mean over time (arbitration): the inputs weighted by their lengths
+        self.mean_weights = (hz.dt / hz.t[-1]).tolist() if tm.tail_steps else None
         self.Ad, self.Bd = hz.Ad, hz.Bd
         self.Phi_s, self.Phi_v, self.Phi_a = hz.Phi_s, hz.Phi_v, hz.Phi_a
         self.G_s, self.G_v, self.G_a = hz.G_s, hz.G_v, hz.G_a
         self._t = hz.t
         self._t_end = float(self._t[-1])
+        self._accel_tau = tm.accel_tau_s
+        # what a vehicle's acceleration adds to its speed by the horizon's end
+        self._h_end = float(accel_response(self._t[-1:], tm.accel_tau_s)[1][0])
         self._T = T
         self._a_min, self._a_max = cf.a_min, cf.a_max
         self._du = cf.j_max * T
         self._w_dd, self._w_dv, self._w_a = tr.w_dd, tr.w_dv, tr.w_a
         self._following = params.following
         self._close_cap = tr.max_close_error_m
+        self._closing_b = tr.closing_decel_mps2
+        self._fine, self._dv_hi = tm.P, tr.dv_max / tr.S_VE
+        self._standing_mps = tr.standing_mps
         self.n = P + N_SLACK
         # Per-vehicle constraint coefficients on the host speed, order [lo, ld, ro, rd].
         thw = np.array([sf.thw_lo, sf.thw_ld, sf.thw_ro, sf.thw_rd])
@@ -208,7 +233,12 @@ class Mpc:
             horizon=hz, A=self.A, Phi_rows=Phi_rows, Phi_rows0=Phi_rows0, safety=sf,
             w_dd=self._w_dd, w_dv=self._w_dv,
             dd_lo=tr.dd_min / tr.S_DE, dd_hi=tr.dd_max / tr.S_DE,
-            dv_lo=tr.dv_min / tr.S_VE, dv_hi=tr.dv_max / tr.S_VE, du=self._du))
+            dv_lo=tr.dv_min / tr.S_VE, dv_hi=tr.dv_max / tr.S_VE, du=self._du,
+            fine_steps=tm.P, close_rate=tr.close_rate_mps, accel_tau=tm.accel_tau_s))
+        self._close_ramp = tr.close_rate_mps > 0.0
+        self._approach_b = sf.approach_decel_mps2
+        self._ttc_leaders = (sf.ttc_lo, sf.ttc_ld)
+        self._shift = np.zeros((N_CAND, P))  # the TTC bounds' admission this step (_approach)
         # Per-step buffers, written in place by _assemble (never handed out: see problem()).
         self._d = np.zeros(N_D)
         self._d[D_ONE] = 1.0
@@ -222,7 +252,7 @@ class Mpc:
         self._hit = np.zeros(N_CAND, dtype=bool)
         self._rh = np.empty(2 * N_CAND * P)
         self._mbuf = (np.empty((N_CAND, P)), np.empty((N_CAND, P)))
-        self._ramp = np.arange(1.0, P + 1.0)
+        self._ramp = np.cumsum(self._steps)  # periods from now to each input
         self._rbuf = np.empty(P)
         self._limits(MpcRequest(0.0, 0.0, 0.0, 0.0, 1.0, None, None, None, None, 0.0, 0.0,
                                 False))
@@ -243,6 +273,54 @@ class Mpc:
         self._backend: QpBackend = factory(self._H0, self.A, self._lower0, self._upper0,
                                            params.solver)
         self._plan: list[float] | None = None
+        self._closing_k = 1.0
+        if self._closing_b > 0.0:
+            self._closing_k = self._closing_speed_per_m()
+
+    def _admit_closing(self, req: MpcRequest, lam_lo: float, lam_ld: float, d_full: float
+                       ) -> bool:
+        """Eq. 10's closing-speed bound (v - v_l <= dv_max) of a followed leader beyond d_des
+        admits a kinematic approach, sqrt(2 b (gap - d_des)) with b =
+        ``safety.approach_decel_mps2``, above the speed the tracking term itself closes at
+        (``tracking.closing_decel_mps2``; at that same b the bound sat on the approach and the
+        command pulsed between -1.5 and -0.2 m/s^2). At 3 m/s alone it braked a 120 km/h
+        approach on an 80 km/h car at 1 m/s^2 from 110 m down to 25 km/h faster, then let go
+        and the cost closed again. Writes Y, e0 and the shift; True when a bound moved."""
+        moved = False
+        P, fine, y, e0 = self.P, self._fine, self._y, self._e0
+        for c, veh, lam in ((C_V_HI_LO, req.lo, lam_lo), (C_V_HI_LD, req.ld, lam_ld)):
+            row = self._shift[c]
+            row[:] = 0.0
+            if veh is None or lam <= 0.0 or veh.gap_m <= d_full:
+                continue
+            extra = math.sqrt(2.0 * self._approach_b * (veh.gap_m - d_full)) - self._dv_hi
+            if extra > 0.0:
+                row[:fine] = extra
+                y[c * P:c * P + fine] += extra
+                e0[c] -= extra
+                moved = True
+        return moved
+
+    def _closing_speed_per_m(self) -> float:
+        """The tracking term's own closing speed per m of gap excess: the ratio of its
+        unconstrained first input's gain on a distance error to that on a speed error
+        (0.205 / 0.828 = 0.25 /s for the product's weights), at 25 m/s, tau 1.5 s."""
+        v, tau = 25.0, 1.5
+        d = desired_gap(tau, v, self._following)
+        saved, self._closing_b = self._closing_b, 0.0  # the plain eq. 9 term
+
+        def u0(extra: float, slower: float) -> float:
+            req = MpcRequest(v, 0.0, 0.0, v + 10.0, tau,
+                             VehiclePrediction(d + extra, v - slower, 0.0), None, None, None,
+                             1.0, 0.0, False, tracking_limits=False)
+            qp = self.problem(req)
+            return float(np.linalg.solve(qp.H[:self.P, :self.P], -qp.f[:self.P])[0])
+
+        try:
+            base = u0(0.0, 0.0)
+            return (u0(1.0, 0.0) - base) / (base - u0(0.0, 1.0))
+        finally:
+            self._closing_b = saved
 
     def _static_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Bounds with every optional row open: variable bounds first, then the rows."""
@@ -252,7 +330,7 @@ class Mpc:
         lower[:P], upper[:P] = self._a_min, self._a_max
         lower[P:self.n] = 0.0
         j = self.n + ROW_JERK * P
-        lower[j:j + P], upper[j:j + P] = -self._du, self._du
+        lower[j:j + P], upper[j:j + P] = -self._du * self._steps, self._du * self._steps
         return lower, upper
 
     def hessian(self, lam_lo: float, lam_ld: float) -> np.ndarray:
@@ -294,7 +372,7 @@ class Mpc:
             self._key = None  # hand H over again next time, whatever the failure left behind
             return self._fallback(u_prev, sol.status, sol.iterations, dt)
         plan = clip_plan(sol.x[:self.P].tolist(), u_prev, self._lo_outer, self._hi_outer,
-                         self._du_step)
+                         self._du_step, self._steps_list)
         self._plan = plan
         return MpcResult(a_des=plan[0], plan=tuple(plan), ok=True, fallback=False,
                          status=sol.status, iterations=sol.iterations, solve_time_us=dt)
@@ -313,7 +391,8 @@ class Mpc:
         """Previous plan shifted by one (last repeated), or u_prev held, clipped."""
         prev = self._plan
         shifted = [*prev[1:], prev[-1]] if prev else [u_prev] * self.P
-        plan = clip_plan(shifted, u_prev, self._lo_outer, self._hi_outer, self._du_step)
+        plan = clip_plan(shifted, u_prev, self._lo_outer, self._hi_outer, self._du_step,
+                         self._steps_list)
         self._plan = plan
         return MpcResult(a_des=plan[0], plan=tuple(plan), ok=False, fallback=True,
                          status=status, iterations=iterations, solve_time_us=dt)
@@ -343,7 +422,8 @@ class Mpc:
     def _write_jerk_rows(self, u_prev: float) -> None:
         """|u_k - u_k-1| <= du with u_-1 = u_prev (this cycle's jerk limit)."""
         du, j = self._du_step, self.n + ROW_JERK * self.P
-        self._lower[j:j + self.P], self._upper[j:j + self.P] = -du, du
+        np.multiply(self._steps, -du, out=self._lower[j:j + self.P])
+        np.multiply(self._steps, du, out=self._upper[j:j + self.P])
         self._lower[j] += u_prev
         self._upper[j] += u_prev
 
@@ -359,7 +439,7 @@ class Mpc:
                 continue
             v0, a0 = max(veh.speed_mps, 0.0), veh.accel_mps2
             d += (sign * veh.gap_m, v0, a0)
-            stops = stops or (a0 < 0.0 and v0 < -a0 * self._t_end)
+            stops = stops or (a0 < 0.0 and v0 < -a0 * self._h_end)
         v_h, a_h = d[0], req.a_h
         if not math.isfinite(sum(d) + req.v_h + req.lambda_lo + req.lambda_ld):
             raise ValueError("non-finite value")
@@ -370,8 +450,17 @@ class Mpc:
         d_des = desired_gap(req.time_gap_s, v_h + self._T * a_h, self._following)
         gaps = [veh.gap_m for veh, lam in ((req.lo, lam_lo), (req.ld, lam_ld))
                 if veh is not None and lam > 0.0]
+        beyond = 0.0  # shortfall beyond the cap, seen at close_rate along the horizon
+        d_full = d_des
         if gaps:
-            d_des = min(d_des, min(gaps) + self._close_cap)
+            if self._closing_b > 0.0 and min(gaps) > d_des:  # far behind: a kinematic approach
+                excess = min(gaps) - d_des
+                seen = math.sqrt(2.0 * self._closing_b * excess) / self._closing_k
+                d_des = max(d_des, min(gaps) - seen)
+            capped = min(gaps) + self._close_cap
+            if self._close_ramp:
+                beyond = d_des - capped
+            d_des = min(d_des, capped)
         d += (req.v_set, d_des, u_prev, 1.0)
         if not math.isfinite(d_des):
             raise ValueError("non-finite value")
@@ -391,6 +480,9 @@ class Mpc:
             np.dot(maps.K, self._dw, out=f_u)
         else:
             full = self._assemble_explicit(d, lam_lo, lam_ld, lam_s, lam_v, lam_cc)
+        if beyond > 0.0:  # the reference gap reopens along the horizon at close_rate
+            ramp = np.minimum(maps.close_t, beyond)
+            f_u += lam_s * (maps.gs_ref @ ramp)
         if lam_cc > 0.0 and v_h > req.v_set:  # CC target: down to v_set at recovery_decel
             rho = v_h - req.v_set - maps.ref_t
             np.maximum(rho, 0.0, out=rho)
@@ -402,7 +494,11 @@ class Mpc:
         # the bound sits above v_set: most where v_set is the target (CC), a little while
         # following (safety.set_speed_margin_acc_mps)
         margin = max(lam_cc * maps.vset_margin, maps.vset_margin_acc)
-        self._manage(used, full, u_prev, margin)
+        shifted = self._approach_b > 0.0 and self._approach(v_h, req.lo, req.ld,
+                                                            (lam_lo, lam_ld))
+        if self._approach_b > 0.0 and trk:
+            shifted = self._admit_closing(req, lam_lo, lam_ld, d_full) or shifted
+        self._manage(used, full, u_prev, margin, shifted)
         if margin > 0.0:
             y[maps.vset_rows] += margin
         t1, t2 = self._tmp
@@ -417,8 +513,56 @@ class Mpc:
         self._write_jerk_rows(u_prev)
         return (lam_lo, lam_ld)
 
+    def _approach(self, v_h: float, lo: VehiclePrediction | None,
+                  ld: VehiclePrediction | None, lams: tuple[float, float]) -> bool:
+        """Admit, in a leader's TTC bound (eq. 11: s + TTC v <= s_l + TTC v_l), the closing
+        speed that still matches the leader's speed at ``d_safe`` at ``approach_decel_mps2``
+        = b, along the nominal approach (one constant relative deceleration from now to d_safe:
+        room_i shrinks to 0, and the admission with it): the bound rises by TTC x max(0,
+        sqrt(2 b room_i) - gap_i / TTC), fading to none as the leader's braking reaches b
+        (then its own stop is what counts). TTC_lo = 8.41 s alone caps the closing speed at
+        gap / 8.41: an exponential crawl towards a standing car, and closing on a slower car
+        from far it rode the bound in 1.1 s braking pulses. Writes Y and e0, and the shift
+        _manage applies to its plans; True when a bound moved. Towards a standing leader
+        (fading out by ``tracking.standing_mps``) the followed one's speed reference is the
+        nominal approach's closing speed at ``tracking.closing_decel_mps2`` (writes f)."""
+        moved = False
+        P, y, e0, t = self.P, self._y, self._e0, self._t
+        d_safe = self._following.d_safe
+        for c, veh, ttc, lam in ((C_LO_TTC, lo, self._ttc_leaders[0], lams[0]),
+                                 (C_LD_TTC, ld, self._ttc_leaders[1], lams[1])):
+            row = self._shift[c]
+            row[:] = 0.0
+            if veh is None:
+                continue
+            fade = min(1.0, 1.0 + veh.accel_mps2 / self._approach_b)
+            room = veh.gap_m - d_safe
+            if fade <= 0.0 or room <= 0.0:
+                continue
+            closing = max(v_h, 0.0) - max(veh.speed_mps, 0.0)
+            # the nominal approach: relative deceleration closing^2 / (2 room) to d_safe
+            te = np.minimum(t, 2.0 * room / closing) if closing > 0.0 else np.zeros_like(t)
+            room_i = np.maximum(room - closing * te
+                                + closing * closing / (4.0 * room) * te * te, 0.0)
+            standing = fade * (1.0 - max(veh.speed_mps, 0.0) / self._standing_mps)
+            if lam > 0.0 and standing > 0.0 and self._closing_b > 0.0:
+                # eq. 9's speed term towards a standing car: v - 0 asked to lose the whole
+                # speed at once (3.9 m/s^2 for a car 40 m ahead at 10 m/s, 1.45 needed); it
+                # tracks the nominal approach's closing speed at closing_decel_mps2 instead
+                ref = standing * np.sqrt(2.0 * self._closing_b * room_i)
+                self._f[:P] -= lam * (self._maps.gv_ref @ ref)
+            extra0 = fade * (math.sqrt(2.0 * self._approach_b * room) - veh.gap_m / ttc)
+            if extra0 <= 0.0:
+                continue
+            extra = fade * (np.sqrt(2.0 * self._approach_b * room_i) - (room_i + d_safe) / ttc)
+            np.multiply(np.maximum(extra, 0.0), ttc, out=row)
+            y[c * P:(c + 1) * P] += row
+            e0[c] -= ttc * extra0
+            moved = True
+        return moved
+
     def _manage(self, used: np.ndarray, full: np.ndarray | None, u_prev: float,
-                margin: float) -> None:
+                margin: float, shifted: bool = False) -> None:
         """Constraint management: relax, in the candidate bounds ``Y``, each bound in use that
         the current state already violates (by e0 > 0; the set speed counts as violated only
         beyond its ``margin``) to the allowed violation
@@ -442,6 +586,9 @@ class Mpc:
         np.dot(maps.M_rh if full is None else maps.M_rh_full,
                self._d if full is None else full, out=rh)
         e_rec, e_hold = rh.reshape(2, N_CAND, self.P)
+        if shifted:  # the TTC bounds _approach raised: their violations are that much less
+            e_rec -= self._shift
+            e_hold -= self._shift
         line, allowed = self._mbuf
         e0c = e0[:, None]
         np.subtract(e0c, maps.rate_t, out=line)
@@ -474,7 +621,7 @@ class Mpc:
         s0 = np.array(d[D_VEH:D_VEH + 12:3])
         v0 = np.array(d[D_VEH + 1:D_VEH + 12:3])
         a0 = np.array(d[D_VEH + 2:D_VEH + 12:3])
-        s_veh, v_veh = predict_vehicles(s0, v0, a0, self._t)
+        s_veh, v_veh = predict_vehicles(s0, v0, a0, self._t, self._accel_tau)
         full = np.concatenate(([d[D_VH], d[D_AH]], s_veh.ravel(), v_veh.ravel(),
                                d[D_VSET:D_ONE + 1]))
         np.dot(maps.M_full, full, out=self._y[:-2])

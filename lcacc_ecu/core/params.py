@@ -92,7 +92,21 @@ class Timing(_Section):
     _prefix = "timing"
     T: float = p(0.05, "paper", "sampling time of the MPC loop (20 Hz)", gt=0.0, ge=0.001,
                   le=0.1)
-    P: int = p(10, "paper", "prediction horizon in samples", ge=1, le=50)
+    P: int = p(10, "paper", "prediction horizon in samples (of T)", ge=1, le=50)
+    tail_steps: int = p(12, "chosen", "coarse steps after the P of T (move blocking: one input "
+                        "each): the paper's 0.5 s cannot see a stop at d_safe or plan a gentle "
+                        "gap recovery; 0 is the paper's horizon (the paper profile)", ge=0, le=40)
+    tail_dt_s: float = p(0.25, "chosen", "length of a tail step: 12 x 0.25 s makes a 3.5 s "
+                         "horizon, about the time to stop from 50 km/h at ISO's 3.5 m/s^2 "
+                         "authority", gt=0.0, le=1.0)
+    accel_tau_s: float = p(0.75, "chosen", "in the prediction the surrounding vehicles' "
+                           "acceleration decays with this time constant (as openpilot's "
+                           "longitudinal MPC decays its lead's): eq. 7's constant acceleration "
+                           "extrapolates 0.3 m/s^2 of sensor noise to 1.8 m over a 3.5 s "
+                           "horizon; at 1.5 s noisy_sensors' a_des std was 0.051 (limit 0.05), "
+                           "at 0.01 s stop_and_go stopped 1.7 m short of the leader (AEB): "
+                           "the braking leader must be foreseen; 0 is eq. 7 (the paper)",
+                           ge=0.0)
 
 
 @dataclass(frozen=True)
@@ -148,20 +162,35 @@ class Tracking(_Section):
     """Tracking index and the driver's desired error range (eq. 9, 10)."""
 
     _prefix = "tracking"
-    w_dd: float = p(6.0, "chosen", "with w_a = 1 over the 0.5 s horizon: first-input gain "
-                    "~0.2 m/s^2 per m of distance error", ge=0.0)
-    w_dv: float = p(4.0, "chosen", "with w_a = 1: first-input gain ~0.75 m/s^2 per m/s of "
-                    "speed error (ACC and CC)",
-                    ge=0.0)
-    w_a: float = p(1.0, "chosen", "comfort weight on a_x_des^2, the scale of w_dd/w_dv; larger "
-                   "values made the 10-step MPC too weak to close a gap", ge=0.0)
-    max_close_error_m: float = p(12.0, "chosen", "the tracking term sees at most this much "
-                                 "shortfall of the followed leader's gap (d_des capped at gap + "
-                                 "this), so a cut-in's gap reopens at a stated pace instead of "
-                                 "braking -4 m/s^2 for the whole shortfall at once: cut_in_110 "
-                                 "(0.55 s ahead) reopens at up to 2.7 m/s, THW back to 1.0 s "
-                                 "6.8 s after the cut-in, peak -2.2 m/s^2; at 5 m it reopened at "
-                                 "1.2 m/s and took 12.7 s", gt=0.0)
+    w_dd: float = p(0.543, "chosen", "with w_a = 1 over the 3.5 s horizon: first-input gain "
+                    "0.205 m/s^2 per m of distance error, the 10-step MPC's with w_dd = 6 (fitted "
+                    "by tools/fit_horizon_gains.py; the paper profile keeps 6 and 4)", ge=0.0)
+    w_dv: float = p(1.718, "chosen", "with w_a = 1: first-input gain 0.83 m/s^2 per m/s of "
+                    "speed error (ACC and CC), the 10-step MPC's with w_dv = 4", ge=0.0)
+    w_a: float = p(1.0, "chosen", "comfort weight on a_x_des^2, the scale of w_dd/w_dv", ge=0.0)
+    max_close_error_m: float = p(3.0, "chosen", "the tracking term sees at most this much "
+                                 "shortfall of the followed leader's gap now (d_des capped at "
+                                 "gap + this), growing along the horizon at close_rate_mps: a "
+                                 "reference gap that reopens at a stated pace instead of braking "
+                                 "for the whole shortfall at once", gt=0.0)
+    closing_decel_mps2: float = p(1.0, "chosen", "a followed leader beyond d_des is closed on "
+                                  "at no more than the speed that still matches its speed at "
+                                  "d_des at this deceleration: the excess e the tracking term "
+                                  "sees is min(e, sqrt(2 b e) / k), k the MPC's own closing "
+                                  "speed per m of excess (~0.25 /s). Eq. 9 alone is linear: "
+                                  "closing at 0.25 /s x e asked 18 m/s at 75 m (then braked "
+                                  "3.3 m/s^2 at 20 m) and, towards a standing car, crawled the "
+                                  "last 15 m; 0: eq. 9 as written (the paper profile)", ge=0.0)
+    standing_mps: float = p(5.0, "chosen", "towards a leader slower than this (fading in "
+                            "linearly to whole at a standstill) eq. 9's speed reference is the "
+                            "closing speed of the nominal approach at closing_decel_mps2, not "
+                            "the leader's speed: v - 0 asked to lose the whole speed at once "
+                            "(3.9 m/s^2 for a car standing 40 m ahead at 10 m/s where 1.45 "
+                            "stops at d_safe)", gt=0.0)
+    close_rate_mps: float = p(2.5, "chosen", "the pace of that reference: the shortfall seen "
+                              "at t_i is max_close_error_m + this x t_i (a flat cap over a "
+                              "3.5 s horizon braked cut_in_60 at 3.4 m/s^2 to close it within "
+                              "the horizon); 0 keeps the cap flat", ge=0.0)
     dd_min: float = p(-10.0, "chosen", "driver accepts 10 m closer than d_des", lt=0.0)
     dd_max: float = p(15.0, "chosen", "driver accepts 15 m farther than d_des", gt=0.0)
     dv_min: float = p(-3.0, "chosen", "driver accepts the leader 3 m/s faster", lt=0.0)
@@ -242,6 +271,10 @@ class Fusion(_Section):
                              "V2V_xx_SPEED's range (250 km/h); a V2V extrapolation or host + "
                              "relative speed beyond it is a measurement error, not a car",
                              gt=0.0)
+    gap_max_m: float = p(250.0, "chosen", "a V2V-only gap extrapolated by its age is clamped "
+                         "to [0, this]: V2V_xx_GAP's range (a car 247 m ahead, 10 m/s faster "
+                         "and 0.3 s old was handed on at 250.07 m, outside every range the "
+                         "ECU checks its inputs against)", gt=0.0)
 
 
 @dataclass(frozen=True)
@@ -270,6 +303,16 @@ class Safety(_Section):
                                       "and speed constraints weigh this fraction of the leaders' "
                                       "safety slacks: a tailgater must not push H into Lo",
                                       gt=0.0, le=1.0)
+    approach_decel_mps2: float = p(2.0, "chosen", "eq. 11's TTC bound admits at least the "
+                                   "closing speed that still matches the leader's speed at "
+                                   "d_safe at this deceleration, sqrt(2 b (gap - d_safe)), "
+                                   "unless the leader brakes that hard itself: TTC_lo = 8.41 s "
+                                   "alone caps the closing speed at gap / 8.41 - an exponential "
+                                   "crawl behind a standing car (37 m -> 5 m in 20 s) and 1.1 s "
+                                   "braking pulses riding the bound while closing from far; "
+                                   "above the tracking term's closing_decel_mps2, so the "
+                                   "approach it asks for stays inside; 0: eq. 11 as written "
+                                   "(the paper profile)", ge=0.0)
     recovery_rate_mps: float = p(1.0, "chosen", "constraint management: a distance bound the "
                                  "current state already violates must shrink at least this fast "
                                  "(the relative speed recovery_decel builds in 1 s)", gt=0.0)
@@ -351,6 +394,26 @@ class Envelope(_Section):
                                      "this x the one to stop at d_safe (lag and the leader's own "
                                      "braking; a 60 -> 35 km/h cut-in at 10 m kept 0.5 m with "
                                      "the MPC alone)", gt=0.0)
+    stop_brake_factor: float = p(1.2, "chosen", "behind a standing leader the ACC brakes at "
+                                 "least this x the deceleration that stops at following.d_safe: "
+                                 "1.0 is one constant-deceleration stop on paper, but the "
+                                 "powertrain's lag and low-speed error make it fall behind and "
+                                 "brake hardest at the end (approach_stopped_50: 2.9 m/s^2 "
+                                 "commanded in the last 0.5 s at 1.1; 1.7 m/s^2 peak at 1.2); "
+                                 "more brakes early and crawls the rest (speed ~ room^(f/2))",
+                                 ge=1.0)
+    stopped_leader_mps: float = p(0.5, "chosen", "an in-path leader slower than this stands: "
+                                  "the ACC brakes at least takeover_brake_factor x the "
+                                  "deceleration that stops at following.d_safe and never asks "
+                                  "for acceleration towards it (the MPC's quadratic cost alone "
+                                  "came to rest 3.0 m behind in stop_and_go, 2 m inside d_safe)",
+                                  ge=0.0)
+    standstill_hold_mps2: float = p(0.5, "chosen", "at rest (below stopped_leader_mps) behind a "
+                                    "standing leader the ACC commands at least this much "
+                                    "braking until the leader moves: the car is held, not "
+                                    "balanced between creep and brake (at 0 the command "
+                                    "toggled 0 / -0.48 m/s^2 at rest in cut_out_stopped)",
+                                    ge=0.0)
     kinematic_floor_off: float = p(0.25, "chosen", "from a takeover request on, the ACC brakes "
                                    "at least takeover_brake_factor x the deceleration that stops "
                                    "at following.d_safe (inside its limit) until that is below "
@@ -466,6 +529,11 @@ class Modes(_Section):
                                "speed is solved beside the following one and the smaller first "
                                "input wins (a production ACC's min(a_cc, a_follow)); false (the "
                                "paper profile): the paper's one dual-target MPC")
+    plan_hysteresis_mps2: float = p(0.1, "chosen", "the plan applied last cycle yields only to "
+                                    "one asking this much less acceleration (first input, then "
+                                    "horizon mean): without it the two plans' first inputs "
+                                    "crossed every few cycles closing on a standing car (13 "
+                                    "flips in 3 s, a_des sawing by 0.25 m/s^2)", ge=0.0)
     acc_range_m: float = p(120.0, "chosen", "ACC work range: a leader beyond it is not followed "
                            "(typical radar follow range)", gt=0.0)
     lane_done_offset_m: float = p(0.3, "chosen", "lane change complete when within this of the "

@@ -30,8 +30,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lcacc_ecu.core.hostmodel import Horizon
+from lcacc_ecu.core.hostmodel import Horizon, accel_response
 from lcacc_ecu.core.params import Safety
+from lcacc_ecu.core.qp import INF
 
 N_SLACK = 7
 SLACK_LO, SLACK_LD, SLACK_RO, SLACK_RD, SLACK_VSET, SLACK_TRK, SLACK_SPD = range(N_SLACK)
@@ -57,6 +58,14 @@ _CAND_FAMILY: tuple[int | None, ...] = (
     ROW_V_LO, ROW_V_LO, ROW_V_LO, None, None)
 _CAND_SIGN = (1, 1, 1, 1, -1, -1, -1, -1, 1, 1, 1, -1, -1, 1, 1, -1, -1, -1, 1, -1)
 _SPEED_CANDS = frozenset((C_VSET, C_V_HI_LO, C_V_HI_LD, C_V_LO_LO, C_V_LO_LD, C_V_LO_ZERO))
+# Bounds over the paper's P steps only, open over a coarse tail: the driver's tracking and
+# speed ranges around a followed leader (eq. 10) - over seconds they are a wish for where the
+# gap should be long after now, which braked a close cut-in at 3.9 m/s^2 to be inside the
+# range 3 s later (the cost already pulls the gap there) - and the rear vehicles' safety
+# (eq. 11): a driver behind reacts to H, and extrapolating one for seconds pushed H forward in
+# 1.2 s pulses of up to 1.7 m/s^2 during a lane change. The leaders' safety spans the tail.
+_FINE_ONLY = (C_TRK_HI_LO, C_TRK_HI_LD, C_TRK_LO_LO, C_TRK_LO_LD, C_V_HI_LO, C_V_HI_LD,
+              C_V_LO_LO, C_V_LO_LD, C_RO_THW, C_RO_TTC, C_RD_THW, C_RD_TTC)
 # Weighted data of the linear cost: [lam_s v_h, lam_s a_h, lam_v v_h, lam_v a_h,
 # lam_lo (s0, v0, a0)_lo, lam_ld (s0, v0, a0)_ld, lam_s d_des, lam_cc v_set].
 N_DW = 12
@@ -123,7 +132,10 @@ class MapInputs:
     dd_hi: float
     dv_lo: float  # speed range: dv_min / S_VE, dv_max / S_VE
     dv_hi: float
-    du: float  # comfort jerk limit per step, j_max T
+    du: float  # comfort jerk limit per period, j_max T (a tail step's is that x its periods)
+    fine_steps: int  # the first steps of one period (timing.P); beyond them the coarse tail
+    close_rate: float  # tracking.close_rate_mps: the seen shortfall's growth along the horizon
+    accel_tau: float  # timing.accel_tau_s: the vehicles' acceleration decay (0: constant)
 
 
 class StepMaps:
@@ -158,7 +170,7 @@ class StepMaps:
                  for c in range(N_CAND)]
         self.rate_t = np.array(rates)[:, None] * t[None, :]  # (N_CAND, P): r_c t_i
         j_step = sf.recovery_jerk_mps3 * hz.T
-        ramp = np.arange(1.0, P + 1.0)
+        ramp = np.cumsum(hz.jerk_steps)  # periods from now to each input
         M_hold = np.zeros_like(M)  # violation if u_prev is held: sg (A_c u_prev 1 - Y_c)
         M_rec = np.zeros_like(M)  # ... under U_c = u_prev 1 - sg j_rec T (k+1)
         for c in range(N_CAND):
@@ -205,6 +217,9 @@ class StepMaps:
         # f_U = 2 G_s' w_dd (lam_s s_free - ms) + 2 G_v' w_dv (lam_v v_free - mv).
         gs = 2.0 * src.w_dd * hz.G_s.T
         gv = 2.0 * src.w_dv * hz.G_v.T
+        # reference gap ramp: f_U += lam_s gs_ref min(shortfall beyond the cap, close_rate t)
+        self.gs_ref = gs
+        self.close_t = src.close_rate * t
         K = np.zeros((P, 4 + 4 * P + 2))
         K[:, 0], K[:, 1] = gs @ hz.Phi_s[:, 1], gs @ hz.Phi_s[:, 2]
         K[:, 2], K[:, 3] = gv @ hz.Phi_v[:, 1], gv @ hz.Phi_v[:, 2]
@@ -215,13 +230,14 @@ class StepMaps:
         K[:, -1] = -gv.sum(axis=1)
         self.K_full = K
 
+        g_a, h_a = accel_response(t, src.accel_tau)
         Lf = np.zeros((K.shape[1], N_DW))
         Lf[:4, :4] = np.eye(4)
         for k in range(2):
             base = 4 + 2 * k * P
             Lf[base:base + P, 4 + 3 * k], Lf[base:base + P, 5 + 3 * k] = 1.0, t
-            Lf[base:base + P, 6 + 3 * k] = 0.5 * t * t
-            Lf[base + P:base + 2 * P, 5 + 3 * k], Lf[base + P:base + 2 * P, 6 + 3 * k] = 1.0, t
+            Lf[base:base + P, 6 + 3 * k] = g_a
+            Lf[base + P:base + 2 * P, 5 + 3 * k], Lf[base + P:base + 2 * P, 6 + 3 * k] = 1.0, h_a
         Lf[-2, 10] = Lf[-1, 11] = 1.0
         self.K = np.ascontiguousarray(K @ Lf)
         self._P = P
@@ -278,18 +294,27 @@ class StepMaps:
                 M[blk(c), f_one] = off
                 minus_free(c, fam)
         minus_free(C_V_LO_ZERO, ROW_V_LO)  # v >= 0
-        M[blk(C_JERK_HI), f_one] = src.du
-        M[blk(C_JERK_LO), f_one] = -src.du
+        steps = src.horizon.jerk_steps if P == src.horizon.P else np.ones(P)
+        M[blk(C_JERK_HI), f_one] = src.du * steps
+        M[blk(C_JERK_LO), f_one] = -src.du * steps
         M[C_JERK_HI * P, f_uprev] = M[C_JERK_LO * P, f_uprev] = 1.0  # u_0 - u_prev
 
-        # Trajectories linear in (s0, v0, a0) while no vehicle stops: S = s0 + t v0 + t^2/2 a0.
+        # Trajectories linear in (s0, v0, a0) while no vehicle stops: S = s0 + t v0 + g(t) a0,
+        # V = v0 + h(t) a0 (constant acceleration: g = t^2/2, h = t).
+        g_a, h_a = accel_response(t, src.accel_tau)
         L = np.zeros((n_full, N_D))
         L[0, D_VH] = L[1, D_AH] = 1.0
         for k in range(4):
             j = D_VEH + 3 * k
-            L[s_of(k), j], L[s_of(k), j + 1], L[s_of(k), j + 2] = 1.0, t, 0.5 * t * t
-            L[v_of(k), j + 1], L[v_of(k), j + 2] = 1.0, t
+            L[s_of(k), j], L[s_of(k), j + 1], L[s_of(k), j + 2] = 1.0, t, g_a
+            L[v_of(k), j + 1], L[v_of(k), j + 2] = 1.0, h_a
         L[f_vset, D_VSET] = L[f_ddes, D_DDES] = L[f_uprev, D_UPREV] = L[f_one, D_ONE] = 1.0
+        fine = src.fine_steps
+        if fine < P:  # the driver's ranges (eq. 10) span the paper's horizon, not the tail
+            for c in _FINE_ONLY:
+                rows = slice(c * P + fine, (c + 1) * P)
+                M[rows] = 0.0
+                M[rows, f_one] = _CAND_SIGN[c] * INF  # open: never binding, never violated
         return M, L, (f_uprev, f_one)
 
     def indices(self, key: tuple[bool, ...]) -> tuple[np.ndarray, ...]:

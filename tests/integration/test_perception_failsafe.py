@@ -30,6 +30,8 @@ def test_a_blind_spot_car_whose_v2v_drops_blocks_the_lane_change(tmp_path):
     # never "absent": REAR lost until the corner radar takes Rd over (the gap grows to its view)
     # (SOURCES rides on ECU_DIAG, every second cycle: up to two rows behind ECU_STATUS)
     seen = next(i for i, r in enumerate(after) if int(r["sources"]) & rd_radar)
-    assert seen > 60 and all(int(r["degraded"]) & Degraded.REAR for r in after[:seen - 2])
+    # (it comes within the radar's view at ~5.3 s as the gap grows; the signal is at 4 s)
+    assert float(after[seen]["t_s"]) > 4.5
+    assert all(int(r["degraded"]) & Degraded.REAR for r in after[:seen - 2])
     assert all(r["mode"] != "LCACC" for r in rows)
     assert any(r["warning"] == "1" for r in rows if 4.0 <= float(r["t_s"]) <= 4.5)

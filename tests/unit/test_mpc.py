@@ -16,7 +16,9 @@ from lcacc_ecu.core.params import Params
 from lcacc_ecu.core.qp import QpSolution, make_backend
 from lcacc_ecu.core.qpmaps import N_SLACK
 
-P0 = Params()
+# The equations on the paper's uniform grid (P steps of T) and eq. 7's prediction; the product's
+# coarse tail and decaying accelerations have their own tests below (test_tail_*).
+P0 = Params().replace(timing=dataclasses.replace(Params().timing, tail_steps=0, accel_tau_s=0.0))
 T, NP = P0.timing.T, P0.timing.P
 DU = P0.comfort.j_max * T
 A_MIN, A_MAX = P0.comfort.a_min, P0.comfort.a_max
@@ -261,9 +263,13 @@ def test_closing_fast_on_slow_leader_brakes() -> None:
     assert all(b < a for a, b in zip(res.plan, res.plan[1:], strict=False))  # ramping down
 
 
-def test_braking_leader_is_not_hit() -> None:
-    """Leader brakes at 3 m/s^2 from 100 km/h to a stop: the host stops behind it."""
-    mpc = Mpc(params())
+@pytest.mark.parametrize("profile", ["product", "paper"])
+def test_braking_leader_is_not_hit(profile: str) -> None:
+    """Leader brakes at 3 m/s^2 from 100 km/h to a stop: the host stops behind it (each
+    shipped calibration's MPC alone: its horizon, prediction and weights)."""
+    from lcacc_ecu.config import load_profile
+
+    mpc = Mpc(load_profile(profile))
     v0 = 100 / 3.6
     state = {"x_l": 1.5 * v0 + 5.0, "v_l": v0}
 
@@ -464,17 +470,63 @@ def reference_qp(mpc: Mpc, req: MpcRequest) -> tuple[np.ndarray, np.ndarray, np.
            for k, x in enumerate((req.lambda_lo, req.lambda_ld))]
     lam_cc = max(0.0, 1.0 - sum(lam))
     # eq. 6 as ISO's time gap, the followed leaders' shortfall capped (tracking.max_close_error_m)
-    d_des = max(req.time_gap_s * (v_h + T * req.a_h), P0.following.d_safe)
+    # in the rows; in the cost the cap grows along the horizon at tracking.close_rate_mps
+    d_full = d_des = d_ref = max(req.time_gap_s * (v_h + T * req.a_h), P0.following.d_safe)
     followed = [veh.gap_m for veh, lm in zip((req.lo, req.ld), lam, strict=True) if lm > 0.0]
     if followed:
+        # far behind: the excess seen is min(e, sqrt(2 b e) / k) (tracking.closing_decel_mps2)
+        excess = min(followed) - d_des
+        if tr.closing_decel_mps2 > 0.0 and excess > 0.0:
+            seen = math.sqrt(2.0 * tr.closing_decel_mps2 * excess) / mpc._closing_k
+            d_des = max(d_des, min(followed) - seen)
+        d_ref = np.minimum(d_des, min(followed) + tr.max_close_error_m + tr.close_rate_mps * t)
         d_des = min(d_des, min(followed) + tr.max_close_error_m)
+    def nominal_room(gap: float, v_k: float) -> np.ndarray:
+        """Room to d_safe along the nominal approach (one constant relative deceleration)."""
+        room, c0 = gap - P0.following.d_safe, v_h - v_k
+        te = np.minimum(t, 2.0 * room / c0) if c0 > 0.0 else np.zeros(NP)
+        return np.maximum(room - c0 * te + c0 * c0 / (4.0 * room) * te * te, 0.0)
+
+    def admission(gap: float, v_k: float, a_k: float, ttc: float) -> tuple[float, np.ndarray]:
+        """A leader's TTC bound admits the closing speed that matches its speed at d_safe at
+        safety.approach_decel_mps2, along the nominal approach: (now, per step) x TTC."""
+        b, d_safe = sf.approach_decel_mps2, P0.following.d_safe
+        if b <= 0.0:
+            return 0.0, np.zeros(NP)
+        fade, room = min(1.0, 1.0 + a_k / b), gap - d_safe
+        if fade <= 0.0 or room <= 0.0:
+            return 0.0, np.zeros(NP)
+        now = fade * (math.sqrt(2.0 * b * room) - gap / ttc)
+        if now <= 0.0:
+            return 0.0, np.zeros(NP)
+        room_i = nominal_room(gap, v_k)
+        per_step = fade * (np.sqrt(2.0 * b * room_i) - (room_i + d_safe) / ttc)
+        return ttc * now, ttc * np.maximum(per_step, 0.0)
+
+    def standing_reference(gap: float, v_k: float, a_k: float) -> np.ndarray:
+        """Towards a standing leader eq. 9's speed reference: the nominal approach's closing
+        speed at tracking.closing_decel_mps2 (fading out by tracking.standing_mps)."""
+        b = sf.approach_decel_mps2
+        if b <= 0.0 or tr.closing_decel_mps2 <= 0.0 or gap <= P0.following.d_safe:
+            return np.zeros(NP)
+        braking, slow = min(1.0, 1.0 + a_k / b), 1.0 - v_k / tr.standing_mps
+        if braking <= 0.0 or slow <= 0.0:
+            return np.zeros(NP)
+        fade = braking * slow
+        return fade * np.sqrt(2.0 * tr.closing_decel_mps2 * nominal_room(gap, v_k))
+
     # Gradient of the stage costs at U = 0, term by term.
     g = np.zeros(NP)
     for k in (0, 1):
         if lam[k] > 0.0:
             s_l, v_l = traj[k]  # type: ignore[misc]
-            g += 2 * lam[k] * (tr.w_dd * mpc.G_s.T @ (s_free - s_l + d_des)
+            g += 2 * lam[k] * (tr.w_dd * mpc.G_s.T @ (s_free - s_l + d_ref)
                                + tr.w_dv * mpc.G_v.T @ (v_free - v_l))
+    for k in (0, 1):
+        if lam[k] > 0.0:
+            veh = veh_of(req, k)
+            ref = standing_reference(veh.gap_m, max(veh.speed_mps, 0.0), veh.accel_mps2)
+            g -= 2 * lam[k] * tr.w_dv * mpc.G_v.T @ ref
     # CC target: down to v_set at the recovery deceleration, from the current speed.
     v_ref = np.maximum(req.v_set, v_h - sf.recovery_decel_mps2 * t)
     g += 2 * lam_cc * tr.w_dv * mpc.G_v.T @ (v_free - v_ref)
@@ -544,8 +596,10 @@ def reference_qp(mpc: Mpc, req: MpcRequest) -> tuple[np.ndarray, np.ndarray, np.
         if k < 2:
             hi_b[2 * k] = manage(hi_b[2 * k], True, thw * v_h - gap, mpc.G_s + thw * mpc.G_v, r_d,
                                  leader=True)
-            hi_b[2 * k + 1] = manage(hi_b[2 * k + 1], True, ttc * (v_h - v_k) - gap,
-                                     mpc.G_s + ttc * mpc.G_v, r_d, leader=True)
+            now, per_step = admission(gap, v_k, veh_of(req, k).accel_mps2, ttc)
+            hi_b[2 * k + 1] = manage(hi_b[2 * k + 1] + per_step, True,
+                                     ttc * (v_h - v_k) - gap - now, mpc.G_s + ttc * mpc.G_v,
+                                     r_d, leader=True)
         else:
             lo_b[2 * k] = manage(lo_b[2 * k], False, thw * v_k - gap, mpc.G_s, r_d)
             lo_b[2 * k + 1] = manage(lo_b[2 * k + 1], False, ttc * (v_k - v_h) - gap,
@@ -561,7 +615,13 @@ def reference_qp(mpc: Mpc, req: MpcRequest) -> tuple[np.ndarray, np.ndarray, np.
                         mpc.G_s, r_d)
             lo = manage(s_l - d_des - tr.dd_max - s_free, False, gap - d_des - tr.dd_max,
                         mpc.G_s, r_d)
-            vhi = manage(v_l + tr.dv_max - v_free, True, v_h - v_k - tr.dv_max, mpc.G_v, r_v)
+            # the closing-speed bound admits a kinematic approach (safety.approach_decel_mps2)
+            admit = 0.0
+            if sf.approach_decel_mps2 > 0.0 and gap > d_full:
+                admit = max(0.0, math.sqrt(2.0 * sf.approach_decel_mps2 * (gap - d_full))
+                            - tr.dv_max)
+            vhi = manage(v_l + tr.dv_max + admit - v_free, True, v_h - v_k - tr.dv_max - admit,
+                         mpc.G_v, r_v)
             vlo = manage(v_l + tr.dv_min - v_free, False, v_k + tr.dv_min - v_h, mpc.G_v, r_v)
             hi_b[9], lo_b[10] = np.minimum(hi_b[9], hi), np.maximum(lo_b[10], lo)
             hi_b[11], v_low = np.minimum(hi_b[11], vhi), np.maximum(v_low, vlo)
@@ -695,12 +755,16 @@ def test_violated_leader_bound_recovers_at_the_recovery_rate() -> None:
     """Ld 20 m ahead at 23 m/s, H at 20 m/s: eq. 11 wants 1.39 x 20 = 27.8 m, violated by
     e0 = 7.8 m and already shrinking at 3 m/s (free response). The THW row s + 1.39 v <= s_ld
     (bound minus free response -7.8 + 3 t) is allowed a violation of e0 - r t = 7.8 - t, so
-    its upper bound is 2 t: zero input meets it. The TTC row is not violated: unchanged."""
+    its upper bound is 2 t: zero input meets it. The TTC row is not violated: its bound is
+    eq. 11's plus the admission of a closing speed that matches Ld's speed at d_safe at
+    safety.approach_decel_mps2 = 2, 8.24 sqrt(2 x 2 x 15) - 20 (opening: room stays 15 m)."""
     mpc = Mpc(params())
     qp = mpc.problem(request(v_h=20.0, ld=VehiclePrediction(20.0, 23.0, 0.0)))
-    assert SF.recovery_rate_mps == 1.0
+    assert SF.recovery_rate_mps == 1.0 and SF.approach_decel_mps2 == 2.0
     np.testing.assert_allclose(row_bounds(qp, 2)[1], 2.0 * T_I, atol=1e-9)
-    np.testing.assert_allclose(row_bounds(qp, 3)[1], 20.0 + 3.0 * T_I + 8.24 * 3.0, atol=1e-9)
+    admitted = 8.24 * math.sqrt(60.0) - 20.0
+    np.testing.assert_allclose(row_bounds(qp, 3)[1], 20.0 + 3.0 * T_I + 8.24 * 3.0 + admitted,
+                               atol=1e-9)
     assert qp.upper[0] == A_MAX  # holding recovers faster than r: u_0 is free
 
 
@@ -876,3 +940,101 @@ def test_the_first_input_requirement_never_exceeds_the_cycles_jerk_limit() -> No
     assert qp.upper[0] == pytest.approx(-2.375 * T)
     res = mpc.solve(req)
     assert res.ok and not res.fallback and res.a_des == pytest.approx(-2.375 * T)
+
+
+# --- the product's coarse tail (timing.tail_steps) and decaying accelerations --------------
+PRODUCT = Params()
+
+
+def test_tail_condensed_prediction_equals_step_by_step() -> None:
+    from lcacc_ecu.core.hostmodel import horizon
+
+    tm = PRODUCT.timing
+    hz = horizon(1.0, 0.45, T, NP, tm.tail_steps, tm.tail_dt_s)
+    assert NP + tm.tail_steps == hz.P
+    assert hz.t[NP - 1] == pytest.approx(NP * T)
+    assert hz.t[-1] == pytest.approx(NP * T + tm.tail_steps * tm.tail_dt_s)  # 3.5 s
+    rng = np.random.default_rng(5)
+    for _ in range(10):
+        x0 = rng.normal(size=3) * [5, 10, 1]
+        U = rng.uniform(-5, 2, size=hz.P)
+        x, states = x0.copy(), []
+        for u, dt in zip(U, hz.dt, strict=True):  # u_k held over its own step
+            Ad, Bd = discretise(1.0, 0.45, float(dt))
+            x = Ad @ x + Bd * u
+            states.append(x)
+        X = np.array(states)
+        np.testing.assert_allclose(hz.Phi_s @ x0 + hz.G_s @ U, X[:, 0], atol=1e-9)
+        np.testing.assert_allclose(hz.Phi_v @ x0 + hz.G_v @ U, X[:, 1], atol=1e-9)
+        np.testing.assert_allclose(hz.Phi_a @ x0 + hz.G_a @ U, X[:, 2], atol=1e-9)
+    # the jerk limit of each input: one period before the first P + 1, a tail step's after
+    steps = hz.jerk_steps
+    assert steps[:NP + 1].tolist() == [1.0] * (NP + 1)
+    np.testing.assert_allclose(steps[NP + 1:], tm.tail_dt_s / T)
+
+
+def test_closing_speed_per_m_is_the_tracking_terms_own_gain_ratio() -> None:
+    # the product's weights: 0.205 m/s^2 per m of distance error, 0.828 per m/s of speed
+    # error (tools/fit_horizon_gains.py): the term closes at 0.205 / 0.828 = 0.25 m/s per m
+    assert Mpc(PRODUCT)._closing_k == pytest.approx(0.205 / 0.828, rel=0.01)
+
+
+def test_decaying_acceleration_hand_values() -> None:
+    from lcacc_ecu.core.hostmodel import accel_response, stop_time
+
+    t = np.array([1.0, 2.0])
+    g, h = accel_response(t, 0.0)  # eq. 7: t^2/2, t
+    np.testing.assert_allclose(g, [0.5, 2.0])
+    np.testing.assert_allclose(h, [1.0, 2.0])
+    g, h = accel_response(t, 1.0)  # h = 1 - e^-t, g = t - h
+    np.testing.assert_allclose(h, [1 - math.exp(-1), 1 - math.exp(-2)])
+    np.testing.assert_allclose(g, [math.exp(-1), 1 + math.exp(-2)])
+    # 1 m/s braking at 2 m/s^2 decaying with 1 s sheds 2 (1 - e^-t): stopped at ln 2
+    assert stop_time(1.0, -2.0, 1.0) == pytest.approx(math.log(2.0))
+    assert stop_time(3.0, -2.0, 1.0) == math.inf  # it can shed at most 2 m/s
+    assert stop_time(1.0, -2.0, 0.0) == pytest.approx(0.5)
+    s, v = predict_vehicles(np.array([10.0, 0.0]), np.array([1.0, 5.0]), np.array([-2.0, 1.0]),
+                            t, 1.0)
+    np.testing.assert_allclose(v[0], [0.0, 0.0], atol=1e-12)  # stopped, never reversing
+    stop = math.log(2.0)
+    assert s[0, 0] == pytest.approx(10.0 + stop - 2.0 * (stop - 0.5))
+    np.testing.assert_allclose(v[1], 5.0 + h)
+    np.testing.assert_allclose(s[1], 5.0 * t + g)
+
+
+def test_tail_opens_the_drivers_ranges_and_the_rear_rows_keeps_the_leaders() -> None:
+    from lcacc_ecu.core.qpmaps import (
+        ROW_LO_THW,
+        ROW_LO_TTC,
+        ROW_RD_THW,
+        ROW_TRK_HI,
+        ROW_TRK_LO,
+        ROW_V_HI,
+    )
+
+    mpc = Mpc(PRODUCT)
+    P, n = mpc.P, mpc.n
+    lead = VehiclePrediction(gap_m=40.0, speed_mps=24.0, accel_mps2=0.0)
+    rear = VehiclePrediction(gap_m=30.0, speed_mps=26.0, accel_mps2=0.0)
+    qp = mpc.problem(request(lo=lead, rd=rear, lambda_lo=1.0))
+    up, lo = qp.upper[n:].reshape(-1, P), qp.lower[n:].reshape(-1, P)
+    for fam in (ROW_LO_THW, ROW_LO_TTC):  # the leader's safety: the whole horizon
+        assert np.all(np.abs(up[fam]) < 1e6)
+    for fam, bound in ((ROW_TRK_HI, up), (ROW_V_HI, up), (ROW_TRK_LO, lo), (ROW_RD_THW, lo)):
+        assert np.all(np.abs(bound[fam, :NP]) < 1e6)  # the paper's steps: bound
+        assert np.all(np.abs(bound[fam, NP:]) >= 1e30)  # the tail: open
+
+
+def test_tail_plans_the_stop_behind_a_stopped_car() -> None:
+    """3.5 s ahead the product's plan has nearly stopped at about the standstill distance;
+    the paper's 0.5 s plan ends still at nearly the speed it has now."""
+    d_safe = PRODUCT.following.d_safe
+    for v, gap in ((5.0, 15.0), (8.0, 20.0), (10.0, 25.0)):
+        x0 = np.array([0.0, v, 0.0])
+        req = request(v_h=v, v_set=20.0, lo=VehiclePrediction(gap, 0.0, 0.0), lambda_lo=1.0)
+        long, short = Mpc(PRODUCT), Mpc(P0.replace(tracking=PRODUCT.tracking))
+        U = np.array(long.solve(req).plan)
+        assert (long.Phi_v @ x0 + long.G_v @ U)[-1] < 0.2 * v  # 0.71 / 5, 0.75 / 8, 1.3 / 10
+        assert np.min(gap - (long.Phi_s @ x0 + long.G_s @ U)) > d_safe - 1.0  # 4.5 .. 4.9 m
+        U = np.array(short.solve(req).plan)
+        assert (short.Phi_v @ x0 + short.G_v @ U)[-1] > v - 0.5

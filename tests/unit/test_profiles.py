@@ -29,6 +29,14 @@ PAPER_SWITCHES = {
     "envelope.rd_brake_bound": False,
     "safety.leader_thw_fraction": 1.0,
     "tracking.max_close_error_m": 1000.0,
+    # eq. 9's weights on the paper's 10-step horizon, eq. 7's constant accelerations
+    "tracking.w_dd": 6.0,
+    "tracking.w_dv": 4.0,
+    "timing.tail_steps": 0,
+    "timing.accel_tau_s": 0.0,
+    # eq. 11's TTC bound and eq. 9's distance term as written, also far behind a leader
+    "safety.approach_decel_mps2": 0.0,
+    "tracking.closing_decel_mps2": 0.0,
     # the object filter the paper's figures were reproduced with (the product's is lower)
     "tracks.speed_gain": 0.08,
     "tracks.accel_gain": 0.15,
