@@ -459,8 +459,9 @@ class Controller:
         if takeover.active or (was_on and stop > -e.kinematic_floor_off * a_lo):
             return max(-e.takeover_brake_factor * stop, a_lo, ramp), True
         if need_stop.leader_standing:  # one constant-deceleration stop at d_safe, then held
-            if req.v_h < e.stopped_leader_mps:
-                stop = max(stop, e.standstill_hold_mps2 / e.stop_brake_factor)
+            if req.v_h < e.stopped_leader_mps:  # (nearly) at rest: held, whatever is left to
+                # d_safe (2 cm inside it at 1e-5 m/s the need was infinite: -4.75 m/s^2 held)
+                stop = e.standstill_hold_mps2 / e.stop_brake_factor
             return max(-e.stop_brake_factor * stop, a_lo, ramp), False
         return math.inf, False
 
