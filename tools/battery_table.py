@@ -53,6 +53,7 @@ BATTERY = (
     "stop_and_go",
     "approach_stopped_50",
     "closing_from_far",
+    "queue_departs",
     "empty_lane_change",
     "right_lane_change",
     "lo_brakes_mid_change",
