@@ -54,6 +54,7 @@ BATTERY = (
     "approach_stopped_50",
     "closing_from_far",
     "queue_departs",
+    "stop_and_go_short",
     "empty_lane_change",
     "right_lane_change",
     "lo_brakes_mid_change",
@@ -61,6 +62,7 @@ BATTERY = (
     "rd_accelerates_mid_change",
     "signal_flicker",
     "signal_while_closing",
+    "fast_rd_at_130",
 )
 
 

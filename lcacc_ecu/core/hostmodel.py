@@ -54,8 +54,11 @@ def condense_steps(K_g: float, T_g: float, dts: np.ndarray) -> tuple[np.ndarray,
     Phi = np.zeros((3 * P, 3))
     Gamma = np.zeros((3 * P, P))
     x_phi, x_gam = np.eye(3), np.zeros((3, P))
+    models: dict[float, tuple[np.ndarray, np.ndarray]] = {}  # one expm per distinct length
     for i, dt in enumerate(dts.tolist()):  # x_{i+1} = Ad_i x_i + Bd_i u_i
-        Ad, Bd = discretise(K_g, T_g, dt)
+        if dt not in models:
+            models[dt] = discretise(K_g, T_g, dt)
+        Ad, Bd = models[dt]
         x_phi, x_gam = Ad @ x_phi, Ad @ x_gam
         x_gam[:, i] += Bd
         Phi[3 * i:3 * (i + 1)], Gamma[3 * i:3 * (i + 1)] = x_phi, x_gam
