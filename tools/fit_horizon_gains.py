@@ -19,28 +19,14 @@ import math
 import numpy as np
 from scipy.optimize import least_squares
 
-from lcacc_ecu.core.mpc import Mpc, MpcRequest, VehiclePrediction, desired_gap
+from lcacc_ecu.core.mpc import Mpc, first_input_gains
 from lcacc_ecu.core.params import Params
 
-SPEED_MPS, TAU_S = 25.0, 1.5
 
-
-def first_input_gains(params: Params) -> tuple[float, float]:
-    """d u_0 / d(distance error) in m/s^2 per m and d u_0 / d(leader slower) per m/s, of the
-    unconstrained QP (no safety or range rows: the cost alone)."""
-    mpc = Mpc(params)
-    d_des = desired_gap(TAU_S, SPEED_MPS, params.following)
-
-    def u0(extra_gap: float, slower: float) -> float:
-        lead = VehiclePrediction(d_des + extra_gap, SPEED_MPS - slower, 0.0)
-        req = MpcRequest(SPEED_MPS, 0.0, 0.0, 40.0, TAU_S, lead, None, None, None, 1.0, 0.0,
-                         False, tracking_limits=False)
-        qp = mpc.problem(req)
-        P = mpc.P
-        return float(np.linalg.solve(qp.H[:P, :P], -qp.f[:P])[0])
-
-    base = u0(0.0, 0.0)
-    return u0(1.0, 0.0) - base, u0(0.0, 1.0) - base
+def gains(params: Params) -> tuple[float, float]:
+    """The unconstrained first input's m/s^2 per m of distance error and per m/s of speed
+    error of this calibration's tracking term (``mpc.first_input_gains``)."""
+    return first_input_gains(Mpc(params))
 
 
 def with_tracking(params: Params, **values: float) -> Params:
@@ -51,16 +37,16 @@ def main() -> None:
     product = Params()
     short = product.replace(timing=dataclasses.replace(product.timing, tail_steps=0))
     short = with_tracking(short, w_dd=6.0, w_dv=4.0, w_a=1.0)
-    target = first_input_gains(short)
+    target = gains(short)
 
     def residual(x: np.ndarray) -> list[float]:
-        g = first_input_gains(with_tracking(product, w_dd=math.exp(x[0]), w_dv=math.exp(x[1]),
+        g = gains(with_tracking(product, w_dd=math.exp(x[0]), w_dv=math.exp(x[1]),
                                             w_a=1.0))
         return [g[0] - target[0], g[1] - target[1]]
 
     fit = least_squares(residual, np.log([0.5, 1.5]))
     w_dd, w_dv = (float(v) for v in np.exp(fit.x))
-    now = first_input_gains(product)
+    now = gains(product)
     tm = product.timing
     print(f"horizon: {tm.P} x {tm.T} s + {tm.tail_steps} x {tm.tail_dt_s} s")
     print(f"10-step MPC, w_dd 6, w_dv 4:         {target[0]:.3f} m/s^2 per m, "

@@ -179,6 +179,29 @@ def clip_plan(plan: np.ndarray | list[float], u_prev: float, a_min: float, a_max
     return out
 
 
+def first_input_gains(mpc: Mpc) -> tuple[float, float]:
+    """The unconstrained first input's response to the followed leader being 1 m farther than
+    d_des (m/s^2 per m) and 1 m/s slower (m/s^2 per m/s, negative), of eq. 9's tracking term
+    alone (no rows, no kinematic closing law). The QP is linear-quadratic, so the operating
+    point (25 m/s, tau 1.5 s) does not matter."""
+    v, tau = 25.0, 1.5
+    d = desired_gap(tau, v, mpc._following)
+    saved, mpc._closing_b = mpc._closing_b, 0.0
+
+    def u0(extra: float, slower: float) -> float:
+        req = MpcRequest(v, 0.0, 0.0, v + 10.0, tau,
+                         VehiclePrediction(d + extra, v - slower, 0.0), None, None, None,
+                         1.0, 0.0, False, tracking_limits=False)
+        qp = mpc.problem(req)
+        return float(np.linalg.solve(qp.H[:mpc.P, :mpc.P], -qp.f[:mpc.P])[0])
+
+    try:
+        base = u0(0.0, 0.0)
+        return u0(1.0, 0.0) - base, u0(0.0, 1.0) - base
+    finally:
+        mpc._closing_b = saved
+
+
 class Mpc:
     """The dual-target MPC: build once, then :meth:`solve` each cycle; never raises."""
 
@@ -238,7 +261,9 @@ class Mpc:
         self._close_ramp = tr.close_rate_mps > 0.0
         self._approach_b = sf.approach_decel_mps2
         self._ttc_leaders = (sf.ttc_lo, sf.ttc_ld)
-        self._shift = np.zeros((N_CAND, P))  # the TTC bounds' admission this step (_approach)
+        # the bounds _approach and _admit_closing raised this step, and whether any did
+        self._shift = np.zeros((N_CAND, P))
+        self._shifted = False
         # Per-step buffers, written in place by _assemble (never handed out: see problem()).
         self._d = np.zeros(N_D)
         self._d[D_ONE] = 1.0
@@ -273,9 +298,10 @@ class Mpc:
         self._backend: QpBackend = factory(self._H0, self.A, self._lower0, self._upper0,
                                            params.solver)
         self._plan: list[float] | None = None
-        self._closing_k = 1.0
+        self._closing_k = 1.0  # the tracking term's own closing speed per m of excess
         if self._closing_b > 0.0:
-            self._closing_k = self._closing_speed_per_m()
+            per_m, per_mps = first_input_gains(self)
+            self._closing_k = per_m / -per_mps  # 0.205 / 0.828 = 0.25 /s for the product
 
     def _admit_closing(self, req: MpcRequest, lam_lo: float, lam_ld: float, d_full: float
                        ) -> bool:
@@ -289,38 +315,15 @@ class Mpc:
         moved = False
         P, fine, y, e0 = self.P, self._fine, self._y, self._e0
         for c, veh, lam in ((C_V_HI_LO, req.lo, lam_lo), (C_V_HI_LD, req.ld, lam_ld)):
-            row = self._shift[c]
-            row[:] = 0.0
             if veh is None or lam <= 0.0 or veh.gap_m <= d_full:
                 continue
             extra = math.sqrt(2.0 * self._approach_b * (veh.gap_m - d_full)) - self._dv_hi
             if extra > 0.0:
-                row[:fine] = extra
+                self._shift[c, :fine] = extra
                 y[c * P:c * P + fine] += extra
                 e0[c] -= extra
                 moved = True
         return moved
-
-    def _closing_speed_per_m(self) -> float:
-        """The tracking term's own closing speed per m of gap excess: the ratio of its
-        unconstrained first input's gain on a distance error to that on a speed error
-        (0.205 / 0.828 = 0.25 /s for the product's weights), at 25 m/s, tau 1.5 s."""
-        v, tau = 25.0, 1.5
-        d = desired_gap(tau, v, self._following)
-        saved, self._closing_b = self._closing_b, 0.0  # the plain eq. 9 term
-
-        def u0(extra: float, slower: float) -> float:
-            req = MpcRequest(v, 0.0, 0.0, v + 10.0, tau,
-                             VehiclePrediction(d + extra, v - slower, 0.0), None, None, None,
-                             1.0, 0.0, False, tracking_limits=False)
-            qp = self.problem(req)
-            return float(np.linalg.solve(qp.H[:self.P, :self.P], -qp.f[:self.P])[0])
-
-        try:
-            base = u0(0.0, 0.0)
-            return (u0(1.0, 0.0) - base) / (base - u0(0.0, 1.0))
-        finally:
-            self._closing_b = saved
 
     def _static_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Bounds with every optional row open: variable bounds first, then the rows."""
@@ -494,10 +497,14 @@ class Mpc:
         # the bound sits above v_set: most where v_set is the target (CC), a little while
         # following (safety.set_speed_margin_acc_mps)
         margin = max(lam_cc * maps.vset_margin, maps.vset_margin_acc)
-        shifted = self._approach_b > 0.0 and self._approach(v_h, req.lo, req.ld,
-                                                            (lam_lo, lam_ld))
-        if self._approach_b > 0.0 and trk:
-            shifted = self._admit_closing(req, lam_lo, lam_ld, d_full) or shifted
+        shifted = False
+        if self._approach_b > 0.0:
+            if self._shifted:  # last step's admissions out of the way
+                self._shift.fill(0.0)
+            shifted = self._approach(v_h, req.lo, req.ld, (lam_lo, lam_ld))
+            if trk:
+                shifted = self._admit_closing(req, lam_lo, lam_ld, d_full) or shifted
+            self._shifted = shifted
         self._manage(used, full, u_prev, margin, shifted)
         if margin > 0.0:
             y[maps.vset_rows] += margin
@@ -531,29 +538,31 @@ class Mpc:
         d_safe = self._following.d_safe
         for c, veh, ttc, lam in ((C_LO_TTC, lo, self._ttc_leaders[0], lams[0]),
                                  (C_LD_TTC, ld, self._ttc_leaders[1], lams[1])):
-            row = self._shift[c]
-            row[:] = 0.0
             if veh is None:
                 continue
             fade = min(1.0, 1.0 + veh.accel_mps2 / self._approach_b)
             room = veh.gap_m - d_safe
             if fade <= 0.0 or room <= 0.0:
                 continue
+            standing = fade * (1.0 - max(veh.speed_mps, 0.0) / self._standing_mps)
+            reference = lam > 0.0 and standing > 0.0 and self._closing_b > 0.0
+            extra0 = fade * (math.sqrt(2.0 * self._approach_b * room) - veh.gap_m / ttc)
+            if not (reference or extra0 > 0.0):
+                continue
             closing = max(v_h, 0.0) - max(veh.speed_mps, 0.0)
             # the nominal approach: relative deceleration closing^2 / (2 room) to d_safe
             te = np.minimum(t, 2.0 * room / closing) if closing > 0.0 else np.zeros_like(t)
             room_i = np.maximum(room - closing * te
                                 + closing * closing / (4.0 * room) * te * te, 0.0)
-            standing = fade * (1.0 - max(veh.speed_mps, 0.0) / self._standing_mps)
-            if lam > 0.0 and standing > 0.0 and self._closing_b > 0.0:
+            if reference:
                 # eq. 9's speed term towards a standing car: v - 0 asked to lose the whole
                 # speed at once (3.9 m/s^2 for a car 40 m ahead at 10 m/s, 1.45 needed); it
                 # tracks the nominal approach's closing speed at closing_decel_mps2 instead
                 ref = standing * np.sqrt(2.0 * self._closing_b * room_i)
                 self._f[:P] -= lam * (self._maps.gv_ref @ ref)
-            extra0 = fade * (math.sqrt(2.0 * self._approach_b * room) - veh.gap_m / ttc)
             if extra0 <= 0.0:
                 continue
+            row = self._shift[c]
             extra = fade * (np.sqrt(2.0 * self._approach_b * room_i) - (room_i + d_safe) / ttc)
             np.multiply(np.maximum(extra, 0.0), ttc, out=row)
             y[c * P:(c + 1) * P] += row
@@ -586,7 +595,7 @@ class Mpc:
         np.dot(maps.M_rh if full is None else maps.M_rh_full,
                self._d if full is None else full, out=rh)
         e_rec, e_hold = rh.reshape(2, N_CAND, self.P)
-        if shifted:  # the TTC bounds _approach raised: their violations are that much less
+        if shifted:  # the bounds _approach and _admit_closing raised: violated that much less
             e_rec -= self._shift
             e_hold -= self._shift
         line, allowed = self._mbuf

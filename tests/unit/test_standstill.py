@@ -5,20 +5,19 @@ from __future__ import annotations
 
 import math
 
+from test_controller import camera, driver, host, obj
+
 from lcacc_ecu.core.controller import Controller
 from lcacc_ecu.core.params import Params
-from lcacc_ecu.core.types import DriverInputs, HostState, Inputs, LaneCamera, ObjectTrack
+from lcacc_ecu.core.types import Inputs
 
 P = Params()
 E, D_SAFE, T = P.envelope, P.following.d_safe, P.timing.T
 
 
 def _inputs(t: float, gap: float, v: float, v_lo: float, a_lo: float = 0.0) -> Inputs:
-    return Inputs(t_s=t, host=HostState(True, 0.0, v, 0.0, 900.0, 1),
-                  camera=LaneCamera(True, 0.0, 0.0, 3.5, 0),
-                  driver=DriverInputs(True, 0.0, acc_main=True, set_speed_mps=15.0,
-                                      time_gap_s=1.5),
-                  lo=ObjectTrack(True, True, 0.0, gap, v_lo - v, v_lo, a_lo))
+    return Inputs(t_s=t, host=host(v), camera=camera(index=0),
+                  driver=driver(set_speed_mps=15.0, time_gap_s=1.5), lo=obj(gap, v_lo, a_lo))
 
 
 def test_the_floor_brakes_for_the_stop_at_d_safe_by_hand() -> None:
