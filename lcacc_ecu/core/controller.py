@@ -21,9 +21,11 @@ What each mode commands:
   a_x_des ramps within the jerk limit to min(last a_x_des, 0): braking is kept, acceleration
   ends (the car coasts). Realised by the brake alone from the last good speed and gear.
 - Lo lost: CC, the MPC's set speed capped at ``ModeState.cap_mps`` (the speed when Lo was
-  lost, lowered to the coasted Lo's speed). For ``tracks.coast_s`` Lo's last estimate is
-  predicted on, still braking if it was (tracks.py): it constrains the MPC and the takeover
-  kinematics as a present Lo does in CC, so a leader lost while braking is not driven into.
+  lost, lowered to the coasted Lo's speed). Until Lo is seen again its last estimate is
+  predicted on (tracks.py): for ``tracks.coast_s`` still braking if it was, then as a leader
+  braking to a stop, with a takeover request. It constrains the MPC and the takeover
+  kinematics as a present Lo does in CC, so a leader lost while braking, or stopping unseen,
+  is not driven into.
 - Every cycle first smooths the object tracks and the host speed (tracks.py) and derives the
   time gap the ECU targets (the driver's, clamped and rounded; eq. 11's leader THW floors are
   ordered below it, one MPC pair per gap).
@@ -77,7 +79,7 @@ from lcacc_ecu.core.mpc import (
     tracking_weights,
 )
 from lcacc_ecu.core.params import Params
-from lcacc_ecu.core.tracks import TrackEstimate, smooth_speed, smooth_track
+from lcacc_ecu.core.tracks import TrackEstimate, smooth_speed, smooth_track, unseen
 from lcacc_ecu.core.types import Inputs, Mode, ObjectTrack, Outputs, Plan
 from lcacc_ecu.core.warning import LaneChangeAssessment, assess_lane_change
 from lcacc_ecu.core.weights import (
@@ -352,6 +354,8 @@ class Controller:
                 standing = standing or track.speed_mps < e.stopped_leader_mps
         need_stop = StopNeed(stop, standing)
         takeover = next_takeover(takeover, need, lim.decel_mps2, inputs.t_s, e)
+        if not takeover.active and unseen(inputs.lo, p.tracks):  # driving on a prediction
+            takeover = Takeover(True, inputs.t_s)
         aeb = next_aeb(aeb, need, lim.decel_mps2, takeover.active, ttc, e)
         a_lo = max(p.comfort.a_min, -lim.decel_mps2)
         a_hi = min(p.comfort.a_max, lim.accel_mps2)

@@ -226,10 +226,15 @@ class Tracks(_Section):
                                "noise) ...", gt=0.0)
     accel_jump_gain: float = p(0.6, "chosen", "... and is taken with this gain: s2's Lo brake "
                                "at 1.5 m/s^2 is followed within two cycles", gt=0.0, le=1.0)
-    coast_s: float = p(2.0, "chosen", "a lost Lo track is predicted on this long, braking as it "
-                       "was (modes rule 5): the ~2 s a driver needs to react to the takeover "
-                       "request; a 5 m/s^2 leader whose track dropped 0.3 s into its braking was "
-                       "hit at 1.0 s time gap without it", ge=0.0)
+    coast_s: float = p(2.0, "chosen", "a lost Lo track is predicted on braking as it was (modes "
+                       "rule 5) for this long: a dropout; a 5 m/s^2 leader whose track dropped "
+                       "0.3 s into its braking was hit at 1.0 s time gap without it", ge=0.0)
+    unseen_decel_mps2: float = p(3.5, "chosen", "... then, until Lo is seen again, it is assumed "
+                                 "to brake at least this hard to a stop, under a takeover "
+                                 "request: ISO 15622's ACC deceleration limit at speed, the "
+                                 "hardest braking the ACC answers on its own (harder is the "
+                                 "driver's). Forgetting it drove at 90 km/h into a leader that "
+                                 "stopped 12 s into a loss", ge=0.0, le=10.0)
     host_speed_gain: float = p(0.1, "chosen", "host speed correction per cycle, predicted with "
                                "the measured acceleration: noisy_sensors' a_des std 0.13 -> "
                                "0.05 m/s^2 with the track gains above", gt=0.0, le=1.0)

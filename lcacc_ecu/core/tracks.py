@@ -11,11 +11,14 @@ absent track restarts the estimate from the measurement. The input is the fused 
 keeps; time enters as ``T``.
 
 A *lost* track (its frames invalid or missing) whose role may coast (Lo: modes rule 5) is
-predicted on from its last estimate for up to ``tracks.coast_s``, with the acceleration it had
-if that was braking and 0 otherwise (never an acceleration it cannot be seen doing): a leader
-that was braking when its radar track dropped is assumed to go on braking. The prediction comes
-out ``coasted`` (not ``valid``): it constrains the MPC and the takeover kinematics, but nobody
-follows it and no lane change is assessed safe on it.
+predicted on from its last estimate until it is seen again (a valid measurement, with or without
+a vehicle): for ``tracks.coast_s`` (a dropout) with the acceleration it had if that was braking
+and 0 otherwise (never an acceleration it cannot be seen doing), so a leader that was braking
+when its radar track dropped is assumed to go on braking; beyond that as the worst plausible
+leader, braking at least ``tracks.unseen_decel_mps2`` until it stands (a leader nobody sees may
+have stopped; forgetting it is driving blind). The prediction comes out ``coasted`` (not
+``valid``) with ``age_s`` = how long it has been predicted: it constrains the MPC and the
+takeover kinematics, but nobody follows it and no lane change is assessed safe on it.
 """
 
 from __future__ import annotations
@@ -50,17 +53,25 @@ def smooth_speed(prev: float | None, speed_mps: float, accel_mps2: float, T: flo
 def coast_track(prev: TrackEstimate | None, meas: ObjectTrack, v_h: float, T: float,
                 p: Tracks) -> tuple[ObjectTrack, TrackEstimate | None]:
     """A lost track predicted one cycle on from ``prev`` (see the module docstring), or the
-    measurement itself once there is nothing left to predict from."""
-    if prev is None or prev.coast_s + T > p.coast_s + 1e-9:
+    measurement itself when there is nothing to predict from."""
+    if prev is None:
         return meas, None
+    coast = prev.coast_s + T
     accel = min(prev.accel_mps2, 0.0)
+    if coast > p.coast_s + 1e-9:  # unseen for longer than a dropout: it may be stopping
+        accel = min(accel, -p.unseen_decel_mps2)
     speed = max(prev.speed_mps + T * accel, 0.0)
     gap = max(prev.gap_m + T * (prev.speed_mps - v_h), 0.0)
     accel = accel if speed > 0.0 else 0.0
-    est = TrackEstimate(prev.object_id, gap, speed, accel, prev.coast_s + T)
-    out = ObjectTrack(True, False, meas.age_s, gap, speed - v_h, speed, accel, Lane.OWN,
+    est = TrackEstimate(prev.object_id, gap, speed, accel, coast)
+    out = ObjectTrack(True, False, coast, gap, speed - v_h, speed, accel, Lane.OWN,
                       prev.object_id, Source.NONE, math.inf, True)
     return out, est
+
+
+def unseen(track: ObjectTrack, p: Tracks) -> bool:
+    """A coasted track predicted for longer than a dropout (``tracks.coast_s``)."""
+    return track.coasted and track.age_s > p.coast_s + 1e-9
 
 
 def smooth_track(prev: TrackEstimate | None, meas: ObjectTrack, v_h: float, T: float,

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from lcacc_ecu.core.params import Params
-from lcacc_ecu.core.tracks import TrackEstimate, smooth_speed, smooth_track
+from lcacc_ecu.core.tracks import TrackEstimate, smooth_speed, smooth_track, unseen
 from lcacc_ecu.core.types import ObjectTrack
 
 P = Params().tracks
@@ -84,24 +84,43 @@ def test_a_lost_lo_is_coasted_braking_as_it_was() -> None:
                                 pytest.approx(20.0 - T * 4.0), -4.0, pytest.approx(T))
     assert out.coasted and not out.valid and out.usable and out.object_id == 7
     assert out.speed_mps == pytest.approx(19.8) and out.accel_mps2 == -4.0
-    assert out.rel_speed_mps == pytest.approx(19.8 - 24.0) and out.age_s == 0.3
+    assert out.rel_speed_mps == pytest.approx(19.8 - 24.0)
+    assert out.age_s == pytest.approx(T)  # how long it has been predicted, not the frame's age
 
 
-def test_a_coasted_track_never_accelerates_stops_at_zero_and_ends_after_coast_s() -> None:
+def test_a_coasted_track_never_accelerates_and_stops_at_zero() -> None:
     out, est = smooth_track(TrackEstimate(7, 30.0, 20.0, 1.5), ObjectTrack(), 20.0, T, P,
                             coast=True)
     assert out.coasted and est.accel_mps2 == 0.0 and est.speed_mps == 20.0  # no acceleration
     out, est = smooth_track(TrackEstimate(7, 5.0, 0.1, -4.0), ObjectTrack(), 0.0, T, P,
                             coast=True)
     assert est.speed_mps == 0.0 and est.accel_mps2 == 0.0  # stopped, not reversing
+
+
+def test_an_unseen_lo_is_predicted_stopping_until_it_is_seen_again() -> None:
+    """Issue 30: for coast_s (2.0 s, 40 cycles) the leader keeps its -1.0 m/s^2 (20 -> 18 m/s);
+    from cycle 41 it brakes at unseen_decel_mps2 (3.5): 18 - 0.05 x 3.5 = 17.825 m/s, and on
+    to a stop 17.825 / 0.175 = 101.9 cycles later, where it stands, predicted and usable, until
+    a valid measurement (here: no vehicle) ends the prediction."""
     est = TrackEstimate(7, 30.0, 20.0, -1.0)
-    steps = 0
-    while True:
+    speeds = []
+    for _ in range(200):
         out, est = smooth_track(est, ObjectTrack(), 20.0, T, P, coast=True)
-        if est is None:
-            break
-        steps += 1
-    assert steps == round(P.coast_s / T) and not out.usable  # 2.0 s: 40 cycles, then lost
+        speeds.append(est.speed_mps)
+    assert speeds[39] == pytest.approx(18.0) and not unseen(out_at(40), P)
+    assert speeds[40] == pytest.approx(17.825)
+    assert speeds[142] == 0.0 and speeds[141] > 0.0  # 40 + 102 cycles
+    assert out.usable and out.coasted and unseen(out, P) and out.age_s == pytest.approx(10.0)
+    free = ObjectTrack(present=False, valid=True, age_s=0.0)
+    assert smooth_track(est, free, 20.0, T, P, coast=True) == (free, None)
+
+
+def out_at(cycles: int) -> ObjectTrack:
+    """The coasted track after ``cycles`` predictions of a fresh estimate."""
+    est: TrackEstimate | None = TrackEstimate(7, 30.0, 20.0, -1.0)
+    for _ in range(cycles):
+        out, est = smooth_track(est, ObjectTrack(), 20.0, T, P, coast=True)
+    return out
 
 
 def test_only_a_lost_track_is_coasted_not_an_absent_one_or_another_role() -> None:
