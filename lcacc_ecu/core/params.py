@@ -486,6 +486,12 @@ class Mss(_Section):
                                     "shrinks through the manoeuvre, so eq. 1's Lo term counts "
                                     "whole (closing at 8 m/s 0.95 s behind at the 1.0 s "
                                     "setting was let change lanes)", ge=0.0)
+    escape_clear_s: float = p(4.5, "chosen", "a change that leaves a too-close Lo (an escape) "
+                              "must keep H clear of Lo this long, until H is out of Lo's lane: "
+                              "~1.5 s for the driver to steer after the signal, then ~60 % of a "
+                              "5 s lateral move (the plant's driver)", ge=0.0, le=20.0)
+    escape_gap_m: float = p(2.0, "chosen", "... by this gap, at H's speed, Lo braking on as it "
+                            "brakes (envelope.min_gap_m's 2 m)", ge=0.0, le=50.0)
     style_min: float = p(0.5, "chosen", "most aggressive c_style accepted", gt=0.0)
     style_max: float = p(2.0, "chosen", "most conservative c_style accepted", gt=0.0)
 

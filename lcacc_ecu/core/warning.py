@@ -7,6 +7,11 @@ Eq. 1 takes the vehicles' speeds; for a track whose acceleration is only estimat
 no fresh V2V: core.fusion) it takes the speed that acceleration, made ``est_accel_margin_mps2``
 worse, reaches after the reaction time ``tau_re`` when that is the more demanding (a leader
 slower, a rear vehicle faster): the warning stays on the safe side of the estimate's error.
+
+Lo is the vehicle a lane change leaves. When H is too close to Lo but not closing on it fast,
+the change is the way out of that gap (an *escape*), and refusing it keeps H where it is least
+safe: Lo then asks only that H stays clear of it until H is out of its lane
+(:func:`lo_escape_m`), never eq. 1's full headway.
 """
 
 from __future__ import annotations
@@ -70,6 +75,15 @@ def mss_lo(v_h: float, p: Mss) -> float:
     return p.tau_lo * v_h
 
 
+def lo_escape_m(v_h: float, lo: ObjectTrack, p: Mss) -> float:
+    """The gap an escape needs now: H at its speed, Lo braking on as it brakes, still
+    ``escape_gap_m`` apart after ``escape_clear_s`` (when H is out of Lo's lane)."""
+    t = p.escape_clear_s
+    closing = max(v_h - lo.speed_mps, 0.0)
+    braking = max(-lo.accel_mps2, 0.0)
+    return p.escape_gap_m + closing * t + 0.5 * braking * t * t
+
+
 def mss_speed(track: ObjectTrack, rear: bool, p: Mss) -> float:
     """The speed eq. 1 uses for ``track`` (module docstring)."""
     if track.source & Source.V2V:
@@ -107,13 +121,17 @@ def assess_lane_change(
 ) -> LaneChangeAssessment:
     """Eq. 2: d_c = c_style * d_m per vehicle; safe when no usable vehicle is inside its d_c.
 
-    The Lo term never asks for more than ``p.hold_gap_fraction`` x ``hold_gap_m``, the gap the
-    ECU itself holds behind Lo, while H closes on Lo no faster than ``p.hold_gap_closing_mps``:
-    following at its own distance must not refuse a change; closing fast, H is not there."""
+    While H closes on Lo no faster than ``p.hold_gap_closing_mps``, the Lo term never asks for
+    more than ``p.hold_gap_fraction`` x ``hold_gap_m``, the gap the ECU itself holds behind Lo
+    (following at its own distance must not refuse a change), and a Lo closer than that asks
+    only for the escape's gap (module docstring). Closing fast, H is not at a gap it holds and
+    the gap shrinks through the manoeuvre: eq. 1's Lo term counts whole."""
     c = clip_style(style, p)
     lo_required = c * mss_lo(v_h, p)
     if v_h - lo.speed_mps <= p.hold_gap_closing_mps:
         lo_required = min(lo_required, p.hold_gap_fraction * hold_gap_m)
+        if lo.usable and lo.gap_m < lo_required:  # too close to stay: leaving is the way out
+            lo_required = lo_escape_m(v_h, lo, p)
     spacing = (
         _spacing(lo, lo_required, 1.0),
         _spacing(ld, mss_ld(v_h, mss_speed(ld, False, p), p), c),

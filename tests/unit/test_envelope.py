@@ -108,7 +108,8 @@ def test_mss_never_refuses_while_lo_is_at_the_gap_the_ecu_holds() -> None:
     lo = ObjectTrack(present=True, valid=True, age_s=0.0, gap_m=23.0, speed_mps=25.0)
     none = ObjectTrack()
     strict = assess_lane_change(25.0, lo, none, none, none, 1.0, P.mss)
-    assert not strict.safe  # without the ECU's own gap: 23 < 25
+    # without the ECU's own gap 23 < 25, and not closing: an escape, which asks only 2 m
+    assert strict.safe and strict.spacing[0].required_m == pytest.approx(P.mss.escape_gap_m)
     held = assess_lane_change(25.0, lo, none, none, none, 1.5, P.mss, hold_gap(1.0, 25.0, P))
     assert held.safe and held.spacing[0].required_m == pytest.approx(0.9 * 25.0)
 

@@ -95,9 +95,10 @@ def test_style_scales_every_required_gap() -> None:
     )
     assert a.safe and a.mask == 0
     assert a.spacing[Role.LD].required_m == pytest.approx(35.0)
-    # conservative driver: Lo needs 1.5*25 = 37.5 m > 30 m, Rd 1.5*33.17 = 49.75 > 40
+    # conservative driver: Lo (closing at 2 m/s) needs 1.5*25 = 37.5 m > 30 m, Rd 1.5*33.17 =
+    # 49.75 > 40
     b = assess_lane_change(
-        25.0, track(30.0, 25.0), track(80.0, 20.0), ABSENT, track(40.0, 30.0), 1.5, P
+        25.0, track(30.0, 23.0), track(80.0, 20.0), ABSENT, track(40.0, 30.0), 1.5, P
     )
     assert b.mask == (1 << Role.LO) | (1 << Role.RD)
     assert b.spacing[Role.LO].required_m == pytest.approx(37.5)
@@ -128,3 +129,29 @@ def test_the_hold_gap_cap_of_the_lo_term_only_while_not_closing() -> None:
     # the threshold (1.0 m/s of closing) belongs to the capped side
     edge = assess_lane_change(25.0, track(23.75, 24.0), ABSENT, ABSENT, ABSENT, 1.0, P, hold)
     assert edge.safe
+
+
+def test_an_escape_from_a_too_close_lo_asks_only_to_stay_clear_of_it() -> None:
+    """Issue 30: Lo 10 m ahead of H at 25 m/s (0.4 s; eq. 1 wants 25 m). Not closing fast, the
+    change is the way out: Lo asks only escape_gap_m (2) + closing x escape_clear_s (4.5) +
+    Lo's braking x 4.5^2 / 2. Closing at 0.5 m/s, Lo at -0.4 m/s^2: 2 + 2.25 + 4.05 = 8.3 m <
+    10 m, safe. Lo braking at -1.0: 2 + 2.25 + 10.125 = 14.375 m > 10 m, refused for Lo. Closing
+    at 2 m/s (beyond hold_gap_closing_mps): eq. 1's 25 m, refused."""
+    def lo(speed: float, accel: float) -> ObjectTrack:
+        return ObjectTrack(present=True, valid=True, age_s=0.0, gap_m=10.0, speed_mps=speed,
+                           accel_mps2=accel)
+
+    hold = 1.5 * 25.0
+    out = assess_lane_change(25.0, lo(24.5, -0.4), ABSENT, ABSENT, ABSENT, 1.0, P, hold)
+    assert out.safe and out.spacing[Role.LO].required_m == pytest.approx(8.3)
+    assert out.spacing[Role.LO].margin_m == pytest.approx(1.7)
+    braking = assess_lane_change(25.0, lo(24.5, -1.0), ABSENT, ABSENT, ABSENT, 1.0, P, hold)
+    assert braking.mask == 1 << Role.LO
+    assert braking.spacing[Role.LO].required_m == pytest.approx(14.375)
+    closing = assess_lane_change(25.0, lo(23.0, 0.0), ABSENT, ABSENT, ABSENT, 1.0, P, hold)
+    assert closing.mask == 1 << Role.LO and closing.spacing[Role.LO].required_m == 25.0
+    # at or beyond the capped requirement nothing changes: the escape is only the way out
+    held = assess_lane_change(25.0, ObjectTrack(present=True, valid=True, gap_m=34.0,
+                                                speed_mps=25.0), ABSENT, ABSENT, ABSENT, 1.0,
+                              P, hold)
+    assert held.safe and held.spacing[Role.LO].required_m == pytest.approx(25.0)
