@@ -11,17 +11,27 @@ paper's rear vehicles, which keep their speeds whatever happens ahead (``lcacc c
 paper traffic, :func:`hil.scenario.schema.with_rear_traffic`). It may hit what is ahead of it:
 the plant reports that as a collision, never drives it through.
 
+A scripted lane change is *gap-aware*: it starts at its time only if the destination lane has
+room (:meth:`Traffic.has_room`: no body there alongside, the one ahead at least
+``GAP_ACCEPT_MIN_M`` ahead, the one behind at least that far behind and not reaching the
+vehicle within ``GAP_ACCEPT_TTC_S``), otherwise it waits for room, as a driver looking over
+the shoulder does: a cutter no longer steers into the side of a host that is overtaking it.
+``scripted`` vehicles keep their script exactly; one that ignores the host ignores it here too.
+
 Positions ``x_m`` are vehicle centres along the road; gaps are bumper to bumper.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 from hil.plant.lateral import LateralMotion, lane_centre, lane_of
 from lcacc_ecu.core.types import Role
+
+GAP_ACCEPT_MIN_M = 2.0  # a lane change needs this much bumper-to-bumper room ahead and behind
+GAP_ACCEPT_TTC_S = 2.0  # ... and the follower there must not reach it sooner than this
 
 
 @dataclass(frozen=True)
@@ -142,6 +152,7 @@ class TrafficVehicle:
         self._ramp = 0.0  # |rate| of the active speed ramp
         self._brake: tuple[float, float] | None = None  # (decel, end time)
         self._pending = sorted(spec.events, key=lambda e: e.at_s)
+        self._waiting: LaneChangeEvent | None = None  # a lane change due, waiting for room
 
     @property
     def name(self) -> str:
@@ -153,8 +164,9 @@ class TrafficVehicle:
     def body(self, t_s: float) -> Body:
         return Body(self.x_m, self.v_mps, self.spec.length_m, self.y_m(t_s), self.spec.width_m)
 
-    def fire_events(self, t_s: float) -> None:
-        """Start every scripted event whose time has come."""
+    def fire_events(self, t_s: float, room: Callable[[int], bool] = lambda lane: True) -> None:
+        """Start every scripted event whose time has come; a lane change only once
+        ``room(to_lane)`` says the destination lane has room (it waits until then)."""
         while self._pending and self._pending[0].at_s <= t_s + 1e-9:
             ev = self._pending.pop(0)
             if isinstance(ev, SpeedEvent):
@@ -164,8 +176,11 @@ class TrafficVehicle:
             elif isinstance(ev, BrakeEvent):
                 self._brake = (ev.decel_mps2, ev.at_s + ev.duration_s)
             else:
-                self.lateral.steer_to(lane_centre(ev.to_lane, self._lane_width_m), t_s,
-                                      ev.duration_s)
+                self._waiting = ev
+        if self._waiting is not None and room(self._waiting.to_lane):
+            ev, self._waiting = self._waiting, None
+            self.lateral.steer_to(lane_centre(ev.to_lane, self._lane_width_m), t_s,
+                                  ev.duration_s)
 
     def free_accel(self, t_s: float, dt_s: float) -> float:
         """Script's acceleration demand for this substep; advances the reference speed."""
@@ -225,10 +240,35 @@ class Traffic:
             return 0.0
         return idm_interaction(me.v_mps, gap_between(best, me), best.v_mps, idm)
 
+    def has_room(self, me: TrafficVehicle, lane: int, t_s: float,
+                 host: Body | None = None) -> bool:
+        """Room for ``me`` in ``lane`` (module docstring): every other body with a part in
+        that lane, the host included unless ``me`` ignores it, is clear ahead or behind."""
+        mine = me.body(t_s)
+        others = [v.body(t_s) for v in self.vehicles if v is not me]
+        if host is not None and me.spec.reacts_to_host:
+            others.append(host)
+        for o in others:
+            o_lo, o_hi = self._span(o)
+            if not o_lo <= lane <= o_hi:
+                continue
+            if o.x_m >= mine.x_m:
+                if gap_between(o, mine) < GAP_ACCEPT_MIN_M:
+                    return False
+                continue
+            gap = gap_between(mine, o)
+            closing = o.v_mps - mine.v_mps
+            if gap < GAP_ACCEPT_MIN_M or (closing > 0.0 and gap < closing * GAP_ACCEPT_TTC_S):
+                return False
+        return True
+
     def advance(self, t_s: float, dt_s: float, host: Body | None = None) -> None:
         """Advance every vehicle from ``t_s`` by ``dt_s`` (synchronous update, ballistic)."""
         for v in self.vehicles:
-            v.fire_events(t_s)
+            if v.spec.scripted:
+                v.fire_events(t_s)
+            else:
+                v.fire_events(t_s, lambda lane, v=v: self.has_room(v, lane, t_s, host))
         bodies = [v.body(t_s) for v in self.vehicles]
         spans = [self._span(b) for b in bodies]  # once per body, not once per pair
         if host is not None:

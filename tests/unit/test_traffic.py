@@ -157,3 +157,32 @@ def test_roles_pick_the_nearest_in_each_lane() -> None:
         Role.LO: "b", Role.RO: "c", Role.LD: None, Role.RD: "d"}
     assert role_gap(roles[Role.LO], 0.0, host) == pytest.approx(30.0 - 4.5)
     assert assign_roles(tr, 0.0, host, 0, None)[Role.RD] is None
+
+
+def test_a_lane_change_waits_for_room_beside_and_behind() -> None:
+    """Issue 30: a cutter at 20 m/s due to move into lane 0 while a host at 25 m/s is alongside
+    waits; it steers only once the host is GAP_ACCEPT_MIN_M (2 m) clear ahead of it. A host
+    behind closing at 5 m/s must be further back than 5 x GAP_ACCEPT_TTC_S (2 s) = 10 m."""
+    cut = VehicleSpec("cut", 1, 0.0, 20.0, events=(LaneChangeEvent(0.0, 0, 4.0),))
+    tr = Traffic([cut], 3.5, 2)
+
+    def host(t: float) -> Body:
+        return Body(-2.0 + 25.0 * t, 25.0, 4.5, 0.0, 1.8)  # alongside at t = 0
+
+    centre, started, t = tr.vehicles[0].y_m(0.0), None, 0.0
+    while started is None and t < 5.0:
+        tr.advance(t, DT, host(t))
+        if tr.vehicles[0].y_m(t + 1.0) < centre - 0.01:  # its planned path leaves the lane
+            started = t
+        t += DT
+    # clear ahead by 2 m: host centre 4.5 + 2 = 6.5 m ahead of the cutter's, at 5 m/s relative
+    assert started is not None and started == pytest.approx((6.5 + 2.0) / 5.0, abs=0.05)
+    behind = Traffic([VehicleSpec("cut", 1, 0.0, 20.0,
+                                  events=(LaneChangeEvent(0.0, 0, 4.0),))], 3.5, 2)
+    me = behind.vehicles[0]
+    assert not behind.has_room(me, 0, 0.0, Body(-13.0, 25.0, 4.5, 0.0, 1.8))  # 8.5 m, < 10 m
+    assert behind.has_room(me, 0, 0.0, Body(-15.0, 25.0, 4.5, 0.0, 1.8))  # 10.5 m behind
+    assert behind.has_room(me, 0, 0.0, Body(-8.0, 15.0, 4.5, 0.0, 1.8))  # 3.5 m, not closing
+    assert not behind.has_room(me, 0, 0.0, Body(6.0, 20.0, 4.5, 0.0, 1.8))  # 1.5 m ahead
+    ignores = Traffic([VehicleSpec("cut", 1, 0.0, 20.0, reacts_to_host=False)], 3.5, 2)
+    assert ignores.has_room(ignores.vehicles[0], 0, 0.0, Body(0.0, 25.0, 4.5, 0.0, 1.8))
