@@ -63,6 +63,9 @@ BATTERY = (
     "signal_flicker",
     "signal_while_closing",
     "fast_rd_at_130",
+    "escape_after_cut_in",
+    "cutter_waits_for_host",
+    "fault_lo_lost_long",
 )
 
 
