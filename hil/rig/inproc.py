@@ -29,6 +29,8 @@ import uuid
 from collections import deque
 from collections.abc import Callable, Iterator
 from dataclasses import replace
+from pathlib import Path
+from typing import Any
 
 import can
 
@@ -36,6 +38,7 @@ from hil.analysis.summary import clean_json
 from hil.rig.launcher import RunConfig, RunResult, build_summary, preflight, publish
 from hil.rig.plant_node import PlantNode
 from hil.rig.run_params import run_params
+from hil.scenario.schema import load_scenario
 from lcacc_ecu.can.bus import BusOptions, open_bus
 from lcacc_ecu.can.contract import ECU_RECEIVE, PLANT_CONSUMED, SyncGuard, message_id
 from lcacc_ecu.cli import StopFlag, load_ecu_params
@@ -190,3 +193,12 @@ def run_inproc(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
         code = 128 + (stop.signum or 2)
     return RunResult(summary, code, error)
 
+
+
+def run_summary(scenario_ref: str, out_dir: str, controller: str = "lcacc") -> dict[str, Any]:
+    """The summary of ``lcacc run SCENARIO --inproc --controller C --out DIR``, run in this
+    process. A module-level function, so a process pool runs many scenarios without a Python
+    start and the imports for each (the battery: ~1.4 s of 4 per run)."""
+    cfg = RunConfig(load_scenario(scenario_ref), scenario_ref, controller=controller,
+                    out_dir=Path(out_dir), progress=False)
+    return run_inproc(cfg).summary

@@ -7,21 +7,21 @@ lane, a leader braking and a rear car accelerating mid-manoeuvre, a turn-signal 
 (docs/battery.md). The runs selected are started together, two at a time, when the first test
 asks for one. In-process (`lcacc run --inproc`): the same trace as the ECU and plant processes
 on the embedded bus (test_inproc.py pins that against the golden two-process traces), without
-~1 s of process start-up per node and run (the whole battery 123 s -> 55 s in CI). The
-two-process path has its own tests (test_run_embedded.py, test_golden_traces.py).
+~1 s of process start-up per node and run; two worker processes run them all, so the imports
+are paid twice, not once per scenario. The two-process path has its own tests
+(test_run_embedded.py, test_golden_traces.py).
 """
 
 from __future__ import annotations
 
 import importlib.util
-import json
-import subprocess
-import sys
-from concurrent.futures import ThreadPoolExecutor
+import multiprocessing
+from concurrent.futures import Future, ProcessPoolExecutor
 from pathlib import Path
 
 import pytest
 
+from hil.rig.inproc import run_summary
 from hil.scenario.schema import builtin_names, load_scenario
 
 _TOOL = Path(__file__).resolve().parents[2] / "tools" / "battery_table.py"
@@ -35,27 +35,27 @@ JOBS = 2
 MAX_SIMULATED_S = 60.0  # CI budget: the whole battery in ~2 min on 2 cores
 
 
-def _run(name: str, out: Path) -> dict:
-    proc = subprocess.run([sys.executable, "-m", "hil", "run", name, "--inproc", "--quiet",
-                           "--out", str(out)], capture_output=True, text=True, timeout=300,
-                          check=False)
-    summary = out / "summary.json"
-    if not summary.exists():
-        return {"passed": False, "checks": [], "error": f"exit {proc.returncode}: "
-                f"{proc.stderr.strip()[-500:]}"}
-    return json.loads(summary.read_text())
+def _summary(future: Future) -> dict:
+    try:
+        return future.result()
+    except Exception as exc:  # the run could not even start: its reason in place of a summary
+        return {"passed": False, "completed": False, "checks": [], "error": repr(exc)}
 
 
 @pytest.fixture(scope="module")
 def battery_runs(request, tmp_path_factory) -> dict[str, dict]:
-    """The selected battery scenarios' summaries, run ``JOBS`` at a time."""
+    """The selected battery scenarios' summaries, run ``JOBS`` at a time in worker processes
+    that import the rig once (forkserver: no fork of this process's threads)."""
     selected = [item.callspec.params["name"] for item in request.session.items
                 if item.module is request.module and hasattr(item, "callspec")
                 and "name" in item.callspec.params]
     root = tmp_path_factory.mktemp("battery")
     names = list(dict.fromkeys(selected)) or list(BATTERY)
-    with ThreadPoolExecutor(max_workers=JOBS) as pool:
-        return dict(zip(names, pool.map(lambda n: _run(n, root / n), names), strict=True))
+    ctx = multiprocessing.get_context("forkserver")
+    ctx.set_forkserver_preload(["hil.rig.inproc"])
+    with ProcessPoolExecutor(max_workers=JOBS, mp_context=ctx) as pool:
+        futures = [pool.submit(run_summary, n, str(root / n)) for n in names]
+        return {n: _summary(f) for n, f in zip(names, futures, strict=True)}
 
 
 def test_battery_files_are_builtins_within_the_ci_budget() -> None:
