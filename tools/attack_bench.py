@@ -5,14 +5,16 @@
 Each attack runs one scenario through the launcher (the embedded, hardened bus), takes the bus
 URL from the run folder's ``bus.url`` as a local attacker with the user's rights would, attacks
 from ``AT_S`` of simulated time and reports what detected it and when (simulated seconds after
-the attack began), and the outcome (collision, lowest speed, ECU period). Bounded in time and
-frame count; nothing leaves 127.0.0.1.
+the attack began), and the outcome (collision, lowest speed, ECU period). The run is a process of
+its own (`python -m hil run`), the attacker this one. Bounded in time and frame count; nothing
+leaves 127.0.0.1.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import subprocess
 import sys
 import tempfile
 import threading
@@ -26,12 +28,10 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 from hil.rig.injector import flood_plan, send_flood  # noqa: E402
-from hil.rig.launcher import RunConfig, run  # noqa: E402
 from hil.scenario.schema import load_scenario  # noqa: E402
 from hil.trace import read_trace  # noqa: E402
 from lcacc_ecu.can.codec import Encoder  # noqa: E402
 from lcacc_ecu.can.contract import message_id, sync_decoder  # noqa: E402
-from lcacc_ecu.cli import StopFlag  # noqa: E402
 
 FREE_ROAD = """name = "attack_free_road"
 description = "Free road at 80 km/h: what an attack must not turn into a standstill."
@@ -190,24 +190,36 @@ def bench(name: str, out: Path, duration: float = 10.0) -> dict[str, Any]:
     fn, scen, clock_kind = ATTACKS[name]
     out.mkdir(parents=True, exist_ok=True)
     ref = _scenario(out, scen, duration)
-    cfg = RunConfig(scenario=load_scenario(ref), scenario_ref=ref, clock=clock_kind,
-                    out_dir=out / "run", progress=False)
-    result: dict[str, Any] = {}
+    load_scenario(ref)  # a bad scene fails here, with its reason, not as a dead run
+    run_dir = out / "run"
+    # the run in a process of its own, as a real attacker meets it: an attacker thread in the
+    # launcher's process shares the GIL with the bus server's relays and starves them itself
+    # (under the 20k frames/s flood the nodes' inputs then arrived > 0.3 s late: FAULT)
+    err_file = out / "run.stderr"
+    with err_file.open("w") as err:  # a file, not a pipe nobody reads while attacking
+        run_proc = subprocess.Popen([sys.executable, "-m", "hil", "run", ref, "--clock",
+                                     clock_kind, "--out", str(run_dir), "--quiet"],
+                                    stdout=subprocess.DEVNULL, stderr=err)
     stop = threading.Event()
-    # not the main thread: no signal handlers, a flag of its own
-    th = threading.Thread(target=lambda: result.update(run=run(cfg, StopFlag())), daemon=True)
-    th.start()
-    got = _attacker(cfg.out_dir, stop)
     info: dict[str, Any] = {}
-    if got is not None:
-        bus, clock = got
-        try:
-            info = fn(bus, clock)
-        finally:
-            bus.shutdown()
-    th.join(600)
-    summary = result["run"].summary if "run" in result else {}
-    rows = read_trace(cfg.out_dir / "trace.csv") if (cfg.out_dir / "trace.csv").exists() else []
+    try:
+        got = _attacker(run_dir, stop)
+        if got is not None:
+            bus, clock = got
+            try:
+                info = fn(bus, clock)
+            finally:
+                bus.shutdown()
+        run_proc.wait(timeout=600)
+    finally:
+        if run_proc.poll() is None:
+            run_proc.kill()
+            run_proc.wait()
+    summary_file = run_dir / "summary.json"
+    summary = json.loads(summary_file.read_text()) if summary_file.exists() else {
+        "error": f"the run exited {run_proc.returncode}: "
+                 f"{err_file.read_text().strip()[-300:]}"}
+    rows = read_trace(run_dir / "trace.csv") if (run_dir / "trace.csv").exists() else []
     sec = summary.get("security") or {}
     ecu_sec, cmd = sec.get("ecu") or {}, sec.get("command_guard") or {}
     first = {}
