@@ -17,7 +17,7 @@ Pure like the core (time and frames enter as values), owned by the node:
   frames, not silence): its own degraded state. The shell commands the minimal-risk reaction
   (below) with a takeover request instead of letting the core fall to FAULT and brake to a
   standstill, and when the bus is clean again for ``CLEAN_CYCLES`` the controller restarts
-  (it re-engages as from OFF when the driver still has the system on).
+  (it re-engages as from OFF, at any speed, when the driver still has the system on).
 - **Minimal-risk reaction** (:class:`SafeReaction`): throttle closed; the brake only as far as
   the situation requires: the Lo track and host state as they are while their own frames are
   clean (a flood on the driver inputs says nothing about the radar), else the last valid Lo

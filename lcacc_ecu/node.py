@@ -508,7 +508,7 @@ class EcuNode:
         if self._clean >= guard.CLEAN_CYCLES:  # the bus is clean again: restart the controller
             self._disturbed_since = None
             self.safe.stop()
-            self.controller.reset()
+            self.controller.reset(resume=True)  # engaged before: it resumes at any speed
             self._core_mode = Mode.OFF
         return out
 

@@ -257,9 +257,10 @@ class Controller:
         self._lag = 1.0 - math.exp(-params.timing.T / params.powertrain.T_g)  # ZOH of the lag
         self.reset()
 
-    def reset(self) -> None:
-        """Back to the freshly built state: OFF, no plan, no memory."""
-        self._memory = ControllerMemory()
+    def reset(self, resume: bool = False) -> None:
+        """Back to the freshly built state: OFF, no plan, no memory. ``resume``: the system was
+        engaged and the ECU restarts it itself, so it re-engages at any speed (modes rule 2)."""
+        self._memory = ControllerMemory(state=ModeState(resume=resume))
         self._reset_mpcs()
 
     def _reset_mpcs(self) -> None:

@@ -9,7 +9,10 @@ this order every cycle:
    ACC's cancel; there is no resume button in this project).
 2. OFF -> engaged when activated, not cancelled, host and driver inputs OK, the Lo track valid
    and speed >= ``modes.min_speed_mps``. Once engaged the controller keeps control below that
-   speed (releasing the brakes behind a stopping leader would be unsafe).
+   speed (releasing the brakes behind a stopping leader would be unsafe). The speed condition
+   is waived for a *resumption* (``ModeState.resume``): the ECU restarted its controller itself
+   (the end of a bus disturbance, node.py) while the driver had it engaged, so nobody but the
+   driver leaves it OFF - at a standstill OFF would release the brakes.
 3. FAULT: left by the driver (rule 1), or recovered automatically when host and driver inputs
    have been OK for ``modes.fault_recover_cycles`` cycles in a row, the driver still has the
    system switched on, the speed is >= ``modes.min_speed_mps`` and fewer than
@@ -68,6 +71,7 @@ class ModeState:
     good: int = 0  # in FAULT: cycles in a row with host and driver inputs OK (rule 3)
     recoveries: int = 0  # automatic FAULT recoveries since the driver switched the system on
     cap_mps: float = math.inf  # set-speed cap while the Lo track is lost (rule 5)
+    resume: bool = False  # OFF after the ECU's own restart, engaged before: rule 2 at any speed
 
     @property
     def manoeuvre(self) -> bool:
@@ -179,7 +183,7 @@ def next_state(state: ModeState, cond: ModeConditions, p: Params) -> ModeState:
             return replace(_OFF, cancelled=state.cancelled or state.mode != Mode.OFF)
     if state.mode == Mode.OFF:
         ready = (c.driver_ok and c.host_ok and not state.cancelled and not c.lo_invalid
-                 and c.speed_mps >= p.modes.min_speed_mps)
+                 and (c.speed_mps >= p.modes.min_speed_mps or state.resume))
         return _follow(_OFF, c, signal_hold=False) if ready else state
     if state.mode == Mode.FAULT:
         return _fault(state, c, p)

@@ -169,3 +169,16 @@ def test_full_lane_change_sequence() -> None:
         (Mode.ACC, False, False),
         (Mode.ACC, False, False),
     ]
+
+
+def test_a_resumption_after_the_ecus_own_restart_engages_at_any_speed() -> None:
+    """Issue 25 defect 5: after a bus disturbance the node restarts the controller with
+    ``resume``; below min_speed_mps (30 km/h) it re-engages, where a driver's activation
+    does not. The driver's brake or main switch still leaves it OFF."""
+    slow = BASE._replace(speed_mps=0.0)
+    assert next_state(ModeState(), slow, P).mode == Mode.OFF
+    assert next_state(ModeState(resume=True), slow, P).mode == Mode.ACC
+    braked = slow._replace(brake_pedal=True)
+    assert next_state(ModeState(resume=True), braked, P) == OFF  # the resumption is dropped
+    off = slow._replace(activated=False)
+    assert next_state(ModeState(resume=True), off, P) == OFF

@@ -16,6 +16,7 @@ from lcacc_ecu.core.types import (
     DriverInputs,
     HostState,
     LaneCamera,
+    Mode,
     RadarObject,
     Role,
     V2VObject,
@@ -126,3 +127,32 @@ def test_a_disturbance_on_the_driver_inputs_does_not_brake_for_a_leader_the_rada
     takeover = [int(v["TAKEOVER"]) for t, n, v in sent if n == "ECU_STATUS" and 3.0 <= t < 6.0]
     assert any(takeover)  # the disturbance was seen: the minimal-risk reaction commanded
     assert a_des and min(a_des) > -1.0  # before: about -4 m/s^2 throughout
+
+
+def test_after_a_disturbance_at_a_crawl_the_ecu_resumes_instead_of_staying_off() -> None:
+    """Issue 25 defect 5: the controller restarted after a bus disturbance re-engaged only as
+    a driver's activation does, above 30 km/h: below it the ECU stayed OFF for good and, at a
+    standstill, OFF released the brakes. Engaged at 22 m/s, slowed to 3 m/s by the time the
+    disturbance on DRIVER_INPUTS (3.0-5.0 s) ends: it is engaged (ACC) again."""
+    plant = Contract()
+
+    def frames(k: int, t: float) -> list[can.Message]:
+        v = 22.0 if t < 2.0 else 3.0
+        host = HostState(True, 0.0, v, 0.0, 2000.0, 5)
+        out = [plant.encode_host(host), plant.encode_camera(CAM), plant.encode_driver(DRV),
+               plant.encode_radar(Role.LO, RadarObject(True, True, 0.0, 40.0, v - 3.0,
+                                                       object_id=3))]
+        out += [plant.encode_radar(r, RadarObject(False, True, 0.0))
+                for r in (Role.LD, Role.RO, Role.RD)]
+        if 3.0 <= t < 5.0:  # two corrupt DRIVER_INPUTS frames a cycle: the E2E window trips
+            good = plant.encode_driver(DRV)
+            out += [can.Message(arbitration_id=good.arbitration_id, is_extended_id=False,
+                                data=bytes([good.data[0] ^ 0xFF, *good.data[1:]]))] * 2
+        return out
+
+    sent = drive("test-node-resume", 160, frames)
+    modes = [int(v["MODE"]) for t, n, v in sent if n == "ECU_STATUS"]
+    disturbed = [int(v["TAKEOVER"]) for t, n, v in sent if n == "ECU_STATUS" and 3.0 <= t < 5.0]
+    after = [int(v["MODE"]) for t, n, v in sent if n == "ECU_STATUS" and t >= 7.0]
+    assert Mode.ACC in modes[:40] and any(disturbed)
+    assert after and all(m == Mode.ACC for m in after)  # before: OFF from the restart on
