@@ -1,6 +1,7 @@
 """Attack a live `lcacc run` from a third process's position, over loopback (docs/security.md).
 
     python tools/attack_bench.py [spoof|flood|sync|replay ...] [--out DIR]
+    python tools/attack_bench.py --write docs/security.md   # the measured table, regenerated
 
 Each attack runs one scenario through the launcher (the embedded, hardened bus), takes the bus
 URL from the run folder's ``bus.url`` as a local attacker with the user's rights would, attacks
@@ -14,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import subprocess
 import sys
 import tempfile
@@ -32,6 +34,7 @@ from hil.scenario.schema import load_scenario  # noqa: E402
 from hil.trace import read_trace  # noqa: E402
 from lcacc_ecu.can.codec import Encoder  # noqa: E402
 from lcacc_ecu.can.contract import message_id, sync_decoder  # noqa: E402
+from lcacc_ecu.can.table import replace_between  # noqa: E402
 
 FREE_ROAD = """name = "attack_free_road"
 description = "Free road at 80 km/h: what an attack must not turn into a standstill."
@@ -51,7 +54,7 @@ kind = "no_collision"
 """
 BRAKING_LEADER = """name = "attack_braking_leader"
 description = "H follows Lo at 1.5 s, 90 km/h; Lo brakes at 6 m/s^2 to a stop 0.5 s into the attack"
-duration_s = 15.0
+duration_s = {duration}
 step_s = 0.05
 seed = 6
 [road]
@@ -75,6 +78,8 @@ duration_s = 5.0
 kind = "no_collision"
 """
 AT_S = 3.0  # simulated time the attack starts
+REPLAY_RECORD_S = 2.0  # the replay plays back what it recorded over this long before AT_S
+RECOVER_WINDOW_S = 7.0  # each run goes on this long after its attack ends
 
 
 SCENES = {"free": FREE_ROAD, "braking": BRAKING_LEADER}
@@ -132,27 +137,28 @@ def _wait_sim(bus: can.BusABC, clock: _Clock, t: float, record: list | None = No
                 record.append((clock.t, msg))
 
 
-def attack_spoof(bus: can.BusABC, clock: _Clock) -> dict[str, Any]:
+def attack_spoof(bus: can.BusABC, clock: _Clock, attack_s: float = 1.0) -> dict[str, Any]:
     _wait_sim(bus, clock, AT_S)
     enc = Encoder()
-    for _ in range(20):  # 1 s of 90 deg throttle at 20 Hz, CRC and counters right
+    n = round(attack_s * 20)
+    for _ in range(n):  # 90 deg throttle at 20 Hz, CRC and counters right
         bus.send(enc.encode("ECU_CMD", {"THROTTLE_ANGLE": 90.0, "BRAKE_PRESSURE": 0.0,
                                         "A_DES": 3.0, "STEP": 0}))
         time.sleep(0.05)
-    return {"frames": 20}
+    return {"frames": n}
 
 
-def attack_flood(bus: can.BusABC, clock: _Clock, rate: float = 20_000.0,
-                 duration: float = 2.0) -> dict[str, Any]:
+def attack_flood(bus: can.BusABC, clock: _Clock, attack_s: float = 2.0,
+                 rate: float = 20_000.0) -> dict[str, Any]:
     _wait_sim(bus, clock, AT_S)
-    plan = flood_plan(rate, duration, seed=1)
+    plan = flood_plan(rate, attack_s, seed=1)
     t0 = time.monotonic()
     sent = send_flood(bus, plan)
     wall = time.monotonic() - t0
     return {"frames": sent, "offered_rate_hz": rate, "achieved_rate_hz": round(sent / wall)}
 
 
-def attack_sync(bus: can.BusABC, clock: _Clock) -> dict[str, Any]:
+def attack_sync(bus: can.BusABC, clock: _Clock, attack_s: float = 0.1) -> dict[str, Any]:
     _wait_sim(bus, clock, AT_S)
     enc = Encoder()
     # CRC-valid syncs far ahead in time and step, 5 ms apart: a lock-step run covers its
@@ -163,21 +169,26 @@ def attack_sync(bus: can.BusABC, clock: _Clock) -> dict[str, Any]:
     return {"frames": 20}
 
 
-def attack_replay(bus: can.BusABC, clock: _Clock) -> dict[str, Any]:
+def attack_replay(bus: can.BusABC, clock: _Clock, attack_s: float = 2.0) -> dict[str, Any]:
+    """2 s of the leader's OBJ_LO/V2V_LO recorded before AT_S, played back from AT_S for
+    ``attack_s`` simulated seconds (the recording again from its start when it runs out)."""
     ids = frozenset({message_id("OBJ_LO"), message_id("V2V_LO")})
     record: list[tuple[float, can.Message]] = []
-    _wait_sim(bus, clock, 1.0)
-    _wait_sim(bus, clock, AT_S, record, ids)  # record 2 s of the leader, then play it back
+    _wait_sim(bus, clock, AT_S - REPLAY_RECORD_S)
+    _wait_sim(bus, clock, AT_S, record, ids)
     sent = 0
-    shift = AT_S - 1.0
-    for t_rec, msg in record:  # in counter order, as recorded, at the recorded simulated rate:
-        # the attack covers 2 simulated seconds however fast the lock-step run goes (paced on
-        # wall time it outlasted the whole run on a fast machine: the outcome was the
-        # machine's speed, not the ECU's)
-        _wait_sim(bus, clock, t_rec + shift)
-        bus.send(can.Message(arbitration_id=msg.arbitration_id, data=msg.data,
-                             is_extended_id=False))
-        sent += 1
+    loops = math.ceil(attack_s / REPLAY_RECORD_S - 1e-9) if record else 0
+    for loop in range(loops):
+        shift = (loop + 1) * REPLAY_RECORD_S
+        for t_rec, msg in record:  # in counter order, at the recorded simulated rate: the
+            # attack covers its simulated seconds however fast the lock-step run goes (paced
+            # on wall time it outlasted the whole run on a fast machine)
+            if t_rec + shift >= AT_S + attack_s:
+                break
+            _wait_sim(bus, clock, t_rec + shift)
+            bus.send(can.Message(arbitration_id=msg.arbitration_id, data=msg.data,
+                                 is_extended_id=False))
+            sent += 1
     return {"frames": sent}
 
 
@@ -186,8 +197,24 @@ ATTACKS = {"spoof": (attack_spoof, "free", "lockstep"), "flood": (attack_flood, 
            "replay": (attack_replay, "braking", "lockstep")}
 
 
-def bench(name: str, out: Path, duration: float = 10.0) -> dict[str, Any]:
+def recovered_after(rows: list[dict[str, Any]], attack_end_s: float) -> float | None:
+    """Simulated seconds from the attack's end until the ECU is engaged again with valid
+    inputs and no takeover request, and stays so to the end of the run (None: it is not)."""
+    since = None
+    for row in rows:
+        if row["t_s"] < attack_end_s:
+            continue
+        ok = (row["mode"] in ("CC", "ACC", "LCACC") and not row["takeover"]
+              and row["ecu_inputs_valid"])
+        since = (since if since is not None else row["t_s"]) if ok else None
+    return None if since is None else round(max(since - attack_end_s, 0.0), 2)
+
+
+def bench(name: str, out: Path, duration: float = 10.0,
+          attack_s: float | None = None) -> dict[str, Any]:
+    """One attack of ``attack_s`` (None: the attack's default) on a run of ``duration``."""
     fn, scen, clock_kind = ATTACKS[name]
+    attack_s = attack_s if attack_s is not None else DEFAULT_ATTACK_S[name]
     out.mkdir(parents=True, exist_ok=True)
     ref = _scenario(out, scen, duration)
     load_scenario(ref)  # a bad scene fails here, with its reason, not as a dead run
@@ -207,7 +234,7 @@ def bench(name: str, out: Path, duration: float = 10.0) -> dict[str, Any]:
         if got is not None:
             bus, clock = got
             try:
-                info = fn(bus, clock)
+                info = fn(bus, clock, attack_s)
             finally:
                 bus.shutdown()
         run_proc.wait(timeout=600)
@@ -233,7 +260,8 @@ def bench(name: str, out: Path, duration: float = 10.0) -> dict[str, Any]:
                 first[key] = round(row["t_s"] - AT_S, 3)
     after = [r for r in rows if r["t_s"] >= AT_S]
     return {
-        "attack": name, "scenario": scen, "clock": clock_kind, **info,
+        "attack": name, "attack_s": attack_s, "scenario": scen, "clock": clock_kind, **info,
+        "recovered_after_s": recovered_after(rows, AT_S + attack_s),
         "detected_after_s": first,
         "ecu_foreign_latched_after_s": None if ecu_sec.get("foreign_sender", {}).get(
             "latched_at_s") is None else round(ecu_sec["foreign_sender"]["latched_at_s"] - AT_S, 3),
@@ -251,13 +279,66 @@ def bench(name: str, out: Path, duration: float = 10.0) -> dict[str, Any]:
     }
 
 
+DEFAULT_ATTACK_S = {"spoof": 1.0, "flood": 2.0, "sync": 0.1, "replay": 2.0}
+#: The cases of docs/security.md's generated table: (attack, simulated seconds of attack).
+TABLE_CASES = (("spoof", 1.0), ("sync", 0.1), ("replay", 2.0), ("replay", 6.0),
+               ("flood", 2.0), ("flood", 6.0))
+BEGIN = "<!-- BEGIN ATTACK TABLE -->"
+END = "<!-- END ATTACK TABLE -->"
+SCENE_TEXT = {"free": "free road 80 km/h", "braking": "following at 90 km/h, 1.5 s; Lo brakes "
+              "at 6 m/s^2 to a stop 0.5 s into the attack"}
+
+
+def table(results: list[dict[str, Any]]) -> str:
+    """docs/security.md's measured table: one row per attack and duration."""
+    def fmt(v: Any) -> str:
+        return "-" if v is None else str(v)
+
+    lines = ["| attack | seconds | scene / clock | detected after (s) | lowest speed after "
+             "(km/h) | recovered after its end (s) | FAULT steps | collision |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for r in results:
+        detected = ", ".join(f"{k} {v}" for k, v in sorted(r["detected_after_s"].items(),
+                                                           key=lambda kv: kv[1]))
+        if r.get("sync_ignored"):
+            detected = ", ".join(x for x in (detected, f"{r['sync_ignored']} syncs ignored") if x)
+        if r.get("error"):
+            detected = f"run error: {r['error']}"
+        recovered = fmt(r["recovered_after_s"])
+        if r["recovered_after_s"] is None:
+            recovered = ("never: the lockout is latched until restart"
+                         if r["ecu_foreign_latched_after_s"] is not None
+                         else f"not within {RECOVER_WINDOW_S:g} s")
+        lines.append(f"| {r['attack']} | {r['attack_s']} | {SCENE_TEXT[r['scenario']]} / "
+                     f"{r['clock']} | {detected or '-'} | {fmt(r['min_speed_after_kmh'])} | "
+                     f"{recovered} | {r['fault_steps']} | {'yes' if r['collision'] else 'no'} |")
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("attacks", nargs="*", metavar="ATTACK",
                     help=f"of {sorted(ATTACKS)} (default: all)")
     ap.add_argument("--out", type=Path, default=None)
+    ap.add_argument("--write", type=Path, default=None, metavar="MARKDOWN",
+                    help="run the table's cases and rewrite its region in this file "
+                         "(docs/security.md)")
     args = ap.parse_args(argv)
     base = args.out or Path(tempfile.mkdtemp(prefix="attack-bench-"))
+    if args.write is not None:
+        if args.attacks:
+            ap.error("--write runs the table's own cases: give no ATTACK")
+        text = args.write.read_text()
+        if BEGIN not in text or END not in text:
+            ap.error(f"{args.write} has no {BEGIN} ... {END} region")
+        results = []
+        for name, seconds in TABLE_CASES:
+            r = bench(name, base / f"{name}-{seconds}", AT_S + seconds + RECOVER_WINDOW_S,
+                      seconds)
+            print(json.dumps(r), flush=True)
+            results.append(r)
+        args.write.write_text(replace_between(text, BEGIN, END, table(results)))
+        return 0
     unknown = [a for a in args.attacks if a not in ATTACKS]
     if unknown:
         ap.error(f"unknown attack(s) {unknown}; known: {sorted(ATTACKS)}")

@@ -50,6 +50,7 @@ def test_replay_in_counter_order_is_detected_and_the_car_stops_behind_the_leader
     assert r["error"] is None
     assert "input_invalid" in r["detected_after_s"] and r["bus_disturbances"] >= 1
     assert not r["collision"]
+    assert r["recovered_after_s"] is not None  # engaged again, not left OFF (issue 25)
 
 
 def test_20k_flood_is_a_disturbance_not_a_standstill_and_timing_holds(bench) -> None:
@@ -58,3 +59,14 @@ def test_20k_flood_is_a_disturbance_not_a_standstill_and_timing_holds(bench) -> 
     assert r["bus_disturbances"] >= 1 and r["fault_steps"] == 0
     assert not r["collision"] and r["min_speed_after_kmh"] > 60.0
     assert 45.0 < r["ecu_period_mean_ms"] < 55.0  # 20 Hz held (a mean, not a timed assert)
+
+
+def test_recovery_counts_from_the_attacks_end_to_the_last_return_to_normal() -> None:
+    def row(t: float, mode: str = "ACC", takeover: int = 0, valid: int = 1) -> dict:
+        return {"t_s": t, "mode": mode, "takeover": takeover, "ecu_inputs_valid": valid}
+
+    rows = [row(4.0, takeover=1), row(5.0, takeover=1), row(5.5), row(6.0, valid=0),
+            row(6.5), row(7.0)]
+    assert attack_bench.recovered_after(rows, 5.0) == 1.5  # from 6.5 s, after the relapse
+    assert attack_bench.recovered_after([*rows, row(7.5, mode="OFF")], 5.0) is None
+    assert attack_bench.recovered_after([row(4.0), row(6.0)], 5.0) == 1.0
