@@ -35,6 +35,7 @@ from hil.trace import read_trace  # noqa: E402
 from lcacc_ecu.can.codec import Encoder  # noqa: E402
 from lcacc_ecu.can.contract import message_id, sync_decoder  # noqa: E402
 from lcacc_ecu.can.table import replace_between  # noqa: E402
+from lcacc_ecu.units import kmh  # noqa: E402
 
 FREE_ROAD = """name = "attack_free_road"
 description = "Free road at 80 km/h: what an attack must not turn into a standstill."
@@ -270,7 +271,7 @@ def bench(name: str, out: Path, duration: float = 10.0,
         "e2e_trips": ecu_sec.get("e2e_trips"), "implausible": ecu_sec.get("implausible"),
         "bus_disturbances": ecu_sec.get("bus_disturbances"),
         "collision": any(r["collision"] for r in rows),
-        "min_speed_after_kmh": (round(min(r["v_host_mps"] for r in after) * 3.6, 1)
+        "min_speed_after_kmh": (round(kmh(min(r["v_host_mps"] for r in after)), 1)
                                 if after else None),
         "fault_steps": sum(r["mode"] == "FAULT" for r in after),
         "ecu_period_mean_ms": summary.get("ecu_period_mean_ms"),

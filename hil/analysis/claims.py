@@ -42,6 +42,7 @@ import numpy as np
 
 from hil.analysis import metrics as m
 from hil.analysis.metrics import RunAnalysis
+from lcacc_ecu.units import kmh
 
 Claim = dict[str, Any]
 
@@ -90,7 +91,7 @@ def _rel(t: float | None, ref: float | None) -> float | None:
 
 
 def _kmh(v: float | None) -> float | None:
-    return None if v is None else v * 3.6
+    return None if v is None else kmh(v)
 
 
 def _end(a: RunAnalysis) -> float:

@@ -20,6 +20,7 @@ import numpy as np
 from matplotlib.axes import Axes
 
 from hil.analysis.metrics import RunAnalysis
+from lcacc_ecu.units import kmh
 
 STYLE = {"lcacc": {"color": "tab:blue", "label": "LCACC"},
          "acc": {"color": "tab:orange", "label": "ACC"}}
@@ -54,7 +55,7 @@ def _title(fig, scenario: str, what: str) -> None:
 def motion_figure(scenario: str, runs: dict[str, RunAnalysis], path: Path) -> Path:
     """Speed (km/h) and acceleration (smoothed, m/s^2) of H."""
     fig, (ax_v, ax_a) = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True)
-    _each(ax_v, runs, lambda a: a.v_h * 3.6)
+    _each(ax_v, runs, lambda a: kmh(a.v_h))
     ax_v.set_ylabel("speed (km/h)")
     _each(ax_a, runs, lambda a: a.a_smooth)
     ax_a.set_ylabel("acceleration (m/s$^2$)\n0.5 s mean")

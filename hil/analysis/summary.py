@@ -12,6 +12,8 @@ from typing import Any
 
 import numpy as np
 
+from lcacc_ecu.units import kmh
+
 Row = Mapping[str, Any]
 ROLES = ("lo", "ld", "ro", "rd")
 
@@ -95,7 +97,7 @@ def trace_metrics(rows: Sequence[Row]) -> dict[str, Any]:
         "max_abs_jerk_step_mps3": round(max_abs_jerk_step(t, a), 3),
         "max_abs_jerk_cmd_step_mps3": round(max_abs_jerk_step(t, _column(rows, "a_des_mps2")),
                                             3),
-        "min_speed_kmh": round(float(_column(rows, "v_host_mps").min()) * 3.6, 3),
+        "min_speed_kmh": round(kmh(float(_column(rows, "v_host_mps").min())), 3),
         "lane_change": lane_change_events(rows),
         "modes": mode_transitions(rows),
     }

@@ -32,6 +32,7 @@ import numpy as np
 
 from hil.judge.registry import Field, Kind, Part, Report, register
 from lcacc_ecu.core.types import AebStage, Degraded
+from lcacc_ecu.units import kmh
 
 Row = Mapping[str, Any]
 AUTOMATIC = frozenset({"CC", "ACC", "LCACC"})
@@ -389,7 +390,7 @@ def set_speed_overshoot_kmh(rows: Sequence[Row]) -> float | None:
         if v < v_set:
             armed = True
         elif armed:
-            worst = max(worst, (v - v_set) * 3.6)
+            worst = max(worst, kmh(v - v_set))
     return worst
 
 

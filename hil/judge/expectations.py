@@ -33,6 +33,7 @@ from hil.judge.registry import (
 from lcacc_ecu.can.contract import ECU_CONSUMED, FaultKind
 from lcacc_ecu.core.params import Params
 from lcacc_ecu.core.types import Degraded
+from lcacc_ecu.units import kmh
 
 __all__ = ["CheckResult", "Expectation", "JudgeContext", "evaluate"]
 
@@ -265,7 +266,7 @@ def _speed_bounds(p: dict[str, Any], ctx: Context) -> dict[str, Any]:
 
 
 def _min_speed(rows: Sequence[Row], p: Mapping[str, Any], ctx: JudgeContext) -> Any:
-    v = float(_col(rows, "v_host_mps").min()) * 3.6
+    v = kmh(float(_col(rows, "v_host_mps").min()))
     ok = (p["ge"] is None or v >= p["ge"]) and (p["le"] is None or v <= p["le"])
     return ok, v, p["ge"] if p["ge"] is not None else p["le"]
 
@@ -278,7 +279,7 @@ _kind("min_speed_kmh", "the minimum host speed lies within the bounds", _min_spe
 
 
 def _max_speed(rows: Sequence[Row], p: Mapping[str, Any], ctx: JudgeContext) -> Any:
-    v = float(_col(rows, "v_host_mps").max()) * 3.6
+    v = kmh(float(_col(rows, "v_host_mps").max()))
     return v <= p["le"] + 1e-9, v, p["le"]
 
 
@@ -287,7 +288,7 @@ _kind("max_speed_kmh", "the maximum host speed <= `le` (value: km/h)", _max_spee
 
 
 def _speed_within(rows: Sequence[Row], p: Mapping[str, Any], ctx: JudgeContext) -> Any:
-    err = float(np.max(np.abs(_col(rows, "v_host_mps") * 3.6 - p["target_kmh"])))
+    err = float(np.max(np.abs(kmh(_col(rows, "v_host_mps")) - p["target_kmh"])))
     return err <= p["tol_kmh"], err, p["tol_kmh"]
 
 

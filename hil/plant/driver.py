@@ -18,6 +18,7 @@ from hil.plant.lateral import LateralMotion, camera, lane_centre, lane_of
 from lcacc_ecu.can.contract import InjectCommand
 from lcacc_ecu.core import lane
 from lcacc_ecu.core.types import DriverInputs, TurnSignal
+from lcacc_ecu.units import mps
 
 
 class Phase(StrEnum):
@@ -70,7 +71,7 @@ class DriverSpec:
     """Initial ACC settings, scripted events and the lane-change plan."""
 
     acc_main: bool = True
-    set_speed_mps: float = 100 / 3.6
+    set_speed_mps: float = mps(100)
     time_gap_s: float = 1.5
     style: float = 1.0
     events: tuple[DriverEvent, ...] = ()

@@ -24,6 +24,7 @@ from lcacc_ecu.can.contract import (
     InjectCommand,
     message_id,
 )
+from lcacc_ecu.units import KMH_PER_MPS, mps
 
 
 class InjectError(ValueError):
@@ -59,7 +60,8 @@ def parse(what: str, value: str) -> tuple[InjectCommand, float]:
             raise InjectError(f"turn-signal takes left, right or off, not {value!r}")
         return InjectCommand.TURN_SIGNAL, _TURN[v]
     if what == "set-speed":
-        return InjectCommand.SET_SPEED, _number(what, v, limits.set_speed(), "km/h", 3.6) / 3.6
+        kmh_set = _number(what, v, limits.set_speed(), "km/h", KMH_PER_MPS)
+        return InjectCommand.SET_SPEED, mps(kmh_set)
     if what == "time-gap":
         return InjectCommand.TIME_GAP, _number(what, v, limits.time_gap(), "s")
     if what == "style":

@@ -42,6 +42,7 @@ from hil.plant.v2v import V2VSpec
 from hil.scenario.faults import FaultError, FaultSpec, check_fault
 from lcacc_ecu.can import limits
 from lcacc_ecu.can.contract import FaultKind, InjectCommand
+from lcacc_ecu.units import KMH_PER_MPS, kmh, mps
 
 PLANT_FACTORS = ("mass_factor", "drag_factor", "roll_factor", "torque_factor", "brake_factor")
 FAULT_KINDS = tuple(k.name.lower() for k in FaultKind if k is not FaultKind.NONE)
@@ -206,7 +207,7 @@ def _vehicle_event(t: _Table, duration_s: float, lanes: int) -> Any:
     kind = t.str_("kind", choices=("speed", "brake", "lane_change"))
     at = t.num("at_s", ge=0.0, le=duration_s)
     if kind == "speed":
-        ev: Any = SpeedEvent(at, t.num("speed_kmh", ge=0.0, le=250.0) / 3.6,
+        ev: Any = SpeedEvent(at, mps(t.num("speed_kmh", ge=0.0, le=250.0)),
                              t.num("accel_mps2", gt=0.0, le=12.0))
     elif kind == "brake":
         ev = BrakeEvent(at, t.num("decel_mps2", gt=0.0, le=12.0),
@@ -243,7 +244,7 @@ def _vehicles(root: _Table, sc: dict[str, Any]) -> tuple[VehicleSpec, ...]:
         gap = t.num("gap_m", ge=-1000.0, le=1000.0)
         if gap == 0.0:
             raise t.error("gap_m", "must be > 0 (ahead of the host) or < 0 (behind), not 0")
-        speed = t.num("speed_kmh", ge=0.0, le=250.0) / 3.6
+        speed = mps(t.num("speed_kmh", ge=0.0, le=250.0))
         length = t.num("length_m", 4.5, gt=0.0, le=25.0)
         width = t.num("width_m", 1.8, gt=0.0, le=sc["lane_width_m"])
         half = (length + sc["host_length_m"]) / 2.0
@@ -307,8 +308,8 @@ def _driver(t: _Table, sc: dict[str, Any], vehicle_names: set[str]) -> DriverSpe
         events.append(DriverEvent(at, InjectCommand[kind.upper()], value, dur))
     spec = DriverSpec(
         acc_main=t.bool_("acc_main", True),
-        set_speed_mps=t.on_bus("set_speed_kmh", sc["host_speed_mps"] * 3.6, limits.set_speed(),
-                               3.6, "km/h") / 3.6,
+        set_speed_mps=mps(t.on_bus("set_speed_kmh", kmh(sc["host_speed_mps"]),
+                                   limits.set_speed(), KMH_PER_MPS, "km/h")),
         time_gap_s=t.on_bus("time_gap_s", 1.5, limits.time_gap()),
         style=t.on_bus("style", 1.0, limits.style()),
         events=tuple(events),
@@ -322,7 +323,7 @@ def _setting_value(e: _Table, kind: str) -> float:
     if kind == "acc_main":
         return 1.0 if e.bool_("value") else 0.0
     if kind == "set_speed":  # km/h in the file, m/s in the driver
-        return e.on_bus("value", _REQUIRED, limits.set_speed(), 3.6, "km/h") / 3.6
+        return mps(e.on_bus("value", _REQUIRED, limits.set_speed(), KMH_PER_MPS, "km/h"))
     if kind == "time_gap":
         return e.on_bus("value", _REQUIRED, limits.time_gap())
     if kind == "style":
@@ -461,7 +462,7 @@ def scenario_from_dict(data: Mapping[str, Any], file: str = "<scenario>") -> Sce
     road.done()
     host = root.table("host", required=True)
     sc["host_lane"] = host.int_("lane", 0, ge=0, lt=lanes)
-    sc["host_speed_mps"] = host.num("speed_kmh", ge=0.0, le=250.0) / 3.6
+    sc["host_speed_mps"] = mps(host.num("speed_kmh", ge=0.0, le=250.0))
     sc["host_length_m"] = host.num("length_m", 4.5, gt=0.0, le=25.0)
     host_width = host.num("width_m", 1.8, gt=0.0, le=sc["lane_width_m"])
     host.done()

@@ -15,6 +15,8 @@ from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field, fields
 from typing import Any
 
+from lcacc_ecu.units import mps
+
 #: The shipped calibrations (lcacc_ecu/profiles/NAME.toml); the first is the default.
 PROFILES = ("product", "paper")
 
@@ -470,7 +472,7 @@ class Mss(_Section):
     a_rd: float = p(-3.0, "chosen", "moderate braking Rd's driver applies when H cuts in", lt=0.0)
     a_max_brake: float = p(-6.0, "chosen", "full braking of a passenger car on dry road "
                            "(eq. 1 a_max)", lt=0.0)
-    slower_threshold_mps: float = p(5.0 / 3.6, "paper", "Rd 'obviously slower' than H: 5 km/h",
+    slower_threshold_mps: float = p(mps(5.0), "paper", "Rd 'obviously slower' than H: 5 km/h",
                                     ge=0.0)
     est_accel_margin_mps2: float = p(0.5, "chosen", "a vehicle whose acceleration is estimated "
                                      "(radar only, no fresh V2V) enters eq. 1 with its speed "
@@ -549,10 +551,10 @@ class Modes(_Section):
                            "(typical radar follow range)", gt=0.0)
     lane_done_offset_m: float = p(0.3, "chosen", "lane change complete when within this of the "
                                   "destination lane centre", gt=0.0)
-    min_speed_mps: float = p(30 / 3.6, "chosen", "ACC engages above 30 km/h (ISO 15622 FSRA not "
+    min_speed_mps: float = p(mps(30), "chosen", "ACC engages above 30 km/h (ISO 15622 FSRA not "
                              "claimed)", ge=0.0)
-    v_set_max_mps: float = p(180 / 3.6, "chosen", "largest accepted set speed", gt=0.0,
-                               le=250 / 3.6)
+    v_set_max_mps: float = p(mps(180), "chosen", "largest accepted set speed", gt=0.0,
+                               le=mps(250))
     max_input_age_s: float = p(0.25, "chosen", "essential input older than 5 cycles is stale "
                                "(FAULT)", gt=0.0)
     fault_decel_mps2: float = p(-3.0, "chosen", "FAULT ramps the brake to this: firm but "

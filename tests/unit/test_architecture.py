@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import ast
 import importlib.util
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -157,3 +158,15 @@ def test_a_node_process_imports_python_can_without_its_mf4_stack_unless_asked():
     assert run("run", "s1") == ["True", "False", "False"]
     if importlib.util.find_spec("asammdf") is not None:  # the [mf4] / [dev] extras
         assert run("run", "s1", "--log", "OUT.MF4") == ["False", "True", "True"]
+
+
+def test_km_h_is_converted_in_one_place() -> None:
+    """Issue 27: the km/h factor was a literal 3.6 in 18 places; lcacc_ecu.units owns it."""
+    root = PACKAGE.parent
+    factor = re.compile(r"[*/]\s*3\.6(?![\d.])|(?<![\d.])3\.6\s*[*/]|,\s*3\.6\s*[,)]")
+    hits = [f"{path.relative_to(root)}:{n}"
+            for folder in ("lcacc_ecu", "hil", "tools")
+            for path in sorted((root / folder).rglob("*.py")) if path.name != "units.py"
+            for n, line in enumerate(path.read_text().splitlines(), 1)
+            if factor.search(line.split("#")[0])]
+    assert not hits, f"use lcacc_ecu.units instead of 3.6: {hits}"
