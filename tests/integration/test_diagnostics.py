@@ -24,8 +24,9 @@ from lcacc_ecu.diag.addressing import RESPONSE
 from lcacc_ecu.diag.dtc import Status
 from lcacc_ecu.diag.security import SECRET_ENV
 
-pytestmark = pytest.mark.filterwarnings(
-    "ignore::pytest.PytestUnhandledThreadExceptionWarning")  # a SIGKILLed client's broken pipe
+pytestmark = [pytest.mark.serial,  # timing-sensitive: run alone (Makefile)
+              pytest.mark.filterwarnings(  # a SIGKILLed client's broken pipe
+                  "ignore::pytest.PytestUnhandledThreadExceptionWarning")]
 EXTENDED = DiagnosticSessionControl.Session.extendedDiagnosticSession
 POLLER = Path(__file__).resolve().parent / "uds_poller.py"
 SECRET = bytes.fromhex("00112233445566778899aabbccddeeff")  # the test ECU's SecurityAccess secret
@@ -156,10 +157,16 @@ def test_every_service_over_isotp_on_the_embedded_bus(ecu_on_bus) -> None:
     finally:
         bus.shutdown()
     assert json.loads((state / "calibration.json").read_text()) == {"time_gap_s": 1.8}
-    end = time.monotonic() + 10
-    while not stats.exists() and time.monotonic() < end:  # flushed every 2 s while running
+    # flushed every 2 s while running: wait for a flush taken after the session (one taken
+    # during it counted 8 requests on a loaded machine)
+    end, s = time.monotonic() + 10, {}
+    while time.monotonic() < end:
+        if stats.exists():
+            s = json.loads(stats.read_text())
+            if s["diag"]["requests"] >= 20:
+                break
         time.sleep(0.1)
-    s = json.loads(stats.read_text())
+    assert s, "the ECU wrote no statistics"
     assert s["rejected_by_kind"]["unknown"] == 0  # the tester's frames never reached supervision
     assert s["diag"]["requests"] >= 20 and s["diag"]["frames"] >= 20
 
