@@ -19,7 +19,8 @@ demo: $(STAMP)  ## set up, then run scenario s1 on the embedded bus (results in 
 
 test: $(STAMP)  ## set up, then lint and run the whole suite (SocketCAN part on a real vcan0)
 	$(BIN)/ruff check .
-	$(BIN)/python -m pytest -q -p no:cacheprovider --ignore=tests/vcan
+	$(BIN)/python -m pytest -q -p no:cacheprovider --ignore=tests/vcan -m "not serial" -n 2 --dist loadfile
+	$(BIN)/python -m pytest -q -p no:cacheprovider --ignore=tests/vcan -m serial
 	tools/vcan-run $(BIN)/python -m pytest -q -p no:cacheprovider --color=no tests/vcan
 
 lint: $(STAMP)

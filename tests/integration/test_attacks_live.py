@@ -12,6 +12,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.serial  # timing-sensitive: run alone (Makefile)
+
 _spec = importlib.util.spec_from_file_location(
     "attack_bench", Path(__file__).resolve().parents[2] / "tools" / "attack_bench.py")
 assert _spec is not None and _spec.loader is not None

@@ -21,7 +21,8 @@ import pytest
 from node_procs import start_node, stop_nodes
 
 # The stock server's handler threads end with a BrokenPipe when their client vanishes.
-pytestmark = pytest.mark.filterwarnings("ignore::pytest.PytestUnhandledThreadExceptionWarning")
+pytestmark = [pytest.mark.serial,  # timing-sensitive: run alone (Makefile)
+              pytest.mark.filterwarnings("ignore::pytest.PytestUnhandledThreadExceptionWarning")]
 
 
 def _free_port() -> int:

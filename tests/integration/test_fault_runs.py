@@ -26,6 +26,8 @@ from lcacc_ecu.can.dbc import load_database
 from lcacc_ecu.can.supervision import WINDOW_ERRORS, WINDOW_FRAMES
 from lcacc_ecu.core.params import Params
 
+pytestmark = pytest.mark.serial  # timing-sensitive: run alone (Makefile)
+
 FAULT_SCENARIOS = ("fault_tour", "fault_lo_lost", "fault_host_loss", "fault_camera_lost")
 
 

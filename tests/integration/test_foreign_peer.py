@@ -12,9 +12,12 @@ import time
 from pathlib import Path
 
 import can
+import pytest
 
 from hil.rig.replay import read_log
 from lcacc_ecu.can.contract import ECU_CONSUMED, message_id
+
+pytestmark = pytest.mark.serial  # timing-sensitive: run alone (Makefile)
 
 GOLDEN = Path(__file__).resolve().parents[1] / "data" / "golden" / "s1.bus.log.gz"
 PEER_S = 3.0

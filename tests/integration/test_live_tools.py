@@ -13,6 +13,8 @@ import pytest
 from hil.rig.bus_server import EmbeddedBus
 from lcacc_ecu.can.supervision import Supervisor
 
+pytestmark = pytest.mark.serial  # timing-sensitive: run alone (Makefile)
+
 
 def _start(*args: str) -> subprocess.Popen[bytes]:
     return subprocess.Popen([sys.executable, "-m", *args], stdout=subprocess.DEVNULL,

@@ -16,6 +16,8 @@ from lcacc_ecu.can.contract import command_from, diagnostics_from, sync_decoder
 from lcacc_ecu.can.supervision import Supervisor
 from lcacc_ecu.core.types import Mode
 
+pytestmark = pytest.mark.serial  # timing-sensitive: run alone (Makefile)
+
 
 def _node(*args: str) -> subprocess.Popen[bytes]:
     return subprocess.Popen([sys.executable, "-m", *args], stdout=subprocess.DEVNULL,

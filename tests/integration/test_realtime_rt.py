@@ -17,6 +17,8 @@ from hil.scenario.schema import load_scenario
 from lcacc_ecu.can.contract import Contract, command_from
 from lcacc_ecu.core.types import Mode, Outputs
 
+pytestmark = pytest.mark.serial  # timing-sensitive: run alone (Makefile)
+
 SHORT = """name = "short_rt"
 duration_s = 3.0
 step_s = 0.05

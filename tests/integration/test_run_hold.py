@@ -13,6 +13,10 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
+pytestmark = pytest.mark.serial  # timing-sensitive: run alone (Makefile)
+
 
 def test_the_rig_stays_up_after_the_scenario_for_a_uds_tester(tmp_path):
     out = tmp_path / "run"

@@ -16,6 +16,8 @@ from hil.trace import TRACE_COLUMNS
 from lcacc_ecu.can.contract import EcuCommand, EcuDiagnostics
 from lcacc_ecu.fsutil import BackgroundJson
 
+pytestmark = pytest.mark.serial  # timing-sensitive: run alone (Makefile)
+
 
 def test_stats_writer_writes_the_latest_document_and_stops_before_the_final_write(tmp_path):
     path = tmp_path / "stats.json"

@@ -18,6 +18,8 @@ from lcacc_ecu.can.dbc import load_database
 from lcacc_ecu.can.supervision import Supervisor
 from lcacc_ecu.core.types import HostState, Inputs, ObjectTrack, RadarObject, Role, Source
 
+pytestmark = pytest.mark.serial  # timing-sensitive: run alone (Makefile)
+
 
 @pytest.fixture
 def bus_server():

@@ -10,6 +10,8 @@ import pytest
 
 from lcacc_ecu.clock import LockstepClock, RealTimeClock
 
+pytestmark = pytest.mark.serial  # timing-sensitive: run alone (Makefile)
+
 
 class FakeTime:
     """A monotonic clock that only moves when told to."""

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import can
 import isotp
+import pytest
 
 from lcacc_ecu.clock import Tick
 from lcacc_ecu.core.params import Params
@@ -13,6 +14,8 @@ from lcacc_ecu.diag.addressing import ISOTP_PARAMS, PHYSICAL_REQUEST, RESPONSE
 from lcacc_ecu.diag.ecu import setup
 from lcacc_ecu.diag.link import Restart
 from lcacc_ecu.node import EcuNode, GuardedBus
+
+pytestmark = pytest.mark.serial  # timing-sensitive: run alone (Makefile)
 
 
 class _Clock:

@@ -20,6 +20,8 @@ from lcacc_ecu.diag.monitor import (
 )
 from lcacc_ecu.diag.store import DTC_FILE, StateStore
 
+pytestmark = pytest.mark.serial  # timing-sensitive: run alone (Makefile)
+
 N = 0xD10087
 
 

@@ -23,6 +23,8 @@ from lcacc_ecu.clock import RealTimeClock
 from lcacc_ecu.rtcheck import verdict
 from lcacc_ecu.stats import histogram_ms
 
+pytestmark = pytest.mark.serial  # timing-sensitive: run alone (Makefile)
+
 CAP_IPC_LOCK, CAP_SYS_NICE, PR_CAPBSET_DROP = 14, 23, 24
 
 # the child: apply the request, then report our state beside what the kernel says
