@@ -58,7 +58,7 @@ def coast_track(prev: TrackEstimate | None, meas: ObjectTrack, v_h: float, T: fl
         return meas, None
     coast = prev.coast_s + T
     accel = min(prev.accel_mps2, 0.0)
-    if coast > p.coast_s + 1e-9:  # unseen for longer than a dropout: it may be stopping
+    if _beyond_dropout(coast, p):  # unseen for longer than a dropout: it may be stopping
         accel = min(accel, -p.unseen_decel_mps2)
     speed = max(prev.speed_mps + T * accel, 0.0)
     gap = max(prev.gap_m + T * (prev.speed_mps - v_h), 0.0)
@@ -69,9 +69,15 @@ def coast_track(prev: TrackEstimate | None, meas: ObjectTrack, v_h: float, T: fl
     return out, est
 
 
+def _beyond_dropout(coast_s: float, p: Tracks) -> bool:
+    """Predicted longer than ``tracks.coast_s`` (a sum of cycle times: 1e-9 absorbs its
+    rounding, so the 40th cycle of 50 ms is still inside 2 s on every CPU)."""
+    return coast_s > p.coast_s + 1e-9
+
+
 def unseen(track: ObjectTrack, p: Tracks) -> bool:
     """A coasted track predicted for longer than a dropout (``tracks.coast_s``)."""
-    return track.coasted and track.age_s > p.coast_s + 1e-9
+    return track.coasted and _beyond_dropout(track.age_s, p)
 
 
 def smooth_track(prev: TrackEstimate | None, meas: ObjectTrack, v_h: float, T: float,

@@ -100,6 +100,22 @@ def test_a_forged_v2v_phantom_on_an_empty_road_costs_no_braking() -> None:
     assert degraded and all(d & 1 for d in degraded)  # Degraded.LO: the claim is not trusted
 
 
+def _behind_lo(plant: Contract, host: HostState, lo_rel_mps: float, *,
+               corrupt_driver: bool) -> list[can.Message]:
+    """One cycle's frames 40 m behind a radar-seen Lo (the other roles empty); with
+    ``corrupt_driver`` two corrupt DRIVER_INPUTS frames as well: the E2E window trips."""
+    out = [plant.encode_host(host), plant.encode_camera(CAM), plant.encode_driver(DRV),
+           plant.encode_radar(Role.LO, RadarObject(True, True, 0.0, 40.0, lo_rel_mps,
+                                                   object_id=3))]
+    out += [plant.encode_radar(r, RadarObject(False, True, 0.0))
+            for r in (Role.LD, Role.RO, Role.RD)]
+    if corrupt_driver:
+        good = plant.encode_driver(DRV)
+        out += [can.Message(arbitration_id=good.arbitration_id, is_extended_id=False,
+                            data=bytes([good.data[0] ^ 0xFF, *good.data[1:]]))] * 2
+    return out
+
+
 def test_a_disturbance_on_the_driver_inputs_does_not_brake_for_a_leader_the_radar_shows() -> None:
     """Issue 25: in a bus disturbance the minimal-risk reaction extrapolated the leader as
     braking at 7 m/s^2 (~-4 m/s^2 for the whole disturbance, 25 km/h lost in 2 s) although
@@ -109,17 +125,9 @@ def test_a_disturbance_on_the_driver_inputs_does_not_brake_for_a_leader_the_rada
     host = HostState(True, 0.0, 22.0, 0.0, 2000.0, 5)
 
     def frames(k: int, t: float) -> list[can.Message]:  # 8 s behind a 22 m/s leader at 40 m
-        out = [plant.encode_host(host), plant.encode_camera(CAM), plant.encode_driver(DRV),
-               plant.encode_radar(Role.LO, RadarObject(True, True, 0.0, 40.0, 0.0,
-                                                       object_id=3))]
-        out += [plant.encode_radar(r, RadarObject(False, True, 0.0))
-                for r in (Role.LD, Role.RO, Role.RD)]
+        out = _behind_lo(plant, host, 0.0, corrupt_driver=3.0 <= t < 6.0)
         if k % 2 == 0:
             out.append(plant.encode_v2v(Role.LO, V2VObject(True, 0.05, 22.0, 0.0, 40.0, 3)))
-        if 3.0 <= t < 6.0:  # two corrupt DRIVER_INPUTS frames a cycle: the E2E window trips
-            good = plant.encode_driver(DRV)
-            out += [can.Message(arbitration_id=good.arbitration_id, is_extended_id=False,
-                                data=bytes([good.data[0] ^ 0xFF, *good.data[1:]]))] * 2
         return out
 
     sent = drive("test-node-disturbance", 160, frames)
@@ -138,17 +146,8 @@ def test_after_a_disturbance_at_a_crawl_the_ecu_resumes_instead_of_staying_off()
 
     def frames(k: int, t: float) -> list[can.Message]:
         v = 22.0 if t < 2.0 else 3.0
-        host = HostState(True, 0.0, v, 0.0, 2000.0, 5)
-        out = [plant.encode_host(host), plant.encode_camera(CAM), plant.encode_driver(DRV),
-               plant.encode_radar(Role.LO, RadarObject(True, True, 0.0, 40.0, v - 3.0,
-                                                       object_id=3))]
-        out += [plant.encode_radar(r, RadarObject(False, True, 0.0))
-                for r in (Role.LD, Role.RO, Role.RD)]
-        if 3.0 <= t < 5.0:  # two corrupt DRIVER_INPUTS frames a cycle: the E2E window trips
-            good = plant.encode_driver(DRV)
-            out += [can.Message(arbitration_id=good.arbitration_id, is_extended_id=False,
-                                data=bytes([good.data[0] ^ 0xFF, *good.data[1:]]))] * 2
-        return out
+        return _behind_lo(plant, HostState(True, 0.0, v, 0.0, 2000.0, 5), v - 3.0,
+                          corrupt_driver=3.0 <= t < 5.0)
 
     sent = drive("test-node-resume", 160, frames)
     modes = [int(v["MODE"]) for t, n, v in sent if n == "ECU_STATUS"]
