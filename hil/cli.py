@@ -197,10 +197,10 @@ def run_command(scenario: str, bus_opts: BusOptions, controller: str, clock: str
                    f"after {s['sim_time_s']:.1f} s simulated: partial results "
                    f"(completed: false) -> {out / 'summary.json'}", err=True)
         sys.exit(result.exit_code)
+    from hil.judge.verdict import check_line
+
     for check in s["checks"]:
-        mark = ("FAIL" if not check["passed"] else
-                "PASS" if check.get("judged", True) else "NOT JUDGED")
-        click.echo(f"  {mark} {check['name']}: {check['value']} (limit {check['limit']})")
+        click.echo(f"  {check_line(check)}")
     click.echo(f"{s['scenario']} [{controller}, {profile}, {clock}]: {s['sim_time_s']:.1f} s "
                f"simulated in "
                f"{s['wall_time_s']:.1f} s ({s['realtime_factor']}x real time), "

@@ -25,6 +25,7 @@ import tempfile
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+from hil.judge.verdict import reading
 from lcacc_ecu.can.table import replace_between
 
 BEGIN = "<!-- BEGIN BATTERY TABLE -->"
@@ -127,7 +128,7 @@ def _failed(s: dict) -> str:
     if s.get("error"):
         return f"run error: {s['error']}"
     bad = [c for c in s["checks"] if not c["passed"]]
-    return "; ".join(f"{c['name']} {_num(c['value'])} ({_num(c['limit'])})" for c in bad) or "-"
+    return "; ".join(f"{c['name']}: {reading(c)}" for c in bad) or "-"
 
 
 def render_table(results: dict[tuple[str, str], dict], names: tuple[str, ...]) -> str:
@@ -138,7 +139,7 @@ def render_table(results: dict[tuple[str, str], dict], names: tuple[str, ...]) -
         out.append(f"| `{n}` | {cells[0]} | {cells[1]} |")
     out += ["", "| scenario | controller | passed | min gap Lo (m) | min THW Lo (s) | "
             "THW last 10 s (s) | peak decel (m/s^2) | peak accel (m/s^2) | collision | "
-            "failed checks: value (limit) |",
+            "failed checks |",
             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for n in names:
         for c in CONTROLLERS:

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from hil.judge.drive import V_HIGH_MPS, V_LOW_MPS, speed_limit
-from hil.judge.registry import Field, Kind, Part, Report, register
+from hil.judge.registry import Field, Kind, Part, Reading, Report, register
 from lcacc_ecu.core.envelope import required_decel
 from lcacc_ecu.core.types import AebStage
 
@@ -89,8 +89,10 @@ def aeb(rows: Sequence[Row], p: Mapping[str, Any], ctx: Any = None) -> Report:
         worst = max(worst, -a_des[i] - (p["brake_factor"] * recent(i) + p["margin_mps2"]))
     over = round(worst, 3) if math.isfinite(worst) else None
     parts = [Part("unjustified", unjustified <= p["max_unjustified"], float(unjustified),
-                  float(p["max_unjustified"])),
-             Part("overbraking", over is None or over <= 0.0, over, 0.0)]
+                  float(p["max_unjustified"]), Reading("activations without a true need")),
+             Part("overbraking", over is None or over <= 0.0, over, 0.0,
+                  Reading("worst braking beyond the true need", "m/s^2",
+                          absent="no emergency braking"))]
     detail = {
         "activations": activations,
         "braking_s": round(float(braking.sum()) * dt, 3),

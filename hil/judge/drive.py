@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from hil.judge.registry import Field, Kind, Part, Report, register
+from hil.judge.registry import Field, Kind, Part, Reading, Report, register
 from lcacc_ecu.core.types import AebStage, Degraded
 from lcacc_ecu.units import kmh
 
@@ -88,6 +88,17 @@ def _round(x: float | None, nd: int = 3) -> float | None:
 # ---------------------------------------------------------------------------- ISO 15622
 ISO_FIGURES = (("decel", "decel_2s"), ("accel", "accel_2s"), ("jerk", "jerk_1s"),
                ("decel_measured", "decel_2s_measured"), ("accel_measured", "accel_2s_measured"))
+_NO_AUTO = "no automatic driving (CC/ACC/LCACC) to judge"
+_NO_HANDS_OFF = "no automatic driving without a pedal pressed to judge"
+ISO_READINGS = {
+    "decel": Reading("worst excess over the 2 s deceleration limit", "m/s^2", absent=_NO_AUTO),
+    "accel": Reading("worst excess over the 2 s acceleration limit", "m/s^2", absent=_NO_AUTO),
+    "jerk": Reading("worst excess over the 1 s jerk limit", "m/s^3", absent=_NO_AUTO),
+    "decel_measured": Reading("worst excess of the measured deceleration", "m/s^2",
+                              absent=_NO_HANDS_OFF),
+    "accel_measured": Reading("worst excess of the measured acceleration", "m/s^2",
+                              absent=_NO_HANDS_OFF),
+}
 
 
 def _trailing_2s(x: np.ndarray, ok: np.ndarray, i: int, k: int) -> float | None:
@@ -145,7 +156,7 @@ def iso15622(rows: Sequence[Row], p: Mapping[str, Any], ctx: Any = None) -> Repo
             if value > limit + 1e-9:
                 count[name] += 1
     parts = [Part(label, count[name] == 0, excess[name] if math.isfinite(excess[name]) else None,
-                  0.0) for name, label in ISO_FIGURES]
+                  0.0, ISO_READINGS[name]) for name, label in ISO_FIGURES]
     total = sum(count.values())
 
     def peak(name: str) -> float | None:
@@ -454,18 +465,28 @@ def comfort(rows: Sequence[Row], p: Mapping[str, Any], ctx: Any) -> Report:
     hunting = unsettled(rows, acc_range)
     longest = max((b - a for a, b in hunting), default=0.0) if driving else None
 
-    def part(name: str, value: float | None, limit: float) -> Part:
-        return Part(name, value is None or value <= limit + 1e-9, value, limit)
+    def part(name: str, value: float | None, limit: float, reading: Reading) -> Part:
+        return Part(name, value is None or value <= limit + 1e-9, value, limit, reading)
 
+    no_steady = "no steady window"
     parts = [
-        part("throttle_brake_switches_10s", most("switches"), p["switches_per_10s"]),
-        part("gear_reversals_10s", most("gear_reversals"), p["gear_reversals_per_10s"]),
-        part("a_des_reversals_10s", most("reversals"), p["a_des_reversals_per_10s"]),
-        part("unsettled_s", longest, p["unsettled_s"]),
-        part("throttle_brake_switches_per_min", switches, p["switches_per_min"]),
-        part("gear_shifts_per_min", shifts, p["gear_shifts_per_min"]),
-        part("a_des_std_steady_mps2", std, p["a_des_std_mps2"]),
-        part("set_speed_overshoot_kmh", overshoot, p["overshoot_kmh"]),
+        part("throttle_brake_switches_10s", most("switches"), p["switches_per_10s"],
+             Reading("most throttle/brake switches in 10 s", absent=_NO_AUTO)),
+        part("gear_reversals_10s", most("gear_reversals"), p["gear_reversals_per_10s"],
+             Reading("most gear reversals in 10 s", absent=_NO_AUTO)),
+        part("a_des_reversals_10s", most("reversals"), p["a_des_reversals_per_10s"],
+             Reading("most a_des reversals in 10 s", absent=_NO_AUTO)),
+        part("unsettled_s", longest, p["unsettled_s"],
+             Reading("longest stretch that never settled", "s", absent=_NO_AUTO)),
+        part("throttle_brake_switches_per_min", switches, p["switches_per_min"],
+             Reading("most throttle/brake switches in 60 s steady", absent=no_steady)),
+        part("gear_shifts_per_min", shifts, p["gear_shifts_per_min"],
+             Reading("most gear shifts in 60 s steady", absent=no_steady)),
+        part("a_des_std_steady_mps2", std, p["a_des_std_mps2"],
+             Reading("worst steady window's a_des std", "m/s^2", absent=no_steady)),
+        part("set_speed_overshoot_kmh", overshoot, p["overshoot_kmh"],
+             Reading("set-speed overshoot", "km/h",
+                     absent="the host never reached its set speed from below")),
     ]
     detail: dict[str, Any] = {
         **{x.part: _round(x.value, 4) for x in parts},
@@ -576,9 +597,12 @@ def time_gap(rows: Sequence[Row], p: Mapping[str, Any], ctx: Any) -> Report:
     last = rows[-1]
     parts = [
         Part("effective", eff_err is None or eff_err <= TIME_GAP_TOL_S + 1e-9, eff_err,
-             TIME_GAP_TOL_S),
+             TIME_GAP_TOL_S, Reading("worst error of the targeted time gap", "s",
+                                     absent="no automatic driving with a settled setting")),
         Part("steady_actual", worst is None or worst[0] <= p["tol_rel"] + 1e-9,
-             None if worst is None else worst[0], p["tol_rel"]),
+             None if worst is None else worst[0], p["tol_rel"],
+             Reading("worst relative error of the measured time gap",
+                     absent="no steady following window")),
     ]
     detail = {
         "selected_s": _round(worst[1] if worst else _f(last, "time_gap_set_s")),
@@ -639,4 +663,6 @@ register(Kind(
     (Field("max_s", "number", "longest accepted time in FAULT", default=0.0, unit="s",
            ge=0.0, tighten="le"),),
     no_fault_mode, default=True, resolve=_fault_expected,
+    reading=Reading("time in FAULT", "s", absent="the scenario injects faults: FAULT is "
+                    "expected, the time is reported"),
 ))

@@ -26,6 +26,7 @@ from hil.judge.registry import (
     Field,
     Kind,
     ParamProblem,
+    Reading,
     Report,
     register,
     was_judged,
@@ -93,12 +94,15 @@ ROLE = Field("role", "string", "the vehicle role", choices=ROLE_NAMES)
 
 # ---------------------------------------------------------------------------- collisions, modes
 _kind("no_collision", "no row with `collision` (value: rows colliding)",
-      lambda rows, p, ctx: _count(rows, lambda r: bool(int(_f(r, "collision")))))
+      lambda rows, p, ctx: _count(rows, lambda r: bool(int(_f(r, "collision")))),
+      reading=Reading("rows in collision"))
 _kind("no_lcacc", "mode is never LCACC",
-      lambda rows, p, ctx: _count(rows, lambda r: r["mode"] == "LCACC"))
+      lambda rows, p, ctx: _count(rows, lambda r: r["mode"] == "LCACC"),
+      reading=Reading("rows in LCACC"))
 _kind("mode_never", "mode is never that one",
       lambda rows, p, ctx: _count(rows, lambda r: r["mode"] == p["mode"]),
-      Field("mode", "string", "the mode", choices=MODE_NAMES), qualifier="mode")
+      Field("mode", "string", "the mode", choices=MODE_NAMES), qualifier="mode",
+      reading=Reading("rows in that mode"))
 
 
 def _mode_sequence(rows: Sequence[Row], p: Mapping[str, Any], ctx: JudgeContext) -> Any:
@@ -116,7 +120,8 @@ def _mode_sequence(rows: Sequence[Row], p: Mapping[str, Any], ctx: JudgeContext)
 
 _kind("mode_sequence", "they appear in this order in the mode history (a subsequence of its "
       "changes; value: how many matched)", _mode_sequence,
-      Field("modes", "strings", "mode names in order", choices=MODE_NAMES))
+      Field("modes", "strings", "mode names in order", choices=MODE_NAMES),
+      reading=Reading("modes seen in order", sense=">="))
 
 
 # ---------------------------------------------------------------------------- warnings
@@ -136,7 +141,8 @@ _kind("warning_within", "a warning comes within `within_s` of the first turn sig
       Field("within_s", "number", "longest accepted delay", unit="s", gt=0.0),
       Field("after_s", "number", "measure from this time instead of the first turn signal",
             default=None, unit="s", ge=0.0),
-      aliases=("warning_within_s",))
+      aliases=("warning_within_s",),
+      reading=Reading("warning delay", "s", absent="no warning (or no turn signal) came"))
 
 
 def _no_warning_while(rows: Sequence[Row], p: Mapping[str, Any], ctx: JudgeContext) -> Any:
@@ -149,7 +155,7 @@ _kind("no_warning_while", "the warning is never on in the window (and, with `pha
       "`lc_phase` is one of them) (value: rows warned)", _no_warning_while,
       Field("phases", "strings", "only rows in these lane-change phases", default=None,
             choices=LC_PHASES),
-      aliases=("no_warning",))
+      aliases=("no_warning",), reading=Reading("rows warned"))
 
 
 def _takeover_within(rows: Sequence[Row], p: Mapping[str, Any], ctx: JudgeContext) -> Any:
@@ -161,7 +167,8 @@ _kind("takeover_within", "the ECU requests a takeover within `within_s` of `afte
       "situation beyond ACC authority: ISO 15622 asks the driver to act) (value: delay)",
       _takeover_within,
       Field("after_s", "number", "the moment the situation arises", unit="s", ge=0.0),
-      Field("within_s", "number", "longest accepted delay", unit="s", gt=0.0))
+      Field("within_s", "number", "longest accepted delay", unit="s", gt=0.0),
+      reading=Reading("takeover delay", "s", absent="no takeover request came"))
 
 
 def _no_takeover(rows: Sequence[Row], p: Mapping[str, Any], ctx: JudgeContext) -> Any:
@@ -169,7 +176,8 @@ def _no_takeover(rows: Sequence[Row], p: Mapping[str, Any], ctx: JudgeContext) -
 
 
 _kind("no_takeover", "the ECU never requests a takeover in the window: the situation is "
-      "within ACC authority (value: rows with a request)", _no_takeover)
+      "within ACC authority (value: rows with a request)", _no_takeover,
+      reading=Reading("rows with a takeover request"))
 
 
 # ---------------------------------------------------------------------------- gaps
@@ -203,7 +211,8 @@ _kind("min_gap_ge_safe", "gap >= max(thw x v_follower, ttc x closing speed) when
       "`safety.thw_*/ttc_*` (value: worst margin, m)", _safe_gap_margin,
       ROLE, Field("thw_s", "number", "time headway", default=None, unit="s", gt=0.0),
       Field("ttc_s", "number", "time to collision", default=None, unit="s", gt=0.0),
-      qualifier="role")
+      qualifier="role",
+      reading=Reading("worst margin over the safe gap", "m", ">=", "the role never existed"))
 
 
 def _gaps(rows: Sequence[Row], role: str) -> np.ndarray:
@@ -220,7 +229,7 @@ def _min_gap(rows: Sequence[Row], p: Mapping[str, Any], ctx: JudgeContext) -> An
 
 _kind("min_gap_m", "smallest gap to the role >= `ge_m` (passes when the role never exists)",
       _min_gap, ROLE, Field("ge_m", "number", "smallest accepted gap", unit="m", ge=0.0),
-      qualifier="role")
+      qualifier="role", reading=Reading("smallest gap", "m", ">=", "the role never existed"))
 
 
 def _max_gap(rows: Sequence[Row], p: Mapping[str, Any], ctx: JudgeContext) -> Any:
@@ -232,7 +241,8 @@ def _max_gap(rows: Sequence[Row], p: Mapping[str, Any], ctx: JudgeContext) -> An
 
 _kind("max_gap_m", "largest gap to the role, where it exists, <= `le_m`; fails when the role "
       "never exists in the window (value: largest gap)", _max_gap,
-      ROLE, Field("le_m", "number", "largest accepted gap", unit="m", gt=0.0), qualifier="role")
+      ROLE, Field("le_m", "number", "largest accepted gap", unit="m", gt=0.0), qualifier="role",
+      reading=Reading("largest gap", "m", absent="the role never existed"))
 
 
 # ---------------------------------------------------------------------------- motion
@@ -256,7 +266,7 @@ _kind("max_jerk_windowed", "max abs(a(t) - a(t - window)) / window <= limit (jer
       Field("window_s", "number", "averaging window", default=0.5, unit="s", gt=0.0),
       Field("signal", "string", "host acceleration or the ECU's command", default="a_host",
             choices=("a_host", "a_des")),
-      aliases=("max_abs_jerk",))
+      aliases=("max_abs_jerk",), reading=Reading("largest windowed jerk", "m/s^3"))
 
 
 def _speed_bounds(p: dict[str, Any], ctx: Context) -> dict[str, Any]:
@@ -265,17 +275,23 @@ def _speed_bounds(p: dict[str, Any], ctx: Context) -> dict[str, Any]:
     return p
 
 
+def _min_speed_reading(p: Mapping[str, Any], value: float | None) -> Reading:
+    """>= the lower bound, unless there is none or the upper one is the one broken."""
+    above = p["le"] is not None and (p["ge"] is None or (value is not None and value > p["le"]))
+    return Reading("lowest speed", "km/h", "<=" if above else ">=")
+
+
 def _min_speed(rows: Sequence[Row], p: Mapping[str, Any], ctx: JudgeContext) -> Any:
     v = kmh(float(_col(rows, "v_host_mps").min()))
     ok = (p["ge"] is None or v >= p["ge"]) and (p["le"] is None or v <= p["le"])
-    return ok, v, p["ge"] if p["ge"] is not None else p["le"]
+    return ok, v, p["le"] if _min_speed_reading(p, v).sense == "<=" else p["ge"]
 
 
 _kind("min_speed_kmh", "the minimum host speed lies within the bounds", _min_speed,
       Field("ge", "number", "lower bound (give ge, le or both)", default=None, unit="km/h",
             ge=0.0),
       Field("le", "number", "upper bound", default=None, unit="km/h", ge=0.0),
-      resolve=_speed_bounds)
+      resolve=_speed_bounds, reading=_min_speed_reading)
 
 
 def _max_speed(rows: Sequence[Row], p: Mapping[str, Any], ctx: JudgeContext) -> Any:
@@ -284,7 +300,8 @@ def _max_speed(rows: Sequence[Row], p: Mapping[str, Any], ctx: JudgeContext) -> 
 
 
 _kind("max_speed_kmh", "the maximum host speed <= `le` (value: km/h)", _max_speed,
-      Field("le", "number", "largest accepted speed", unit="km/h", gt=0.0))
+      Field("le", "number", "largest accepted speed", unit="km/h", gt=0.0),
+      reading=Reading("highest speed", "km/h"))
 
 
 def _speed_within(rows: Sequence[Row], p: Mapping[str, Any], ctx: JudgeContext) -> Any:
@@ -294,7 +311,8 @@ def _speed_within(rows: Sequence[Row], p: Mapping[str, Any], ctx: JudgeContext) 
 
 _kind("speed_within", "abs(v - target) <= tol over the window", _speed_within,
       Field("target_kmh", "number", "target speed", unit="km/h", ge=0.0),
-      Field("tol_kmh", "number", "tolerance", unit="km/h", gt=0.0))
+      Field("tol_kmh", "number", "tolerance", unit="km/h", gt=0.0),
+      reading=Reading("largest speed error", "km/h"))
 
 
 def _max_decel(rows: Sequence[Row], p: Mapping[str, Any], ctx: JudgeContext) -> Any:
@@ -303,7 +321,8 @@ def _max_decel(rows: Sequence[Row], p: Mapping[str, Any], ctx: JudgeContext) -> 
 
 
 _kind("max_decel", "the host's deceleration (`a_host`) never exceeds it", _max_decel,
-      Field("limit_mps2", "number", "largest accepted deceleration", unit="m/s^2", gt=0.0))
+      Field("limit_mps2", "number", "largest accepted deceleration", unit="m/s^2", gt=0.0),
+      reading=Reading("largest deceleration", "m/s^2"))
 
 
 def _max_accel(rows: Sequence[Row], p: Mapping[str, Any], ctx: JudgeContext) -> Any:
@@ -312,7 +331,8 @@ def _max_accel(rows: Sequence[Row], p: Mapping[str, Any], ctx: JudgeContext) -> 
 
 
 _kind("max_accel", "the host's acceleration (`a_host`) never exceeds it", _max_accel,
-      Field("limit_mps2", "number", "largest accepted acceleration", unit="m/s^2", gt=0.0))
+      Field("limit_mps2", "number", "largest accepted acceleration", unit="m/s^2", gt=0.0),
+      reading=Reading("largest acceleration", "m/s^2"))
 
 
 # ---------------------------------------------------------------------------- lanes
@@ -329,7 +349,9 @@ def _lane_change_completed(rows: Sequence[Row], p: Mapping[str, Any], ctx: Judge
 
 _kind("lane_change_completed", "`lc_phase` reaches \"done\" in a new lane (within the time "
       "after the intent)", _lane_change_completed,
-      Field("within_s", "number", "longest accepted time", default=None, unit="s", gt=0.0))
+      Field("within_s", "number", "longest accepted time", default=None, unit="s", gt=0.0),
+      reading=Reading("time from the turn signal to done", "s",
+                      absent="the lane change never completed"))
 
 
 def _lane_unchanged(rows: Sequence[Row], _p: Mapping[str, Any], ctx: JudgeContext) -> Any:
@@ -338,7 +360,8 @@ def _lane_unchanged(rows: Sequence[Row], _p: Mapping[str, Any], ctx: JudgeContex
     return dev == 0.0, dev, 0.0
 
 
-_kind("lane_unchanged", "the host's lane index never changes", _lane_unchanged)
+_kind("lane_unchanged", "the host's lane index never changes", _lane_unchanged,
+      reading=Reading("lanes away from the first"))
 
 
 # ---------------------------------------------------------------------------- faults
@@ -384,7 +407,8 @@ _kind("fault_detected", "from the fault's start, the ECU's diagnostics (trace co
       "`ecu_rejects`, `ecu_input_valid`, `ecu_spoofed`) change within `within_s` (value: "
       "latency)", _fault_detected,
       FAULT, Field("within_s", "number", "longest accepted latency", unit="s", gt=0.0),
-      resolve=_resolve_detected)
+      resolve=_resolve_detected,
+      reading=Reading("detection latency", "s", absent="the ECU's diagnostics never showed it"))
 
 
 def _resolve_degraded(p: dict[str, Any], ctx: Context) -> dict[str, Any]:
@@ -403,7 +427,8 @@ _kind("degraded", "the ECU reports that `Degraded` bit (ECU_STATUS.DEGRADED) wit
       "`within_s` of the fault's start (value: latency)", _degraded,
       FAULT, Field("flag", "string", "the Degraded bit", choices=DEGRADED_NAMES),
       Field("within_s", "number", "longest accepted latency", unit="s", gt=0.0),
-      resolve=_resolve_degraded, qualifier="flag")
+      resolve=_resolve_degraded, qualifier="flag",
+      reading=Reading("latency", "s", absent="the ECU never reported the flag"))
 
 
 # the product kinds judged on every run register themselves too
@@ -427,6 +452,13 @@ def _num(x: Any) -> float | None:
     return None if x is None else float(x)
 
 
+def _result(name: str, passed: bool, value: float | None, limit: float | None, judged: bool,
+            reading: Reading) -> CheckResult:
+    why = reading.absent if value is None or not judged else ""
+    return CheckResult(name, passed, value, limit, judged, reading.what, reading.unit,
+                       reading.sense, why)
+
+
 def judge(expectations: Sequence[Expectation], rows: Sequence[Row],
           params: Params) -> tuple[list[CheckResult], dict[str, dict[str, Any]]]:
     """(results in order, one line per part of multi-part kinds; the summary blocks of the
@@ -437,18 +469,21 @@ def judge(expectations: Sequence[Expectation], rows: Sequence[Row],
     for e in expectations:
         window = _window(rows, e)
         if not window:
-            results.append(CheckResult(e.name, False, None, None))
+            results.append(CheckResult(e.name, False, None, None, why="no rows in its window"))
             continue
-        out = KINDS[e.kind].check(window, e.params, ctx)
+        kind = KINDS[e.kind]
+        out = kind.check(window, e.params, ctx)
         if isinstance(out, Report):
             blocks.setdefault(e.kind, out.detail)
-            results += [CheckResult(f"{e.name}.{p.part}", bool(p.passed), _num(p.value),
-                                    _num(p.limit), was_judged(p.passed, p.value))
+            results += [_result(f"{e.name}.{p.part}", bool(p.passed), _num(p.value),
+                                _num(p.limit), was_judged(p.passed, p.value), p.reading)
                         for p in out.parts]
             continue
         passed, value, limit, *judged = out  # a fourth item: judged, said by the check
-        results.append(CheckResult(e.name, bool(passed), _num(value), _num(limit),
-                                   judged[0] if judged else was_judged(passed, value)))
+        value = _num(value)
+        results.append(_result(e.name, bool(passed), value, _num(limit),
+                               judged[0] if judged else was_judged(passed, value),
+                               kind.reading_for(e.params, value)))
     return results, blocks
 
 

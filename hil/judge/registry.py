@@ -85,6 +85,21 @@ class Context:
 
 
 @dataclass(frozen=True)
+class Reading:
+    """How a check line reads: what its value is, the unit, the side of the limit that passes
+    (``<=`` or ``>=``) and what it means that there is no value (``absent``: why a check that
+    found nothing to measure judged nothing, or why a failed one has no figure).
+
+    The verdict lines and report.html print ``what value unit (sense limit unit)`` from it, so
+    nobody needs the docs to tell a worst excess from a margin."""
+
+    what: str
+    unit: str = ""
+    sense: str = "<="
+    absent: str = "nothing to measure in the window"
+
+
+@dataclass(frozen=True)
 class Kind:
     """An expectation kind. ``check(rows, params, judge_context)`` returns ``(passed, value,
     limit)`` or a :class:`Report`; ``resolve(params, context)`` adds derived parameters
@@ -98,6 +113,12 @@ class Kind:
     qualifier: str | None = None  # the parameter whose value extends the default name
     resolve: Callable[[dict[str, Any], Context], dict[str, Any]] | None = None
     aliases: tuple[str, ...] = ()
+    reading: Reading | Callable[[Mapping[str, Any], float | None], Reading] = Reading("value")
+
+    def reading_for(self, params: Mapping[str, Any], value: float | None) -> Reading:
+        """The reading of a single-result kind (a function of the parameters for kinds whose
+        passing side depends on them)."""
+        return self.reading(params, value) if callable(self.reading) else self.reading
 
     def field(self, name: str) -> Field:
         return next(f for f in self.fields if f.name == name)
@@ -140,6 +161,10 @@ class CheckResult:
     value: float | None
     limit: float | None
     judged: bool = True
+    what: str = "value"
+    unit: str = ""
+    sense: str = "<="
+    why: str = ""  # why it was not judged, or why a failed check has no value
 
 
 @dataclass
@@ -150,6 +175,7 @@ class Part:
     passed: bool
     value: float | None
     limit: float | None
+    reading: Reading = Reading("value")
 
 
 def was_judged(passed: bool, value: float | None) -> bool:

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import pytest
 
+from hil.judge.verdict import check_line
 from hil.rig.inproc import run_summary
 from hil.scenario.schema import builtin_names, load_scenario
 
@@ -73,6 +74,5 @@ def test_battery_scenario_passes_with_lcacc(battery_runs, name: str) -> None:
     s = battery_runs[name]
     assert not s.get("error"), s.get("error")
     assert s["completed"], f"{name}: run did not complete"
-    failed = [f"{c['name']}: value {c['value']} (limit {c['limit']})"
-              for c in s["checks"] if not c["passed"]]
+    failed = [check_line(c) for c in s["checks"] if not c["passed"]]
     assert not failed and s["passed"], f"{name} failed: " + "; ".join(failed)

@@ -45,10 +45,12 @@ def test_s1_changes_lane_under_lcacc_and_hands_over_to_acc(run_scenario):
     checks = {c["name"]: c for c in s["checks"]}
     assert s["time_gap"]["following_windows"] == [] and s["comfort"]["steady_windows"]
     assert not checks["time_gap.steady_actual"]["judged"]
-    assert "NOT JUDGED time_gap.steady_actual: None" in proc.stdout
+    assert ("--   time_gap.steady_actual: not judged (no steady following window)"
+            in proc.stdout)
     assert checks["comfort.a_des_std_steady_mps2"]["judged"]
     assert checks["comfort.throttle_brake_switches_10s"]["judged"]
-    assert "PASS comfort.throttle_brake_switches_10s" in proc.stdout
+    assert "PASS comfort.throttle_brake_switches_10s: most throttle/brake switches in 10 s" \
+        in proc.stdout
 
 
 def test_s1_lockstep_trace_is_bit_identical_across_runs(cli, run_scenario, tmp_path):
