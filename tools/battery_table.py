@@ -22,10 +22,11 @@ import math
 import subprocess
 import sys
 import tempfile
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from pathlib import Path
 
 from hil.judge.verdict import reading
+from hil.progress import Progress
 from lcacc_ecu.can.table import replace_between
 
 BEGIN = "<!-- BEGIN BATTERY TABLE -->"
@@ -115,9 +116,16 @@ def trace_metrics(path: Path) -> dict:
 def run_battery(names: tuple[str, ...], jobs: int, root: Path) -> dict[tuple[str, str], dict]:
     """Every (scenario, controller) pair, ``jobs`` at a time."""
     pairs = [(n, c) for n in names for c in CONTROLLERS]
+    bar = Progress("battery", len(pairs))
+    out: dict[tuple[str, str], dict] = {}
     with ThreadPoolExecutor(max_workers=jobs) as pool:
-        results = pool.map(lambda p: run_one(p[0], p[1], root / f"{p[0]}-{p[1]}"), pairs)
-        return dict(zip(pairs, results, strict=True))
+        futures = {pool.submit(run_one, n, c, root / f"{n}-{c}"): (n, c) for n, c in pairs}
+        for future in as_completed(futures):
+            out[futures[future]] = future.result()
+            failed = sum(not s.get("passed") for s in out.values())
+            bar.update(len(out), f"runs, {failed} failed", force=len(out) == len(pairs))
+    bar.close()
+    return {pair: out[pair] for pair in pairs}
 
 
 def _num(x: float | None, digits: int = 2) -> str:

@@ -35,6 +35,7 @@ from typing import Any
 import can
 
 from hil.analysis.summary import clean_json
+from hil.progress import Progress, Watch
 from hil.rig.launcher import RunConfig, RunResult, build_summary, preflight, publish
 from hil.rig.plant_node import PlantNode
 from hil.rig.run_params import run_params
@@ -168,7 +169,11 @@ def run_inproc(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
                           clock="lockstep", watchdog_s=cfg.watchdog_s,
                           trace_path=work / "trace.csv", now=vt.now)
         loop.start()
-        plant.run(stop)
+        sim = plant.sim
+        bar = Progress(f"{cfg.scenario.name} [{cfg.controller}]", cfg.scenario.duration_s, "s",
+                   enabled=cfg.progress)
+        with Watch(bar, lambda: sim.t_s, "simulated"):
+            plant.run(stop)
     except Exception as exc:  # a node's failure is the run's error, as a dead process is
         error = f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=-3)}"
     finally:

@@ -39,6 +39,7 @@ import can
 
 from hil.analysis.summary import clean_json, trace_metrics
 from hil.judge.expectations import judge, measure
+from hil.progress import Progress
 from hil.rig.bus_log import BusLog, LogFormatError, channel_name, log_format
 from hil.rig.bus_server import URL_FILE, EmbeddedBus
 from hil.rig.processes import Node, child_env, describe_exit, python_module_argv, wait_any
@@ -425,35 +426,28 @@ def _supervise(cfg: RunConfig, ecu: Node, plant: Node, progress: _SyncProgress,
     """Wait for the plant to finish (held: for its plant.json to say the scenario completed);
     report a node that dies first. Returns an error or None (also when ``stop`` is set: the
     caller reports the interruption)."""
-    duration = cfg.scenario.duration_s
-    show = cfg.progress and sys.stderr.isatty()
-    last_shown = 0.0
-    while True:
-        dead = wait_any([ecu, plant], time.monotonic() + 0.5, stop=stop)
-        if stop.is_set():
-            if show:
-                print(file=sys.stderr)
-            return None
-        if show and time.monotonic() - last_shown > 1.0:
-            pct = 100.0 * min(1.0, progress.sim_time_s / duration) if duration else 100.0
-            print(f"\r{cfg.scenario.name}: {progress.sim_time_s:6.1f} / {duration:.1f} s "
-                  f"simulated ({pct:3.0f} %)", end="", file=sys.stderr, flush=True)
-            last_shown = time.monotonic()
-        if dead is None and cfg.hold and _read_json(plant_result).get("completed"):
-            if show:
-                print(file=sys.stderr)
-            return None
-        if dead is None:
-            continue
-        if show:
-            print(file=sys.stderr)
-        if dead is plant and plant.returncode == 0:
-            return None
-        if dead is plant and plant.returncode == PLANT_DISK_FULL:
-            return f"disk full: the plant could not write its results\n{plant.tail(3)}"
-        other = "plant" if dead is ecu else "ecu"
-        return (f"{dead.name} died ({describe_exit(dead.returncode)}); stopped the {other}.\n"
-                f"last lines of {dead.name}.log:\n{dead.tail()}")
+    bar = Progress(f"{cfg.scenario.name} [{cfg.controller}]", cfg.scenario.duration_s, "s",
+                   enabled=cfg.progress)
+    dead = None
+    try:
+        while True:
+            dead = wait_any([ecu, plant], time.monotonic() + 0.5, stop=stop)
+            if stop.is_set():
+                return None
+            bar.update(progress.sim_time_s, "simulated")
+            if dead is None and cfg.hold and _read_json(plant_result).get("completed"):
+                return None
+            if dead is not None:
+                break
+    finally:
+        bar.close()
+    if dead is plant and plant.returncode == 0:
+        return None
+    if dead is plant and plant.returncode == PLANT_DISK_FULL:
+        return f"disk full: the plant could not write its results\n{plant.tail(3)}"
+    other = "plant" if dead is ecu else "ecu"
+    return (f"{dead.name} died ({describe_exit(dead.returncode)}); stopped the {other}.\n"
+            f"last lines of {dead.name}.log:\n{dead.tail()}")
 
 
 def write_uds_secret(folder: Path) -> str:

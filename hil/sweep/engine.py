@@ -152,11 +152,11 @@ class Progress:
         self.done += 1
         self.failed += not row.get("passed")
         if self._bar is not None:
-            self._bar.update(1, f"{self.failed} failed")
+            self._bar.update(1, f"{self.failed} runs failed")
         elif self.enabled:
             verdict = "ERROR" if row.get("error") else "PASS" if row.get("passed") else "FAIL"
             self.echo(f"[{self.done}/{self.total}] {row['variant']} {row['controller']}: "
-                      f"{verdict} ({self.failed} failed)")
+                      f"{verdict} ({self.failed} runs failed so far)")
 
     def close(self) -> None:
         if self._bar is not None:
