@@ -126,11 +126,16 @@ def _split_outside_parentheses(text: str, sep: str) -> list[str]:
 @bus_options
 @click.option("--controller", type=click.Choice(["lcacc", "acc"]), default="lcacc",
               show_default=True, help="LCACC or the paper's conventional-ACC baseline.")
-@click.option("--clock", type=click.Choice(CLOCKS), default="lockstep", show_default=True,
+@click.option("--ecu", "ecu_kind", type=click.Choice(("ours", "external")), default="ours",
+              show_default=True, help="external: start no ECU; the device on the bus (an "
+              "adapter's hardware, another process) drives and is judged, its health too.")
+@click.option("--clock", type=click.Choice(CLOCKS), default=None,
               help="lockstep: the plant is time master (deterministic, faster than real "
-              "time); realtime: both nodes on the wall clock at 20 Hz.")
+              "time); realtime: both nodes on the wall clock at 20 Hz. Default: lockstep, "
+              "realtime with --ecu external (lockstep when the device answers HIL_SYNC).")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path),
-              default=None, help="Results folder (default: out/SCENARIO-CONTROLLER).")
+              default=None, help="Results folder (default: out/SCENARIO-CONTROLLER, "
+              "out/SCENARIO-external).")
 @params_option("TOML file overriding ECU parameters.")
 @profile_option("product")
 @solver_option
@@ -151,7 +156,8 @@ def _split_outside_parentheses(text: str, sep: str) -> list[str]:
               "is taken at its end, then the ECU, the plant (in real time, no more trace "
               "rows) and the bus stay up for a tester (lcacc diag, monitor, inject) until "
               "Ctrl-C.")
-def run_command(scenario: str, bus_opts: BusOptions, controller: str, clock: str,
+def run_command(scenario: str, bus_opts: BusOptions, controller: str, ecu_kind: str,
+                clock: str | None,
                 out_dir: Path | None, params_file: str | None, profile: str, solver: str | None,
                 quiet: bool, lockstep_timeout: float, state_dir: Path | None,
                 rt_request, inproc: bool, logs: tuple[Path, ...], hold: bool) -> None:
@@ -164,19 +170,22 @@ def run_command(scenario: str, bus_opts: BusOptions, controller: str, clock: str
     1 failed, 2 configuration error, 130/143 interrupted by SIGINT/SIGTERM (summary.json says
     how far it got).
     """
-    from hil.rig.launcher import RunConfig, run
+    from hil.rig.launcher import RunConfig, run, wants_embedded_bus
     from lcacc_ecu.rt import FIX_HINT
 
+    if ecu_kind == "external":
+        _check_external(click.get_current_context(), bus_opts, wants_embedded_bus(bus_opts))
+    clock = clock or ("realtime" if ecu_kind == "external" else "lockstep")
     check_rt_clock(rt_request, clock)
     if hold and inproc:
         raise click.UsageError("--hold keeps the ECU and plant processes up for a tester; "
                                "--inproc has none: drop one of them")
     sc = _load(scenario)
     _params(params_file, profile)
-    out = out_dir or Path("out") / f"{sc.name}-{controller}"
+    out = out_dir or Path("out") / f"{sc.name}-{controller if ecu_kind == 'ours' else ecu_kind}"
     cfg = RunConfig(sc, scenario, controller, clock, bus_opts, out, params_file, solver,
                     progress=not quiet, lockstep_timeout_s=lockstep_timeout, rt=rt_request,
-                    state_dir=state_dir, logs=logs, profile=profile, hold=hold)
+                    state_dir=state_dir, logs=logs, profile=profile, hold=hold, ecu=ecu_kind)
     if inproc:
         from hil.rig.inproc import run_inproc
 
@@ -201,7 +210,13 @@ def run_command(scenario: str, bus_opts: BusOptions, controller: str, clock: str
 
     for check in s["checks"]:
         click.echo(f"  {check_line(check)}")
-    click.echo(f"{s['scenario']} [{controller}, {profile}, {clock}]: {s['sim_time_s']:.1f} s "
+    ident = (s.get("device") or {}).get("identification")
+    if ident is not None:
+        said = ", ".join(f"{k} {ident[k]}" for k in ("vin", "software_version", "serial")
+                         if ident.get(k)) or "nothing over UDS"
+        click.echo(f"  device: {said}")
+    who = controller if ecu_kind == "ours" else "external ECU"
+    click.echo(f"{s['scenario']} [{who}, {profile}, {clock}]: {s['sim_time_s']:.1f} s "
                f"simulated in "
                f"{s['wall_time_s']:.1f} s ({s['realtime_factor']}x real time), "
                f"{'PASSED' if s['passed'] else 'FAILED'} -> {out / 'summary.json'}")
@@ -210,6 +225,28 @@ def run_command(scenario: str, bus_opts: BusOptions, controller: str, clock: str
         click.echo(f"held {h['held_s']:.1f} s after the scenario, ended by {h['ended_by']}"
                    + (f"; {h['error'].splitlines()[0]}" if h["error"] else ""))
     sys.exit(result.exit_code)
+
+
+#: Options that configure our ECU: meaningless with --ecu external, refused when given.
+OUR_ECU_OPTIONS = ("controller", "solver", "state_dir", "inproc", "hold",
+                   "lockstep_timeout")
+
+
+def _check_external(ctx: click.Context, bus_opts: BusOptions, embedded: bool) -> None:
+    """--ecu external needs a bus the device reaches and none of our ECU's options."""
+    from click.core import ParameterSource
+
+    given = [p for p in ctx.command.params if p.name in OUR_ECU_OPTIONS
+             and ctx.get_parameter_source(p.name) is not ParameterSource.DEFAULT]
+    if given:
+        names = ", ".join(p.opts[0] for p in given)
+        raise click.UsageError(f"{names}: configure our ECU, and --ecu external starts none "
+                               "(the device under test runs as it was built)")
+    if embedded:
+        raise click.UsageError("--ecu external needs a bus the device is on: -i socketcan -c "
+                               "vcan0 or an adapter, or `lcacc bus --url-dir DIR` and "
+                               "-i remote --channel-file DIR/bus.url for both (the run's own "
+                               "embedded bus has no way in for another device)")
 
 
 @main.command("sweep")

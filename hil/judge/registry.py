@@ -165,6 +165,7 @@ class CheckResult:
     unit: str = ""
     sense: str = "<="
     why: str = ""  # why it was not judged, or why a failed check has no value
+    at_s: float | None = None  # when it first went wrong (simulated time), where a check knows
 
 
 @dataclass

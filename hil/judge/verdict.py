@@ -60,5 +60,8 @@ def reading(check: Mapping[str, Any]) -> str:
 
 
 def check_line(check: Mapping[str, Any]) -> str:
-    """``PASS name: reading`` (FAIL, or ``--`` for not judged)."""
-    return f"{MARKS[outcome(check)]} {check['name']}: {reading(check)}"
+    """``PASS name: reading`` (FAIL, or ``--`` for not judged); a failure that knows when it
+    happened ends ``, at T s`` (simulated time)."""
+    at = check.get("at_s")
+    when = f", at {figure(at, 's')}" if at is not None and not check["passed"] else ""
+    return f"{MARKS[outcome(check)]} {check['name']}: {reading(check)}{when}"

@@ -36,7 +36,14 @@ import can
 
 from hil.analysis.summary import clean_json
 from hil.progress import Progress, Watch
-from hil.rig.launcher import RunConfig, RunResult, build_summary, preflight, publish
+from hil.rig.launcher import (
+    RunConfig,
+    RunResult,
+    build_summary,
+    preflight,
+    publish,
+    run_label,
+)
 from hil.rig.plant_node import PlantNode
 from hil.rig.run_params import run_params
 from hil.scenario.schema import load_scenario
@@ -170,7 +177,7 @@ def run_inproc(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
                           trace_path=work / "trace.csv", now=vt.now)
         loop.start()
         sim = plant.sim
-        bar = Progress(f"{cfg.scenario.name} [{cfg.controller}]", cfg.scenario.duration_s, "s",
+        bar = Progress(f"{cfg.scenario.name} [{run_label(cfg)}]", cfg.scenario.duration_s, "s",
                    enabled=cfg.progress)
         with Watch(bar, lambda: sim.t_s, "simulated"):
             plant.run(stop)

@@ -38,10 +38,12 @@ from typing import Any
 import can
 
 from hil.analysis.summary import clean_json, trace_metrics
+from hil.judge.device import device_checks
 from hil.judge.expectations import judge, measure
 from hil.progress import Progress
 from hil.rig.bus_log import BusLog, LogFormatError, channel_name, log_format
 from hil.rig.bus_server import URL_FILE, EmbeddedBus
+from hil.rig.identify import identify
 from hil.rig.processes import Node, child_env, describe_exit, python_module_argv, wait_any
 from hil.rig.run_params import run_params
 from hil.scenario.schema import Scenario
@@ -49,6 +51,7 @@ from hil.trace import read_trace
 from lcacc_ecu import rt
 from lcacc_ecu.can.bus import BusError, BusOptions, open_bus, resolve_config
 from lcacc_ecu.can.contract import sync_decoder
+from lcacc_ecu.can.dbc import cycle_time_s, load_database
 from lcacc_ecu.cli import StopFlag, stop_on_signals
 from lcacc_ecu.cli_options import ConfigError, bus_argv, bus_open_error
 from lcacc_ecu.diag.security import MIN_SECRET_BYTES, SECRET_ENV
@@ -93,6 +96,7 @@ class RunConfig:
     logs: tuple[Path, ...] = ()  # --log files besides bus.blf, format from the extension
     profile: str = "product"  # --profile: the ECU's calibration (lcacc_ecu/profiles/)
     hold: bool = False  # --hold: the rig stays up after the scenario until stopped
+    ecu: str = "ours"  # "external": no ECU started, the device on the bus is judged
 
 
 @dataclass
@@ -108,12 +112,14 @@ class _SyncProgress(can.Listener):
     def __init__(self) -> None:
         self.sim_time_s = 0.0
         self.frames = 0
+        self.syncs = 0
         self._decode_sync = sync_decoder()  # the lock-step ECU's own HIL_SYNC decoding
 
     def on_message_received(self, msg: can.Message) -> None:
         self.frames += 1
         sync = self._decode_sync(msg)
         if sync is not None:
+            self.syncs += 1
             self.sim_time_s = sync[1]
 
 
@@ -279,6 +285,7 @@ def run(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
     progress = _SyncProgress()
     error: str | None = None
     held: dict[str, Any] | None = None  # --hold: the verdict at the scenario's end
+    identity: dict[str, Any] | None = None  # --ecu external: what the device said about itself
     ecu_code: int | None = 0
     bus_rt: rt.RtState | None = None
     try:
@@ -300,7 +307,10 @@ def run(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
         notifier = can.Notifier(log_bus, [blf, progress], timeout=0.05)  # quick stop()
         # the secret URL goes to the nodes in their environment (private to the user), not in
         # their argv (which every local user can read in /proc/PID/cmdline)
-        node_bus = replace(bus_opts, channel=None) if embedded else bus_opts
+        # a remote bus's URL carries its secret, whoever started the bus
+        secret_url = embedded.url if embedded else (
+            bus_opts.channel if bus_opts.interface == "remote" else None)
+        node_bus = replace(bus_opts, channel=None) if secret_url else bus_opts
         common = [*bus_argv(node_bus), "--clock", cfg.clock]
         ecu_args = ["ecu", *common, "--controller", cfg.controller, "--profile", cfg.profile,
                     "--stats-out", str(work / "ecu_stats.json"),
@@ -310,8 +320,9 @@ def run(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
             ecu_args += ["--params", cfg.params_file]
         if cfg.solver:
             ecu_args += ["--solver", cfg.solver]
-        ecu = Node("ecu", python_module_argv("lcacc_ecu", *ecu_args, *rt_argv(cfg.rt)),
-                   work / "ecu.log")
+        if cfg.ecu == "ours":
+            ecu = Node("ecu", python_module_argv("lcacc_ecu", *ecu_args, *rt_argv(cfg.rt)),
+                       work / "ecu.log")
         watchdog = [] if cfg.watchdog_s is None else ["--watchdog", str(cfg.watchdog_s)]
         plant = Node(
             "plant",
@@ -327,24 +338,26 @@ def run(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
             work / "plant.log",
         )
         env = child_env()
-        if embedded:
-            env["CAN_CHANNEL"] = embedded.url
-        ecu_env = {**env, SECRET_ENV: write_uds_secret(work)}
-        if not stop.is_set():
-            ecu.start(ecu_env)
+        if secret_url:
+            env["CAN_CHANNEL"] = secret_url
+        if ecu is not None and not stop.is_set():
+            ecu.start({**env, SECRET_ENV: write_uds_secret(work)})
         if not stop.is_set():
             plant.start(env)
         if not stop.is_set():
             error = _supervise(cfg, ecu, plant, progress, stop, work / "plant.json")
         if error is None and cfg.hold and not stop.is_set() and plant.returncode is None:
+            assert ecu is not None  # --hold is for our ECU (the CLI refuses it otherwise)
             held = _hold(cfg, bus_opts, work, started, progress, ecu, plant, stop, embedded)
+        if cfg.ecu == "external" and not stop.is_set():
+            identity = identify(bus_opts)
     finally:
         codes = stop_nodes([n for n in (ecu, plant) if n is not None and n.started],
                            STOP_TIMEOUT_S if stop.is_set() else FINISH_TIMEOUT_S)
         ecu_code = codes.get("ecu", 0)
         if notifier is not None:
             if not stop.is_set():  # interrupted: stop now (< 3 s), the log may miss the tail
-                _drain(progress, DRAIN_MAX_S)
+                _drain(progress, DRAIN_MAX_S, plant_only=cfg.ecu == "external")
             notifier.stop()  # stops the bus logs too
         else:
             blf.stop()
@@ -367,6 +380,8 @@ def run(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
         error = (error + "\n" if error else "") + f"bus log incomplete: {blf.error}"
     wall = time.monotonic() - started
     summary = build_summary(cfg, bus_opts, work, wall, progress.frames, error)
+    if cfg.ecu == "external":
+        summary["device"]["identification"] = identity
     summary["interrupted"] = interrupted
     summary["rt"]["bus"] = bus_rt.as_dict() if bus_rt is not None else None
     # how the bus logs are stamped: lock-step, epoch_s + the trace's t_s; real time, wall time
@@ -398,13 +413,19 @@ def rt_argv(request: RtRequest, below: int = 0) -> list[str]:
     return argv + (["--cpu", str(request.cpu)] if request.cpu is not None else [])
 
 
-def _drain(progress: _SyncProgress, max_s: float, quiet_s: float = 0.2) -> None:
+def _drain(progress: _SyncProgress, max_s: float, quiet_s: float = 0.2,
+           plant_only: bool = False) -> None:
     """Let the logger catch up with the frames still queued on its bus (a loaded machine lags
-    by hundreds of frames): wait until none arrived for ``quiet_s``, at most ``max_s``."""
+    by hundreds of frames): wait until none arrived for ``quiet_s``, at most ``max_s``.
+    ``plant_only``: count the plant's HIL_SYNC frames only (an external device goes on
+    talking after the plant stopped)."""
+    def count() -> int:
+        return progress.syncs if plant_only else progress.frames
+
     end = time.monotonic() + max_s
     seen = -1
-    while seen != progress.frames and time.monotonic() < end:
-        seen = progress.frames
+    while seen != count() and time.monotonic() < end:
+        seen = count()
         time.sleep(quiet_s)
 
 
@@ -421,17 +442,18 @@ def wants_embedded_bus(opts: BusOptions) -> bool:
     return opts.interface is None and opts.config is None and not os.environ.get("CAN_INTERFACE")
 
 
-def _supervise(cfg: RunConfig, ecu: Node, plant: Node, progress: _SyncProgress,
+def _supervise(cfg: RunConfig, ecu: Node | None, plant: Node, progress: _SyncProgress,
                stop: StopFlag, plant_result: Path) -> str | None:
     """Wait for the plant to finish (held: for its plant.json to say the scenario completed);
     report a node that dies first. Returns an error or None (also when ``stop`` is set: the
     caller reports the interruption)."""
-    bar = Progress(f"{cfg.scenario.name} [{cfg.controller}]", cfg.scenario.duration_s, "s",
+    bar = Progress(f"{cfg.scenario.name} [{run_label(cfg)}]", cfg.scenario.duration_s, "s",
                    enabled=cfg.progress)
+    nodes = [n for n in (ecu, plant) if n is not None]
     dead = None
     try:
         while True:
-            dead = wait_any([ecu, plant], time.monotonic() + 0.5, stop=stop)
+            dead = wait_any(nodes, time.monotonic() + 0.5, stop=stop)
             if stop.is_set():
                 return None
             bar.update(progress.sim_time_s, "simulated")
@@ -450,6 +472,11 @@ def _supervise(cfg: RunConfig, ecu: Node, plant: Node, progress: _SyncProgress,
             f"last lines of {dead.name}.log:\n{dead.tail()}")
 
 
+def run_label(cfg: RunConfig) -> str:
+    """What drives the car: the controller of our ECU, or the external device."""
+    return "external ECU" if cfg.ecu == "external" else cfg.controller
+
+
 def write_uds_secret(folder: Path) -> str:
     """A new SecurityAccess secret for this run's ECU, written to ``folder/uds.key`` readable
     by the owner only (0600); returned as the hex the ECU's environment carries."""
@@ -463,6 +490,8 @@ def _join_options(bus_opts: BusOptions, work: Path, embedded: bool) -> str:
     (the secret URL stays off the screen and out of argv), any other bus as named."""
     if embedded:
         return f"-i remote --channel-file {work / URL_FILE}"
+    if bus_opts.interface == "remote":  # the URL is a secret: never printed
+        return "-i remote --channel-file <the URL file this run was given>"
     return f"-i {bus_opts.interface} -c {bus_opts.channel}"
 
 
@@ -531,6 +560,12 @@ def build_summary(
     results, blocks = judge(cfg.scenario.expectations, rows, params) if rows else ([], {})
     for o in cfg.scenario.opt_outs if rows else ():
         blocks[o.kind] = {**measure(o.kind, rows, params), "judged": False, "reason": o.reason}
+    device = None
+    if cfg.ecu == "external":  # the device under test's health is part of the verdict
+        cycle_s = cycle_time_s(load_database().get_message_by_name("ECU_CMD"))
+        results += device_checks(plant, rows, cfg.clock, 1e3 * (cycle_s or cfg.scenario.step_s),
+                                 params.modes.min_speed_mps)
+        device = {"ecu": "external", "frames": plant.get("device"), "identification": None}
     checks = [vars(c) for c in results]
     sim_time = float(rows[-1]["t_s"]) + cfg.scenario.step_s if rows else 0.0
     frames = ecu.get("frames", {})
@@ -538,7 +573,8 @@ def build_summary(
     metrics = trace_metrics(rows)
     return {
         "scenario": cfg.scenario.name,
-        "controller": cfg.controller,
+        "ecu": cfg.ecu,
+        "controller": cfg.controller if cfg.ecu == "ours" else None,
         "profile": cfg.profile,
         "clock": cfg.clock,
         "interface": bus_opts.interface,
@@ -576,6 +612,7 @@ def build_summary(
         "watchdog": plant.get("watchdog"),
         "faults": plant.get("faults", []),
         "spoofed": ecu.get("spoofed"),
+        "device": device,
         "checks": checks,
         "completed": completed,
         "error": error,

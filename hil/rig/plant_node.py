@@ -28,6 +28,7 @@ import can
 
 from hil.plant.simulation import ActuatorCommand, SensorReadings, Simulation
 from hil.rig.cmd_guard import CommandGuard
+from hil.rig.device_monitor import DeviceMonitor
 from hil.rig.frame_faults import FrameFaults
 from hil.rig.live_inject import LiveInjections
 from hil.rig.trace_writer import TraceWriter
@@ -55,6 +56,7 @@ ECU_START_TIMEOUT_S = 20.0  # an ECU process needs ~2 s to import and join
 ECU_LOST_AFTER_S = 30.0  # lock-step: give up on an ECU silent this long (a restart takes ~3 s)
 RESULT_FLUSH_S = 2.0  # wall seconds between periodic writes of --result (a killed plant)
 LOCKSTEP_MIN_WAIT_S = 1.0  # lock-step answers take ~1 ms; 1 s is only ever a dead or stuck ECU
+UNANSWERED_START_STEPS = 5  # lock-step: an ECU that answers none of these does not do lock-step
 
 
 class EcuMissing(RuntimeError):
@@ -133,6 +135,7 @@ class PlantNode:
         self._inject_id = db.get_message_by_name("HIL_INJECT").frame_id
         self._status_id = db.get_message_by_name("ECU_STATUS").frame_id
         self.guard = CommandGuard()
+        self.device = DeviceMonitor()  # the ECU's cycle and E2E errors: judged for --ecu external
         self._answers = 0  # CRC-valid ECU_CMD frames answering the awaited step
         self._want = -1
         step = scenario.step_s
@@ -172,6 +175,7 @@ class PlantNode:
             before = sup.counters[name]
             accepted = sup.feed(msg, now_s)
             after = sup.counters[name]
+            self.device.frame(name, before, after, now_s, msg.timestamp)
             crc_ok = after["crc"] == before["crc"] and after["dlc"] == before["dlc"]
             if name == "ECU_STATUS":
                 self.guard.status_frame(crc_ok)
@@ -286,6 +290,7 @@ class PlantNode:
         step = 0
         self.stats.loop_started = time.perf_counter()
         silent = 0
+        ever_answered = False
         next_held = 0.0
         while not self._scenario_over() and not stop.is_set():
             if self.held_since is not None:  # held: the master keeps real time, not pace
@@ -300,6 +305,11 @@ class PlantNode:
             answered = self._await_command(step, t, stop)
             if answered:
                 silent = 0
+                ever_answered = True
+            elif not ever_answered and step + 1 >= UNANSWERED_START_STEPS:
+                raise EcuMissing(f"the ECU answered none of the first {step + 1} HIL_SYNC steps "
+                                 "(no ECU_CMD echoed the step counter in ECU_CMD_STEP): a "
+                                 "device that does not run lock-step needs --clock realtime")
             else:
                 self.stats.ecu_timeouts += 1
                 silent += 1
@@ -381,6 +391,7 @@ class PlantNode:
             "rejected_injections": self.injections.rejected,
             "watchdog": self.watchdog.report(),
             "command_guard": self.guard.report(),
+            "device": self.device.report(),
             "faults": self.faults.report(),
             "ecu_answer_us_median": percentiles(self.stats.wait_us, 1)["median"],
             "collision": bool(self.sim.collision),

@@ -11,12 +11,13 @@ seen in real time).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from lcacc_ecu.can.contract import EcuCommand
 
 WATCHDOG_BRAKE_RELEASE_S = 1.0  # a tripped watchdog fades the last ECU brake out over this
+TRIPS_KEPT = 100  # trip times kept for plant.json
 
 
 @dataclass
@@ -30,6 +31,7 @@ class Watchdog:
     release_s: float = WATCHDOG_BRAKE_RELEASE_S
     trips: int = 0
     first_trip_s: float | None = None
+    trips_s: list[float] = field(default_factory=list)  # when each trip began (first TRIPS_KEPT)
     steps_tripped: int = 0
     recoveries: int = 0
     tripped_at_s: float | None = None
@@ -52,13 +54,16 @@ class Watchdog:
             self.tripped_at_s = t_s
             if self.first_trip_s is None:
                 self.first_trip_s = t_s
+            if len(self.trips_s) < TRIPS_KEPT:
+                self.trips_s.append(round(t_s, 3))
         self.steps_tripped += 1
         fade = 1.0 - (t_s - self.tripped_at_s) / self.release_s  # type: ignore[operator]
         return 0.0, self._brake_pa * min(1.0, max(0.0, fade))
 
     def report(self) -> dict[str, Any]:
-        """The watchdog's part of plant.json: trips, the first trip's time, steps without
-        command, recoveries."""
+        """The watchdog's part of plant.json: trips, the first trip's time and each one's (the
+        first 100), steps without command, recoveries."""
         return {"timeout_s": self.timeout_s, "trips": self.trips,
                 "first_trip_s": None if self.first_trip_s is None else round(self.first_trip_s, 3),
+                "trips_s": list(self.trips_s),
                 "steps_without_command": self.steps_tripped, "recoveries": self.recoveries}

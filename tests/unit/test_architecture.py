@@ -72,15 +72,17 @@ def test_every_core_module_is_checked():
 
 HIL = Path(__file__).resolve().parents[2] / "hil"
 #: The rig's wings and which other wings each may import: one direction of flow,
-#: trace <- plant <- judge <- scenario <- analysis <- rig <- sweep <- cli.
+#: trace <- plant <- judge <- scenario <- analysis <- rig <- sweep <- cli; progress (how long
+#: work shows itself on stderr) is a leaf like trace.
 WING_IMPORTS = {
     "trace": set(),
+    "progress": set(),
     "plant": {"trace"},
     "judge": {"trace"},
     "scenario": {"plant", "judge"},
     "analysis": {"trace", "judge", "scenario"},
-    "rig": {"trace", "plant", "judge", "scenario", "analysis"},
-    "sweep": {"trace", "plant", "judge", "scenario", "analysis", "rig"},
+    "rig": {"trace", "progress", "plant", "judge", "scenario", "analysis"},
+    "sweep": {"trace", "progress", "plant", "judge", "scenario", "analysis", "rig"},
 }
 
 
