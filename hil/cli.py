@@ -140,6 +140,8 @@ def _split_outside_parentheses(text: str, sep: str) -> list[str]:
 @profile_option("product")
 @solver_option
 @click.option("--quiet", "-q", is_flag=True, help="No progress line, only the verdict.")
+@click.option("--no-report", is_flag=True, help="Skip report.html (the verdict and the "
+              "plots of the run; drawing it takes ~1 s).")
 @click.option("--lockstep-timeout", type=FiniteFloatRange(min=0.1, max=3600.0), default=10.0,
               show_default=True, help="Lock-step: the ECU waits this long for a paused plant "
               "(debugger, SIGSTOP) before taking its safe state.")
@@ -159,7 +161,7 @@ def _split_outside_parentheses(text: str, sep: str) -> list[str]:
 def run_command(scenario: str, bus_opts: BusOptions, controller: str, ecu_kind: str,
                 clock: str | None,
                 out_dir: Path | None, params_file: str | None, profile: str, solver: str | None,
-                quiet: bool, lockstep_timeout: float, state_dir: Path | None,
+                quiet: bool, no_report: bool, lockstep_timeout: float, state_dir: Path | None,
                 rt_request, inproc: bool, logs: tuple[Path, ...], hold: bool) -> None:
     """Run SCENARIO (a built-in name or a TOML file) with the ECU and plant as processes.
 
@@ -185,7 +187,8 @@ def run_command(scenario: str, bus_opts: BusOptions, controller: str, ecu_kind: 
     out = out_dir or Path("out") / f"{sc.name}-{controller if ecu_kind == 'ours' else ecu_kind}"
     cfg = RunConfig(sc, scenario, controller, clock, bus_opts, out, params_file, solver,
                     progress=not quiet, lockstep_timeout_s=lockstep_timeout, rt=rt_request,
-                    state_dir=state_dir, logs=logs, profile=profile, hold=hold, ecu=ecu_kind)
+                    state_dir=state_dir, logs=logs, profile=profile, hold=hold, ecu=ecu_kind,
+                    report=not no_report)
     if inproc:
         from hil.rig.inproc import run_inproc
 
@@ -216,6 +219,10 @@ def run_command(scenario: str, bus_opts: BusOptions, controller: str, ecu_kind: 
                          if ident.get(k)) or "nothing over UDS"
         click.echo(f"  device: {said}")
     who = controller if ecu_kind == "ours" else "external ECU"
+    if s.get("report"):
+        click.echo(f"  report: {out / s['report']}")
+    elif s.get("report_error"):
+        click.echo(f"warning: report.html not written: {s['report_error']}", err=True)
     click.echo(f"{s['scenario']} [{who}, {profile}, {clock}]: {s['sim_time_s']:.1f} s "
                f"simulated in "
                f"{s['wall_time_s']:.1f} s ({s['realtime_factor']}x real time), "

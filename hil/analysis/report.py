@@ -59,15 +59,19 @@ def tally(claims: Sequence[Mapping[str, Any]]) -> tuple[int, int, int]:
     return sum(1 for c in counted if c["holds"]), len(counted), undecidable
 
 
-def _runs_table(runs: Mapping[str, Mapping[str, Any]]) -> str:
+def _runs_table(runs: Mapping[str, Mapping[str, Any]],
+                reports: Mapping[str, str] | None = None) -> str:
+    """One row per run; the run's name links its report.html where it has one."""
     lines = ["| run | completed | checks passed | simulated (s) | wall (s) | lane change "
              "start (s) | modes |", "| --- | --- | --- | --- | --- | --- | --- |"]
     for name, s in runs.items():
+        link = (reports or {}).get(name)
         checks = s.get("checks", [])
         passed = sum(1 for c in checks if c.get("passed"))
         modes = "->".join(m[1] for m in s.get("modes", []))
         lc = (s.get("lane_change") or {}).get("start_s")
-        lines.append(f"| {name} | {s.get('completed')} | {passed}/{len(checks)} | "
+        shown = f"[{name}]({link})" if link else name
+        lines.append(f"| {shown} | {s.get('completed')} | {passed}/{len(checks)} | "
                      f"{s.get('sim_time_s')} | {s.get('wall_time_s')} | {fmt_value(lc)} | "
                      f"{modes} |")
     return "\n".join(lines)
@@ -96,7 +100,7 @@ def render_report(comparison: Mapping[str, Any], figures: Sequence[str],
         "",
         "## Runs",
         "",
-        _runs_table(comparison.get("runs", {})),
+        _runs_table(comparison.get("runs", {}), comparison.get("reports")),
     ]
     if notes:
         parts += ["", "## Notes", "", *[f"- {n}" for n in notes]]

@@ -84,15 +84,19 @@ def aeb(rows: Sequence[Row], p: Mapping[str, Any], ctx: Any = None) -> Report:
                             "iso_limit_mps2": round(limit, 3), "need_ratio": round(ratio, 3),
                             "justified": ratio >= p["need_fraction"]})
     unjustified = sum(1 for a in activations if not a["justified"])
-    worst = -math.inf
+    worst, worst_at = -math.inf, None
     for i in np.flatnonzero(braking & (v_h > MOVING_MPS)):
-        worst = max(worst, -a_des[i] - (p["brake_factor"] * recent(i) + p["margin_mps2"]))
+        excess = -a_des[i] - (p["brake_factor"] * recent(i) + p["margin_mps2"])
+        if excess > worst:
+            worst, worst_at = excess, float(t[i])
     over = round(worst, 3) if math.isfinite(worst) else None
+    first_unjustified = next((a["t_s"] for a in activations if not a["justified"]), None)
     parts = [Part("unjustified", unjustified <= p["max_unjustified"], float(unjustified),
-                  float(p["max_unjustified"]), Reading("activations without a true need")),
+                  float(p["max_unjustified"]), Reading("activations without a true need"),
+                  first_unjustified),
              Part("overbraking", over is None or over <= 0.0, over, 0.0,
                   Reading("worst braking beyond the true need", "m/s^2",
-                          absent="no emergency braking"))]
+                          absent="no emergency braking"), worst_at)]
     detail = {
         "activations": activations,
         "braking_s": round(float(braking.sum()) * dt, 3),

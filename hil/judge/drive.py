@@ -129,6 +129,7 @@ def iso15622(rows: Sequence[Row], p: Mapping[str, Any], ctx: Any = None) -> Repo
     names = [name for name, _ in ISO_FIGURES]
     worst = dict.fromkeys(names, -math.inf)
     excess = dict(worst)
+    worst_at: dict[str, float] = {}  # when each figure's worst excess was
     count = dict.fromkeys(names, 0)
     exempt = 0
     for i in range(len(rows)):
@@ -152,11 +153,12 @@ def iso15622(rows: Sequence[Row], p: Mapping[str, Any], ctx: Any = None) -> Repo
             figures["jerk"] = (jerk, speed_limit(v[i], p["jerk_low_mps3"], p["jerk_high_mps3"]))
         for name, (value, limit) in figures.items():
             worst[name] = max(worst[name], value)
-            excess[name] = max(excess[name], value - limit)
+            if value - limit > excess[name]:
+                excess[name], worst_at[name] = value - limit, float(t[i])
             if value > limit + 1e-9:
                 count[name] += 1
     parts = [Part(label, count[name] == 0, excess[name] if math.isfinite(excess[name]) else None,
-                  0.0, ISO_READINGS[name]) for name, label in ISO_FIGURES]
+                  0.0, ISO_READINGS[name], worst_at.get(name)) for name, label in ISO_FIGURES]
     total = sum(count.values())
 
     def peak(name: str) -> float | None:
@@ -648,11 +650,12 @@ def no_fault_mode(rows: Sequence[Row], p: Mapping[str, Any], ctx: Any = None) ->
     """Seconds the ECU reported FAULT (rows in FAULT x the trace step)."""
     t = [_f(r, "t_s") for r in rows[:2]]
     dt = t[1] - t[0] if len(t) == 2 and t[1] > t[0] else 0.05
-    n = sum(1 for r in rows if str(r["mode"]) == "FAULT")
-    fault_s = round(n * dt, 3)
+    faults = [r for r in rows if str(r["mode"]) == "FAULT"]
+    fault_s = round(len(faults) * dt, 3)
     if p.get("expected"):
         return True, fault_s, None, False  # reported, not judged: the scenario injects faults
-    return fault_s <= p["max_s"] + 1e-9, fault_s, p["max_s"]
+    ok = fault_s <= p["max_s"] + 1e-9
+    return ok, fault_s, p["max_s"], True, None if ok else _f(faults[0], "t_s")
 
 
 register(Kind(

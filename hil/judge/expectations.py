@@ -71,18 +71,20 @@ def _delay(rows: Sequence[Row], t0: float, pred: Callable[[Row], bool],
     within ``within_s`` (no such row: failed, delay None)."""
     hit = _first(rows, lambda r: _f(r, "t_s") >= t0 - 1e-9 and pred(r))
     if hit is None:
-        return False, None, within_s
+        return False, None, within_s, True, t0 + within_s  # failed at its deadline
     delay = _f(hit, "t_s") - t0
-    return delay <= within_s + 1e-9, delay, within_s
+    ok = delay <= within_s + 1e-9
+    return ok, delay, within_s, True, None if ok else t0 + within_s
 
 
 def _intent(rows: Sequence[Row]) -> Row | None:
     return _first(rows, lambda r: int(_f(r, "turn_signal")) != 0)
 
 
-def _count(rows: Sequence[Row], pred: Callable[[Row], bool]) -> tuple[bool, float, float]:
-    n = sum(1 for r in rows if pred(r))
-    return n == 0, float(n), 0.0
+def _count(rows: Sequence[Row], pred: Callable[[Row], bool]) -> tuple[Any, ...]:
+    """(passed, rows matching, 0, judged, the first matching row's time)."""
+    hits = [r for r in rows if pred(r)]
+    return not hits, float(len(hits)), 0.0, True, _f(hits[0], "t_s") if hits else None
 
 
 def _kind(name: str, passes: str, check: Callable[..., Any], *fields: Field, **kw: Any) -> None:
@@ -132,7 +134,7 @@ def _warning_within(rows: Sequence[Row], p: Mapping[str, Any], ctx: JudgeContext
         intent = _intent(rows)
         t0 = None if intent is None else _f(intent, "t_s")
     if t0 is None:
-        return False, None, p["within_s"]
+        return False, None, p["within_s"]  # no turn signal: no time to point at
     return _delay(rows, t0, lambda r: int(_f(r, "warning")) != 0, p["within_s"])
 
 
@@ -192,18 +194,18 @@ def _safe_gap_margin(rows: Sequence[Row], p: Mapping[str, Any], ctx: JudgeContex
     ttc = p["ttc_s"]
     if p["thw_s"] is None and ttc is None:
         ttc = getattr(safety, f"ttc_{role}")
-    margins = []
+    margins: list[tuple[float, float]] = []  # (margin, t)
     for r in rows:
         gap, v_h, v_x = _f(r, f"gap_{role}_m"), _f(r, "v_host_mps"), _f(r, f"v_{role}_mps")
         if not math.isfinite(gap):
             continue
         follower, closing = (v_h, v_h - v_x) if role in LEADERS else (v_x, v_x - v_h)
         safe = max(thw * follower, (ttc or 0.0) * closing)
-        margins.append(gap - safe)
+        margins.append((gap - safe, _f(r, "t_s")))
     if not margins:
         return True, None, 0.0  # the role never existed: no gap to violate
-    worst = min(margins)
-    return worst >= 0.0, worst, 0.0
+    worst, at = min(margins)
+    return worst >= 0.0, worst, 0.0, True, None if worst >= 0.0 else at
 
 
 _kind("min_gap_ge_safe", "gap >= max(thw x v_follower, ttc x closing speed) whenever the role "
@@ -215,16 +217,25 @@ _kind("min_gap_ge_safe", "gap >= max(thw x v_follower, ttc x closing speed) when
       reading=Reading("worst margin over the safe gap", "m", ">=", "the role never existed"))
 
 
-def _gaps(rows: Sequence[Row], role: str) -> np.ndarray:
-    gaps = _col(rows, f"gap_{role}_m")
-    return gaps[np.isfinite(gaps)]
+def _gaps(rows: Sequence[Row], role: str) -> tuple[np.ndarray, np.ndarray]:
+    """(gaps, times) where the role exists."""
+    gaps, t = _col(rows, f"gap_{role}_m"), _col(rows, "t_s")
+    there = np.isfinite(gaps)
+    return gaps[there], t[there]
+
+
+def _at(ok: bool, t: np.ndarray, i: int) -> float | None:
+    """A failed check's time: the row ``i`` that decided it."""
+    return None if ok else float(t[i])
 
 
 def _min_gap(rows: Sequence[Row], p: Mapping[str, Any], ctx: JudgeContext) -> Any:
-    gaps = _gaps(rows, p["role"])
+    gaps, t = _gaps(rows, p["role"])
     if gaps.size == 0:
         return True, None, p["ge_m"]
-    return float(gaps.min()) >= p["ge_m"], float(gaps.min()), p["ge_m"]
+    i = int(gaps.argmin())
+    ok = float(gaps[i]) >= p["ge_m"]
+    return ok, float(gaps[i]), p["ge_m"], True, _at(ok, t, i)
 
 
 _kind("min_gap_m", "smallest gap to the role >= `ge_m` (passes when the role never exists)",
@@ -233,10 +244,12 @@ _kind("min_gap_m", "smallest gap to the role >= `ge_m` (passes when the role nev
 
 
 def _max_gap(rows: Sequence[Row], p: Mapping[str, Any], ctx: JudgeContext) -> Any:
-    gaps = _gaps(rows, p["role"])
+    gaps, t = _gaps(rows, p["role"])
     if gaps.size == 0:
         return False, None, p["le_m"]  # an upper bound claims the vehicle is there
-    return float(gaps.max()) <= p["le_m"], float(gaps.max()), p["le_m"]
+    i = int(gaps.argmax())
+    ok = float(gaps[i]) <= p["le_m"]
+    return ok, float(gaps[i]), p["le_m"], True, _at(ok, t, i)
 
 
 _kind("max_gap_m", "largest gap to the role, where it exists, <= `le_m`; fails when the role "
@@ -256,8 +269,10 @@ def _max_jerk_windowed(rows: Sequence[Row], p: Mapping[str, Any], ctx: JudgeCont
     k = max(1, round(p["window_s"] / dt))
     if len(t) <= k:
         k = len(t) - 1
-    jerk = float(np.max(np.abs((a[k:] - a[:-k]) / (t[k:] - t[:-k]))))
-    return jerk <= p["limit_mps3"] + 1e-9, jerk, p["limit_mps3"]  # command sits on the limit
+    jerks = np.abs((a[k:] - a[:-k]) / (t[k:] - t[:-k]))
+    i = int(jerks.argmax())
+    ok = float(jerks[i]) <= p["limit_mps3"] + 1e-9  # the command sits on the limit
+    return ok, float(jerks[i]), p["limit_mps3"], True, _at(ok, t, i + k)
 
 
 _kind("max_jerk_windowed", "max abs(a(t) - a(t - window)) / window <= limit (jerk averaged "
@@ -282,9 +297,12 @@ def _min_speed_reading(p: Mapping[str, Any], value: float | None) -> Reading:
 
 
 def _min_speed(rows: Sequence[Row], p: Mapping[str, Any], ctx: JudgeContext) -> Any:
-    v = kmh(float(_col(rows, "v_host_mps").min()))
+    speeds = _col(rows, "v_host_mps")
+    i = int(speeds.argmin())
+    v = kmh(float(speeds[i]))
     ok = (p["ge"] is None or v >= p["ge"]) and (p["le"] is None or v <= p["le"])
-    return ok, v, p["le"] if _min_speed_reading(p, v).sense == "<=" else p["ge"]
+    limit = p["le"] if _min_speed_reading(p, v).sense == "<=" else p["ge"]
+    return ok, v, limit, True, _at(ok, _col(rows, "t_s"), i)
 
 
 _kind("min_speed_kmh", "the minimum host speed lies within the bounds", _min_speed,
@@ -295,8 +313,11 @@ _kind("min_speed_kmh", "the minimum host speed lies within the bounds", _min_spe
 
 
 def _max_speed(rows: Sequence[Row], p: Mapping[str, Any], ctx: JudgeContext) -> Any:
-    v = kmh(float(_col(rows, "v_host_mps").max()))
-    return v <= p["le"] + 1e-9, v, p["le"]
+    speeds = _col(rows, "v_host_mps")
+    i = int(speeds.argmax())
+    v = kmh(float(speeds[i]))
+    ok = v <= p["le"] + 1e-9
+    return ok, v, p["le"], True, _at(ok, _col(rows, "t_s"), i)
 
 
 _kind("max_speed_kmh", "the maximum host speed <= `le` (value: km/h)", _max_speed,
@@ -305,8 +326,10 @@ _kind("max_speed_kmh", "the maximum host speed <= `le` (value: km/h)", _max_spee
 
 
 def _speed_within(rows: Sequence[Row], p: Mapping[str, Any], ctx: JudgeContext) -> Any:
-    err = float(np.max(np.abs(kmh(_col(rows, "v_host_mps")) - p["target_kmh"])))
-    return err <= p["tol_kmh"], err, p["tol_kmh"]
+    errors = np.abs(kmh(_col(rows, "v_host_mps")) - p["target_kmh"])
+    i = int(errors.argmax())
+    ok = float(errors[i]) <= p["tol_kmh"]
+    return ok, float(errors[i]), p["tol_kmh"], True, _at(ok, _col(rows, "t_s"), i)
 
 
 _kind("speed_within", "abs(v - target) <= tol over the window", _speed_within,
@@ -316,8 +339,10 @@ _kind("speed_within", "abs(v - target) <= tol over the window", _speed_within,
 
 
 def _max_decel(rows: Sequence[Row], p: Mapping[str, Any], ctx: JudgeContext) -> Any:
-    decel = -float(_col(rows, "a_host_mps2").min())
-    return decel <= p["limit_mps2"], decel, p["limit_mps2"]
+    a = _col(rows, "a_host_mps2")
+    i = int(a.argmin())
+    ok = -float(a[i]) <= p["limit_mps2"]
+    return ok, -float(a[i]), p["limit_mps2"], True, _at(ok, _col(rows, "t_s"), i)
 
 
 _kind("max_decel", "the host's deceleration (`a_host`) never exceeds it", _max_decel,
@@ -326,8 +351,10 @@ _kind("max_decel", "the host's deceleration (`a_host`) never exceeds it", _max_d
 
 
 def _max_accel(rows: Sequence[Row], p: Mapping[str, Any], ctx: JudgeContext) -> Any:
-    accel = float(_col(rows, "a_host_mps2").max())
-    return accel <= p["limit_mps2"], accel, p["limit_mps2"]
+    a = _col(rows, "a_host_mps2")
+    i = int(a.argmax())
+    ok = float(a[i]) <= p["limit_mps2"]
+    return ok, float(a[i]), p["limit_mps2"], True, _at(ok, _col(rows, "t_s"), i)
 
 
 _kind("max_accel", "the host's acceleration (`a_host`) never exceeds it", _max_accel,
@@ -340,11 +367,13 @@ def _lane_change_completed(rows: Sequence[Row], p: Mapping[str, Any], ctx: Judge
     lane0 = int(_f(rows[0], "lane_index"))
     done = _first(rows, lambda r: r["lc_phase"] == "done" and int(_f(r, "lane_index")) != lane0)
     intent = _intent(rows)
+    t0 = _f(intent, "t_s") if intent is not None else _f(rows[0], "t_s")
+    deadline = None if p["within_s"] is None else t0 + p["within_s"]
     if done is None:
-        return False, None, p["within_s"]
-    took = _f(done, "t_s") - (_f(intent, "t_s") if intent is not None else _f(rows[0], "t_s"))
+        return False, None, p["within_s"], True, deadline
+    took = _f(done, "t_s") - t0
     ok = p["within_s"] is None or took <= p["within_s"] + 1e-9
-    return ok, took, p["within_s"]
+    return ok, took, p["within_s"], True, None if ok else deadline
 
 
 _kind("lane_change_completed", "`lc_phase` reaches \"done\" in a new lane (within the time "
@@ -356,8 +385,10 @@ _kind("lane_change_completed", "`lc_phase` reaches \"done\" in a new lane (withi
 
 def _lane_unchanged(rows: Sequence[Row], _p: Mapping[str, Any], ctx: JudgeContext) -> Any:
     lanes = _col(rows, "lane_index")
-    dev = float(np.max(np.abs(lanes - lanes[0])))
-    return dev == 0.0, dev, 0.0
+    moved = np.abs(lanes - lanes[0])
+    dev = float(moved.max())
+    i = int(np.argmax(moved > 0))  # the first row in another lane
+    return dev == 0.0, dev, 0.0, True, _at(dev == 0.0, _col(rows, "t_s"), i)
 
 
 _kind("lane_unchanged", "the host's lane index never changes", _lane_unchanged,
@@ -453,10 +484,10 @@ def _num(x: Any) -> float | None:
 
 
 def _result(name: str, passed: bool, value: float | None, limit: float | None, judged: bool,
-            reading: Reading) -> CheckResult:
+            reading: Reading, at_s: float | None = None) -> CheckResult:
     why = reading.absent if value is None or not judged else ""
     return CheckResult(name, passed, value, limit, judged, reading.what, reading.unit,
-                       reading.sense, why)
+                       reading.sense, why, at_s)
 
 
 def judge(expectations: Sequence[Expectation], rows: Sequence[Row],
@@ -476,14 +507,17 @@ def judge(expectations: Sequence[Expectation], rows: Sequence[Row],
         if isinstance(out, Report):
             blocks.setdefault(e.kind, out.detail)
             results += [_result(f"{e.name}.{p.part}", bool(p.passed), _num(p.value),
-                                _num(p.limit), was_judged(p.passed, p.value), p.reading)
+                                _num(p.limit), was_judged(p.passed, p.value), p.reading,
+                                None if p.passed else _num(p.at_s))
                         for p in out.parts]
             continue
-        passed, value, limit, *judged = out  # a fourth item: judged, said by the check
+        # a fourth item: judged, said by the check; a fifth: when a failed check went wrong
+        passed, value, limit, *more = out
         value = _num(value)
-        results.append(_result(e.name, bool(passed), value, _num(limit),
-                               judged[0] if judged else was_judged(passed, value),
-                               kind.reading_for(e.params, value)))
+        judged = more[0] if more else was_judged(passed, value)
+        at = more[1] if len(more) > 1 and not passed else None
+        results.append(_result(e.name, bool(passed), value, _num(limit), judged,
+                               kind.reading_for(e.params, value), _num(at)))
     return results, blocks
 
 

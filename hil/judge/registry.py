@@ -102,7 +102,8 @@ class Reading:
 @dataclass(frozen=True)
 class Kind:
     """An expectation kind. ``check(rows, params, judge_context)`` returns ``(passed, value,
-    limit)`` or a :class:`Report`; ``resolve(params, context)`` adds derived parameters
+    limit)`` - optionally then ``judged`` and the time a failure was decided - or a
+    :class:`Report`; ``resolve(params, context)`` adds derived parameters
     (e.g. a fault's start) or raises :class:`ParamProblem` for cross-field rules."""
 
     name: str
@@ -177,6 +178,7 @@ class Part:
     value: float | None
     limit: float | None
     reading: Reading = Reading("value")
+    at_s: float | None = None  # the row that decided a failure (simulated time)
 
 
 def was_judged(passed: bool, value: float | None) -> bool:

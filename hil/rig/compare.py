@@ -10,6 +10,7 @@ bus; on a shared real bus they must not overlap) into ``DIR/lcacc`` and ``DIR/ac
 from __future__ import annotations
 
 import json
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -91,6 +92,9 @@ def compare_runs(scenario: Scenario, run_dirs: dict[str, Path], out_dir: Path,
         "rear_traffic": rear_traffic,  # None: not recorded (re-rendered from stored runs)
         "claims": claims,
         "runs": summaries,
+        # each run's report.html, relative to the comparison's folder (a run without: none)
+        "reports": {name: os.path.relpath(run_dirs[name] / "report.html", out_dir)
+                    for name in CONTROLLERS if (run_dirs[name] / "report.html").exists()},
         "analysis": {name: _window_facts(a) for name, a in analyses.items()},
     }
     if complete:

@@ -43,6 +43,7 @@ from hil.rig.launcher import (
     preflight,
     publish,
     run_label,
+    write_report,
 )
 from hil.rig.plant_node import PlantNode
 from hil.rig.run_params import run_params
@@ -198,6 +199,7 @@ def run_inproc(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
     summary = build_summary(cfg, cfg.bus, work, time.monotonic() - started, frames, error)
     summary["inproc"] = True
     summary["interrupted"] = stop.signal_name if stop.is_set() else None
+    write_report(cfg, work, summary)
     write_json_atomic(work / "summary.json", clean_json(summary))
     publish(work, cfg.out_dir)
     code = 0 if summary["passed"] else 1
@@ -212,5 +214,5 @@ def run_summary(scenario_ref: str, out_dir: str, controller: str = "lcacc") -> d
     process. A module-level function, so a process pool runs many scenarios without a Python
     start and the imports for each (the battery: ~1.4 s of 4 per run)."""
     cfg = RunConfig(load_scenario(scenario_ref), scenario_ref, controller=controller,
-                    out_dir=Path(out_dir), progress=False)
+                    out_dir=Path(out_dir), progress=False, report=False)
     return run_inproc(cfg).summary

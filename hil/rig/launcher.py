@@ -62,7 +62,7 @@ from lcacc_ecu.stats import percentiles
 #: Every file a run writes into its results folder; summary.json is moved into place last.
 RESULT_FILES = ("trace.csv", "ecu_stats.json", "plant.json", "bus.blf", "ecu.log",
                 "plant.log", "bus.url", "uds.key", "dtc.json", "calibration.json",
-                "summary.json")
+                "report.html", "summary.json")
 #: The run's SecurityAccess secret for the ECU (hex, 0600): what `lcacc diag
 #: --uds-secret-file` reads to unlock this run's ECU (lcacc_ecu/diag/security.py).
 UDS_KEY_FILE = "uds.key"
@@ -97,6 +97,7 @@ class RunConfig:
     profile: str = "product"  # --profile: the ECU's calibration (lcacc_ecu/profiles/)
     hold: bool = False  # --hold: the rig stays up after the scenario until stopped
     ecu: str = "ours"  # "external": no ECU started, the device on the bus is judged
+    report: bool = True  # write report.html (sweeps and the battery: no)
 
 
 @dataclass
@@ -369,7 +370,7 @@ def run(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
             rt.revert(bus_rt)  # judging the run is no real-time work
     interrupted = stop.signal_name if stop.is_set() and held is None else None
     if held is not None:  # a signal is how a hold ends; a node that died meanwhile is not
-        return _finish_hold(held, work, out, stop, codes)
+        return _finish_hold(cfg, held, work, out, stop, codes)
     if interrupted:
         error = None
     elif error is None and ecu_code not in (0, -15):
@@ -390,6 +391,7 @@ def run(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
     code = 0 if summary["passed"] else 1
     if interrupted:
         code = 128 + (stop.signum or signal.SIGINT)
+    write_report(cfg, work, summary)
     try:
         write_json_atomic(work / "summary.json", clean_json(summary))
     except OSError as exc:
@@ -404,6 +406,24 @@ def run(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
         summary["error"] = error
         code = code if interrupted else 1
     return RunResult(summary, code, error)
+
+
+def write_report(cfg: RunConfig, work: Path, summary: dict[str, Any]) -> None:
+    """report.html beside the results (``cfg.report``); a failure to draw is noted in the
+    summary (``report_error``), never the run's failure."""
+    summary["report"] = None
+    if not cfg.report:
+        return
+    from hil.analysis import run_report
+
+    trace = work / "trace.csv"
+    try:
+        rows = read_trace(trace) if trace.exists() else []
+        run_report.write_report(work, summary, rows, run_params(cfg.params_file, cfg.profile),
+                                cfg.scenario.description)
+        summary["report"] = run_report.REPORT_FILE
+    except Exception as exc:  # matplotlib, a full disk: the verdict stands without a picture
+        summary["report_error"] = f"{type(exc).__name__}: {exc}"
 
 
 def rt_argv(request: RtRequest, below: int = 0) -> list[str]:
@@ -523,8 +543,8 @@ def _hold(cfg: RunConfig, bus_opts: BusOptions, work: Path, started: float,
     return summary
 
 
-def _finish_hold(summary: dict[str, Any], work: Path, out: Path, stop: StopFlag,
-                 codes: dict[str, int]) -> RunResult:
+def _finish_hold(cfg: RunConfig, summary: dict[str, Any], work: Path, out: Path,
+                 stop: StopFlag, codes: dict[str, int]) -> RunResult:
     """summary.json of a held run: the scenario's verdict; exit 1 also when a node died or
     failed to stop during the hold (the device under test failing its tester)."""
     hold = summary["hold"]
@@ -534,6 +554,7 @@ def _finish_hold(summary: dict[str, Any], work: Path, out: Path, stop: StopFlag,
     summary["interrupted"] = None
     error = hold["error"]
     code = 0 if summary["passed"] and error is None else 1
+    write_report(cfg, work, summary)
     write_json_atomic(work / "summary.json", clean_json(summary))
     publish(work, out)
     return RunResult(summary, code, error)

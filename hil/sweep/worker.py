@@ -71,7 +71,8 @@ def run_variant(task: dict[str, Any]) -> dict[str, Any]:
             path = Path(tmp) / f"{task['variant']}.toml"
             path.write_text(task["toml"], encoding="utf-8")
             cfg = RunConfig(load_scenario(path), str(path), task["controller"],
-                            out_dir=Path(tmp) / "out", progress=False, profile=profile)
+                            out_dir=Path(tmp) / "out", progress=False, profile=profile,
+                            report=False)
             run_started = time.perf_counter()
             result = run_inproc(cfg)
             run_s = time.perf_counter() - run_started  # the whole run: set-up to results

@@ -34,6 +34,9 @@ def test_s1_changes_lane_under_lcacc_and_hands_over_to_acc(run_scenario):
     assert lc["warning"] is False
     assert s["frames"]["rejected"] == 0 and s["frames"]["received"] > 0
     assert (out / "bus.blf").stat().st_size > 0
+    # the run's page: its verdict and plots, named in the summary and the output
+    assert s["report"] == "report.html" and "<svg" in (out / "report.html").read_text()
+    assert f"report: {out / 'report.html'}" in proc.stdout
     rows = list(csv.DictReader((out / "trace.csv").open()))
     assert len(rows) == 700
     # never throttle and brake at once, as the plant received them

@@ -82,7 +82,23 @@ def test_every_kind_and_every_part_of_a_real_run_reads_in_words(tmp_path):
 def test_min_speed_reads_against_the_bound_it_broke():
     kind = KINDS["min_speed_kmh"]
     both = {"ge": 60.0, "le": 80.0}
-    passed, value, limit = kind.check([{"v_host_mps": 25.0}], both, None)  # 90 km/h
+    passed, value, limit, _, at = kind.check([{"t_s": 3.0, "v_host_mps": 25.0}], both, None)
     assert not passed and limit == 80.0 and kind.reading_for(both, value).sense == "<="
-    passed, value, limit = kind.check([{"v_host_mps": 15.0}], both, None)  # 54 km/h
+    assert at == 3.0  # 90 km/h at 3 s
+    passed, value, limit, *_ = kind.check([{"t_s": 0.0, "v_host_mps": 15.0}], both, None)
     assert not passed and limit == 60.0 and kind.reading_for(both, value).sense == ">="
+
+
+def test_a_failed_check_says_when_it_failed():
+    rows = [{"t_s": 0.05 * i, "gap_lo_m": g, "v_host_mps": 20.0, "a_host_mps2": a}
+            for i, (g, a) in enumerate([(30.0, 0.0), (12.0, -4.2), (18.0, -1.0)])]
+    kind = KINDS["min_gap_m"]
+    passed, value, _, _, at = kind.check(rows, {"role": "lo", "ge_m": 15.0}, None)
+    assert (passed, value, at) == (False, 12.0, 0.05)
+    passed, *_, at = KINDS["max_decel"].check(rows, {"limit_mps2": 3.0}, None)
+    assert not passed and at == 0.05
+    passed, *_, at = KINDS["max_decel"].check(rows, {"limit_mps2": 5.0}, None)
+    assert passed and at is None  # a pass points at nothing
+    line = check_line(_check(name="min_gap_m_lo", passed=False, value=12.0, limit=15.0,
+                             what="smallest gap", unit="m", at_s=0.05))
+    assert line == "FAIL min_gap_m_lo: smallest gap 12 m (>= 15 m), at 0.05 s"
