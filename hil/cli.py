@@ -140,6 +140,8 @@ def _split_outside_parentheses(text: str, sep: str) -> list[str]:
 @profile_option("product")
 @solver_option
 @click.option("--quiet", "-q", is_flag=True, help="No progress line, only the verdict.")
+@click.option("--panel", is_flag=True, help="Serve the live panel (lcacc panel) on the run's "
+              "bus; its URL is printed on stderr. Best with --clock realtime.")
 @click.option("--no-report", is_flag=True, help="Skip report.html (the verdict and the "
               "plots of the run; drawing it takes ~1 s).")
 @click.option("--lockstep-timeout", type=FiniteFloatRange(min=0.1, max=3600.0), default=10.0,
@@ -161,7 +163,8 @@ def _split_outside_parentheses(text: str, sep: str) -> list[str]:
 def run_command(scenario: str, bus_opts: BusOptions, controller: str, ecu_kind: str,
                 clock: str | None,
                 out_dir: Path | None, params_file: str | None, profile: str, solver: str | None,
-                quiet: bool, no_report: bool, lockstep_timeout: float, state_dir: Path | None,
+                quiet: bool, panel: bool, no_report: bool, lockstep_timeout: float,
+                state_dir: Path | None,
                 rt_request, inproc: bool, logs: tuple[Path, ...], hold: bool) -> None:
     """Run SCENARIO (a built-in name or a TOML file) with the ECU and plant as processes.
 
@@ -182,13 +185,16 @@ def run_command(scenario: str, bus_opts: BusOptions, controller: str, ecu_kind: 
     if hold and inproc:
         raise click.UsageError("--hold keeps the ECU and plant processes up for a tester; "
                                "--inproc has none: drop one of them")
+    if panel and inproc:
+        raise click.UsageError("--panel watches the run's bus; --inproc has no bus a browser's "
+                               "server can join: drop one of them")
     sc = _load(scenario)
     _params(params_file, profile)
     out = out_dir or Path("out") / f"{sc.name}-{controller if ecu_kind == 'ours' else ecu_kind}"
     cfg = RunConfig(sc, scenario, controller, clock, bus_opts, out, params_file, solver,
                     progress=not quiet, lockstep_timeout_s=lockstep_timeout, rt=rt_request,
                     state_dir=state_dir, logs=logs, profile=profile, hold=hold, ecu=ecu_kind,
-                    report=not no_report)
+                    report=not no_report, panel=panel)
     if inproc:
         from hil.rig.inproc import run_inproc
 
@@ -457,6 +463,40 @@ def monitor_command(bus_opts: BusOptions, duration: float | None, interval: floa
         monitor(bus, stop_on_signals(), duration, interval, click.echo,
                 clear=sys.stdout.isatty())
     finally:
+        bus.shutdown()
+
+
+@main.command("panel")
+@bus_options
+@click.option("--port", type=click.IntRange(0, 65535), default=0, show_default=True,
+              help="Port on 127.0.0.1 (0: any free one).")
+@click.option("--url-dir", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Also write the page's URL (it carries the secret) to DIR/panel.url, 0600.")
+@params_option("TOML file of ECU parameters: the THW/TTC of the drawn eq. 11 distances.")
+@profile_option("product")
+def panel_command(bus_opts: BusOptions, port: int, url_dir: Path | None,
+                  params_file: str | None, profile: str) -> None:
+    """A live panel in the browser for any bus: the car, the ECU, the bus table, the DTCs,
+    and the driver's controls and fault injection. Runs until Ctrl-C.
+
+    Prints the page's URL (127.0.0.1, a secret path: open it in a browser on this machine)."""
+    from hil.rig.panel.server import Panel
+
+    params = _params(params_file, profile)
+    bus = _open(bus_opts)
+    panel = Panel(bus, "lcacc panel", params, open_uds_bus=lambda: _open(bus_opts), port=port)
+    try:
+        try:
+            panel.start()
+        except OSError as exc:
+            raise ConfigError(f"--port {port}: {exc.strerror or exc}") from exc
+        if url_dir is not None:
+            panel.write_url(url_dir)
+        click.echo(panel.url)
+        click.echo("panel: serving until Ctrl-C", err=True)
+        stop_on_signals().wait()
+    finally:
+        panel.close()
         bus.shutdown()
 
 

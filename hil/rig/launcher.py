@@ -98,6 +98,7 @@ class RunConfig:
     hold: bool = False  # --hold: the rig stays up after the scenario until stopped
     ecu: str = "ours"  # "external": no ECU started, the device on the bus is judged
     report: bool = True  # write report.html (sweeps and the battery: no)
+    panel: bool = False  # --panel: the live panel on the run's bus (hil.rig.panel)
 
 
 @dataclass
@@ -287,6 +288,7 @@ def run(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
     error: str | None = None
     held: dict[str, Any] | None = None  # --hold: the verdict at the scenario's end
     identity: dict[str, Any] | None = None  # --ecu external: what the device said about itself
+    panel = None
     ecu_code: int | None = 0
     bus_rt: rt.RtState | None = None
     try:
@@ -306,6 +308,8 @@ def run(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
             print(f"bus: {join} (lcacc monitor {join}; lcacc inject {join} ...{where})",
                   file=sys.stderr)
         notifier = can.Notifier(log_bus, [blf, progress], timeout=0.05)  # quick stop()
+        if cfg.panel:
+            panel = start_panel(cfg, embedded.url if embedded else None, bus_opts)
         # the secret URL goes to the nodes in their environment (private to the user), not in
         # their argv (which every local user can read in /proc/PID/cmdline)
         # a remote bus's URL carries its secret, whoever started the bus
@@ -353,6 +357,9 @@ def run(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
         if cfg.ecu == "external" and not stop.is_set():
             identity = identify(bus_opts)
     finally:
+        if panel is not None:
+            panel.close()
+            panel.bus.shutdown()  # its own connection (start_panel)
         codes = stop_nodes([n for n in (ecu, plant) if n is not None and n.started],
                            STOP_TIMEOUT_S if stop.is_set() else FINISH_TIMEOUT_S)
         ecu_code = codes.get("ecu", 0)
@@ -490,6 +497,19 @@ def _supervise(cfg: RunConfig, ecu: Node | None, plant: Node, progress: _SyncPro
     other = "plant" if dead is ecu else "ecu"
     return (f"{dead.name} died ({describe_exit(dead.returncode)}); stopped the {other}.\n"
             f"last lines of {dead.name}.log:\n{dead.tail()}")
+
+
+def start_panel(cfg: RunConfig, embedded_url: str | None, bus_opts: BusOptions) -> Any:
+    """--panel: the live panel on its own connections to the run's bus; its URL (a secret)
+    on stderr, where the user's terminal shows it."""
+    from hil.rig.panel.server import Panel
+
+    opts = BusOptions("remote", embedded_url, None) if embedded_url else bus_opts
+    panel = Panel(open_bus(opts), f"{cfg.scenario.name} [{run_label(cfg)}]",
+                  run_params(cfg.params_file, cfg.profile),
+                  open_uds_bus=lambda: open_bus(opts)).start()
+    print(f"panel: {panel.url}", file=sys.stderr, flush=True)
+    return panel
 
 
 def run_label(cfg: RunConfig) -> str:
