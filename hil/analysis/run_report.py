@@ -20,12 +20,9 @@ from pathlib import Path
 from typing import Any
 
 import matplotlib
-
-matplotlib.use("Agg")
-
-import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.axes import Axes
+from matplotlib.figure import Figure
 
 from hil.judge.drive import speed_limit
 from hil.judge.verdict import figure, limit_text, outcome
@@ -173,8 +170,8 @@ def run_figure(rows: Sequence[Mapping[str, Any]], params: Params,
     """The run as one SVG (text), failures ``(number, t)`` marked on every axis."""
     t = _col(rows, "t_s")
     keep = _thin(len(t))
-    fig, axes = plt.subplots(5, 1, figsize=(11, 12), sharex=True,
-                             gridspec_kw={"height_ratios": [1, 1.1, 0.8, 1, 0.7]})
+    fig = Figure(figsize=(11, 12))  # no pyplot: no global figure state, no GUI backend
+    axes = fig.subplots(5, 1, sharex=True, gridspec_kw={"height_ratios": [1, 1.1, 0.8, 1, 0.7]})
     _plot_speeds(axes[0], t, rows, keep)
     _plot_gaps(axes[1], t, rows, keep, ROLES[:2], params, target=True)
     _plot_gaps(axes[2], t, rows, keep, ROLES[2:], params, target=False)
@@ -191,10 +188,10 @@ def run_figure(rows: Sequence[Mapping[str, Any]], params: Params,
                          xytext=(2, 2), textcoords="offset points", color="#b42318",
                          fontsize=8, fontweight="bold")
     axes[-1].set_xlim(float(t[0]), float(t[-1]) if len(t) > 1 else float(t[0]) + 1.0)
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.1, right=0.98, top=0.98, bottom=0.05, hspace=0.12)
     buf = io.StringIO()
-    fig.savefig(buf, format="svg")
-    plt.close(fig)
+    with matplotlib.rc_context({"svg.fonttype": "none"}):  # text as text: small and fast
+        fig.savefig(buf, format="svg")
     text = buf.getvalue()
     return text[text.index("<svg"):]  # drop the XML prolog and doctype: inline in HTML
 
