@@ -162,9 +162,9 @@ def test_lock_step_with_a_device_that_does_not_answer_hil_sync_says_to_run_real_
 @pytest.mark.serial  # real time
 def test_real_time_a_device_with_bad_crcs_then_silence_fails_each_at_its_time(
         cli, bus, tmp_path):
-    device = foreign(bus, "--bad-crc-at", "2", "--silent-at", "6")
+    device = foreign(bus, "--bad-crc-at", "2", "--silent-at", "5")
     try:
-        proc, s, checks = run_external(cli, bus, follow(tmp_path, 9.0), tmp_path / "out")
+        proc, s, checks = run_external(cli, bus, follow(tmp_path, 7.0), tmp_path / "out")
     finally:
         stop_nodes(device)
     assert proc.returncode == 1 and s["clock"] == "realtime"
@@ -175,9 +175,9 @@ def test_real_time_a_device_with_bad_crcs_then_silence_fails_each_at_its_time(
     # the bad second left no valid command (one trip), then the silence (another)
     trips = s["watchdog"]["trips_s"]
     assert not timeout["passed"] and timeout["value"] == 2 and len(trips) == 2, timeout
-    assert 2.2 <= trips[0] <= 2.8 and 6.2 <= trips[1] <= 6.8, trips
+    assert 2.2 <= trips[0] <= 2.8 and 5.2 <= trips[1] <= 5.8, trips
     assert timeout["at_s"] == trips[0]
-    # its cadence was right all along: the rate is judged apart from the gaps
+    # its cadence was right while it sent: the rate is judged apart from the gaps
     cycle = checks["device.cycle_time"]
     assert cycle["judged"] and cycle["passed"], cycle
     assert checks["device.engaged"]["passed"]

@@ -1,27 +1,18 @@
-"""The panel and an external ECU on a real SocketCAN vcan0 (the path an adapter takes).
-
-- `lcacc run s1 --panel` on vcan0: a websocket client (the page's protocol) gets every sample
-  of the run, numbered without a gap.
-- `lcacc ecu` started on its own on vcan0 and judged with `lcacc run --ecu external`: the same
-  trace as our own lock-step run on the embedded bus (the golden s1).
-"""
+"""The live panel on a real SocketCAN vcan0 (the path an adapter takes): `lcacc run s1 --panel`
+on vcan0, and a websocket client speaking the page's protocol gets every sample of the run,
+numbered without a gap. (`--ecu external` is bus-agnostic: tests/integration/test_external_ecu.py
+judges a separate ECU process on a bus of its own.)"""
 
 from __future__ import annotations
 
 import asyncio
 import csv
-import gzip
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 import tornado.httpclient
 import tornado.websocket
-
-from hil.trace import first_difference
-
-GOLDEN = Path(__file__).resolve().parents[1] / "data" / "golden"
 
 
 async def _collect(url: str) -> list[dict]:
@@ -60,24 +51,3 @@ def test_the_panel_on_vcan0_gets_every_sample_of_a_run(tmp_path, vcan0):
     assert len(samples) >= len(rows) - 2  # one per plant step
     last = len(samples) - 1
     assert abs(samples[last]["t_s"] - float(rows[last]["t_s"])) < 2e-3  # on simulated time
-
-
-def test_our_ecu_on_vcan0_judged_as_an_external_device(tmp_path, vcan0):
-    ecu = subprocess.Popen([sys.executable, "-m", "lcacc_ecu", "ecu", "-i", "socketcan", "-c",
-                            vcan0, "--clock", "lockstep", "--state-dir", str(tmp_path)],
-                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        proc = subprocess.run([sys.executable, "-m", "hil", "run", "s1", "--ecu", "external",
-                               "--clock", "lockstep", "-i", "socketcan", "-c", vcan0,
-                               "--quiet", "--no-report", "--out", str(tmp_path / "out")],
-                              capture_output=True, text=True, timeout=300, check=False)
-    finally:
-        ecu.terminate()
-        ecu.wait(10)
-    assert proc.returncode == 0, proc.stdout + proc.stderr
-    want = gzip.decompress((GOLDEN / "s1.trace.csv.gz").read_bytes()).decode()
-    got = (tmp_path / "out" / "trace.csv").read_text()
-    assert first_difference(got, want) is None
-    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
-    assert summary["device"]["identification"]["answered"]
-    assert all(c["passed"] for c in summary["checks"] if c["name"].startswith("device."))
