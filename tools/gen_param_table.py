@@ -35,11 +35,36 @@ def _cell(text: str) -> str:
     return text.replace("|", "\\|")  # a literal | would end the Markdown cell
 
 
+def _rules(params: Params, dotted: str) -> dict[str, Any]:
+    obj: Any = params
+    *path, last = dotted.split(".")
+    for part in path:
+        obj = getattr(obj, part)
+    return next(f for f in fields(obj) if f.name == last).metadata["rules"]
+
+
+def _range(rules: dict[str, Any]) -> str:
+    """``(0, 0.1]``-style accepted range of a parameter (a file's value outside it is an
+    error naming the field), or its choices."""
+    if rules.get("choices") is not None:
+        return " / ".join(str(c) for c in rules["choices"])
+    lo = ("(", rules["gt"]) if rules.get("gt") is not None else ("[", rules.get("ge"))
+    hi = (")", rules["lt"]) if rules.get("lt") is not None else ("]", rules.get("le"))
+    if lo[1] is None and hi[1] is None:
+        return "-"
+    left, low = ("(", "-inf") if lo[1] is None else (lo[0], _fmt(lo[1]))
+    right, high = (")", "inf") if hi[1] is None else (hi[0], _fmt(hi[1]))
+    return f"{left}{low}, {high}{right}"
+
+
 def param_table(params: Params | None = None) -> str:
-    """Every parameter: dotted name, default, source, reason."""
-    lines = ["| parameter | value | source | reason |", "| --- | --- | --- | --- |"]
+    """Every parameter: dotted name, default, accepted range, source, reason."""
+    params = params or Params()
+    lines = ["| parameter | value | range | source | reason |",
+             "| --- | --- | --- | --- | --- |"]
     for name, value, source, reason in describe(params):
-        lines.append(f"| `{name}` | {_fmt(value)} | {source} | {_cell(reason)} |")
+        lines.append(f"| `{name}` | {_fmt(value)} | {_cell(_range(_rules(params, name)))} | "
+                     f"{source} | {_cell(reason)} |")
     return "\n".join(lines)
 
 

@@ -41,7 +41,13 @@ def p(
     le: float | None = None,
     choices: tuple[Any, ...] | None = None,
 ) -> Any:
-    """Declare a parameter: default, provenance and simple bound rules."""
+    """Declare a parameter: default, provenance and simple bound rules.
+
+    Every numeric parameter has an upper bound as well as a lower one (a test pins it): the
+    DBC's range where the value goes on the bus, a physical limit of a passenger car (10 m/s^2
+    of braking, 90 deg of throttle, 20 MPa of brake pressure), or about ten times the largest
+    value any calibration here has used. Beyond it a value is a typo or an attack, not a
+    calibration: ``envelope.takeover_on = 1e9`` meant no takeover and a collision."""
     if source not in ("paper", "chosen"):
         raise ValueError(f"source must be 'paper' or 'chosen', not {source!r}")
     rules = {"gt": gt, "ge": ge, "lt": lt, "le": le, "choices": choices}
@@ -108,7 +114,7 @@ class Timing(_Section):
                            "horizon; at 1.5 s noisy_sensors' a_des std was 0.051 (limit 0.05), "
                            "at 0.01 s stop_and_go stopped 1.7 m short of the leader (AEB): "
                            "the braking leader must be foreseen; 0 is eq. 7 (the paper)",
-                           ge=0.0)
+                           ge=0.0, le=10.0)
 
 
 @dataclass(frozen=True)
@@ -116,19 +122,21 @@ class Powertrain(_Section):
     """a_x = K_g / (T_g s + 1) * a_x_des (eq. 3)."""
 
     _prefix = "powertrain"
-    K_g: float = p(1.0, "chosen", "unity gain: the inverse model aims to realise a_x_des", gt=0.0)
+    K_g: float = p(1.0, "chosen", "unity gain: the inverse model aims to realise a_x_des", gt=0.0,
+                   le=2.0)
     T_g: float = p(
-        0.45, "chosen", "typical lag of a throttle/brake-by-wire passenger car (0.3-0.6 s)", gt=0.0
+        0.45, "chosen", "typical lag of a throttle/brake-by-wire passenger car (0.3-0.6 s)", gt=0.0,
+        le=3.0
     )
     accel_ki: float = p(
         0.5, "chosen", "integral gain (1/s) of the inner acceleration loop on (lag-model minus "
         "measured acceleration): removes a persistent calibration error (idle creep, grade, "
-        "mass) in ~2 s, far slower than the 3 Hz shift/bus noise", ge=0.0
+        "mass) in ~2 s, far slower than the 3 Hz shift/bus noise", ge=0.0, le=10.0
     )
     accel_corr_max: float = p(
         1.5, "chosen", "the loop's correction of a_x_des is clamped here; it does not integrate "
         "while the throttle (brake) is at its stop and the car falls short (anti-windup: full "
-        "throttle at 108 km/h wound it up and overshot the set speed by 2.3 km/h)", ge=0.0
+        "throttle at 108 km/h wound it up and overshot the set speed by 2.3 km/h)", ge=0.0, le=5.0
     )
 
 
@@ -144,11 +152,11 @@ class Following(_Section):
     tau: float = p(1.5, "chosen", "default time gap; the driver's time-gap setting overrides it",
                    gt=0.0, le=5.0)
     tau_min_s: float = p(0.8, "chosen", "shortest supported time gap: ISO 15622's minimum "
-                         "steady-state time gap (0.8 s)", gt=0.0)
+                         "steady-state time gap (0.8 s)", gt=0.0, le=5.0)
     tau_max_s: float = p(2.2, "chosen", "longest supported time gap: ISO 15622 asks for one "
-                         "setting in 1.5-2.2 s; longer selections are clamped here", gt=0.0)
+                         "setting in 1.5-2.2 s; longer selections are clamped here", gt=0.0, le=5.0)
     tau_step_s: float = p(0.1, "chosen", "the driver's selection is rounded to this (the "
-                          "resolution ECU_STATUS_TIME_GAP reports)", gt=0.0)
+                          "resolution ECU_STATUS_TIME_GAP reports)", gt=0.0, le=1.0)
     d_safe: float = p(5.0, "chosen", "standstill distance, typical of production ACC; at speed "
                       "the time gap alone sets the distance (paper: tau v + d_safe, which held "
                       "0.18 s more than selected at 100 km/h, 0.36 s at 50 km/h); at most 20 m "
@@ -166,15 +174,17 @@ class Tracking(_Section):
     _prefix = "tracking"
     w_dd: float = p(0.543, "chosen", "with w_a = 1 over the 3.5 s horizon: first-input gain "
                     "0.205 m/s^2 per m of distance error, the 10-step MPC's with w_dd = 6 (fitted "
-                    "by tools/fit_horizon_gains.py; the paper profile keeps 6 and 4)", ge=0.0)
+                    "by tools/fit_horizon_gains.py; the paper profile keeps 6 and 4)", ge=0.0,
+                    le=1000.0)
     w_dv: float = p(1.718, "chosen", "with w_a = 1: first-input gain 0.83 m/s^2 per m/s of "
-                    "speed error (ACC and CC), the 10-step MPC's with w_dv = 4", ge=0.0)
-    w_a: float = p(1.0, "chosen", "comfort weight on a_x_des^2, the scale of w_dd/w_dv", ge=0.0)
+                    "speed error (ACC and CC), the 10-step MPC's with w_dv = 4", ge=0.0, le=1000.0)
+    w_a: float = p(1.0, "chosen", "comfort weight on a_x_des^2, the scale of w_dd/w_dv", ge=0.0,
+                   le=1000.0)
     max_close_error_m: float = p(3.0, "chosen", "the tracking term sees at most this much "
                                  "shortfall of the followed leader's gap now (d_des capped at "
                                  "gap + this), growing along the horizon at close_rate_mps: a "
                                  "reference gap that reopens at a stated pace instead of braking "
-                                 "for the whole shortfall at once", gt=0.0)
+                                 "for the whole shortfall at once", gt=0.0, le=1000.0)
     closing_decel_mps2: float = p(1.0, "chosen", "a followed leader beyond d_des is closed on "
                                   "at no more than the speed that still matches its speed at "
                                   "d_des at this deceleration: the excess e the tracking term "
@@ -182,23 +192,24 @@ class Tracking(_Section):
                                   "speed per m of excess (~0.25 /s). Eq. 9 alone is linear: "
                                   "closing at 0.25 /s x e asked 18 m/s at 75 m (then braked "
                                   "3.3 m/s^2 at 20 m) and, towards a standing car, crawled the "
-                                  "last 15 m; 0: eq. 9 as written (the paper profile)", ge=0.0)
+                                  "last 15 m; 0: eq. 9 as written (the paper profile)", ge=0.0,
+                                  le=10.0)
     standing_mps: float = p(5.0, "chosen", "towards a leader slower than this (fading in "
                             "linearly to whole at a standstill) eq. 9's speed reference is the "
                             "closing speed of the nominal approach at closing_decel_mps2, not "
                             "the leader's speed: v - 0 asked to lose the whole speed at once "
                             "(3.9 m/s^2 for a car standing 40 m ahead at 10 m/s where 1.45 "
-                            "stops at d_safe)", gt=0.0)
+                            "stops at d_safe)", gt=0.0, le=30.0)
     close_rate_mps: float = p(2.5, "chosen", "the pace of that reference: the shortfall seen "
                               "at t_i is max_close_error_m + this x t_i (a flat cap over a "
                               "3.5 s horizon braked cut_in_60 at 3.4 m/s^2 to close it within "
-                              "the horizon); 0 keeps the cap flat", ge=0.0)
+                              "the horizon); 0 keeps the cap flat", ge=0.0, le=20.0)
     dd_min: float = p(-10.0, "chosen", "driver accepts 10 m closer than d_des", lt=0.0)
-    dd_max: float = p(15.0, "chosen", "driver accepts 15 m farther than d_des", gt=0.0)
+    dd_max: float = p(15.0, "chosen", "driver accepts 15 m farther than d_des", gt=0.0, le=100.0)
     dv_min: float = p(-3.0, "chosen", "driver accepts the leader 3 m/s faster", lt=0.0)
-    dv_max: float = p(3.0, "chosen", "driver accepts closing at 3 m/s", gt=0.0)
-    S_DE: float = p(1.0, "chosen", "nominal distance-error sensitivity", gt=0.0)
-    S_VE: float = p(1.0, "chosen", "nominal speed-error sensitivity", gt=0.0)
+    dv_max: float = p(3.0, "chosen", "driver accepts closing at 3 m/s", gt=0.0, le=30.0)
+    S_DE: float = p(1.0, "chosen", "nominal distance-error sensitivity", gt=0.0, le=100.0)
+    S_VE: float = p(1.0, "chosen", "nominal speed-error sensitivity", gt=0.0, le=100.0)
 
 
 @dataclass(frozen=True)
@@ -220,17 +231,19 @@ class Tracks(_Section):
                           "(lead_emergency_brake's minimum gap 4.36 -> 4.23 m)",
                           gt=0.0, le=1.0)
     gap_gate_m: float = p(5.0, "chosen", "a gap this far from the prediction is another object "
-                          "(10 sigma of 0.5 m radar noise): the estimate restarts", gt=0.0)
+                          "(10 sigma of 0.5 m radar noise): the estimate restarts", gt=0.0,
+                          le=100.0)
     speed_gate_mps: float = p(2.0, "chosen", "the same for the object's speed (10 sigma of "
-                              "0.2 m/s)", gt=0.0)
+                              "0.2 m/s)", gt=0.0, le=30.0)
     accel_jump_mps2: float = p(1.0, "chosen", "an acceleration measurement this far from the "
                                "estimate is a manoeuvre, not noise (> 3 sigma of 0.3 m/s^2 V2V "
-                               "noise) ...", gt=0.0)
+                               "noise) ...", gt=0.0, le=20.0)
     accel_jump_gain: float = p(0.6, "chosen", "... and is taken with this gain: s2's Lo brake "
                                "at 1.5 m/s^2 is followed within two cycles", gt=0.0, le=1.0)
     coast_s: float = p(2.0, "chosen", "a lost Lo track is predicted on braking as it was (modes "
                        "rule 5) for this long: a dropout; a 5 m/s^2 leader whose track dropped "
-                       "0.3 s into its braking was hit at 1.0 s time gap without it", ge=0.0)
+                       "0.3 s into its braking was hit at 1.0 s time gap without it", ge=0.0,
+                       le=10.0)
     unseen_decel_mps2: float = p(3.5, "chosen", "... then, until Lo is seen again, it is assumed "
                                  "to brake at least this hard to a stop, under a takeover "
                                  "request: ISO 15622's ACC deceleration limit at speed, the "
@@ -249,11 +262,11 @@ class Fusion(_Section):
     _prefix = "fusion"
     v2v_max_age_s: float = p(0.6, "chosen", "V2V values older than this are stale: the bus "
                              "timeout (2.5 x 100 ms) plus the largest age V2V_xx_AGE carries "
-                             "(0.35 s)", gt=0.0)
+                             "(0.35 s)", gt=0.0, le=5.0)
     v2v_only_margin_m: float = p(3.0, "chosen", "a vehicle seen by V2V alone (outside the radar's "
                                  "view) is placed this much closer: 3 sigma of a 1 m relative GNSS "
                                  "error, so its safety constraints hold with a wider margin",
-                                 ge=0.0)
+                                 ge=0.0, le=50.0)
     blind_zone_m: float = p(10.0, "chosen", "a V2V-only vehicle this close (beside the host, "
                             "where no radar looks; the corner radars see from ~1 m behind, the "
                             "front beams from ~3.5 m ahead, plus v2v_only_margin_m and the GNSS "
@@ -273,15 +286,15 @@ class Fusion(_Section):
                           "alpha^2/(2-alpha): ~0.35 s time constant, 0.15 m/s^2 std of the "
                           "acceleration estimate at 0.2 m/s relative-speed noise", gt=0.0, le=1.0)
     loss_window_s: float = p(2.0, "chosen", "window of the V2V loss rate in ECU_DIAG (20 "
-                             "messages at 10 Hz)", gt=0.0)
+                             "messages at 10 Hz)", gt=0.0, le=30.0)
     speed_max_mps: float = p(69.45, "chosen", "a fused object speed is clamped to [0, this]: "
                              "V2V_xx_SPEED's range (250 km/h); a V2V extrapolation or host + "
                              "relative speed beyond it is a measurement error, not a car",
-                             gt=0.0)
+                             gt=0.0, le=69.45)
     gap_max_m: float = p(250.0, "chosen", "a V2V-only gap extrapolated by its age is clamped "
                          "to [0, this]: V2V_xx_GAP's range (a car 247 m ahead, 10 m/s faster "
                          "and 0.3 s old was handed on at 250.07 m, outside every range the "
-                         "ECU checks its inputs against)", gt=0.0)
+                         "ECU checks its inputs against)", gt=0.0, le=250.0)
 
 
 @dataclass(frozen=True)
@@ -294,18 +307,18 @@ class Safety(_Section):
                                    "tracking target, so the two never fight (a floor above the "
                                    "setting held 1.41 s at 0.8-1.0 s and chattered)",
                                    gt=0.0, le=1.0)
-    thw_lo: float = p(1.41, "paper", "Table II CSVA mean THW (H-Lo)", gt=0.0)
-    ttc_lo: float = p(8.41, "paper", "Table II CSVA mean TTC (H-Lo)", gt=0.0)
-    thw_ld: float = p(1.39, "paper", "Table II RLVB mean THW (H-Ld)", gt=0.0)
-    ttc_ld: float = p(8.24, "paper", "Table II RLVB mean TTC (H-Ld)", gt=0.0)
-    thw_ro: float = p(1.78, "paper", "Table II cut-in mean THW (Ro-H)", gt=0.0)
-    ttc_ro: float = p(10.67, "paper", "Table II cut-in mean TTC (Ro-H)", gt=0.0)
-    thw_rd: float = p(1.78, "paper", "Table II cut-in mean THW (Rd-H)", gt=0.0)
-    ttc_rd: float = p(10.67, "paper", "Table II cut-in mean TTC (Rd-H)", gt=0.0)
+    thw_lo: float = p(1.41, "paper", "Table II CSVA mean THW (H-Lo)", gt=0.0, le=10.0)
+    ttc_lo: float = p(8.41, "paper", "Table II CSVA mean TTC (H-Lo)", gt=0.0, le=30.0)
+    thw_ld: float = p(1.39, "paper", "Table II RLVB mean THW (H-Ld)", gt=0.0, le=10.0)
+    ttc_ld: float = p(8.24, "paper", "Table II RLVB mean TTC (H-Ld)", gt=0.0, le=30.0)
+    thw_ro: float = p(1.78, "paper", "Table II cut-in mean THW (Ro-H)", gt=0.0, le=10.0)
+    ttc_ro: float = p(10.67, "paper", "Table II cut-in mean TTC (Ro-H)", gt=0.0, le=30.0)
+    thw_rd: float = p(1.78, "paper", "Table II cut-in mean THW (Rd-H)", gt=0.0, le=10.0)
+    ttc_rd: float = p(10.67, "paper", "Table II cut-in mean TTC (Rd-H)", gt=0.0, le=30.0)
     w_slack: float = p(1.0e4, "chosen", "quadratic slack weight: constraints hold unless "
-                       "infeasible", gt=0.0)
+                       "infeasible", gt=0.0, le=1e+07)
     w_slack_lin: float = p(1.0e3, "chosen", "linear slack weight: exact penalty for small "
-                           "violations", ge=0.0)
+                           "violations", ge=0.0, le=1e+06)
     secondary_slack_factor: float = p(0.01, "chosen", "slacks of rear-vehicle, tracking-range "
                                       "and speed constraints weigh this fraction of the leaders' "
                                       "safety slacks: a tailgater must not push H into Lo",
@@ -319,28 +332,32 @@ class Safety(_Section):
                                    "braking pulses riding the bound while closing from far; "
                                    "above the tracking term's closing_decel_mps2, so the "
                                    "approach it asks for stays inside; 0: eq. 11 as written "
-                                   "(the paper profile)", ge=0.0)
+                                   "(the paper profile)", ge=0.0, le=10.0)
     recovery_rate_mps: float = p(1.0, "chosen", "constraint management: a distance bound the "
                                  "current state already violates must shrink at least this fast "
-                                 "(the relative speed recovery_decel builds in 1 s)", gt=0.0)
+                                 "(the relative speed recovery_decel builds in 1 s)", gt=0.0,
+                                 le=10.0)
     recovery_decel_mps2: float = p(1.0, "chosen", "constraint management: a speed bound already "
                                    "violated (e.g. a lowered set speed) must shrink at this rate; "
                                    "comfortable ACC deceleration, well inside ISO 15622's 3.5",
-                                   gt=0.0)
+                                   gt=0.0, le=10.0)
     recovery_brake_mps2: float = p(1.5, "chosen", "constraint management of a leader's safety "
                                    "bound a cut-in violated: the recovery plan brakes no harder "
                                    "than this and the violation may grow along it (cut-ins at "
                                    "0.5 s, 10 km/h slower: peak 2.0 instead of 2.7 m/s^2, minimum "
-                                   "gap 0.2 m less); more is the takeover request's", gt=0.0)
+                                   "gap 0.2 m less); more is the takeover request's", gt=0.0,
+                                   le=10.0)
     recovery_jerk_mps3: float = p(2.5, "chosen", "constraint management: a violated bound never "
                                   "demands more than the last command tightened at this jerk "
-                                  "(half of comfort.j_max: a comfortable onset)", gt=0.0)
+                                  "(half of comfort.j_max: a comfortable onset)", gt=0.0, le=20.0)
     set_speed_margin_mps: float = p(0.5, "chosen", "the soft bound v <= v_set sits this far above "
                                     "the set speed, so the quadratic tracking term governs at "
-                                    "v_set (a bound at the target made CC limit-cycle)", ge=0.0)
+                                    "v_set (a bound at the target made CC limit-cycle)", ge=0.0,
+                                    le=5.0)
     set_speed_margin_acc_mps: float = p(0.3, "chosen", "the same bound while following: at v_set "
                                         "exactly, plant noise made a_des chatter (S1: 175 "
-                                        "reversals > 0.1 m/s^2 in 35 s, 53 with it)", ge=0.0)
+                                        "reversals > 0.1 m/s^2 in 35 s, 53 with it)", ge=0.0,
+                                        le=5.0)
 
 
 @dataclass(frozen=True)
@@ -349,9 +366,9 @@ class Comfort(_Section):
 
     _prefix = "comfort"
     a_min: float = p(-5.0, "chosen", "ISO 15622 low-speed ACC deceleration limit", lt=0.0)
-    a_max: float = p(2.0, "chosen", "ISO 15622 ACC acceleration limit", gt=0.0)
+    a_max: float = p(2.0, "chosen", "ISO 15622 ACC acceleration limit", gt=0.0, le=4.0)
     j_max: float = p(5.0, "chosen", "ISO 15622 low-speed jerk limit; lets the ACC reach a_min "
-                     "within 1 s", gt=0.0)
+                     "within 1 s", gt=0.0, le=10.0)
 
     def _rules(self) -> Iterator[tuple[bool, str, str]]:
         yield self.a_min < self.a_max, "a_min", "must be < comfort.a_max"
@@ -371,26 +388,30 @@ class Envelope(_Section):
                              "closing Rd (rd_brake_mps2); false (the paper profile): the paper "
                              "has no such bound")
     v_low_mps: float = p(5.0, "chosen", "ISO 15622: the low-speed limits apply below 5 m/s",
-                         ge=0.0)
+                         ge=0.0, le=30.0)
     v_high_mps: float = p(20.0, "chosen", "ISO 15622: the high-speed limits apply above 20 m/s; "
-                          "linear in between", gt=0.0)
-    decel_low_mps2: float = p(5.0, "chosen", "ISO 15622 max deceleration below 5 m/s", gt=0.0)
-    decel_high_mps2: float = p(3.5, "chosen", "ISO 15622 max deceleration above 20 m/s", gt=0.0)
-    accel_low_mps2: float = p(4.0, "chosen", "ISO 15622 max acceleration below 5 m/s", gt=0.0)
-    accel_high_mps2: float = p(2.0, "chosen", "ISO 15622 max acceleration above 20 m/s", gt=0.0)
-    jerk_low_mps3: float = p(5.0, "chosen", "ISO 15622 max jerk below 5 m/s", gt=0.0)
-    jerk_high_mps3: float = p(2.5, "chosen", "ISO 15622 max jerk above 20 m/s", gt=0.0)
+                          "linear in between", gt=0.0, le=60.0)
+    decel_low_mps2: float = p(5.0, "chosen", "ISO 15622 max deceleration below 5 m/s", gt=0.0,
+                              le=10.0)
+    decel_high_mps2: float = p(3.5, "chosen", "ISO 15622 max deceleration above 20 m/s", gt=0.0,
+                               le=10.0)
+    accel_low_mps2: float = p(4.0, "chosen", "ISO 15622 max acceleration below 5 m/s", gt=0.0,
+                              le=10.0)
+    accel_high_mps2: float = p(2.0, "chosen", "ISO 15622 max acceleration above 20 m/s", gt=0.0,
+                               le=10.0)
+    jerk_low_mps3: float = p(5.0, "chosen", "ISO 15622 max jerk below 5 m/s", gt=0.0, le=20.0)
+    jerk_high_mps3: float = p(2.5, "chosen", "ISO 15622 max jerk above 20 m/s", gt=0.0, le=20.0)
     margin: float = p(0.95, "chosen", "commands stay this fraction inside the ISO limits: the "
                       "limits are judged on 1-2 s averages over which the speed, hence the "
                       "limit, changes", gt=0.0, le=1.0)
     hard_decel_mps2: float = p(7.0, "chosen", "the emergency-brake function (aeb.py) brakes up "
                                "to this: most of a dry road's ~9 m/s^2, short of wheel lock",
-                               gt=0.0)
+                               gt=0.0, le=12.0)
     hard_jerk_mps3: float = p(10.0, "chosen", "jerk of the emergency-brake function: reaches "
-                              "the hard deceleration in 0.7 s", gt=0.0)
+                              "the hard deceleration in 0.7 s", gt=0.0, le=50.0)
     min_gap_m: float = p(2.0, "chosen", "the required deceleration keeps at least this gap to a "
                          "leader (constant decelerations, the leader's own braking included)",
-                         gt=0.0)
+                         gt=0.0, le=20.0)
     takeover_on: float = p(0.8, "chosen", "takeover request when the required deceleration "
                            "exceeds this fraction of the ECU's limit at the current speed: the "
                            "actuator lag makes the real need larger than the kinematic one; at "
@@ -400,7 +421,7 @@ class Envelope(_Section):
                                      "x the required deceleration, the ACC's kinematic floor at "
                                      "this x the one to stop at d_safe (lag and the leader's own "
                                      "braking; a 60 -> 35 km/h cut-in at 10 m kept 0.5 m with "
-                                     "the MPC alone)", gt=0.0)
+                                     "the MPC alone)", gt=0.0, le=5.0)
     stop_brake_factor: float = p(1.2, "chosen", "behind a standing leader the ACC brakes at "
                                  "least this x the deceleration that stops at following.d_safe: "
                                  "1.0 is one constant-deceleration stop on paper, but the "
@@ -408,19 +429,19 @@ class Envelope(_Section):
                                  "brake hardest at the end (approach_stopped_50: 2.9 m/s^2 "
                                  "commanded in the last 0.5 s at 1.1; 1.7 m/s^2 peak at 1.2); "
                                  "more brakes early and crawls the rest (speed ~ room^(f/2))",
-                                 ge=1.0)
+                                 ge=1.0, le=5.0)
     stopped_leader_mps: float = p(0.5, "chosen", "an in-path leader slower than this stands: "
                                   "the ACC brakes at least takeover_brake_factor x the "
                                   "deceleration that stops at following.d_safe and never asks "
                                   "for acceleration towards it (the MPC's quadratic cost alone "
                                   "came to rest 3.0 m behind in stop_and_go, 2 m inside d_safe)",
-                                  ge=0.0)
+                                  ge=0.0, le=5.0)
     standstill_hold_mps2: float = p(0.5, "chosen", "at rest (below stopped_leader_mps) behind a "
                                     "standing leader the ACC commands at least this much "
                                     "braking until the leader moves: the car is held, not "
                                     "balanced between creep and brake (at 0 the command "
                                     "toggled 0 / -0.48 m/s^2 at rest in cut_out_stopped)",
-                                    ge=0.0)
+                                    ge=0.0, le=5.0)
     kinematic_floor_off: float = p(0.25, "chosen", "from a takeover request on, the ACC brakes "
                                    "at least takeover_brake_factor x the deceleration that stops "
                                    "at following.d_safe (inside its limit) until that is below "
@@ -428,26 +449,26 @@ class Envelope(_Section):
                                    "the MPC's 0.5 s horizon alone under-braked and "
                                    "lead_emergency_brake ended in FULL braking 1.77 m behind the "
                                    "stopped car; on min_gap_m's need it stopped at 1.99 m, on "
-                                   "d_safe's at 4.98 m", gt=0.0)
+                                   "d_safe's at 4.98 m", gt=0.0, le=1.0)
     aeb_on: float = p(1.0, "chosen", "emergency braking starts when the required deceleration "
                       "exceeds this x the ACC's ISO deceleration limit at the current speed: the "
                       "ACC alone can no longer keep min_gap_m (UN R152: braking only when the "
-                      "collision cannot be avoided otherwise)", gt=0.0)
+                      "collision cannot be avoided otherwise)", gt=0.0, le=2.0)
     aeb_off: float = p(0.7, "chosen", "... and ends once it is below this x the limit: the ACC "
                        "takes over with room (takeover_brake_factor x the need is then inside "
-                       "its limit), no on/off flicker at the threshold", gt=0.0)
+                       "its limit), no on/off flicker at the threshold", gt=0.0, le=2.0)
     aeb_full_mps2: float = p(5.0, "chosen", "emergency braking beyond this is the FULL stage, "
                              "below it PARTIAL (Euro NCAP AEB's partial braking stays under "
                              "~5 m/s^2; the stage is reported, the demand follows the need)",
-                             gt=0.0)
+                             gt=0.0, le=12.0)
     takeover_off: float = p(0.5, "chosen", "the request ends when the required deceleration is "
-                            "below this fraction of the limit ...", gt=0.0)
+                            "below this fraction of the limit ...", gt=0.0, le=1.0)
     takeover_hold_s: float = p(2.0, "chosen", "... and it was on for at least this long (a "
-                               "request that flickers is no request)", ge=0.0)
+                               "request that flickers is no request)", ge=0.0, le=30.0)
     rd_brake_mps2: float = p(1.0, "chosen", "mid-manoeuvre, with Rd closing inside its eq. 11 "
                              "distance, H brakes at most this (unless takeover): Rd's driver "
                              "follows that without alarm, a third of eq. 1's a_rd = 3 m/s^2 "
-                             "that the MSS granted Rd", gt=0.0)
+                             "that the MSS granted Rd", gt=0.0, le=10.0)
 
     def _rules(self) -> Iterator[tuple[bool, str, str]]:
         yield self.v_low_mps < self.v_high_mps, "v_low_mps", "must be < envelope.v_high_mps"
@@ -463,22 +484,23 @@ class Mss(_Section):
     """Lane-change warning: minimum safety spacing (eq. 1, 2)."""
 
     _prefix = "mss"
-    tau_re: float = p(0.8, "chosen", "driver + brake system reaction time of Rd's driver", ge=0.0)
+    tau_re: float = p(0.8, "chosen", "driver + brake system reaction time of Rd's driver", ge=0.0,
+                      le=5.0)
     tau_lo: float = p(1.0, "chosen", "minimum safe THW to Lo: below the 1.4 s comfort THW of "
-                      "Table II since the MSS judges safety", gt=0.0)
-    tau_ld: float = p(1.0, "chosen", "minimum safe THW to Ld (as tau_lo)", gt=0.0)
-    tau_ro: float = p(1.0, "chosen", "minimum safe THW of Ro to H (as tau_lo)", gt=0.0)
-    tau_rd: float = p(1.0, "chosen", "minimum safe THW of Rd to H (as tau_lo)", gt=0.0)
+                      "Table II since the MSS judges safety", gt=0.0, le=10.0)
+    tau_ld: float = p(1.0, "chosen", "minimum safe THW to Ld (as tau_lo)", gt=0.0, le=10.0)
+    tau_ro: float = p(1.0, "chosen", "minimum safe THW of Ro to H (as tau_lo)", gt=0.0, le=10.0)
+    tau_rd: float = p(1.0, "chosen", "minimum safe THW of Rd to H (as tau_lo)", gt=0.0, le=10.0)
     a_rd: float = p(-3.0, "chosen", "moderate braking Rd's driver applies when H cuts in", lt=0.0)
     a_max_brake: float = p(-6.0, "chosen", "full braking of a passenger car on dry road "
                            "(eq. 1 a_max)", lt=0.0)
     slower_threshold_mps: float = p(mps(5.0), "paper", "Rd 'obviously slower' than H: 5 km/h",
-                                    ge=0.0)
+                                    ge=0.0, le=20.0)
     est_accel_margin_mps2: float = p(0.5, "chosen", "a vehicle whose acceleration is estimated "
                                      "(radar only, no fresh V2V) enters eq. 1 with its speed "
                                      "after tau_re at that acceleration made this much worse (a "
                                      "leader braking, a rear vehicle accelerating harder): ~3 "
-                                     "sigma of the estimate (fusion.py)", ge=0.0)
+                                     "sigma of the estimate (fusion.py)", ge=0.0, le=10.0)
     hold_gap_fraction: float = p(0.9, "chosen", "the Lo term never demands more than this x the "
                                  "gap the ECU itself holds (time gap x speed): following at the "
                                  "ECU's own distance must not refuse a change (0.9: the +-10 % "
@@ -487,15 +509,15 @@ class Mss(_Section):
                                     "closing faster, H is not at a gap it holds and the gap "
                                     "shrinks through the manoeuvre, so eq. 1's Lo term counts "
                                     "whole (closing at 8 m/s 0.95 s behind at the 1.0 s "
-                                    "setting was let change lanes)", ge=0.0)
+                                    "setting was let change lanes)", ge=0.0, le=20.0)
     escape_clear_s: float = p(4.5, "chosen", "a change that leaves a too-close Lo (an escape) "
                               "must keep H clear of Lo this long, until H is out of Lo's lane: "
                               "~1.5 s for the driver to steer after the signal, then ~60 % of a "
                               "5 s lateral move (the plant's driver)", ge=0.0, le=20.0)
     escape_gap_m: float = p(2.0, "chosen", "... by this gap, at H's speed, Lo braking on as it "
                             "brakes (envelope.min_gap_m's 2 m)", ge=0.0, le=50.0)
-    style_min: float = p(0.5, "chosen", "most aggressive c_style accepted", gt=0.0)
-    style_max: float = p(2.0, "chosen", "most conservative c_style accepted", gt=0.0)
+    style_min: float = p(0.5, "chosen", "most aggressive c_style accepted", gt=0.0, le=5.0)
+    style_max: float = p(2.0, "chosen", "most conservative c_style accepted", gt=0.0, le=5.0)
 
     def _rules(self) -> Iterator[tuple[bool, str, str]]:
         yield self.style_min <= 1.0 <= self.style_max, "style_min", "range must contain 1.0"
@@ -506,10 +528,11 @@ class Fuzzy(_Section):
     """Membership-function breakpoints of the car-following weight system (section 4)."""
 
     _prefix = "fuzzy"
-    gap_near_m: float = p(20.0, "chosen", "Lo 'near' peak", gt=0.0)
-    gap_medium_m: float = p(45.0, "chosen", "Lo 'medium' peak", gt=0.0)
-    gap_far_m: float = p(80.0, "chosen", "Lo 'far' from here on", gt=0.0)
-    rel_close_m: float = p(10.0, "chosen", "|s_ld - s_lo| below this: Ld 'close' to Lo", gt=0.0)
+    gap_near_m: float = p(20.0, "chosen", "Lo 'near' peak", gt=0.0, le=250.0)
+    gap_medium_m: float = p(45.0, "chosen", "Lo 'medium' peak", gt=0.0, le=250.0)
+    gap_far_m: float = p(80.0, "chosen", "Lo 'far' from here on", gt=0.0, le=250.0)
+    rel_close_m: float = p(10.0, "chosen", "|s_ld - s_lo| below this: Ld 'close' to Lo", gt=0.0,
+                           le=100.0)
     grid_phase: int = p(41, "chosen", "lookup table points over lane progress [0, 1]", ge=5,
                         le=101)
     grid_gap: int = p(41, "chosen", "lookup table points over Lo gap", ge=5, le=101)
@@ -546,17 +569,17 @@ class Modes(_Section):
                                     "one asking this much less acceleration (first input, then "
                                     "horizon mean): without it the two plans' first inputs "
                                     "crossed every few cycles closing on a standing car (13 "
-                                    "flips in 3 s, a_des sawing by 0.25 m/s^2)", ge=0.0)
+                                    "flips in 3 s, a_des sawing by 0.25 m/s^2)", ge=0.0, le=5.0)
     acc_range_m: float = p(120.0, "chosen", "ACC work range: a leader beyond it is not followed "
-                           "(typical radar follow range)", gt=0.0)
+                           "(typical radar follow range)", gt=0.0, le=250.0)
     lane_done_offset_m: float = p(0.3, "chosen", "lane change complete when within this of the "
-                                  "destination lane centre", gt=0.0)
+                                  "destination lane centre", gt=0.0, le=2.0)
     min_speed_mps: float = p(mps(30), "chosen", "ACC engages above 30 km/h (ISO 15622 FSRA not "
-                             "claimed)", ge=0.0)
+                             "claimed)", ge=0.0, le=30.0)
     v_set_max_mps: float = p(mps(180), "chosen", "largest accepted set speed", gt=0.0,
                                le=mps(250))
     max_input_age_s: float = p(0.25, "chosen", "essential input older than 5 cycles is stale "
-                               "(FAULT)", gt=0.0)
+                               "(FAULT)", gt=0.0, le=5.0)
     fault_decel_mps2: float = p(-3.0, "chosen", "FAULT ramps the brake to this: firm but "
                                 "controllable for following traffic", lt=0.0)
     hold_cycles: int = p(6, "chosen", "host/driver inputs lost this many cycles (0.3 s) are held "
@@ -564,10 +587,10 @@ class Modes(_Section):
                          "stalls measured in real-time HIL runs", ge=0, le=20)
     fault_recover_cycles: int = p(20, "chosen", "FAULT recovers after host and driver inputs "
                                   "are OK for 1 s in a row (the driver has not intervened)",
-                                  ge=1)
+                                  ge=1, le=1000)
     fault_max_recoveries: int = p(3, "chosen", "automatic FAULT recoveries per switch-on; then "
                                   "FAULT latches until the driver acts (a flapping input must "
-                                  "not brake and resume forever)", ge=0)
+                                  "not brake and resume forever)", ge=0, le=100)
 
 
 @dataclass(frozen=True)
@@ -579,17 +602,17 @@ class Solver(_Section):
                      "step; OSQP (selectable) still falls back on ~1 % of steps",
                      choices=("osqp", "daqp"))
     eps_abs: float = p(1e-3, "chosen", "OSQP's first, coarse ADMM solve: enough for polishing "
-                       "to find the active set on ~90 % of the benchmark's steps", gt=0.0)
-    eps_rel: float = p(1e-3, "chosen", "relative tolerance of that first solve", ge=0.0)
+                       "to find the active set on ~90 % of the benchmark's steps", gt=0.0, le=1.0)
+    eps_rel: float = p(1e-3, "chosen", "relative tolerance of that first solve", ge=0.0, le=1.0)
     max_iter: int = p(4000, "chosen", "OSQP iteration budget per step, refinements included "
                       "(~8 ms); DAQP's iteration limit; at most 100000 (~200 ms, beyond any "
                       "cycle; 1e15 overflowed the solver's integer)", ge=1, le=100_000)
     refine_eps: tuple[float, ...] = p(
         (1e-4, 1e-5, 1e-6), "chosen", "OSQP eps_abs (eps_rel 0) of the continued ADMM solves "
-        "tried in turn while a polished solution fails its KKT certificate", gt=0.0)
+        "tried in turn while a polished solution fails its KKT certificate", gt=0.0, le=1.0)
     certificate_tol: float = p(1e-6, "chosen", "largest KKT residual (primal, dual, "
                                "complementarity) of an accepted OSQP solution: polished ones "
-                               "reach ~1e-9, a wrong active set ~1e-2", gt=0.0)
+                               "reach ~1e-9, a wrong active set ~1e-2", gt=0.0, le=1.0)
     plan_tie_mps2: float = p(1e-3, "chosen", "ACC arbitration: first inputs of the following "
                              "and the cruising plan closer than this are a tie and the plan "
                              "applied last cycle stays; a tenth of A_DES's 0.01 m/s^2 bus "
@@ -605,34 +628,37 @@ class Vehicle(_Section):
     _prefix = "vehicle"
     mass_kg: float = p(1600.0, "chosen", "mid-size passenger car incl. driver", gt=0.0,
                        ge=300.0, le=10000.0)
-    cd_a_m2: float = p(0.68, "chosen", "Cd 0.30 x 2.27 m^2 frontal area", ge=0.0)
-    air_density: float = p(1.2, "chosen", "sea level, 20 degC", gt=0.0)
-    f_roll: float = p(0.012, "chosen", "passenger tyre on asphalt", ge=0.0)
-    wheel_radius_m: float = p(0.31, "chosen", "205/55 R16 dynamic radius", gt=0.0)
-    final_drive: float = p(3.9, "chosen", "typical front-drive final ratio", gt=0.0)
+    cd_a_m2: float = p(0.68, "chosen", "Cd 0.30 x 2.27 m^2 frontal area", ge=0.0, le=10.0)
+    air_density: float = p(1.2, "chosen", "sea level, 20 degC", gt=0.0, le=2.0)
+    f_roll: float = p(0.012, "chosen", "passenger tyre on asphalt", ge=0.0, le=0.1)
+    wheel_radius_m: float = p(0.31, "chosen", "205/55 R16 dynamic radius", gt=0.0, le=1.5)
+    final_drive: float = p(3.9, "chosen", "typical front-drive final ratio", gt=0.0, le=20.0)
     gear_ratios: tuple[float, ...] = p(
-        (3.6, 2.1, 1.4, 1.05, 0.85, 0.7), "chosen", "six-speed automatic", gt=0.0
+        (3.6, 2.1, 1.4, 1.05, 0.85, 0.7), "chosen", "six-speed automatic", gt=0.0, le=10.0
     )
     driveline_eff: float = p(0.9, "chosen", "gearbox + final drive efficiency", gt=0.0, le=1.0)
-    rot_inertia_factor: float = p(1.05, "chosen", "rotating-mass factor on mass", ge=1.0)
+    rot_inertia_factor: float = p(1.05, "chosen", "rotating-mass factor on mass", ge=1.0, le=2.0)
     engine_rpm: tuple[float, ...] = p(
-        (800, 1500, 2500, 3500, 4500, 5500, 6500), "chosen", "torque-map speed axis", gt=0.0
+        (800, 1500, 2500, 3500, 4500, 5500, 6500), "chosen", "torque-map speed axis", gt=0.0,
+        le=20000
     )
     engine_max_torque_nm: tuple[float, ...] = p(
         (140, 220, 250, 250, 240, 220, 190), "chosen", "full-throttle torque curve, 2.0 l petrol",
-        ge=0.0,
+        ge=0.0, le=5000,
     )
-    engine_drag_torque_nm: float = p(25.0, "chosen", "closed-throttle engine braking", ge=0.0)
-    throttle_max_deg: float = p(90.0, "chosen", "throttle plate fully open", gt=0.0)
+    engine_drag_torque_nm: float = p(25.0, "chosen", "closed-throttle engine braking", ge=0.0,
+                                     le=1000.0)
+    throttle_max_deg: float = p(90.0, "chosen", "throttle plate fully open", gt=0.0, le=90.0)
     throttle_exponent: float = p(1.5, "chosen", "torque fraction = (angle/max)^exp: progressive "
-                                 "throttle", gt=0.0)
+                                 "throttle", gt=0.0, le=5.0)
     brake_gain_n_per_pa: float = p(1.6e-3, "chosen", "total wheel brake force per line pressure: "
-                                   "10 m/s^2 at 100 bar", gt=0.0)
-    brake_max_pa: float = p(1.5e7, "chosen", "150 bar line pressure limit", gt=0.0)
+                                   "10 m/s^2 at 100 bar", gt=0.0, le=0.1)
+    brake_max_pa: float = p(1.5e7, "chosen", "150 bar line pressure limit", gt=0.0, le=2e+07)
     switch_hysteresis_mps2: float = p(0.15, "chosen", "throttle/brake switching band around "
-                                      "the coast deceleration", ge=0.0)
+                                      "the coast deceleration", ge=0.0, le=2.0)
     gear_est_min_rpm: float = p(1500.0, "chosen", "gear unknown: assume the highest gear that "
-                                "keeps the engine above this (moderate shift schedule)", gt=0.0)
+                                "keeps the engine above this (moderate shift schedule)", gt=0.0,
+                                le=10000.0)
 
     def _rules(self) -> Iterator[tuple[bool, str, str]]:
         yield (

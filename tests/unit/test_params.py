@@ -3,6 +3,7 @@ the CLI, a ParamError naming the field from a file)."""
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import pytest
@@ -10,7 +11,7 @@ from click.testing import CliRunner
 
 from hil.cli import main
 from hil.sweep.spec import MAX_SAMPLES, SpecError, load_spec
-from lcacc_ecu.core.params import ParamError, params_from_dict
+from lcacc_ecu.core.params import ParamError, Params, params_from_dict
 
 
 @pytest.mark.parametrize(("section", "name", "value"), [
@@ -22,6 +23,42 @@ def test_values_that_drove_badly_are_refused_naming_the_field(section, name, val
     with pytest.raises(ParamError) as err:
         params_from_dict({section: {name: value}})
     assert err.value.field == f"{section}.{name}" and "must be <=" in err.value.problem
+
+
+def _numeric_fields():
+    """(section.name, value, rules) of every numeric parameter."""
+    for section in dataclasses.fields(Params):
+        value = getattr(Params(), section.name)
+        if not dataclasses.is_dataclass(value):
+            continue
+        for f in dataclasses.fields(value):
+            v = getattr(value, f.name)
+            first = v[0] if isinstance(v, tuple) and v else v
+            if isinstance(first, (int, float)) and not isinstance(first, bool):
+                yield f"{section.name}.{f.name}", v, f.metadata["rules"]
+
+
+def test_every_numeric_parameter_has_an_upper_bound():
+    """A limit nobody meant (1e9, 1e12) is refused where it is given, for every parameter."""
+    unbounded = [name for name, _, rules in _numeric_fields()
+                 if rules.get("le") is None and rules.get("lt") is None
+                 and rules.get("choices") is None]
+    assert not unbounded, unbounded
+
+
+@pytest.mark.parametrize(("name", "value", "rules"), list(_numeric_fields()),
+                         ids=lambda x: x if isinstance(x, str) else "")
+def test_ten_times_the_upper_bound_is_refused_naming_the_field(name, value, rules):
+    bound = rules.get("le") if rules.get("le") is not None else rules.get("lt")
+    if bound is None:
+        pytest.skip("a choice")
+    section, field = name.split(".")
+    bad = 10 * bound + 1
+    bad = [bad] * len(value) if isinstance(value, tuple) else (
+        int(bad) if isinstance(value, int) else bad)
+    with pytest.raises(ParamError) as err:
+        params_from_dict({section: {field: bad}})
+    assert err.value.field == name
 
 
 @pytest.mark.parametrize("args", [
