@@ -25,6 +25,7 @@ Frames with the ECU's own IDs are never fed (the log cannot tell a spoofer from 
 
 from __future__ import annotations
 
+import gzip
 import math
 import threading
 from collections.abc import Iterator
@@ -55,9 +56,44 @@ def read_log(path: Path) -> list[can.Message]:
         raise ReplayError(f"{path}: no such file")
     try:
         with open_reader(path) as reader:
-            return [m for m in reader if not (m.is_error_frame or m.is_remote_frame)]
+            frames = [m for m in reader if not (m.is_error_frame or m.is_remote_frame)]
+            problem = truncation(path, reader)
     except Exception as exc:  # unknown suffix, corrupt file: each reader raises its own kinds
         raise ReplayError(f"{path}: not a readable CAN log ({type(exc).__name__}: {exc})") from exc
+    if problem is not None:  # a cut log replays "identical" on what is left: refuse it
+        raise ReplayError(f"{path}: truncated: {problem}")
+    return frames
+
+
+def truncation(path: Path, reader: Any) -> str | None:
+    """Why the log is cut short, where its format can tell: a BLF smaller than its header's
+    file size (or whose writer never filled it in), an ASC without its closing
+    ``End TriggerBlock``. Formats without a header or footer (.log, .trc, .csv) cannot tell."""
+    name = path.name.lower()
+    if isinstance(reader, can.BLFReader) and not name.endswith(".gz"):
+        size = path.stat().st_size
+        if reader.file_size == 0:
+            return "the BLF writer never closed it (no file size in its header)"
+        if size < reader.file_size:
+            return f"{size} bytes of the {reader.file_size} its header announces"
+    if name.endswith((".asc", ".asc.gz")) and \
+            b"end triggerblock" not in _tail(path, name.endswith(".gz")).lower():
+        return "no 'End TriggerBlock' line at its end"
+    return None
+
+
+def _tail(path: Path, gzipped: bool, size: int = 4096) -> bytes:
+    """The last ``size`` bytes of the (uncompressed) file."""
+    if gzipped:
+        with gzip.open(path, "rb") as fh:
+            data = b""
+            while chunk := fh.read(1 << 20):
+                data = (data + chunk)[-size:]
+            return data
+    with path.open("rb") as fh:
+        fh.seek(0, 2)
+        fh.seek(max(0, fh.tell() - size))
+        return fh.read()
 
 
 @dataclass

@@ -8,7 +8,7 @@ from pathlib import Path
 import can
 import pytest
 
-from hil.rig.replay import diff, read_log, replay
+from hil.rig.replay import ReplayError, diff, read_log, replay
 from lcacc_ecu.can.contract import message_id
 from lcacc_ecu.core.params import Params
 
@@ -74,3 +74,18 @@ def test_one_changed_recorded_command_is_the_first_divergence():
     assert first["signal"] == "ECU_CMD.A_DES"
     assert abs(first["recorded"] - first["replayed"]) == pytest.approx(0.16)
     assert first["t_s"] == round(cmds[k].timestamp - recorded[0].timestamp, 6)
+
+
+@pytest.mark.parametrize("suffix", [".blf", ".asc"])
+def test_a_truncated_log_is_refused_not_replayed_as_identical(tmp_path, suffix):
+    frames = read_log(GOLDEN)[:400]
+    whole = tmp_path / f"whole{suffix}"
+    with can.Logger(whole) as log:
+        for m in frames:
+            log.on_message_received(m)
+    assert len(read_log(whole)) == len(frames)  # a closed log reads whole
+    cut = tmp_path / f"cut{suffix}"
+    data = whole.read_bytes()
+    cut.write_bytes(data[: len(data) * 2 // 3])
+    with pytest.raises(ReplayError, match="truncated"):
+        read_log(cut)
