@@ -213,7 +213,7 @@ def run_command(scenario: str, bus_opts: BusOptions, controller: str, ecu_kind: 
         click.echo(f"{s['scenario']} [{controller}, {profile}, {clock}]: interrupted by "
                    f"{s['interrupted']} "
                    f"after {s['sim_time_s']:.1f} s simulated: partial results "
-                   f"(completed: false) -> {out / 'summary.json'}", err=True)
+                   f"(completed: false) -> {_written(out / 'summary.json')}", err=True)
         sys.exit(result.exit_code)
     from hil.judge.verdict import check_line
 
@@ -232,12 +232,18 @@ def run_command(scenario: str, bus_opts: BusOptions, controller: str, ecu_kind: 
     click.echo(f"{s['scenario']} [{who}, {profile}, {clock}]: {s['sim_time_s']:.1f} s "
                f"simulated in "
                f"{s['wall_time_s']:.1f} s ({s['realtime_factor']}x real time), "
-               f"{'PASSED' if s['passed'] else 'FAILED'} -> {out / 'summary.json'}")
+               f"{'PASSED' if s['passed'] else 'FAILED'} -> {_written(out / 'summary.json')}")
     if s.get("hold"):
         h = s["hold"]
         click.echo(f"held {h['held_s']:.1f} s after the scenario, ended by {h['ended_by']}"
                    + (f"; {h['error'].splitlines()[0]}" if h["error"] else ""))
     sys.exit(result.exit_code)
+
+
+def _written(path: Path) -> str:
+    """The file the verdict is in, or that there is none (a full disk): never a path to a
+    summary that was not written (the results were published without it)."""
+    return str(path) if path.exists() else f"{path} NOT WRITTEN"
 
 
 #: Options that configure our ECU: meaningless with --ecu external, refused when given.

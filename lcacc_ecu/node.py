@@ -234,7 +234,7 @@ class EcuNode:
         self._diag_every = max(1, round(diag_cycle_ms / 1e3 / params.timing.T))
         self._lockstep = isinstance(clock, LockstepClock)
         if not self._lockstep:  # real time: no MPC is built inside the loop (~50 ms each)
-            self.controller.build_all_time_gaps()
+            self.controller.prepare_for_real_time()
         self._own_ids = frozenset(db.get_message_by_name(n).frame_id for n in ECU_TRANSMITTED)
         self._last_t = 0.0
         specs = message_specs(db)

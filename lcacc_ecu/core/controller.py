@@ -79,6 +79,7 @@ from lcacc_ecu.core.mpc import (
     tracking_weights,
 )
 from lcacc_ecu.core.params import Params
+from lcacc_ecu.core.qpmaps import build_all_patterns
 from lcacc_ecu.core.tracks import TrackEstimate, smooth_speed, smooth_track, unseen
 from lcacc_ecu.core.types import Inputs, Mode, ObjectTrack, Outputs, Plan
 from lcacc_ecu.core.warning import LaneChangeAssessment, assess_lane_change
@@ -135,6 +136,16 @@ def leader_floor_params(p: Params, tau_s: float) -> Params:
     floor = sf.leader_thw_fraction * tau_s
     return p.replace(safety=dataclasses.replace(sf, thw_lo=min(sf.thw_lo, floor),
                                                 thw_ld=min(sf.thw_ld, floor)))
+
+
+def warm_up_request(tau_s: float, params: Params) -> MpcRequest:
+    """A steady following request at 90 km/h, the leader at the time gap: what warms an MPC
+    for the weights of the cycles that follow (:meth:`Controller.prepare_for_real_time`)."""
+    v = 25.0
+    lo = VehiclePrediction(max(tau_s * v, params.following.d_safe), v, 0.0)
+    return MpcRequest(v_h=v, a_h=0.0, u_prev=0.0, v_set=v + 5.0, time_gap_s=tau_s, lo=lo,
+                      ld=None, ro=None, rd=None, lambda_lo=1.0, lambda_ld=0.0,
+                      safety=params.controller == "lcacc")
 
 
 def without_weights(req: MpcRequest) -> MpcRequest:
@@ -292,15 +303,24 @@ class Controller:
             pair = self._mpcs[tau_s] = (Mpc(p, timer=self._timer), Mpc(p, timer=self._timer))
         return pair
 
-    def build_all_time_gaps(self) -> int:
-        """Build the MPC pair of every time gap the driver can select (``tau_min_s`` to
-        ``tau_max_s`` by ``tau_step_s``) now, so none is built inside a real-time loop: a
-        first use cost ~50 ms, a 286 ms stall under --rt at start-up (issue 26). Returns how
-        many pairs exist."""
+    def prepare_for_real_time(self) -> int:
+        """Build and warm, before a real-time loop, everything a cycle can need, so nothing
+        is built on first use inside it (issue 26): the MPC pair of every time gap the driver
+        can select (``tau_min_s`` to ``tau_max_s`` by ``tau_step_s``; a first use cost ~50 ms,
+        a 286 ms stall under --rt at start-up), every constraint pattern's gather indices, and
+        in each MPC H and the solver's set-up for steady following and cruising (a time-gap
+        change cost 1.1-1.4 ms more than a steady cycle without it). Returns how many pairs
+        exist. Lock-step runs build lazily: their results do not depend on it."""
         f = self.params.following
         n = round((f.tau_max_s - f.tau_min_s) / f.tau_step_s)
         for k in range(n + 1):
-            self.mpc_pair(effective_time_gap(f.tau_min_s + k * f.tau_step_s, self.params))
+            tau = effective_time_gap(f.tau_min_s + k * f.tau_step_s, self.params)
+            follow, cruise = self.mpc_pair(tau)
+            build_all_patterns(follow.P)
+            req = warm_up_request(tau, self.params)
+            follow.warm_up([req])
+            cruise.warm_up([without_weights(req), dataclasses.replace(req, lo=None,
+                                                                       lambda_lo=0.0)])
         return len(self._mpcs)
 
     # --- the pieces ---------------------------------------------------------------------

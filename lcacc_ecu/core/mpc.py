@@ -52,7 +52,7 @@ The MPC measures no time itself: ``solve_time_us`` is measured by the ``timer`` 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -347,6 +347,14 @@ class Mpc:
         """Forget the warm start and the previous plan (back to the freshly built state)."""
         self._backend.reset()
         self._key = None
+        self._plan = None
+
+    def warm_up(self, requests: Iterable[MpcRequest]) -> None:
+        """Solve ``requests`` once each and forget their plans: the gather patterns, H and the
+        solver's set-up for their weights are ready, so the first real solve costs what every
+        later one does (real time: nothing is built on first use inside the loop)."""
+        for req in requests:
+            self.solve(req)
         self._plan = None
 
     def solve(self, req: MpcRequest) -> MpcResult:

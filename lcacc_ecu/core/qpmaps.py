@@ -26,6 +26,7 @@ host model, the rows, the weights and the management parameters); they never cha
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -241,7 +242,6 @@ class StepMaps:
         Lf[-2, 10] = Lf[-1, 11] = 1.0
         self.K = np.ascontiguousarray(K @ Lf)
         self._P = P
-        self._patterns: dict[tuple[bool, ...], tuple[np.ndarray, ...]] = {}
 
     @staticmethod
     def _bound_map(src: MapInputs, t: np.ndarray, Phi_rows: np.ndarray
@@ -320,48 +320,61 @@ class StepMaps:
     def indices(self, key: tuple[bool, ...]) -> tuple[np.ndarray, ...]:
         """Gather indices (upper: 2 candidates, lower: 3) into ``[Y, +INF, -INF]`` for a
         pattern (Lo, Ld, Ro, Rd constrained; Lo, Ld followed with tracking limits), and the
-        mask of the candidates in use that constraint management may relax."""
-        got = self._patterns.get(key)
-        if got is None:
-            got = self._patterns[key] = self._build_indices(*key)
-        return got
+        mask of the candidates in use that constraint management may relax. They depend on
+        the horizon length only: shared by every MPC of that length, read-only."""
+        return pattern_indices(self._P, *key)
 
-    def _build_indices(self, c_lo: bool, c_ld: bool, c_ro: bool, c_rd: bool, f_lo: bool,
-                       f_ld: bool) -> tuple[np.ndarray, ...]:
-        P = self._P
-        pos_inf, neg_inf = N_CAND * P, N_CAND * P + 1
-        up: list[list[int | None]] = [[None] for _ in range(N_FAMILIES)]
-        lo: list[list[int | None]] = [[None] for _ in range(N_FAMILIES)]
-        for on, fams in ((c_lo, ((ROW_LO_THW, C_LO_THW), (ROW_LO_TTC, C_LO_TTC))),
-                         (c_ld, ((ROW_LD_THW, C_LD_THW), (ROW_LD_TTC, C_LD_TTC)))):
-            for fam, c in fams:
-                up[fam] = [c if on else None]
-        for on, fams in ((c_ro, ((ROW_RO_THW, C_RO_THW), (ROW_RO_TTC, C_RO_TTC))),
-                         (c_rd, ((ROW_RD_THW, C_RD_THW), (ROW_RD_TTC, C_RD_TTC)))):
-            for fam, c in fams:
-                lo[fam] = [c if on else None]
-        up[ROW_VSET] = [C_VSET]
-        followed = [k for k, on in enumerate((f_lo, f_ld)) if on]
-        if followed:
-            up[ROW_TRK_HI] = [(C_TRK_HI_LO, C_TRK_HI_LD)[k] for k in followed]
-            lo[ROW_TRK_LO] = [(C_TRK_LO_LO, C_TRK_LO_LD)[k] for k in followed]
-            up[ROW_V_HI] = [(C_V_HI_LO, C_V_HI_LD)[k] for k in followed]
-        lo[ROW_V_LO] = [C_V_LO_ZERO] + [(C_V_LO_LO, C_V_LO_LD)[k] for k in followed]
-        up[ROW_JERK], lo[ROW_JERK] = [C_JERK_HI], [C_JERK_LO]
 
-        def gather(fams: list[list[int | None]], count: int, open_end: int) -> list[np.ndarray]:
-            out = []
-            for j in range(count):
-                idx = np.empty(N_FAMILIES * P, dtype=np.intp)
-                for fam, cands in enumerate(fams):
-                    c = cands[min(j, len(cands) - 1)]  # repeat the last: min/max unchanged
-                    rows = slice(fam * P, (fam + 1) * P)
-                    idx[rows] = open_end if c is None else c * P + np.arange(P)
-                out.append(idx)
-            return out
+PATTERNS = tuple(tuple(bool(k >> b & 1) for b in range(6)) for k in range(64))
 
-        used = np.zeros(N_CAND, dtype=bool)  # candidates in use, jerk excluded (never managed)
-        for cands in (*up, *lo):
-            used[[c for c in cands if c is not None and _CAND_FAMILY[c] is not None]] = True
-        return (*gather(up, 2, pos_inf), *gather(lo, 3, neg_inf), used)
 
+@functools.cache
+def pattern_indices(P: int, c_lo: bool, c_ld: bool, c_ro: bool, c_rd: bool, f_lo: bool,
+                    f_ld: bool) -> tuple[np.ndarray, ...]:
+    """:meth:`StepMaps.indices` of one pattern for a horizon of ``P`` rows (built once per
+    process: :func:`build_all_patterns` does it before a real-time loop)."""
+    pos_inf, neg_inf = N_CAND * P, N_CAND * P + 1
+    up: list[list[int | None]] = [[None] for _ in range(N_FAMILIES)]
+    lo: list[list[int | None]] = [[None] for _ in range(N_FAMILIES)]
+    for on, fams in ((c_lo, ((ROW_LO_THW, C_LO_THW), (ROW_LO_TTC, C_LO_TTC))),
+                     (c_ld, ((ROW_LD_THW, C_LD_THW), (ROW_LD_TTC, C_LD_TTC)))):
+        for fam, c in fams:
+            up[fam] = [c if on else None]
+    for on, fams in ((c_ro, ((ROW_RO_THW, C_RO_THW), (ROW_RO_TTC, C_RO_TTC))),
+                     (c_rd, ((ROW_RD_THW, C_RD_THW), (ROW_RD_TTC, C_RD_TTC)))):
+        for fam, c in fams:
+            lo[fam] = [c if on else None]
+    up[ROW_VSET] = [C_VSET]
+    followed = [k for k, on in enumerate((f_lo, f_ld)) if on]
+    if followed:
+        up[ROW_TRK_HI] = [(C_TRK_HI_LO, C_TRK_HI_LD)[k] for k in followed]
+        lo[ROW_TRK_LO] = [(C_TRK_LO_LO, C_TRK_LO_LD)[k] for k in followed]
+        up[ROW_V_HI] = [(C_V_HI_LO, C_V_HI_LD)[k] for k in followed]
+    lo[ROW_V_LO] = [C_V_LO_ZERO] + [(C_V_LO_LO, C_V_LO_LD)[k] for k in followed]
+    up[ROW_JERK], lo[ROW_JERK] = [C_JERK_HI], [C_JERK_LO]
+
+    def gather(fams: list[list[int | None]], count: int, open_end: int) -> list[np.ndarray]:
+        out = []
+        for j in range(count):
+            idx = np.empty(N_FAMILIES * P, dtype=np.intp)
+            for fam, cands in enumerate(fams):
+                c = cands[min(j, len(cands) - 1)]  # repeat the last: min/max unchanged
+                rows = slice(fam * P, (fam + 1) * P)
+                idx[rows] = open_end if c is None else c * P + np.arange(P)
+            out.append(idx)
+        return out
+
+    used = np.zeros(N_CAND, dtype=bool)  # candidates in use, jerk excluded (never managed)
+    for cands in (*up, *lo):
+        used[[c for c in cands if c is not None and _CAND_FAMILY[c] is not None]] = True
+    out = (*gather(up, 2, pos_inf), *gather(lo, 3, neg_inf), used)
+    for a in out:  # shared by every MPC: nobody may write into them
+        a.flags.writeable = False
+    return out
+
+
+def build_all_patterns(P: int) -> int:
+    """Every pattern's indices for horizon ``P`` now (64; ~0.3 ms each on first use)."""
+    for key in PATTERNS:
+        pattern_indices(P, *key)
+    return len(PATTERNS)

@@ -52,5 +52,7 @@ def test_disk_full_is_exit_1_and_says_so(tmp_path):
         summary = next(mnt.glob("**/summary.json"), None)
         if summary is not None:
             assert json.loads(summary.read_text())["completed"] is False
+        else:  # the verdict line never points at a summary that is not there
+            assert "summary.json NOT WRITTEN" in proc.stdout + proc.stderr, proc.stdout
     finally:
         subprocess.run(["umount", "-l", str(mnt)], check=False)

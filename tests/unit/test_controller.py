@@ -386,11 +386,29 @@ def test_every_selectable_time_gap_is_built_before_a_real_time_loop() -> None:
     286 ms stall at the start of an --rt run; a driver's time-gap button pays ~50 ms). Built
     up front, no selection makes another: 0.5 clamps to 0.8, 1.04 rounds to 1.0, 3.0 to 2.2."""
     ctrl = Controller(P)
-    assert ctrl.build_all_time_gaps() == 15  # 0.8 .. 2.2 s by 0.1 s
+    assert ctrl.prepare_for_real_time() == 15  # 0.8 .. 2.2 s by 0.1 s
     pairs = {tau: ctrl.mpc_pair(tau) for tau in (0.8, 1.0, 1.9, 2.2)}
     for k, gap in enumerate((0.5, 1.04, 1.87, 3.0) * 5):
         ctrl.step(Inputs(t_s=k * P.timing.T, host=host(25.0),
                          driver=driver(time_gap_s=gap, set_speed_mps=25.0),
                          camera=camera(), lo=obj(40.0, 25.0)))
-    assert ctrl.build_all_time_gaps() == 15
+    assert ctrl.prepare_for_real_time() == 15
     assert all(ctrl.mpc_pair(tau) is pair for tau, pair in pairs.items())
+
+
+def test_warming_up_for_real_time_changes_no_decision_and_leaves_nothing_to_build() -> None:
+    """The warm-up solves a steady request on every MPC and forgets its plan: the cycles that
+    follow decide the same as a controller built lazily, and no gather pattern is made on
+    first use any more (a time-gap change cost 1.1-1.4 ms extra in the loop before)."""
+    from lcacc_ecu.core.qpmaps import PATTERNS, pattern_indices
+
+    warm, lazy = Controller(P), Controller(P)
+    warm.prepare_for_real_time()
+    assert pattern_indices.cache_info().currsize >= len(PATTERNS)
+    for k, gap in enumerate([1.5] * 30 + [2.0] * 30):
+        inputs = Inputs(t_s=k * P.timing.T, host=host(25.0), camera=camera(),
+                        driver=driver(time_gap_s=gap, set_speed_mps=30.0),
+                        lo=obj(40.0 - 0.1 * k, 24.0))
+        a, b = warm.step(inputs), lazy.step(inputs)
+        assert (a.mode, a.plan, a.warning) == (b.mode, b.plan, b.warning)
+        assert a.a_des_mps2 == pytest.approx(b.a_des_mps2, abs=1e-6)
