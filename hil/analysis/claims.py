@@ -49,6 +49,10 @@ Claim = dict[str, Any]
 ADJUST_BAND_MPS2 = 0.1  # smoothed acceleration must leave this band to count as adjusting
 ADJUST_SETTLE_S = 2.0  # ...and stay back inside for this long to count as ended
 CONVERGE_FRACTION = 0.1  # convergence band: +-10 % of the desired range's width around 0
+#: "converges"/"for good" is a settled state, never a transit: inside the band for at least
+#: this long before the window's end, moving slower than the rates below (per s) over it
+CONVERGE_SETTLE_S = 2.0
+CONVERGE_RATE = {"dd": 0.25, "dv": 0.1}  # m/s of distance error, m/s^2 of relative speed
 LO_TURN_RATE_MPS2 = 1.0  # S2: H-Lo relative speed "changes very quickly": d/dt above this
 #: ours / paper's difference must lie in here: the paper's numbers come from one human
 #: driver in CarSim; within a factor of two the effect is "the same effect", beyond it not.
@@ -180,7 +184,8 @@ def lane_change_adjustment(a: RunAnalysis) -> float | None:
 def ld_convergence(a: RunAnalysis, which: str, t0: float) -> float | None:
     """When H-Ld distance error (``dd``) or relative speed (``dv``) converged (absolute s)."""
     x, band = (a.dd["ld"], dd_band(a)) if which == "dd" else (a.dv["ld"], dv_band(a))
-    return m.convergence_time(a.t, x, -band, band, t0, _end(a))
+    return m.convergence_time(a.t, x, -band, band, t0, _end(a), CONVERGE_SETTLE_S,
+                              CONVERGE_RATE[which])
 
 
 def rear_margin(a: RunAnalysis, role: str, t0: float) -> float | None:
@@ -348,25 +353,20 @@ def s2_ld_speed_convergence(lc: RunAnalysis, acc: RunAnalysis, ctx: Context) -> 
                 _r(y), _earlier(x, y), ctx, _support(lc, acc), 8.0, _diff(y, x))
 
 
-def ld_onset(a: RunAnalysis) -> float | None:
-    """First time from the lane-change start at which the controller follows Ld
-    (logged lambda_ld > 0: the fuzzy blend for LCACC, the 0/1 switch at the line for ACC)."""
-    return m.first_above(a.t, a.lambda_ld, 0.0, _lc(a), _end(a))
-
-
 def ld_entry(a: RunAnalysis) -> float | None:
-    """First time from the lambda_ld onset with the H-Ld distance error inside the desired
-    range (absolute s)."""
-    onset = ld_onset(a)
-    return None if onset is None else m.first_inside(a.t, a.dd["ld"], *a.dd_range, onset,
-                                                     _end(a))
+    """The moment the H-Ld distance error enters the desired range, read literally: from the
+    lane-change start, the end of its first stay outside (absolute s). None when it never
+    leaves the range in the window (nothing enters) or never comes back. (Before, the first
+    inside sample from each run's own lambda_ld onset: an anchor that differs between the
+    runs and made the row hold by construction.)"""
+    return m.entry_time(a.t, a.dd["ld"], *a.dd_range, _lc(a), _end(a))
 
 
 def s2_ld_distance_entry(lc: RunAnalysis, acc: RunAnalysis, ctx: Context) -> Claim:
     ex, ey = ld_entry(lc), ld_entry(acc)
     x, y = _rel(ex, _lc(lc)), _rel(ey, _lc(acc))
-    return _row("H-Ld distance error inside the desired range once Ld is followed "
-                "(s after the lane-change start)", "1 s earlier with LCACC", _r(x), _r(y),
+    return _row("H-Ld distance error enters the desired range (s after the lane-change "
+                "start)", "1 s earlier with LCACC", _r(x), _r(y),
                 _earlier(x, y), ctx, _support(lc, acc, ex, ey), 1.0, _diff(y, x))
 
 

@@ -16,6 +16,7 @@ Two conventions used throughout:
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -201,12 +202,16 @@ def time_outside(t: np.ndarray, x: np.ndarray, lo: float, hi: float, t0: float, 
     return float(np.count_nonzero(m & ~_inside(x, lo, hi))) * sample_period(t)
 
 
-def convergence_time(t: np.ndarray, x: np.ndarray, lo: float, hi: float, t0: float, t1: float
-                     ) -> float | None:
-    """First time in ``[t0, t1]`` after which ``x`` stays inside ``[lo, hi]`` to ``t1``.
+def convergence_time(t: np.ndarray, x: np.ndarray, lo: float, hi: float, t0: float, t1: float,
+                     settle_s: float = 0.0, rate_tol: float = math.inf) -> float | None:
+    """First time in ``[t0, t1]`` after which ``x`` stays inside ``[lo, hi]`` to ``t1`` - and
+    has settled there: inside for at least ``settle_s`` before ``t1``, its mean rate over that
+    last stretch within ``rate_tol`` (per s). A transit through the band that the window's end
+    cuts off is not convergence.
 
-    Only finite samples count. ``None`` when the last finite sample is outside (not converged
-    within the window) or there is none; the first sample's time when it is always inside.
+    Only finite samples count. ``None`` when the last finite sample is outside, the stay is
+    shorter than ``settle_s`` or still moving faster than ``rate_tol``, or there is no sample;
+    the first sample's time when it is always inside.
     """
     idx = np.flatnonzero(window_mask(t, t0, t1) & np.isfinite(x))
     if idx.size == 0:
@@ -216,7 +221,15 @@ def convergence_time(t: np.ndarray, x: np.ndarray, lo: float, hi: float, t0: flo
         return None
     outside = np.flatnonzero(~inside)
     first = 0 if outside.size == 0 else outside[-1] + 1
-    return float(t[idx[first]])
+    start, end = float(t[idx[first]]), float(t[idx[-1]])
+    if end - start < settle_s - 1e-9:
+        return None
+    if settle_s > 0.0 and math.isfinite(rate_tol):
+        tail = idx[t[idx] >= end - settle_s - 1e-9]
+        span = float(t[tail[-1]] - t[tail[0]])
+        if span > 0.0 and abs(float(x[tail[-1]] - x[tail[0]])) / span > rate_tol + 1e-12:
+            return None
+    return start
 
 
 def entry_time(t: np.ndarray, x: np.ndarray, lo: float, hi: float, t0: float, t1: float
@@ -245,15 +258,23 @@ def limit_margin(t: np.ndarray, x: np.ndarray, lo: float, hi: float, t0: float, 
 
 
 # ---- car-following quantities (eq. 6, 8, 11) ---------------------------------------------
-def desired_distance(v_h: np.ndarray, time_gap_s: float, d_safe_m: float) -> np.ndarray:
-    """d_des = tau * v_h + d_safe (eq. 6), tau the driver's time gap."""
-    return time_gap_s * np.asarray(v_h, dtype=float) + d_safe_m
+def desired_distance(v_h: np.ndarray, time_gap_s: float, d_safe_m: float,
+                     gap_model: str = "eq6") -> np.ndarray:
+    """d_des the profile's own controller targets (``following.gap_model``): eq. 6 as written,
+    tau * v_h + d_safe (the paper profile), or ISO 15622's time gap, max(tau v_h, d_safe)
+    (the product). Each claim is measured against the d_des of the run's own profile: the
+    product held tau v against a band centred on tau v + 5 m converges 5 m outside it."""
+    v = np.asarray(v_h, dtype=float)
+    if gap_model == "eq6":
+        return time_gap_s * v + d_safe_m
+    return np.maximum(time_gap_s * v, d_safe_m)
 
 
-def distance_error(gap: np.ndarray, v_h: np.ndarray, time_gap_s: float, d_safe_m: float
-                   ) -> np.ndarray:
+def distance_error(gap: np.ndarray, v_h: np.ndarray, time_gap_s: float, d_safe_m: float,
+                   gap_model: str = "eq6") -> np.ndarray:
     """delta_d = gap - d_des (eq. 8): positive when H is farther back than it wants."""
-    return np.asarray(gap, dtype=float) - desired_distance(v_h, time_gap_s, d_safe_m)
+    return np.asarray(gap, dtype=float) - desired_distance(v_h, time_gap_s, d_safe_m,
+                                                           gap_model)
 
 
 def relative_speed(v_h: np.ndarray, v_l: np.ndarray) -> np.ndarray:
@@ -479,7 +500,8 @@ def analyse_run(rows: Sequence[Row], scenario: Scenario, params: Params) -> RunA
     tau = scenario.driver.time_gap_s
     d_safe = params.following.d_safe
     tr, sf = params.tracking, params.safety
-    dd = {r: distance_error(roles[r].gap_m, v_h, tau, d_safe) for r in ("lo", "ld")}
+    model = params.following.gap_model
+    dd = {r: distance_error(roles[r].gap_m, v_h, tau, d_safe, model) for r in ("lo", "ld")}
     dv = {r: relative_speed(v_h, roles[r].v_mps) for r in ("lo", "ld")}
     safe = {
         "lo": leader_safe_distance(v_h, roles["lo"].v_mps, sf.thw_lo, sf.ttc_lo),
@@ -493,7 +515,7 @@ def analyse_run(rows: Sequence[Row], scenario: Scenario, params: Params) -> RunA
         lambda_lo=column(rows, "lambda_lo"), lambda_ld=column(rows, "lambda_ld"),
         t_trigger_s=float(trigger), t_lc_s=t_lc, t_cross_s=t_cross, t_done_s=t_done,
         t_ref_s=float(t_ref),
-        window=window, roles=roles, dd=dd, dv=dv, d_des=desired_distance(v_h, tau, d_safe),
+        window=window, roles=roles, dd=dd, dv=dv, d_des=desired_distance(v_h, tau, d_safe, model),
         safe=safe, dd_range=(tr.dd_min / tr.S_DE, tr.dd_max / tr.S_DE),
         dv_range=(tr.dv_min / tr.S_VE, tr.dv_max / tr.S_VE),
         weights_eff=effective_weights(rows),

@@ -175,3 +175,39 @@ def test_every_s2_claim_runs_and_other_scenarios_get_no_verdict() -> None:
     generic = c.evaluate_claims("cruise", a, a)
     assert generic and all(r["holds"] is None and "not in the paper" in r["paper"]
                            for r in generic)
+
+
+def test_a_transit_through_the_band_at_the_window_end_is_not_convergence() -> None:
+    """Issue 24: "within +-2.5 m for good" held on a run that only crossed the band at
+    1.4 m/s when the window ended. Converging needs a settled state: inside for 2 s, the
+    error moving slower than 0.25 m/s."""
+    a = analysis()
+    settled = 20.0 * np.exp(-(a.t - 5.0) / 2.0) * (a.t >= 5.0)  # in the band from ~9.2 s
+    transit = np.where(a.t < 33.5, 10.0, 10.0 - 1.4 * (a.t - 33.5))  # crossing +2.5 at 35 s
+    lc = replace(a, dd={"lo": a.dd["lo"], "ld": settled})
+    acc = replace(a, dd={"lo": a.dd["lo"], "ld": transit})
+    row = c.s1_ld_distance_convergence(lc, acc, EARLY)
+    assert row["lcacc"] == pytest.approx(4.2) and row["acc"] is None and row["holds"]
+    swapped = c.s1_ld_distance_convergence(acc, lc, EARLY)  # the row can fail
+    assert swapped["lcacc"] is None and swapped["direction_holds"] is False
+    assert swapped["holds"] is False
+    slow = replace(a, dd={"lo": a.dd["lo"], "ld": np.where(a.t < 30.0, 10.0,
+                                                            2.4 - 0.5 * (a.t - 30.0))})
+    assert c.ld_convergence(slow, "dd", 10.0) is None  # inside, but still moving at 0.5 m/s
+
+
+def test_the_distance_error_enters_the_range_read_literally() -> None:
+    """The first entry after the lane-change start, the same anchor for both runs: equal
+    entries do not hold "1 s earlier", whatever each run's lambda_ld onset."""
+    a = analysis()
+    out = np.where((a.t >= 11.0) & (a.t < 14.0), 20.0, 0.0)  # leaves the range, back at 14 s
+    lc = replace(a, dd={"lo": a.dd["lo"], "ld": out},
+                 lambda_ld=np.where(a.t >= 13.0, 1.0, 0.0))
+    acc = replace(a, dd={"lo": a.dd["lo"], "ld": out},
+                  lambda_ld=np.where(a.t >= 11.0, 1.0, 0.0))
+    row = c.s2_ld_distance_entry(lc, acc, EARLY)
+    assert row["lcacc"] == row["acc"] == pytest.approx(4.0)  # 14 s, 4 s after the start
+    assert row["direction_holds"] is False and row["holds"] is False
+    later = replace(acc, dd={"lo": a.dd["lo"], "ld": np.where((a.t >= 11.0) & (a.t < 15.0),
+                                                                 20.0, 0.0)})
+    assert c.s2_ld_distance_entry(lc, later, EARLY)["direction_holds"] is True

@@ -88,6 +88,13 @@ def test_convergence_time_is_start_of_final_stay_inside() -> None:
     x3[-1] = 2.0  # outside at the window end: not converged
     assert m.convergence_time(t, x3, -1.0, 1.0, 0.0, 10.0) is None
     assert m.convergence_time(t, np.zeros_like(t), -1.0, 1.0, 1.0, 10.0) == pytest.approx(1.0)
+    # settled: inside at least 2 s before the end, moving slower than 0.5 /s over them
+    assert m.convergence_time(t, x, -1.0, 1.0, 0.0, 10.0, 2.0, 0.5) == pytest.approx(2.35)
+    late = np.where(t < 9.0, 5.0, 0.5)  # inside for the last second only
+    assert m.convergence_time(t, late, -1.0, 1.0, 0.0, 10.0, 2.0, 0.5) is None
+    ramp = 0.9 - 0.3 * np.maximum(t - 5.0, 0.0) / 2.5  # inside since 0, still at 0.12 /s
+    assert m.convergence_time(t, ramp, -1.0, 1.0, 0.0, 10.0, 2.0, 0.1) is None
+    assert m.convergence_time(t, ramp, -1.0, 1.0, 0.0, 10.0, 2.0, 0.15) == pytest.approx(0.0)
 
 
 def test_entry_time_is_end_of_first_excursion() -> None:
@@ -112,6 +119,9 @@ def test_limit_margin_to_nearer_limit() -> None:
 def test_car_following_quantities_by_hand() -> None:
     assert m.desired_distance(np.array([20.0]), 1.5, 5.0)[0] == pytest.approx(35.0)
     assert m.distance_error(np.array([40.0]), np.array([20.0]), 1.5, 5.0)[0] == pytest.approx(5.0)
+    # the product's ISO time gap, max(tau v, d_safe): 30 m at 20 m/s, 5 m standing
+    iso = m.desired_distance(np.array([20.0, 0.0]), 1.5, 5.0, "time_gap")
+    assert iso.tolist() == pytest.approx([30.0, 5.0])
     assert m.relative_speed(np.array([20.0]), np.array([22.0]))[0] == pytest.approx(-2.0)
     # eq. 11, leader: max(1.41*20, 8.41*(20-15)) = max(28.2, 42.05)
     assert m.leader_safe_distance(np.array([20.0]), np.array([15.0]), 1.41, 8.41)[0] == \
