@@ -213,3 +213,19 @@ def test_rear_traffic_reactive_by_default_scripted_for_the_papers_comparison() -
     assert "rear_traffic" in str(error(with_("compare.rear_traffic", "frozen")))
     with pytest.raises(ValueError, match="rear traffic"):
         with_rear_traffic(sc, "frozen")
+
+
+def test_the_paper_setup_table_is_generated_from_the_builtin_files() -> None:
+    """docs/scenarios.md's S1/S2 table (the paper's words beside our values) comes from the
+    built-in files: a value changed in s2.toml makes the docs stale."""
+    import subprocess
+    import sys
+
+    repo = Path(__file__).resolve().parents[2]
+    tool = [sys.executable, str(repo / "tools" / "paper_setup_table.py")]
+    check = subprocess.run([*tool, "--check", str(repo / "docs" / "scenarios.md")],
+                           capture_output=True, text=True)
+    assert check.returncode == 0, check.stderr
+    printed = subprocess.run(tool, capture_output=True, text=True, check=True).stdout
+    assert "| Ld | \"Ld 1 m in front of H\" | Ld lane 1, gap 1 m at 80 km/h |" in printed
+    assert "(80 -> 26 km/h), then holds" in printed
