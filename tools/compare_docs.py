@@ -10,8 +10,9 @@ One source of truth: ``docs/data/compare-SCENARIO.json`` is ``lcacc compare``'s
 ``comparison.json`` without the run summaries (their wall times change on every run). Every
 table and quoted figure of the comparison in README.md, docs/compare.md and docs/algorithm.md
 sits between ``<!-- BEGIN COMPARE ... -->`` markers and is rendered from it.
-``--import DIR...`` copies ``DIR/comparison.json`` there and ``DIR/motion.png`` of S2 to
-``docs/img/compare-s2-motion.png``.
+``--import DIR...`` copies ``DIR/comparison.json`` of a paper-profile comparison there, and the
+figures of any (``docs/img/compare-SCENARIO-PROFILE-FIGURE.png``, both profiles shown in
+docs/compare.md).
 """
 
 from __future__ import annotations
@@ -118,20 +119,28 @@ def write(root: Path = ROOT, data_dir: Path = DATA) -> None:
                                     render(comparisons)), encoding="utf-8")
 
 
-def import_runs(dirs: Sequence[Path], data_dir: Path = DATA) -> None:
-    """Store ``DIR/comparison.json`` (without the run summaries) for each folder."""
+FIGURES = ("motion", "tracking", "safety_modes")
+
+
+def import_runs(dirs: Sequence[Path], data_dir: Path = DATA,
+                img_dir: Path = ROOT / "docs" / "img") -> None:
+    """Store ``DIR/comparison.json`` (without the run summaries) of each paper-profile folder,
+    and every folder's figures as ``docs/img/compare-SCENARIO-PROFILE-FIGURE.png`` (the tables
+    are the paper profile's; the figures are shown for both profiles)."""
     data_dir.mkdir(parents=True, exist_ok=True)
     for d in dirs:
         c = json.loads((d / "comparison.json").read_text(encoding="utf-8"))
-        name = c["scenario"]
+        name, profile = c["scenario"], c.get("profile") or "paper"
         if name not in SCENARIOS:
             raise ValueError(f"{d}: scenario {name!r} is not one of the paper's "
                              f"({', '.join(SCENARIOS)})")
-        kept = {k: v for k, v in c.items() if k != "runs"}
-        (data_dir / f"compare-{name}.json").write_text(json.dumps(kept, indent=2) + "\n",
-                                                       encoding="utf-8")
-        if name == "s2" and (d / "motion.png").exists():
-            shutil.copyfile(d / "motion.png", ROOT / "docs" / "img" / "compare-s2-motion.png")
+        if profile == "paper":
+            kept = {k: v for k, v in c.items() if k != "runs"}
+            (data_dir / f"compare-{name}.json").write_text(json.dumps(kept, indent=2) + "\n",
+                                                           encoding="utf-8")
+        for fig in FIGURES:
+            if (d / f"{fig}.png").exists():
+                shutil.copyfile(d / f"{fig}.png", img_dir / f"compare-{name}-{profile}-{fig}.png")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -103,7 +103,8 @@ def compare_runs(scenario: Scenario, run_dirs: dict[str, Path], out_dir: Path,
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "comparison.json").write_text(
         json.dumps(clean_json(comparison), indent=2, allow_nan=False))
-    figures = write_figures(scenario.name, analyses, out_dir) if complete else []
+    figures = write_figures(scenario.name, analyses, out_dir, claims, params.mss) \
+        if complete else []
     notes = [] if complete else ["A run left no trace: no claims, no figures."]
     rel = [p.relative_to(out_dir).as_posix() for p in figures]
     (out_dir / "report.md").write_text(render_report(comparison, rel, commands, notes))

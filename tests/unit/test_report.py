@@ -5,6 +5,9 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
+import pytest
+
 from hil.analysis.claims import S1_CLAIMS
 from hil.analysis.report import claims_table, fmt_value, render_report
 from hil.rig.compare import compare_runs
@@ -66,3 +69,28 @@ def test_render_counts_decidable_claims() -> None:
     text = render_report(comparison, [], ["lcacc compare s2"])
     assert "**1 of 2**" in text and "1 undecidable" in text
     assert text.startswith("# s2: LCACC vs conventional ACC")
+
+
+def test_figures_carry_the_papers_statements_and_both_rear_distances() -> None:
+    from hil.analysis import figures
+    from hil.analysis.metrics import RoleTrack
+    from lcacc_ecu.core.params import Params
+
+    assert figures.figure_of("Peak acceleration (m/s^2)") == "motion"
+    assert figures.figure_of("H-Ld distance error enters the desired range") == "tracking"
+    assert figures.figure_of("Gap to Rd minus eq. 11 safe distance") == "safety"
+    assert figures.figure_of("Mode sequence after the lane change") == "safety"
+    assert ("s1", "accel") in figures.PAPER_LEVELS and ("s2", "speed") in figures.PAPER_LEVELS
+
+    from types import SimpleNamespace
+
+    Run = SimpleNamespace(v_h=np.array([25.0]),  # what lane_change_mss reads of an analysis
+                          roles={"ro": RoleTrack(np.array([20.0]), np.array([22.0])),
+                                 "rd": RoleTrack(np.array([20.0]), np.array([27.0]))})
+
+    mss = Params().mss
+    # eq. 1, Ro: tau_ro v_ro = 1.0 s x 22 m/s
+    assert figures.lane_change_mss(Run, "ro", mss)[0] == pytest.approx(22.0)
+    # eq. 1, Rd closing at 2 m/s: 0.8 x 2 - 4 / (2 a_rd) + 1.0 x 25
+    want = mss.tau_re * 2.0 - 4.0 / (2.0 * mss.a_rd) + mss.tau_rd * 25.0
+    assert figures.lane_change_mss(Run, "rd", mss)[0] == pytest.approx(want)
