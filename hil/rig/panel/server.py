@@ -8,8 +8,9 @@ other path is a bare 404 (no static files, no directory, no favicon). As the emb
   printed to the user's terminal and written 0600 with ``--url-dir``, never put in argv;
 - the websocket is refused (403) unless its ``Origin`` is the panel's own: no other page the
   browser has open can drive the car, even knowing the port;
-- at most ``MAX_CLIENTS`` websockets, messages of at most ``MAX_MESSAGE_BYTES``, and each
-  command checked as ``lcacc inject`` checks it (the DBC's ranges) before a frame is sent;
+- at most ``MAX_CLIENTS`` websockets, messages of at most ``MAX_MESSAGE_BYTES``, one message
+  in flight per client (a page that stops reading is not buffered for), and each command
+  checked as ``lcacc inject`` checks it (the DBC's ranges) before a frame is sent;
 - the page carries a Content-Security-Policy: scripts only inline, connections only to itself.
 
 The bus is read by a :class:`~hil.rig.panel.model.PanelModel` on a python-can ``Notifier``; every
@@ -45,6 +46,7 @@ from lcacc_ecu.fsutil import write_private
 MAX_CLIENTS = 4
 MAX_MESSAGE_BYTES = 4096
 PUSH_S, TABLE_S, DTC_S = 0.1, 1.0, 2.0
+FINAL_DRAIN_S = 2.0  # at close: the pages get their last samples before the sockets close
 DTC_MASK = 0x0D  # ISO 14229 status: testFailed | pending | confirmed (not the history bits)
 INJECT_WHATS = ("turn-signal", "set-speed", "time-gap", "style", "acc", "pedal")
 URL_FILE = "panel.url"
@@ -77,6 +79,8 @@ class _Socket(tornado.websocket.WebSocketHandler):
         self.panel = panel
         self.next_seq = 0
         self.ready = False  # the page said from which sample on
+        self.table_seen = 0  # the number of the last bus table it was sent
+        self._writing: Any = None  # the last write's future: one message in flight at most
 
     def check_origin(self, origin: str) -> bool:
         return origin == self.panel.origin
@@ -105,9 +109,16 @@ class _Socket(tornado.websocket.WebSocketHandler):
             return
         self.send(reply)
 
+    @property
+    def busy(self) -> bool:
+        """A write still in flight: a page that does not read is not sent more (its samples
+        wait in the ring and come in one message when it reads again), so no client can make
+        the panel buffer without bound."""
+        return self._writing is not None and not self._writing.done()
+
     def send(self, doc: dict[str, Any]) -> None:
         with contextlib.suppress(tornado.websocket.WebSocketClosedError):
-            self.write_message(json.dumps(doc, allow_nan=False))
+            self._writing = self.write_message(json.dumps(doc, allow_nan=False))
 
 
 class Panel:
@@ -132,6 +143,8 @@ class Panel:
         self._started = threading.Event()
         self._stop: asyncio.Event | None = None
         self._dtc: dict[str, Any] = {"type": "dtc", "dtcs": [], "error": "not read yet"}
+        self._table: dict[str, Any] | None = None
+        self._table_no = 0
         self._dtc_stop = threading.Event()
         self.injected = 0
 
@@ -181,20 +194,25 @@ class Panel:
 
     # -- pushing ------------------------------------------------------------------------
     def _push(self) -> None:
+        """Every PUSH_S: to each client not still writing, the samples it has not had, and the
+        bus table and DTCs when they are newer than the ones it has."""
         for client in list(self.clients):
-            if not client.ready:
+            if not client.ready or client.busy:
                 continue
             start, rows = self.model.since(client.next_seq)
             if rows:
                 client.next_seq = rows[-1]["seq"] + 1
                 client.send({"type": "samples", "from": start, "rows": rows})
-
-    def _push_table(self) -> None:
-        if self.clients:
-            table = {"type": "bus", "rows": self.model.bus_table()}
-            for client in list(self.clients):
-                client.send(table)
+            if self._table is not None and client.table_seen < self._table_no:
+                client.table_seen = self._table_no
+                client.send(self._table)
                 client.send(self._dtc)
+
+    def _roll_table(self) -> None:
+        """Every TABLE_S: the bus table (rates over the last TABLE_S), once for all clients."""
+        if self.clients:
+            self._table = {"type": "bus", "rows": self.model.bus_table()}
+            self._table_no += 1
 
     def _read_dtcs(self) -> None:
         """Every DTC_S: the DTCs by status mask over UDS (its own bus connection and thread,
@@ -257,18 +275,29 @@ class Panel:
         self.port = sockets[0].getsockname()[1]
         self.origin = f"http://127.0.0.1:{self.port}"
         push = tornado.ioloop.PeriodicCallback(self._push, PUSH_S * 1e3)
-        table = tornado.ioloop.PeriodicCallback(self._push_table, TABLE_S * 1e3)
+        table = tornado.ioloop.PeriodicCallback(self._roll_table, TABLE_S * 1e3)
         push.start()
         table.start()
         self._started.set()
         await self._stop.wait()
         push.stop()
         table.stop()
-        self._push()  # what came in since the last push
+        await self._drain(FINAL_DRAIN_S)  # every page gets what came in since the last push
         for client in list(self.clients):
             client.close()
         server.stop()
         await server.close_all_connections()
+
+    async def _drain(self, max_s: float) -> None:
+        """Push until every page has every sample (or ``max_s`` passed)."""
+        loop = asyncio.get_running_loop()
+        end = loop.time() + max_s
+        while loop.time() < end:
+            self._push()
+            if not any(c.busy or c.next_seq < self.model.seq
+                       for c in self.clients if c.ready):
+                return
+            await asyncio.sleep(0.02)
 
     def write_url(self, folder: Path) -> Path:
         """``folder/panel.url`` (0600): the page's address, secret included."""
