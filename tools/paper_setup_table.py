@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from lcacc_ecu.can.table import replace_between
+from lcacc_ecu.units import kmh
 
 ROOT = Path(__file__).resolve().parents[1]
 BUILTIN = ROOT / "hil" / "scenario" / "builtin"
@@ -54,7 +55,8 @@ def _brake_to(doc: Doc, name: str) -> str:
     """The speed a brake event ends at (km/h), from the file's numbers."""
     v = _vehicle(doc, name)
     e = next(e for e in v["events"] if e["kind"] == "brake")
-    return f"{v['speed_kmh']:g} -> {v['speed_kmh'] - 3.6 * e['decel_mps2'] * e['duration_s']:g}"
+    lost_kmh = kmh(e["decel_mps2"] * e["duration_s"])
+    return f"{v['speed_kmh']:g} -> {v['speed_kmh'] - lost_kmh:g}"
 
 
 def _driver(doc: Doc) -> str:
