@@ -24,6 +24,7 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
+from hil.analysis.metrics import leader_safe_distance, rear_safe_distance
 from hil.judge.drive import speed_limit
 from hil.judge.verdict import figure, limit_text, outcome
 from lcacc_ecu.core.params import Params
@@ -72,12 +73,13 @@ def _thin(n: int) -> slice:
 
 
 def _safe_distance(rows: Sequence[Mapping[str, Any]], role: str, params: Params) -> np.ndarray:
-    """Eq. 11 with the run's THW/TTC: what ``min_gap_ge_safe`` holds the gap to."""
+    """Eq. 11 with the run's THW/TTC (:mod:`hil.analysis.metrics`): what ``min_gap_ge_safe``
+    holds the gap to, where the role exists."""
     s = params.safety
     thw, ttc = getattr(s, f"thw_{role}"), getattr(s, f"ttc_{role}")
     v_h, v_x = _col(rows, "v_host_mps"), _col(rows, f"v_{role}_mps")
-    follower, closing = (v_h, v_h - v_x) if role in ("lo", "ld") else (v_x, v_x - v_h)
-    safe = np.maximum(thw * follower, ttc * closing)
+    safe = (leader_safe_distance(v_h, v_x, thw, ttc) if role in ("lo", "ld")
+            else rear_safe_distance(v_x, v_h, thw, ttc))
     return np.where(np.isfinite(_col(rows, f"gap_{role}_m")), safe, np.nan)
 
 

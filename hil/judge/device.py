@@ -29,13 +29,6 @@ AUTOMATIC = frozenset({"CC", "ACC", "LCACC"})
 Row = Mapping[str, Any]
 
 
-def _result(name: str, passed: bool, value: float | None, limit: float | None,
-            reading: Reading, *, judged: bool = True, at_s: float | None = None) -> CheckResult:
-    why = reading.absent if value is None or not judged else ""
-    return CheckResult(name, passed, value, limit, judged, reading.what, reading.unit,
-                       reading.sense, why, at_s)
-
-
 def command_timeout(plant: Mapping[str, Any]) -> CheckResult:
     wd = plant.get("watchdog") or {}
     trips = int(wd.get("trips", 0))
@@ -43,8 +36,8 @@ def command_timeout(plant: Mapping[str, Any]) -> CheckResult:
     if trips > 1 and wd.get("trips_s"):
         shown = ", ".join(f"{t:g}" for t in wd["trips_s"][:5])
         what += f" (from {shown}{', ...' if trips > 5 else ''} s)"
-    return _result("device.command_timeout", trips == 0, float(trips), 0.0, Reading(what),
-                   at_s=wd.get("first_trip_s"))
+    return Reading(what).result("device.command_timeout", trips == 0, float(trips), 0.0,
+                                at_s=wd.get("first_trip_s"))
 
 
 def cycle_time(plant: Mapping[str, Any], clock: str, cycle_ms: float) -> CheckResult:
@@ -53,11 +46,10 @@ def cycle_time(plant: Mapping[str, Any], clock: str, cycle_ms: float) -> CheckRe
                       absent="lock-step: the plant sets the pace" if clock == "lockstep"
                       else "fewer than two ECU_CMD frames")
     if clock == "lockstep" or median is None:
-        return _result("device.cycle_time", True, None, 100 * CYCLE_TOL, reading,
-                       judged=False)
+        return reading.result("device.cycle_time", True, None, 100 * CYCLE_TOL, judged=False)
     off = 100.0 * abs(median - cycle_ms) / cycle_ms
-    return _result("device.cycle_time", off <= 100 * CYCLE_TOL + 1e-9, off, 100 * CYCLE_TOL,
-                   reading)
+    return reading.result("device.cycle_time", off <= 100 * CYCLE_TOL + 1e-9, off,
+                          100 * CYCLE_TOL)
 
 
 def e2e(plant: Mapping[str, Any]) -> CheckResult:
@@ -67,8 +59,7 @@ def e2e(plant: Mapping[str, Any]) -> CheckResult:
     what = "ECU_CMD/ECU_STATUS frames rejected (CRC, counter, DLC, range)"
     if first:
         what += f", first {first['message']} {first['kind']}"
-    return _result("device.e2e", bad == 0, float(bad), 0.0, Reading(what),
-                   at_s=first.get("t_s"))
+    return Reading(what).result("device.e2e", bad == 0, float(bad), 0.0, at_s=first.get("t_s"))
 
 
 def engaged(rows: Sequence[Row], min_speed_mps: float) -> CheckResult:
@@ -81,21 +72,22 @@ def engaged(rows: Sequence[Row], min_speed_mps: float) -> CheckResult:
                       absent="the driver never asked (main switch, speed, no brake)"
                       if start is None else "the device never engaged")
     if start is None:
-        return _result("device.engaged", True, None, ENGAGE_WITHIN_S, reading, judged=False)
+        return reading.result("device.engaged", True, None, ENGAGE_WITHIN_S, judged=False)
     on = next((float(r["t_s"]) for r in rows
                if float(r["t_s"]) >= start - 1e-9 and str(r["mode"]) in AUTOMATIC), None)
     if on is None:
-        return _result("device.engaged", False, None, ENGAGE_WITHIN_S, reading, at_s=start)
+        return reading.result("device.engaged", False, None, ENGAGE_WITHIN_S, at_s=start)
     delay = on - start
-    return _result("device.engaged", delay <= ENGAGE_WITHIN_S + 1e-9, delay, ENGAGE_WITHIN_S,
-                   reading, at_s=None if delay <= ENGAGE_WITHIN_S else start)
+    ok = delay <= ENGAGE_WITHIN_S + 1e-9
+    return reading.result("device.engaged", ok, delay, ENGAGE_WITHIN_S,
+                          at_s=None if ok else start)
 
 
 def device_checks(plant: Mapping[str, Any], rows: Sequence[Row], clock: str,
                   cycle_ms: float, min_speed_mps: float) -> list[CheckResult]:
     """The four device checks, in order."""
     out = [command_timeout(plant), cycle_time(plant, clock, cycle_ms), e2e(plant)]
-    out.append(engaged(rows, min_speed_mps) if rows else _result(
-        "device.engaged", False, None, ENGAGE_WITHIN_S, Reading(
-            "delay to an automatic mode", "s", absent="no trace rows")))
+    out.append(engaged(rows, min_speed_mps) if rows else Reading(
+        "delay to an automatic mode", "s", absent="no trace rows").result(
+        "device.engaged", False, None, ENGAGE_WITHIN_S))
     return out

@@ -483,13 +483,6 @@ def _num(x: Any) -> float | None:
     return None if x is None else float(x)
 
 
-def _result(name: str, passed: bool, value: float | None, limit: float | None, judged: bool,
-            reading: Reading, at_s: float | None = None) -> CheckResult:
-    why = reading.absent if value is None or not judged else ""
-    return CheckResult(name, passed, value, limit, judged, reading.what, reading.unit,
-                       reading.sense, why, at_s)
-
-
 def judge(expectations: Sequence[Expectation], rows: Sequence[Row],
           params: Params) -> tuple[list[CheckResult], dict[str, dict[str, Any]]]:
     """(results in order, one line per part of multi-part kinds; the summary blocks of the
@@ -506,9 +499,9 @@ def judge(expectations: Sequence[Expectation], rows: Sequence[Row],
         out = kind.check(window, e.params, ctx)
         if isinstance(out, Report):
             blocks.setdefault(e.kind, out.detail)
-            results += [_result(f"{e.name}.{p.part}", bool(p.passed), _num(p.value),
-                                _num(p.limit), was_judged(p.passed, p.value), p.reading,
-                                None if p.passed else _num(p.at_s))
+            results += [p.reading.result(f"{e.name}.{p.part}", bool(p.passed), _num(p.value),
+                                         _num(p.limit), was_judged(p.passed, p.value),
+                                         None if p.passed else _num(p.at_s))
                         for p in out.parts]
             continue
         # a fourth item: judged, said by the check; a fifth: when a failed check went wrong
@@ -516,8 +509,8 @@ def judge(expectations: Sequence[Expectation], rows: Sequence[Row],
         value = _num(value)
         judged = more[0] if more else was_judged(passed, value)
         at = more[1] if len(more) > 1 and not passed else None
-        results.append(_result(e.name, bool(passed), value, _num(limit), judged,
-                               kind.reading_for(e.params, value), _num(at)))
+        results.append(kind.reading_for(e.params, value).result(
+            e.name, bool(passed), value, _num(limit), judged, _num(at)))
     return results, blocks
 
 

@@ -98,6 +98,14 @@ class Reading:
     sense: str = "<="
     absent: str = "nothing to measure in the window"
 
+    def result(self, name: str, passed: bool, value: float | None, limit: float | None,
+               judged: bool = True, at_s: float | None = None) -> CheckResult:
+        """The check line ``name`` as this reading words it (``why`` when there is no value
+        or nothing was judged)."""
+        why = self.absent if value is None or not judged else ""
+        return CheckResult(name, passed, value, limit, judged, self.what, self.unit,
+                           self.sense, why, at_s)
+
 
 @dataclass(frozen=True)
 class Kind:

@@ -43,6 +43,7 @@ from hil.rig.launcher import (
     preflight,
     publish,
     run_label,
+    trace_rows,
     write_report,
 )
 from hil.rig.plant_node import PlantNode
@@ -196,10 +197,11 @@ def run_inproc(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
         plant_bus.shutdown()
     if stop.is_set():
         error = None  # interrupted, as a signalled two-process run reports it
-    summary = build_summary(cfg, cfg.bus, work, time.monotonic() - started, frames, error)
+    rows = trace_rows(work)
+    summary = build_summary(cfg, cfg.bus, work, time.monotonic() - started, frames, error, rows)
     summary["inproc"] = True
     summary["interrupted"] = stop.signal_name if stop.is_set() else None
-    write_report(cfg, work, summary)
+    write_report(cfg, work, summary, rows)
     write_json_atomic(work / "summary.json", clean_json(summary))
     publish(work, cfg.out_dir)
     code = 0 if summary["passed"] else 1

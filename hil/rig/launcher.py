@@ -387,7 +387,8 @@ def run(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
     if blf.error and not interrupted:
         error = (error + "\n" if error else "") + f"bus log incomplete: {blf.error}"
     wall = time.monotonic() - started
-    summary = build_summary(cfg, bus_opts, work, wall, progress.frames, error)
+    rows = trace_rows(work)  # read once: the verdict and the report are made from it
+    summary = build_summary(cfg, bus_opts, work, wall, progress.frames, error, rows)
     if cfg.ecu == "external":
         summary["device"]["identification"] = identity
     summary["interrupted"] = interrupted
@@ -398,7 +399,7 @@ def run(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
     code = 0 if summary["passed"] else 1
     if interrupted:
         code = 128 + (stop.signum or signal.SIGINT)
-    write_report(cfg, work, summary)
+    write_report(cfg, work, summary, rows)
     try:
         write_json_atomic(work / "summary.json", clean_json(summary))
     except OSError as exc:
@@ -415,17 +416,24 @@ def run(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
     return RunResult(summary, code, error)
 
 
-def write_report(cfg: RunConfig, work: Path, summary: dict[str, Any]) -> None:
-    """report.html beside the results (``cfg.report``); a failure to draw is noted in the
-    summary (``report_error``), never the run's failure."""
+def trace_rows(work: Path) -> list[dict[str, Any]]:
+    """The run's trace rows (none when the plant wrote no trace)."""
+    trace = work / "trace.csv"
+    return read_trace(trace) if trace.exists() else []
+
+
+def write_report(cfg: RunConfig, work: Path, summary: dict[str, Any],
+                 rows: list[dict[str, Any]] | None = None) -> None:
+    """report.html beside the results (``cfg.report``), drawn from ``rows`` (None: read the
+    trace); a failure to draw is noted in the summary (``report_error``), never the run's
+    failure."""
     summary["report"] = None
     if not cfg.report:
         return
     from hil.analysis import run_report
 
-    trace = work / "trace.csv"
     try:
-        rows = read_trace(trace) if trace.exists() else []
+        rows = trace_rows(work) if rows is None else rows
         run_report.write_report(work, summary, rows, run_params(cfg.params_file, cfg.profile),
                                 cfg.scenario.description)
         summary["report"] = run_report.REPORT_FILE
@@ -591,10 +599,11 @@ def build_summary(
     wall_time_s: float,
     bus_frames: int,
     error: str | None,
+    rows: list[dict[str, Any]] | None = None,
 ) -> dict[str, Any]:
-    """summary.json: scenario, run facts, trace metrics, ECU statistics, checks, verdict."""
-    trace_path = out / "trace.csv"
-    rows = read_trace(trace_path) if trace_path.exists() else []
+    """summary.json: scenario, run facts, trace metrics, ECU statistics, checks, verdict
+    (``rows``: the trace, when the caller has read it already)."""
+    rows = trace_rows(out) if rows is None else rows
     ecu = _read_json(out / "ecu_stats.json")
     plant = _read_json(out / "plant.json")
     params = run_params(cfg.params_file, cfg.profile)

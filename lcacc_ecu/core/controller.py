@@ -316,11 +316,11 @@ class Controller:
         for k in range(n + 1):
             tau = effective_time_gap(f.tau_min_s + k * f.tau_step_s, self.params)
             follow, cruise = self.mpc_pair(tau)
-            build_all_patterns(follow.P)
             req = warm_up_request(tau, self.params)
             follow.warm_up([req])
             cruise.warm_up([without_weights(req), dataclasses.replace(req, lo=None,
                                                                        lambda_lo=0.0)])
+        build_all_patterns(follow.P)  # every MPC has the same horizon: one set for all
         return len(self._mpcs)
 
     # --- the pieces ---------------------------------------------------------------------

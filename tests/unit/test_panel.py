@@ -41,8 +41,8 @@ def test_each_step_is_one_sample_at_its_simulated_time_with_eq_11_distances():
     assert r["v_host_kmh"] == pytest.approx(90.0) and r["gap_lo_m"] == pytest.approx(38.0)
     assert r["v_lo_kmh"] == pytest.approx(82.8)  # (25 - 2) m/s
     # eq. 11, Table II CSVA means: max(1.41 s x 25 m/s, 8.41 s x 2 m/s) = 35.25 m
-    assert r["mss_lo_m"] == pytest.approx(35.25)
-    assert r["gap_ro_m"] is None and r["mss_ro_m"] is None  # absent: a gap in the line
+    assert r["safe_lo_m"] == pytest.approx(35.25)
+    assert r["gap_ro_m"] is None and r["safe_ro_m"] is None  # absent: a gap in the line
     assert r["set_speed_kmh"] == pytest.approx(108.0) and r["acc_main"] == 1
     assert model.since(2)[1] == [rows[2]] and model.since(3)[1] == []
 

@@ -25,6 +25,7 @@ from typing import Any
 import can
 import cantools
 
+from hil.analysis.metrics import leader_safe_distance, rear_safe_distance
 from hil.rig.monitor import BusStatistics, expected_hz, rate_flag
 from lcacc_ecu.can.contract import sync_decoder
 from lcacc_ecu.can.dbc import load_database
@@ -38,7 +39,7 @@ LEADERS = ("lo", "ld")
 COLUMNS = (
     "seq", "t_s", "v_host_kmh", "a_host_mps2", "set_speed_kmh", "time_gap_set_s",
     "turn_signal", "acc_main",
-    *[f"gap_{r}_m" for r in ROLES], *[f"mss_{r}_m" for r in ROLES], "d_des_m",
+    *[f"gap_{r}_m" for r in ROLES], *[f"safe_{r}_m" for r in ROLES], "d_des_m",
     "v_lo_kmh", "v_ld_kmh",
     "a_des_mps2", "throttle_deg", "brake_mpa", "mode", "warning", "takeover",
     "w_lo", "w_ld", "w_cc", "lambda_lo", "lambda_ld", "v2v_age_lo_s", "v2v_loss_pct",
@@ -128,9 +129,11 @@ class PanelModel(can.Listener):
             rel = float(obj.get(f"OBJ_{role.upper()}_REL_SPEED", math.nan)) if present \
                 else math.nan
             thw, ttc = getattr(safety, f"thw_{role}"), getattr(safety, f"ttc_{role}")
-            follower, closing = (v, -rel) if role in LEADERS else (v + rel, rel)
+            safe = (leader_safe_distance if role in LEADERS else rear_safe_distance)
+            other = v + rel  # the role's speed; eq. 11 takes (follower, leader) speeds
+            args = (v, other) if role in LEADERS else (other, v)
             row[f"gap_{role}_m"] = gap
-            row[f"mss_{role}_m"] = max(thw * follower, ttc * closing) if present else math.nan
+            row[f"safe_{role}_m"] = float(safe(*args, thw, ttc)) if present else math.nan
             if role in LEADERS:
                 row[f"v_{role}_kmh"] = (v + rel) * KMH_PER_MPS
         tau = st.get("ECU_STATUS_TIME_GAP")

@@ -53,7 +53,7 @@ def layout():
                        (rear, (("ro", "#9467bd"), ("rd", "#8c564b")))):
         for role, color in roles:
             fig.line("t_s", f"gap_{role}_m", source=src, color=color, legend_label=role.title())
-            fig.line("t_s", f"mss_{role}_m", source=src, color=color, line_dash="dotted")
+            fig.line("t_s", f"safe_{role}_m", source=src, color=color, line_dash="dotted")
     front.line("t_s", "d_des_m", source=src, color="#1f77b4", line_dash="dashed",
                legend_label="d_des")
     accel = _figure("Acceleration: command vs measured", "m/s²", x)
