@@ -31,6 +31,7 @@ from lcacc_ecu.cli_options import (
     params_option,
     profile_option,
     rt_options,
+    secoc_from_env,
     solver_option,
 )
 from lcacc_ecu.rt import DEFAULT_PRIORITY
@@ -160,12 +161,16 @@ def _split_outside_parentheses(text: str, sep: str) -> list[str]:
               "is taken at its end, then the ECU, the plant (in real time, no more trace "
               "rows) and the bus stay up for a tester (lcacc diag, monitor, inject) until "
               "Ctrl-C.")
+@click.option("--secoc", is_flag=True, help="Authenticated frames (AUTOSAR SecOC style, CAN FD): "
+              "a key for this run (secoc.key, 0600, in the results folder while it runs); a "
+              "forged or replayed frame is dropped and counted (docs/security.md).")
 def run_command(scenario: str, bus_opts: BusOptions, controller: str, ecu_kind: str,
                 clock: str | None,
                 out_dir: Path | None, params_file: str | None, profile: str, solver: str | None,
                 quiet: bool, panel: bool, no_report: bool, lockstep_timeout: float,
                 state_dir: Path | None,
-                rt_request, inproc: bool, logs: tuple[Path, ...], hold: bool) -> None:
+                rt_request, inproc: bool, logs: tuple[Path, ...], hold: bool,
+                secoc: bool) -> None:
     """Run SCENARIO (a built-in name or a TOML file) with the ECU and plant as processes.
 
     Writes bus.blf, trace.csv and summary.json to the results folder (moved into place at the
@@ -180,6 +185,10 @@ def run_command(scenario: str, bus_opts: BusOptions, controller: str, ecu_kind: 
 
     if ecu_kind == "external":
         _check_external(click.get_current_context(), bus_opts, wants_embedded_bus(bus_opts))
+        if secoc:
+            raise click.UsageError("--secoc makes a key for this run's nodes; a device under "
+                                   "test cannot be given it (no key provisioning over the bus): "
+                                   "drop --secoc")
     clock = clock or ("realtime" if ecu_kind == "external" else "lockstep")
     check_rt_clock(rt_request, clock)
     if hold and inproc:
@@ -194,7 +203,7 @@ def run_command(scenario: str, bus_opts: BusOptions, controller: str, ecu_kind: 
     cfg = RunConfig(sc, scenario, controller, clock, bus_opts, out, params_file, solver,
                     progress=not quiet, lockstep_timeout_s=lockstep_timeout, rt=rt_request,
                     state_dir=state_dir, logs=logs, profile=profile, hold=hold, ecu=ecu_kind,
-                    report=not no_report, panel=panel)
+                    report=not no_report, panel=panel, secoc=secoc)
     if inproc:
         from hil.rig.inproc import run_inproc
 
@@ -354,13 +363,14 @@ def plant_command(scenario: str, bus_opts: BusOptions, clock: str, trace_path: P
     for path, what in ((trace_path, "--trace"), (result_path, "--result")):
         if path is not None:
             check_writable(path, what)
-    bus = _open(bus_opts, consumed=PLANT_CONSUMED)
+    secoc = secoc_from_env()
+    bus = open_cli_bus(bus_opts, consumed=PLANT_CONSUMED, secoc=secoc)
     stop = stop_on_signals()
     rt_state = rt.apply(rt_request, lambda text: click.echo(text, err=True), "plant")
     try:
         node = PlantNode(bus, sc, params, clock=clock, watchdog_s=watchdog,
                          trace_path=trace_path, result_path=result_path, rt=rt_state,
-                         hold=hold)
+                         hold=hold, secoc=secoc)
     except OSError as exc:
         bus.shutdown()
         raise ConfigError(f"--trace {trace_path}: {disk_error_text(exc)}") from exc
@@ -574,8 +584,9 @@ def replay_command(log: Path, controller: str | None, params_file: str | None,
     from lcacc_ecu.cli import load_ecu_params
 
     params = load_ecu_params(params_file, controller, solver, profile)
+    secoc = secoc_from_env()
     try:
-        result = replay_log(log, params, tolerance)
+        result = replay_log(log, params, tolerance, secoc.key if secoc else None)
     except ReplayError as exc:
         raise ConfigError(f"cannot replay {exc}") from exc
     if as_json:

@@ -29,6 +29,7 @@ from lcacc_ecu.cli_options import (
     params_option,
     profile_option,
     rt_options,
+    secoc_from_env,
     solver_option,
 )
 from lcacc_ecu.config import load_params, load_profile
@@ -188,11 +189,12 @@ def ecu_command(bus_opts, clock: str, controller: str | None, params_file: str |
         check_writable(stats_out, "--stats-out")
     store_dir = open_state_dir(state_dir)
     # own TX IDs too (spoof detection) and the diagnostic requests (the UDS server)
-    bus = open_cli_bus(bus_opts, consumed=ECU_RECEIVE, ids=SERVER_RX_IDS)
+    secoc = secoc_from_env()  # one verifier for the process: its freshness outlives a reopen
+    bus = open_cli_bus(bus_opts, consumed=ECU_RECEIVE, ids=SERVER_RX_IDS, secoc=secoc)
     stop = stop_on_signals()
 
     def reopen():
-        return open_bus(bus_opts, consumed=ECU_RECEIVE, ids=SERVER_RX_IDS)
+        return open_bus(bus_opts, consumed=ECU_RECEIVE, ids=SERVER_RX_IDS, secoc=secoc)
 
     def log(text: str) -> None:
         click.echo(text, err=True)
@@ -201,10 +203,11 @@ def ecu_command(bus_opts, clock: str, controller: str | None, params_file: str |
     params, link, tap, writer = diag_ecu.setup(params, store_dir, vin, serial, log, uds_secret)
     node = EcuNode(bus, params, make_clock(clock, params, lockstep_timeout, rt_state.gc.slack),
                    reopen=reopen if reconnect else None, stats_path=stats_out, diag=link,
-                   wrap_bus=tap)
+                   wrap_bus=tap, secoc=secoc)
     node.stats.rt = rt_state
     click.echo(f"ecu: {params.controller} on {redact(bus.channel_info)}, profile "
                f"{params.profile}, clock {clock}"
+               f"{', SecOC-authenticated frames (CAN FD)' if secoc else ''}"
                f"{rt_banner(rt_state)}, diagnostics 0x7E0/0x7E8, state "
                f"{store_dir or 'in memory only'}", err=True)
     writer.start()

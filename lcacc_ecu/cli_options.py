@@ -82,10 +82,33 @@ def bus_open_error(opts: BusOptions, exc: BaseException) -> ConfigError:
     return ConfigError(redact(f"cannot open the CAN bus ({_describe(opts)}): {text} - {hint}"))
 
 
-def open_cli_bus(opts: BusOptions, consumed: Any = None, ids: Any = None) -> Any:
-    """Open the bus for a command; any failure is a one-line :class:`ConfigError` (exit 2)."""
+def secoc_from_env() -> Any:
+    """The SecOC signer/verifier of this process when ``LCACC_SECOC_KEY`` holds a key (the run's
+    ``secoc.key``), else None; a malformed key is a one-line :class:`ConfigError` (exit 2)."""
+    import os
+
+    from lcacc_ecu.can.secoc import key_from_env
+
     try:
-        return open_bus(opts, consumed=consumed, ids=ids)
+        key = key_from_env(os.environ)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+    if key is None:
+        return None
+    from lcacc_ecu.can.dbc import load_database
+    from lcacc_ecu.can.secoc import SecOc
+
+    return SecOc(key, load_database())
+
+
+def open_cli_bus(opts: BusOptions, consumed: Any = None, ids: Any = None,
+                 secoc: Any = None) -> Any:
+    """Open the bus for a command, secured (:mod:`lcacc_ecu.can.secoc`) with ``secoc`` or, when
+    none is given, with the key in the environment; any failure is a one-line
+    :class:`ConfigError` (exit 2)."""
+    secoc = secoc if secoc is not None else secoc_from_env()
+    try:
+        return open_bus(opts, consumed=consumed, ids=ids, secoc=secoc)
     except Exception as exc:  # python-can raises many kinds; the user needs one line
         raise bus_open_error(opts, exc) from exc
 

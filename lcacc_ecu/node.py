@@ -69,6 +69,7 @@ from lcacc_ecu.can.contract import (
     valid_mask,
 )
 from lcacc_ecu.can.dbc import load_database
+from lcacc_ecu.can.secoc import SecOc
 from lcacc_ecu.can.supervision import Supervisor
 from lcacc_ecu.clock import Clock, LockstepClock, Tick
 from lcacc_ecu.core.controller import Controller
@@ -168,7 +169,7 @@ class EcuStats:
     diag: dict[str, Any] = field(default_factory=dict)
     restarts: int = 0  # controller restarts requested by the diagnostic server
 
-    def as_dict(self, supervisor: Supervisor) -> dict[str, Any]:
+    def as_dict(self, supervisor: Supervisor, secoc: SecOc | None = None) -> dict[str, Any]:
         from statistics import median
 
         periods = [b - a for a, b in itertools.pairwise(self.tick_times_s)]
@@ -200,6 +201,7 @@ class EcuStats:
             },
             "rejected_by_kind": supervisor.totals,
             "rejected_by_message": supervisor.counters,
+            "secoc": secoc.report() if secoc is not None else None,
         }
 
 
@@ -215,8 +217,10 @@ class EcuNode:
                  stats_path: Path | None = None,
                  log: Callable[[str], None] | None = None,
                  diag: DiagLink | None = None,
-                 wrap_bus: Callable[[Any], Any] | None = None) -> None:
+                 wrap_bus: Callable[[Any], Any] | None = None,
+                 secoc: SecOc | None = None) -> None:
         self._wrap = wrap_bus or (lambda guarded: guarded)  # the UDS server's tap (diag)
+        self.secoc = secoc  # the bus's SecOC verifier (can.secoc), for the stats
         self.bus: Any = self._wrap(GuardedBus(bus))
         self.clock = clock
         self.params = params
@@ -534,7 +538,7 @@ class EcuNode:
             if serve is not None:
                 self.stats.diag["frames"] = len(serve)
                 self.stats.diag["serve_us"] = percentiles(serve, 1)
-        return self.stats.as_dict(self.supervisor)
+        return self.stats.as_dict(self.supervisor, self.secoc)
 
     def write_stats(self, path: Path) -> None:
         """The final stats file, once and atomically (durable; periodic writes go through the

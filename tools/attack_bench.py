@@ -1,6 +1,6 @@
 """Attack a live `lcacc run` from a third process's position, over loopback (docs/security.md).
 
-    python tools/attack_bench.py [spoof|flood|sync|replay ...] [--out DIR]
+    python tools/attack_bench.py [spoof|flood|sync|replay|forge ...] [--secoc] [--out DIR]
     python tools/attack_bench.py --write docs/security.md   # the measured table, regenerated
 
 Each attack runs one scenario through the launcher (the embedded, hardened bus), takes the bus
@@ -32,9 +32,19 @@ sys.path.insert(0, str(REPO))
 from hil.rig.injector import flood_plan, send_flood  # noqa: E402
 from hil.scenario.schema import load_scenario  # noqa: E402
 from hil.trace import read_trace  # noqa: E402
+from lcacc_ecu.can import secoc  # noqa: E402
 from lcacc_ecu.can.codec import Encoder  # noqa: E402
-from lcacc_ecu.can.contract import message_id, sync_decoder  # noqa: E402
+from lcacc_ecu.can.contract import (  # noqa: E402
+    Contract,
+    FaultKind,
+    InjectCommand,
+    message_id,
+    sync_decoder,
+)
+from lcacc_ecu.can.dbc import load_database  # noqa: E402
+from lcacc_ecu.can.secoc import SecOc  # noqa: E402
 from lcacc_ecu.can.table import replace_between  # noqa: E402
+from lcacc_ecu.core.types import RadarObject, Role, V2VObject  # noqa: E402
 from lcacc_ecu.units import kmh  # noqa: E402
 
 FREE_ROAD = """name = "attack_free_road"
@@ -78,12 +88,15 @@ duration_s = 5.0
 [[expectations]]
 kind = "no_collision"
 """
+GENTLE_LEADER = BRAKING_LEADER.replace("decel_mps2 = 6.0", "decel_mps2 = 3.0").replace(
+    "brakes at 6 m/s^2", "brakes at 3 m/s^2").replace('"attack_braking_leader"',
+                                                        '"attack_gentle_leader"')
 AT_S = 3.0  # simulated time the attack starts
 REPLAY_RECORD_S = 2.0  # the replay plays back what it recorded over this long before AT_S
 RECOVER_WINDOW_S = 7.0  # each run goes on this long after its attack ends
 
 
-SCENES = {"free": FREE_ROAD, "braking": BRAKING_LEADER}
+SCENES = {"free": FREE_ROAD, "braking": BRAKING_LEADER, "gentle": GENTLE_LEADER}
 
 
 def _scenario(folder: Path, scene: str, duration: float) -> str:
@@ -93,38 +106,58 @@ def _scenario(folder: Path, scene: str, duration: float) -> str:
 
 
 class _Clock(can.Listener):
-    def __init__(self) -> None:
+    """Simulated time from HIL_SYNC; on a secured run the harness verifies with the run's key
+    (the tester's view: it holds the key, the forger does not)."""
+
+    def __init__(self, verifier: SecOc | None = None) -> None:
         self.t = 0.0
         self._dec = sync_decoder()
+        self.verifier = verifier
+        self.last: dict[int, can.Message] = {}  # the last verified frame per ID
 
     def on_message_received(self, msg: can.Message) -> None:
+        if self.verifier is not None:
+            opened = self.verifier.open(msg)
+            if opened is None:
+                return
+            msg = opened
+        self.last[msg.arbitration_id] = msg
         s = self._dec(msg)
         if s is not None:
             self.t = s[1]
 
 
-def _url_file(out: Path) -> Path | None:
-    """The running run's bus.url: in its work folder next to ``out`` (``.NAME.partial-PID``)
-    while it runs, in ``out`` once it is published."""
-    found = sorted(out.parent.glob(f".{out.name}.partial-*/bus.url"))
+def _run_file(out: Path, name: str) -> Path | None:
+    """A file of the running run (bus.url, secoc.key): in its work folder next to ``out``
+    (``.NAME.partial-PID``) while it runs, in ``out`` once it is published."""
+    found = sorted(out.parent.glob(f".{out.name}.partial-*/{name}"))
     if found:
         return found[0]
-    return out / "bus.url" if (out / "bus.url").exists() else None
+    return out / name if (out / name).exists() else None
 
 
-def _attacker(out: Path, stop: threading.Event) -> tuple[can.BusABC, _Clock] | None:
+def _read_line(out: Path, name: str, stop: threading.Event) -> str:
     end = time.monotonic() + 30
-    url = ""
-    while not url:  # the file is created 0600 first, then written: wait for its line
-        path = _url_file(out)
+    text = ""
+    while not text:  # the file is created 0600 first, then written: wait for its line
+        path = _run_file(out, name)
         if path is not None:
-            url = path.read_text().strip()
+            text = path.read_text().strip()
         if time.monotonic() > end or stop.is_set():
-            return None
+            return ""
         time.sleep(0.05)
+    return text
+
+
+def _attacker(out: Path, stop: threading.Event,
+              secured: bool = False) -> tuple[can.BusABC, _Clock] | None:
+    url = _read_line(out, "bus.url", stop)
+    key = _read_line(out, secoc.KEY_FILE, stop) if secured else ""
+    if not url or (secured and not key):
+        return None
     bus = can.Bus(interface="remote", channel=url)
-    clock = _Clock()
-    return bus, clock
+    verifier = SecOc(secoc.parse_key(key, secoc.KEY_FILE), load_database()) if key else None
+    return bus, _Clock(verifier)
 
 
 def _wait_sim(bus: can.BusABC, clock: _Clock, t: float, record: list | None = None,
@@ -188,14 +221,49 @@ def attack_replay(bus: can.BusABC, clock: _Clock, attack_s: float = 2.0) -> dict
                 break
             _wait_sim(bus, clock, t_rec + shift)
             bus.send(can.Message(arbitration_id=msg.arbitration_id, data=msg.data,
-                                 is_extended_id=False))
+                                 is_extended_id=False, is_fd=msg.is_fd))
+            sent += 1
+    return {"frames": sent}
+
+
+def attack_forge(bus: can.BusABC, clock: _Clock, attack_s: float = 4.0) -> dict[str, Any]:
+    """The real OBJ_LO/V2V_LO silenced (the tester's fault injection: a radar unplugged) and a
+    consistent fake leader in their place: the last picture before AT_S, steady (gap kept,
+    relative speed 0, its own speed), with right CRCs and counters but no key."""
+    _wait_sim(bus, clock, AT_S)
+    db = load_database()
+    obj, v2v = (db.get_message_by_name(n) for n in ("OBJ_LO", "V2V_LO"))
+    seen_obj, seen_v2v = clock.last.get(obj.frame_id), clock.last.get(v2v.frame_id)
+    if seen_obj is None or seen_v2v is None:
+        return {"frames": 0, "error": "no leader seen before the attack"}
+    radar = obj.decode(seen_obj.data)
+    v2v_now = v2v.decode(seen_v2v.data)
+    tester = Contract()
+    for name in ("OBJ_LO", "V2V_LO"):  # signed with the run's key when it has one
+        frame = tester.encode_inject(InjectCommand.FAULT, fault_kind=FaultKind.DROP,
+                                     target_id=name, duration_s=attack_s)
+        bus.send(clock.verifier.sign(frame) if clock.verifier is not None else frame)
+    forger = Contract()  # its own counters, the public CRC; no key
+    sent = 0
+    for k in range(round(attack_s * 20)):
+        _wait_sim(bus, clock, AT_S + 0.05 * k)
+        bus.send(forger.encode_radar(Role.LO, RadarObject(
+            present=True, valid=True, gap_m=float(radar["OBJ_LO_GAP"]), rel_speed_mps=0.0,
+            object_id=int(radar["OBJ_LO_OBJECT_ID"]))))
+        sent += 1
+        if k % 2 == 0:
+            bus.send(forger.encode_v2v(Role.LO, V2VObject(
+                valid=True, age_s=0.1, speed_mps=float(v2v_now["V2V_LO_SPEED"]),
+                accel_mps2=0.0, gap_m=float(v2v_now["V2V_LO_GAP"]),
+                object_id=int(v2v_now["V2V_LO_OBJECT_ID"]))))
             sent += 1
     return {"frames": sent}
 
 
 ATTACKS = {"spoof": (attack_spoof, "free", "lockstep"), "flood": (attack_flood, "free", "realtime"),
            "sync": (attack_sync, "free", "lockstep"),
-           "replay": (attack_replay, "braking", "lockstep")}
+           "replay": (attack_replay, "braking", "lockstep"),
+           "forge": (attack_forge, "gentle", "lockstep")}
 
 
 def recovered_after(rows: list[dict[str, Any]], attack_end_s: float) -> float | None:
@@ -212,8 +280,9 @@ def recovered_after(rows: list[dict[str, Any]], attack_end_s: float) -> float | 
 
 
 def bench(name: str, out: Path, duration: float = 10.0,
-          attack_s: float | None = None) -> dict[str, Any]:
-    """One attack of ``attack_s`` (None: the attack's default) on a run of ``duration``."""
+          attack_s: float | None = None, secured: bool = False) -> dict[str, Any]:
+    """One attack of ``attack_s`` (None: the attack's default) on a run of ``duration``;
+    ``secured``: the run with ``--secoc`` (authenticated frames)."""
     fn, scen, clock_kind = ATTACKS[name]
     attack_s = attack_s if attack_s is not None else DEFAULT_ATTACK_S[name]
     out.mkdir(parents=True, exist_ok=True)
@@ -226,12 +295,13 @@ def bench(name: str, out: Path, duration: float = 10.0,
     err_file = out / "run.stderr"
     with err_file.open("w") as err:  # a file, not a pipe nobody reads while attacking
         run_proc = subprocess.Popen([sys.executable, "-m", "hil", "run", ref, "--clock",
-                                     clock_kind, "--out", str(run_dir), "--quiet"],
+                                     clock_kind, "--out", str(run_dir), "--quiet",
+                                     "--no-report", *(["--secoc"] if secured else [])],
                                     stdout=subprocess.DEVNULL, stderr=err)
     stop = threading.Event()
     info: dict[str, Any] = {}
     try:
-        got = _attacker(run_dir, stop)
+        got = _attacker(run_dir, stop, secured)
         if got is not None:
             bus, clock = got
             try:
@@ -261,7 +331,10 @@ def bench(name: str, out: Path, duration: float = 10.0,
                 first[key] = round(row["t_s"] - AT_S, 3)
     after = [r for r in rows if r["t_s"] >= AT_S]
     return {
-        "attack": name, "attack_s": attack_s, "scenario": scen, "clock": clock_kind, **info,
+        "attack": name, "attack_s": attack_s, "scenario": scen, "clock": clock_kind,
+        "secoc": secured, **info,
+        "secoc_rejected": (sec.get("secoc") or {}).get("ecu", {}).get("rejected")
+        if sec.get("secoc") else None,
         "recovered_after_s": recovered_after(rows, AT_S + attack_s),
         "detected_after_s": first,
         "ecu_foreign_latched_after_s": None if ecu_sec.get("foreign_sender", {}).get(
@@ -280,14 +353,19 @@ def bench(name: str, out: Path, duration: float = 10.0,
     }
 
 
-DEFAULT_ATTACK_S = {"spoof": 1.0, "flood": 2.0, "sync": 0.1, "replay": 2.0}
-#: The cases of docs/security.md's generated table: (attack, simulated seconds of attack).
-TABLE_CASES = (("spoof", 1.0), ("sync", 0.1), ("replay", 2.0), ("replay", 6.0),
-               ("flood", 2.0), ("flood", 6.0))
+DEFAULT_ATTACK_S = {"spoof": 1.0, "flood": 2.0, "sync": 0.1, "replay": 2.0, "forge": 4.0}
+#: The cases of docs/security.md's generated table: (attack, simulated seconds of attack,
+#: run with --secoc).
+TABLE_CASES = (("spoof", 1.0, False), ("sync", 0.1, False), ("replay", 2.0, False),
+               ("replay", 6.0, False), ("flood", 2.0, False), ("flood", 6.0, False),
+               ("forge", 4.0, False), ("forge", 4.0, True), ("spoof", 1.0, True),
+               ("replay", 2.0, True))
 BEGIN = "<!-- BEGIN ATTACK TABLE -->"
 END = "<!-- END ATTACK TABLE -->"
 SCENE_TEXT = {"free": "free road 80 km/h", "braking": "following at 90 km/h, 1.5 s; Lo brakes "
-              "at 6 m/s^2 to a stop 0.5 s into the attack"}
+              "at 6 m/s^2 to a stop 0.5 s into the attack",
+              "gentle": "following at 90 km/h, 1.5 s; Lo brakes at 3 m/s^2 for 5 s from 0.5 s "
+              "into the attack"}
 
 
 def table(results: list[dict[str, Any]]) -> str:
@@ -295,14 +373,17 @@ def table(results: list[dict[str, Any]]) -> str:
     def fmt(v: Any) -> str:
         return "-" if v is None else str(v)
 
-    lines = ["| attack | seconds | scene / clock | detected after (s) | lowest speed after "
-             "(km/h) | recovered after its end (s) | FAULT steps | collision |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    lines = ["| attack | seconds | frames | scene / clock | detected after (s) | lowest speed "
+             "after (km/h) | recovered after its end (s) | FAULT steps | collision |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in results:
         detected = ", ".join(f"{k} {v}" for k, v in sorted(r["detected_after_s"].items(),
                                                            key=lambda kv: kv[1]))
         if r.get("sync_ignored"):
             detected = ", ".join(x for x in (detected, f"{r['sync_ignored']} syncs ignored") if x)
+        dropped = sum((r.get("secoc_rejected") or {}).values())
+        if dropped:
+            detected = ", ".join(x for x in (f"{dropped} frames dropped by SecOC", detected) if x)
         if r.get("error"):
             detected = f"run error: {r['error']}"
         recovered = fmt(r["recovered_after_s"])
@@ -310,7 +391,9 @@ def table(results: list[dict[str, Any]]) -> str:
             recovered = ("never: the lockout is latched until restart"
                          if r["ecu_foreign_latched_after_s"] is not None
                          else f"not within {RECOVER_WINDOW_S:g} s")
-        lines.append(f"| {r['attack']} | {r['attack_s']} | {SCENE_TEXT[r['scenario']]} / "
+        frames = "SecOC (CAN FD)" if r.get("secoc") else "classic"
+        lines.append(f"| {r['attack']} | {r['attack_s']} | {frames} | "
+                     f"{SCENE_TEXT[r['scenario']]} / "
                      f"{r['clock']} | {detected or '-'} | {fmt(r['min_speed_after_kmh'])} | "
                      f"{recovered} | {r['fault_steps']} | {'yes' if r['collision'] else 'no'} |")
     return "\n".join(lines)
@@ -321,6 +404,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("attacks", nargs="*", metavar="ATTACK",
                     help=f"of {sorted(ATTACKS)} (default: all)")
     ap.add_argument("--out", type=Path, default=None)
+    ap.add_argument("--secoc", action="store_true", help="run with lcacc run --secoc")
     ap.add_argument("--write", type=Path, default=None, metavar="MARKDOWN",
                     help="run the table's cases and rewrite its region in this file "
                          "(docs/security.md)")
@@ -333,9 +417,9 @@ def main(argv: list[str] | None = None) -> int:
         if BEGIN not in text or END not in text:
             ap.error(f"{args.write} has no {BEGIN} ... {END} region")
         results = []
-        for name, seconds in TABLE_CASES:
-            r = bench(name, base / f"{name}-{seconds}", AT_S + seconds + RECOVER_WINDOW_S,
-                      seconds)
+        for name, seconds, secured in TABLE_CASES:
+            r = bench(name, base / f"{name}-{seconds}-{'secoc' if secured else 'classic'}",
+                      AT_S + seconds + RECOVER_WINDOW_S, seconds, secured)
             print(json.dumps(r), flush=True)
             results.append(r)
         args.write.write_text(replace_between(text, BEGIN, END, table(results)))
@@ -344,7 +428,7 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         ap.error(f"unknown attack(s) {unknown}; known: {sorted(ATTACKS)}")
     for name in args.attacks or list(ATTACKS):
-        print(json.dumps(bench(name, base / name)), flush=True)
+        print(json.dumps(bench(name, base / name, secured=args.secoc)), flush=True)
     return 0
 
 

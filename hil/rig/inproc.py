@@ -23,6 +23,7 @@ beyond the two nodes' ends (summary ``frames.on_bus`` counts the frames both sen
 
 from __future__ import annotations
 
+import secrets
 import time
 import traceback
 import uuid
@@ -51,6 +52,8 @@ from hil.rig.run_params import run_params
 from hil.scenario.schema import load_scenario
 from lcacc_ecu.can.bus import BusOptions, open_bus
 from lcacc_ecu.can.contract import ECU_RECEIVE, PLANT_CONSUMED, SyncGuard, message_id
+from lcacc_ecu.can.dbc import load_database
+from lcacc_ecu.can.secoc import KEY_BYTES, SecOc
 from lcacc_ecu.cli import StopFlag, load_ecu_params
 from lcacc_ecu.cli_options import ConfigError
 from lcacc_ecu.clock import LockstepClock, Tick
@@ -163,20 +166,23 @@ def run_inproc(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
     cfg = replace(cfg, bus=BusOptions("virtual", f"lcacc-inproc-{uuid.uuid4().hex}", None))
     ecu_params = load_ecu_params(cfg.params_file, cfg.controller, cfg.solver, cfg.profile)
     vt = VirtualTime()
-    ecu_bus = open_bus(cfg.bus, consumed=ECU_RECEIVE)
-    plant_bus = open_bus(cfg.bus, consumed=PLANT_CONSUMED)
+    key = secrets.token_bytes(KEY_BYTES) if cfg.secoc else None  # each node its own verifier
+    ecu_secoc, plant_secoc = ((SecOc(key, load_database()), SecOc(key, load_database()))
+                              if key else (None, None))
+    ecu_bus = open_bus(cfg.bus, consumed=ECU_RECEIVE, secoc=ecu_secoc)
+    plant_bus = open_bus(cfg.bus, consumed=PLANT_CONSUMED, secoc=plant_secoc)
     error: str | None = None
     plant = ecu = None
     try:
         ecu_port = Port(ecu_bus, vt)
         clock = LockstepClock(SyncGuard(now=vt.now), ecu_params.timing.T, now=vt.now,
                               master_timeout_s=cfg.lockstep_timeout_s)
-        ecu = EcuNode(ecu_port, ecu_params, clock)
+        ecu = EcuNode(ecu_port, ecu_params, clock, secoc=ecu_secoc)
         loop = _Loop(ecu, ecu_port, clock.ticks(ecu_port, stop))
         plant_port = Port(plant_bus, vt, before_recv=loop.answer)
         plant = PlantNode(plant_port, cfg.scenario, run_params(cfg.params_file, cfg.profile),
                           clock="lockstep", watchdog_s=cfg.watchdog_s,
-                          trace_path=work / "trace.csv", now=vt.now)
+                          trace_path=work / "trace.csv", now=vt.now, secoc=plant_secoc)
         loop.start()
         sim = plant.sim
         bar = Progress(f"{cfg.scenario.name} [{run_label(cfg)}]", cfg.scenario.duration_s, "s",

@@ -52,6 +52,7 @@ from lcacc_ecu import rt
 from lcacc_ecu.can.bus import BusError, BusOptions, open_bus, resolve_config
 from lcacc_ecu.can.contract import sync_decoder
 from lcacc_ecu.can.dbc import cycle_time_s, load_database
+from lcacc_ecu.can.secoc import KEY_BYTES, KEY_ENV, KEY_FILE, SecOc
 from lcacc_ecu.cli import StopFlag, stop_on_signals
 from lcacc_ecu.cli_options import ConfigError, bus_argv, bus_open_error
 from lcacc_ecu.diag.security import MIN_SECRET_BYTES, SECRET_ENV
@@ -61,7 +62,7 @@ from lcacc_ecu.stats import percentiles
 
 #: Every file a run writes into its results folder; summary.json is moved into place last.
 RESULT_FILES = ("trace.csv", "ecu_stats.json", "plant.json", "bus.blf", "ecu.log",
-                "plant.log", "bus.url", "uds.key", "dtc.json", "calibration.json",
+                "plant.log", "bus.url", "uds.key", KEY_FILE, "dtc.json", "calibration.json",
                 "report.html", "summary.json")
 #: The run's SecurityAccess secret for the ECU (hex, 0600): what `lcacc diag
 #: --uds-secret-file` reads to unlock this run's ECU (lcacc_ecu/diag/security.py).
@@ -99,6 +100,7 @@ class RunConfig:
     ecu: str = "ours"  # "external": no ECU started, the device on the bus is judged
     report: bool = True  # write report.html (sweeps and the battery: no)
     panel: bool = False  # --panel: the live panel on the run's bus (hil.rig.panel)
+    secoc: bool = False  # --secoc: authenticated frames on CAN FD with a key of this run
 
 
 @dataclass
@@ -111,14 +113,20 @@ class RunResult:
 class _SyncProgress(can.Listener):
     """Tracks simulated time from HIL_SYNC frames; counts every frame on the bus."""
 
-    def __init__(self) -> None:
+    def __init__(self, secoc: SecOc | None = None) -> None:
         self.sim_time_s = 0.0
         self.frames = 0
         self.syncs = 0
         self._decode_sync = sync_decoder()  # the lock-step ECU's own HIL_SYNC decoding
+        self._secoc = secoc  # a secured run: HIL_SYNC is read as the ECU reads it, verified
 
     def on_message_received(self, msg: can.Message) -> None:
         self.frames += 1
+        if self._secoc is not None:
+            opened = self._secoc.open(msg)
+            if opened is None:
+                return
+            msg = opened
         sync = self._decode_sync(msg)
         if sync is not None:
             self.syncs += 1
@@ -215,7 +223,7 @@ def preflight(cfg: RunConfig, *, bus_log: bool = True) -> Prepared:
                               "(the run embeds a bus) or use socketcan/remote")
         bus_opts = replace(cfg.bus, interface=iface, channel=resolved.get("channel"))
         try:
-            log_bus = open_bus(cfg.bus)
+            log_bus = open_bus(cfg.bus, fd=cfg.secoc)  # the wire as it is: secured frames too
         except Exception as exc:  # python-can raises many kinds; the user gets one line
             raise bus_open_error(cfg.bus, exc) from exc
     out = cfg.out_dir
@@ -284,7 +292,8 @@ def run(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
     ecu = plant = None
     notifier = None
     blf = _SafeListener(prep.bus_log)
-    progress = _SyncProgress()
+    secoc_key = secrets.token_bytes(KEY_BYTES) if cfg.secoc else None
+    progress = _SyncProgress(SecOc(secoc_key, load_database()) if secoc_key else None)
     error: str | None = None
     held: dict[str, Any] | None = None  # --hold: the verdict at the scenario's end
     identity: dict[str, Any] | None = None  # --ecu external: what the device said about itself
@@ -309,7 +318,7 @@ def run(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
                   file=sys.stderr)
         notifier = can.Notifier(log_bus, [blf, progress], timeout=0.05)  # quick stop()
         if cfg.panel:
-            panel = start_panel(cfg, embedded.url if embedded else None, bus_opts)
+            panel = start_panel(cfg, embedded.url if embedded else None, bus_opts, secoc_key)
         # the secret URL goes to the nodes in their environment (private to the user), not in
         # their argv (which every local user can read in /proc/PID/cmdline)
         # a remote bus's URL carries its secret, whoever started the bus
@@ -345,6 +354,9 @@ def run(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
         env = child_env()
         if secret_url:
             env["CAN_CHANNEL"] = secret_url
+        if secoc_key is not None:  # the nodes' key in their environment, the tools' in a file
+            env[KEY_ENV] = secoc_key.hex()
+            write_private(work / KEY_FILE, secoc_key.hex() + "\n")
         if ecu is not None and not stop.is_set():
             ecu.start({**env, SECRET_ENV: write_uds_secret(work)})
         if not stop.is_set():
@@ -507,13 +519,16 @@ def _supervise(cfg: RunConfig, ecu: Node | None, plant: Node, progress: _SyncPro
             f"last lines of {dead.name}.log:\n{dead.tail()}")
 
 
-def start_panel(cfg: RunConfig, embedded_url: str | None, bus_opts: BusOptions) -> Any:
-    """--panel: the live panel on its own connections to the run's bus; its URL (a secret)
-    on stderr, where the user's terminal shows it."""
+def start_panel(cfg: RunConfig, embedded_url: str | None, bus_opts: BusOptions,
+                secoc_key: bytes | None = None) -> Any:
+    """--panel: the live panel on its own connections to the run's bus (verifying and signing
+    with the run's SecOC key, if any); its URL (a secret) on stderr, where the user's terminal
+    shows it."""
     from hil.rig.panel.server import Panel
 
     opts = BusOptions("remote", embedded_url, None) if embedded_url else bus_opts
-    panel = Panel(open_bus(opts), f"{cfg.scenario.name} [{run_label(cfg)}]",
+    secoc = SecOc(secoc_key, load_database()) if secoc_key else None
+    panel = Panel(open_bus(opts, secoc=secoc), f"{cfg.scenario.name} [{run_label(cfg)}]",
                   run_params(cfg.params_file, cfg.profile),
                   open_uds_bus=lambda: open_bus(opts)).start()
     print(f"panel: {panel.url}", file=sys.stderr, flush=True)
@@ -636,7 +651,10 @@ def build_summary(
         "realtime_factor_loop": (round(sim_time / plant["loop_wall_s"], 2)
                                  if plant.get("loop_wall_s") else None),
         "ecu_cycles": ecu.get("cycles", 0),
-        "security": {"ecu": ecu.get("security"), "command_guard": plant.get("command_guard")},
+        "security": {"ecu": ecu.get("security"), "command_guard": plant.get("command_guard"),
+                     # frames dropped by SecOC verification (--secoc; None: classic frames)
+                     "secoc": {"ecu": ecu.get("secoc"), "plant": plant.get("secoc")}
+                     if cfg.secoc else None},
         **metrics,
         # the product checks judged on every run (hil/judge/drive.py); None: no trace
         **{kind: blocks.get(kind) for kind in DEFAULT_BLOCKS},

@@ -43,6 +43,7 @@ from lcacc_ecu.can.contract import (
     injection_from,
 )
 from lcacc_ecu.can.dbc import load_database
+from lcacc_ecu.can.secoc import SecOc
 from lcacc_ecu.can.supervision import Supervisor
 from lcacc_ecu.clock import RealTimeClock
 from lcacc_ecu.core.params import Params
@@ -107,8 +108,10 @@ class PlantNode:
         rt: RtState | None = None,
         now: Callable[[], float] = time.monotonic,
         hold: bool = False,
+        secoc: SecOc | None = None,
     ) -> None:
         self.bus = bus
+        self.secoc = secoc  # the bus's SecOC verifier (lcacc_ecu.can.secoc), for plant.json
         self.hold = hold  # keep the rig up after the scenario (lcacc run --hold)
         self.held_since: float | None = None  # monotonic time the hold began
         self._now = now  # the lock-step waits' clock (hil.rig.inproc: the bus's virtual time)
@@ -392,6 +395,7 @@ class PlantNode:
             "watchdog": self.watchdog.report(),
             "command_guard": self.guard.report(),
             "device": self.device.report(),
+            "secoc": self.secoc.report() if self.secoc is not None else None,
             "faults": self.faults.report(),
             "ecu_answer_us_median": percentiles(self.stats.wait_us, 1)["median"],
             "collision": bool(self.sim.collision),

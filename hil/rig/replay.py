@@ -36,7 +36,7 @@ from typing import Any
 import can
 
 from hil.rig.bus_log import open_reader
-from lcacc_ecu.can import e2e
+from lcacc_ecu.can import e2e, secoc
 from lcacc_ecu.can.contract import ECU_CONSUMED, message_id, sync_decoder
 from lcacc_ecu.can.dbc import load_database
 from lcacc_ecu.clock import LockstepClock, Tick
@@ -282,7 +282,32 @@ def diff(cycles: list[Cycle], tolerance: float = 0.0) -> dict[str, Any]:
     }
 
 
-def replay_log(path: Path, params: Params, tolerance: float = 0.0) -> dict[str, Any]:
-    """Read, replay and diff one log; raises :class:`ReplayError` for an unusable log."""
-    cycles, lockstep = replay(read_log(path), params)
+def opened_frames(frames: list[can.Message], key: bytes | None) -> list[can.Message]:
+    """The log's frames as the ECU reads them: a secured log (``lcacc run --secoc``) verified
+    with the run's ``key`` and its frames unwrapped (a frame that fails is left out, as the
+    ECU drops it); a classic log as it is."""
+    db = load_database()
+    secured = [m for m in frames if m.is_fd and secoc.is_secured(m, db)]
+    if not secured:
+        return frames
+    if key is None:
+        raise ReplayError(f"its frames are SecOC-authenticated (lcacc run --secoc): set "
+                          f"{secoc.KEY_ENV} to the run's key (its {secoc.KEY_FILE})")
+    verifier = secoc.SecOc(key, db)
+    opened = [o for m in frames if (o := verifier.open(m)) is not None]
+    if verifier.totals()["auth"] == len(secured):
+        raise ReplayError(f"no secured frame verifies with the key in {secoc.KEY_ENV}: it is "
+                          "not this log's run's key")
+    return opened
+
+
+def replay_log(path: Path, params: Params, tolerance: float = 0.0,
+               secoc_key: bytes | None = None) -> dict[str, Any]:
+    """Read, replay and diff one log (verified with ``secoc_key`` when it is secured); raises
+    :class:`ReplayError` for an unusable log."""
+    try:
+        frames = opened_frames(read_log(path), secoc_key)
+    except ReplayError as exc:
+        raise ReplayError(f"{path}: {exc}") from None
+    cycles, lockstep = replay(frames, params)
     return {"log": str(path), "lockstep": lockstep, **diff(cycles, tolerance)}

@@ -29,6 +29,8 @@ if TYPE_CHECKING:  # python-can and cantools load when a bus is opened, not with
     import can
     from cantools.database.can import Database
 
+    from lcacc_ecu.can.secoc import SecOc
+
 #: Interfaces that cannot guess a channel; a missing one is reported before python-can fails.
 NEEDS_CHANNEL: frozenset[str] = frozenset({"remote", "socketcan", "udp_multicast"})
 
@@ -132,12 +134,19 @@ def open_bus(
     consumed: Iterable[str] | None = None,
     receive_own_messages: bool = False,
     ids: Iterable[int] | None = None,
+    secoc: SecOc | None = None,
+    fd: bool = False,
 ) -> can.BusABC:
     """Open the bus; with ``consumed`` (message names) or ``ids`` (11-bit IDs outside the DBC,
-    e.g. diagnostics), receive only those frames (neither: everything)."""
+    e.g. diagnostics), receive only those frames (neither: everything). With ``secoc`` the
+    contract's frames are signed and verified (:class:`lcacc_ecu.can.secoc.SecuredBus`, CAN FD:
+    a SocketCAN socket is opened with ``fd=True``, as with ``fd`` alone: a raw reader of a
+    secured bus, the run's log)."""
     import can
 
     cfg = resolve_config(opts)
+    if (secoc is not None or fd) and cfg["interface"] == "socketcan":
+        cfg["fd"] = True
     id_filters = [{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in ids or ()]
     if consumed is not None:
         cfg["can_filters"] = filters_for(consumed) + id_filters
@@ -151,6 +160,10 @@ def open_bus(
     except TypeError as exc:
         raise BusError(f"interface {cfg['interface']!r} rejected the options: {exc}") from exc
     _enlarge_socket_buffer(bus)
+    if secoc is not None:
+        from lcacc_ecu.can.secoc import SecuredBus
+
+        return SecuredBus(bus, secoc)  # type: ignore[return-value]  # a BusABC's send/recv
     return bus
 
 

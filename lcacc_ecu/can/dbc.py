@@ -24,6 +24,7 @@ import cantools
 from cantools.database.can import Database, Message
 
 from lcacc_ecu.can.e2e import attach_e2e
+from lcacc_ecu.can.secoc import attach_secoc
 
 DBC_PATH: Path = Path(__file__).with_name("lcacc.dbc")
 
@@ -33,13 +34,15 @@ BITRATE: int = 500_000
 
 @functools.cache
 def load_database() -> Database:
-    """Parse :data:`DBC_PATH` (strictly) once and return the shared database with E2E attached.
+    """Parse :data:`DBC_PATH` (strictly) once and return the shared database with E2E (and the
+    SecOC layout of :mod:`lcacc_ecu.can.secoc`) attached.
 
     Treat the result as read-only: it is cached and shared by every caller in the process.
     """
     db = cantools.database.load_file(str(DBC_PATH), database_format="dbc", strict=True)
     assert isinstance(db, Database)
     attach_e2e(db)
+    attach_secoc(db)  # the layout of the optional authenticated frames (can.secoc)
     return db
 
 

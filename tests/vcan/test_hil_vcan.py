@@ -1,6 +1,7 @@
 """The ECU and the plant as separate processes on a real SocketCAN vcan0.
 
-s1 in lock-step must give the same result as on the embedded bus, with a bit-identical trace;
+s1 in lock-step must give the same result as on the embedded bus (its golden trace), and the
+same run with --secoc (CAN FD, authenticated) a bit-identical trace;
 s1 runs in real time too (a lane change under the wall clock; s2's 95 s were 60 s more of the
 CI's 15 minutes for the same path); the kernel filters what each node receives; the bus log is
 complete.
@@ -8,6 +9,7 @@ complete.
 
 from __future__ import annotations
 
+import gzip
 import json
 import socket
 import struct
@@ -18,6 +20,7 @@ from pathlib import Path
 import can
 import pytest
 
+from hil.trace import first_difference
 from lcacc_ecu.can.bus import BusOptions, open_bus
 from lcacc_ecu.can.contract import ECU_CONSUMED, PLANT_CONSUMED, message_id
 
@@ -26,6 +29,9 @@ TRANSPORT_FREE = ("scenario", "controller", "clock", "sim_time_s", "ecu_cycles",
                   "min_gap_m", "max_accel_mps2", "min_accel_mps2", "max_abs_jerk_step_mps3",
                   "min_speed_kmh", "lane_change", "modes", "iso15622", "comfort", "time_gap",
                   "checks", "passed")
+
+
+GOLDEN = Path(__file__).resolve().parents[1] / "data" / "golden"
 
 
 def lcacc_run(scenario: str, out: Path, *args: str) -> dict:
@@ -38,19 +44,39 @@ def lcacc_run(scenario: str, out: Path, *args: str) -> dict:
 
 @pytest.fixture(scope="module")
 def s1_runs(tmp_path_factory, vcan0):
+    """s1 lock-step on vcan0 with the classic frames and with --secoc (CAN FD). The embedded
+    bus's s1 is the golden trace (tests/integration/test_golden_traces.py pins it): comparing
+    with it costs no third run inside the guest."""
     vcan = tmp_path_factory.mktemp("s1-vcan")
-    embedded = tmp_path_factory.mktemp("s1-embedded")
+    secured = tmp_path_factory.mktemp("s1-vcan-secoc")
     return (lcacc_run("s1", vcan, "--interface", "socketcan", "--channel", vcan0), vcan,
-            lcacc_run("s1", embedded), embedded)
+            lcacc_run("s1", secured, "--interface", "socketcan", "--channel", vcan0,
+                      "--secoc", "--no-report"), secured)
 
 
 def test_s1_lockstep_on_vcan0_matches_the_embedded_bus(s1_runs):
-    on_vcan, vcan_dir, embedded, embedded_dir = s1_runs
+    on_vcan, vcan_dir, _, _ = s1_runs
     assert on_vcan["interface"] == "socketcan" and on_vcan["channel"] == "vcan0"
-    assert on_vcan["error"] is None
-    assert {k: on_vcan[k] for k in TRANSPORT_FREE} == {k: embedded[k] for k in TRANSPORT_FREE}
-    assert (vcan_dir / "trace.csv").read_bytes() == (embedded_dir / "trace.csv").read_bytes()
+    assert on_vcan["error"] is None and on_vcan["passed"]
+    want = gzip.decompress((GOLDEN / "s1.trace.csv.gz").read_bytes()).decode()
+    assert first_difference((vcan_dir / "trace.csv").read_text(), want) is None
     assert on_vcan["frames"]["rejected"] == 0
+
+
+def test_s1_with_secoc_on_vcan0_sends_fd_frames_and_drives_identically(s1_runs):
+    """--secoc on a real vcan0 (MTU 72): every contract frame on the wire is a 16-byte CAN FD
+    frame, the log has them all, and the run is the classic one, trace bit for bit."""
+    on_vcan, vcan_dir, secured, secured_dir = s1_runs
+    assert secured["error"] is None and secured["passed"]
+    assert secured["security"]["secoc"]["ecu"]["rejected"] == {"auth": 0, "freshness": 0}
+    assert {k: secured[k] for k in TRANSPORT_FREE} == {k: on_vcan[k] for k in TRANSPORT_FREE}
+    assert (secured_dir / "trace.csv").read_bytes() == (vcan_dir / "trace.csv").read_bytes()
+    with can.BLFReader(secured_dir / "bus.blf") as reader:
+        frames = list(reader)
+    contract = {message_id(n) for n in (*ECU_CONSUMED, *PLANT_CONSUMED)}
+    on_wire = [f for f in frames if f.arbitration_id in contract]
+    assert on_wire and all(f.is_fd and len(f.data) == 16 for f in on_wire)
+    assert len(frames) == secured["frames"]["on_bus"]
 
 
 def test_bus_log_on_vcan0_is_complete(s1_runs):
