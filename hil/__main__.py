@@ -1,5 +1,5 @@
 """`python -m hil ...` = `lcacc ...` (how the launcher starts the plant process)."""
 
-from hil.cli import entry
+from hil.entry import lcacc
 
-entry()
+lcacc()

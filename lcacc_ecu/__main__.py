@@ -1,5 +1,5 @@
 """`python -m lcacc_ecu ...` = `lcacc-ecu ...` (how the launcher starts the ECU process)."""
 
-from lcacc_ecu.cli import entry
+from lcacc_ecu.entry import lcacc_ecu
 
-entry()
+lcacc_ecu()

@@ -31,9 +31,11 @@ class CleanGroup(click.Group):
     def invoke(self, ctx: click.Context) -> Any:
         try:
             return super().invoke(ctx)
-        except (click.exceptions.Exit, click.ClickException, click.Abort, SystemExit,
-                KeyboardInterrupt):
+        except (click.exceptions.Exit, click.ClickException, click.Abort, SystemExit):
             raise
+        except KeyboardInterrupt:  # Ctrl-C in a command without its own handler: as a shell
+            click.echo("interrupted", err=True)  # reports it (click would say "Aborted!", 1)
+            ctx.exit(130)
         except (UnicodeDecodeError, RecursionError) as exc:
             raise ConfigError(f"unreadable input: {type(exc).__name__}: {exc}") from exc
         except OSError as exc:

@@ -392,7 +392,7 @@ def run(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
         return _finish_hold(cfg, held, work, out, stop, codes)
     if interrupted:
         error = None
-    elif error is None and ecu_code not in (0, -15):
+    elif error is None and ecu_code not in (0, -15, 143):  # 143: a SIGTERM in its start-up
         error = f"ecu: {describe_exit(ecu_code)} at shutdown\n{ecu.tail() if ecu else ''}"
     if error is not None and not error.startswith("disk full") and _disk_full(work):
         error = f"disk full in {work.parent} ({error.splitlines()[0]})"
@@ -591,7 +591,7 @@ def _finish_hold(cfg: RunConfig, summary: dict[str, Any], work: Path, out: Path,
     """summary.json of a held run: the scenario's verdict; exit 1 also when a node died or
     failed to stop during the hold (the device under test failing its tester)."""
     hold = summary["hold"]
-    bad = {n: c for n, c in codes.items() if c not in (0, -15)}
+    bad = {n: c for n, c in codes.items() if c not in (0, -15, 143)}
     if hold["error"] is None and bad:
         hold["error"] = "; ".join(f"{n}: {describe_exit(c)} at shutdown" for n, c in bad.items())
     summary["interrupted"] = None

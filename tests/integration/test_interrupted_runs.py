@@ -56,3 +56,23 @@ def test_disk_full_is_exit_1_and_says_so(tmp_path):
             assert "summary.json NOT WRITTEN" in proc.stdout + proc.stderr, proc.stdout
     finally:
         subprocess.run(["umount", "-l", str(mnt)], check=False)
+
+
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+@pytest.mark.parametrize("delay_s", [0.12, 0.25, 0.4])  # after the interpreter's own ~20 ms
+def test_a_signal_during_start_up_exits_with_its_status_and_no_traceback(tmp_path, sig, delay_s):
+    """Issue 25 item 7: a signal in the first ~0.4 s (the CLI still importing, before the run's
+    own handler) left a KeyboardInterrupt traceback, click's "Aborted!" with status 1, or a
+    process killed by SIGTERM. Now 130 / 143 with one line, as later in the run. (A signal in
+    the interpreter's own first ~20 ms, before any of our code, is CPython's to report.)"""
+    import signal
+    import time
+
+    proc = subprocess.Popen([sys.executable, "-m", "hil", "run", "s1", "--quiet", "--no-report",
+                             "--out", str(tmp_path / "out")], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    time.sleep(delay_s)
+    proc.send_signal(getattr(signal, sig))
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 128 + getattr(signal, sig), err
+    assert "Traceback" not in err and "Aborted" not in err
