@@ -194,6 +194,11 @@ def write_command(t: _Tester, did: str, value: str) -> None:
         except ValueError:
             raise ConfigError(f"VALUE {value!r}: {d.name} is a number in {d.unit or 'units'}") \
                 from None
+    if d is not None:  # a value the DID cannot carry is the user's, not the ECU's, to hear
+        try:
+            d.encode(parsed)
+        except (ValueError, UnicodeEncodeError) as exc:
+            raise ConfigError(f"VALUE {value!r}: {exc}") from None
     t.run(lambda c: (write_did(c, number, parsed), {"written": f"{number:04X}",
                                                     "value": parsed})[1],
           lambda r: click.echo(f"wrote {r['written']} = {r['value']}"))

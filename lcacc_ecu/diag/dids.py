@@ -41,7 +41,10 @@ class DidDef:
     def encode(self, value: Any) -> bytes:
         """``value`` (physical) -> bytes; ValueError when it does not fit."""
         if self.fmt == "ascii":
-            raw = str(value).encode("ascii")
+            try:
+                raw = str(value).encode("ascii")
+            except UnicodeEncodeError:
+                raise ValueError(f"{self.name}: ASCII characters only") from None
             if len(raw) > self.size:
                 raise ValueError(f"{self.name}: at most {self.size} ASCII characters")
             return raw.ljust(self.size, b" ")
@@ -54,7 +57,12 @@ class DidDef:
         try:
             return struct.pack(self.fmt, raw_int)
         except struct.error:
-            raise ValueError(f"{self.name}: {value!r} out of range for {self.fmt}") from None
+            bits = 8 * struct.calcsize(self.fmt)
+            lo, hi = ((-(1 << (bits - 1)), (1 << (bits - 1)) - 1) if self.fmt[-1].islower()
+                      else (0, (1 << bits) - 1))
+            raise ValueError(f"{self.name}: {value!r} is outside {lo * self.scale:g}.."
+                             f"{hi * self.scale:g}{' ' + self.unit if self.unit else ''}"
+                             ) from None
 
     def decode(self, data: bytes) -> Any:
         """bytes -> physical value (str for ASCII, hex str for bytes, float/int else)."""

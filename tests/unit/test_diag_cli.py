@@ -18,6 +18,13 @@ def test_bad_did_value_and_mask_exit_2_naming_the_problem() -> None:
     assert r.exit_code == 2 and "DID 1234 is not in the ECU's table" in r.output
     r = _run("diag", "-i", "virtual", "write", "cal_time_gap", "fast")
     assert r.exit_code == 2 and "cal_time_gap is a number in s" in r.output
+    # a value the DID cannot carry: refused here, before the bus (it was exit 1, "no response")
+    r = _run("diag", "-i", "virtual", "-c", "uds-test-empty", "--timeout", "0.1", "write",
+             "cal_time_gap", "1e9")
+    assert r.exit_code == 2 and "is outside 0..65.535 s" in r.output
+    r = _run("diag", "-i", "virtual", "-c", "uds-test-empty", "--timeout", "0.1", "write",
+             "serial", "Ä")
+    assert r.exit_code == 2 and "ASCII characters only" in r.output
     r = _run("diag", "-i", "virtual", "read-dtc", "--mask", "0x1FF")
     assert r.exit_code == 2 and "one byte" in r.output
 
