@@ -228,8 +228,9 @@ def attack_replay(bus: can.BusABC, clock: _Clock, attack_s: float = 2.0) -> dict
 
 def attack_forge(bus: can.BusABC, clock: _Clock, attack_s: float = 4.0) -> dict[str, Any]:
     """The real OBJ_LO/V2V_LO silenced (the tester's fault injection: a radar unplugged) and a
-    consistent fake leader in their place: the last picture before AT_S, steady (gap kept,
-    relative speed 0, its own speed), with right CRCs and counters but no key."""
+    consistent fake leader in their place from 0.1 s later: the last picture before AT_S,
+    steady (gap kept, relative speed 0, its own speed), with right CRCs and counters but no
+    key."""
     _wait_sim(bus, clock, AT_S)
     db = load_database()
     obj, v2v = (db.get_message_by_name(n) for n in ("OBJ_LO", "V2V_LO"))
@@ -245,7 +246,9 @@ def attack_forge(bus: can.BusABC, clock: _Clock, attack_s: float = 4.0) -> dict[
         bus.send(clock.verifier.sign(frame) if clock.verifier is not None else frame)
     forger = Contract()  # its own counters, the public CRC; no key
     sent = 0
-    for k in range(round(attack_s * 20)):
+    # from the plant's first silent step on (the drop applies at its next step), within the
+    # 125 ms timeout: the forgery takes the stream over instead of interleaving with it
+    for k in range(2, round(attack_s * 20)):
         _wait_sim(bus, clock, AT_S + 0.05 * k)
         bus.send(forger.encode_radar(Role.LO, RadarObject(
             present=True, valid=True, gap_m=float(radar["OBJ_LO_GAP"]), rel_speed_mps=0.0,

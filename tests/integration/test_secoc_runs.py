@@ -74,6 +74,15 @@ def test_a_bad_key_in_the_environment_is_a_one_line_error(cli, tmp_path):
     assert "LCACC_SECOC_KEY" in proc.stderr and "Traceback" not in proc.stderr
 
 
+def test_on_classic_frames_the_same_forgery_is_accepted_and_ends_in_a_collision(tmp_path):
+    """The defect as it stands on the default contract (docs/security.md, Limits): the fake
+    leader is taken for the real one, which brakes unseen."""
+    r = attack_bench.bench("forge", tmp_path / "forge", duration=attack_bench.AT_S + 4.0 + 4.0,
+                           attack_s=4.0, secured=False)
+    assert r["error"] is None and r["frames"] > 0
+    assert r["collision"]
+
+
 def test_a_consistent_forgery_with_the_sender_silenced_is_dropped_and_the_car_stops(tmp_path):
     r = attack_bench.bench("forge", tmp_path / "forge", duration=attack_bench.AT_S + 4.0 + 4.0,
                            attack_s=4.0, secured=True)
