@@ -39,9 +39,19 @@ from enum import IntFlag
 
 from lcacc_ecu.can import e2e
 from lcacc_ecu.can.codec import MessageSpec
+from lcacc_ecu.can.supervision import Supervisor
 from lcacc_ecu.core.envelope import command_limits, required_decel
 from lcacc_ecu.core.params import Params
-from lcacc_ecu.core.types import AebStage, Inputs, Mode, ObjectTrack, Outputs, Role, Source
+from lcacc_ecu.core.types import (
+    AebStage,
+    Degraded,
+    Inputs,
+    Mode,
+    ObjectTrack,
+    Outputs,
+    Role,
+    Source,
+)
 
 REL_TOL_MPS = 2.0  # REL: |rel - (v_v2v - v_host)| beyond this ... (noise 0.2 m/s std, 0.1 s lag)
 ACCEL_TOL_MPS2 = 1.5  # ACCEL: |mean a_v2v - dv/dt| over the window beyond this
@@ -316,6 +326,79 @@ class SafeReaction:
 
     def stop(self) -> None:
         self.active_since_s = None
+
+
+ENGAGED = (Mode.CC, Mode.ACC, Mode.LCACC)
+
+
+class SecurityReaction:
+    """The shell's reaction over the core's outputs (module docstring): the foreign-sender
+    lockout and the bus-disturbance hold, with the minimal-risk command of both."""
+
+    def __init__(self, params: Params) -> None:
+        self.safe = SafeReaction(params)
+        self.core_mode = Mode.OFF  # the core's mode after the last cycle
+        self.disturbed_since_s: float | None = None
+        self.disturbances = 0
+        self._clean = 0  # cycles in a row without a bad frame on a needed input
+        self._engaged_mode = Mode.OFF  # the mode the hold reports (what was engaged)
+
+    def restart(self, params: Params) -> None:
+        """After a controller restart (UDS): the reaction starts over, its count stays."""
+        self.safe = SafeReaction(params)
+        self.core_mode = Mode.OFF
+        self.disturbed_since_s = None
+        self._clean = 0
+
+    def apply(self, inputs: Inputs, outputs: Outputs, sup: Supervisor, foreign_latched: bool,
+              fresh_s: float = FRESH_S) -> tuple[Outputs, bool]:
+        """The outputs to send, and whether the bus just became clean after a disturbance (the
+        caller restarts the controller, which resumes at any speed)."""
+        t = inputs.t_s
+        core_mode, was = outputs.mode, self.core_mode
+        self.core_mode = core_mode
+        if foreign_latched:  # lockout until restart: disengaged, takeover request
+            self.safe.start(t)
+            a, thr, brk = self.safe.command(inputs, host_trusted=True)
+            return override(outputs, a, thr, brk, Mode.OFF), False
+        # disturbed: a needed input tripped the E2E window, or is invalid with bad frames in it,
+        # while its real stream still arrives (good frames, not timed out). A sender that only
+        # sends bad frames is a sender fault: the core's FAULT policy (docs/faults.md) applies.
+        # Entering needs an E2E trip (3 bad in 10) or 2 bad in the window of an invalid input,
+        # with good frames still fresh; staying needs any bad frame in the window.
+        tripped = disturbed = False
+        for n in NEEDED:
+            r = sup.get(n, t)
+            if r.age_s > fresh_s or r.valid:
+                continue
+            bad = sup.bad_in_window(n)
+            tripped = tripped or sup.e2e_tripped(n) or bad >= DISTURBED_BAD_FRAMES
+            disturbed = disturbed or tripped or bad > 0
+        if self.disturbed_since_s is None:
+            if not (tripped and (was in ENGAGED or core_mode in ENGAGED)):
+                self.safe.observe(inputs, trusted=True, outputs=outputs)
+                return outputs, False
+            self.disturbed_since_s = t
+            self.disturbances += 1
+            self._engaged_mode = was if was in ENGAGED else core_mode
+            self._clean = 0
+            self.safe.start(t)
+        self._clean = 0 if disturbed else self._clean + 1
+        # an input whose own frames are clean is as trustworthy as ever (a flood on the driver
+        # inputs says nothing about the radar); one with bad frames in its window may be
+        # replayed, so its last clean picture is extrapolated (issue 25: the leader, still
+        # valid on the radar at 80 km/h, was extrapolated as braking at 7 m/s^2)
+        clean = {n: not (sup.e2e_tripped(n) or sup.bad_in_window(n)) for n in NEEDED}
+        a, thr, brk = self.safe.command(inputs, host_trusted=clean["HOST_STATE"],
+                                        lo_trusted=clean["OBJ_LO"] and clean["V2V_LO"])
+        out = override(outputs, a, thr, brk, self._engaged_mode)
+        out = replace(out, degraded=int(outputs.degraded | Degraded.HOLD))
+        if self._clean < CLEAN_CYCLES:
+            return out, False
+        self.disturbed_since_s = None  # the bus is clean again: the controller restarts
+        self.safe.stop()
+        self.core_mode = Mode.OFF
+        return out, True
 
 
 def override(outputs: Outputs, a_des: float, throttle: float, brake: float,

@@ -46,7 +46,7 @@ import sys
 import threading
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -65,7 +65,6 @@ from lcacc_ecu.can.contract import (
     Contract,
     EcuDiagnostics,
     inputs_from,
-    sources_from,
     valid_mask,
 )
 from lcacc_ecu.can.dbc import load_database
@@ -73,11 +72,12 @@ from lcacc_ecu.can.secoc import SecOc
 from lcacc_ecu.can.supervision import Supervisor
 from lcacc_ecu.clock import Clock, LockstepClock, Tick
 from lcacc_ecu.core.controller import Controller
-from lcacc_ecu.core.fusion import RoleMemory, V2VLossMeter, fuse_role, source_mask
+from lcacc_ecu.core.fusion import source_mask
 from lcacc_ecu.core.params import Params
-from lcacc_ecu.core.types import Degraded, Inputs, Mode, ObjectTrack, Outputs, Role
+from lcacc_ecu.core.types import Inputs, Outputs, Role
 from lcacc_ecu.diag.link import DiagLink, Live
 from lcacc_ecu.fsutil import BackgroundJson, write_json_atomic
+from lcacc_ecu.perception import Perception
 from lcacc_ecu.rt import RtState
 from lcacc_ecu.stats import histogram_ms, percentiles
 
@@ -205,6 +205,17 @@ class EcuStats:
         }
 
 
+@dataclass(slots=True)
+class _Received:
+    """What a cycle's frames said: IDs accepted, own IDs seen from others, fresh radar roles,
+    accepted V2V frames."""
+
+    good: set[int] = field(default_factory=set)
+    spoofed: set[int] = field(default_factory=set)
+    fresh: dict[Role, bool] = field(default_factory=dict)
+    v2v_frames: int = 0
+
+
 class EcuNode:
     """Runs the controller on a bus with a given clock until ``stop`` is set.
 
@@ -248,22 +259,11 @@ class EcuNode:
         self.diag = diag
         self._v2v_ids = frozenset(db.get_message_by_name(n).frame_id
                                   for n in V2V_MESSAGES.values())
-        self._fusion: tuple[RoleMemory | None, ...] = (None,) * len(Role)
         v2v_cycle = db.get_message_by_name(V2V_MESSAGES[Role.LO]).cycle_time or 100
-        self.v2v_loss = V2VLossMeter(v2v_cycle / 1e3, params.fusion.loss_window_s)
-        self._loss = 0.0
-        self._tracks: tuple[ObjectTrack, ...] = ()
+        self.perception = Perception(params, v2v_cycle / 1e3)
         self.foreign = guard.ForeignSender(self._own_specs)
         self.plausibility = guard.Plausibility()
-        self.safe = guard.SafeReaction(params)
-        self._core_mode = Mode.OFF  # the core's mode after the last cycle
-        self._disturbed_since: float | None = None
-        self._clean = 0
-        self._disturbances = 0
-        self._engaged_mode = Mode.OFF
-        # a good frame within the last cycle (50 ms + jitter): the real stream is interleaved
-        # with the bad frames, rather than its sender sending only bad ones
-        self._fresh_s = guard.FRESH_S
+        self.reaction = guard.SecurityReaction(params)
 
     def run(self, stop: threading.Event, max_cycles: int | None = None) -> EcuStats:
         while not stop.is_set():
@@ -318,18 +318,39 @@ class EcuNode:
     def cycle(self, tick: Tick) -> None:
         """One controller cycle on the frames of ``tick``."""
         started = time.perf_counter_ns()
-        stats = self.stats
-        own = self._own_ids
         self._last_t = tick.t_s
         if self.diag is not None:
             self._take_restart()
-        fresh: dict[Role, bool] = {}
-        good: set[int] = set()
-        spoofed: set[int] = set()
-        v2v_frames = 0
-        for msg, rx_t in tick.frames:
+        rx = self._receive(tick.frames)
+        if tick.step is not None and self.stats.lockstep_cycles == 0:
+            # the run starts at the master's first sync: forget the cycles run alone before it
+            # (their number depends on machine load), so a lock-step run is deterministic
+            self.controller.reset()
+            self.perception.forget()
+        tracks = self.perception.update(self.supervisor, tick.t_s, rx.v2v_frames)
+        raw_inputs = inputs_from(self.supervisor, tick.t_s, tracks)
+        self.plausibility.update(raw_inputs, tick.t_s, rx.fresh)
+        inputs = self.plausibility.apply(raw_inputs)
+        outputs = self._secure(inputs, self.controller.step(inputs))
+        # a cycle without a sync answers no step (0xFFFF is never waited for while unsynced)
+        frames = self.contract.encode_outputs(outputs, tick.step if tick.step is not None
+                                              else UNSYNCED_STEP)
+        compute_us = (time.perf_counter_ns() - started) / 1e3
+        if self._diagnostics_due(tick):
+            frames += self._diagnostics_frames(tick, compute_us)
+        for frame in frames:
+            self.bus.send(frame)
+        self._count(tick, outputs, len(frames), compute_us)
+        if self.diag is not None:
+            self._diagnose(tick, inputs, outputs, rx.good, rx.spoofed, rx.fresh)
+
+    def _receive(self, frames: Iterable[tuple[can.Message, float]]) -> _Received:
+        """The cycle's frames through supervision; frames of the ECU's own IDs (someone else
+        sent them) to the foreign-sender check instead."""
+        stats, own, rx = self.stats, self._own_ids, _Received()
+        for msg, rx_t in frames:
             if msg.arbitration_id in own and not msg.is_extended_id:
-                spoofed.add(msg.arbitration_id)
+                rx.spoofed.add(msg.arbitration_id)
                 stats.spoofed += 1
                 if stats.first_spoof_s is None:
                     stats.first_spoof_s = rx_t
@@ -339,66 +360,56 @@ class EcuNode:
             stats.frames_accepted += accepted
             stats.frames_received += 1
             if accepted:
-                good.add(msg.arbitration_id)
+                rx.good.add(msg.arbitration_id)
             role = self._obj_roles.get(msg.arbitration_id)
             if accepted and role is not None:
                 self.plausibility.payload(role, msg.data)
-                fresh[role] = True
-            v2v_frames += accepted and msg.arbitration_id in self._v2v_ids
-        if tick.step is not None and stats.lockstep_cycles == 0:
-            # the run starts at the master's first sync: forget the cycles run alone before it
-            # (their number depends on machine load), so a lock-step run is deterministic
-            self.controller.reset()
-            self._fusion = (None,) * len(Role)
-            self.v2v_loss = V2VLossMeter(self.v2v_loss.period_s, self.v2v_loss.window_s)
-        raw_inputs = inputs_from(self.supervisor, tick.t_s, self._fuse(tick.t_s, v2v_frames))
-        self.plausibility.update(raw_inputs, tick.t_s, fresh)
-        inputs = self.plausibility.apply(raw_inputs)
-        outputs = self._secure(inputs, self.controller.step(inputs))
-        # a cycle without a sync answers no step (0xFFFF is never waited for while unsynced)
-        frames = self.contract.encode_outputs(outputs, tick.step if tick.step is not None
-                                              else UNSYNCED_STEP)
-        compute_us = (time.perf_counter_ns() - started) / 1e3
-        # lock-step: diagnostics on the master's step count, so their phase does not depend on
-        # how many cycles the ECU ran on its own before the plant started (machine load); the
-        # +1 keeps the phase the pinned s1/s2 traces were recorded with
-        # lock-step before the first sync: no diagnostics either, since what they would report
-        # depends on whether the plant's first frames beat its first sync (a load race the
-        # plant's first trace row would record)
-        before_master = self._lockstep and stats.lockstep_cycles == 0 and tick.step is None
-        if not before_master and \
-                (tick.step + 1 if tick.step is not None else stats.cycles) % self._diag_every == 0:
-            frames += self.contract.encode_diag(
-                EcuDiagnostics.from_supervisor(
-                    self.supervisor,
-                    tick.t_s,
-                    compute_time_us=compute_us,
-                    lateness_us=tick.lateness_s * 1e6,
-                    deadline_misses=stats.deadline_misses + tick.skipped,
-                    spoofed=stats.spoofed,
-                    implausible_mask=self.plausibility.mask,
-                    foreign=self.foreign.latched,
-                    bus_disturbed=self._disturbed_since is not None,
-                    sync_ignored=getattr(self.clock, "syncs_ignored", 0),
-                    v2v_age_s=tuple(t.v2v_age_s if t.usable else math.inf
-                                    for t in self._tracks),
-                    v2v_loss=self._loss,
-                    sources=source_mask(self._tracks),
-                )
-            )
-        for frame in frames:
-            self.bus.send(frame)
+                rx.fresh[role] = True
+            rx.v2v_frames += accepted and msg.arbitration_id in self._v2v_ids
+        return rx
+
+    def _diagnostics_due(self, tick: Tick) -> bool:
+        """ECU_DIAG at its cycle time. Lock-step: on the master's step count, so their phase
+        does not depend on how many cycles the ECU ran on its own before the plant started
+        (machine load); the +1 keeps the phase the pinned s1/s2 traces were recorded with.
+        Lock-step before the first sync: none, since what they would report depends on
+        whether the plant's first frames beat its first sync (a load race the plant's first
+        trace row would record)."""
+        stats = self.stats
+        if self._lockstep and stats.lockstep_cycles == 0 and tick.step is None:
+            return False
+        n = tick.step + 1 if tick.step is not None else stats.cycles
+        return n % self._diag_every == 0
+
+    def _diagnostics_frames(self, tick: Tick, compute_us: float) -> list[can.Message]:
+        stats, tracks = self.stats, self.perception.tracks
+        return self.contract.encode_diag(EcuDiagnostics.from_supervisor(
+            self.supervisor,
+            tick.t_s,
+            compute_time_us=compute_us,
+            lateness_us=tick.lateness_s * 1e6,
+            deadline_misses=stats.deadline_misses + tick.skipped,
+            spoofed=stats.spoofed,
+            implausible_mask=self.plausibility.mask,
+            foreign=self.foreign.latched,
+            bus_disturbed=self.reaction.disturbed_since_s is not None,
+            sync_ignored=getattr(self.clock, "syncs_ignored", 0),
+            v2v_age_s=tuple(t.v2v_age_s if t.usable else math.inf for t in tracks),
+            v2v_loss=self.perception.loss,
+            sources=source_mask(tracks),
+        ))
+
+    def _count(self, tick: Tick, outputs: Outputs, sent: int, compute_us: float) -> None:
+        stats = self.stats
         stats.cycles += 1
         stats.lockstep_cycles += tick.step is not None
-        stats.frames_sent += len(frames)
+        stats.frames_sent += sent
         stats.deadline_misses += tick.skipped
         stats.compute_us.append(compute_us)
         stats.lateness_us.append(tick.lateness_s * 1e6)
         stats.tick_times_s.append(time.monotonic())
         stats.modes[outputs.mode.name] = stats.modes.get(outputs.mode.name, 0) + 1
         stats.degraded_cycles += outputs.degraded != 0
-        if self.diag is not None:
-            self._diagnose(tick, inputs, outputs, good, spoofed, fresh)
 
     def _diagnose(self, tick: Tick, inputs: Inputs, outputs: Outputs, good: set[int],
                   spoofed: set[int], fresh: dict[Role, bool]) -> None:
@@ -442,78 +453,16 @@ class EcuNode:
         events = self.plausibility.events
         self.plausibility = guard.Plausibility()
         self.plausibility.events = events
-        self.safe = guard.SafeReaction(self.params)
-        self._core_mode = Mode.OFF
-        self._disturbed_since = None
-        self._clean = 0
+        self.reaction.restart(self.params)
+        self.perception.params = self.params
         self.stats.restarts += 1
 
-    def _fuse(self, now_s: float, v2v_frames: int) -> tuple[ObjectTrack, ...]:
-        """This cycle's fused tracks (core.fusion) from the radar and V2V frames, and the V2V
-        loss rate over the fusion's window (expected: one message per role with a track)."""
-        host = self.supervisor.get("HOST_STATE", now_s)
-        v_h, a_h = host.values.get("SPEED", 0.0), host.values.get("ACCEL", 0.0)
-        fp = self.params.fusion
-        tracks, estimates = [], []
-        for role, (radar, v2v), memory in zip(Role, sources_from(self.supervisor, now_s),
-                                              self._fusion, strict=True):
-            track, new = fuse_role(memory, radar, v2v, v_h, a_h, now_s, role, fp)
-            tracks.append(track)
-            estimates.append(new)
-        self._fusion = tuple(estimates)
-        self._tracks = tuple(tracks)
-        self._loss = self.v2v_loss.update(now_s, self.params.timing.T,
-                                          sum(t.usable for t in tracks), v2v_frames)
-        return self._tracks
-
     def _secure(self, inputs: Inputs, outputs: Outputs) -> Outputs:
-        """The shell's security reaction over the core's outputs (module docstring)."""
-        t = inputs.t_s
-        core_mode, was = outputs.mode, self._core_mode
-        self._core_mode = core_mode
-        if self.foreign.latched:  # lockout until restart: disengaged, takeover request
-            self.safe.start(t)
-            a, thr, brk = self.safe.command(inputs, host_trusted=True)
-            return guard.override(outputs, a, thr, brk, Mode.OFF)
-        sup = self.supervisor
-        # disturbed: a needed input tripped the E2E window, or is invalid with bad frames in it,
-        # while its real stream still arrives (good frames, not timed out). A sender that only
-        # sends bad frames is a sender fault: the core's FAULT policy (docs/faults.md) applies.
-        # Entering needs an E2E trip (3 bad in 10) or 2 bad in the window of an invalid input,
-        # with good frames still fresh; staying needs any bad frame in the window.
-        tripped = disturbed = False
-        for n in guard.NEEDED:
-            r = sup.get(n, t)
-            if r.age_s > self._fresh_s or r.valid:
-                continue
-            bad = sup.bad_in_window(n)
-            tripped = tripped or sup.e2e_tripped(n) or bad >= guard.DISTURBED_BAD_FRAMES
-            disturbed = disturbed or tripped or bad > 0
-        engaged = (Mode.CC, Mode.ACC, Mode.LCACC)
-        if self._disturbed_since is None:
-            if not (tripped and (was in engaged or core_mode in engaged)):
-                self.safe.observe(inputs, trusted=True, outputs=outputs)
-                return outputs
-            self._disturbed_since = t
-            self._disturbances += 1
-            self._engaged_mode = was if was in engaged else core_mode
-            self._clean = 0
-            self.safe.start(t)
-        self._clean = 0 if disturbed else self._clean + 1
-        # an input whose own frames are clean is as trustworthy as ever (a flood on the driver
-        # inputs says nothing about the radar); one with bad frames in its window may be
-        # replayed, so its last clean picture is extrapolated (issue 25: the leader, still
-        # valid on the radar at 80 km/h, was extrapolated as braking at 7 m/s^2)
-        clean = {n: not (sup.e2e_tripped(n) or sup.bad_in_window(n)) for n in guard.NEEDED}
-        a, thr, brk = self.safe.command(inputs, host_trusted=clean["HOST_STATE"],
-                                        lo_trusted=clean["OBJ_LO"] and clean["V2V_LO"])
-        out = guard.override(outputs, a, thr, brk, self._engaged_mode)
-        out = replace_degraded(out, outputs.degraded | Degraded.HOLD)
-        if self._clean >= guard.CLEAN_CYCLES:  # the bus is clean again: restart the controller
-            self._disturbed_since = None
-            self.safe.stop()
+        """The shell's security reaction over the core's outputs (guard.SecurityReaction);
+        when the bus is clean again after a disturbance the controller restarts (resume)."""
+        out, resume = self.reaction.apply(inputs, outputs, self.supervisor, self.foreign.latched)
+        if resume:
             self.controller.reset(resume=True)  # engaged before: it resumes at any speed
-            self._core_mode = Mode.OFF
         return out
 
     def security_report(self) -> dict[str, Any]:
@@ -521,7 +470,7 @@ class EcuNode:
             "foreign_sender": {"latched_at_s": self.foreign.latched_at_s,
                                "valid_frames": self.foreign.valid_frames,
                                "corrupt_frames": self.foreign.corrupt_frames},
-            "bus_disturbances": self._disturbances,
+            "bus_disturbances": self.reaction.disturbances,
             "implausible": dict(self.plausibility.events),
             "e2e_trips": {k: v for k, v in self.supervisor.e2e_trips.items() if v},
             "sync_ignored": getattr(self.clock, "syncs_ignored", 0),
@@ -545,9 +494,3 @@ class EcuNode:
         writer thread), so a reader (the launcher, a test) never sees half a file."""
         self._writer.close()
         write_json_atomic(path, self._stats_doc())
-
-
-def replace_degraded(out: Outputs, degraded: int) -> Outputs:
-    from dataclasses import replace
-
-    return replace(out, degraded=int(degraded))
