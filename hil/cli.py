@@ -19,7 +19,7 @@ import click
 from hil.diag_cli import diag_command
 from lcacc_ecu.can.bus import BusOptions
 from lcacc_ecu.can.lean_import import skip_mf4_support
-from lcacc_ecu.cli import CLOCKS, ECU_COMMANDS, disk_error_text, params_file_error, stop_on_signals
+from lcacc_ecu.cli import CLOCKS, ECU_COMMANDS
 from lcacc_ecu.cli_options import (
     CleanGroup,
     ConfigError,
@@ -28,12 +28,14 @@ from lcacc_ecu.cli_options import (
     check_rt_clock,
     check_writable,
     open_cli_bus,
+    params_file_error,
     params_option,
     profile_option,
     rt_options,
     secoc_from_env,
     solver_option,
 )
+from lcacc_ecu.process import disk_error_text, stop_on_signals
 from lcacc_ecu.rt import DEFAULT_PRIORITY
 
 if TYPE_CHECKING:
@@ -581,7 +583,7 @@ def replay_command(log: Path, controller: str | None, params_file: str | None,
     import json
 
     from hil.rig.replay import ReplayError, replay_log
-    from lcacc_ecu.cli import load_ecu_params
+    from lcacc_ecu.cli_options import load_ecu_params
 
     params = load_ecu_params(params_file, controller, solver, profile)
     secoc = secoc_from_env()

@@ -12,8 +12,8 @@ from typing import Any
 import click
 
 from lcacc_ecu.can.bus import BusOptions
-from lcacc_ecu.cli import stop_on_signals
 from lcacc_ecu.cli_options import ConfigError, FiniteFloatRange, bus_options, open_cli_bus
+from lcacc_ecu.process import stop_on_signals
 
 
 def _did(text: str) -> int:

@@ -5,11 +5,8 @@ This module never imports `hil`: the ECU ships and runs without the test equipme
 
 from __future__ import annotations
 
-import dataclasses
 import os
-import signal
 import sys
-import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -25,6 +22,7 @@ from lcacc_ecu.cli_options import (
     bus_options,
     check_rt_clock,
     check_writable,
+    load_ecu_params,
     open_cli_bus,
     params_option,
     profile_option,
@@ -32,44 +30,14 @@ from lcacc_ecu.cli_options import (
     secoc_from_env,
     solver_option,
 )
-from lcacc_ecu.config import load_params, load_profile
-from lcacc_ecu.core.params import ParamError, Params
+from lcacc_ecu.core.params import Params
+from lcacc_ecu.process import disk_error_text, stop_on_signals
 from lcacc_ecu.rt import DEFAULT_PRIORITY
 
 if TYPE_CHECKING:
     from lcacc_ecu.clock import Clock
 
 CLOCKS = ("realtime", "lockstep")
-
-
-def load_ecu_params(params_file: str | None, controller: str | None,
-                    solver: str | None, profile: str = "product") -> Params:
-    """The profile's calibration, then the file, then command-line choices; errors exit 2."""
-    try:
-        base = load_profile(profile)
-        params = load_params(params_file, base) if params_file else base
-    except ParamError as exc:
-        raise ConfigError(f"bad parameter file: {exc}") from exc
-    except (UnicodeDecodeError, RecursionError, ValueError, OSError) as exc:
-        raise ConfigError(params_file_error(params_file, exc)) from exc
-    if controller:
-        params = params.replace(controller=controller)
-    if solver:
-        params = params.replace(solver=dataclasses.replace(params.solver, backend=solver))
-    return params
-
-
-def params_file_error(path: str | None, exc: BaseException) -> str:
-    """One line for a parameter file that cannot be read or parsed at all."""
-    if isinstance(exc, UnicodeDecodeError):
-        why = f"not UTF-8 text (byte {exc.start}: {exc.reason}); save it as UTF-8"
-    elif isinstance(exc, RecursionError):
-        why = "nested too deeply to parse"
-    elif isinstance(exc, OSError):
-        why = f"cannot read it: {exc.strerror or exc}"
-    else:
-        why = " ".join(str(exc).split())
-    return f"bad parameter file: {path}: {why}"
 
 
 def make_clock(kind: str, params: Params, lockstep_timeout_s: float = 10.0,
@@ -86,57 +54,6 @@ def make_clock(kind: str, params: Params, lockstep_timeout_s: float = 10.0,
         return LockstepClock(sync_decoder(), params.timing.T,
                              master_timeout_s=lockstep_timeout_s, on_master_lost=lost)
     return RealTimeClock(params.timing.T, on_slack=on_slack)
-
-
-class StopFlag:
-    """What loops poll to stop: ``is_set()`` / ``wait()`` like :class:`threading.Event`.
-
-    A signal handler may only *set a flag*: ``Event.set()`` takes a lock, and a second signal
-    arriving while the first handler holds it re-enters ``set()`` and deadlocks the process
-    (seen with SIGTERM sent to the whole process group). Assigning an attribute is atomic
-    and re-entrant, so any number of signals is harmless. ``signum`` is the first signal.
-    """
-
-    POLL_S = 0.05
-
-    def __init__(self) -> None:
-        self.signum: int | None = None
-        self._set = False
-
-    def set(self, signum: int | None = None) -> None:
-        if self.signum is None:
-            self.signum = signum
-        self._set = True
-
-    def is_set(self) -> bool:
-        return self._set
-
-    def wait(self, timeout: float | None = None) -> bool:
-        """Sleep until set or ``timeout`` seconds passed; returns whether it is set."""
-        end = None if timeout is None else time.monotonic() + timeout
-        while not self._set:
-            left = self.POLL_S if end is None else min(self.POLL_S, end - time.monotonic())
-            if left <= 0:
-                break
-            time.sleep(left)
-        return self._set
-
-    @property
-    def signal_name(self) -> str | None:
-        return None if self.signum is None else signal.Signals(self.signum).name
-
-
-def stop_on_signals() -> StopFlag:
-    """A flag set by SIGINT/SIGTERM, so loops finish their cycle and shut down cleanly; the
-    handler only assigns attributes (async-signal-safe, re-entrant: repeated signals are fine)."""
-    stop = StopFlag()
-
-    def handler(signum: int, _frame: object) -> None:
-        stop.set(signum)  # attribute assignments only, no lock
-
-    signal.signal(signal.SIGINT, handler)
-    signal.signal(signal.SIGTERM, handler)
-    return stop
 
 
 @click.command("ecu")
@@ -272,15 +189,6 @@ def open_state_dir(state_dir: Path | None) -> Path | None:
                    err=True)
         return None
     return folder
-
-
-def disk_error_text(exc: OSError) -> str:
-    """'disk full' for ENOSPC/EDQUOT, else the OS's reason."""
-    import errno
-
-    if exc.errno in (errno.ENOSPC, errno.EDQUOT):
-        return "disk full"
-    return exc.strerror or str(exc)
 
 
 @click.command("bench")

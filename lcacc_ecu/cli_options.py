@@ -6,6 +6,7 @@ CAN_CHANNEL / CAN_BITRATE environment variables) inside :func:`lcacc_ecu.can.bus
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from collections.abc import Callable
@@ -15,7 +16,8 @@ from typing import Any
 import click
 
 from lcacc_ecu.can.bus import BusError, BusOptions, open_bus, redact
-from lcacc_ecu.core.params import PROFILES
+from lcacc_ecu.config import load_params, load_profile
+from lcacc_ecu.core.params import PROFILES, ParamError, Params
 
 
 class ConfigError(click.ClickException):
@@ -34,8 +36,9 @@ class CleanGroup(click.Group):
         except (click.exceptions.Exit, click.ClickException, click.Abort, SystemExit):
             raise
         except KeyboardInterrupt:  # Ctrl-C in a command without its own handler: as a shell
-            click.echo("interrupted", err=True)  # reports it (click would say "Aborted!", 1)
-            ctx.exit(130)
+            from lcacc_ecu.entry import exit_interrupted  # reports it (click: "Aborted!", 1)
+
+            exit_interrupted()
         except (UnicodeDecodeError, RecursionError) as exc:
             raise ConfigError(f"unreadable input: {type(exc).__name__}: {exc}") from exc
         except OSError as exc:
@@ -287,3 +290,33 @@ def check_rt_clock(request: Any, clock: str) -> None:
         raise ConfigError(f"{given} needs the real-time clock: add --clock realtime (a "
                           "lock-step run is deterministic whatever the scheduling, so it "
                           "takes no real-time settings)")
+
+
+def load_ecu_params(params_file: str | None, controller: str | None,
+                    solver: str | None, profile: str = "product") -> Params:
+    """The profile's calibration, then the file, then command-line choices; errors exit 2."""
+    try:
+        base = load_profile(profile)
+        params = load_params(params_file, base) if params_file else base
+    except ParamError as exc:
+        raise ConfigError(f"bad parameter file: {exc}") from exc
+    except (UnicodeDecodeError, RecursionError, ValueError, OSError) as exc:
+        raise ConfigError(params_file_error(params_file, exc)) from exc
+    if controller:
+        params = params.replace(controller=controller)
+    if solver:
+        params = params.replace(solver=dataclasses.replace(params.solver, backend=solver))
+    return params
+
+
+def params_file_error(path: str | None, exc: BaseException) -> str:
+    """One line for a parameter file that cannot be read or parsed at all."""
+    if isinstance(exc, UnicodeDecodeError):
+        why = f"not UTF-8 text (byte {exc.start}: {exc.reason}); save it as UTF-8"
+    elif isinstance(exc, RecursionError):
+        why = "nested too deeply to parse"
+    elif isinstance(exc, OSError):
+        why = f"cannot read it: {exc.strerror or exc}"
+    else:
+        why = " ".join(str(exc).split())
+    return f"bad parameter file: {path}: {why}"

@@ -54,10 +54,10 @@ from lcacc_ecu.can.bus import BusOptions, open_bus
 from lcacc_ecu.can.contract import ECU_RECEIVE, PLANT_CONSUMED, SyncGuard, message_id
 from lcacc_ecu.can.dbc import load_database
 from lcacc_ecu.can.secoc import KEY_BYTES, SecOc
-from lcacc_ecu.cli import StopFlag, load_ecu_params
-from lcacc_ecu.cli_options import ConfigError
+from lcacc_ecu.cli_options import ConfigError, load_ecu_params
 from lcacc_ecu.clock import LockstepClock, Tick
 from lcacc_ecu.node import EcuNode, write_json_atomic
+from lcacc_ecu.process import StopFlag
 
 SYNC_ID = message_id("HIL_SYNC")
 

@@ -53,10 +53,10 @@ from lcacc_ecu.can.bus import BusError, BusOptions, open_bus, resolve_config
 from lcacc_ecu.can.contract import sync_decoder
 from lcacc_ecu.can.dbc import cycle_time_s, load_database
 from lcacc_ecu.can.secoc import KEY_BYTES, KEY_ENV, KEY_FILE, SecOc
-from lcacc_ecu.cli import StopFlag, stop_on_signals
 from lcacc_ecu.cli_options import ConfigError, bus_argv, bus_open_error
 from lcacc_ecu.diag.security import MIN_SECRET_BYTES, SECRET_ENV
 from lcacc_ecu.fsutil import write_json_atomic, write_private
+from lcacc_ecu.process import StopFlag, stop_on_signals
 from lcacc_ecu.rt import RtRequest
 from lcacc_ecu.stats import percentiles
 
