@@ -11,7 +11,9 @@ the SIGTERM handler and reports its own status.
 
 from __future__ import annotations
 
+import contextlib
 import importlib
+import os
 import signal
 import sys
 
@@ -23,6 +25,22 @@ def _terminate(signum: int, _frame: object) -> None:
     raise SystemExit(128 + signum)
 
 
+def exit_interrupted() -> None:
+    """End the program as interrupted by Ctrl-C: one line, status 130.
+
+    ``os._exit`` after flushing, not ``sys.exit``: a KeyboardInterrupt that arrived inside a
+    nested ``PyRun_*`` call of an extension module being imported sets CPython's "unhandled
+    KeyboardInterrupt" flag for good, and the interpreter then kills itself with SIGINT at
+    exit (status -2) although the interrupt was handled (seen 3 in 14 times at 0.45-0.7 s).
+    Nothing needs cleaning up here: a command with work to finish handles signals itself.
+    """
+    print("interrupted", file=sys.stderr)
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    os._exit(SIGINT_STATUS)
+
+
 def guarded(target: str) -> None:
     """Import ``module:function`` and call it, with SIGTERM exiting 143 until the command sets
     its own handler and an uncaught Ctrl-C exiting 130."""
@@ -31,8 +49,7 @@ def guarded(target: str) -> None:
         module, _, name = target.partition(":")
         getattr(importlib.import_module(module), name)()
     except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        raise SystemExit(SIGINT_STATUS) from None
+        exit_interrupted()
 
 
 def lcacc_ecu() -> None:

@@ -59,7 +59,7 @@ def test_disk_full_is_exit_1_and_says_so(tmp_path):
 
 
 @pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
-@pytest.mark.parametrize("delay_s", [0.12, 0.25, 0.4])  # after the interpreter's own ~20 ms
+@pytest.mark.parametrize("delay_s", [0.12, 0.3, 0.6])  # after the interpreter's own ~20 ms
 def test_a_signal_during_start_up_exits_with_its_status_and_no_traceback(tmp_path, sig, delay_s):
     """Issue 25 item 7: a signal in the first ~0.4 s (the CLI still importing, before the run's
     own handler) left a KeyboardInterrupt traceback, click's "Aborted!" with status 1, or a
