@@ -63,8 +63,10 @@ class _Tester:
             from lcacc_ecu.diag.server import REFUSAL_REASONS
 
             r = exc.response
-            reason = REFUSAL_REASONS.get((r.service.request_id(), r.code))
-            self._fail(f"negative response to {r.service.get_name()}: {r.code_name} "
+            service = r.service
+            assert service is not None  # a negative response names the service it answers
+            reason = REFUSAL_REASONS.get((service.request_id(), int(r.code or 0)))
+            self._fail(f"negative response to {service.get_name()}: {r.code_name} "
                        f"(0x{r.code:02X})" + (f": {reason}" if reason else ""),
                        {"nrc": r.code, "nrc_name": r.code_name, "reason": reason})
         except TimeoutException:
@@ -101,6 +103,8 @@ def diag_command(ctx: click.Context, bus_opts: BusOptions, timeout: float,
                  as_json: bool, uds_secret_file: Path | None) -> None:
     """UDS (ISO 14229) tester on ISO-TP 0x7E0/0x7E8 (docs/diagnostics.md)."""
     from lcacc_ecu.diag.security import parse_secret, secret_from_env
+
+    secret: bytes | None
 
     try:
         if uds_secret_file is not None:
@@ -199,9 +203,11 @@ def write_command(t: _Tester, did: str, value: str) -> None:
             d.encode(parsed)
         except (ValueError, UnicodeEncodeError) as exc:
             raise ConfigError(f"VALUE {value!r}: {exc}") from None
-    t.run(lambda c: (write_did(c, number, parsed), {"written": f"{number:04X}",
-                                                    "value": parsed})[1],
-          lambda r: click.echo(f"wrote {r['written']} = {r['value']}"))
+    def write(c: Any) -> dict[str, Any]:
+        write_did(c, number, parsed)
+        return {"written": f"{number:04X}", "value": parsed}
+
+    t.run(write, lambda r: click.echo(f"wrote {r['written']} = {r['value']}"))
 
 
 @diag_command.command("session")
@@ -222,8 +228,11 @@ def reset_command(t: _Tester) -> None:
     """ECUReset hard: the ECU restarts its controller (refused while engaged)."""
     from hil.rig.diag_client import hard_reset
 
-    t.run(lambda c: (hard_reset(c), {"reset": "hard"})[1],
-          lambda _: click.echo("ECU reset (hard)"))
+    def reset(c: Any) -> dict[str, Any]:
+        hard_reset(c)
+        return {"reset": "hard"}
+
+    t.run(reset, lambda _: click.echo("ECU reset (hard)"))
 
 
 @diag_command.command("unlock")
@@ -232,7 +241,11 @@ def unlock_command(t: _Tester) -> None:
     """Extended session + SecurityAccess level 1 (docs/diagnostics.md: seed/key)."""
     from hil.rig.diag_client import unlock
 
-    t.run(lambda c: (unlock(c), {"unlocked": True})[1],
+    def unlock_level_1(c: Any) -> dict[str, Any]:
+        unlock(c)
+        return {"unlocked": True}
+
+    t.run(unlock_level_1,
           lambda _: click.echo("security access level 1 unlocked (extended session)"))
 
 

@@ -20,7 +20,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from lcacc_ecu.core.controller import Controller, effective_time_gap
-from lcacc_ecu.core.mpc import Mpc, MpcRequest, QpProblem, VehiclePrediction
+from lcacc_ecu.core.mpc import Mpc, MpcRequest, MpcResult, QpProblem, VehiclePrediction
 from lcacc_ecu.core.params import Params
 from lcacc_ecu.core.qp import make_backend
 from lcacc_ecu.core.types import (
@@ -315,7 +315,7 @@ def _recording(mpc: Mpc, sink: list[QpProblem]) -> None:
     """Make ``mpc`` append the QP of every request it solves to ``sink`` (instance patch)."""
     solve = mpc.solve
 
-    def recorded(req: MpcRequest):  # type: ignore[no-untyped-def]
+    def recorded(req: MpcRequest) -> MpcResult:
         sink.append(mpc.problem(req))
         return solve(req)
 

@@ -18,13 +18,15 @@ feed frames -> supervise -> controller step -> send.
 
 from __future__ import annotations
 
-import threading
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Protocol
 
 import can
+
+from lcacc_ecu.can.bus import FrameBus
+from lcacc_ecu.process import Stop
 
 
 @dataclass(slots=True)
@@ -42,7 +44,7 @@ class Tick:
 class Clock(Protocol):
     """What the ECU node needs from a clock."""
 
-    def ticks(self, bus: can.BusABC, stop: threading.Event) -> Iterator[Tick]: ...
+    def ticks(self, bus: FrameBus, stop: Stop) -> Iterator[Tick]: ...
 
 
 class RealTimeClock:
@@ -56,7 +58,7 @@ class RealTimeClock:
         self._now = now
         self.on_slack = on_slack
 
-    def ticks(self, bus: can.BusABC, stop: threading.Event) -> Iterator[Tick]:
+    def ticks(self, bus: FrameBus, stop: Stop) -> Iterator[Tick]:
         now = self._now
         t0 = now()
         k = 1
@@ -115,7 +117,7 @@ class LockstepClock:
         """HIL_SYNC frames the decoder refused (forged, replayed: ECU_DIAG.SYNC_IGNORED)."""
         return getattr(self._decode_sync, "ignored", 0)
 
-    def ticks(self, bus: can.BusABC, stop: threading.Event) -> Iterator[Tick]:
+    def ticks(self, bus: FrameBus, stop: Stop) -> Iterator[Tick]:
         now = self._now
         frames: list[tuple[can.Message, float]] = []
         index = 0

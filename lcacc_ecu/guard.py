@@ -296,6 +296,7 @@ class SafeReaction:
             stops = s.a_lead < 0 and s.v_lead + s.a_lead * age <= 0
             t_move = -s.v_lead / s.a_lead if stops else age
             x_l = s.v_lead * t_move + 0.5 * s.a_lead * t_move * t_move
+            assert s.gap_m is not None  # a leader was seen (the branch's condition)
             gap = s.gap_m + x_l - self._travel
             need = required_decel(gap, self._v_host, v_l, s.a_lead if v_l > 0 else 0.0,
                                   p.envelope.min_gap_m)

@@ -43,7 +43,6 @@ import contextlib
 import itertools
 import math
 import sys
-import threading
 import time
 from collections import deque
 from collections.abc import Callable, Iterable
@@ -54,7 +53,7 @@ from typing import Any
 import can
 
 from lcacc_ecu import guard
-from lcacc_ecu.can.bus import redact
+from lcacc_ecu.can.bus import FrameBus, redact
 from lcacc_ecu.can.codec import message_specs
 from lcacc_ecu.can.contract import (
     ECU_CONSUMED,
@@ -78,6 +77,7 @@ from lcacc_ecu.core.types import Inputs, Outputs, Role
 from lcacc_ecu.diag.link import DiagLink, Live
 from lcacc_ecu.fsutil import BackgroundJson, write_json_atomic
 from lcacc_ecu.perception import Perception
+from lcacc_ecu.process import Stop
 from lcacc_ecu.rt import RtState
 from lcacc_ecu.stats import histogram_ms, percentiles
 
@@ -94,7 +94,7 @@ class BusLost(RuntimeError):
 class GuardedBus:
     """The node's view of its bus: ``recv``/``send`` raise :class:`BusLost` on any failure."""
 
-    def __init__(self, bus: can.BusABC) -> None:
+    def __init__(self, bus: FrameBus) -> None:
         self.bus = bus
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
@@ -122,7 +122,8 @@ class GuardedBus:
             # OSError on the dead socket before python-can marks the bus shut down, and its
             # finaliser then tries again and prints a traceback): finish python-can's part
             with contextlib.suppress(Exception):
-                can.BusABC.shutdown(self.bus)
+                if isinstance(self.bus, can.BusABC):
+                    can.BusABC.shutdown(self.bus)
 
 
 class _NoBus:
@@ -223,7 +224,7 @@ class EcuNode:
     :class:`BusLost`). ``stats_path``: where :meth:`run` flushes the stats periodically.
     """
 
-    def __init__(self, bus: can.BusABC, params: Params, clock: Clock,
+    def __init__(self, bus: FrameBus, params: Params, clock: Clock,
                  reopen: Callable[[], can.BusABC] | None = None,
                  stats_path: Path | None = None,
                  log: Callable[[str], None] | None = None,
@@ -265,7 +266,7 @@ class EcuNode:
         self.plausibility = guard.Plausibility()
         self.reaction = guard.SecurityReaction(params)
 
-    def run(self, stop: threading.Event, max_cycles: int | None = None) -> EcuStats:
+    def run(self, stop: Stop, max_cycles: int | None = None) -> EcuStats:
         while not stop.is_set():
             try:
                 for tick in self.clock.ticks(self.bus, stop):
@@ -286,7 +287,7 @@ class EcuNode:
                 self._log("ecu: bus reconnected")
         return self.stats
 
-    def _reconnect(self, stop: threading.Event) -> bool:
+    def _reconnect(self, stop: Stop) -> bool:
         """Keep the controller cycling offline (its inputs time out: safe state) while trying
         to reopen the bus with exponential backoff; False when stopped first."""
         self.bus.shutdown()

@@ -7,6 +7,15 @@ from __future__ import annotations
 
 import signal
 import time
+from typing import Protocol
+
+
+class Stop(Protocol):
+    """What a loop polls to end: :class:`StopFlag` and ``threading.Event`` both are one."""
+
+    def is_set(self) -> bool: ...
+
+    def wait(self, timeout: float | None = None) -> bool: ...
 
 
 class StopFlag:

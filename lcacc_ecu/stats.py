@@ -13,9 +13,11 @@ def percentiles(samples: Iterable[float], ndigits: int | None = None) -> dict[st
     arr = np.asarray(list(samples), dtype=float)
     if not arr.size:
         return {"median": None, "p99": None, "max": None}
-    out = {"median": float(np.median(arr)), "p99": float(np.percentile(arr, 99)),
+    out: dict[str, float | None] = {"median": float(np.median(arr)),
+                                    "p99": float(np.percentile(arr, 99)),
            "max": float(arr.max())}
-    return out if ndigits is None else {k: round(v, ndigits) for k, v in out.items()}
+    return out if ndigits is None else {k: round(v, ndigits) for k, v in out.items()
+                                        if v is not None}
 
 
 #: Upper bounds (ms) of the lateness histogram's buckets; a last bucket holds the rest.

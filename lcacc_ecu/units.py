@@ -7,7 +7,7 @@ The functions keep the arithmetic the code always had (``v / 3.6``, ``v * 3.6``)
 
 from __future__ import annotations
 
-from typing import TypeVar
+from typing import TypeVar, cast
 
 KMH_PER_MPS = 3.6  # km/h in one m/s
 
@@ -16,9 +16,9 @@ _N = TypeVar("_N")  # a float, or a numpy array of them
 
 def mps(kmh: _N) -> _N:
     """km/h -> m/s."""
-    return kmh / KMH_PER_MPS  # type: ignore[operator]
+    return cast(_N, kmh / KMH_PER_MPS)  # type: ignore[operator]
 
 
 def kmh(mps: _N) -> _N:
     """m/s -> km/h."""
-    return mps * KMH_PER_MPS  # type: ignore[operator]
+    return cast(_N, mps * KMH_PER_MPS)  # type: ignore[operator]

@@ -15,7 +15,9 @@ it holds (``hil.analysis.claims``).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -30,7 +32,7 @@ from lcacc_ecu.core.params import Mss
 from lcacc_ecu.core.warning import mss_rd, mss_ro
 from lcacc_ecu.units import kmh
 
-STYLE = {"lcacc": {"color": "tab:blue", "label": "LCACC"},
+STYLE: dict[str, dict[str, Any]] = {"lcacc": {"color": "tab:blue", "label": "LCACC"},
          "acc": {"color": "tab:orange", "label": "ACC"}}
 MODE_LEVELS = {"OFF": 0, "FAULT": 0, "CC": 1, "ACC": 2, "LCACC": 3}
 DPI = 90
@@ -41,7 +43,7 @@ PAPER_LEVELS = {
     ("s2", "speed"): ((58.0, "lcacc", "paper: minimum 58 (LCACC)"),
                       (55.0, "acc", "paper: minimum 55 (ACC)")),
 }
-Claims = list[dict]
+Claims = Sequence[dict]
 
 
 def _paper_levels(ax: Axes, scenario: str, axis: str, runs: dict[str, RunAnalysis]) -> None:
@@ -92,7 +94,7 @@ def _xlim(a: RunAnalysis) -> tuple[float, float]:
     return max(float(a.t[0]), a.window[0] - 2.0), a.window[1]
 
 
-def _each(ax: Axes, runs: dict[str, RunAnalysis], get, **kw) -> None:
+def _each(ax: Axes, runs: dict[str, RunAnalysis], get, **kw: Any) -> None:
     for name, a in runs.items():
         ax.plot(a.t, get(a), lw=1.2, **STYLE[name], **kw)
 

@@ -282,15 +282,17 @@ def relative_speed(v_h: np.ndarray, v_l: np.ndarray) -> np.ndarray:
     return np.asarray(v_h, dtype=float) - np.asarray(v_l, dtype=float)
 
 
-def leader_safe_distance(v_h: np.ndarray, v_l: np.ndarray, thw_s: float, ttc_s: float
-                         ) -> np.ndarray:
+#: Speeds of a trace (arrays) or of one sample (floats, the live panel): eq. 11 takes both.
+Speeds = np.ndarray | float
+
+
+def leader_safe_distance(v_h: Speeds, v_l: Speeds, thw_s: float, ttc_s: float) -> Any:
     """Eq. 11 for a leader: max(THW * v_h, TTC * (v_h - v_l))."""
     v_h = np.asarray(v_h, dtype=float)
     return np.maximum(thw_s * v_h, ttc_s * (v_h - np.asarray(v_l, dtype=float)))
 
 
-def rear_safe_distance(v_r: np.ndarray, v_h: np.ndarray, thw_s: float, ttc_s: float
-                       ) -> np.ndarray:
+def rear_safe_distance(v_r: Speeds, v_h: Speeds, thw_s: float, ttc_s: float) -> Any:
     """Eq. 11 for a rear vehicle: max(THW * v_r, TTC * (v_r - v_h))."""
     v_r = np.asarray(v_r, dtype=float)
     return np.maximum(thw_s * v_r, ttc_s * (v_r - np.asarray(v_h, dtype=float)))

@@ -200,7 +200,8 @@ def run_figure(rows: Sequence[Mapping[str, Any]], params: Params,
 
 def _check_rows(checks: Sequence[Mapping[str, Any]]) -> tuple[str, list[tuple[int, float]]]:
     """The verdict table's body and the numbered failures that have a time."""
-    out, failures = [], []
+    out: list[str] = []
+    failures: list[tuple[int, float]] = []
     for c in checks:
         state = outcome(c)
         mark = {"pass": "PASS", "fail": "FAIL", "not judged": "not judged"}[state]

@@ -78,7 +78,7 @@ def aeb(rows: Sequence[Row], p: Mapping[str, Any], ctx: Any = None) -> Report:
     activations = []
     for i in np.flatnonzero(braking & ~np.concatenate(([False], braking[:-1]))):
         limit = speed_limit(v_h[i], p["decel_low_mps2"], p["decel_high_mps2"])
-        true_need_now = recent(i)
+        true_need_now = recent(int(i))
         ratio = true_need_now / limit
         activations.append({"t_s": round(float(t[i]), 3), "true_need_mps2": round(true_need_now, 3),
                             "iso_limit_mps2": round(limit, 3), "need_ratio": round(ratio, 3),
@@ -86,7 +86,7 @@ def aeb(rows: Sequence[Row], p: Mapping[str, Any], ctx: Any = None) -> Report:
     unjustified = sum(1 for a in activations if not a["justified"])
     worst, worst_at = -math.inf, None
     for i in np.flatnonzero(braking & (v_h > MOVING_MPS)):
-        excess = -a_des[i] - (p["brake_factor"] * recent(i) + p["margin_mps2"])
+        excess = -a_des[i] - (p["brake_factor"] * recent(int(i)) + p["margin_mps2"])
         if excess > worst:
             worst, worst_at = excess, float(t[i])
     over = round(worst, 3) if math.isfinite(worst) else None

@@ -458,12 +458,13 @@ def comfort(rows: Sequence[Row], p: Mapping[str, Any], ctx: Any) -> Report:
     def most(key: str) -> int | None:
         return most_within(events[key], EVENT_WINDOW_S) if driving else None
 
+    switches: int | None = None
+    shifts: int | None = None
+    std: float | None = None
     if wins:
         switches = most_within([t for w in wins for t in switch_times(w)], STEADY_SPAN_S)
         shifts = most_within([t for w in wins for t in gear_shift_times(w)], STEADY_SPAN_S)
         std = max(float(np.std([_f(r, "a_des_mps2") for r in w])) for w in wins)
-    else:
-        switches = shifts = std = None
     hunting = unsettled(rows, acc_range)
     longest = max((b - a for a, b in hunting), default=0.0) if driving else None
 
@@ -606,7 +607,7 @@ def time_gap(rows: Sequence[Row], p: Mapping[str, Any], ctx: Any) -> Report:
              Reading("worst relative error of the measured time gap",
                      absent="no steady following window")),
     ]
-    detail = {
+    detail: dict[str, Any] = {
         "selected_s": _round(worst[1] if worst else _f(last, "time_gap_set_s")),
         "effective_s": _round(worst[2] if worst else _f(last, "time_gap_eff_s", math.nan)),
         "steady_actual_s": _round(worst[3]) if worst else None,

@@ -66,9 +66,9 @@ def _first(rows: Sequence[Row], pred: Callable[[Row], bool]) -> Row | None:
 
 
 def _delay(rows: Sequence[Row], t0: float, pred: Callable[[Row], bool],
-           within_s: float) -> tuple[bool, Any, Any]:
-    """(passed, delay, limit): the first row at or after ``t0`` where ``pred`` holds comes
-    within ``within_s`` (no such row: failed, delay None)."""
+           within_s: float) -> tuple[bool, float | None, float, bool, float | None]:
+    """(passed, delay, limit, judged, failed at): the first row at or after ``t0`` where
+    ``pred`` holds comes within ``within_s`` (no such row: failed, delay None)."""
     hit = _first(rows, lambda r: _f(r, "t_s") >= t0 - 1e-9 and pred(r))
     if hit is None:
         return False, None, within_s, True, t0 + within_s  # failed at its deadline

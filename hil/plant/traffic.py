@@ -23,6 +23,7 @@ Positions ``x_m`` are vehicle centres along the road; gaps are bumper to bumper.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -268,7 +269,7 @@ class Traffic:
             if v.spec.scripted:
                 v.fire_events(t_s)
             else:
-                v.fire_events(t_s, lambda lane, v=v: self.has_room(v, lane, t_s, host))
+                v.fire_events(t_s, functools.partial(self.has_room, v, t_s=t_s, host=host))
         bodies = [v.body(t_s) for v in self.vehicles]
         spans = [self._span(b) for b in bodies]  # once per body, not once per pair
         if host is not None:

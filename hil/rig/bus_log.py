@@ -69,7 +69,8 @@ def open_writer(path: Path) -> can.Listener:
     from can.io.logger import MESSAGE_WRITERS
 
     writer = MESSAGE_WRITERS[fmt]
-    return writer(file=gzip.open(path, "wt" if issubclass(writer, TextIOMessageWriter) else "wb"))
+    mode = "wt" if issubclass(writer, TextIOMessageWriter) else "wb"
+    return writer(file=gzip.open(path, mode))  # type: ignore[arg-type]  # takes a file object
 
 
 def open_reader(path: Path) -> can.io.generic.MessageReader:
@@ -82,7 +83,8 @@ def open_reader(path: Path) -> can.io.generic.MessageReader:
     if fmt not in MESSAGE_READERS:
         raise ValueError(f"No read support for unknown log format {''.join(path.suffixes)}")
     reader = MESSAGE_READERS[fmt]
-    return reader(gzip.open(path, "rt" if issubclass(reader, TextIOMessageReader) else "rb"))
+    mode = "rt" if issubclass(reader, TextIOMessageReader) else "rb"
+    return reader(gzip.open(path, mode))  # type: ignore[arg-type]  # takes a file object
 
 
 def channel_name(interface: str | None, channel: str | None) -> str:

@@ -128,6 +128,7 @@ class _GuardedProtocol(RemoteServerProtocol):
     """The server side of one client: frames only; periodic tasks are refused."""
 
     server_stats: dict[str, int]  # set per server (a subclass each), see _HardenedServer
+    running: bool  # the base protocol's: False ends both directions
 
     def _refuse_frame(self, problem: str) -> None:
         self.server_stats["refused_frames"] += 1
@@ -216,7 +217,7 @@ def _hang_up(sock: Any) -> None:
 class _HardenedHandler(ClientRequestHandler):
     """python-can-remote's handler reduced to a websocket on one secret path."""
 
-    server: _HardenedServer  # type: ignore[assignment]
+    server: _HardenedServer
     timeout = HANDSHAKE_TIMEOUT_S  # a silent connection does not hold a thread for ever
 
 
@@ -429,7 +430,7 @@ class EmbeddedBus:
 
     def local_bus(self, **kwargs: object) -> can.BusABC:
         """A bus object in this process on the server's virtual channel."""
-        return can.Bus(interface="virtual", channel=self.channel, **kwargs)
+        return can.Bus(interface="virtual", channel=self.channel, **kwargs)  # type: ignore[arg-type]
 
     def start(self) -> EmbeddedBus:
         self._thread.start()

@@ -28,6 +28,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from hil.rig.replay import ReplayError, read_log
+from lcacc_ecu.can.codec import signals_of
 from lcacc_ecu.can.dbc import load_database
 from lcacc_ecu.core.inverse import forward_accel
 from lcacc_ecu.core.params import Params, Vehicle
@@ -69,7 +70,7 @@ def samples_from_log(path: Path) -> Samples:
         if m.is_extended_id or len(m.data) != 8:
             continue
         if m.arbitration_id == host.frame_id:
-            new = host.decode(bytes(m.data), decode_choices=False)
+            new = signals_of(host, m.data, decode_choices=False)
             if pending is not None:
                 s, c = pending
                 speed = s["HOST_STATE_SPEED"]
@@ -79,7 +80,7 @@ def samples_from_log(path: Path) -> Samples:
                                  new["HOST_STATE_ACCEL"]))
             state, pending = new, None
         elif m.arbitration_id == cmd.frame_id and state is not None and pending is None:
-            pending = (state, cmd.decode(bytes(m.data), decode_choices=False))
+            pending = (state, signals_of(cmd, m.data, decode_choices=False))
     if len(rows) < MIN_SAMPLES:
         raise CalibrationError(f"{path}: {len(rows)} usable steps (moving, no gear change), "
                                f"need {MIN_SAMPLES}: record a drive with ECU_CMD and HOST_STATE")

@@ -86,7 +86,7 @@ def compare_runs(scenario: Scenario, run_dirs: dict[str, Path], out_dir: Path,
     complete = len(analyses) == len(CONTROLLERS)
     claims = evaluate_claims(scenario.name, analyses["lcacc"], analyses["acc"]) if complete \
         else []
-    comparison = {
+    comparison: dict[str, Any] = {
         "scenario": scenario.name,
         "profile": params.profile,  # the ECU's calibration in both runs
         "rear_traffic": rear_traffic,  # None: not recorded (re-rendered from stored runs)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import contextlib
 import logging
 from collections.abc import Iterator
-from typing import Any
+from typing import Any, cast
 
 import can
 import isotp
@@ -19,6 +19,7 @@ import udsoncan
 from udsoncan.client import Client
 from udsoncan.connections import PythonIsoTpConnection
 from udsoncan.services import DiagnosticSessionControl, ECUReset
+from udsoncan.typing import ClientConfig
 
 from lcacc_ecu.core.types import Mode
 from lcacc_ecu.diag import dids
@@ -34,7 +35,7 @@ from lcacc_ecu.diag.security import key_for
 
 SESSIONS = {"default": DiagnosticSessionControl.Session.defaultSession,
             "extended": DiagnosticSessionControl.Session.extendedDiagnosticSession}
-STATUS_NAMES = {int(s): s.name.lower() for s in Status}
+STATUS_NAMES = {int(s): (s.name or str(int(s))).lower() for s in Status}
 
 
 class NoSecret(RuntimeError):
@@ -50,7 +51,7 @@ def _key_algorithm(secret: bytes | None) -> Any:
     return key
 
 
-def client_config(timeout_s: float, secret: bytes | None = None) -> dict[str, Any]:
+def client_config(timeout_s: float, secret: bytes | None = None) -> ClientConfig:
     """udsoncan configuration: our DIDs, snapshot/extended data layout, the key algorithm
     under the ECU's SecurityAccess ``secret`` (lcacc_ecu/diag/security.py)."""
     config = dict(udsoncan.configs.default_client_config)
@@ -66,7 +67,7 @@ def client_config(timeout_s: float, secret: bytes | None = None) -> dict[str, An
         "security_algo": _key_algorithm(secret),
         "exception_on_unexpected_response": True,
     })
-    return config
+    return cast(ClientConfig, config)
 
 
 @contextlib.contextmanager
@@ -94,22 +95,30 @@ def status_bits(status: int) -> list[str]:
     return [name for bit, name in STATUS_NAMES.items() if status & bit]
 
 
+def service_data(response: Any) -> Any:
+    """The decoded data of a positive response (udsoncan returns None only when the positive
+    response was suppressed, which this tester never asks for)."""
+    if response is None:
+        raise udsoncan.exceptions.TimeoutException("the ECU sent no response data")
+    return response.service_data
+
+
 def read_dtcs(client: Client, mask: int) -> list[dict[str, Any]]:
     """Every DTC matching ``mask`` with its status, snapshot and occurrence counter."""
     names = {d.number: d.name for d in ecu_dtc_table()}
-    found = client.get_dtc_by_status_mask(mask).service_data.dtcs
+    found = service_data(client.get_dtc_by_status_mask(mask)).dtcs
     out = []
     for dtc in found:
         status = dtc.status.get_byte_as_int()
         snap_resp = client.get_dtc_snapshot_by_dtc_number(dtc.id, dids.SNAPSHOT_RECORD)
-        snapshot = {}
-        for d in snap_resp.service_data.dtcs:
+        snapshot: dict[str, Any] = {}
+        for d in service_data(snap_resp).dtcs:
             for s in d.snapshots:
                 snapshot[dids.TABLE[s.did].name] = s.data
         ext = client.get_dtc_extended_data_by_dtc_number(dtc.id, dids.OCCURRENCE_RECORD,
                                                          data_size=1)
         occurrences = None
-        for d in ext.service_data.dtcs:
+        for d in service_data(ext).dtcs:
             for e in d.extended_data:
                 occurrences = e.raw_data[0]
         if "mode" in snapshot:

@@ -39,7 +39,7 @@ from hil.scenario.faults import (
     range_signal,
 )
 from lcacc_ecu.can import e2e
-from lcacc_ecu.can.codec import Encoder
+from lcacc_ecu.can.codec import Encoder, signals_of
 from lcacc_ecu.can.contract import FaultKind
 from lcacc_ecu.can.dbc import load_database
 from lcacc_ecu.can.names import field_name
@@ -187,8 +187,8 @@ class FrameFaults:
             return [_frame(message, e2e.protect(payload, message))]
         if kind is FaultKind.RANGE:
             name, raw = range_signal(message)  # type: ignore[misc]  # checked in add()
-            values: dict[str, Any] = dict(message.decode(data, decode_choices=False,
-                                                         scaling=False))
+            values: dict[str, Any] = signals_of(message, data, decode_choices=False,
+                                                 scaling=False)
             values[name] = raw
             payload = message.encode(values, scaling=False, padding=False, strict=False)
             return [_frame(message, _protected(message, bytes(payload)))]

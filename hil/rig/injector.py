@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import math
 import random
-import threading
 import time
 
 import can
@@ -24,6 +23,7 @@ from lcacc_ecu.can.contract import (
     InjectCommand,
     message_id,
 )
+from lcacc_ecu.process import Stop
 from lcacc_ecu.units import KMH_PER_MPS, mps
 
 
@@ -148,7 +148,7 @@ def flood_plan(rate_hz: float, duration_s: float, seed: int = 0) -> list[tuple[f
 
 
 def send_flood(bus: can.BusABC, plan: list[tuple[float, can.Message]],
-               stop: threading.Event | None = None, burst_s: float = 0.01) -> int:
+               stop: Stop | None = None, burst_s: float = 0.01) -> int:
     """Send ``plan`` on absolute deadlines, a burst every ``burst_s``; returns frames sent."""
     start = time.monotonic()
     sent = 0

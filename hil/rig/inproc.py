@@ -195,10 +195,10 @@ def run_inproc(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
         frames = 0
         if plant is not None:
             plant.close(work / "plant.json")
-            frames += plant.bus.sent
+            frames += getattr(plant.bus, "sent", 0)  # its Port
         if ecu is not None:
             ecu.write_stats(work / "ecu_stats.json")
-            frames += ecu.bus.bus.sent
+            frames += getattr(ecu.bus.bus, "sent", 0)  # GuardedBus(Port)
         ecu_bus.shutdown()
         plant_bus.shutdown()
     if stop.is_set():

@@ -580,8 +580,9 @@ def _hold(cfg: RunConfig, bus_opts: BusOptions, work: Path, started: float,
     if dead is not None:
         error = (f"{dead.name} died during the hold ({describe_exit(dead.returncode)})\n"
                  f"{dead.tail()}")
+    ended_by = stop.signal_name if stop.is_set() or dead is None else f"{dead.name} died"
     summary["hold"] = {"held_s": round(time.monotonic() - held_at, 3),
-                       "ended_by": stop.signal_name if stop.is_set() else f"{dead.name} died",
+                       "ended_by": ended_by,
                        "error": error}
     return summary
 

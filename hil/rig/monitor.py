@@ -19,10 +19,12 @@ from dataclasses import dataclass
 import can
 import cantools
 
+from lcacc_ecu.can.codec import signals_of
 from lcacc_ecu.can.contract import sync_decoder
 from lcacc_ecu.can.dbc import load_database
 from lcacc_ecu.can.names import field_name
 from lcacc_ecu.can.supervision import Supervisor
+from lcacc_ecu.process import Stop
 
 RATE_TOLERANCE = 0.2  # flag a rate more than 20 % off the DBC cycle time
 
@@ -152,7 +154,7 @@ def render(stats: BusStatistics, now: float) -> str:
             c, k = stats.e2e_errors(name)
             crc, cnt = str(c), str(k)
             try:
-                values = dbc_msg.decode(msg.data, decode_choices=True)
+                values = signals_of(dbc_msg, msg.data, decode_choices=True)
                 # fields, not OBJ_LO_GAP: the row already names the message
                 text = " ".join(f"{field_name(dbc_msg, k)}={_show(v)}" for k, v in values.items())
             except Exception as exc:  # a malformed frame is shown, not fatal
@@ -168,7 +170,7 @@ def render(stats: BusStatistics, now: float) -> str:
 
 def monitor(
     bus: can.BusABC,
-    stop: threading.Event,
+    stop: Stop,
     duration_s: float | None,
     interval_s: float,
     echo: Callable[[str], None],

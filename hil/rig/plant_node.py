@@ -17,7 +17,6 @@ applied by ``hil.rig.live_inject``; each step appends one row to the trace
 from __future__ import annotations
 
 import sys
-import threading
 import time
 from collections import deque
 from collections.abc import Callable
@@ -34,6 +33,7 @@ from hil.rig.live_inject import LiveInjections
 from hil.rig.trace_writer import TraceWriter
 from hil.rig.watchdog import Watchdog
 from hil.scenario.schema import Scenario
+from lcacc_ecu.can.bus import FrameBus
 from lcacc_ecu.can.contract import (
     PLANT_CONSUMED,
     Contract,
@@ -50,6 +50,7 @@ from lcacc_ecu.core.params import Params
 from lcacc_ecu.core.types import Role
 from lcacc_ecu.fsutil import BackgroundJson, write_json_atomic
 from lcacc_ecu.node import SAMPLES_KEPT
+from lcacc_ecu.process import Stop
 from lcacc_ecu.rt import RtState
 from lcacc_ecu.stats import histogram_ms, percentiles
 
@@ -98,7 +99,7 @@ class PlantNode:
 
     def __init__(
         self,
-        bus: can.BusABC,
+        bus: FrameBus,
         scenario: Scenario,
         params: Params,
         clock: str = "lockstep",
@@ -196,7 +197,7 @@ class PlantNode:
                                   now_s)
 
     # -- loops ----------------------------------------------------------------------------
-    def run(self, stop: threading.Event) -> int:
+    def run(self, stop: Stop) -> int:
         """Run to the end of the scenario (0), or until stopped (4). Held (``hold``), the
         scenario's end freezes its results and the world goes on until stopped (0)."""
         if self.clock == "lockstep":
@@ -270,7 +271,7 @@ class PlantNode:
             self.bus.send(frame)
         self.stats.frames_sent += len(frames)
 
-    def _wait_for_ecu(self, stop: threading.Event, frame_id: int, keep: bool = False,
+    def _wait_for_ecu(self, stop: Stop, frame_id: int, keep: bool = False,
                       timeout_s: float = ECU_START_TIMEOUT_S) -> None:
         """Start-up: wait until the ECU is on the bus (a frame ``frame_id`` appears); ``keep``:
         supervise what arrives meanwhile (the first step then has the ECU's command). Raises
@@ -288,7 +289,7 @@ class PlantNode:
                              "the ECU running on the same bus? (python-can's 'virtual' interface "
                              "does not span processes)")
 
-    def _run_lockstep(self, stop: threading.Event) -> None:
+    def _run_lockstep(self, stop: Stop) -> None:
         self._wait_for_ecu(stop, self._cmd_id)
         step = 0
         self.stats.loop_started = time.perf_counter()
@@ -323,7 +324,7 @@ class PlantNode:
             self._step(step, command_from(self.supervisor, t), answered)
             step += 1
 
-    def _await_command(self, step: int, t: float, stop: threading.Event) -> bool:
+    def _await_command(self, step: int, t: float, stop: Stop) -> bool:
         """Receive until ECU_CMD echoes ``step``; False on timeout."""
         end = self._now() + self.step_timeout_s
         want = step & 0xFFFF
@@ -346,7 +347,7 @@ class PlantNode:
                     return True
         return False
 
-    def _run_realtime(self, stop: threading.Event) -> None:
+    def _run_realtime(self, stop: Stop) -> None:
         self._wait_for_ecu(stop, self._cmd_id, keep=True)  # the start-up handshake
         clock = RealTimeClock(self.scenario.step_s, on_slack=self.stats.rt.gc.slack)
         step = 0

@@ -18,6 +18,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO
 
+from lcacc_ecu.process import Stop
+
 _PR_SET_PDEATHSIG = 1
 
 
@@ -108,7 +110,7 @@ def describe_exit(code: int | None) -> str:
 
 
 def wait_any(nodes: list[Node], until: float, poll_s: float = 0.05,
-             stop: object = None) -> Node | None:
+             stop: Stop | None = None) -> Node | None:
     """Block until one node exits (return it), ``stop.is_set()`` or the monotonic deadline
     passes (None)."""
     while time.monotonic() < until and not (stop is not None and stop.is_set()):

@@ -37,6 +37,7 @@ import can
 
 from hil.rig.bus_log import open_reader
 from lcacc_ecu.can import e2e, secoc
+from lcacc_ecu.can.codec import signals_of
 from lcacc_ecu.can.contract import ECU_CONSUMED, message_id, sync_decoder
 from lcacc_ecu.can.dbc import load_database
 from lcacc_ecu.clock import LockstepClock, Tick
@@ -134,7 +135,7 @@ class _LogBus:
 def _step(cmd: Any, msg: can.Message) -> int | None:
     """ECU_CMD.ECU_CMD_STEP of ``msg``; None for a malformed frame."""
     try:
-        return int(cmd.decode(bytes(msg.data), decode_choices=False)["ECU_CMD_STEP"])
+        return int(signals_of(cmd, msg.data, decode_choices=False)["ECU_CMD_STEP"])
     except Exception:
         return None
 
@@ -255,8 +256,8 @@ def diff(cycles: list[Cycle], tolerance: float = 0.0) -> dict[str, Any]:
                              "replayed": None if rep is None else "frame"}
                 continue
             compared += 1
-            a = msg.decode(bytes(rec.data), decode_choices=False)
-            b = msg.decode(bytes(rep.data), decode_choices=False)
+            a = signals_of(msg, rec.data, decode_choices=False)
+            b = signals_of(msg, rep.data, decode_choices=False)
             same = True
             for sig, va in a.items():
                 if e2e.is_e2e_signal(msg, sig):

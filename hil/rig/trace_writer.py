@@ -123,15 +123,17 @@ class TraceWriter:
                 return
 
     def _write(self, data: bytes) -> None:
+        fd = self._fd
+        assert fd is not None, "written after close"
         view = memoryview(data)
         try:
             while view:
-                n = os.write(self._fd, view)
+                n = os.write(fd, view)
                 view = view[n:]
         except OSError:
             with contextlib.suppress(OSError):
-                os.ftruncate(self._fd, self._size)
-                os.lseek(self._fd, self._size, os.SEEK_SET)
+                os.ftruncate(fd, self._size)
+                os.lseek(fd, self._size, os.SEEK_SET)
             raise
         self._size += len(data)
 

@@ -23,7 +23,7 @@ import socket
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 if TYPE_CHECKING:  # python-can and cantools load when a bus is opened, not with the CLI
     import can
@@ -46,6 +46,17 @@ def redact(text: str) -> str:
     embedded bus's path is its capability, and logs, banners and error messages are read by
     more eyes than the owner's (docs/security.md)."""
     return _URL_SECRET.sub(r"\1<secret>", text)
+
+
+class FrameBus(Protocol):
+    """What the nodes use of a bus: a python-can bus, or a wrapper of one (SecOC, the UDS tap,
+    the in-process port)."""
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None: ...
+
+    def recv(self, timeout: float | None = None) -> can.Message | None: ...
+
+    def shutdown(self) -> None: ...
 
 
 class BusError(ValueError):

@@ -26,6 +26,7 @@ import functools
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import can
 from cantools.database.can import Database, Message
@@ -108,6 +109,15 @@ def message_specs(db: Database | None = None) -> dict[int, MessageSpec]:
     return {m.frame_id: spec_of(m) for m in db.messages}
 
 
+def signals_of(message: Message, data: bytes | bytearray, **options: Any) -> dict[str, Any]:
+    """``message.decode(data, **options)`` as the mapping it is for every message of the
+    contract (cantools returns a list only for AUTOSAR container messages; the DBC has none)."""
+    values = message.decode(bytes(data), **options)
+    if not isinstance(values, Mapping):
+        raise TypeError(f"{message.name} decodes as a container message, not signals")
+    return dict(values)
+
+
 def decode_raw(spec: MessageSpec, data: bytes | bytearray) -> dict[str, int]:
     """Raw integer values by DBC signal name, of a frame of the right length (raises
     cantools' DecodeError)."""
@@ -158,10 +168,8 @@ def decode(
         message = db.get_message_by_frame_id(msg.arbitration_id)
     except KeyError:
         raise KeyError(f"unknown frame ID 0x{msg.arbitration_id:03X}") from None
-    values = message.decode(
-        bytes(msg.data), decode_choices=choices, scaling=True,
-        allow_truncated=True, allow_excess=True,
-    )
+    values = signals_of(message, msg.data, decode_choices=choices, scaling=True,
+                        allow_truncated=True, allow_excess=True)
     return message.name, {field_name(message, k): v for k, v in values.items()}
 
 

@@ -29,7 +29,7 @@ from enum import IntEnum
 import can
 
 from lcacc_ecu.can import e2e
-from lcacc_ecu.can.codec import Encoder
+from lcacc_ecu.can.codec import Encoder, signals_of
 from lcacc_ecu.can.dbc import load_database
 from lcacc_ecu.can.names import field_name
 from lcacc_ecu.can.supervision import KINDS, Received, Supervisor
@@ -171,7 +171,7 @@ class EcuDiagnostics:
     bus_disturbed: bool = False  # minimal-risk hold during a bus disturbance
     e2e_trips: int = 0
     sync_ignored: int = 0
-    v2v_age_s: tuple[float, float, float, float] = (math.inf,) * 4  # per Role, inf: no V2V
+    v2v_age_s: tuple[float, ...] = (math.inf,) * 4  # per Role, inf: no V2V
     v2v_loss: float = 0.0  # fraction of the expected V2V messages that did not arrive
     sources: int = 0  # 2 bits per role: core.types.Source of each fused track
     valid: bool = False  # set when read from the bus
@@ -191,7 +191,7 @@ class EcuDiagnostics:
         foreign: bool = False,
         bus_disturbed: bool = False,
         sync_ignored: int = 0,
-        v2v_age_s: tuple[float, float, float, float] = (math.inf,) * 4,
+        v2v_age_s: tuple[float, ...] = (math.inf,) * 4,
         v2v_loss: float = 0.0,
         sources: int = 0,
     ) -> EcuDiagnostics:
@@ -576,7 +576,7 @@ class SyncGuard:
             self.ignored += 1
             return None
         try:
-            values = sync.decode(data, decode_choices=False)
+            values = signals_of(sync, data, decode_choices=False)
         except Exception:  # a malformed sync is no sync
             self.ignored += 1
             return None

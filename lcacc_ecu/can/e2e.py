@@ -16,6 +16,8 @@ cantools' ``compute_profile2_crc``): the in-process loop computes ~33 CRCs per s
 
 from __future__ import annotations
 
+from typing import Any
+
 from cantools.autosar import apply_profile2_crc, check_profile2_crc
 from cantools.database.can import Database, Message
 from cantools.database.can.formats.arxml import AutosarEnd2EndProperties, AutosarMessageSpecifics
@@ -53,16 +55,18 @@ def crc8h2f(payload: bytes, data_id: int) -> int:
     return table[crc ^ (data_id & 0xFF)] ^ CRC8H2F_XOR
 
 
-def _attribute(message: Message, name: str) -> object | None:
+def _attribute(message: Message, name: str) -> Any:
     """A DBC message attribute value (with the definition's default), or None if undefined."""
     if message.dbc is None:
         return None
     attr = message.dbc.attributes.get(name)
+    definition: Any
+    value: Any
     if attr is not None:
         value = attr.value
         definition = attr.definition
     else:
-        definitions = message.dbc.attribute_definitions or {}
+        definitions: dict[str, Any] = message.dbc.attribute_definitions or {}
         definition = definitions.get(name)
         if definition is None:
             return None

@@ -11,6 +11,7 @@ from __future__ import annotations
 from cantools.database.can import Database
 
 from lcacc_ecu.can import e2e
+from lcacc_ecu.can.codec import signals_of
 from lcacc_ecu.can.dbc import load_database
 from lcacc_ecu.can.names import field_name, signal_name
 from lcacc_ecu.can.table import replace_between
@@ -71,7 +72,7 @@ def render_examples(db: Database | None = None) -> str:
         frame = example_frame(name, values, db)
         data_id = e2e.data_id(msg)
         assert data_id is not None
-        raw = msg.decode(frame, decode_choices=False, scaling=False)
+        raw = signals_of(msg, frame, decode_choices=False, scaling=False)
         fields = ", ".join(f"{s.name} {_fmt(values[field_name(msg, s.name)])}"
                            + (f" {s.unit}" if s.unit else "")
                            + (f" (raw {raw[s.name]})" if s.scale != 1 or s.offset else "")

@@ -178,13 +178,16 @@ class SecOc:
         data = bytes(msg.data)
         n = secured.length
         if not msg.is_fd or len(data) != n + (FRESHNESS_BITS + MAC_BITS) // 8:
-            return self._reject(secured, "auth")
+            self._reject(secured, "auth")
+            return None
         payload, freshness, mac = data[:n], data[n:n + 4], data[n + 4:]
         if not hmac.compare_digest(mac, self._mac(secured, payload, freshness)):
-            return self._reject(secured, "auth")
+            self._reject(secured, "auth")
+            return None
         value = int.from_bytes(freshness, "big")
         if value <= secured.accepted:
-            return self._reject(secured, "freshness")
+            self._reject(secured, "freshness")
+            return None
         secured.accepted = value
         return can.Message(arbitration_id=msg.arbitration_id, is_extended_id=False,
                            data=payload, dlc=n, timestamp=msg.timestamp, channel=msg.channel)

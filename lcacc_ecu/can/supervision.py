@@ -151,10 +151,9 @@ class Supervisor:
             return False
         self._check_timeout(state, now_s)
         spec = state.spec
-        data = msg.data
-        if len(data) != spec.length:
+        if len(msg.data) != spec.length:
             return self._reject(state, "dlc")
-        data = bytes(data)
+        data = bytes(msg.data)
         if spec.protected:
             if spec.data_id is not None:
                 crc_ok = e2e.crc_ok_id(data, spec.data_id)

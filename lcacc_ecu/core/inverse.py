@@ -99,8 +99,8 @@ def forward_accel(
     cal = _Calibration(p)
     v = _clean_speed(speed_mps)
     g = cal.gear(v, gear)
-    frac = (min(max(throttle_deg, 0.0), p.throttle_max_deg) / p.throttle_max_deg) \
-        ** p.throttle_exponent
+    frac = float((min(max(throttle_deg, 0.0), p.throttle_max_deg) / p.throttle_max_deg)
+                 ** p.throttle_exponent)
     torque = frac * cal.torque_max(v, g, engine_rpm) - (1.0 - frac) * p.engine_drag_torque_nm
     brake = p.brake_gain_n_per_pa * min(max(brake_pa, 0.0), p.brake_max_pa)
     return (torque * cal.ratio(g) - brake - cal.resistance(v)) / cal.m_eff

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import operator
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field, fields
 from typing import Any
@@ -69,10 +70,10 @@ def _check_rules(name: str, value: Any, rules: Mapping[str, Any]) -> None:
         if not math.isfinite(v):
             raise ParamError(name, f"must be finite (got {v!r})")
         for key, ok, word in (
-            ("gt", lambda a, b: a > b, ">"),
-            ("ge", lambda a, b: a >= b, ">="),
-            ("lt", lambda a, b: a < b, "<"),
-            ("le", lambda a, b: a <= b, "<="),
+            ("gt", operator.gt, ">"),
+            ("ge", operator.ge, ">="),
+            ("lt", operator.lt, "<"),
+            ("le", operator.le, "<="),
         ):
             bound = rules.get(key)
             if bound is not None and not ok(v, bound):

@@ -57,6 +57,20 @@ _CAND_FAMILY: tuple[int | None, ...] = (
     ROW_LO_THW, ROW_LO_TTC, ROW_LD_THW, ROW_LD_TTC, ROW_RO_THW, ROW_RO_TTC, ROW_RD_THW,
     ROW_RD_TTC, ROW_VSET, ROW_TRK_HI, ROW_TRK_HI, ROW_TRK_LO, ROW_TRK_LO, ROW_V_HI, ROW_V_HI,
     ROW_V_LO, ROW_V_LO, ROW_V_LO, None, None)
+
+
+def _candidates(pair: tuple[int, int], followed: list[int]) -> list[int | None]:
+    """The candidates of ``pair`` (Lo's, Ld's) for the followed targets."""
+    return [pair[k] for k in followed]
+
+
+def _family(candidate: int) -> int:
+    """The family row of a candidate that has one (a bound, not the open end)."""
+    family = _CAND_FAMILY[candidate]
+    assert family is not None, f"candidate {candidate} has no family"
+    return family
+
+
 _CAND_SIGN = (1, 1, 1, 1, -1, -1, -1, -1, 1, 1, 1, -1, -1, 1, 1, -1, -1, -1, 1, -1)
 _SPEED_CANDS = frozenset((C_VSET, C_V_HI_LO, C_V_HI_LD, C_V_LO_LO, C_V_LO_LD, C_V_LO_ZERO))
 # Bounds over the paper's P steps only, open over a coarse tail: the driver's tracking and
@@ -199,7 +213,7 @@ class StepMaps:
         self.gentle = np.array([c in (C_LO_THW, C_LO_TTC, C_LD_THW, C_LD_TTC)
                                 for c in range(N_CAND)])
         self.gentle_idx = np.flatnonzero(self.gentle)
-        self.A_gentle = np.stack([src.A[_CAND_FAMILY[c] * P:(_CAND_FAMILY[c] + 1) * P, :P]
+        self.A_gentle = np.stack([src.A[_family(int(c)) * P:(_family(int(c)) + 1) * P, :P]
                                   for c in self.gentle_idx])  # (4, P, P)
         self.reach = j_step * ramp
         self.brake_floor = -sf.recovery_brake_mps2
@@ -347,10 +361,10 @@ def pattern_indices(P: int, c_lo: bool, c_ld: bool, c_ro: bool, c_rd: bool, f_lo
     up[ROW_VSET] = [C_VSET]
     followed = [k for k, on in enumerate((f_lo, f_ld)) if on]
     if followed:
-        up[ROW_TRK_HI] = [(C_TRK_HI_LO, C_TRK_HI_LD)[k] for k in followed]
-        lo[ROW_TRK_LO] = [(C_TRK_LO_LO, C_TRK_LO_LD)[k] for k in followed]
-        up[ROW_V_HI] = [(C_V_HI_LO, C_V_HI_LD)[k] for k in followed]
-    lo[ROW_V_LO] = [C_V_LO_ZERO] + [(C_V_LO_LO, C_V_LO_LD)[k] for k in followed]
+        up[ROW_TRK_HI] = _candidates((C_TRK_HI_LO, C_TRK_HI_LD), followed)
+        lo[ROW_TRK_LO] = _candidates((C_TRK_LO_LO, C_TRK_LO_LD), followed)
+        up[ROW_V_HI] = _candidates((C_V_HI_LO, C_V_HI_LD), followed)
+    lo[ROW_V_LO] = [C_V_LO_ZERO, *_candidates((C_V_LO_LO, C_V_LO_LD), followed)]
     up[ROW_JERK], lo[ROW_JERK] = [C_JERK_HI], [C_JERK_LO]
 
     def gather(fams: list[list[int | None]], count: int, open_end: int) -> list[np.ndarray]:

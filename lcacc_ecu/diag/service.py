@@ -128,7 +128,10 @@ class DiagTap:
                                         is_extended_id=False))
 
         return isotp.TransportLayerLogic(
-            rxfn=lambda: queue.popleft() if queue else None, txfn=tx,
+            # a zero-argument rxfn is isotp's non-blocking kind (it inspects the signature);
+            # its annotation only knows the blocking one
+            rxfn=lambda: queue.popleft() if queue else None,  # type: ignore[arg-type,misc]
+            txfn=tx,
             address=isotp.Address(isotp.AddressingMode.Normal_11bits, txid=RESPONSE, rxid=rxid),
             error_handler=self._on_error,
             params={**ISOTP_PARAMS, "listen_mode": listen, "logger_name": ISOTP_LOGGER})

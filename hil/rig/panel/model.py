@@ -27,6 +27,7 @@ import cantools
 
 from hil.analysis.metrics import leader_safe_distance, rear_safe_distance
 from hil.rig.monitor import BusStatistics, expected_hz, rate_flag
+from lcacc_ecu.can.codec import signals_of
 from lcacc_ecu.can.contract import sync_decoder
 from lcacc_ecu.can.dbc import load_database
 from lcacc_ecu.core.params import Params
@@ -49,7 +50,7 @@ DECODED = ("HOST_STATE", "DRIVER_INPUTS", "OBJ_LO", "OBJ_LD", "OBJ_RO", "OBJ_RD"
            "ECU_STATUS", "ECU_WEIGHTS", "ECU_DIAG")
 
 
-def _nan_to_none(x: float) -> float | None:
+def _nan_to_none(x: float | None) -> float | None:
     return None if x is None or (isinstance(x, float) and not math.isfinite(x)) else x
 
 
@@ -88,7 +89,8 @@ class PanelModel(can.Listener):
         if name is None or msg.is_extended_id:
             return
         try:
-            values = self.db.decode_message(msg.arbitration_id, msg.data, decode_choices=False)
+            values = signals_of(self.db.get_message_by_frame_id(msg.arbitration_id), msg.data,
+                                decode_choices=False)
         except Exception:  # a malformed frame: counted, never fatal (the table shows it too)
             self.undecodable += 1
             return

@@ -15,6 +15,7 @@ from importlib.resources import files
 from bokeh.embed import components
 from bokeh.layouts import column
 from bokeh.models import ColumnDataSource, DataRange1d, Range1d
+from bokeh.models.annotations import Title
 from bokeh.plotting import figure
 from bokeh.resources import INLINE
 
@@ -31,9 +32,10 @@ def _figure(title: str, y_label: str, x_range=None, height: int = 170):
     p = figure(title=title, height=height, sizing_mode="stretch_width",
                x_range=x_range or DataRange1d(follow="end", follow_interval=WINDOW_S,
                                               range_padding=0),
-               tools="xpan,xwheel_zoom,reset", toolbar_location="right")
+               tools="xpan,xwheel_zoom,reset", toolbar_location="right")  # type: ignore[call-arg]
     p.yaxis.axis_label = y_label
-    p.title.text_font_size = "11pt"
+    if isinstance(p.title, Title):
+        p.title.text_font_size = "11pt"
     return p
 
 

@@ -85,7 +85,7 @@ class _Socket(tornado.websocket.WebSocketHandler):
     def check_origin(self, origin: str) -> bool:
         return origin == self.panel.origin
 
-    async def get(self, secret: str) -> None:  # type: ignore[override]
+    async def get(self, secret: str) -> None:
         if not self.panel.allowed(secret):
             self.set_status(404)
             self.finish()
@@ -217,7 +217,7 @@ class Panel:
     def _read_dtcs(self) -> None:
         """Every DTC_S: the DTCs by status mask over UDS (its own bus connection and thread,
         so a device without UDS costs the page nothing but this line)."""
-        from hil.rig.diag_client import STATUS_NAMES, uds_client
+        from hil.rig.diag_client import STATUS_NAMES, service_data, uds_client
         from lcacc_ecu.diag.monitor import dtc_text, ecu_dtc_table
 
         if self._open_uds_bus is None:
@@ -234,7 +234,7 @@ class Panel:
             with uds_client(bus, 1.0) as client:
                 while not self._dtc_stop.is_set():
                     try:
-                        found = client.get_dtc_by_status_mask(DTC_MASK).service_data.dtcs
+                        found = service_data(client.get_dtc_by_status_mask(DTC_MASK)).dtcs
                         dtcs = [{"code": dtc_text(d.id), "name": names.get(d.id, "unknown"),
                                  "status_bits": [n for bit, n in STATUS_NAMES.items()
                                                  if d.status.get_byte_as_int() & bit]}
