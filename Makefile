@@ -17,14 +17,19 @@ setup: $(STAMP)
 demo: $(STAMP)  ## set up, then run scenario s1 on the embedded bus (results in out/s1)
 	$(BIN)/lcacc run s1 --out out/s1
 
-test: $(STAMP)  ## set up, then lint and run the whole suite (SocketCAN part on a real vcan0)
+test: $(STAMP)  ## set up, then lint, type-check and run the whole suite (SocketCAN part on a real vcan0)
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -q -p no:cacheprovider --ignore=tests/vcan -m "not serial" -n 2 --dist loadfile
 	$(BIN)/python -m pytest -q -p no:cacheprovider --ignore=tests/vcan -m serial
-	tools/vcan-run $(BIN)/python -m pytest -q -p no:cacheprovider --color=no tests/vcan
+	@# mypy beside the SocketCAN suite: its User-Mode Linux guest keeps one core, mypy takes the other
+	$(BIN)/mypy > $(VENV)/mypy.log 2>&1 & typing=$$!; \
+	tools/vcan-run $(BIN)/python -m pytest -q -p no:cacheprovider --color=no tests/vcan; vcan=$$?; \
+	wait $$typing; typed=$$?; echo "mypy:"; cat $(VENV)/mypy.log; \
+	test $$vcan -eq 0 && test $$typed -eq 0
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
+	$(BIN)/mypy
 
 bench: $(STAMP)  ## the benchmarks whose figures the README reports
 	$(BIN)/lcacc bench --solver osqp
