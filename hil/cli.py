@@ -299,6 +299,9 @@ def sweep_command(spec: Path, out_dir: Path, workers: int | None, scheduler: str
     """
     from hil.sweep.engine import EngineError, SweepOptions, run_sweep
     from hil.sweep.spec import SpecError, load_spec
+    from lcacc_ecu.entry import interrupt_as_exception
+
+    interrupt_as_exception()  # Ctrl-C: the except below keeps the finished rows and says so
 
     if scheduler and (workers or dashboard):
         raise click.UsageError("--workers/--dashboard start a LocalCluster; with --scheduler the "

@@ -1,12 +1,12 @@
 """The console programs' first lines: a signal that comes before a command is ready for it ends
-the program with the documented status (130 for SIGINT, 143 for SIGTERM) and one line, never a
-traceback or click's "Aborted!" with status 1.
+the program with the documented status (130 for SIGINT, 143 for SIGTERM), never a traceback
+or click's "Aborted!" with status 1.
 
 Only the standard library is imported before the handler is in place: importing the command
 line itself takes a few hundred milliseconds, and a Ctrl-C or a launcher's SIGTERM in that time
 used to leave a KeyboardInterrupt traceback or a process killed by the signal. A command that
 handles signals itself (``stop_on_signals``: the run, the nodes, the tools with loops) replaces
-the SIGTERM handler and reports its own status.
+the handlers and reports its own status.
 """
 
 from __future__ import annotations
@@ -22,7 +22,21 @@ SIGTERM_STATUS = 128 + signal.SIGTERM  # 143
 
 
 def _terminate(signum: int, _frame: object) -> None:
-    raise SystemExit(128 + signum)
+    """A signal before the command took over: end at once with 128 + its number, as the
+    default action would end the process (nothing cleaned up either), with the documented
+    status. Not an exception: ``SystemExit`` raised inside a library's import that catches
+    everything (a bare ``except:``) was swallowed, and the run went on to exit 0 (SIGTERM at
+    0.3 s, once in CI); a KeyboardInterrupt can be swallowed the same way."""
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    os._exit(128 + signum)
+
+
+def interrupt_as_exception() -> None:
+    """Ctrl-C raises KeyboardInterrupt again, for a command that finishes its work in an
+    ``except KeyboardInterrupt`` (``lcacc sweep`` keeps its finished rows and says so)."""
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def exit_interrupted() -> None:
@@ -42,9 +56,12 @@ def exit_interrupted() -> None:
 
 
 def guarded(target: str) -> None:
-    """Import ``module:function`` and call it, with SIGTERM exiting 143 until the command sets
-    its own handler and an uncaught Ctrl-C exiting 130."""
+    """Import ``module:function`` and call it, with SIGINT and SIGTERM ending the program at
+    once (130, 143) until the command sets its own handlers (``stop_on_signals``), or asks for
+    Python's KeyboardInterrupt back (:func:`interrupt_as_exception`); an uncaught Ctrl-C then
+    exits 130 too."""
     signal.signal(signal.SIGTERM, _terminate)
+    signal.signal(signal.SIGINT, _terminate)
     try:
         module, _, name = target.partition(":")
         getattr(importlib.import_module(module), name)()
