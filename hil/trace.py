@@ -11,9 +11,14 @@ from __future__ import annotations
 import csv
 import io
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+#: A trace row as :func:`read_trace` returns it (column -> float, or str for
+#: :data:`STRING_COLUMNS`): what the judge and the analysis take.
+Row = Mapping[str, Any]
 
 #: The plant's truth at each step (hil.plant.simulation.Simulation.truth).
 TRUTH_COLUMNS = (

@@ -17,7 +17,7 @@ Two conventions used throughout:
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -25,9 +25,9 @@ import numpy as np
 from scipy.ndimage import uniform_filter1d
 
 from hil.scenario.schema import Scenario
+from hil.trace import Row
 from lcacc_ecu.core.params import Params
 
-Row = Mapping[str, Any]
 ROLES = ("lo", "ld", "ro", "rd")
 LEADERS = frozenset({"lo", "ld"})
 # After the lane change the plant names roles relative to the new lane: the old Ld is now

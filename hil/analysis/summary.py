@@ -7,14 +7,14 @@ so they are tested on synthetic traces and reused by ``lcacc compare``.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
+from hil.trace import Row
 from lcacc_ecu.units import kmh
 
-Row = Mapping[str, Any]
 ROLES = ("lo", "ld", "ro", "rd")
 
 

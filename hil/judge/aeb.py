@@ -25,10 +25,10 @@ import numpy as np
 
 from hil.judge.drive import V_HIGH_MPS, V_LOW_MPS, speed_limit
 from hil.judge.registry import Field, Kind, Part, Reading, Report, register
+from hil.trace import Row
 from lcacc_ecu.core.envelope import required_decel
 from lcacc_ecu.core.types import AebStage
 
-Row = Mapping[str, Any]
 LOOKBACK_S = 1.0  # the need judged at an activation / a braking row: its highest over this
 MOVING_MPS = 1.0  # braking at standstill holds the car; overbraking is judged above this
 MANOEUVRE = frozenset({"intent", "steering", "crossed"})

@@ -21,12 +21,12 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from hil.judge.registry import CheckResult, Reading
+from hil.trace import Row
 
 CYCLE_TOL = 0.05  # relative: 50 ms +-2.5 ms, as a real-time node keeps it (docs/realtime.md)
 ENGAGE_WITHIN_S = 1.0  # the driver's request to an automatic mode; ours takes one cycle
 AUTOMATIC = frozenset({"CC", "ACC", "LCACC"})
 
-Row = Mapping[str, Any]
 
 
 def command_timeout(plant: Mapping[str, Any]) -> CheckResult:

@@ -31,10 +31,10 @@ from typing import Any
 import numpy as np
 
 from hil.judge.registry import Field, Kind, Part, Reading, Report, register
+from hil.trace import Row
 from lcacc_ecu.core.types import AebStage, Degraded
 from lcacc_ecu.units import kmh
 
-Row = Mapping[str, Any]
 AUTOMATIC = frozenset({"CC", "ACC", "LCACC"})
 STEADY_MODES = frozenset({"CC", "ACC"})
 IN_LANE_CHANGE = frozenset({"intent", "steering", "crossed"})

@@ -31,6 +31,7 @@ from hil.judge.registry import (
     register,
     was_judged,
 )
+from hil.trace import Row
 from lcacc_ecu.can.contract import ECU_CONSUMED, FaultKind
 from lcacc_ecu.core.params import Params
 from lcacc_ecu.core.types import Degraded
@@ -38,7 +39,6 @@ from lcacc_ecu.units import kmh
 
 __all__ = ["CheckResult", "Expectation", "JudgeContext", "evaluate"]
 
-Row = Mapping[str, Any]
 LEADERS = ("lo", "ld")
 ROLE_NAMES = ("lo", "ld", "ro", "rd")
 MODE_NAMES = ("OFF", "CC", "ACC", "LCACC", "FAULT")

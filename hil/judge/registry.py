@@ -20,7 +20,6 @@ from typing import Any
 
 from lcacc_ecu.can.table import replace_between
 
-Row = Mapping[str, Any]
 REQUIRED: Any = type("Required", (), {"__repr__": lambda self: "required"})()
 #: Keys every expectation table may have besides its kind's own parameters.
 COMMON_KEYS = ("kind", "name", "from_s", "to_s", "during", "enabled", "reason")
