@@ -172,3 +172,58 @@ def test_km_h_is_converted_in_one_place() -> None:
             for n, line in enumerate(path.read_text().splitlines(), 1)
             if factor.search(line.split("#")[0])]
     assert not hits, f"use lcacc_ecu.units instead of 3.6: {hits}"
+
+
+def _row_names(fn: ast.FunctionDef | ast.AsyncFunctionDef) -> set[str]:
+    """The parameters of ``fn`` typed as trace rows (``Row``, ``Sequence[Row]``...), and the
+    loop variables that run over them."""
+    names = {a.arg for a in (*fn.args.args, *fn.args.kwonlyargs)
+             if a.annotation is not None and "Row" in ast.unparse(a.annotation)}
+    for node in ast.walk(fn):
+        if isinstance(node, (ast.For, ast.comprehension)) and isinstance(node.iter, ast.Name) \
+                and node.iter.id in names and isinstance(node.target, ast.Name):
+            names.add(node.target.id)
+    return names
+
+
+def trace_keys_used(source: str) -> list[tuple[str, int]]:
+    """Every string literal used as a column of a trace row in ``source``: ``row["x"]``,
+    ``row.get("x")`` and ``helper(row, "x")`` (the judge's ``_f``/``_col``), on names typed
+    ``Row``; with its line."""
+    found = []
+    for fn in ast.walk(ast.parse(source)):
+        if not isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            continue
+        rows = _row_names(fn)
+        for node in ast.walk(fn) if rows else ():
+            key = None
+            if isinstance(node, ast.Subscript) and isinstance(node.value, ast.Name) \
+                    and node.value.id in rows:
+                key = node.slice
+            elif isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) \
+                    and node.func.attr == "get" and isinstance(node.func.value, ast.Name) \
+                    and node.func.value.id in rows and node.args:
+                key = node.args[0]
+            elif isinstance(node, ast.Call) and len(node.args) >= 2 \
+                    and isinstance(node.args[0], ast.Name) and node.args[0].id in rows:
+                key = node.args[1]
+            if isinstance(key, ast.Constant) and isinstance(key.value, str):
+                found.append((key.value, node.lineno))
+    return found
+
+
+def test_every_trace_column_the_judge_and_the_analysis_name_is_in_the_vocabulary() -> None:
+    """Issue 27: a typo in a column name read as a missing column (0.0 through ``.get``);
+    every literal column on a ``Row`` anywhere in hil and tools is one of hil.trace's."""
+    from hil.trace import TRACE_COLUMNS
+
+    sample = ("def f(rows: Sequence[Row]) -> float:\n"
+              "    return sum(_f(r, 'v_hots_mps') + r['t_s'] for r in rows)\n")
+    assert trace_keys_used(sample) == [("v_hots_mps", 2), ("t_s", 2)]  # the scan can fail
+    root = PACKAGE.parent
+    used = [(f"{path.relative_to(root)}:{line}", key)
+            for folder in ("hil", "tools") for path in sorted((root / folder).rglob("*.py"))
+            for key, line in trace_keys_used(path.read_text())]
+    assert len(used) > 100  # the judge and the analysis are covered, not skipped
+    unknown = [(where, key) for where, key in used if key not in TRACE_COLUMNS]
+    assert not unknown, f"not a trace column (hil.trace.TRACE_COLUMNS): {unknown}"
