@@ -1,9 +1,9 @@
 """The ECU and the plant as separate processes on a real SocketCAN vcan0.
 
 s1 in lock-step must give the same result as on the embedded bus (its golden trace), and the
-same run with --secoc (CAN FD, authenticated) a bit-identical trace;
-s1 runs in real time too (a lane change under the wall clock; s2's 95 s were 60 s more of the
-CI's 15 minutes for the same path); the kernel filters what each node receives; the bus log is
+same run with --secoc (CAN FD, authenticated) a bit-identical trace; a lane change runs in
+real time too (fault_camera_lost, 20 s: s2's 95 s and s1's 35 s were more of the CI's 15
+minutes for the same path); the kernel filters what each node receives; the bus log is
 complete.
 """
 
@@ -88,12 +88,14 @@ def test_bus_log_on_vcan0_is_complete(s1_runs):
     assert logged == plant_sent + ecu_sent == on_vcan["frames"]["on_bus"]
 
 
-def test_s1_in_real_time_on_vcan0(tmp_path, vcan0):
-    s = lcacc_run("s1", tmp_path, "--interface", "socketcan", "--channel", vcan0,
-                  "--clock", "realtime")
+def test_a_lane_change_in_real_time_on_vcan0(tmp_path, vcan0):
+    """fault_camera_lost: s1's lane change in 20 s, the lane camera dropped for 1.5 s in the
+    middle of it (s1 itself took 15 s more of the CI's budget for the same path)."""
+    s = lcacc_run("fault_camera_lost", tmp_path, "--interface", "socketcan", "--channel",
+                  vcan0, "--clock", "realtime", "--no-report")
     assert s["clock"] == "realtime" and s["error"] is None
-    assert s["sim_time_s"] == pytest.approx(35.0)
-    assert s["wall_time_s"] >= 35.0  # paced by absolute deadlines: never faster than real time
+    assert s["sim_time_s"] == pytest.approx(20.0)
+    assert s["wall_time_s"] >= 20.0  # paced by absolute deadlines: never faster than real time
     # (its period and lateness are measured and reported, not asserted: they are the machine's)
     assert s["ecu_period_mean_ms"] is not None and s["ecu_cycles"] > 0
     assert not s["collision"]
