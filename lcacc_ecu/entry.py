@@ -18,7 +18,14 @@ import signal
 import sys
 
 SIGINT_STATUS = 128 + signal.SIGINT  # 130, as a shell reports a program that Ctrl-C stopped
-SIGTERM_STATUS = 128 + signal.SIGTERM  # 143
+
+
+def _exit_now(status: int) -> None:
+    """Flush what was printed, then end the process without unwinding (see the callers)."""
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    os._exit(status)
 
 
 def _terminate(signum: int, _frame: object) -> None:
@@ -27,10 +34,7 @@ def _terminate(signum: int, _frame: object) -> None:
     status. Not an exception: ``SystemExit`` raised inside a library's import that catches
     everything (a bare ``except:``) was swallowed, and the run went on to exit 0 (SIGTERM at
     0.3 s, once in CI); a KeyboardInterrupt can be swallowed the same way."""
-    for stream in (sys.stdout, sys.stderr):
-        with contextlib.suppress(Exception):
-            stream.flush()
-    os._exit(128 + signum)
+    _exit_now(128 + signum)
 
 
 def interrupt_as_exception() -> None:
@@ -49,10 +53,7 @@ def exit_interrupted() -> None:
     Nothing needs cleaning up here: a command with work to finish handles signals itself.
     """
     print("interrupted", file=sys.stderr)
-    for stream in (sys.stdout, sys.stderr):
-        with contextlib.suppress(Exception):
-            stream.flush()
-    os._exit(SIGINT_STATUS)
+    _exit_now(SIGINT_STATUS)
 
 
 def guarded(target: str) -> None:

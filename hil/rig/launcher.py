@@ -119,9 +119,12 @@ class _SyncProgress(can.Listener):
         self.syncs = 0
         self._decode_sync = sync_decoder()  # the lock-step ECU's own HIL_SYNC decoding
         self._secoc = secoc  # a secured run: HIL_SYNC is read as the ECU reads it, verified
+        self._sync_id = load_database().get_message_by_name("HIL_SYNC").frame_id
 
     def on_message_received(self, msg: can.Message) -> None:
         self.frames += 1
+        if msg.arbitration_id != self._sync_id:
+            return  # counted; only syncs are read (and, secured, verified: one CMAC each)
         if self._secoc is not None:
             opened = self._secoc.open(msg)
             if opened is None:

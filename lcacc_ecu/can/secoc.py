@@ -65,11 +65,12 @@ AUTH_ALGORITHM = "AES-128-CMAC"
 FRESHNESS_ALGORITHM = "per-message frame counter, sent in full"
 KINDS = ("auth", "freshness")
 _FRESHNESS_MAX = (1 << FRESHNESS_BITS) - 1
+_TRAILER = (FRESHNESS_BITS + MAC_BITS) // 8  # bytes after the payload: freshness, MAC
 
 
 def secured_length(message: Message) -> int:
     """Bytes of the secured frame of ``message``: payload, freshness value, MAC (16)."""
-    return message.length + (FRESHNESS_BITS + MAC_BITS) // 8
+    return message.length + _TRAILER
 
 
 def attach_secoc(db: Database) -> None:
@@ -177,10 +178,11 @@ class SecOc:
             return msg
         data = bytes(msg.data)
         n = secured.length
-        if not msg.is_fd or len(data) != n + (FRESHNESS_BITS + MAC_BITS) // 8:
+        if not msg.is_fd or len(data) != n + _TRAILER:
             self._reject(secured, "auth")
             return None
-        payload, freshness, mac = data[:n], data[n:n + 4], data[n + 4:]
+        f = n + FRESHNESS_BITS // 8
+        payload, freshness, mac = data[:n], data[n:f], data[f:]
         if not hmac.compare_digest(mac, self._mac(secured, payload, freshness)):
             self._reject(secured, "auth")
             return None
