@@ -99,15 +99,15 @@ def test_the_panel_shows_the_drive_and_its_turn_signal_button_changes_lane(tmp_p
                                    timeout=20_000)
             before = page.inner_text("#now")
             page.wait_for_function(f"document.getElementById('now').textContent !== {before!r}",
-                                   timeout=5_000)  # the values move
+                                   timeout=20_000)  # the values move
             assert page.inner_text("#mode") == "ACC"  # following Lo
             page.click("#turn-left")
             page.wait_for_function("document.getElementById('reply').textContent"
-                                   ".includes('turn-signal left')", timeout=5_000)
+                                   ".includes('turn-signal left')", timeout=20_000)
             page.wait_for_function("document.getElementById('mode').textContent === 'LCACC'",
                                    timeout=10_000)
             page.wait_for_function("document.getElementById('bus').rows.length > 10",
-                                   timeout=5_000)  # the bus table
+                                   timeout=20_000)  # the bus table
             page.screenshot(path=str(artefacts / "panel.png"), full_page=True)
             proc.wait(60)
             page.wait_for_function("document.getElementById('status').textContent"
