@@ -29,8 +29,8 @@ import can
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from hil.rig.injector import flood_plan, send_flood  # noqa: E402
 from hil.scenario.schema import load_scenario  # noqa: E402
+from hil.third_node.injector import flood_plan, send_flood  # noqa: E402
 from hil.trace import read_trace  # noqa: E402
 from lcacc_ecu.can import secoc  # noqa: E402
 from lcacc_ecu.can.codec import Encoder  # noqa: E402

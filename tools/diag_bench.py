@@ -27,8 +27,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from hil.rig.bus_server import EmbeddedBus
-from hil.rig.diag_client import uds_client
+from hil.bus.server import EmbeddedBus
+from hil.third_node.diag_client import uds_client
 from lcacc_ecu.can.bus import BusOptions, open_bus
 from lcacc_ecu.diag import dids
 from lcacc_ecu.diag.addressing import RESPONSE

@@ -24,7 +24,7 @@ import threading
 import time
 from pathlib import Path
 
-from hil.rig.bus_server import EmbeddedBus
+from hil.bus.server import EmbeddedBus
 from hil.rig.plant_node import PlantNode
 from hil.rig.processes import child_env
 from hil.rig.run_params import run_params

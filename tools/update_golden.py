@@ -31,7 +31,7 @@ import can
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from hil.rig.replay import ReplayError, replay_log  # noqa: E402
+from hil.logs.replay import ReplayError, replay_log  # noqa: E402
 from hil.trace import first_difference  # noqa: E402
 from lcacc_ecu.can.contract import ECU_CONSUMED, message_id  # noqa: E402
 from lcacc_ecu.core.params import Params  # noqa: E402

@@ -1,2 +1,3 @@
-"""Processes and buses: the plant node, the launcher, the embedded bus, the injector, the
-monitor, frame-layer fault injection, and the paper comparison runner."""
+"""The rig proper: the launcher and its processes, the in-process run, the paper comparison
+runner, and the plant node with what it carries (frame faults, live injections, the command
+guard, the watchdog, the device monitor, the trace writer)."""

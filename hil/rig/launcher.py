@@ -1,7 +1,7 @@
 """`lcacc run`: bus + ECU process + plant process, then the run's results.
 
 The launcher owns the bus (an embedded loopback server unless the user names an interface),
-logs every frame on it to ``bus.blf`` and each ``--log`` file (``hil.rig.bus_log``: simulated
+logs every frame on it to ``bus.blf`` and each ``--log`` file (``hil.bus.log``: simulated
 time in lock-step), starts the two nodes as separate OS processes, shows
 progress from the HIL sync frames, stops everything in order, and turns the plant's trace,
 the ECU's statistics and the scenario's expectations into ``summary.json``.
@@ -38,15 +38,15 @@ from typing import Any
 import can
 
 from hil.analysis.summary import clean_json, trace_metrics
+from hil.bus.log import BusLog, LogFormatError, channel_name, log_format
+from hil.bus.server import URL_FILE, EmbeddedBus
 from hil.judge.device import device_checks
 from hil.judge.expectations import judge, measure
 from hil.progress import Progress
-from hil.rig.bus_log import BusLog, LogFormatError, channel_name, log_format
-from hil.rig.bus_server import URL_FILE, EmbeddedBus
-from hil.rig.identify import identify
 from hil.rig.processes import Node, child_env, describe_exit, python_module_argv, wait_any
 from hil.rig.run_params import run_params
 from hil.scenario.schema import Scenario
+from hil.third_node.identify import identify
 from hil.trace import read_trace
 from lcacc_ecu import rt
 from lcacc_ecu.can.bus import BusError, BusOptions, open_bus, resolve_config
@@ -99,7 +99,7 @@ class RunConfig:
     hold: bool = False  # --hold: the rig stays up after the scenario until stopped
     ecu: str = "ours"  # "external": no ECU started, the device on the bus is judged
     report: bool = True  # write report.html (sweeps and the battery: no)
-    panel: bool = False  # --panel: the live panel on the run's bus (hil.rig.panel)
+    panel: bool = False  # --panel: the live panel on the run's bus (hil.third_node.panel)
     secoc: bool = False  # --secoc: authenticated frames on CAN FD with a key of this run
 
 
@@ -527,7 +527,7 @@ def start_panel(cfg: RunConfig, embedded_url: str | None, bus_opts: BusOptions,
     """--panel: the live panel on its own connections to the run's bus (verifying and signing
     with the run's SecOC key, if any); its URL (a secret) on stderr, where the user's terminal
     shows it."""
-    from hil.rig.panel.server import Panel
+    from hil.third_node.panel.server import Panel
 
     opts = BusOptions("remote", embedded_url, None) if embedded_url else bus_opts
     secoc = SecOc(secoc_key, load_database()) if secoc_key else None

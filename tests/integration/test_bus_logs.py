@@ -12,8 +12,8 @@ import subprocess
 import can
 import pytest
 
-from hil.rig.bus_log import RIG_SENT, log_format, open_reader
-from hil.rig.replay import ReplayError, replay_log
+from hil.bus.log import RIG_SENT, log_format, open_reader
+from hil.logs.replay import ReplayError, replay_log
 from hil.trace import read_trace
 from lcacc_ecu.can.contract import message_id
 from lcacc_ecu.core.params import Params

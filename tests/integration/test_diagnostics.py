@@ -16,8 +16,8 @@ from node_procs import start_node, stop_nodes
 from udsoncan.exceptions import NegativeResponseException, TimeoutException
 from udsoncan.services import DiagnosticSessionControl, ECUReset
 
-from hil.rig.bus_server import EmbeddedBus
-from hil.rig.diag_client import read_dids, read_dtcs, uds_client, unlock
+from hil.bus.server import EmbeddedBus
+from hil.third_node.diag_client import read_dids, read_dtcs, uds_client, unlock
 from lcacc_ecu.can.bus import BusOptions, open_bus
 from lcacc_ecu.diag import dids
 from lcacc_ecu.diag.addressing import RESPONSE

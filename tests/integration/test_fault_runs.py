@@ -18,8 +18,8 @@ import can
 import pytest
 from node_procs import start_node, stop_nodes
 
-from hil.rig.bus_server import EmbeddedBus
-from hil.rig.injector import flood_plan
+from hil.bus.server import EmbeddedBus
+from hil.third_node.injector import flood_plan
 from lcacc_ecu.can import e2e
 from lcacc_ecu.can.contract import ECU_CONSUMED, ECU_TRANSMITTED, message_id
 from lcacc_ecu.can.dbc import load_database

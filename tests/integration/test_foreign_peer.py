@@ -14,7 +14,7 @@ from pathlib import Path
 import can
 import pytest
 
-from hil.rig.replay import read_log
+from hil.logs.replay import read_log
 from lcacc_ecu.can.contract import ECU_CONSUMED, message_id
 
 pytestmark = pytest.mark.serial  # timing-sensitive: run alone (Makefile)
@@ -69,7 +69,7 @@ def test_ecu_alone_with_a_foreign_peer_and_the_session_replayed(cli, tmp_path):
     assert out["cycles"] >= 20  # ~60 on a quiet machine; a loaded one skips deadlines
     assert out["commands_missing"] == 0
     assert out["commands_compared"] == 2 * out["cycles"]
-    # how many are identical depends on the machine's load (hil/rig/replay.py: the log's
+    # how many are identical depends on the machine's load (hil/logs/replay.py: the log's
     # reception times are the logger's, not the ECU's): not asserted
 
 

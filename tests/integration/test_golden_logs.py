@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from hil.rig.replay import replay_log
+from hil.logs.replay import replay_log
 from lcacc_ecu.core.params import Params
 
 GOLDEN = Path(__file__).resolve().parent.parent / "data" / "golden"

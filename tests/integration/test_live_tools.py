@@ -10,7 +10,7 @@ import time
 
 import pytest
 
-from hil.rig.bus_server import EmbeddedBus
+from hil.bus.server import EmbeddedBus
 from lcacc_ecu.can.supervision import Supervisor
 
 pytestmark = pytest.mark.serial  # timing-sensitive: run alone (Makefile)

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from hil.rig.bus_server import EmbeddedBus
+from hil.bus.server import EmbeddedBus
 from lcacc_ecu.can.contract import command_from, diagnostics_from, sync_decoder
 from lcacc_ecu.can.supervision import Supervisor
 from lcacc_ecu.core.types import Mode

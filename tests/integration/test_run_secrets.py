@@ -15,8 +15,8 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 
+from hil.bus.server import EmbeddedBus
 from hil.cli import main
-from hil.rig.bus_server import EmbeddedBus
 
 
 def _token(url: str) -> str:

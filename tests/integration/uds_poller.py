@@ -13,7 +13,7 @@ import time
 
 from udsoncan.exceptions import NegativeResponseException
 
-from hil.rig.diag_client import read_dids, uds_client
+from hil.third_node.diag_client import read_dids, uds_client
 from lcacc_ecu.can.bus import BusOptions, open_bus
 from lcacc_ecu.diag import dids
 from lcacc_ecu.diag.addressing import RESPONSE

@@ -72,18 +72,27 @@ def test_every_core_module_is_checked():
 
 HIL = Path(__file__).resolve().parents[2] / "hil"
 #: The rig's wings and which other wings each may import: one direction of flow,
-#: trace <- plant <- judge <- scenario <- analysis <- rig <- sweep <- cli; progress (how long
-#: work shows itself on stderr) is a leaf like trace.
+#: trace, progress <- bus <- logs; trace <- plant <- judge <- scenario <- analysis <- third_node
+#: <- rig <- sweep <- cli (the top, one module per command). trace (the run's columns) and
+#: progress (how long work shows itself on stderr) are leaves.
 WING_IMPORTS = {
     "trace": set(),
     "progress": set(),
+    "bus": set(),
+    "logs": {"bus"},
     "plant": {"trace"},
     "judge": {"trace"},
     "scenario": {"plant", "judge"},
     "analysis": {"trace", "judge", "scenario"},
-    "rig": {"trace", "progress", "plant", "judge", "scenario", "analysis"},
+    "third_node": {"trace", "plant", "judge", "scenario", "analysis"},
+    "rig": {"trace", "progress", "plant", "judge", "scenario", "analysis", "bus", "logs",
+            "third_node"},
     "sweep": {"trace", "progress", "plant", "judge", "scenario", "analysis", "rig"},
 }
+#: Files at hil/'s top: the two leaves and the entry points. Anything else belongs in a room.
+HIL_TOP_FILES = {"__init__", "__main__", "entry", "trace", "progress"}
+#: The most modules a room may hold before it is split by concern (hil/rig/ grew to 19).
+MAX_ROOM_MODULES = 14
 
 
 def _wing(path: Path) -> str:
@@ -100,6 +109,38 @@ def test_rig_wings_import_only_downstream_wings():
                 if m.startswith("hil.") and len(m.split(".")) > 1}
         bad = used - WING_IMPORTS[wing] - {wing}
         assert not bad, f"{path.relative_to(HIL)} ({wing}) imports {sorted(bad)}"
+
+
+def test_hil_is_rooms_each_with_one_concern() -> None:
+    """Every package under hil/ is a wing the flow above knows, says what it holds, and stays
+    small enough to read; hil/'s top holds only the leaves and the entry points."""
+    top = {p.stem for p in HIL.glob("*.py")}
+    assert top == HIL_TOP_FILES, sorted(top ^ HIL_TOP_FILES)
+    rooms = {p.parent.name for p in HIL.glob("*/__init__.py")}
+    assert rooms == set(WING_IMPORTS) - HIL_TOP_FILES | {"cli"}, rooms
+    for room in rooms:
+        init = HIL / room / "__init__.py"
+        assert ast.get_docstring(ast.parse(init.read_text())), f"hil/{room}/ says nothing"
+        modules = [p for p in (HIL / room).glob("*.py") if p.stem != "__init__"]
+        if room != "cli":  # the command line: one module per command, however many
+            assert len(modules) <= MAX_ROOM_MODULES, (room, len(modules))
+
+
+def test_every_lcacc_command_lives_in_its_own_module() -> None:
+    """cantools' layout: `lcacc NAME` is hil/cli/NAME.py (the ECU's own commands come from
+    lcacc_ecu.cli), so a command is found by its name and never grows a shared module."""
+    from hil.cli import main
+    from lcacc_ecu.cli import ECU_COMMANDS
+
+    ecu_commands = {c.name for c in ECU_COMMANDS}
+    for name, command in main.commands.items():
+        module = command.callback.__module__ if command.callback else ""
+        if name in ecu_commands:
+            assert module.startswith("lcacc_ecu."), (name, module)
+        else:
+            assert module == f"hil.cli.{name}", (name, module)
+    files = {p.stem for p in (HIL / "cli").glob("*.py")} - {"__init__", "common"}
+    assert files == set(main.commands) - ecu_commands, files
 
 
 #: The one place in hil/ that turns "the run's profile and params file" into Params (through

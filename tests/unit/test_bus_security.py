@@ -9,7 +9,7 @@ import stat
 import can
 import pytest
 
-from hil.rig.bus_server import EmbeddedBus
+from hil.bus.server import EmbeddedBus
 from hil.rig.cmd_guard import CommandGuard
 from lcacc_ecu import guard
 from lcacc_ecu.can.codec import Encoder, message_specs
@@ -281,7 +281,7 @@ def test_a_malformed_frame_is_refused_and_every_relay_goes_on(bus_server) -> Non
 
 
 def test_frame_problem_is_python_cans_own_check() -> None:
-    from hil.rig.bus_server import frame_problem
+    from hil.bus.server import frame_problem
 
     assert frame_problem(can.Message(arbitration_id=0x7FF, data=bytes(8),
                                      is_extended_id=False)) is None
@@ -367,7 +367,7 @@ def test_a_message_header_announcing_256_mib_is_refused_before_any_allocation() 
 
 def test_a_client_that_stops_reading_is_dropped_and_the_bus_goes_on(monkeypatch) -> None:
 
-    from hil.rig import bus_server as server
+    from hil.bus import server
 
     monkeypatch.setattr(server, "SEND_TIMEOUT_S", 0.5)
     with EmbeddedBus() as eb:
@@ -401,7 +401,7 @@ def test_a_client_that_stops_reading_is_dropped_and_the_bus_goes_on(monkeypatch)
 
 
 def test_an_upgraded_client_without_a_bus_request_frees_its_slot(monkeypatch) -> None:
-    from hil.rig import bus_server as server
+    from hil.bus import server
 
     monkeypatch.setattr(server, "HANDSHAKE_TIMEOUT_S", 0.3)
     with EmbeddedBus(max_clients=1) as eb:
@@ -416,7 +416,7 @@ def test_an_upgraded_client_without_a_bus_request_frees_its_slot(monkeypatch) ->
 def test_a_slow_loris_is_capped_before_the_handshake_and_cut_at_its_deadline(monkeypatch) -> None:
     import socket
 
-    from hil.rig import bus_server as server
+    from hil.bus import server
 
     monkeypatch.setattr(server, "MAX_PENDING", 4)
     monkeypatch.setattr(server, "HANDSHAKE_TIMEOUT_S", 0.3)

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hil.rig.calibrate import (
+from hil.logs.calibrate import (
     FITTED,
     CalibrationError,
     Samples,

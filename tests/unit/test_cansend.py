@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from hil.rig.cansend import FrameSyntaxError, parse_frame
+from hil.third_node.cansend import FrameSyntaxError, parse_frame
 
 
 def test_classic_extended_remote_and_fd_frames():

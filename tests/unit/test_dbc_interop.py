@@ -35,7 +35,7 @@ def sample_frames() -> list:
     """Real frames of every message kind: the s1 reference log, one per distinct payload, and
     the ECU_DIAG pages, an ECU_WEIGHTS and a braking ECU_AEB frame (the reference log leaves
     the first out and has no emergency braking)."""
-    from hil.rig.replay import read_log
+    from hil.logs.replay import read_log
     from lcacc_ecu.can.contract import Contract, EcuDiagnostics
     from lcacc_ecu.core.types import AebStage, Mode, Outputs, Plan
 

@@ -11,7 +11,10 @@ import pytest
 
 from hil.judge.expectations import evaluate
 from hil.rig.frame_faults import FrameFaults
-from hil.rig.injector import (
+from hil.rig.watchdog import Watchdog
+from hil.scenario.faults import FaultError, FaultSpec, check_fault
+from hil.scenario.schema import ScenarioError, scenario_from_dict
+from hil.third_node.injector import (
     FLOOD_EXCLUDED_IDS,
     MAX_FLOOD_FRAMES,
     InjectError,
@@ -19,9 +22,6 @@ from hil.rig.injector import (
     flood_plan,
     parse,
 )
-from hil.rig.watchdog import Watchdog
-from hil.scenario.faults import FaultError, FaultSpec, check_fault
-from hil.scenario.schema import ScenarioError, scenario_from_dict
 from lcacc_ecu.can import e2e
 from lcacc_ecu.can.codec import Encoder
 from lcacc_ecu.can.contract import (

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import can
 
-from hil.rig.monitor import BusStatistics, render
+from hil.third_node.monitor import BusStatistics, render
 from lcacc_ecu.can.contract import Contract, EcuDiagnostics
 from lcacc_ecu.core.types import HostState
 

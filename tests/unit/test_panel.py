@@ -12,8 +12,8 @@ import pytest
 import tornado.httpclient
 import tornado.websocket
 
-from hil.rig.panel.model import PanelModel
-from hil.rig.panel.server import Panel
+from hil.third_node.panel.model import PanelModel
+from hil.third_node.panel.server import Panel
 from lcacc_ecu.can.contract import Contract, message_id
 from lcacc_ecu.core.params import Params
 from lcacc_ecu.core.types import DriverInputs, HostState, RadarObject, Role

@@ -1,4 +1,4 @@
-"""hil.rig.replay on a real-time log (a foreign peer's: no answered sync): one ECU cycle per
+"""hil.logs.replay on a real-time log (a foreign peer's: no answered sync): one ECU cycle per
 recorded ECU_CMD, on the frames logged before it."""
 
 from __future__ import annotations
@@ -8,7 +8,7 @@ from pathlib import Path
 import can
 import pytest
 
-from hil.rig.replay import ReplayError, diff, read_log, replay
+from hil.logs.replay import ReplayError, diff, read_log, replay
 from lcacc_ecu.can.contract import message_id
 from lcacc_ecu.core.params import Params
 

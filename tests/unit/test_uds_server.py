@@ -15,7 +15,7 @@ from udsoncan.connections import BaseConnection
 from udsoncan.exceptions import NegativeResponseException, TimeoutException
 from udsoncan.services import DiagnosticSessionControl, ECUReset
 
-from hil.rig.diag_client import client_config, read_dids, read_dtcs, unlock
+from hil.third_node.diag_client import client_config, read_dids, read_dtcs, unlock
 from lcacc_ecu.core.params import Params
 from lcacc_ecu.core.types import Mode
 from lcacc_ecu.diag import dids, security

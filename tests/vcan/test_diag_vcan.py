@@ -14,7 +14,7 @@ import time
 from udsoncan.exceptions import TimeoutException
 from udsoncan.services import DiagnosticSessionControl
 
-from hil.rig.diag_client import read_dids, uds_client, unlock
+from hil.third_node.diag_client import read_dids, uds_client, unlock
 from lcacc_ecu.can.bus import BusOptions, open_bus
 from lcacc_ecu.diag import dids
 from lcacc_ecu.diag.addressing import RESPONSE

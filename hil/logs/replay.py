@@ -35,7 +35,7 @@ from typing import Any
 
 import can
 
-from hil.rig.bus_log import open_reader
+from hil.bus.log import open_reader
 from lcacc_ecu.can import e2e, secoc
 from lcacc_ecu.can.codec import signals_of
 from lcacc_ecu.can.contract import ECU_CONSUMED, message_id, sync_decoder

@@ -26,7 +26,7 @@ import can
 import cantools
 
 from hil.analysis.metrics import leader_safe_distance, rear_safe_distance
-from hil.rig.monitor import BusStatistics, expected_hz, rate_flag
+from hil.third_node.monitor import BusStatistics, expected_hz, rate_flag
 from lcacc_ecu.can.codec import signals_of
 from lcacc_ecu.can.contract import sync_decoder
 from lcacc_ecu.can.dbc import load_database

@@ -52,7 +52,7 @@ class _Tester:
             UnexpectedResponseException,
         )
 
-        from hil.rig.diag_client import NoSecret, uds_client
+        from hil.third_node.diag_client import NoSecret, uds_client
         from lcacc_ecu.diag.addressing import RESPONSE
 
         bus = open_cli_bus(self.bus_opts, ids=[RESPONSE])
@@ -127,7 +127,7 @@ def diag_command(ctx: click.Context, bus_opts: BusOptions, timeout: float,
 @click.pass_obj
 def read_dtc_command(t: _Tester, mask: str) -> None:
     """DTCs matching a status mask, with status bits, snapshot and occurrence counter."""
-    from hil.rig.diag_client import read_dtcs
+    from hil.third_node.diag_client import read_dtcs
 
     m = _mask(mask)
 
@@ -158,7 +158,7 @@ def clear_dtc_command(t: _Tester) -> None:
 @click.pass_obj
 def read_command(t: _Tester, did: tuple[str, ...]) -> None:
     """ReadDataByIdentifier: DIDs as hex (F190) or names (vin, mode, a_des, ...)."""
-    from hil.rig.diag_client import read_dids
+    from hil.third_node.diag_client import read_dids
     from lcacc_ecu.diag.dids import TABLE
 
     numbers = [_did(d) for d in did]
@@ -186,7 +186,7 @@ def read_command(t: _Tester, did: tuple[str, ...]) -> None:
 @click.pass_obj
 def write_command(t: _Tester, did: str, value: str) -> None:
     """WriteDataByIdentifier (extended session and SecurityAccess are done first)."""
-    from hil.rig.diag_client import write_did
+    from hil.third_node.diag_client import write_did
     from lcacc_ecu.diag.dids import TABLE
 
     number = _did(did)
@@ -215,7 +215,7 @@ def write_command(t: _Tester, did: str, value: str) -> None:
 @click.pass_obj
 def session_command(t: _Tester, name: str) -> None:
     """DiagnosticSessionControl (extended falls back to default after 5 s without requests)."""
-    from hil.rig.diag_client import session
+    from hil.third_node.diag_client import session
 
     t.run(lambda c: session(c, name),
           lambda r: click.echo(f"session {r['session']} (P2 {r['p2_ms']} ms, "
@@ -226,7 +226,7 @@ def session_command(t: _Tester, name: str) -> None:
 @click.pass_obj
 def reset_command(t: _Tester) -> None:
     """ECUReset hard: the ECU restarts its controller (refused while engaged)."""
-    from hil.rig.diag_client import hard_reset
+    from hil.third_node.diag_client import hard_reset
 
     def reset(c: Any) -> dict[str, Any]:
         hard_reset(c)
@@ -239,7 +239,7 @@ def reset_command(t: _Tester) -> None:
 @click.pass_obj
 def unlock_command(t: _Tester) -> None:
     """Extended session + SecurityAccess level 1 (docs/diagnostics.md: seed/key)."""
-    from hil.rig.diag_client import unlock
+    from hil.third_node.diag_client import unlock
 
     def unlock_level_1(c: Any) -> dict[str, Any]:
         unlock(c)
@@ -257,7 +257,7 @@ def unlock_command(t: _Tester) -> None:
 @click.pass_obj
 def tester_present_command(t: _Tester, period: float, duration: float | None) -> None:
     """Keep the session alive: TesterPresent (suppress positive response) every PERIOD."""
-    from hil.rig.diag_client import tester_present
+    from hil.third_node.diag_client import tester_present
 
     stop = stop_on_signals()
 

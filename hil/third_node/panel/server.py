@@ -13,9 +13,10 @@ other path is a bare 404 (no static files, no directory, no favicon). As the emb
   checked as ``lcacc inject`` checks it (the DBC's ranges) before a frame is sent;
 - the page carries a Content-Security-Policy: scripts only inline, connections only to itself.
 
-The bus is read by a :class:`~hil.rig.panel.model.PanelModel` on a python-can ``Notifier``; every
-``PUSH_S`` each client gets the samples it has not had yet (numbered), every ``TABLE_S`` the bus
-table, and every ``DTC_S`` the DTCs read over UDS on a second connection to the bus.
+The bus is read by a :class:`~hil.third_node.panel.model.PanelModel` on a python-can
+``Notifier``; every ``PUSH_S`` each client gets the samples it has not had yet (numbered),
+every ``TABLE_S`` the bus table, and every ``DTC_S`` the DTCs read over UDS on a second
+connection to the bus.
 """
 
 from __future__ import annotations
@@ -37,9 +38,9 @@ import tornado.netutil
 import tornado.web
 import tornado.websocket
 
-from hil.rig.injector import InjectError, fault_frames, inject_frames
-from hil.rig.panel.model import PanelModel
-from hil.rig.panel.page import render
+from hil.third_node.injector import InjectError, fault_frames, inject_frames
+from hil.third_node.panel.model import PanelModel
+from hil.third_node.panel.page import render
 from lcacc_ecu.core.params import Params
 from lcacc_ecu.fsutil import write_private
 
@@ -217,7 +218,7 @@ class Panel:
     def _read_dtcs(self) -> None:
         """Every DTC_S: the DTCs by status mask over UDS (its own bus connection and thread,
         so a device without UDS costs the page nothing but this line)."""
-        from hil.rig.diag_client import STATUS_NAMES, service_data, uds_client
+        from hil.third_node.diag_client import STATUS_NAMES, service_data, uds_client
         from lcacc_ecu.diag.monitor import dtc_text, ecu_dtc_table
 
         if self._open_uds_bus is None:

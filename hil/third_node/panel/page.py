@@ -19,9 +19,9 @@ from bokeh.models.annotations import Title
 from bokeh.plotting import figure
 from bokeh.resources import INLINE
 
-from hil.rig.injector import FAULT_KIND_NAMES
-from hil.rig.panel.model import COLUMNS, MODE_NAMES
 from hil.scenario.faults import PLANT_SENT
+from hil.third_node.injector import FAULT_KIND_NAMES
+from hil.third_node.panel.model import COLUMNS, MODE_NAMES
 from lcacc_ecu.can.contract import ECU_TRANSMITTED
 
 WINDOW_S = 60.0  # the plots follow the last minute
@@ -101,7 +101,7 @@ def render(title: str) -> str:
     return PAGE.format(
         title=html.escape(title), resources=INLINE.render(), script=script, div=div,
         config=json.dumps(config), kinds=_options(FAULT_KIND_NAMES), messages=_options(messages),
-        client=(files("hil.rig.panel") / "panel.js").read_text())
+        client=(files("hil.third_node.panel") / "panel.js").read_text())
 
 
 PAGE = """<!DOCTYPE html>

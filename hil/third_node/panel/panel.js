@@ -1,4 +1,4 @@
-// The live panel's page script (hil/rig/panel/page.py inlines it): samples -> Bokeh's data
+// The live panel's page script (hil/third_node/panel/page.py inlines it): samples -> Bokeh's data
 // source, the bus table, the DTCs, and the controls -> JSON commands on the websocket.
 const CFG = JSON.parse(document.getElementById('cfg').textContent);
 let nextSeq = 0, received = 0, ws = null, source = null;

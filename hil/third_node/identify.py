@@ -19,7 +19,7 @@ TIMEOUT_S = 1.0  # per request; ours answers in ~3 ms (docs/diagnostics.md)
 
 def identify(bus_opts: BusOptions, timeout_s: float = TIMEOUT_S) -> dict[str, Any]:
     """``{"answered": bool, "vin": str | None, ...}``; errors are described, not raised."""
-    from hil.rig.diag_client import uds_client
+    from hil.third_node.diag_client import uds_client
 
     out: dict[str, Any] = dict.fromkeys(IDENTIFIERS)
     out["answered"] = False

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 from scipy.optimize import least_squares
 
-from hil.rig.replay import ReplayError, read_log
+from hil.logs.replay import ReplayError, read_log
 from lcacc_ecu.can.codec import signals_of
 from lcacc_ecu.can.dbc import load_database
 from lcacc_ecu.core.inverse import forward_accel
