@@ -20,6 +20,38 @@ from typing import Any
 #: :data:`STRING_COLUMNS`): what the judge and the analysis take.
 Row = Mapping[str, Any]
 
+
+
+class MissingColumn(KeyError):
+    """A check or a report asked a trace row for a column it does not have: a trace of an
+    older rig, or a row built by hand. Raised, never read as 0, so nothing is judged on a
+    value nobody recorded."""
+
+    def __str__(self) -> str:
+        return str(self.args[0])
+
+
+def number(row: Row, column: str) -> float:
+    """``row[column]`` as a float; :class:`MissingColumn` when the row lacks it."""
+    try:
+        return float(row[column])
+    except KeyError:
+        raise MissingColumn(f"trace row without column {column!r} (t_s = "
+                            f"{row.get('t_s', '?')}; the columns: hil.trace.TRACE_COLUMNS)") \
+            from None
+
+
+def text(row: Row, column: str) -> str:
+    """``row[column]`` as a string (mode, lc_phase, profile); :class:`MissingColumn` when the
+    row lacks it."""
+    try:
+        return str(row[column])
+    except KeyError:
+        raise MissingColumn(f"trace row without column {column!r} (t_s = "
+                            f"{row.get('t_s', '?')}; the columns: hil.trace.TRACE_COLUMNS)") \
+            from None
+
+
 #: The plant's truth at each step (hil.plant.simulation.Simulation.truth).
 TRUTH_COLUMNS = (
     "t_s", "v_host_mps", "a_host_mps2", "lat_pos_m", "lane_index", "lane_progress",

@@ -27,6 +27,7 @@ from matplotlib.figure import Figure
 from hil.analysis.metrics import leader_safe_distance, rear_safe_distance
 from hil.judge.drive import speed_limit
 from hil.judge.verdict import figure, limit_text, outcome
+from hil.trace import number, text
 from lcacc_ecu.core.params import Params
 from lcacc_ecu.fsutil import write_text_atomic
 from lcacc_ecu.units import kmh
@@ -56,7 +57,7 @@ dt { color: #555; } dd { margin: 0; } svg { max-width: 100%; height: auto; }
 
 
 def _col(rows: Sequence[Mapping[str, Any]], key: str) -> np.ndarray:
-    return np.array([float(r.get(key, math.nan)) for r in rows], dtype=float)
+    return np.array([number(r, key) for r in rows], dtype=float)
 
 
 def _broken(x: np.ndarray, jump: float) -> np.ndarray:
@@ -146,18 +147,18 @@ def _plot_accel(ax: Axes, t: np.ndarray, rows, keep: slice) -> None:
 
 def _plot_bands(ax: Axes, t: np.ndarray, rows) -> None:
     lanes = {"mode": 3.0, "warning": 2.0, "takeover": 1.0, "lane change": 0.0}
-    for start, width, mode in _spans(t, [str(r.get("mode", "NONE")) for r in rows]):
+    for start, width, mode in _spans(t, [text(r, "mode") for r in rows]):
         ax.broken_barh([(start, width)], (2.6 + 0.5, 0.8),
                        color=MODE_COLORS.get(mode, "#ffffff"))
         if width > 0.06 * (t[-1] - t[0] + 1e-9):
             ax.text(start + width / 2, 3.5, mode, ha="center", va="center", fontsize=7,
                     color="white" if mode in ("ACC", "LCACC", "FAULT") else "black")
     for key, y, color in (("warning", 2.0, "#fdae6b"), ("takeover", 1.0, "#e6550d")):
-        on = [str(int(float(r.get(key, 0)))) for r in rows]
+        on = [str(int(number(r, key))) for r in rows]
         for start, width, v in _spans(t, on):
             if v != "0":
                 ax.broken_barh([(start, width)], (y - 0.4 + 0.5, 0.8), color=color)
-    phases = [str(r.get("lc_phase", "none")) for r in rows]
+    phases = [text(r, "lc_phase") for r in rows]
     for start, width, phase in _spans(t, phases):
         if phase not in ("none", "done"):
             ax.broken_barh([(start, width)], (0.1, 0.8), color="#74c476")
@@ -183,10 +184,10 @@ def run_figure(rows: Sequence[Mapping[str, Any]], params: Params,
         ax.grid(alpha=0.3)
         if ax.get_legend_handles_labels()[0]:
             ax.legend(loc="upper left", fontsize=7, ncol=3, framealpha=0.8)
-    for number, at in failures:
+    for label, at in failures:
         for ax in axes:
             ax.axvline(at, color="#b42318", lw=1.0)
-        axes[0].annotate(f"[{number}]", (at, 1.0), xycoords=("data", "axes fraction"),
+        axes[0].annotate(f"[{label}]", (at, 1.0), xycoords=("data", "axes fraction"),
                          xytext=(2, 2), textcoords="offset points", color="#b42318",
                          fontsize=8, fontweight="bold")
     axes[-1].set_xlim(float(t[0]), float(t[-1]) if len(t) > 1 else float(t[0]) + 1.0)

@@ -25,7 +25,7 @@ import numpy as np
 
 from hil.judge.drive import V_HIGH_MPS, V_LOW_MPS, speed_limit
 from hil.judge.registry import Field, Kind, Part, Reading, Report, register
-from hil.trace import Row
+from hil.trace import Row, number, text
 from lcacc_ecu.core.envelope import required_decel
 from lcacc_ecu.core.types import AebStage
 
@@ -35,12 +35,7 @@ MANOEUVRE = frozenset({"intent", "steering", "crossed"})
 
 
 def _col(rows: Sequence[Row], key: str) -> np.ndarray:
-    def num(v: Any) -> float:
-        try:
-            return float(v)
-        except (TypeError, ValueError):
-            return math.nan
-    return np.array([num(r.get(key)) for r in rows])
+    return np.array([number(r, key) for r in rows])
 
 
 def true_need(rows: Sequence[Row], min_gap_m: float) -> np.ndarray:
@@ -53,7 +48,7 @@ def true_need(rows: Sequence[Row], min_gap_m: float) -> np.ndarray:
     need = np.zeros(len(rows))
     for i, r in enumerate(rows):
         legs = [(gap_lo[i], v_lo[i], a_lo[i])]
-        if r.get("lc_phase") in MANOEUVRE:
+        if text(r, "lc_phase") in MANOEUVRE:
             legs.append((gap_ld[i], v_ld[i], a_ld[i]))
         for gap, v_l, a_l in legs:
             if math.isfinite(gap) and math.isfinite(v_l):

@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from hil.judge.registry import Field, Kind, Part, Reading, Report, register
-from hil.trace import Row
+from hil.trace import Row, number, text
 from lcacc_ecu.core.types import AebStage, Degraded
 from lcacc_ecu.units import kmh
 
@@ -63,9 +63,7 @@ TIME_GAP_SETTLE_S = 0.5  # effective gap checked once the setting is this old
 TAU_MIN_S, TAU_MAX_S = 0.8, 2.2  # supported range when the parameter set has none
 
 
-def _f(row: Row, key: str, default: float = 0.0) -> float:
-    v = row.get(key)
-    return default if v is None else float(v)
+_f = number  # a numeric column; a missing one raises (hil.trace.MissingColumn)
 
 
 def _dt(t: np.ndarray) -> float:
@@ -204,14 +202,14 @@ register(Kind(
 
 # ---------------------------------------------------------------------------- steady windows
 def _lo_present(r: Row, acc_range_m: float) -> bool:
-    gap = _f(r, "gap_lo_m", math.nan)
+    gap = _f(r, "gap_lo_m")
     return math.isfinite(gap) and gap <= acc_range_m
 
 
 def _calm(r: Row, acc_range_m: float) -> bool:
     """No reason in this row alone why the situation would not be steady."""
     return (str(r["mode"]) in STEADY_MODES
-            and str(r.get("lc_phase", "none")) not in IN_LANE_CHANGE
+            and text(r, "lc_phase") not in IN_LANE_CHANGE
             and _f(r, "turn_signal") == 0
             and abs(_f(r, "lat_vel_mps")) <= LAT_VEL_STEADY_MPS
             and _f(r, "takeover") == 0 and _f(r, "pedal_brake") == 0
@@ -242,7 +240,7 @@ def _same_situation(prev: Row, r: Row, acc_range_m: float) -> bool:
 def _lo_far(r: Row) -> bool:
     """Lo beyond the gap the ECU holds plus ``FAR_BEYOND_GAP_M``: still to be closed on, so
     the set speed, not Lo's, is what the host may hold meanwhile."""
-    held = _f(r, "time_gap_eff_s", 0.0) * _f(r, "v_host_mps")
+    held = _f(r, "time_gap_eff_s") * _f(r, "v_host_mps")
     return _f(r, "gap_lo_m") > held + FAR_BEYOND_GAP_M
 
 
@@ -584,14 +582,14 @@ def time_gap(rows: Sequence[Row], p: Mapping[str, Any], ctx: Any) -> Report:
             changed_at, prev_sel = t, sel
         if str(r["mode"]) not in AUTOMATIC or t - changed_at < TIME_GAP_SETTLE_S - 1e-9:
             continue
-        eff = _f(r, "time_gap_eff_s", math.nan)
+        eff = _f(r, "time_gap_eff_s")
         err = abs(eff - min(max(sel, tau_min), tau_max)) if math.isfinite(eff) else math.inf
         eff_err = err if eff_err is None else max(eff_err, err)
     wins, at_set = follow_windows(rows, params.modes.acc_range_m)
     worst: tuple[float, float, float, float] | None = None  # rel error, sel, eff, actual
     for w, closer_only in [(w, False) for w in wins] + [(w, True) for w in at_set]:
         actual = float(np.mean([_f(r, "gap_lo_m") / _f(r, "v_host_mps") for r in w]))
-        eff = float(np.mean([_f(r, "time_gap_eff_s", math.nan) for r in w]))
+        eff = float(np.mean([_f(r, "time_gap_eff_s") for r in w]))
         sel = _f(w[-1], "time_gap_set_s")
         error = max(eff - actual, 0.0) if closer_only else abs(actual - eff)
         rel = error / eff if math.isfinite(eff) and eff > 0 else math.inf
@@ -609,7 +607,7 @@ def time_gap(rows: Sequence[Row], p: Mapping[str, Any], ctx: Any) -> Report:
     ]
     detail: dict[str, Any] = {
         "selected_s": _round(worst[1] if worst else _f(last, "time_gap_set_s")),
-        "effective_s": _round(worst[2] if worst else _f(last, "time_gap_eff_s", math.nan)),
+        "effective_s": _round(worst[2] if worst else _f(last, "time_gap_eff_s")),
         "steady_actual_s": _round(worst[3]) if worst else None,
         "steady_rel_error": _round(worst[0], 4) if worst else None,
         "supported_range_s": [tau_min, tau_max],

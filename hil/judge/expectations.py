@@ -31,7 +31,7 @@ from hil.judge.registry import (
     register,
     was_judged,
 )
-from hil.trace import Row
+from hil.trace import Row, number
 from lcacc_ecu.can.contract import ECU_CONSUMED, FaultKind
 from lcacc_ecu.core.params import Params
 from lcacc_ecu.core.types import Degraded
@@ -53,8 +53,7 @@ class JudgeContext:
     params: Params
 
 
-def _f(row: Row, key: str) -> float:
-    return float(row[key])
+_f = number  # a numeric column; a missing one raises (hil.trace.MissingColumn)
 
 
 def _col(rows: Sequence[Row], key: str) -> np.ndarray:

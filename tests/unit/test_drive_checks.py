@@ -31,7 +31,8 @@ def rows(n: int, dt: float = 0.05, **cols: Any) -> list[dict[str, Any]]:
         "turn_signal": 0.0, "lat_vel_mps": 0.0, "pedal_brake": 0.0, "pedal_gas": 0.0,
         "degraded": 0.0, "lane_index": 0.0, "set_speed_mps": 25.0, "time_gap_set_s": 1.5,
         "time_gap_eff_s": 1.5, "throttle_deg": 10.0, "brake_pa": 0.0, "gear": 6.0,
-        "a_host_mps2": 0.0, "warning": 0.0, "collision": 0.0,
+        "a_host_mps2": 0.0, "warning": 0.0, "collision": 0.0, "aeb_stage": 0.0,
+        "gap_ld_m": NAN, "v_ld_mps": NAN,
     }
     base.update(cols)
     out = []
@@ -71,6 +72,21 @@ def test_iso_limits_depend_on_speed(v: float, decel: float, accel: float, jerk: 
         r = parts("iso15622", rows(30, v_host_mps=v, a_des_mps2=lambda t, j=j: -j * t))
         assert r["jerk_1s"].passed is expect
         assert r["jerk_1s"].value == pytest.approx(j - jerk)
+
+
+@pytest.mark.parametrize("kind", ["iso15622", "comfort", "aeb"])
+def test_a_column_the_trace_lacks_is_an_error_never_a_zero(kind: str) -> None:
+    """Issue 27: a missing column used to read as 0.0 (a brake pressure nobody recorded
+    passed as no braking). Now the check names the column and stops."""
+    from hil.trace import MissingColumn
+
+    data = rows(60, v_host_mps=25.0, a_des_mps2=-1.0)
+    parts(kind, data)  # the whole row: judged
+    column = {"iso15622": "a_host_mps2", "comfort": "a_des_mps2", "aeb": "aeb_stage"}[kind]
+    for r in data:
+        del r[column]
+    with pytest.raises(MissingColumn, match=repr(column)):
+        parts(kind, data)
 
 
 def test_iso_counts_violations_and_exempts_only_emergency_braking() -> None:
