@@ -197,6 +197,21 @@ def preflight(cfg: RunConfig, *, bus_log: bool = True) -> Prepared:
     """Everything that can be wrong with the request, checked before anything starts or is
     deleted; a problem raises :class:`ConfigError` (exit 2) naming it. ``bus_log``: open
     bus.blf and the --log files (an in-process run has no bus to log)."""
+    _check_step(cfg)
+    _check_logs(cfg.logs)
+    bus_opts, log_bus = _open_given_bus(cfg)
+    try:
+        work = _results_folder(cfg.out_dir)
+        log = _open_bus_log(cfg, work, bus_opts) if bus_log else None
+    except BaseException:
+        if log_bus is not None:
+            log_bus.shutdown()
+        raise
+    return Prepared(work, bus_opts, log_bus, log)
+
+
+def _check_step(cfg: RunConfig) -> None:
+    """Lock-step runs one ECU cycle per plant step: the two periods must be one."""
     params = run_params(cfg.params_file, cfg.profile)
     step = cfg.scenario.step_s
     if abs(params.timing.T - step) > 1e-9:
@@ -204,7 +219,11 @@ def preflight(cfg: RunConfig, *, bus_log: bool = True) -> Prepared:
         raise ConfigError(f"the ECU's timing.T = {params.timing.T:g} s ({where}) must equal the "
                           f"scenario's step_s = {step:g} s ({cfg.scenario.source}): lock-step runs "
                           "one ECU cycle per plant step")
-    for path in cfg.logs:
+
+
+def _check_logs(logs: tuple[Path, ...]) -> None:
+    """Every --log file has a known format and a folder to go in."""
+    for path in logs:
         try:
             log_format(path)
         except LogFormatError as exc:
@@ -212,27 +231,34 @@ def preflight(cfg: RunConfig, *, bus_log: bool = True) -> Prepared:
         if path.is_dir() or not path.parent.is_dir():
             raise ConfigError(f"--log {path}: " + ("is a folder" if path.is_dir()
                                                    else f"folder {path.parent} does not exist"))
-    log_bus = None
-    bus_opts = cfg.bus
-    if not wants_embedded_bus(cfg.bus):
-        try:
-            resolved = resolve_config(cfg.bus)
-        except BusError as exc:
-            raise ConfigError(str(exc)) from exc
-        iface = resolved.get("interface")
-        if iface == "virtual":
-            raise ConfigError("interface 'virtual' is in-process only: the ECU and the plant run "
-                              "as separate processes and would never see each other - omit -i "
-                              "(the run embeds a bus) or use socketcan/remote")
-        bus_opts = replace(cfg.bus, interface=iface, channel=resolved.get("channel"))
-        try:
-            log_bus = open_bus(cfg.bus, fd=cfg.secoc)  # the wire as it is: secured frames too
-        except Exception as exc:  # python-can raises many kinds; the user gets one line
-            raise bus_open_error(cfg.bus, exc) from exc
-    out = cfg.out_dir
+
+
+def _open_given_bus(cfg: RunConfig) -> tuple[BusOptions, can.BusABC | None]:
+    """The options the nodes are told, and the launcher's own connection to a bus the user
+    gave (None: the run embeds its bus, opened later)."""
+    if wants_embedded_bus(cfg.bus):
+        return cfg.bus, None
     try:
-        if out.exists() and not out.is_dir():
-            raise ConfigError(f"--out {out}: exists and is not a folder")
+        resolved = resolve_config(cfg.bus)
+    except BusError as exc:
+        raise ConfigError(str(exc)) from exc
+    iface = resolved.get("interface")
+    if iface == "virtual":
+        raise ConfigError("interface 'virtual' is in-process only: the ECU and the plant run "
+                          "as separate processes and would never see each other - omit -i "
+                          "(the run embeds a bus) or use socketcan/remote")
+    bus_opts = replace(cfg.bus, interface=iface, channel=resolved.get("channel"))
+    try:
+        return bus_opts, open_bus(cfg.bus, fd=cfg.secoc)  # the wire as it is: secured too
+    except Exception as exc:  # python-can raises many kinds; the user gets one line
+        raise bus_open_error(cfg.bus, exc) from exc
+
+
+def _results_folder(out: Path) -> Path:
+    """A fresh hidden folder beside ``out`` for the run to write into, proven writable."""
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {out}: exists and is not a folder")
+    try:
         out.parent.mkdir(parents=True, exist_ok=True)
         work = partial_dir(out)
         if work.exists():
@@ -241,27 +267,21 @@ def preflight(cfg: RunConfig, *, bus_log: bool = True) -> Prepared:
         probe = work / ".probe"
         probe.write_text("")
         probe.unlink()
-    except ConfigError:
-        if log_bus is not None:
-            log_bus.shutdown()
-        raise
     except OSError as exc:
-        if log_bus is not None:
-            log_bus.shutdown()
         raise ConfigError(f"--out {out}: cannot write a results folder there: "
                           f"{_disk_text(exc)}") from exc
-    if not bus_log:
-        return Prepared(work, bus_opts, log_bus, None)
+    return work
+
+
+def _open_bus_log(cfg: RunConfig, work: Path, bus_opts: BusOptions) -> BusLog:
+    """bus.blf and the --log files, open (lock-step: stamped run start + simulated time)."""
     try:
-        log = BusLog([work / "bus.blf", *cfg.logs], lockstep=cfg.clock == "lockstep",
-                     channel=channel_name(bus_opts.interface, bus_opts.channel),
-                     epoch_s=round(time.time(), 3))  # lock-step: run start + simulated time
+        return BusLog([work / "bus.blf", *cfg.logs], lockstep=cfg.clock == "lockstep",
+                      channel=channel_name(bus_opts.interface, bus_opts.channel),
+                      epoch_s=round(time.time(), 3))
     except OSError as exc:
-        if log_bus is not None:
-            log_bus.shutdown()
         shutil.rmtree(work, ignore_errors=True)
         raise ConfigError(f"a bus log cannot be written: {_disk_text(exc)}") from exc
-    return Prepared(work, bus_opts, log_bus, log)
 
 
 def publish(work: Path, out: Path) -> None:
@@ -280,6 +300,20 @@ def publish(work: Path, out: Path) -> None:
     shutil.rmtree(work, ignore_errors=True)
 
 
+@dataclass
+class _Rig:
+    """What one run opened, so that :func:`_close_rig` can close it all, in order."""
+
+    bus_opts: BusOptions  # what the nodes and tools are told
+    log_bus: can.BusABC | None  # the launcher's own connection (bus logs, progress)
+    embedded: EmbeddedBus | None = None
+    bus_rt: rt.RtState | None = None  # --rt on the embedded bus's relay
+    notifier: can.Notifier | None = None
+    panel: Any = None  # --panel's server (hil.third_node.panel.server.Panel)
+    ecu: Node | None = None
+    plant: Node | None = None
+
+
 def run(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
     """Run one scenario end to end; never leaves a node process behind.
 
@@ -287,112 +321,163 @@ def run(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
     stop = stop or stop_on_signals()
     prep = preflight(cfg)
     assert prep.bus_log is not None  # asked for by default
-    work, out = prep.work, cfg.out_dir
+    work = prep.work
     started = time.monotonic()
-    embedded = None
-    log_bus = prep.log_bus
-    bus_opts = prep.bus_opts
-    ecu = plant = None
-    notifier = None
+    rig = _Rig(prep.bus_opts, prep.log_bus)
     blf = _SafeListener(prep.bus_log)
     secoc_key = secrets.token_bytes(KEY_BYTES) if cfg.secoc else None
     progress = _SyncProgress(SecOc(secoc_key, load_database()) if secoc_key else None)
     error: str | None = None
     held: dict[str, Any] | None = None  # --hold: the verdict at the scenario's end
     identity: dict[str, Any] | None = None  # --ecu external: what the device said about itself
-    panel = None
-    ecu_code: int | None = 0
-    bus_rt: rt.RtState | None = None
     try:
-        if log_bus is None:
-            if cfg.rt.rt:  # the relay is the wire between the nodes: real time as they are
-                bus_rt = rt.apply(replace(cfg.rt, priority=cfg.rt.priority - BUS_BELOW),
-                                  lambda _text: None)  # the command line says it once
-            embedded = EmbeddedBus().start()
-            bus_opts = replace(cfg.bus, interface="remote", channel=embedded.url)
-            log_bus = embedded.local_bus()
-            embedded.write_url(work)  # the URL carries the run's secret: kept 0600
+        if rig.log_bus is None:
+            _embed_bus(cfg, rig, work)
         if cfg.progress:
-            # the secret URL itself stays off the screen and out of the commands suggested
-            # (a -c URL would be in their argv, readable by every local user)
-            join = _join_options(bus_opts, work, embedded is not None)
-            where = "; the file (0600) holds the URL while the run lasts" if embedded else ""
-            print(f"bus: {join} (lcacc monitor {join}; lcacc inject {join} ...{where})",
-                  file=sys.stderr)
-        notifier = can.Notifier(log_bus, [blf, progress], timeout=0.05)  # quick stop()
+            _say_how_to_join(rig, work)
+        assert rig.log_bus is not None  # the given bus, or the embedded one's local end
+        rig.notifier = can.Notifier(rig.log_bus, [blf, progress], timeout=0.05)  # quick stop
         if cfg.panel:
-            panel = start_panel(cfg, embedded.url if embedded else None, bus_opts, secoc_key)
-        # the secret URL goes to the nodes in their environment (private to the user), not in
-        # their argv (which every local user can read in /proc/PID/cmdline)
-        # a remote bus's URL carries its secret, whoever started the bus
-        secret_url = embedded.url if embedded else (
-            bus_opts.channel if bus_opts.interface == "remote" else None)
-        node_bus = replace(bus_opts, channel=None) if secret_url else bus_opts
-        common = [*bus_argv(node_bus), "--clock", cfg.clock]
+            rig.panel = start_panel(cfg, rig.embedded.url if rig.embedded else None,
+                                    rig.bus_opts, secoc_key)
+        error, held, identity = _drive(cfg, rig, work, progress, stop, started, secoc_key)
+    finally:
+        codes = _close_rig(cfg, rig, blf, progress, stop)
+    if held is not None:  # a signal is how a hold ends; a node that died meanwhile is not
+        return _finish_hold(cfg, held, work, cfg.out_dir, stop, codes)
+    interrupted = stop.signal_name if stop.is_set() else None
+    error = _run_error(error, codes.get("ecu", 0), rig.ecu, interrupted, work, blf)
+    wall = time.monotonic() - started
+    rows = trace_rows(work)  # read once: the verdict and the report are made from it
+    summary = build_summary(cfg, rig.bus_opts, work, wall, progress.frames, error, rows)
+    if cfg.ecu == "external":
+        summary["device"]["identification"] = identity
+    summary["interrupted"] = interrupted
+    summary["rt"]["bus"] = rig.bus_rt.as_dict() if rig.bus_rt is not None else None
+    # how the bus logs are stamped: lock-step, epoch_s + the trace's t_s; real time, wall time
+    summary["bus_log"] = {"clock": "simulated" if prep.bus_log.lockstep else "wall",
+                          "epoch_s": prep.bus_log.epoch_s if prep.bus_log.lockstep else None}
+    code = 128 + (stop.signum or signal.SIGINT) if interrupted else 0 if summary["passed"] else 1
+    write_report(cfg, work, summary, rows)
+    return _write_results(work, cfg.out_dir, summary, error, code, interrupted is not None)
+
+
+def _embed_bus(cfg: RunConfig, rig: _Rig, work: Path) -> None:
+    """The run's own bus (no -i given): the embedded server, its URL (0600) in ``work``."""
+    if cfg.rt.rt:  # the relay is the wire between the nodes: real time as they are
+        rig.bus_rt = rt.apply(replace(cfg.rt, priority=cfg.rt.priority - BUS_BELOW),
+                              lambda _text: None)  # the command line says it once
+    rig.embedded = EmbeddedBus().start()
+    rig.bus_opts = replace(cfg.bus, interface="remote", channel=rig.embedded.url)
+    rig.log_bus = rig.embedded.local_bus()
+    rig.embedded.write_url(work)  # the URL carries the run's secret: kept 0600
+
+
+def _say_how_to_join(rig: _Rig, work: Path) -> None:
+    """How a tool joins the run's bus, on stderr. The secret URL itself stays off the screen
+    and out of the commands suggested (a -c URL would be in their argv, readable by every
+    local user)."""
+    embedded = rig.embedded is not None
+    join = _join_options(rig.bus_opts, work, embedded)
+    where = "; the file (0600) holds the URL while the run lasts" if embedded else ""
+    print(f"bus: {join} (lcacc monitor {join}; lcacc inject {join} ...{where})",
+          file=sys.stderr)
+
+
+def _drive(cfg: RunConfig, rig: _Rig, work: Path, progress: _SyncProgress, stop: StopFlag,
+           started: float, secoc_key: bytes | None
+           ) -> tuple[str | None, dict[str, Any] | None, dict[str, Any] | None]:
+    """Start the nodes and supervise the scenario (and --hold): the error, the held
+    verdict, an external device's identification."""
+    # the secret URL goes to the nodes in their environment (private to the user), not in
+    # their argv (which every local user can read in /proc/PID/cmdline); a remote bus's URL
+    # carries its secret, whoever started the bus
+    bus_opts = rig.bus_opts
+    secret_url = rig.embedded.url if rig.embedded else (
+        bus_opts.channel if bus_opts.interface == "remote" else None)
+    node_bus = replace(bus_opts, channel=None) if secret_url else bus_opts
+    rig.ecu, rig.plant = _nodes(cfg, node_bus, work)
+    env = child_env()
+    if secret_url:
+        env["CAN_CHANNEL"] = secret_url
+    if secoc_key is not None:  # the nodes' key in their environment, the tools' in a file
+        env[KEY_ENV] = secoc_key.hex()
+        write_private(work / KEY_FILE, secoc_key.hex() + "\n")
+    if rig.ecu is not None and not stop.is_set():
+        rig.ecu.start({**env, SECRET_ENV: write_uds_secret(work)})
+    if stop.is_set():
+        return None, None, None
+    rig.plant.start(env)
+    if stop.is_set():
+        return None, None, None
+    error = _supervise(cfg, rig.ecu, rig.plant, progress, stop, work / "plant.json")
+    held = None
+    if error is None and cfg.hold and not stop.is_set() and rig.plant.returncode is None:
+        assert rig.ecu is not None  # --hold is for our ECU (the CLI refuses it otherwise)
+        held = _hold(cfg, bus_opts, work, started, progress, rig.ecu, rig.plant, stop,
+                     rig.embedded)
+    identity = identify(bus_opts) if cfg.ecu == "external" and not stop.is_set() else None
+    return error, held, identity
+
+
+def _nodes(cfg: RunConfig, node_bus: BusOptions, work: Path) -> tuple[Node | None, Node]:
+    """The ECU process (None: --ecu external, the device is the ECU) and the plant process,
+    not started."""
+    common = [*bus_argv(node_bus), "--clock", cfg.clock]
+    ecu = None
+    if cfg.ecu == "ours":
         ecu_args = ["ecu", *common, "--controller", cfg.controller, "--profile", cfg.profile,
                     "--stats-out", str(work / "ecu_stats.json"),
                     "--lockstep-timeout", str(cfg.lockstep_timeout_s),
-                    "--state-dir", str(cfg.state_dir or work)]
-        if cfg.params_file:
-            ecu_args += ["--params", cfg.params_file]
-        if cfg.solver:
-            ecu_args += ["--solver", cfg.solver]
-        if cfg.ecu == "ours":
-            ecu = Node("ecu", python_module_argv("lcacc_ecu", *ecu_args, *rt_argv(cfg.rt)),
-                       work / "ecu.log")
-        watchdog = [] if cfg.watchdog_s is None else ["--watchdog", str(cfg.watchdog_s)]
-        plant = Node(
-            "plant",
-            python_module_argv(
-                "hil", "plant", cfg.scenario_ref, *common,
-                "--trace", str(work / "trace.csv"), "--result", str(work / "plant.json"),
-                "--profile", cfg.profile,
-                *watchdog, *(["--params", cfg.params_file] if cfg.params_file else []),
-                *rt_argv(cfg.rt, below=1),
-                *(["--rear-traffic", cfg.rear_traffic] if cfg.rear_traffic else []),
-                *(["--hold"] if cfg.hold else []),
-            ),
-            work / "plant.log",
-        )
-        env = child_env()
-        if secret_url:
-            env["CAN_CHANNEL"] = secret_url
-        if secoc_key is not None:  # the nodes' key in their environment, the tools' in a file
-            env[KEY_ENV] = secoc_key.hex()
-            write_private(work / KEY_FILE, secoc_key.hex() + "\n")
-        if ecu is not None and not stop.is_set():
-            ecu.start({**env, SECRET_ENV: write_uds_secret(work)})
-        if not stop.is_set():
-            plant.start(env)
-        if not stop.is_set():
-            error = _supervise(cfg, ecu, plant, progress, stop, work / "plant.json")
-        if error is None and cfg.hold and not stop.is_set() and plant.returncode is None:
-            assert ecu is not None  # --hold is for our ECU (the CLI refuses it otherwise)
-            held = _hold(cfg, bus_opts, work, started, progress, ecu, plant, stop, embedded)
-        if cfg.ecu == "external" and not stop.is_set():
-            identity = identify(bus_opts)
-    finally:
-        if panel is not None:
-            panel.close()
-            panel.bus.shutdown()  # its own connection (start_panel)
-        codes = stop_nodes([n for n in (ecu, plant) if n is not None and n.started],
-                           STOP_TIMEOUT_S if stop.is_set() else FINISH_TIMEOUT_S)
-        ecu_code = codes.get("ecu", 0)
-        if notifier is not None:
-            if not stop.is_set():  # interrupted: stop now (< 3 s), the log may miss the tail
-                _drain(progress, DRAIN_MAX_S, plant_only=cfg.ecu == "external")
-            notifier.stop()  # stops the bus logs too
-        else:
-            blf.stop()
-        if log_bus is not None:
-            log_bus.shutdown()
-        if embedded:
-            embedded.close()
-        if bus_rt is not None:
-            rt.revert(bus_rt)  # judging the run is no real-time work
-    interrupted = stop.signal_name if stop.is_set() and held is None else None
-    if held is not None:  # a signal is how a hold ends; a node that died meanwhile is not
-        return _finish_hold(cfg, held, work, out, stop, codes)
+                    "--state-dir", str(cfg.state_dir or work),
+                    *(["--params", cfg.params_file] if cfg.params_file else []),
+                    *(["--solver", cfg.solver] if cfg.solver else [])]
+        ecu = Node("ecu", python_module_argv("lcacc_ecu", *ecu_args, *rt_argv(cfg.rt)),
+                   work / "ecu.log")
+    watchdog = [] if cfg.watchdog_s is None else ["--watchdog", str(cfg.watchdog_s)]
+    plant = Node(
+        "plant",
+        python_module_argv(
+            "hil", "plant", cfg.scenario_ref, *common,
+            "--trace", str(work / "trace.csv"), "--result", str(work / "plant.json"),
+            "--profile", cfg.profile,
+            *watchdog, *(["--params", cfg.params_file] if cfg.params_file else []),
+            *rt_argv(cfg.rt, below=1),
+            *(["--rear-traffic", cfg.rear_traffic] if cfg.rear_traffic else []),
+            *(["--hold"] if cfg.hold else []),
+        ),
+        work / "plant.log",
+    )
+    return ecu, plant
+
+
+def _close_rig(cfg: RunConfig, rig: _Rig, blf: _SafeListener, progress: _SyncProgress,
+               stop: StopFlag) -> dict[str, int]:
+    """Stop the panel, the nodes (their exit codes), the logs and the bus, in that order."""
+    if rig.panel is not None:
+        rig.panel.close()
+        rig.panel.bus.shutdown()  # its own connection (start_panel)
+    codes = stop_nodes([n for n in (rig.ecu, rig.plant) if n is not None and n.started],
+                       STOP_TIMEOUT_S if stop.is_set() else FINISH_TIMEOUT_S)
+    if rig.notifier is not None:
+        if not stop.is_set():  # interrupted: stop now (< 3 s), the log may miss the tail
+            _drain(progress, DRAIN_MAX_S, plant_only=cfg.ecu == "external")
+        rig.notifier.stop()  # stops the bus logs too
+    else:
+        blf.stop()
+    if rig.log_bus is not None:
+        rig.log_bus.shutdown()
+    if rig.embedded:
+        rig.embedded.close()
+    if rig.bus_rt is not None:
+        rt.revert(rig.bus_rt)  # judging the run is no real-time work
+    return codes
+
+
+def _run_error(error: str | None, ecu_code: int | None, ecu: Node | None,
+               interrupted: str | None, work: Path, blf: _SafeListener) -> str | None:
+    """What went wrong with the run, in words (None: nothing; an interruption is reported
+    as one, not as the errors it caused)."""
     if interrupted:
         error = None
     elif error is None and ecu_code not in (0, -15, 143):  # 143: a SIGTERM in its start-up
@@ -401,25 +486,17 @@ def run(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
         error = f"disk full in {work.parent} ({error.splitlines()[0]})"
     if blf.error and not interrupted:
         error = (error + "\n" if error else "") + f"bus log incomplete: {blf.error}"
-    wall = time.monotonic() - started
-    rows = trace_rows(work)  # read once: the verdict and the report are made from it
-    summary = build_summary(cfg, bus_opts, work, wall, progress.frames, error, rows)
-    if cfg.ecu == "external":
-        summary["device"]["identification"] = identity
-    summary["interrupted"] = interrupted
-    summary["rt"]["bus"] = bus_rt.as_dict() if bus_rt is not None else None
-    # how the bus logs are stamped: lock-step, epoch_s + the trace's t_s; real time, wall time
-    summary["bus_log"] = {"clock": "simulated" if prep.bus_log.lockstep else "wall",
-                          "epoch_s": prep.bus_log.epoch_s if prep.bus_log.lockstep else None}
-    code = 0 if summary["passed"] else 1
-    if interrupted:
-        code = 128 + (stop.signum or signal.SIGINT)
-    write_report(cfg, work, summary, rows)
+    return error
+
+
+def _write_results(work: Path, out: Path, summary: dict[str, Any], error: str | None,
+                   code: int, interrupted: bool) -> RunResult:
+    """summary.json into ``work``, then ``work`` published as ``out``; a failure to write
+    either fails the run (unless it was interrupted, which keeps its exit status)."""
     try:
         write_json_atomic(work / "summary.json", clean_json(summary))
     except OSError as exc:
-        text = _disk_text(exc)
-        error = (error + "\n" if error else "") + f"summary.json not written: {text}"
+        error = (error + "\n" if error else "") + f"summary.json not written: {_disk_text(exc)}"
         summary["error"], code = error, code if interrupted else 1
     try:
         publish(work, out)

@@ -448,7 +448,10 @@ def test_bench_main_json(capsys: pytest.CaptureFixture[str]) -> None:
 
 
 # --- the precomputed step maps against a direct construction --------------------------------
-def reference_qp(mpc: Mpc, req: MpcRequest) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+# C901 off for the reference alone: it transcribes the module docstring family by family in one
+# place on purpose: split up, its line-by-line match with the docstring would be lost
+def reference_qp(  # noqa: C901
+        mpc: Mpc, req: MpcRequest) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """f, lower, upper written out family by family from the module docstring, with explicit
     vehicle trajectories: the slow, obvious construction the step maps must reproduce."""
     sf, tr = P0.safety, P0.tracking
