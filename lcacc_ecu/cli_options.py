@@ -298,25 +298,10 @@ def load_ecu_params(params_file: str | None, controller: str | None,
     try:
         base = load_profile(profile)
         params = load_params(params_file, base) if params_file else base
-    except ParamError as exc:
+    except ParamError as exc:  # the file unreadable, or a field out of its bounds
         raise ConfigError(f"bad parameter file: {exc}") from exc
-    except (UnicodeDecodeError, RecursionError, ValueError, OSError) as exc:
-        raise ConfigError(params_file_error(params_file, exc)) from exc
     if controller:
         params = params.replace(controller=controller)
     if solver:
         params = params.replace(solver=dataclasses.replace(params.solver, backend=solver))
     return params
-
-
-def params_file_error(path: str | None, exc: BaseException) -> str:
-    """One line for a parameter file that cannot be read or parsed at all."""
-    if isinstance(exc, UnicodeDecodeError):
-        why = f"not UTF-8 text (byte {exc.start}: {exc.reason}); save it as UTF-8"
-    elif isinstance(exc, RecursionError):
-        why = "nested too deeply to parse"
-    elif isinstance(exc, OSError):
-        why = f"cannot read it: {exc.strerror or exc}"
-    else:
-        why = " ".join(str(exc).split())
-    return f"bad parameter file: {path}: {why}"

@@ -9,7 +9,6 @@ from lcacc_ecu.can.bus import BusOptions
 from lcacc_ecu.cli_options import (
     ConfigError,
     open_cli_bus,
-    params_file_error,
 )
 
 if TYPE_CHECKING:
@@ -33,10 +32,8 @@ def run_params_or_exit(params_file: str | None, profile: str = "product") -> Par
 
     try:
         return run_params(params_file, profile)
-    except ParamError as exc:
+    except ParamError as exc:  # the file unreadable, or a field out of its bounds
         raise ConfigError(f"bad parameter file: {exc}") from exc
-    except (UnicodeDecodeError, RecursionError, ValueError, OSError) as exc:
-        raise ConfigError(params_file_error(params_file, exc)) from exc
 
 
 def open_bus(bus_opts: BusOptions, consumed=None):

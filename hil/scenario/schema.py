@@ -10,8 +10,6 @@ errors, so a typo never silently falls back to a default.
 from __future__ import annotations
 
 import dataclasses
-import math
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
 from importlib import resources
@@ -42,6 +40,7 @@ from hil.plant.v2v import V2VSpec
 from hil.scenario.faults import FaultError, FaultSpec, check_fault
 from lcacc_ecu.can import limits
 from lcacc_ecu.can.contract import FaultKind, InjectCommand
+from lcacc_ecu.tomlfile import REQUIRED, Table, read_toml
 from lcacc_ecu.units import KMH_PER_MPS, kmh, mps
 
 PLANT_FACTORS = ("mass_factor", "drag_factor", "roll_factor", "torque_factor", "brake_factor")
@@ -89,121 +88,12 @@ class Scenario:
     compare_rear_traffic: str = "reactive"
 
 
-# ---------------------------------------------------------------------------- schema reader
-_REQUIRED = object()
-
-
-class _Table:
-    """One TOML table being read: typed getters with bounds; leftover keys are errors."""
-
-    def __init__(self, data: Mapping[str, Any], path: str, file: str) -> None:
-        self.data, self.path, self.file = data, path, file
-        self._used: set[str] = set()
-
-    def at(self, key: str) -> str:
-        return f"{self.path}.{key}" if self.path else key
-
-    def error(self, key: str, problem: str) -> ScenarioError:
-        return ScenarioError(self.file, self.at(key) if key else self.path, problem)
-
-    def has(self, key: str) -> bool:
-        return key in self.data
-
-    def _raw(self, key: str, default: Any) -> Any:
-        self._used.add(key)
-        if key not in self.data:
-            if default is _REQUIRED:
-                raise self.error(key, "is required")
-            return default
-        return self.data[key]
-
-    def num(self, key: str, default: Any = _REQUIRED, *, gt: float | None = None,
-            ge: float | None = None, lt: float | None = None, le: float | None = None) -> Any:
-        v = self._raw(key, default)
-        if key not in self.data:
-            return v
-        if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise self.error(key, f"must be a number (got {v!r})")
-        v = float(v)
-        if not math.isfinite(v):
-            raise self.error(key, f"must be finite (got {v!r})")
-        checks = ((gt, ">", lambda b: v > b), (ge, ">=", lambda b: v >= b),
-                  (lt, "<", lambda b: v < b), (le, "<=", lambda b: v <= b))
-        for bound, word, ok in checks:
-            if bound is not None and not ok(bound):
-                raise self.error(key, f"must be {word} {bound:g} (got {v:g})")
-        return v
-
-    def on_bus(self, key: str, default: Any, signal: limits.SignalRange, scale: float = 1.0,
-               unit: str | None = None) -> Any:
-        """A number that is sent as ``signal``: within the DBC's range of it (the file gives
-        ``scale`` x the signal's value, e.g. km/h for m/s), never clipped on the bus."""
-        v = self.num(key, default)
-        if key in self.data and (problem := signal.problem(v, scale, unit)) is not None:
-            raise self.error(key, problem)
-        return v
-
-    def int_(self, key: str, default: Any = _REQUIRED, *, ge: int | None = None,
-             lt: int | None = None) -> Any:
-        v = self._raw(key, default)
-        if key not in self.data:
-            return v
-        if isinstance(v, bool) or not isinstance(v, int):
-            raise self.error(key, f"must be an integer (got {v!r})")
-        if ge is not None and v < ge:
-            raise self.error(key, f"must be >= {ge} (got {v})")
-        if lt is not None and v >= lt:
-            raise self.error(key, f"must be < {lt} (got {v})")
-        return v
-
-    def bool_(self, key: str, default: Any = _REQUIRED) -> Any:
-        v = self._raw(key, default)
-        if key in self.data and not isinstance(v, bool):
-            raise self.error(key, f"must be true or false (got {v!r})")
-        return v
-
-    def str_(self, key: str, default: Any = _REQUIRED,
-             choices: tuple[str, ...] | None = None) -> Any:
-        v = self._raw(key, default)
-        if key not in self.data:
-            return v
-        if not isinstance(v, str):
-            raise self.error(key, f"must be a string (got {v!r})")
-        if choices is not None and v not in choices:
-            raise self.error(key, f"must be one of {', '.join(choices)} (got {v!r})")
-        return v
-
-    def table(self, key: str, required: bool = False) -> _Table:
-        v = self._raw(key, _REQUIRED if required else {})
-        if not isinstance(v, Mapping):
-            raise self.error(key, "must be a table")
-        return _Table(v, self.at(key), self.file)
-
-    def tables(self, key: str) -> list[_Table]:
-        v = self._raw(key, [])
-        if not isinstance(v, list):
-            raise self.error(key, "must be an array of tables ([[...]])")
-        out = []
-        for i, item in enumerate(v):
-            if not isinstance(item, Mapping):
-                raise ScenarioError(self.file, f"{self.at(key)}[{i}]", "must be a table")
-            out.append(_Table(item, f"{self.at(key)}[{i}]", self.file))
-        return out
-
-    def done(self) -> None:
-        """Reject keys nobody read (typos, unsupported options)."""
-        for key in self.data:
-            if key not in self._used:
-                known = ", ".join(sorted(self._used))
-                raise self.error(key, f"unknown key (known here: {known})")
-
-
-def _direction(t: _Table, key: str, default: str) -> int:
+def _direction(t: Table, key: str, default: str) -> int:
     return 1 if t.str_(key, default, ("left", "right")) == "left" else -1
 
 
 # ---------------------------------------------------------------------------- sections
-def _vehicle_event(t: _Table, duration_s: float, lanes: int) -> Any:
+def _vehicle_event(t: Table, duration_s: float, lanes: int) -> Any:
     kind = t.str_("kind", choices=("speed", "brake", "lane_change"))
     at = t.num("at_s", ge=0.0, le=duration_s)
     if kind == "speed":
@@ -218,7 +108,7 @@ def _vehicle_event(t: _Table, duration_s: float, lanes: int) -> Any:
     return ev
 
 
-def _idm(t: _Table) -> IdmParams:
+def _idm(t: Table) -> IdmParams:
     d = IdmParams()
     idm = IdmParams(
         time_gap_s=t.num("time_gap_s", d.time_gap_s, gt=0.0),
@@ -232,7 +122,7 @@ def _idm(t: _Table) -> IdmParams:
     return idm
 
 
-def _vehicles(root: _Table, sc: dict[str, Any]) -> tuple[VehicleSpec, ...]:
+def _vehicles(root: Table, sc: dict[str, Any]) -> tuple[VehicleSpec, ...]:
     out: list[VehicleSpec] = []
     names: set[str] = set()
     for t in root.tables("vehicles"):
@@ -259,7 +149,7 @@ def _vehicles(root: _Table, sc: dict[str, Any]) -> tuple[VehicleSpec, ...]:
     return tuple(out)
 
 
-def _check_overlaps(root: _Table, vehicles: list[VehicleSpec], sc: dict[str, Any]) -> None:
+def _check_overlaps(root: Table, vehicles: list[VehicleSpec], sc: dict[str, Any]) -> None:
     """No two bodies (host included, at x = 0) may start overlapping in the same lane."""
     bodies = [("host", sc["host_lane"], 0.0, sc["host_length_m"])]
     bodies += [(v.name, v.lane, v.x_m, v.length_m) for v in vehicles]
@@ -271,7 +161,7 @@ def _check_overlaps(root: _Table, vehicles: list[VehicleSpec], sc: dict[str, Any
                                     f"{n2!r} starts overlapping {n1!r} in lane {l1}")
 
 
-def _lane_change(t: _Table, sc: dict[str, Any], vehicle_names: set[str]) -> LaneChangePlan:
+def _lane_change(t: Table, sc: dict[str, Any], vehicle_names: set[str]) -> LaneChangePlan:
     d = LaneChangePlan()
     trigger = t.str_("trigger", "none", TRIGGERS)
     vehicle = None
@@ -297,7 +187,7 @@ def _lane_change(t: _Table, sc: dict[str, Any], vehicle_names: set[str]) -> Lane
     return plan
 
 
-def _driver(t: _Table, sc: dict[str, Any], vehicle_names: set[str]) -> DriverSpec:
+def _driver(t: Table, sc: dict[str, Any], vehicle_names: set[str]) -> DriverSpec:
     events = []
     for e in t.tables("events"):
         kind = e.str_("kind", choices=SETTING_NAMES)
@@ -319,21 +209,21 @@ def _driver(t: _Table, sc: dict[str, Any], vehicle_names: set[str]) -> DriverSpe
     return spec
 
 
-def _setting_value(e: _Table, kind: str) -> float:
+def _setting_value(e: Table, kind: str) -> float:
     if kind == "acc_main":
         return 1.0 if e.bool_("value") else 0.0
     if kind == "set_speed":  # km/h in the file, m/s in the driver
-        return mps(e.on_bus("value", _REQUIRED, limits.set_speed(), KMH_PER_MPS, "km/h"))
+        return mps(e.on_bus("value", REQUIRED, limits.set_speed(), KMH_PER_MPS, "km/h"))
     if kind == "time_gap":
-        return e.on_bus("value", _REQUIRED, limits.time_gap())
+        return e.on_bus("value", REQUIRED, limits.time_gap())
     if kind == "style":
-        return e.on_bus("value", _REQUIRED, limits.style())
+        return e.on_bus("value", REQUIRED, limits.style())
     if kind.startswith("pedal_"):
         return e.num("value", ge=0.0, le=1.0)
     return e.num("value", gt=0.0)
 
 
-def _radar(t: _Table) -> RadarSpec:
+def _radar(t: Table) -> RadarSpec:
     d = RadarSpec()
     spec = RadarSpec(
         front_range_m=t.num("front_range_m", d.front_range_m, gt=0.0, le=1000.0),
@@ -351,7 +241,7 @@ def _radar(t: _Table) -> RadarSpec:
     return spec
 
 
-def _v2v(t: _Table) -> V2VSpec:
+def _v2v(t: Table) -> V2VSpec:
     d = V2VSpec()
     spec = V2VSpec(
         rate_hz=t.num("rate_hz", d.rate_hz, ge=1.0, le=50.0),
@@ -370,7 +260,7 @@ def _v2v(t: _Table) -> V2VSpec:
     return spec
 
 
-def _sensors(t: _Table) -> SensorSpec:
+def _sensors(t: Table) -> SensorSpec:
     d = SensorSpec()
     spec = SensorSpec(
         host_speed_noise_mps=t.num("host_speed_noise_mps", d.host_speed_noise_mps, ge=0.0),
@@ -383,7 +273,7 @@ def _sensors(t: _Table) -> SensorSpec:
     return spec
 
 
-def _plant(t: _Table) -> dict[str, float]:
+def _plant(t: Table) -> dict[str, float]:
     out = {k: t.num(k, 1.0, gt=0.0, le=5.0) for k in PLANT_FACTORS}
     t.done()
     return out
@@ -393,7 +283,7 @@ def _plant(t: _Table) -> dict[str, float]:
 _FAULT_PARAMS = {"delay": ("steps",), "noise": ("bits",)}
 
 
-def _faults(root: _Table, duration_s: float, seed: int) -> tuple[FaultSpec, ...]:
+def _faults(root: Table, duration_s: float, seed: int) -> tuple[FaultSpec, ...]:
     """``[[faults]]``: message, kind, at_s, duration_s (0: to the end), params (delay: steps,
     noise: bits; every kind: seed)."""
     out = []
@@ -419,7 +309,7 @@ def _faults(root: _Table, duration_s: float, seed: int) -> tuple[FaultSpec, ...]
 
 
 # ---------------------------------------------------------------------------- expectations
-def _expectations(root: _Table, duration_s: float, faults: tuple[FaultSpec, ...] = ()
+def _expectations(root: Table, duration_s: float, faults: tuple[FaultSpec, ...] = ()
                   ) -> tuple[tuple[Expectation, ...], tuple[OptOut, ...]]:
     """``[[expectations]]`` through the judge's registry, plus the default kinds the file
     neither lists nor opts out of (each kind at most once when it is a default kind)."""
@@ -444,7 +334,7 @@ def _expectations(root: _Table, duration_s: float, faults: tuple[FaultSpec, ...]
 # ---------------------------------------------------------------------------- entry points
 def scenario_from_dict(data: Mapping[str, Any], file: str = "<scenario>") -> Scenario:
     """Validate a parsed TOML document into a :class:`Scenario`."""
-    root = _Table(data, "", file)
+    root = Table(data, "", file, ScenarioError)
     name = root.str_("name")
     description = root.str_("description", "")
     duration = root.num("duration_s", gt=0.0, le=3600.0)
@@ -513,29 +403,21 @@ def builtin_names() -> list[str]:
     return sorted(p.name[:-5] for p in _builtin_dir().iterdir() if p.name.endswith(".toml"))
 
 
-def load_scenario(name_or_path: str | Path) -> Scenario:
-    """A built-in scenario by name, or a scenario file by path."""
+def scenario_data(name_or_path: str | Path) -> tuple[dict[str, Any], str]:
+    """A built-in scenario's or a file's TOML data, and its name in messages."""
     ref = str(name_or_path)
     if ref in builtin_names():
-        res = _builtin_dir() / f"{ref}.toml"
-        text, file = res.read_text(encoding="utf-8"), f"{ref}.toml (built-in)"
-    else:
-        path = Path(ref)
-        if not path.is_file():
-            raise ScenarioError(ref, "", "no such built-in scenario or file (built-ins: "
-                                f"{', '.join(builtin_names())})")
-        file = str(path)
-        try:
-            text = path.read_text(encoding="utf-8")
-        except UnicodeDecodeError as exc:
-            raise ScenarioError(file, "", f"not UTF-8 text (byte {exc.start}: {exc.reason}); "
-                                "save the file as UTF-8") from None
-        except OSError as exc:
-            raise ScenarioError(file, "", f"cannot read it: {exc.strerror or exc}") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(file, "", f"not valid TOML: {exc}") from exc
-    except RecursionError:
-        raise ScenarioError(file, "", "not valid TOML: nested too deeply to parse") from None
+        file = f"{ref}.toml (built-in)"
+        text = (_builtin_dir() / f"{ref}.toml").read_text(encoding="utf-8")
+        return read_toml(text, file, ScenarioError), file
+    path = Path(ref)
+    if not path.is_file():
+        raise ScenarioError(ref, "", "no such built-in scenario or file (built-ins: "
+                            f"{', '.join(builtin_names())})")
+    return read_toml(path, ref, ScenarioError), ref
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    """A built-in scenario by name, or a scenario file by path."""
+    data, file = scenario_data(name_or_path)
     return scenario_from_dict(data, file)

@@ -16,18 +16,17 @@ import hashlib
 import itertools
 import json
 import random
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import tomli_w
 
-from hil.scenario.schema import ScenarioError, builtin_names, scenario_from_dict
+from hil.scenario.schema import ScenarioError, builtin_names, scenario_data, scenario_from_dict
 from lcacc_ecu.core.params import PROFILES
+from lcacc_ecu.tomlfile import Table, read_toml
 
 CONTROLLERS = ("lcacc", "acc")
-SPEC_KEYS = {"base", "controllers", "profile", "samples", "seed", "axes", "description"}
 AXIS_KINDS = ("values", "range", "choice")
 MAX_SAMPLES = 100_000  # random draws per spec: about a day of runs on a 2-core machine
 
@@ -148,52 +147,40 @@ def _number(v: Any) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool)
 
 
-def _axis(file: str, i: int, raw: Any) -> Axis:
-    at = f"axes[{i}]"
-    if not isinstance(raw, dict):
-        raise SpecError(file, at, "must be a table ([[axes]])")
-    unknown = set(raw) - {"path", *AXIS_KINDS}
-    if unknown:
-        raise SpecError(file, f"{at}.{sorted(unknown)[0]}", "unknown key (known: path, values, "
-                        "range, choice)")
-    path = raw.get("path")
+def _axis(t: Table) -> Axis:
+    path = t.value("path", None)
     if not isinstance(path, str) or not path or any(not p for p in path.split(".")):
-        raise SpecError(file, f"{at}.path", f"must be a dotted path like 'host.speed_kmh' "
-                        f"(got {path!r})")
-    kinds = [k for k in AXIS_KINDS if k in raw]
+        raise t.error("path", f"must be a dotted path like 'host.speed_kmh' (got {path!r})")
+    kinds = [k for k in AXIS_KINDS if t.has(k)]
     if len(kinds) != 1:
-        raise SpecError(file, at, "needs exactly one of values = [...], range = [lo, hi], "
-                        f"choice = [...] (got {', '.join(kinds) or 'none'})")
+        raise t.error("", "needs exactly one of values = [...], range = [lo, hi], "
+                      f"choice = [...] (got {', '.join(kinds) or 'none'})")
     kind = kinds[0]
-    spec = raw[kind]
+    spec = t.value(kind)
+    t.done()
     if not isinstance(spec, list) or not spec:
-        raise SpecError(file, f"{at}.{kind}", "must be a non-empty list")
+        raise t.error(kind, "must be a non-empty list")
     if kind == "range":
         if len(spec) != 2 or not all(_number(v) for v in spec) or not spec[0] < spec[1]:
-            raise SpecError(file, f"{at}.range", f"must be [lo, hi] numbers with lo < hi "
-                            f"(got {spec!r})")
+            raise t.error("range", f"must be [lo, hi] numbers with lo < hi (got {spec!r})")
         spec = [float(v) for v in spec]
     return Axis(path, kind, tuple(spec))
 
 
 def _base(file: Path, base: Any) -> dict[str, Any]:
+    """The base scenario's TOML data (a built-in, or a file beside the spec), validated."""
     if not isinstance(base, str) or not base:
         raise SpecError(str(file), "base", "must be a built-in scenario name or a scenario file")
-    if base in builtin_names():
-        from importlib import resources
-
-        text = (resources.files("hil.scenario") / "builtin" / f"{base}.toml").read_text()
-        where = f"{base}.toml (built-in)"
-    else:
-        path = file.parent / base
-        if not path.is_file():
+    ref: str | Path = base
+    if base not in builtin_names():
+        ref = file.parent / base
+        if not ref.is_file():
             raise SpecError(str(file), "base", f"{base!r} is no built-in scenario and no file "
-                            f"{path} (built-ins: {', '.join(builtin_names())})")
-        text, where = path.read_text(encoding="utf-8"), str(path)
+                            f"{ref} (built-ins: {', '.join(builtin_names())})")
     try:
-        data = tomllib.loads(text)
+        data, where = scenario_data(ref)
         scenario_from_dict(data, where)
-    except (tomllib.TOMLDecodeError, ScenarioError) as exc:
+    except ScenarioError as exc:
         raise SpecError(str(file), "base", f"{base!r} is no valid scenario: {exc}") from None
     return data
 
@@ -202,51 +189,46 @@ def load_spec(path: str | Path) -> SweepSpec:
     """Read and check a spec file; :class:`SpecError` names the file and the field."""
     file = Path(path)
     name = str(file)
-    try:
-        raw = tomllib.loads(file.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise SpecError(name, "", f"cannot read it: {exc.strerror or exc}") from None
-    except UnicodeDecodeError as exc:
-        raise SpecError(name, "", f"not UTF-8 text (byte {exc.start})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise SpecError(name, "", f"not valid TOML: {exc}") from None
-    unknown = sorted(set(raw) - SPEC_KEYS)
-    if unknown:
-        raise SpecError(name, unknown[0], f"unknown key (known: {', '.join(sorted(SPEC_KEYS))})")
-    if "base" not in raw:
-        raise SpecError(name, "base", "is required (a built-in scenario name or a file)")
-    controllers = raw.get("controllers", ["lcacc"])
+    root = Table(read_toml(file, name, SpecError), "", name, SpecError)
+    base = root.value("base", None)
+    if base is None:
+        raise root.error("base", "is required (a built-in scenario name or a file)")
+    controllers = _controllers(root)
+    profile = root.str_("profile", "product", PROFILES)
+    samples = root.int_("samples", 0, ge=0)
+    seed = root.int_("seed", 0, ge=0)
+    if samples > MAX_SAMPLES:  # 1e8 ended in a MemoryError while the variants were drawn
+        raise root.error("samples", f"must be at most {MAX_SAMPLES} (got {samples}): split a "
+                         "larger space into several specs")
+    axes = _axes(root, samples)
+    root.str_("description", "")
+    root.done()
+    return SweepSpec(name, base, _base(file, base), controllers, samples, seed, axes, profile)
+
+
+def _controllers(root: Table) -> tuple[str, ...]:
+    controllers = root.value("controllers", ["lcacc"])
     if (not isinstance(controllers, list) or not controllers
             or any(c not in CONTROLLERS for c in controllers)
             or len(set(controllers)) != len(controllers)):
-        raise SpecError(name, "controllers", f"must be a non-empty list of distinct "
-                        f"{' / '.join(CONTROLLERS)} (got {controllers!r})")
-    profile = raw.get("profile", "product")
-    if profile not in PROFILES:
-        raise SpecError(name, "profile", f"must be one of {' / '.join(PROFILES)} "
-                        f"(got {profile!r})")
-    samples, seed = raw.get("samples", 0), raw.get("seed", 0)
-    for key, v in (("samples", samples), ("seed", seed)):
-        if not isinstance(v, int) or isinstance(v, bool) or v < 0:
-            raise SpecError(name, key, f"must be an integer >= 0 (got {v!r})")
-    if samples > MAX_SAMPLES:  # 1e8 ended in a MemoryError while the variants were drawn
-        raise SpecError(name, "samples", f"must be at most {MAX_SAMPLES} (got {samples}): "
-                        "split a larger space into several specs")
-    axes_raw = raw.get("axes", [])
-    if not isinstance(axes_raw, list):
-        raise SpecError(name, "axes", "must be a list of [[axes]] tables")
-    axes = tuple(_axis(name, i, a) for i, a in enumerate(axes_raw))
+        raise root.error("controllers", f"must be a non-empty list of distinct "
+                         f"{' / '.join(CONTROLLERS)} (got {controllers!r})")
+    return tuple(controllers)
+
+
+def _axes(root: Table, samples: int) -> tuple[Axis, ...]:
+    """The [[axes]]: distinct paths; drawn axes need samples, samples need a drawn axis."""
+    tables = root.tables("axes")
+    axes = tuple(_axis(t) for t in tables)
     seen: set[str] = set()
-    for i, a in enumerate(axes):
+    for t, a in zip(tables, axes, strict=True):
         if a.path in seen:
-            raise SpecError(name, f"axes[{i}].path", f"{a.path!r} is already an axis")
+            raise t.error("path", f"{a.path!r} is already an axis")
         seen.add(a.path)
-    random_axes = [i for i, a in enumerate(axes) if a.kind != "values"]
-    if random_axes and samples == 0:
-        raise SpecError(name, f"axes[{random_axes[0]}]", "a range/choice axis is drawn "
-                        "`samples` times: set samples > 0 (or use values = [...])")
-    if samples and not random_axes:
-        raise SpecError(name, "samples", "has no range/choice axis to draw")
-    spec = SweepSpec(name, raw["base"], _base(file, raw["base"]), tuple(controllers), samples,
-                     seed, axes, profile)
-    return spec
+    drawn = [t for t, a in zip(tables, axes, strict=True) if a.kind != "values"]
+    if drawn and samples == 0:
+        raise drawn[0].error("", "a range/choice axis is drawn `samples` times: set "
+                             "samples > 0 (or use values = [...])")
+    if samples and not drawn:
+        raise root.error("samples", "has no range/choice axis to draw")
+    return axes

@@ -268,3 +268,18 @@ def test_every_trace_column_the_judge_and_the_analysis_name_is_in_the_vocabulary
     assert len(used) > 100  # the judge and the analysis are covered, not skipped
     unknown = [(where, key) for where, key in used if key not in TRACE_COLUMNS]
     assert not unknown, f"not a trace column (hil.trace.TRACE_COLUMNS): {unknown}"
+
+
+def test_toml_is_decoded_and_checked_in_one_place() -> None:
+    """Issue 27: three home-made TOML validation engines became one (lcacc_ecu/tomlfile.py):
+    scenarios, sweep specs and parameter files decode through it, so a bad file of any kind
+    is reported the same way (file, dotted field, problem)."""
+    root = Path(__file__).resolve().parents[2]
+    owner = root / "lcacc_ecu" / "tomlfile.py"
+    decoders = [p.relative_to(root).as_posix()
+                for pkg in ("lcacc_ecu", "hil") for p in (root / pkg).rglob("*.py")
+                if p != owner and "tomllib" in imported_modules(p)]
+    assert not decoders, f"decodes TOML itself (use lcacc_ecu.tomlfile.read_toml): {decoders}"
+    for reader in ("hil/scenario/schema.py", "hil/sweep/spec.py", "lcacc_ecu/config.py"):
+        assert "lcacc_ecu.tomlfile" in imported_modules(root / reader), reader
+
