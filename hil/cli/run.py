@@ -140,8 +140,8 @@ def run_command(scenario: str, bus_opts: BusOptions, controller: str, ecu_kind: 
                          if ident.get(k)) or "nothing over UDS"
         click.echo(f"  device: {said}")
     who = controller if ecu_kind == "ours" else "external ECU"
-    if s.get("report"):
-        click.echo(f"  report: {out / s['report']}")
+    if report := s.get("report"):
+        click.echo(f"  report: {out / report}")
     elif s.get("report_error"):
         click.echo(f"warning: report.html not written: {s['report_error']}", err=True)
     click.echo(f"{s['scenario']} [{who}, {profile}, {clock}]: {s['sim_time_s']:.1f} s "

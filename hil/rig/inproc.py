@@ -31,11 +31,10 @@ from collections import deque
 from collections.abc import Callable, Iterator
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
 
 import can
 
-from hil.analysis.summary import clean_json
+from hil.analysis.summary import RunSummary, clean_json
 from hil.progress import Progress, Watch
 from hil.rig.launcher import (
     RunConfig,
@@ -217,7 +216,7 @@ def run_inproc(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
 
 
 
-def run_summary(scenario_ref: str, out_dir: str, controller: str = "lcacc") -> dict[str, Any]:
+def run_summary(scenario_ref: str, out_dir: str, controller: str = "lcacc") -> RunSummary:
     """The summary of ``lcacc run SCENARIO --inproc --controller C --out DIR``, run in this
     process. A module-level function, so a process pool runs many scenarios without a Python
     start and the imports for each (the battery: ~1.4 s of 4 per run)."""

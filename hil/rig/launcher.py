@@ -37,7 +37,7 @@ from typing import Any
 
 import can
 
-from hil.analysis.summary import clean_json, trace_metrics
+from hil.analysis.summary import RunSummary, clean_json, trace_metrics
 from hil.bus.log import BusLog, LogFormatError, channel_name, log_format
 from hil.bus.server import URL_FILE, EmbeddedBus
 from hil.judge.device import device_checks
@@ -105,7 +105,7 @@ class RunConfig:
 
 @dataclass
 class RunResult:
-    summary: dict[str, Any]
+    summary: RunSummary
     exit_code: int  # 0 passed, 1 a check failed or a node died
     error: str | None = None
 
@@ -328,7 +328,7 @@ def run(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
     secoc_key = secrets.token_bytes(KEY_BYTES) if cfg.secoc else None
     progress = _SyncProgress(SecOc(secoc_key, load_database()) if secoc_key else None)
     error: str | None = None
-    held: dict[str, Any] | None = None  # --hold: the verdict at the scenario's end
+    held: RunSummary | None = None  # --hold: the verdict at the scenario's end
     identity: dict[str, Any] | None = None  # --ecu external: what the device said about itself
     try:
         if rig.log_bus is None:
@@ -350,7 +350,7 @@ def run(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
     wall = time.monotonic() - started
     rows = trace_rows(work)  # read once: the verdict and the report are made from it
     summary = build_summary(cfg, rig.bus_opts, work, wall, progress.frames, error, rows)
-    if cfg.ecu == "external":
+    if summary["device"] is not None:  # --ecu external
         summary["device"]["identification"] = identity
     summary["interrupted"] = interrupted
     summary["rt"]["bus"] = rig.bus_rt.as_dict() if rig.bus_rt is not None else None
@@ -386,7 +386,7 @@ def _say_how_to_join(rig: _Rig, work: Path) -> None:
 
 def _drive(cfg: RunConfig, rig: _Rig, work: Path, progress: _SyncProgress, stop: StopFlag,
            started: float, secoc_key: bytes | None
-           ) -> tuple[str | None, dict[str, Any] | None, dict[str, Any] | None]:
+           ) -> tuple[str | None, RunSummary | None, dict[str, Any] | None]:
     """Start the nodes and supervise the scenario (and --hold): the error, the held
     verdict, an external device's identification."""
     # the secret URL goes to the nodes in their environment (private to the user), not in
@@ -489,7 +489,7 @@ def _run_error(error: str | None, ecu_code: int | None, ecu: Node | None,
     return error
 
 
-def _write_results(work: Path, out: Path, summary: dict[str, Any], error: str | None,
+def _write_results(work: Path, out: Path, summary: RunSummary, error: str | None,
                    code: int, interrupted: bool) -> RunResult:
     """summary.json into ``work``, then ``work`` published as ``out``; a failure to write
     either fails the run (unless it was interrupted, which keeps its exit status)."""
@@ -514,7 +514,7 @@ def trace_rows(work: Path) -> list[dict[str, Any]]:
     return read_trace(trace) if trace.exists() else []
 
 
-def write_report(cfg: RunConfig, work: Path, summary: dict[str, Any],
+def write_report(cfg: RunConfig, work: Path, summary: RunSummary,
                  rows: list[dict[str, Any]] | None = None) -> None:
     """report.html beside the results (``cfg.report``), drawn from ``rows`` (None: read the
     trace); a failure to draw is noted in the summary (``report_error``), never the run's
@@ -640,7 +640,7 @@ def _join_options(bus_opts: BusOptions, work: Path, embedded: bool) -> str:
 
 def _hold(cfg: RunConfig, bus_opts: BusOptions, work: Path, started: float,
           progress: _SyncProgress, ecu: Node, plant: Node, stop: StopFlag,
-          embedded: EmbeddedBus | None) -> dict[str, Any]:
+          embedded: EmbeddedBus | None) -> RunSummary:
     """The scenario is over and judged; keep the ECU, the plant and the bus up until a signal
     (or a node's death). Returns the verdict as it stood at the scenario's end, with the
     hold's account added by :func:`_finish_hold`."""
@@ -667,7 +667,7 @@ def _hold(cfg: RunConfig, bus_opts: BusOptions, work: Path, started: float,
     return summary
 
 
-def _finish_hold(cfg: RunConfig, summary: dict[str, Any], work: Path, out: Path,
+def _finish_hold(cfg: RunConfig, summary: RunSummary, work: Path, out: Path,
                  stop: StopFlag, codes: dict[str, int]) -> RunResult:
     """summary.json of a held run: the scenario's verdict; exit 1 also when a node died or
     failed to stop during the hold (the device under test failing its tester)."""
@@ -684,10 +684,6 @@ def _finish_hold(cfg: RunConfig, summary: dict[str, Any], work: Path, out: Path,
     return RunResult(summary, code, error)
 
 
-#: Default kinds whose result block is a top-level summary entry (under the kind's name).
-DEFAULT_BLOCKS = ("iso15622", "comfort", "time_gap", "aeb")
-
-
 def build_summary(
     cfg: RunConfig,
     bus_opts: BusOptions,
@@ -696,7 +692,7 @@ def build_summary(
     bus_frames: int,
     error: str | None,
     rows: list[dict[str, Any]] | None = None,
-) -> dict[str, Any]:
+) -> RunSummary:
     """summary.json: scenario, run facts, trace metrics, ECU statistics, checks, verdict
     (``rows``: the trace, when the caller has read it already)."""
     rows = trace_rows(out) if rows is None else rows
@@ -738,7 +734,10 @@ def build_summary(
                      if cfg.secoc else None},
         **metrics,
         # the product checks judged on every run (hil/judge/drive.py); None: no trace
-        **{kind: blocks.get(kind) for kind in DEFAULT_BLOCKS},
+        "iso15622": blocks.get("iso15622"),
+        "comfort": blocks.get("comfort"),
+        "time_gap": blocks.get("time_gap"),
+        "aeb": blocks.get("aeb"),
         "opted_out": [{"kind": o.kind, "reason": o.reason} for o in cfg.scenario.opt_outs],
         "ecu_compute_us": ecu.get("compute_us", percentiles([])),
         "ecu_lateness_us": ecu.get("lateness_us", percentiles([])),

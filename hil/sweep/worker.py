@@ -14,7 +14,10 @@ import tempfile
 import time
 import traceback
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from hil.analysis.summary import RunSummary
 
 #: Summary entries copied into a row (dicts flattened to dotted columns, scalars only).
 ROW_METRICS = ("collision", "min_gap_m", "max_accel_mps2", "min_accel_mps2",
@@ -31,7 +34,7 @@ def flatten(prefix: str, value: Any, out: dict[str, Any]) -> None:
         out[prefix] = value
 
 
-def summary_row(summary: dict[str, Any]) -> dict[str, Any]:
+def summary_row(summary: RunSummary) -> dict[str, Any]:
     """The results columns of one run's summary.json."""
     row: dict[str, Any] = {
         "passed": bool(summary.get("passed")),

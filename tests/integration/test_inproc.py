@@ -9,6 +9,7 @@ frame-fault kind, one after another).
 from __future__ import annotations
 
 import gzip
+import json
 from pathlib import Path
 
 import pytest
@@ -40,10 +41,31 @@ def test_inproc_trace_is_the_two_process_trace(tmp_path: Path, name: str) -> Non
 
 def test_inproc_trace_is_byte_identical_to_a_two_process_run_here(run_scenario,
                                                                     tmp_path: Path) -> None:
-    _, _, two_process = run_scenario("s1")
+    _, two_summary, two_process = run_scenario("s1")
     run_inproc(RunConfig(load_scenario("s1"), "s1", out_dir=tmp_path / "out"))
     got = (tmp_path / "out" / "trace.csv").read_bytes()
     assert got == (two_process / "trace.csv").read_bytes()
+    # both ways write the summary.json that hil.analysis.summary.RunSummary defines
+    inproc_summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    for s in (two_summary, inproc_summary):
+        assert_is_a_run_summary(s)
+    assert set(two_summary) ^ set(inproc_summary) == {"inproc", "bus_log"}
+
+
+def assert_is_a_run_summary(s: dict) -> None:
+    """summary.json has every key RunSummary requires and none it does not define, its
+    frame counts are FrameCounts, and the keys that hold a type hold it."""
+    from hil.analysis.summary import FrameCounts, RunSummary
+
+    keys = set(s)
+    assert RunSummary.__required_keys__ <= keys, RunSummary.__required_keys__ - keys
+    assert keys <= RunSummary.__required_keys__ | RunSummary.__optional_keys__, \
+        keys - RunSummary.__required_keys__ - RunSummary.__optional_keys__
+    assert set(s["frames"]) == FrameCounts.__required_keys__
+    assert all(isinstance(v, int) for v in s["frames"].values())
+    for key, kind in (("scenario", str), ("passed", bool), ("completed", bool),
+                      ("checks", list), ("sim_time_s", float), ("ecu_cycles", int)):
+        assert isinstance(s[key], kind), (key, s[key])
 
 
 def test_inproc_refuses_a_fault_on_the_sync_frame(tmp_path: Path) -> None:
