@@ -29,9 +29,33 @@ def load_params(path: str | Path, base: Params | None = None) -> Params:
         raise ParamError(f"{path}: profile", f"is {named!r} but the run's profile is "
                          f"{base.profile!r}: choose the profile with --profile {named}")
     try:
-        return params_from_dict(data, base)
+        params = params_from_dict(data, base)
+        check_bus_ranges(params)
     except ParamError as exc:
         raise ParamError(f"{path}: {exc.field}", exc.problem) from exc
+    return params
+
+
+#: Parameters the ECU puts on the bus as a signal: (section, field, message, signal). Their
+#: bounds are the DBC's, not a second set of numbers (a value beyond them would be clipped
+#: on the bus while the ECU drives by the unclipped one).
+SENT_ON_THE_BUS = (
+    ("following", "tau", "ECU_STATUS", "TIME_GAP"),
+    ("following", "tau_min_s", "ECU_STATUS", "TIME_GAP"),
+    ("following", "tau_max_s", "ECU_STATUS", "TIME_GAP"),
+    ("comfort", "a_min", "ECU_CMD", "A_DES"),
+    ("comfort", "a_max", "ECU_CMD", "A_DES"),
+)
+
+
+def check_bus_ranges(params: Params) -> None:
+    """:class:`ParamError` naming the field when a value the ECU sends cannot travel."""
+    from lcacc_ecu.can import limits  # the DBC: loaded by the ECU's commands only
+
+    for section, name, message, signal in SENT_ON_THE_BUS:
+        value = float(getattr(getattr(params, section), name))
+        if (problem := limits.signal_range(message, signal).problem(value)) is not None:
+            raise ParamError(f"{section}.{name}", problem)
 
 
 def _file_error(file: str, field: str, problem: str) -> ParamError:

@@ -32,6 +32,7 @@ import numpy as np
 
 from hil.judge.registry import Field, Kind, Part, Reading, Report, register
 from hil.trace import Row, number, text
+from lcacc_ecu.core.params import Params
 from lcacc_ecu.core.types import AebStage, Degraded
 from lcacc_ecu.units import kmh
 
@@ -60,7 +61,6 @@ FOLLOW_BELOW_SET_MPS = 1.0  # steady following: host at least this far below v_s
 FOLLOW_MIN_SPEED_MPS = 5.0  # ... and this fast (a THW means nothing at standstill)
 TIME_GAP_TOL_S = 0.05  # half the 0.1 s resolution of ECU_STATUS_TIME_GAP
 TIME_GAP_SETTLE_S = 0.5  # effective gap checked once the setting is this old
-TAU_MIN_S, TAU_MAX_S = 0.8, 2.2  # supported range when the parameter set has none
 
 
 _f = number  # a numeric column; a missing one raises (hil.trace.MissingColumn)
@@ -542,12 +542,10 @@ register(Kind(
 
 
 # ---------------------------------------------------------------------------- time gap
-def tau_range(params: Any) -> tuple[float, float]:
+def tau_range(params: Params) -> tuple[float, float]:
     """The supported time-gap range: ``following.tau_min_s/tau_max_s`` of the run's
-    parameter set, or 0.8-2.2 s while the set has no such fields."""
-    following = params.following
-    return (float(getattr(following, "tau_min_s", TAU_MIN_S)),
-            float(getattr(following, "tau_max_s", TAU_MAX_S)))
+    parameter set (its one owner; the ECU clamps a driver's setting to it)."""
+    return params.following.tau_min_s, params.following.tau_max_s
 
 
 def follow_windows(rows: Sequence[Row], acc_range_m: float

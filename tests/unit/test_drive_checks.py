@@ -3,6 +3,7 @@ parameters reaching the judge; synthetic traces with hand-computed values."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import subprocess
 import sys
@@ -317,7 +318,9 @@ def test_time_gap_measures_the_steady_thw_against_the_effective_gap() -> None:
 
 
 def test_time_gap_effective_is_the_setting_clamped_to_the_supported_range() -> None:
-    assert drive.tau_range(P) == (0.8, 2.2)  # until the parameter set has tau_min_s/tau_max_s
+    assert drive.tau_range(P) == (0.8, 2.2)  # the parameter set's following.tau_min/max_s
+    wide = P.replace(following=dataclasses.replace(P.following, tau_max_s=3.0))
+    assert drive.tau_range(wide) == (0.8, 3.0)  # its one owner: the judge follows the set
     ok = parts("time_gap", _following(time_gap_set_s=3.0, time_gap_eff_s=2.2))["effective"]
     assert ok.passed and ok.value == pytest.approx(0.0)
     bad = parts("time_gap", _following(time_gap_set_s=3.0, time_gap_eff_s=3.0))["effective"]

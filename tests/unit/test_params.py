@@ -80,3 +80,29 @@ def test_a_sweep_draws_a_bounded_number_of_samples(tmp_path: Path) -> None:
                     'path = "driver.time_gap_s"\nrange = [1.0, 2.0]\n')
     with pytest.raises(SpecError, match="at most"):
         load_spec(spec)
+
+
+@pytest.mark.parametrize(("text", "field", "signal"), [
+    ("[following]\ntau_max_s = 4.0\n", "following.tau_max_s", "ECU_STATUS.ECU_STATUS_TIME_GAP"),
+    ("[following]\ntau_min_s = 0.3\ntau = 0.4\n", "following.tau", "ECU_STATUS_TIME_GAP"),
+    ("[comfort]\na_min = -16.0\n", "comfort.a_min", "ECU_CMD.A_DES"),
+])
+def test_a_value_the_ecu_sends_must_fit_its_signal(tmp_path: Path, text: str, field: str,
+                                                   signal: str) -> None:
+    """Issue 27: Params allowed a time gap up to 5 s while ECU_STATUS_TIME_GAP carries
+    0.5..3.6 s, so a 4 s tau_max_s drove by 4 s and reported 3.6 s. The DBC's range is the
+    bound, checked where the file is read."""
+    from lcacc_ecu.config import load_params
+
+    path = tmp_path / "p.toml"
+    path.write_text(text)
+    with pytest.raises(ParamError, match=rf"{path}: {field}: must be within .*{signal}"):
+        load_params(path)
+
+
+def test_the_shipped_profiles_fit_the_bus() -> None:
+    from lcacc_ecu.config import SENT_ON_THE_BUS, check_bus_ranges, load_profile
+
+    assert len(SENT_ON_THE_BUS) >= 5
+    for name in ("paper", "product"):
+        check_bus_ranges(load_profile(name))
