@@ -71,8 +71,8 @@ def main(argv: list[str] | None = None) -> int:
         )
         bus = open_bus(BusOptions("remote", embedded.url, None), consumed=PLANT_CONSUMED)
         try:
-            node = PlantNode(bus, scenario, run_params(None), clock="lockstep",
-                             trace_path=args.trace)
+            node = PlantNode(bus, scenario, run_params(None).modes.lane_done_offset_m,
+                             clock="lockstep", trace_path=args.trace)
             node._wait_for_ecu(threading.Event())  # start-up is not what we measure
             profiler = None if args.no_profile else cProfile.Profile()
             started = time.perf_counter()

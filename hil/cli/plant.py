@@ -82,7 +82,7 @@ def plant_command(scenario: str, bus_opts: BusOptions, clock: str, trace_path: P
     stop = stop_on_signals()
     rt_state = rt.apply(rt_request, lambda text: click.echo(text, err=True), "plant")
     try:
-        node = PlantNode(bus, sc, params, clock=clock, watchdog_s=watchdog,
+        node = PlantNode(bus, sc, params.modes.lane_done_offset_m, clock=clock, watchdog_s=watchdog,
                          trace_path=trace_path, result_path=result_path, rt=rt_state,
                          hold=hold, secoc=secoc)
     except OSError as exc:

@@ -31,7 +31,6 @@ from hil.plant.vehicle import LongitudinalVehicle, PlantVehicleParams
 from hil.trace import TRUTH_COLUMNS
 from lcacc_ecu.can.contract import InjectCommand
 from lcacc_ecu.core import lane
-from lcacc_ecu.core.params import Params
 from lcacc_ecu.core.types import Lane, LaneCamera, Role
 
 __all__ = ["TRUTH_COLUMNS", "ActuatorCommand", "SensorReadings", "Simulation"]
@@ -90,9 +89,10 @@ class World(Protocol):
 class Simulation:
     """The whole plant for one scenario, advanced one ECU period at a time."""
 
-    def __init__(self, scenario: World, params: Params) -> None:
-        """``params``: the run's controller parameters (the driver completes a lane change by
-        the ECU's ``modes.lane_done_offset_m``)."""
+    def __init__(self, scenario: World, lane_done_offset_m: float) -> None:
+        """``lane_done_offset_m``: the driver completes a lane change this close to the new
+        lane's centre (the ECU's ``modes.lane_done_offset_m``: the one value of the ECU's
+        calibration the world needs, so the world does not depend on the ECU's Params)."""
         sc = self.scenario = scenario
         self.step_s = sc.step_s
         self.t_s = 0.0
@@ -106,7 +106,7 @@ class Simulation:
                                         speed_mps=sc.host_speed_mps, position_m=0.0)
         self.traffic = Traffic(sc.vehicles, sc.lane_width_m, sc.lanes)
         self.driver = Driver(sc.driver, LateralMotion(lane_centre(sc.host_lane, sc.lane_width_m)),
-                             sc.lane_width_m, sc.lanes, params.modes.lane_done_offset_m)
+                             sc.lane_width_m, sc.lanes, lane_done_offset_m)
         self.sensors = Sensors(sc.sensors, sc.step_s, sc.seed)
         self._applied = (0.0, 0.0)
         self._ids = {v.name: i + 1 for i, v in enumerate(self.traffic.vehicles)}

@@ -179,7 +179,8 @@ def run_inproc(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
         ecu = EcuNode(ecu_port, ecu_params, clock, secoc=ecu_secoc)
         loop = _Loop(ecu, ecu_port, clock.ticks(ecu_port, stop))
         plant_port = Port(plant_bus, vt, before_recv=loop.answer)
-        plant = PlantNode(plant_port, cfg.scenario, run_params(cfg.params_file, cfg.profile),
+        plant = PlantNode(plant_port, cfg.scenario,
+                          run_params(cfg.params_file, cfg.profile).modes.lane_done_offset_m,
                           clock="lockstep", watchdog_s=cfg.watchdog_s,
                           trace_path=work / "trace.csv", now=vt.now, secoc=plant_secoc)
         loop.start()

@@ -46,7 +46,6 @@ from lcacc_ecu.can.dbc import load_database
 from lcacc_ecu.can.secoc import SecOc
 from lcacc_ecu.can.supervision import Supervisor
 from lcacc_ecu.clock import RealTimeClock
-from lcacc_ecu.core.params import Params
 from lcacc_ecu.core.types import Role
 from lcacc_ecu.fsutil import BackgroundJson, write_json_atomic
 from lcacc_ecu.node import SAMPLES_KEPT
@@ -101,7 +100,7 @@ class PlantNode:
         self,
         bus: FrameBus,
         scenario: Scenario,
-        params: Params,
+        lane_done_offset_m: float,
         clock: str = "lockstep",
         watchdog_s: float | None = None,
         trace_path: Path | None = None,
@@ -126,7 +125,7 @@ class PlantNode:
         # lock-step: a step waits for its answer at least LOCKSTEP_MIN_WAIT_S of wall time, so a
         # busy machine does not turn a deterministic run into one with a missed command
         self.step_timeout_s = max(timeout, LOCKSTEP_MIN_WAIT_S)
-        self.sim = Simulation(scenario, params)
+        self.sim = Simulation(scenario, lane_done_offset_m)
         self.contract = Contract()
         self.supervisor = Supervisor(PLANT_CONSUMED)
         self.faults = FrameFaults(scenario.faults)

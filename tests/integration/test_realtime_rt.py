@@ -118,7 +118,7 @@ def _ecu_frames():
 
 def _plant(frames):
     sc = load_scenario("cruise")
-    return PlantNode(_Bus(frames), sc, run_params(None), clock="realtime")
+    return PlantNode(_Bus(frames), sc, run_params(None).modes.lane_done_offset_m, clock="realtime")
 
 
 def test_handshake_keeps_the_ecus_first_command_for_step_0():

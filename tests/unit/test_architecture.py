@@ -283,3 +283,14 @@ def test_toml_is_decoded_and_checked_in_one_place() -> None:
     for reader in ("hil/scenario/schema.py", "hil/sweep/spec.py", "lcacc_ecu/config.py"):
         assert "lcacc_ecu.tomlfile" in imported_modules(root / reader), reader
 
+
+
+def test_the_world_does_not_take_the_ecus_calibration() -> None:
+    """Issue 27: the plant loaded the ECU's whole Params for one value (the driver's
+    lane-change completion offset). The world now takes that value; hil/plant may reuse the
+    declaration machinery (p, _Section) but never the ECU's Params."""
+    for path in (HIL / "plant").rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.module == "lcacc_ecu.core.params":
+                names = {a.name for a in node.names}
+                assert "Params" not in names, f"{path.relative_to(HIL)} takes the ECU's Params"

@@ -20,7 +20,7 @@ GAP, SPEED, ACCEL = 0.02, 0.01, 0.01
 @pytest.fixture()
 def node():
     bus = can.Bus(interface="virtual", channel="test-sensor-framing")
-    yield PlantNode(bus, load_scenario("s1"), Params())
+    yield PlantNode(bus, load_scenario("s1"), Params().modes.lane_done_offset_m)
     bus.shutdown()
 
 

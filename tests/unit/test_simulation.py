@@ -15,6 +15,8 @@ from lcacc_ecu.can.contract import InjectCommand
 from lcacc_ecu.core.params import Params
 from lcacc_ecu.core.types import Role, TurnSignal
 
+OFFSET = Params().modes.lane_done_offset_m  # the ECU's default lane-change completion offset
+
 
 def p_ecu(r: SensorReadings) -> ActuatorCommand:
     """A P controller on speed (set speed, capped by a crude follow of Lo)."""
@@ -38,7 +40,7 @@ def run(sim: Simulation) -> list[dict]:
 
 @pytest.fixture(scope="module")
 def s1_rows() -> list[dict]:
-    return run(Simulation(load_scenario("s1"), Params()))
+    return run(Simulation(load_scenario("s1"), OFFSET))
 
 
 def test_s1_runs_to_the_end_and_changes_lane(s1_rows: list[dict]) -> None:
@@ -74,7 +76,7 @@ def test_same_scenario_and_commands_give_identical_truth_rows() -> None:
     radar = dataclasses.replace(sc.sensors.radar, gap_noise_m=0.3, dropout=0.1)
     v2v = dataclasses.replace(sc.sensors.v2v, loss=0.3, burst_length=3.0, gnss_error_m=1.0)
     sc = dataclasses.replace(sc, sensors=dataclasses.replace(sc.sensors, radar=radar, v2v=v2v))
-    a, b = run(Simulation(sc, Params())), run(Simulation(sc, Params()))
+    a, b = run(Simulation(sc, OFFSET)), run(Simulation(sc, OFFSET))
     assert len(a) == len(b) == 240
     for ra, rb in zip(a, b, strict=True):
         assert ra.keys() == rb.keys()
@@ -85,7 +87,7 @@ def test_same_scenario_and_commands_give_identical_truth_rows() -> None:
 
 
 def test_no_valid_command_means_no_throttle_and_no_brake() -> None:
-    sim = Simulation(load_scenario("cruise"), Params())
+    sim = Simulation(load_scenario("cruise"), OFFSET)
     sim.advance(ActuatorCommand(throttle_deg=50.0, brake_pressure_pa=1e6, valid=False))
     row = sim.truth()
     assert row["throttle_applied_deg"] == 0.0 and row["brake_applied_pa"] == 0.0
@@ -93,7 +95,7 @@ def test_no_valid_command_means_no_throttle_and_no_brake() -> None:
 
 
 def test_brake_pedal_overrides_the_ecu_and_inject_is_applied() -> None:
-    sim = Simulation(load_scenario("cruise"), Params())
+    sim = Simulation(load_scenario("cruise"), OFFSET)
     sim.inject(InjectCommand.PEDAL_BRAKE, 0.5)
     sim.advance(ActuatorCommand(throttle_deg=30.0, valid=True))
     row = sim.truth()
@@ -107,14 +109,14 @@ def test_brake_pedal_overrides_the_ecu_and_inject_is_applied() -> None:
 
 
 def test_driving_into_lo_is_a_collision_and_ends_the_run() -> None:
-    sim = Simulation(load_scenario("lead_emergency_brake"), Params())
+    sim = Simulation(load_scenario("lead_emergency_brake"), OFFSET)
     while not sim.done:
         sim.advance(ActuatorCommand(throttle_deg=40.0, valid=True))  # never brakes
     assert sim.collision and sim.t_s < 30.0 and sim.truth()["collision"] == 1.0
 
 
 def test_readings_are_core_types_and_absent_roles_are_reported_absent() -> None:
-    sim = Simulation(load_scenario("lead_emergency_brake"), Params())
+    sim = Simulation(load_scenario("lead_emergency_brake"), OFFSET)
     r = sim.readings()
     assert r.radar[Role.LO].present and r.radar[Role.LO].gap_m == pytest.approx(37.5)
     assert not r.radar[Role.LD].present and not r.radar[Role.RO].present
@@ -126,4 +128,5 @@ def test_readings_are_core_types_and_absent_roles_are_reported_absent() -> None:
 def test_the_runs_params_reach_the_driver() -> None:
     params = Params()
     params = params.replace(modes=dataclasses.replace(params.modes, lane_done_offset_m=0.5))
-    assert Simulation(load_scenario("s1"), params).driver.done_offset_m == 0.5
+    assert Simulation(load_scenario("s1"), params.modes.lane_done_offset_m).driver.done_offset_m \
+        == 0.5
