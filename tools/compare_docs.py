@@ -10,14 +10,16 @@ One source of truth: ``docs/data/compare-SCENARIO.json`` is ``lcacc compare``'s
 ``comparison.json`` without the run summaries (their wall times change on every run). Every
 table and quoted figure of the comparison in README.md, docs/compare.md and docs/algorithm.md
 sits between ``<!-- BEGIN COMPARE ... -->`` markers and is rendered from it.
-``--import DIR...`` copies ``DIR/comparison.json`` of a paper-profile comparison there, and the
-figures of any (``docs/img/compare-SCENARIO-PROFILE-FIGURE.png``, both profiles shown in
-docs/compare.md).
+``--import DIR...`` copies ``DIR/comparison.json`` of a paper-profile comparison there with its
+two traces (``compare-SCENARIO-CONTROLLER.trace.csv.gz``: tests/unit/test_claims_stored.py
+judges them again, and swaps them to show every row can fail), and the figures of any
+(``docs/img/compare-SCENARIO-PROFILE-FIGURE.png``, both profiles shown in docs/compare.md).
 """
 
 from __future__ import annotations
 
 import argparse
+import gzip
 import json
 import shutil
 import sys
@@ -138,6 +140,10 @@ def import_runs(dirs: Sequence[Path], data_dir: Path = DATA,
             kept = {k: v for k, v in c.items() if k != "runs"}
             (data_dir / f"compare-{name}.json").write_text(json.dumps(kept, indent=2) + "\n",
                                                            encoding="utf-8")
+            for controller in ("lcacc", "acc"):  # the runs the table quotes, for its tests
+                trace = (d / controller / "trace.csv").read_bytes()
+                packed = gzip.compress(trace, compresslevel=9, mtime=0)  # same bytes, same file
+                (data_dir / f"compare-{name}-{controller}.trace.csv.gz").write_bytes(packed)
         for fig in FIGURES:
             if (d / f"{fig}.png").exists():
                 shutil.copyfile(d / f"{fig}.png", img_dir / f"compare-{name}-{profile}-{fig}.png")
