@@ -5,6 +5,7 @@ from __future__ import annotations
 import importlib.util
 import json
 import shutil
+import sys
 from pathlib import Path
 
 import pytest
@@ -53,3 +54,47 @@ def test_a_changed_number_makes_the_docs_stale(tmp_path: Path) -> None:
 def test_missing_markers_are_an_error(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="markers"):
         tool.render_file("no markers here", "COMPARE TABLES", "x")
+
+
+_study_spec = importlib.util.spec_from_file_location("ambiguity_study",
+                                                     ROOT / "tools" / "ambiguity_study.py")
+assert _study_spec is not None and _study_spec.loader is not None
+study_tool = importlib.util.module_from_spec(_study_spec)
+sys.modules["ambiguity_study"] = study_tool  # its dataclasses look their module up there
+_study_spec.loader.exec_module(study_tool)
+
+
+def test_the_ambiguity_study_region_is_generated_from_its_stored_data() -> None:
+    """docs/compare.md's study is what tools/ambiguity_study.py renders from
+    docs/data/ambiguity-study.json, and that data covers every variant the tool runs."""
+    study = json.loads(study_tool.DATA.read_text(encoding="utf-8"))
+    text = (ROOT / "docs" / "compare.md").read_text(encoding="utf-8")
+    assert study_tool.replace_region(text, study_tool.render(study)) == text, \
+        "run python tools/ambiguity_study.py --render docs/compare.md"
+    labels = {(name, label) for name, label, _, _ in study_tool.variants()}
+    stored = {(name, label) for name, by in study["scenarios"].items() for label in by}
+    assert labels == stored, "run python tools/ambiguity_study.py --write docs/compare.md"
+    ours = study["scenarios"]["s1"]["our set-up"]
+    assert [r["holds"] for r in ours] == [r["holds"] for r in tool.load("s1")["claims"]]
+
+
+def test_the_study_starts_from_the_values_our_scenarios_and_paper_profile_hold() -> None:
+    """Each ambiguity's 'our value' is what the scenario file or the paper profile says."""
+    from hil.scenario.schema import scenario_data
+    from lcacc_ecu.config import load_profile
+
+    for amb in study_tool.AMBIGUITIES:
+        for name in amb.scenarios:
+            if amb.where.startswith("params:"):
+                section, field = amb.where.removeprefix("params:").split(".")
+                value = getattr(getattr(load_profile("paper"), section), field)
+            else:
+                node = scenario_data(name)[0]
+                for part in amb.where.split("."):
+                    if isinstance(node, list):
+                        node = (node[int(part)] if part.isdigit()
+                                else next(v for v in node if v.get("name") == part))
+                    else:
+                        node = node[part]
+                value = node
+            assert value == amb.chosen, (amb.name, name, value)
