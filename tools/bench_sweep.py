@@ -1,6 +1,12 @@
 """Benchmark the sweep engine: runs/min per worker, 1 vs 2 workers, per-variant overhead.
 
     .venv/bin/python tools/bench_sweep.py --runs 8            # the README's figures
+    .venv/bin/python tools/bench_sweep.py --scheduler-tasks 2000   # docs/sweeps.md's scaling
+
+``--scheduler-tasks N``: the cost per result of the engine's own loop (``_run_tasks``: the
+scheduler's round trip, ``as_completed``, the row written atomically, the future released)
+with N tasks that return a sweep row at once, on a 2-worker LocalCluster: what bounds a sweep
+once there are enough workers (docs/sweeps.md, "Scaling out").
 
 Variants are s1 (35 s simulated) with the driver's time gap varied, so every run is s1-length
 and the same amount of work. For each worker count a LocalCluster (127.0.0.1, one thread per
@@ -70,12 +76,60 @@ def measure(workers: int, tasks: list[dict], warm: list[dict]) -> dict:
     }
 
 
+def instant_row(task: dict) -> dict:
+    """A sweep row without the run: what a worker hands back, at no cost."""
+    return {"key": task["key"], "variant": task["variant"], "controller": task["controller"],
+            "profile": "product", **task["values"], "passed": True, "completed": True,
+            "collision": False, "error": None, "wall_s": 0.0, "run_wall_s": 0.0, "sim_s": 35.0,
+            "min_gap_lo_m": 30.0, "max_abs_jerk_mps3": 1.0, "checks_failed": []}
+
+
+def scheduler_cost(n: int) -> dict:
+    """Per-result cost of the engine's loop, measured with ``n`` instant tasks."""
+    from dask.distributed import Client, LocalCluster
+
+    from hil.sweep import engine
+
+    tasks = [{"key": f"k{i:06d}", "variant": f"v{i:06d}", "controller": "lcacc",
+              "values": {"driver.time_gap_s": 1.5}} for i in range(n)]
+    with tempfile.TemporaryDirectory() as tmp, \
+            LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                         dashboard_address=None, silence_logs=logging.CRITICAL) as cluster, \
+            Client(cluster) as client:
+        out = Path(tmp)
+        (out / "rows").mkdir()
+        original, engine.run_variant = engine.run_variant, instant_row
+        try:
+            engine._run_tasks(client, tasks[:50], out, engine.Progress(50, 0, print, False))
+            started = time.perf_counter()
+            rows = engine._run_tasks(client, tasks[50:], out,
+                                     engine.Progress(n - 50, 0, print, False))
+            wall = time.perf_counter() - started
+        finally:
+            engine.run_variant = original
+    done = len(rows)
+    return {"tasks": done, "wall_s": round(wall, 3), "tasks_per_s": round(done / wall, 1),
+            "ms_per_task": round(1e3 * wall / done, 2)}
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=8, help="s1-length variants per measurement")
     ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--json", action="store_true", help="print the results as JSON")
+    ap.add_argument("--scheduler-tasks", type=int, default=0, metavar="N",
+                    help="measure the engine's per-result cost with N instant tasks instead")
     args = ap.parse_args(argv)
+    if args.scheduler_tasks:
+        cost = scheduler_cost(max(args.scheduler_tasks, 100))
+        load = os.getloadavg()
+        if args.json:
+            print(json.dumps({"load_average": load, **cost}, indent=1))
+        else:
+            print(f"{cost['tasks']} instant tasks through the engine's loop in "
+                  f"{cost['wall_s']:.2f} s: {cost['tasks_per_s']:.0f} results/s, "
+                  f"{cost['ms_per_task']:.2f} ms each; load average {load[0]:.2f}")
+        return 0
     with tempfile.TemporaryDirectory() as tmp:
         tasks = _tasks(args.runs + max(args.workers), Path(tmp))
     warm, tasks = tasks[args.runs:], tasks[: args.runs]
