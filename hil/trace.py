@@ -31,25 +31,24 @@ class MissingColumn(KeyError):
         return str(self.args[0])
 
 
-def number(row: Row, column: str) -> float:
-    """``row[column]`` as a float; :class:`MissingColumn` when the row lacks it."""
+def _value(row: Row, column: str) -> Any:
     try:
-        return float(row[column])
+        return row[column]
     except KeyError:
         raise MissingColumn(f"trace row without column {column!r} (t_s = "
                             f"{row.get('t_s', '?')}; the columns: hil.trace.TRACE_COLUMNS)") \
             from None
+
+
+def number(row: Row, column: str) -> float:
+    """``row[column]`` as a float; :class:`MissingColumn` when the row lacks it."""
+    return float(_value(row, column))
 
 
 def text(row: Row, column: str) -> str:
     """``row[column]`` as a string (mode, lc_phase, profile); :class:`MissingColumn` when the
     row lacks it."""
-    try:
-        return str(row[column])
-    except KeyError:
-        raise MissingColumn(f"trace row without column {column!r} (t_s = "
-                            f"{row.get('t_s', '?')}; the columns: hil.trace.TRACE_COLUMNS)") \
-            from None
+    return str(_value(row, column))
 
 
 #: The plant's truth at each step (hil.plant.simulation.Simulation.truth).
