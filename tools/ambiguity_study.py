@@ -6,7 +6,7 @@
     python tools/ambiguity_study.py --render docs/compare.md # rewrite from the stored data
 
 The paper does not say when its driver reacts, how long his lane change takes, how fast S1's
-Lo slows to 70 km/h, or how far its ACC follows a leader. Our scenarios choose a value for
+Lo slows to 70 km/h or S2's Ld, Ro and Rd change speed, or how far its ACC follows a leader. Our scenarios choose a value for
 each (docs/scenarios.md). This study changes one of them at a time to other plausible
 readings, runs `lcacc compare`'s pair (LCACC and ACC, the paper profile, scripted rear
 traffic, in-process: the same traces as the processes) and judges the claims as `lcacc
@@ -44,7 +44,7 @@ class Ambiguity:
     """One thing the paper leaves open: where our set-up holds it, our value, the others."""
 
     name: str
-    where: str  # a dotted path into the scenario's TOML, or "params:SECTION.FIELD"
+    where: tuple[str, ...]  # dotted paths into the scenario's TOML, or ("params:SECTION.FIELD",)
     chosen: float
     others: tuple[float, ...]
     unit: str
@@ -53,15 +53,21 @@ class Ambiguity:
 
 
 AMBIGUITIES = (
-    Ambiguity("driver's reaction", "driver.lane_change.reaction_s", 1.0, (0.5, 1.5, 2.0), "s",
-              "\"when the driver notices Lo slowing, he changes lane\": no time given"),
-    Ambiguity("signal to steering", "driver.lane_change.steer_delay_s", 1.0, (0.5, 1.5), "s",
+    Ambiguity("driver's reaction", ("driver.lane_change.reaction_s",), 1.0, (0.5, 1.5, 2.0),
+              "s", "\"when the driver notices Lo slowing, he changes lane\": no time given"),
+    Ambiguity("signal to steering", ("driver.lane_change.steer_delay_s",), 1.0, (0.5, 1.5), "s",
               "the turn signal's lead on the steering is not given"),
-    Ambiguity("lane-change duration", "driver.lane_change.duration_s", 5.0, (4.0, 6.0), "s",
+    Ambiguity("lane-change duration", ("driver.lane_change.duration_s",), 5.0, (4.0, 6.0), "s",
               "Fig. 8's steering angle only; no duration stated"),
-    Ambiguity("Lo's deceleration to 70 km/h", "vehicles.lo.events.0.accel_mps2", 1.0,
+    Ambiguity("Lo's deceleration to 70 km/h", ("vehicles.lo.events.0.accel_mps2",), 1.0,
               (0.5, 2.0), "m/s^2", "\"Lo changes to 70 km/h\": no rate given", ("s1",)),
-    Ambiguity("ACC work range", "params:modes.acc_range_m", 120.0, (60.0, 90.0, 150.0), "m",
+    Ambiguity("Ld's acceleration to 85 km/h", ("vehicles.ld.events.0.accel_mps2",), 1.0,
+              (0.5, 2.0), "m/s^2", "\"Ld changes to 85 km/h\": no rate given", ("s2",)),
+    Ambiguity("Ro's and Rd's deceleration at 60 s",
+              ("vehicles.ro.events.1.accel_mps2", "vehicles.rd.events.1.accel_mps2"), 1.0,
+              (0.5, 2.0), "m/s^2", "\"the speed of Ro changes to 70 km/h, and the speed of Rd "
+              "changes to 75 km/h\": no rate given", ("s2",)),
+    Ambiguity("ACC work range", ("params:modes.acc_range_m",), 120.0, (60.0, 90.0, 150.0), "m",
               "not stated (a leader beyond it is not followed)"),
 )
 
@@ -91,12 +97,13 @@ def judge_pair(name: str, amb: Ambiguity | None, value: float | None) -> list[di
     data, file = scenario_data(name)
     params_file = None
     with tempfile.TemporaryDirectory() as tmp:
-        if amb is not None and amb.where.startswith("params:"):
-            section, field = amb.where.removeprefix("params:").split(".")
-            params_file = str(Path(tmp) / "params.toml")
-            Path(params_file).write_text(f"[{section}]\n{field} = {value!r}\n")
-        elif amb is not None:
-            set_path(data, amb.where, value)
+        for where in amb.where if amb is not None else ():
+            if where.startswith("params:"):
+                section, field = where.removeprefix("params:").split(".")
+                params_file = str(Path(tmp) / "params.toml")
+                Path(params_file).write_text(f"[{section}]\n{field} = {value!r}\n")
+            else:
+                set_path(data, where, value)
         scenario = scenario_from_dict(data, file)
         scenario = with_rear_traffic(scenario, scenario.compare_rear_traffic)
         params = load_profile("paper")
@@ -123,7 +130,7 @@ def run_study(jobs: int) -> dict[str, Any]:
         futures = [pool.submit(judge_pair, name, amb, value) for name, _, amb, value in todo]
         results = [f.result() for f in futures]
     study: dict[str, Any] = {
-        "ambiguities": [{"name": a.name, "where": a.where, "chosen": a.chosen,
+        "ambiguities": [{"name": a.name, "where": list(a.where), "chosen": a.chosen,
                          "others": list(a.others), "unit": a.unit, "paper": a.paper,
                          "scenarios": list(a.scenarios)} for a in AMBIGUITIES],
         "scenarios": {name: {} for name in SCENARIOS},

@@ -84,17 +84,17 @@ def test_the_study_starts_from_the_values_our_scenarios_and_paper_profile_hold()
     from lcacc_ecu.config import load_profile
 
     for amb in study_tool.AMBIGUITIES:
-        for name in amb.scenarios:
-            if amb.where.startswith("params:"):
-                section, field = amb.where.removeprefix("params:").split(".")
+        for name, where in ((n, w) for n in amb.scenarios for w in amb.where):
+            if where.startswith("params:"):
+                section, field = where.removeprefix("params:").split(".")
                 value = getattr(getattr(load_profile("paper"), section), field)
             else:
                 node = scenario_data(name)[0]
-                for part in amb.where.split("."):
+                for part in where.split("."):
                     if isinstance(node, list):
                         node = (node[int(part)] if part.isdigit()
                                 else next(v for v in node if v.get("name") == part))
                     else:
                         node = node[part]
                 value = node
-            assert value == amb.chosen, (amb.name, name, value)
+            assert value == amb.chosen, (amb.name, name, where, value)
