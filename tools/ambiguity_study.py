@@ -6,12 +6,13 @@
     python tools/ambiguity_study.py --render docs/compare.md # rewrite from the stored data
 
 The paper does not say when its driver reacts, how long his lane change takes, how fast S1's
-Lo slows to 70 km/h or S2's Ld, Ro and Rd change speed, or how far its ACC follows a leader. Our scenarios choose a value for
-each (docs/scenarios.md). This study changes one of them at a time to other plausible
-readings, runs `lcacc compare`'s pair (LCACC and ACC, the paper profile, scripted rear
-traffic, in-process: the same traces as the processes) and judges the claims as `lcacc
-compare` does. A row that fails with our choice but holds under another reading of an
-ambiguity is explained by that ambiguity; a row that fails under every reading is not.
+Lo slows to 70 km/h or S2's Ld, Ro and Rd change speed, or how far its ACC follows a leader.
+Our scenarios choose a value for each (docs/scenarios.md). This study changes one of them at
+a time to other plausible readings, runs `lcacc compare`'s pair (LCACC and ACC, the paper
+profile, scripted rear traffic, in-process: the same traces as the processes) and judges the
+claims as `lcacc compare` does. A row that fails with our choice but holds under another
+reading of an ambiguity is explained by that ambiguity; a row that fails under every reading
+is not.
 
 Nothing is tuned here: the scenarios and the profile keep their values; the table only says
 how far each verdict depends on them. Results are stored in docs/data/ambiguity-study.json;
