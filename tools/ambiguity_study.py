@@ -4,6 +4,7 @@
     python tools/ambiguity_study.py                          # run and print the tables
     python tools/ambiguity_study.py --write docs/compare.md  # run, store, rewrite the region
     python tools/ambiguity_study.py --render docs/compare.md # rewrite from the stored data
+    python tools/ambiguity_study.py --study product ...      # the product features instead
 
 The paper does not say when its driver reacts, how long his lane change takes, how fast S1's
 Lo slows to 70 km/h or S2's Ld, Ro and Rd change speed, or how far its ACC follows a leader.
@@ -14,9 +15,14 @@ claims as `lcacc compare` does. A row that fails with our choice but holds under
 reading of an ambiguity is explained by that ambiguity; a row that fails under every reading
 is not.
 
-Nothing is tuned here: the scenarios and the profile keep their values; the table only says
-how far each verdict depends on them. Results are stored in docs/data/ambiguity-study.json;
-tests/unit/test_compare_docs.py checks the generated region against it.
+``--study product`` asks the same of the product profile's features: each one set back to the
+paper's value (the switches of lcacc_ecu/profiles/paper.toml, grouped by feature), one at a
+time, so the table says what each feature costs or buys against the paper's claims.
+
+Nothing is tuned here: the scenarios and the profiles keep their values; the tables only say
+how far each verdict depends on them. Results are stored in docs/data/ambiguity-study.json and
+docs/data/product-ablation.json; tests/unit/test_compare_docs.py checks the generated regions
+against them.
 """
 
 from __future__ import annotations
@@ -33,11 +39,11 @@ from pathlib import Path
 from typing import Any
 
 from hil.analysis.claims import MAGNITUDE_TOLERANCE
+from hil.analysis.report import md_cell
 
 ROOT = Path(__file__).resolve().parents[1]
-DATA = ROOT / "docs" / "data" / "ambiguity-study.json"
-BEGIN, END = "<!-- BEGIN AMBIGUITY STUDY -->", "<!-- END AMBIGUITY STUDY -->"
 SCENARIOS = ("s1", "s2")
+BASE = "our set-up"  # the label of the unchanged pair
 
 
 @dataclass(frozen=True)
@@ -73,19 +79,103 @@ AMBIGUITIES = (
 )
 
 
-def variants() -> list[tuple[str, str, Ambiguity | None, float | None]]:
-    """(scenario, label, ambiguity, value): our set-up first, then one change at a time."""
-    out: list[tuple[str, str, Ambiguity | None, float | None]] = []
+@dataclass(frozen=True)
+class Feature:
+    """A product feature and the paper's values that switch it off (params: section.field)."""
+
+    name: str
+    paper_values: tuple[tuple[str, Any], ...]
+    what: str
+
+
+#: The product profile's features, each set back to lcacc_ecu/profiles/paper.toml's values.
+PRODUCT_FEATURES = (
+    Feature("ISO time gap", (("following.gap_model", "eq6"),),
+            "d_des = max(tau v, d_safe) instead of eq. 6's tau v + d_safe"),
+    Feature("cruise/follow arbitration", (("modes.plan_arbitration", False),),
+            "a cruising plan beside the following one, the smaller first input wins"),
+    Feature("ISO 15622 envelope", (("envelope.iso_limits", False),),
+            "speed-dependent limits and a takeover request beyond them"),
+    Feature("Rd brake bound", (("envelope.rd_brake_bound", False),),
+            "braking bounded mid-manoeuvre in front of a closing Rd"),
+    Feature("leader THW floor", (("safety.leader_thw_fraction", 1.0),),
+            "min(Table II, 0.8 tau) for the leaders' THW floors"),
+    Feature("standing-leader approach", (("safety.approach_decel_mps2", 0.0),
+                                         ("tracking.closing_decel_mps2", 0.0)),
+            "the TTC bound and the distance term shaped by an approach deceleration"),
+    Feature("capped shortfall", (("tracking.max_close_error_m", 1000.0),),
+            "a short gap opens gradually (5 m at a time)"),
+    Feature("3.5 s horizon", (("timing.tail_steps", 0), ("tracking.w_dd", 6.0),
+                             ("tracking.w_dv", 4.0)),
+            "a coarse tail after the paper's 10 steps, with weights refitted to it"),
+    Feature("decaying accelerations", (("timing.accel_tau_s", 0.0),),
+            "the surrounding vehicles' accelerations decay over the horizon (eq. 7 keeps them)"),
+    Feature("object filter gains", (("tracks.speed_gain", 0.08), ("tracks.accel_gain", 0.15)),
+            "lower alpha-beta gains for sensor noise"),
+)
+
+
+@dataclass(frozen=True)
+class Variant:
+    """One pair to run: the scenario's TOML edits, the parameter file's, on ``profile``."""
+
+    scenario: str
+    label: str
+    profile: str
+    scenario_edits: tuple[tuple[str, Any], ...] = ()
+    params_edits: tuple[tuple[str, Any], ...] = ()
+
+
+def ambiguity_variants() -> list[Variant]:
+    """The paper profile: our set-up first, then one ambiguity changed at a time."""
+    out: list[Variant] = []
     for name in SCENARIOS:
-        out.append((name, "our set-up", None, None))
+        out.append(Variant(name, BASE, "paper"))
         for amb in AMBIGUITIES:
-            if name in amb.scenarios:
-                out += [(name, f"{amb.name} {v:g} {amb.unit}", amb, v) for v in amb.others]
+            if name not in amb.scenarios:
+                continue
+            for v in amb.others:
+                label = f"{amb.name} {v:g} {amb.unit}"
+                params = tuple((w.removeprefix("params:"), v) for w in amb.where
+                               if w.startswith("params:"))
+                edits = tuple((w, v) for w in amb.where if not w.startswith("params:"))
+                out.append(Variant(name, label, "paper", edits, params))
     return out
 
 
-def judge_pair(name: str, amb: Ambiguity | None, value: float | None) -> list[dict[str, Any]]:
-    """The claim rows of ``name`` with ``amb`` set to ``value`` (None: our set-up)."""
+def product_variants() -> list[Variant]:
+    """The product profile: as it ships, then each feature set back to the paper's values."""
+    out: list[Variant] = []
+    for name in SCENARIOS:
+        out.append(Variant(name, BASE, "product"))
+        out += [Variant(name, f"without {f.name}", "product", (), f.paper_values)
+                for f in PRODUCT_FEATURES]
+    return out
+
+
+@dataclass(frozen=True)
+class Study:
+    name: str
+    data: Path
+    begin: str
+    end: str
+    variants: Any  # () -> list[Variant]
+
+
+STUDIES = {
+    "ambiguities": Study("ambiguities", ROOT / "docs" / "data" / "ambiguity-study.json",
+                         "<!-- BEGIN AMBIGUITY STUDY -->", "<!-- END AMBIGUITY STUDY -->",
+                         ambiguity_variants),
+    "product": Study("product", ROOT / "docs" / "data" / "product-ablation.json",
+                     "<!-- BEGIN PRODUCT ABLATION -->", "<!-- END PRODUCT ABLATION -->",
+                     product_variants),
+}
+
+
+def judge_pair(v: Variant) -> list[dict[str, Any]]:
+    """The claim rows of one variant's LCACC/ACC pair, judged as `lcacc compare` does."""
+    import tomli_w
+
     from hil.analysis.claims import evaluate_claims
     from hil.analysis.metrics import analyse_run
     from hil.rig.inproc import run_inproc
@@ -95,50 +185,55 @@ def judge_pair(name: str, amb: Ambiguity | None, value: float | None) -> list[di
     from hil.trace import read_trace
     from lcacc_ecu.config import load_params, load_profile
 
-    data, file = scenario_data(name)
-    params_file = None
+    data, file = scenario_data(v.scenario)
+    for path, value in v.scenario_edits:
+        set_path(data, path, value)
+    scenario = scenario_from_dict(data, file)
+    scenario = with_rear_traffic(scenario, scenario.compare_rear_traffic)
     with tempfile.TemporaryDirectory() as tmp:
-        for where in amb.where if amb is not None else ():
-            if where.startswith("params:"):
-                section, field = where.removeprefix("params:").split(".")
-                params_file = str(Path(tmp) / "params.toml")
-                Path(params_file).write_text(f"[{section}]\n{field} = {value!r}\n")
-            else:
-                set_path(data, where, value)
-        scenario = scenario_from_dict(data, file)
-        scenario = with_rear_traffic(scenario, scenario.compare_rear_traffic)
-        params = load_profile("paper")
+        params_file = None
+        if v.params_edits:
+            tables: dict[str, dict[str, Any]] = {}
+            for path, value in v.params_edits:
+                section, field = path.split(".")
+                tables.setdefault(section, {})[field] = value
+            params_file = str(Path(tmp) / "params.toml")
+            Path(params_file).write_text(tomli_w.dumps(tables), encoding="utf-8")
+        params = load_profile(v.profile)
         if params_file:
             params = load_params(params_file, params)
         analyses = {}
         for controller in ("lcacc", "acc"):
             out = Path(tmp) / controller
-            run_inproc(RunConfig(scenario, name, controller, out_dir=out,
-                                 params_file=params_file, profile="paper",
+            run_inproc(RunConfig(scenario, v.scenario, controller, out_dir=out,
+                                 params_file=params_file, profile=v.profile,
                                  rear_traffic=scenario.compare_rear_traffic, progress=False,
                                  report=False))
             analyses[controller] = analyse_run(read_trace(out / "trace.csv"), scenario, params)
-    rows = evaluate_claims(name, analyses["lcacc"], analyses["acc"])
+    rows = evaluate_claims(v.scenario, analyses["lcacc"], analyses["acc"])
     return [{k: r[k] for k in ("claim", "lcacc", "acc", "decidable", "magnitude_ratio",
                                "holds")} for r in rows]
 
 
-def run_study(jobs: int) -> dict[str, Any]:
-    """Every variant judged; {"ambiguities": [...], "scenarios": {name: {label: rows}}}."""
-    todo = variants()
+def run_study(study: Study, jobs: int) -> dict[str, Any]:
+    """Every variant judged: {"study", "ambiguities" | "features", "scenarios": {name:
+    {label: rows}}}."""
+    todo = study.variants()
     ctx = multiprocessing.get_context("forkserver")
     with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
-        futures = [pool.submit(judge_pair, name, amb, value) for name, _, amb, value in todo]
-        results = [f.result() for f in futures]
-    study: dict[str, Any] = {
-        "ambiguities": [{"name": a.name, "where": list(a.where), "chosen": a.chosen,
-                         "others": list(a.others), "unit": a.unit, "paper": a.paper,
-                         "scenarios": list(a.scenarios)} for a in AMBIGUITIES],
-        "scenarios": {name: {} for name in SCENARIOS},
-    }
-    for (name, label, _, _), rows in zip(todo, results, strict=True):
-        study["scenarios"][name][label] = rows
-    return study
+        results = list(pool.map(judge_pair, todo))
+    out: dict[str, Any] = {"study": study.name, "scenarios": {name: {} for name in SCENARIOS}}
+    if study.name == "ambiguities":
+        out["ambiguities"] = [{"name": a.name, "where": list(a.where), "chosen": a.chosen,
+                               "others": list(a.others), "unit": a.unit, "paper": a.paper,
+                               "scenarios": list(a.scenarios)} for a in AMBIGUITIES]
+    else:
+        out["features"] = [{"name": f.name, "what": f.what,
+                            "paper_values": [[k, val] for k, val in f.paper_values]}
+                           for f in PRODUCT_FEATURES]
+    for v, rows in zip(todo, results, strict=True):
+        out["scenarios"][v.scenario][v.label] = rows
+    return out
 
 
 def _counted(rows: Sequence[Mapping[str, Any]]) -> tuple[int, int]:
@@ -162,36 +257,72 @@ def _verdict(row: Mapping[str, Any]) -> str:
 
 
 def render(study: Mapping[str, Any]) -> str:
-    """The docs region: per scenario, what each reading gives, and what explains each row
-    that fails with our set-up."""
+    """The docs region of either study."""
+    return render_ambiguities(study) if study["study"] == "ambiguities" else render_product(study)
+
+
+def render_ambiguities(study: Mapping[str, Any]) -> str:
+    """Per scenario, what each reading gives, and what explains each row that fails with our
+    set-up."""
     lines = ["| ambiguity | the paper | our value | also run |", "| --- | --- | --- | --- |"]
     for a in study["ambiguities"]:
         others = ", ".join(f"{v:g}" for v in a["others"])
         lines.append(f"| {a['name']} ({'/'.join(a['scenarios']).upper()}) | {a['paper']} | "
                      f"{a['chosen']:g} {a['unit']} | {others} {a['unit']} |")
     for name, by_label in study["scenarios"].items():
-        ours = by_label["our set-up"]
+        ours = by_label[BASE]
         held, counted = _counted(ours)
         lines += ["", f"**{name.upper()}**, rows held of those counted: our set-up {held} of "
                   f"{counted}; " + "; ".join(
                       f"{label} {'{} of {}'.format(*_counted(rows))}"
-                      for label, rows in by_label.items() if label != "our set-up") + ".", "",
+                      for label, rows in by_label.items() if label != BASE) + ".", "",
                   "| row | our set-up | holds under |", "| --- | --- | --- |"]
         for i, row in enumerate(ours):
             if row["holds"] is True:
                 continue
             under = [f"{label} ({_verdict(rows[i])})" for label, rows in by_label.items()
-                     if label != "our set-up" and rows[i]["holds"] is True
+                     if label != BASE and rows[i]["holds"] is True
                      and rows[i]["decidable"]]
-            lines.append(f"| {row['claim']} | {_verdict(row)} | "
+            lines.append(f"| {md_cell(row['claim'])} | {_verdict(row)} | "
                          f"{'; '.join(under) if under else 'none of the readings tried'} |")
     return "\n".join(lines)
 
 
-def replace_region(text: str, content: str) -> str:
+def render_product(study: Mapping[str, Any]) -> str:
+    """Per feature: the rows held without it, and the rows it costs (they hold only without
+    it) or buys (they hold only with it)."""
+    names = list(study["scenarios"])
+    lines = ["| product feature | what it does | set back to the paper's | "
+             + " | ".join(f"{n.upper()} held" for n in names) + " | it costs | it buys |",
+             "| --- | --- | --- | " + " | ".join("---" for _ in names) + " | --- | --- |"]
+    base = {n: study["scenarios"][n][BASE] for n in names}
+    lines.append("| (the product as it ships) | | | " + " | ".join(
+        "{} of {}".format(*_counted(base[n])) for n in names) + " | | |")
+    for f in study["features"]:
+        label = f"without {f['name']}"
+        costs, buys = [], []
+        for n in names:
+            for ours, without in zip(base[n], study["scenarios"][n][label], strict=True):
+                held, held_without = _held(ours), _held(without)
+                if held_without and not held:
+                    costs.append(f"{n.upper()} {md_cell(ours['claim'])}")
+                elif held and not held_without:
+                    buys.append(f"{n.upper()} {md_cell(ours['claim'])}")
+        values = ", ".join(f"`{k} = {json.dumps(v)}`" for k, v in f["paper_values"])
+        lines.append(f"| {f['name']} | {f['what']} | {values} | " + " | ".join(
+            "{} of {}".format(*_counted(study["scenarios"][n][label])) for n in names)
+            + f" | {'; '.join(costs) or '-'} | {'; '.join(buys) or '-'} |")
+    return "\n".join(lines)
+
+
+def _held(row: Mapping[str, Any]) -> bool:
+    return bool(row["decidable"] and row["holds"] is True)
+
+
+def replace_region(study: Study, text: str, content: str) -> str:
     from lcacc_ecu.can.table import replace_between
 
-    return replace_between(text, BEGIN, END, content)
+    return replace_between(text, study.begin, study.end, content)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -199,22 +330,25 @@ def main(argv: list[str] | None = None) -> int:
     group = parser.add_mutually_exclusive_group()
     group.add_argument("--write", metavar="FILE", help="run, store the data, rewrite FILE")
     group.add_argument("--render", metavar="FILE", help="rewrite FILE from the stored data")
+    parser.add_argument("--study", choices=sorted(STUDIES), default="ambiguities",
+                        help="the paper's ambiguities (default) or the product's features")
     parser.add_argument("--jobs", type=int, default=2, help="pairs at a time (default 2)")
     args = parser.parse_args(argv)
+    study = STUDIES[args.study]
     if args.render:
-        study = json.loads(DATA.read_text(encoding="utf-8"))
+        data = json.loads(study.data.read_text(encoding="utf-8"))
     else:
-        study = run_study(max(1, args.jobs))
-    text = render(study)
+        data = run_study(study, max(1, args.jobs))
+    text = render(data)
     target = args.write or args.render
     if not target:
         print(text)
         return 0
     if args.write:
-        DATA.write_text(json.dumps(study, indent=1) + "\n", encoding="utf-8")
+        study.data.write_text(json.dumps(data, indent=1) + "\n", encoding="utf-8")
     path = Path(target)
     try:
-        path.write_text(replace_region(path.read_text(encoding="utf-8"), text),
+        path.write_text(replace_region(study, path.read_text(encoding="utf-8"), text),
                         encoding="utf-8")
     except (OSError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -25,7 +25,8 @@ def fmt_value(value: Any) -> str:
     return str(value)
 
 
-def _cell(text: str) -> str:
+def md_cell(text: str) -> str:
+    """``text`` safe inside a Markdown table cell (a literal | would end the cell)."""
     return text.replace("|", "\\|")
 
 
@@ -43,11 +44,12 @@ def claims_table(claims: Sequence[Mapping[str, Any]]) -> str:
              "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     for c in claims:
         ratio = c.get("magnitude_ratio")
+        shown = "" if ratio is None else f"{ratio:g}"
         lines.append(
-            f"| {_cell(c['claim'])} | {_cell(str(c['paper']))} | {_cell(fmt_value(c['lcacc']))}"
-            f" | {_cell(fmt_value(c['acc']))} | {HOLDS.get(c.get('direction_holds'), '?')}"
-            f" | {'' if ratio is None else f'{ratio:g}'} | {verdict(c)}"
-            f" | {_cell(c.get('why') or '')} |"
+            f"| {md_cell(c['claim'])} | {md_cell(str(c['paper']))} | "
+            f"{md_cell(fmt_value(c['lcacc']))} | {md_cell(fmt_value(c['acc']))} | "
+            f"{HOLDS.get(c.get('direction_holds'), '?')} | {shown} | {verdict(c)}"
+            f" | {md_cell(c.get('why') or '')} |"
         )
     return "\n".join(lines)
 

@@ -64,18 +64,39 @@ sys.modules["ambiguity_study"] = study_tool  # its dataclasses look their module
 _study_spec.loader.exec_module(study_tool)
 
 
-def test_the_ambiguity_study_region_is_generated_from_its_stored_data() -> None:
-    """docs/compare.md's study is what tools/ambiguity_study.py renders from
-    docs/data/ambiguity-study.json, and that data covers every variant the tool runs."""
-    study = json.loads(study_tool.DATA.read_text(encoding="utf-8"))
+@pytest.mark.parametrize("name", sorted(study_tool.STUDIES))
+def test_the_study_regions_are_generated_from_their_stored_data(name: str) -> None:
+    """docs/compare.md's study tables are what tools/ambiguity_study.py renders from
+    docs/data/, and the data covers every variant the tool runs."""
+    study = study_tool.STUDIES[name]
+    data = json.loads(study.data.read_text(encoding="utf-8"))
     text = (ROOT / "docs" / "compare.md").read_text(encoding="utf-8")
-    assert study_tool.replace_region(text, study_tool.render(study)) == text, \
-        "run python tools/ambiguity_study.py --render docs/compare.md"
-    labels = {(name, label) for name, label, _, _ in study_tool.variants()}
-    stored = {(name, label) for name, by in study["scenarios"].items() for label in by}
-    assert labels == stored, "run python tools/ambiguity_study.py --write docs/compare.md"
-    ours = study["scenarios"]["s1"]["our set-up"]
-    assert [r["holds"] for r in ours] == [r["holds"] for r in tool.load("s1")["claims"]]
+    assert study_tool.replace_region(study, text, study_tool.render(data)) == text, \
+        f"run python tools/ambiguity_study.py --study {name} --render docs/compare.md"
+    labels = {(v.scenario, v.label) for v in study.variants()}
+    stored = {(s, label) for s, by in data["scenarios"].items() for label in by}
+    assert labels == stored, f"run python tools/ambiguity_study.py --study {name} --write ..."
+
+
+def test_the_ambiguity_studys_own_set_up_is_the_stored_comparison() -> None:
+    data = json.loads(study_tool.STUDIES["ambiguities"].data.read_text(encoding="utf-8"))
+    for scenario in tool.SCENARIOS:
+        ours = data["scenarios"][scenario][study_tool.BASE]
+        assert [r["holds"] for r in ours] == [r["holds"] for r in tool.load(scenario)["claims"]]
+
+
+def test_each_product_feature_is_set_back_to_the_paper_profiles_values() -> None:
+    """The ablation's 'paper values' are lcacc_ecu/profiles/paper.toml's, and the product
+    ships the other value: each row really switches a feature off."""
+    from lcacc_ecu.config import load_profile
+
+    paper, product = load_profile("paper"), load_profile("product")
+    for feature in study_tool.PRODUCT_FEATURES:
+        for path, value in feature.paper_values:
+            section, field = path.split(".")
+            assert getattr(getattr(paper, section), field) == value, (feature.name, path)
+        assert any(getattr(getattr(product, p.split(".")[0]), p.split(".")[1]) != v
+                   for p, v in feature.paper_values), feature.name
 
 
 def test_the_study_starts_from_the_values_our_scenarios_and_paper_profile_hold() -> None:
