@@ -86,7 +86,10 @@ def test_only_the_page_behind_the_secret_is_served(panel):
     assert ok.code == 200 and b"Bokeh" in ok.body and b"turn-left" in ok.body
     assert "connect-src 'self'" in ok.headers["Content-Security-Policy"]
     base = f"http://127.0.0.1:{p.port}"
-    for path in ("/", f"/{p.secret[:-1]}x/", "/favicon.ico", f"/{p.secret}/../etc/passwd",
+    # the secret with its last character changed (to another one: a secret ending in "x"
+    # with "x" put back was the page itself, 1 run in 64)
+    wrong = p.secret[:-1] + ("y" if p.secret.endswith("x") else "x")
+    for path in ("/", f"/{wrong}/", "/favicon.ico", f"/{p.secret}/../etc/passwd",
                  f"/{p.secret}/static/x.js"):
         assert _get(base + path).code == 404, path
 
