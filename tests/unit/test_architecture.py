@@ -294,3 +294,46 @@ def test_the_world_does_not_take_the_ecus_calibration() -> None:
             if isinstance(node, ast.ImportFrom) and node.module == "lcacc_ecu.core.params":
                 names = {a.name for a in node.names}
                 assert "Params" not in names, f"{path.relative_to(HIL)} takes the ECU's Params"
+
+
+def _imports_limits(path: Path) -> bool:
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom) and (
+                node.module == "lcacc_ecu.can.limits"
+                or (node.module == "lcacc_ecu.can" and any(a.name == "limits"
+                                                           for a in node.names))):
+            return True
+    return False
+
+
+def test_bus_ranges_have_one_owner_the_dbc() -> None:
+    """Issue 27: the time gap's range was 0.5-5 / 0.8-2.2 / 0.8-3.0 / (0, 5] in four places.
+    Whatever checks a value that travels on the bus takes its range from lcacc_ecu.can.limits
+    (read from the DBC): the scenario schema, the injector and the parameter files; and the
+    ranges `lcacc inject --help` quotes are those of their owners (the DBC's for what the
+    driver sends, the parameter set's for what the ECU clamps to)."""
+    from hil.cli.inject import INJECT_HELP
+    from lcacc_ecu.can import limits
+    from lcacc_ecu.core.params import Params
+    from lcacc_ecu.units import KMH_PER_MPS
+
+    root = Path(__file__).resolve().parents[2]
+    for rel in ("hil/scenario/schema.py", "hil/third_node/injector.py", "lcacc_ecu/config.py"):
+        assert _imports_limits(root / rel), f"{rel} checks bus values without can.limits"
+    p = Params()
+    owners = {
+        r"set-speed KMH \(([\d.]+)\.\.([\d.]+)\)": (limits.set_speed().minimum * KMH_PER_MPS,
+                                                   limits.set_speed().maximum * KMH_PER_MPS),
+        r"time-gap S \(([\d.]+)\.\.([\d.]+)\)": (limits.time_gap().minimum,
+                                                limits.time_gap().maximum),
+        r"style C \(([\d.]+)\.\.([\d.]+)\)": (limits.style().minimum, limits.style().maximum),
+        r"time gap to ([\d.]+)\.\.([\d.]+) s": (p.following.tau_min_s, p.following.tau_max_s),
+        r"style to ([\d.]+)\.\.([\d.]+),": (p.mss.style_min, p.mss.style_max),
+    }
+    text = " ".join(INJECT_HELP.split())
+    for pattern, (low, high) in owners.items():
+        found = re.search(pattern, text)
+        assert found, f"lcacc inject --help no longer quotes {pattern!r}"
+        quoted = (float(found.group(1)), float(found.group(2)))
+        assert abs(quoted[0] - low) < 0.05 and abs(quoted[1] - high) < 0.05, (pattern, quoted,
+                                                                              (low, high))
