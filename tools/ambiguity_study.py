@@ -32,7 +32,7 @@ import json
 import multiprocessing
 import sys
 import tempfile
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -159,7 +159,7 @@ class Study:
     data: Path
     begin: str
     end: str
-    variants: Any  # () -> list[Variant]
+    variants: Callable[[], list[Variant]]
 
 
 STUDIES = {

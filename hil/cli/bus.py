@@ -5,19 +5,12 @@ from __future__ import annotations
 import sys
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import click
 
 from lcacc_ecu.cli import CLOCKS
-from lcacc_ecu.cli_options import (
-    ConfigError,
-)
+from lcacc_ecu.cli_options import ConfigError
 from lcacc_ecu.process import stop_on_signals
-
-if TYPE_CHECKING:
-    pass
-
 
 
 @click.command("bus")

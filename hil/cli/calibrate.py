@@ -3,20 +3,10 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import click
 
-from lcacc_ecu.cli_options import (
-    ConfigError,
-    check_writable,
-    params_option,
-)
-
-if TYPE_CHECKING:
-    pass
-
-from hil.cli.common import run_params_or_exit
+from lcacc_ecu.cli_options import ConfigError, check_writable, load_ecu_params, params_option
 
 
 @click.command("calibrate")
@@ -39,7 +29,7 @@ def calibrate_command(log: Path, out_path: Path, params_file: str | None, as_jso
 
     from hil.logs.calibrate import CalibrationError, calibrate_log, params_toml, unidentified_text
 
-    params = run_params_or_exit(params_file)
+    params = load_ecu_params(params_file, None, None)
     check_writable(out_path, "--out")
     try:
         result = calibrate_log(log, params)

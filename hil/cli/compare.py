@@ -4,23 +4,19 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import click
 
+from hil.cli.common import load_scenario_or_exit
 from lcacc_ecu.can.bus import BusOptions
 from lcacc_ecu.cli import CLOCKS
 from lcacc_ecu.cli_options import (
     bus_options,
+    load_ecu_params,
     params_option,
     profile_option,
     solver_option,
 )
-
-if TYPE_CHECKING:
-    pass
-
-from hil.cli.common import load_scenario_or_exit, run_params_or_exit
 
 
 @click.command("compare")
@@ -52,7 +48,7 @@ def compare_command(scenario: str, bus_opts: BusOptions, clock: str, out_dir: Pa
     from hil.rig.compare import CompareConfig, compare
 
     sc = load_scenario_or_exit(scenario)
-    run_params_or_exit(params_file, profile)
+    load_ecu_params(params_file, None, None, profile)
     out = out_dir or Path("out") / f"compare-{sc.name}"
     command = shlex.join(["lcacc", *sys.argv[1:]])
     cfg = CompareConfig(sc, scenario, out, bus_opts, clock, params_file, solver,

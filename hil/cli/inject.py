@@ -2,21 +2,11 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import click
 
 from lcacc_ecu.can.bus import BusOptions
-from lcacc_ecu.cli_options import (
-    FiniteFloatRange,
-    bus_options,
-)
+from lcacc_ecu.cli_options import FiniteFloatRange, bus_options, open_cli_bus
 from lcacc_ecu.process import stop_on_signals
-
-if TYPE_CHECKING:
-    pass
-
-from hil.cli.common import open_bus
 
 INJECT_HELP = """Send a driver input or a frame fault to the plant on a running bus, or flood it.
 
@@ -73,7 +63,7 @@ def inject_command(what: str, args: tuple[str, ...], duration: float | None, val
             frames = inject_frames(what, args[0])
     except InjectError as exc:
         raise click.BadParameter(str(exc), param_hint="ARGS") from exc
-    bus = open_bus(bus_opts)
+    bus = open_cli_bus(bus_opts)
     try:
         if what == "flood":
             sent = send_flood(bus, plan, stop_on_signals())

@@ -3,21 +3,12 @@
 from __future__ import annotations
 
 import sys
-from typing import TYPE_CHECKING
 
 import click
 
 from lcacc_ecu.can.bus import BusOptions
-from lcacc_ecu.cli_options import (
-    FiniteFloatRange,
-    bus_options,
-)
+from lcacc_ecu.cli_options import FiniteFloatRange, bus_options, open_cli_bus
 from lcacc_ecu.process import stop_on_signals
-
-if TYPE_CHECKING:
-    pass
-
-from hil.cli.common import open_bus
 
 
 @click.command("monitor")
@@ -30,7 +21,7 @@ def monitor_command(bus_opts: BusOptions, duration: float | None, interval: floa
     """Decode the live bus with the DBC: per-ID rate, age and latest values."""
     from hil.third_node.monitor import monitor
 
-    bus = open_bus(bus_opts)
+    bus = open_cli_bus(bus_opts)
     try:
         monitor(bus, stop_on_signals(), duration, interval, click.echo,
                 clear=sys.stdout.isatty())

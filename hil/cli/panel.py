@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import click
 
@@ -11,15 +10,12 @@ from lcacc_ecu.can.bus import BusOptions
 from lcacc_ecu.cli_options import (
     ConfigError,
     bus_options,
+    load_ecu_params,
+    open_cli_bus,
     params_option,
     profile_option,
 )
 from lcacc_ecu.process import stop_on_signals
-
-if TYPE_CHECKING:
-    pass
-
-from hil.cli.common import open_bus, run_params_or_exit
 
 
 @click.command("panel")
@@ -38,9 +34,10 @@ def panel_command(bus_opts: BusOptions, port: int, url_dir: Path | None,
     Prints the page's URL (127.0.0.1, a secret path: open it in a browser on this machine)."""
     from hil.third_node.panel.server import Panel
 
-    params = run_params_or_exit(params_file, profile)
-    bus = open_bus(bus_opts)
-    panel = Panel(bus, "lcacc panel", params, open_uds_bus=lambda: open_bus(bus_opts), port=port)
+    params = load_ecu_params(params_file, None, None, profile)
+    bus = open_cli_bus(bus_opts)
+    panel = Panel(bus, "lcacc panel", params, open_uds_bus=lambda: open_cli_bus(bus_opts),
+                  port=port)
     try:
         try:
             panel.start()

@@ -5,10 +5,10 @@ from __future__ import annotations
 import errno
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import click
 
+from hil.cli.common import load_scenario_or_exit
 from lcacc_ecu.can.bus import BusOptions
 from lcacc_ecu.cli import CLOCKS
 from lcacc_ecu.cli_options import (
@@ -17,6 +17,7 @@ from lcacc_ecu.cli_options import (
     bus_options,
     check_rt_clock,
     check_writable,
+    load_ecu_params,
     open_cli_bus,
     params_option,
     profile_option,
@@ -25,11 +26,6 @@ from lcacc_ecu.cli_options import (
 )
 from lcacc_ecu.process import disk_error_text, stop_on_signals
 from lcacc_ecu.rt import DEFAULT_PRIORITY
-
-if TYPE_CHECKING:
-    pass
-
-from hil.cli.common import load_scenario_or_exit, run_params_or_exit
 
 
 @click.command("plant")
@@ -70,7 +66,7 @@ def plant_command(scenario: str, bus_opts: BusOptions, clock: str, trace_path: P
     sc = load_scenario_or_exit(scenario)
     if rear_traffic is not None:
         sc = with_rear_traffic(sc, rear_traffic)
-    params = run_params_or_exit(params_file, profile)
+    params = load_ecu_params(params_file, None, None, profile)
     if abs(params.timing.T - sc.step_s) > 1e-9:
         raise ConfigError(f"the ECU's timing.T = {params.timing.T:g} s must equal the "
                           f"scenario's step_s = {sc.step_s:g} s ({sc.source})")

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import click
 
@@ -16,10 +15,6 @@ from lcacc_ecu.cli_options import (
     secoc_from_env,
     solver_option,
 )
-
-if TYPE_CHECKING:
-    pass
-
 
 
 @click.command("replay")

@@ -4,16 +4,17 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import click
 
+from hil.cli.common import load_scenario_or_exit
 from lcacc_ecu.can.bus import BusOptions
 from lcacc_ecu.cli import CLOCKS
 from lcacc_ecu.cli_options import (
     FiniteFloatRange,
     bus_options,
     check_rt_clock,
+    load_ecu_params,
     params_option,
     profile_option,
     rt_options,
@@ -21,11 +22,6 @@ from lcacc_ecu.cli_options import (
 )
 from lcacc_ecu.process import stop_on_signals
 from lcacc_ecu.rt import DEFAULT_PRIORITY
-
-if TYPE_CHECKING:
-    pass
-
-from hil.cli.common import load_scenario_or_exit, run_params_or_exit
 
 
 @click.command("run")
@@ -104,7 +100,7 @@ def run_command(scenario: str, bus_opts: BusOptions, controller: str, ecu_kind: 
         raise click.UsageError("--panel watches the run's bus; --inproc has no bus a browser's "
                                "server can join: drop one of them")
     sc = load_scenario_or_exit(scenario)
-    run_params_or_exit(params_file, profile)
+    load_ecu_params(params_file, None, None, profile)
     out = out_dir or Path("out") / f"{sc.name}-{controller if ecu_kind == 'ours' else ecu_kind}"
     cfg = RunConfig(sc, scenario, controller, clock, bus_opts, out, params_file, solver,
                     progress=not quiet, lockstep_timeout_s=lockstep_timeout, rt=rt_request,

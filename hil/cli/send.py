@@ -2,21 +2,11 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import click
 
 from lcacc_ecu.can.bus import BusOptions
-from lcacc_ecu.cli_options import (
-    FiniteFloatRange,
-    bus_options,
-)
+from lcacc_ecu.cli_options import FiniteFloatRange, bus_options, open_cli_bus
 from lcacc_ecu.process import stop_on_signals
-
-if TYPE_CHECKING:
-    pass
-
-from hil.cli.common import open_bus
 
 
 @click.command("send")
@@ -37,7 +27,7 @@ def send_command(frame: str, bus_opts: BusOptions, count: int, period_ms: float)
         msg = parse_frame(frame)
     except FrameSyntaxError as exc:
         raise click.BadParameter(str(exc), param_hint="FRAME") from exc
-    bus = open_bus(bus_opts)
+    bus = open_cli_bus(bus_opts)
     stop = stop_on_signals()
     sent = 0
     start = time.monotonic()

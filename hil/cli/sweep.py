@@ -4,17 +4,10 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import click
 
-from lcacc_ecu.cli_options import (
-    ConfigError,
-)
-
-if TYPE_CHECKING:
-    pass
-
+from lcacc_ecu.cli_options import ConfigError
 
 
 @click.command("sweep")
