@@ -52,11 +52,17 @@ class Ambiguity:
 
     name: str
     where: tuple[str, ...]  # dotted paths into the scenario's TOML, or ("params:SECTION.FIELD",)
-    chosen: float
-    others: tuple[float, ...]
+    chosen: float | str
+    others: tuple[float | str, ...]
     unit: str
     paper: str  # what the paper says (or does not)
     scenarios: tuple[str, ...] = SCENARIOS
+
+
+def _value(v: float | str, unit: str = "") -> str:
+    """A reading as the tables print it: a number with its unit, or a switch's name."""
+    text = f"{v:g}" if isinstance(v, (int, float)) else str(v)
+    return f"{text} {unit}" if unit else text
 
 
 AMBIGUITIES = (
@@ -74,8 +80,20 @@ AMBIGUITIES = (
               ("vehicles.ro.events.1.accel_mps2", "vehicles.rd.events.1.accel_mps2"), 1.0,
               (0.5, 2.0), "m/s^2", "\"the speed of Ro changes to 70 km/h, and the speed of Rd "
               "changes to 75 km/h\": no rate given", ("s2",)),
-    Ambiguity("ACC work range", ("params:modes.acc_range_m",), 120.0, (60.0, 90.0, 150.0), "m",
-              "not stated (a leader beyond it is not followed)"),
+    Ambiguity("ACC work range", ("params:modes.work_range",), "distance", ("state",), "",
+              "\"if the H-Ld state is beyond the ACC work range (enough space in the destination "
+              "lane) -> switch directly to CC\": a range in distance alone, or in the state "
+              "(farther than d_des + the desired range's upper limit and pulling away)"),
+    Ambiguity("ACC follow distance", ("params:modes.acc_range_m",), 120.0, (60.0, 90.0, 150.0),
+              "m", "not stated (a leader farther than it is not followed)"),
+    Ambiguity("time gap tau (eq. 6)", ("driver.time_gap_s",), 1.5, (1.0, 1.2, 2.0), "s",
+              "d_des = tau v_h + d_safe: tau not given (ours: the driver's time-gap setting)"),
+    Ambiguity("standstill distance d_safe (eq. 6)", ("params:following.d_safe",), 5.0,
+              (2.0, 10.0), "m", "d_des = tau v_h + d_safe: d_safe not given"),
+    Ambiguity("driver's sensitivities S_DE, S_VE", ("params:tracking.S_DE",
+                                                    "params:tracking.S_VE"), 1.0,
+              (0.5, 0.75, 1.5, 2.0), "", "eq. 10's desired range delta_min/S .. delta_max/S: "
+              "no values given (ours: -10..15 m, -3..3 m/s at S = 1)"),
 )
 
 
@@ -135,7 +153,7 @@ def ambiguity_variants() -> list[Variant]:
             if name not in amb.scenarios:
                 continue
             for v in amb.others:
-                label = f"{amb.name} {v:g} {amb.unit}"
+                label = f"{amb.name} {_value(v, amb.unit)}"
                 params = tuple((w.removeprefix("params:"), v) for w in amb.where
                                if w.startswith("params:"))
                 edits = tuple((w, v) for w in amb.where if not w.startswith("params:"))
@@ -266,9 +284,10 @@ def render_ambiguities(study: Mapping[str, Any]) -> str:
     set-up."""
     lines = ["| ambiguity | the paper | our value | also run |", "| --- | --- | --- | --- |"]
     for a in study["ambiguities"]:
-        others = ", ".join(f"{v:g}" for v in a["others"])
+        others = ", ".join(_value(v) for v in a["others"])
+        unit = f" {a['unit']}" if a["unit"] else ""
         lines.append(f"| {a['name']} ({'/'.join(a['scenarios']).upper()}) | {a['paper']} | "
-                     f"{a['chosen']:g} {a['unit']} | {others} {a['unit']} |")
+                     f"{_value(a['chosen'], a['unit'])} | {others}{unit} |")
     for name, by_label in study["scenarios"].items():
         ours = by_label[BASE]
         held, counted = _counted(ours)

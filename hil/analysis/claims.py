@@ -300,7 +300,9 @@ def s2_min_speed(lc: RunAnalysis, acc: RunAnalysis, ctx: Context) -> Claim:
 
 def s2_mode_sequence(lc: RunAnalysis, acc: RunAnalysis, ctx: Context) -> Claim:
     x, y = modes_after_lane_change(lc), modes_after_lane_change(acc)
-    direct = x[:2] == ["LCACC", "ACC"]
+    # straight to ACC, and no CC later in the window either: an LCACC run that also passes
+    # through CC shows the baseline's detour, whatever came first
+    direct = x[:2] == ["LCACC", "ACC"] and "CC" not in x
     via_cc = "CC" in y and "ACC" in y and y.index("CC") < y.index("ACC")
     return _row("Mode sequence after the lane change",
                 "LCACC->ACC (LCACC) vs LCACC->CC->ACC (ACC)", "->".join(x) or None,

@@ -107,10 +107,22 @@ def prediction(track: ObjectTrack) -> VehiclePrediction | None:
                              accel_mps2=track.accel_mps2)
 
 
-def in_range(track: ObjectTrack, p: Params) -> bool:
+def in_range(track: ObjectTrack, p: Params, v_h: float, tau_s: float, followed: bool) -> bool:
     """Measured (valid, present) and within the ACC work range: a leader the ACC may follow.
-    A coasted track (tracks.py) only constrains."""
-    return track.present and track.valid and track.gap_m <= p.modes.acc_range_m
+    A coasted track (tracks.py) only constrains. With ``modes.work_range = "state"`` the range
+    is one in the state the MPC tracks: a leader more than ``tracking.dd_max / S_DE`` beyond
+    the held gap and pulling away (faster than H by more than
+    ``modes.work_range_hysteresis_mps`` while ``followed`` last cycle, at all otherwise) leaves
+    enough space to cruise."""
+    m = p.modes
+    if not (track.present and track.valid and track.gap_m <= m.acc_range_m):
+        return False
+    if m.work_range == "distance":
+        return True
+    t = p.tracking
+    far = track.gap_m - hold_gap(tau_s, v_h, p) > t.dd_max / t.S_DE
+    opening = track.speed_mps - v_h > (m.work_range_hysteresis_mps if followed else 0.0)
+    return not (far and opening)
 
 
 def effective_time_gap(driver_gap_s: float, p: Params) -> float:
@@ -205,10 +217,15 @@ def rd_closing_inside(rd: ObjectTrack, v_h: float, p: Params) -> bool:
 
 
 def mode_conditions(
-    inputs: Inputs, assessment: LaneChangeAssessment, p: Params
+    inputs: Inputs, assessment: LaneChangeAssessment, p: Params, tau_s: float,
+    previous: Mode = Mode.OFF,
 ) -> ModeConditions:
-    """The facts of this cycle the mode logic needs (validity, intent, leaders, safety)."""
+    """The facts of this cycle the mode logic needs (validity, intent, leaders, safety).
+    ``tau_s``: the effective time gap; ``previous``: last cycle's mode (the work range's
+    hysteresis, :func:`in_range`)."""
     h, d, c = inputs.host, inputs.driver, inputs.camera
+    v_h = h.speed_mps if _finite(h.speed_mps) else 0.0
+    lo_followed, ld_followed = previous in (Mode.ACC, Mode.LCACC), previous == Mode.LCACC
     tracks = (inputs.lo, inputs.ld, inputs.ro, inputs.rd)
     return ModeConditions(
         host_ok=_fresh(h.valid, h.age_s, p) and _finite(h.speed_mps, h.accel_mps2),
@@ -221,8 +238,8 @@ def mode_conditions(
         turn_signal=d.turn_signal,
         lane_index=c.lane_index,
         lat_offset_m=c.lat_offset_m,
-        lo_in_range=in_range(inputs.lo, p),
-        ld_in_range=in_range(inputs.ld, p),
+        lo_in_range=in_range(inputs.lo, p, v_h, tau_s, lo_followed),
+        ld_in_range=in_range(inputs.ld, p, v_h, tau_s, ld_followed),
         lo_invalid=not inputs.lo.valid,
         ld_invalid=not inputs.ld.valid,
         lc_safe=assessment.safe and all(t.valid for t in tracks),
@@ -333,7 +350,10 @@ class Controller:
 
     def _lambdas(self, s: ModeState, inputs: Inputs, progress: float) -> tuple[float, float]:
         p = self.params
-        lo_ok, ld_ok = in_range(inputs.lo, p), in_range(inputs.ld, p)
+        v_h = inputs.host.speed_mps if _finite(inputs.host.speed_mps) else 0.0
+        tau = effective_time_gap(inputs.driver.time_gap_s, p)
+        lo_ok = in_range(inputs.lo, p, v_h, tau, s.mode in (Mode.ACC, Mode.LCACC))
+        ld_ok = in_range(inputs.ld, p, v_h, tau, s.mode == Mode.LCACC)
         if s.mode == Mode.ACC:
             lam = (1.0, 0.0)
         elif s.mode != Mode.LCACC:
@@ -523,7 +543,7 @@ class Controller:
         v_h = host.speed_mps if _finite(host.speed_mps) else 0.0
         assessment = assess_lane_change(v_h, inputs.lo, inputs.ld, inputs.ro, inputs.rd,
                                         inputs.driver.style, p.mss, hold_gap(tau, v_h, p))
-        cond = mode_conditions(inputs, assessment, p)
+        cond = mode_conditions(inputs, assessment, p, tau, mem.state.mode)
         prev, s = mem.state, next_state(mem.state, cond, p)
         u_prev, a_model, a_corr = mem.u_prev, mem.a_model, mem.a_corr
         last_speed, last_gear = mem.last_speed, mem.last_gear

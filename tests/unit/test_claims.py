@@ -134,6 +134,11 @@ def test_mode_sequence_needs_direct_acc_and_cc_detour() -> None:
     assert row["holds"] is True
     assert c.s2_mode_sequence(replace(a, modes=direct), replace(a, modes=direct), EARLY)["holds"] \
         is False
+    # "switches to the ACC mode" is the whole sequence: an LCACC run that reaches ACC and then
+    # passes through CC as well shows the baseline's detour too
+    late = ["ACC"] * 100 + ["LCACC"] * 200 + ["ACC"] * 10 + ["CC"] * 40 + ["ACC"] * (n - 350)
+    row = c.s2_mode_sequence(replace(a, modes=late), replace(a, modes=detour), EARLY)
+    assert row["lcacc"] == "LCACC->ACC->CC->ACC" and row["holds"] is False
 
 
 def test_convergence_never_is_worst_and_both_never_is_undecided() -> None:

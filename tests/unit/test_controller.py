@@ -412,3 +412,24 @@ def test_warming_up_for_real_time_changes_no_decision_and_leaves_nothing_to_buil
         a, b = warm.step(inputs), lazy.step(inputs)
         assert (a.mode, a.plan, a.warning) == (b.mode, b.plan, b.warning)
         assert a.a_des_mps2 == pytest.approx(b.a_des_mps2, abs=1e-6)
+
+
+def test_work_range_in_the_state_lets_a_far_opening_leader_go_with_hysteresis() -> None:
+    """``modes.work_range = "state"``: at 20 m/s and tau 1.5 s eq. 6 holds 1.5 * 20 + 5 =
+    35 m; the desired range's upper limit is dd_max / S_DE = 15 m, so beyond 50 m a leader
+    pulling away leaves enough space (CC). Followed last cycle it must pull away by more than
+    the 0.5 m/s hysteresis; let go, it is followed again as soon as H is not slower."""
+    from lcacc_ecu.core.controller import in_range
+
+    state = P.replace(modes=dataclasses.replace(P.modes, work_range="state"),
+                      following=dataclasses.replace(P.following, gap_model="eq6"))
+    v, tau = 20.0, 1.5
+    assert in_range(obj(50.0, 25.0), state, v, tau, followed=True)  # at the limit, not beyond
+    assert not in_range(obj(50.5, 25.0), state, v, tau, followed=True)  # 0.5 m beyond, 5 m/s
+    assert in_range(obj(60.0, 20.4), state, v, tau, followed=True)  # opening 0.4 < 0.5 m/s
+    assert not in_range(obj(60.0, 20.4), state, v, tau, followed=False)  # let go: stays so
+    assert in_range(obj(60.0, 20.0), state, v, tau, followed=False)  # H not slower: follow
+    assert in_range(obj(50.5, 10.0), state, v, tau, followed=False)  # closing: follow
+    assert not in_range(obj(121.0, 20.0), state, v, tau, followed=True)  # beyond acc_range_m
+    # the product's range is the distance alone: the same far, opening leader is followed
+    assert in_range(obj(60.0, 30.0), P, v, tau, followed=True)
