@@ -24,8 +24,11 @@ from hil.trace import first_difference
 from lcacc_ecu.can.bus import BusOptions, open_bus
 from lcacc_ecu.can.contract import ECU_CONSUMED, PLANT_CONSUMED, message_id
 
-# Facts of a run that do not depend on the transport (wall-clock measures do).
-TRANSPORT_FREE = ("scenario", "controller", "clock", "sim_time_s", "ecu_cycles", "collision",
+# Facts of a run that do not depend on the transport (wall-clock measures do). Not
+# ``ecu_cycles``: it counts the cycles the ECU free-ran before the plant's first sync too
+# (one every period after 0.5 s of silence), so it moves with how fast the plant starts -
+# 702 against 701 in one CI run on the 1-CPU guest. The lock-step cycles are the trace's rows.
+TRANSPORT_FREE = ("scenario", "controller", "clock", "sim_time_s", "collision",
                   "min_gap_m", "max_accel_mps2", "min_accel_mps2", "max_abs_jerk_step_mps3",
                   "min_speed_kmh", "lane_change", "modes", "iso15622", "comfort", "time_gap",
                   "checks", "passed")
