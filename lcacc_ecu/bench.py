@@ -11,10 +11,13 @@ outside the timed region; only the controller call is timed (``time.perf_counter
 from __future__ import annotations
 
 import argparse
+import functools
+import importlib
 import json
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -311,6 +314,95 @@ def run_bench(solver: str = "osqp", steps: int = 2000, seed: int = 0, *,
     }
 
 
+#: (module, class or None, attribute, label): the phases of Controller.step that
+#: :func:`step_breakdown` times. "of which" parts are inside the part above them; the plan
+#: assembly, the backend call and the clipping run once per plan (twice a cycle while the ACC
+#: arbitration solves both).
+STEP_PARTS: tuple[tuple[str, str | None, str, str], ...] = (
+    ("lcacc_ecu.core.controller", "Controller", "_smoothed",
+     "object tracks and host speed (alpha-beta filters)"),
+    ("lcacc_ecu.core.controller", None, "assess_lane_change", "lane-change warning (eq. 1-2)"),
+    ("lcacc_ecu.core.controller", None, "mode_conditions", "mode conditions"),
+    ("lcacc_ecu.core.controller", None, "next_state", "mode logic"),
+    ("lcacc_ecu.core.controller", "Controller", "_request", "MPC request"),
+    ("lcacc_ecu.core.controller", "Controller", "_lambdas", "  of which the fuzzy weights"),
+    ("lcacc_ecu.core.controller", "Controller", "_authority",
+     "  of which the authority (ISO 15622, AEB)"),
+    ("lcacc_ecu.core.mpc", "Mpc", "_assemble", "QP assembly (f and bounds), every plan"),
+    ("lcacc_ecu.core.mpc", "Mpc", "_approach", "  of which the approach bounds"),
+    ("lcacc_ecu.core.mpc", "Mpc", "_manage", "  of which constraint management"),
+    ("lcacc_ecu.core.qp", "DaqpBackend", "solve", "QP backend call, every plan (DAQP)"),
+    ("lcacc_ecu.core.qp", "OsqpBackend", "solve", "QP backend call, every plan (OSQP)"),
+    ("lcacc_ecu.core.mpc", None, "clip_plan", "plan clipping, every plan"),
+    ("lcacc_ecu.core.controller", None, "arbitrate", "plan arbitration"),
+    ("lcacc_ecu.core.controller", "Controller", "_kinematic_floor", "kinematic floor"),
+    ("lcacc_ecu.core.inverse", "InverseModel", "actuate", "inverse longitudinal model"),
+)
+
+
+@contextmanager
+def timed_parts(parts: Sequence[tuple[str, str | None, str, str]]) -> Iterator[dict[str, float]]:
+    """Wrap each (module, class or None, attribute, label) with a wall-clock accumulator while
+    the block runs and yield the seconds spent per label: where a loop's time goes, at a
+    fraction of cProfile's per-call cost (~0.3 us a wrapped call). A part is looked up where
+    its callers find it (a function imported into a module is patched in that module)."""
+    spent: dict[str, float] = {}
+    restore = []
+
+    def wrap(original: Callable, label: str) -> Callable:
+        @functools.wraps(original)
+        def timed(*args: object, **kwargs: object) -> object:
+            t = time.perf_counter()
+            try:
+                return original(*args, **kwargs)
+            finally:
+                spent[label] = spent.get(label, 0.0) + time.perf_counter() - t
+        return timed
+
+    try:
+        for module, owner, attr, label in parts:
+            target = importlib.import_module(module)
+            target = getattr(target, owner) if owner else target
+            original = getattr(target, attr)
+            restore.append((target, attr, original))
+            setattr(target, attr, wrap(original, label))
+        yield spent
+    finally:
+        for target, attr, original in reversed(restore):
+            setattr(target, attr, original)
+
+
+def step_breakdown(solver: str = "daqp", steps: int = 2000, seed: int = 0) -> dict:
+    """The benchmark's closed loop with each of :data:`STEP_PARTS` timed: the wrapped step's
+    mean and each part's mean per step (microseconds; parts that never ran are left out)."""
+    params = Params()
+    params = params.replace(solver=replace(params.solver, backend=solver))
+    world = World(params, seed)
+    ctrl = Controller(params, timer=time.perf_counter_ns)
+    total = 0.0
+    with timed_parts(STEP_PARTS) as spent:
+        for _ in range(steps):
+            view = world.view()
+            inputs = controller_inputs(world, view, params)
+            t0 = time.perf_counter()
+            out = ctrl.step(inputs)
+            total += time.perf_counter() - t0
+            world.advance(out.a_des_mps2)
+    order = [label for *_, label in STEP_PARTS]
+    return {"solver": solver, "steps": steps, "step_mean_us": 1e6 * total / steps,
+            "parts_us": {k: 1e6 * spent[k] / steps for k in order if k in spent}}
+
+
+def format_breakdown(result: dict) -> str:
+    """Human-readable :func:`step_breakdown`."""
+    mean = result["step_mean_us"]
+    lines = [f"Controller.step by part, solver {result['solver']}, {result['steps']} steps: "
+             f"mean {mean:.1f} us with the timers"]
+    for label, us in result["parts_us"].items():
+        lines.append(f"  {label:<52}{us:8.1f} us {100.0 * us / mean:4.0f} %")
+    return "\n".join(lines)
+
+
 def _recording(mpc: Mpc, sink: list[QpProblem]) -> None:
     """Make ``mpc`` append the QP of every request it solves to ``sink`` (instance patch)."""
     solve = mpc.solve
@@ -420,7 +512,7 @@ def format_compare(result: dict) -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``lcacc bench [--solver osqp|daqp] [--steps N] [--seed S] [--target T] [--json]
-    [--compare]``."""
+    [--compare | --breakdown]``."""
     ap = argparse.ArgumentParser(prog="lcacc bench", description=__doc__.splitlines()[0])
     ap.add_argument("--solver", choices=("osqp", "daqp"), default="daqp")
     ap.add_argument("--steps", type=int, default=2000)
@@ -431,9 +523,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--compare", action="store_true",
                     help="replay the recorded QPs through the solver and DAQP: failures and "
                     "first-input error against DAQP")
+    ap.add_argument("--breakdown", action="store_true",
+                    help="time the phases of Controller.step (mean per step)")
     args = ap.parse_args(argv)
     if args.steps < 1:
         ap.error("--steps must be >= 1")
+    if args.breakdown:
+        parts = step_breakdown(args.solver, args.steps, args.seed)
+        print(json.dumps(parts) if args.json else format_breakdown(parts))
+        return 0
     if args.compare:
         result = compare_backends(args.solver, args.steps, args.seed, target=args.target)
         print(json.dumps(result) if args.json else format_compare(result))

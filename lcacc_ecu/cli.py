@@ -199,14 +199,19 @@ def open_state_dir(state_dir: Path | None) -> Path | None:
               show_default=True, help="Time the whole Controller.step or Mpc.solve alone.")
 @click.option("--compare", is_flag=True,
               help="Replay the recorded QPs through the solver and DAQP (exact): accuracy.")
+@click.option("--breakdown", is_flag=True,
+              help="Time the phases of Controller.step instead (mean per step).")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 def bench_command(solver: str, steps: int, seed: int, target: str, compare: bool,
-                  as_json: bool) -> None:
+                  breakdown: bool, as_json: bool) -> None:
     """Time closed-loop controller steps (median, p99, max in microseconds)."""
     from lcacc_ecu.bench import main as bench_main
 
+    if compare and breakdown:
+        raise click.UsageError("--compare and --breakdown are two different benchmarks: "
+                               "choose one")
     argv = ["--solver", solver, "--steps", str(steps), "--seed", str(seed), "--target", target]
-    argv += ["--compare"] * compare + ["--json"] * as_json
+    argv += ["--compare"] * compare + ["--breakdown"] * breakdown + ["--json"] * as_json
     sys.exit(bench_main(argv))
 
 

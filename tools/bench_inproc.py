@@ -27,6 +27,7 @@ from pathlib import Path
 from hil.rig.inproc import run_inproc
 from hil.rig.launcher import RunConfig
 from hil.scenario.schema import load_scenario
+from lcacc_ecu.bench import timed_parts
 
 CPU: list[float] = []  # process CPU seconds of each warm run (less moved by other processes)
 
@@ -62,31 +63,9 @@ PARTS = (
 
 def breakdown(name: str, out: Path) -> tuple[float, dict[str, float]]:
     """One warm run with each of PARTS timed (a few % of timer overhead)."""
-    import functools
-    import importlib
-
-    spent: dict[str, float] = {}
-    restore = []
-    for module, owner, attr, label in PARTS:
-        target = importlib.import_module(module)
-        target = getattr(target, owner) if owner else target
-        original = getattr(target, attr)
-
-        def timed(*a, _f=original, _label=label, **k):
-            t = time.perf_counter()
-            try:
-                return _f(*a, **k)
-            finally:
-                spent[_label] = spent.get(_label, 0.0) + time.perf_counter() - t
-
-        setattr(target, attr, functools.wraps(original)(timed))
-        restore.append((target, attr, original))
-    try:
+    with timed_parts(PARTS) as spent:
         total = _warm(name, out)
-    finally:
-        for target, attr, original in restore:
-            setattr(target, attr, original)
-    return total, spent
+    return total, dict(spent)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -115,7 +94,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.breakdown:
             total, spent = breakdown(args.scenario, out)
             print(f"{args.scenario} one warm run, {total:.3f} s, by part:")
-            for label, sec in spent.items():
+            for label in (part[-1] for part in PARTS if part[-1] in spent):
+                sec = spent[label]
                 print(f"  {label:<48} {sec:6.3f} s  {100 * sec / total:4.0f} %")
         if args.profile:
             profiler = cProfile.Profile()

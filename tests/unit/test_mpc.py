@@ -447,6 +447,26 @@ def test_bench_main_json(capsys: pytest.CaptureFixture[str]) -> None:
     assert data["steps"] == 20 and data["target"] == "Controller.step"
 
 
+def test_step_breakdown_times_each_phase_and_puts_every_part_back() -> None:
+    """The breakdown times the phases that ran (both plans' assembly and backend calls, each
+    nested part inside its parent) and leaves the controller unpatched."""
+    from lcacc_ecu.bench import STEP_PARTS, step_breakdown
+    from lcacc_ecu.core import controller, mpc
+
+    originals = (controller.Controller._smoothed, controller.arbitrate, mpc.clip_plan)
+    res = step_breakdown("daqp", steps=40, seed=1)
+    parts = res["parts_us"]
+    assert "QP backend call, every plan (DAQP)" in parts
+    assert "QP backend call, every plan (OSQP)" not in parts  # never ran: left out
+    # nested parts run inside their parent, disjoint ones inside the step (same clock)
+    assembly = parts["QP assembly (f and bounds), every plan"]
+    assert parts["  of which the approach bounds"] <= assembly
+    assert sum(us for label, us in parts.items() if not label.startswith(" ")) \
+        <= res["step_mean_us"]
+    assert list(parts) == [p[-1] for p in STEP_PARTS if p[-1] in parts]  # in STEP_PARTS' order
+    assert (controller.Controller._smoothed, controller.arbitrate, mpc.clip_plan) == originals
+
+
 # --- the precomputed step maps against a direct construction --------------------------------
 # C901 off for the reference alone: it transcribes the module docstring family by family in one
 # place on purpose: split up, its line-by-line match with the docstring would be lost
