@@ -86,8 +86,11 @@ class LockstepClock:
     ``decode_sync`` returns ``(step, sim_time_s)`` for a sync frame and ``None`` for any other
     frame. Frames before a sync belong to that sync's step (CAN keeps order on one bus).
 
-    Silence: before the first sync (start-up) the clock free-runs after ``silence_timeout_s``
-    so the ECU announces itself on the bus. Once the master has ticked, a silent master is
+    Silence: the clock's very first tick is at once, so the ECU announces itself on the bus
+    (a lock-step plant starts its syncs on the ECU's first frame: waiting for silence first
+    cost every two-process run 0.5 s); without a sync ``silence_timeout_s`` later, or from
+    the start of a later ``ticks`` (a reconnected bus), it free-runs at the period. Once the
+    master has ticked, a silent master is
     *paused* (debugger, SIGSTOP, an overloaded machine), not gone: the clock waits up to
     ``master_timeout_s`` without ticking, so the run's result does not depend on wall time.
     Past that it free-runs on wall time (``step=None``): supervision times the inputs out and
@@ -111,6 +114,7 @@ class LockstepClock:
         self.master_losses = 0  # silences longer than master_timeout_s
         self.longest_silence_s = 0.0  # the longest wait for a sync once the master had ticked
         self._now = now
+        self._announced = False  # the first tick (the ECU's announcement) has happened
 
     @property
     def syncs_ignored(self) -> int:
@@ -125,7 +129,8 @@ class LockstepClock:
         last_wall = now()
         synced = False  # the master has ticked at least once
         lost = False  # free-running after a silence past master_timeout_s
-        next_free = last_wall + self.silence_timeout_s
+        # the announcement (once per clock): the plant waits for it before its first sync
+        next_free = last_wall if not self._announced else last_wall + self.silence_timeout_s
         while not stop.is_set():
             msg = bus.recv(timeout=max(0.0, min(self.period_s, next_free - now())))
             if msg is not None:
@@ -157,4 +162,7 @@ class LockstepClock:
                 sim = last_sim + (t - last_wall)
                 yield Tick(index, sim, [(m, sim) for m, _ in frames])
                 frames = []
-                next_free = t + self.period_s
+                # just announced: the master gets silence_timeout_s to start
+                next_free = t + (self.period_s if self._announced
+                                 else self.silence_timeout_s)
+                self._announced = True

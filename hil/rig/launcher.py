@@ -50,7 +50,7 @@ from hil.third_node.identify import identify
 from hil.trace import read_trace
 from lcacc_ecu import rt
 from lcacc_ecu.can.bus import BusError, BusOptions, open_bus, resolve_config
-from lcacc_ecu.can.contract import sync_decoder
+from lcacc_ecu.can.contract import ECU_RECEIVE, message_id, sync_decoder
 from lcacc_ecu.can.dbc import cycle_time_s, load_database
 from lcacc_ecu.can.secoc import KEY_BYTES, KEY_ENV, KEY_FILE, SecOc
 from lcacc_ecu.cli_options import ConfigError, bus_argv, bus_open_error
@@ -73,6 +73,7 @@ STOP_TIMEOUT_S = 2.5  # interrupted: SIGTERM -> SIGKILL for the nodes, every nod
 #: --rt: the embedded bus relay's priority below the ECU's (the plant runs 1 below)
 BUS_BELOW = 2
 DRAIN_MAX_S = 10.0  # after the nodes stopped: the bus logs catch up with the queued frames
+CAUGHT_UP_QUIET_S = 0.02  # ... and once every frame the nodes sent is logged, this long quiet
 FINISH_TIMEOUT_S = 15.0  # a completed run: the nodes' exit (stats written) on a loaded machine
 
 
@@ -111,18 +112,22 @@ class RunResult:
 
 
 class _SyncProgress(can.Listener):
-    """Tracks simulated time from HIL_SYNC frames; counts every frame on the bus."""
+    """Tracks simulated time from HIL_SYNC frames; counts every frame on the bus, and those
+    of the two nodes' contract (what the ECU and the plant send, :data:`ECU_RECEIVE`)."""
 
     def __init__(self, secoc: SecOc | None = None) -> None:
         self.sim_time_s = 0.0
         self.frames = 0
+        self.node_frames = 0
         self.syncs = 0
+        self._node_ids = frozenset(message_id(name) for name in ECU_RECEIVE)
         self._decode_sync = sync_decoder()  # the lock-step ECU's own HIL_SYNC decoding
         self._secoc = secoc  # a secured run: HIL_SYNC is read as the ECU reads it, verified
         self._sync_id = load_database().get_message_by_name("HIL_SYNC").frame_id
 
     def on_message_received(self, msg: can.Message) -> None:
         self.frames += 1
+        self.node_frames += msg.arbitration_id in self._node_ids
         if msg.arbitration_id != self._sync_id:
             return  # counted; only syncs are read (and, secured, verified: one CMAC each)
         if self._secoc is not None:
@@ -342,7 +347,7 @@ def run(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
                                     rig.bus_opts, secoc_key)
         error, held, identity = _drive(cfg, rig, work, progress, stop, started, secoc_key)
     finally:
-        codes = _close_rig(cfg, rig, blf, progress, stop)
+        codes = _close_rig(cfg, rig, blf, progress, stop, work)
     if held is not None:  # a signal is how a hold ends; a node that died meanwhile is not
         return _finish_hold(cfg, held, work, cfg.out_dir, stop, codes)
     interrupted = stop.signal_name if stop.is_set() else None
@@ -452,7 +457,7 @@ def _nodes(cfg: RunConfig, node_bus: BusOptions, work: Path) -> tuple[Node | Non
 
 
 def _close_rig(cfg: RunConfig, rig: _Rig, blf: _SafeListener, progress: _SyncProgress,
-               stop: StopFlag) -> dict[str, int]:
+               stop: StopFlag, work: Path) -> dict[str, int]:
     """Stop the panel, the nodes (their exit codes), the logs and the bus, in that order."""
     if rig.panel is not None:
         rig.panel.close()
@@ -461,7 +466,8 @@ def _close_rig(cfg: RunConfig, rig: _Rig, blf: _SafeListener, progress: _SyncPro
                        STOP_TIMEOUT_S if stop.is_set() else FINISH_TIMEOUT_S)
     if rig.notifier is not None:
         if not stop.is_set():  # interrupted: stop now (< 3 s), the log may miss the tail
-            _drain(progress, DRAIN_MAX_S, plant_only=cfg.ecu == "external")
+            _drain(progress, DRAIN_MAX_S, plant_only=cfg.ecu == "external",
+                   sent=_nodes_sent(cfg, work))
         rig.notifier.stop()  # stops the bus logs too
     else:
         blf.stop()
@@ -540,12 +546,25 @@ def rt_argv(request: RtRequest, below: int = 0) -> list[str]:
     return argv + (["--cpu", str(request.cpu)] if request.cpu is not None else [])
 
 
+def _nodes_sent(cfg: RunConfig, work: Path) -> int | None:
+    """How many frames our ECU and the plant say they sent (their result files in ``work``,
+    written as they exited); None when unknown (an external ECU, a node that wrote none)."""
+    if cfg.ecu != "ours":
+        return None
+    ecu = _read_json(work / "ecu_stats.json").get("frames_sent")
+    plant = _read_json(work / "plant.json").get("frames_sent")
+    return ecu + plant if isinstance(ecu, int) and isinstance(plant, int) else None
+
+
 def _drain(progress: _SyncProgress, max_s: float, quiet_s: float = 0.2,
-           plant_only: bool = False) -> None:
+           plant_only: bool = False, sent: int | None = None) -> None:
     """Let the logger catch up with the frames still queued on its bus (a loaded machine lags
     by hundreds of frames): wait until none arrived for ``quiet_s``, at most ``max_s``.
     ``plant_only``: count the plant's HIL_SYNC frames only (an external device goes on
-    talking after the plant stopped)."""
+    talking after the plant stopped). ``sent``: the frames both nodes sent; once exactly that
+    many contract frames have been logged, a short ``CAUGHT_UP_QUIET_S`` without more is
+    enough (any other count - frames injected with contract IDs, frames a fault dropped -
+    falls back to the quiet wait)."""
     def count() -> int:
         return progress.syncs if plant_only else progress.frames
 
@@ -553,7 +572,8 @@ def _drain(progress: _SyncProgress, max_s: float, quiet_s: float = 0.2,
     seen = -1
     while seen != count() and time.monotonic() < end:
         seen = count()
-        time.sleep(quiet_s)
+        caught_up = sent is not None and progress.node_frames == sent
+        time.sleep(CAUGHT_UP_QUIET_S if caught_up else quiet_s)
 
 
 def stop_nodes(nodes: list[Node], timeout_s: float = STOP_TIMEOUT_S) -> dict[str, int]:

@@ -105,12 +105,18 @@ def test_lockstep_one_tick_per_sync_with_preceding_frames_at_sim_time():
 
 
 def test_lockstep_free_runs_on_wall_time_when_master_is_silent():
+    """The first tick is at once (the ECU announces itself: the plant waits for that frame);
+    the master then gets the silence timeout before the clock free-runs at the period. A later
+    ``ticks`` (a reconnected bus) does not announce again: it waits the timeout first."""
     now = FakeTime()
     clock = LockstepClock(_decode_sync, 0.05, silence_timeout_s=0.5, now=now)
     it = clock.ticks(ScriptedBus(now), threading.Event())
-    first, second = next(it), next(it)
+    announce, first, second = next(it), next(it), next(it)
+    assert announce.step is None and announce.t_s == pytest.approx(0.0)
     assert first.step is None and first.t_s == pytest.approx(0.5)
     assert second.step is None and second.t_s == pytest.approx(0.55)
+    again = next(clock.ticks(ScriptedBus(now), threading.Event()))
+    assert again.step is None and again.t_s == pytest.approx(0.5)
 
 
 def test_stop_event_ends_iteration():
