@@ -74,6 +74,7 @@ STOP_TIMEOUT_S = 2.5  # interrupted: SIGTERM -> SIGKILL for the nodes, every nod
 BUS_BELOW = 2
 DRAIN_MAX_S = 10.0  # after the nodes stopped: the bus logs catch up with the queued frames
 CAUGHT_UP_QUIET_S = 0.02  # ... and once every frame the nodes sent is logged, this long quiet
+SUPERVISE_S, SUPERVISE_POLL_S = 0.05, 0.01  # a run's supervision: progress, plant.json, exits
 FINISH_TIMEOUT_S = 15.0  # a completed run: the nodes' exit (stats written) on a loaded machine
 
 
@@ -600,14 +601,19 @@ def _supervise(cfg: RunConfig, ecu: Node | None, plant: Node, progress: _SyncPro
     dead = None
     try:
         while True:
-            dead = wait_any(nodes, time.monotonic() + 0.5, stop=stop)
+            dead = wait_any(nodes, time.monotonic() + SUPERVISE_S, SUPERVISE_POLL_S, stop)
             if stop.is_set():
                 return None
             bar.update(progress.sim_time_s, "simulated")
-            if dead is None and cfg.hold and _read_json(plant_result).get("completed"):
-                return None
             if dead is not None:
                 break
+            if ecu in nodes and _read_json(plant_result).get("completed"):
+                if cfg.hold:
+                    return None
+                # the scenario is over and the plant is exiting: the ECU's shutdown (its
+                # stats, ~0.1 s) overlaps the plant's; its exit is no longer a failure
+                ecu.terminate()
+                nodes.remove(ecu)
     finally:
         bar.close()
     if dead is plant and plant.returncode == 0:
