@@ -348,12 +348,12 @@ class Controller:
         return lane.progress(c.lat_offset_m, c.lane_width_m, c.lane_index, s.origin_lane,
                              s.direction)
 
-    def _lambdas(self, s: ModeState, inputs: Inputs, progress: float) -> tuple[float, float]:
+    def _lambdas(self, s: ModeState, inputs: Inputs, progress: float, tau_s: float
+                 ) -> tuple[float, float]:
         p = self.params
         v_h = inputs.host.speed_mps if _finite(inputs.host.speed_mps) else 0.0
-        tau = effective_time_gap(inputs.driver.time_gap_s, p)
-        lo_ok = in_range(inputs.lo, p, v_h, tau, s.mode in (Mode.ACC, Mode.LCACC))
-        ld_ok = in_range(inputs.ld, p, v_h, tau, s.mode == Mode.LCACC)
+        lo_ok = in_range(inputs.lo, p, v_h, tau_s, s.mode in (Mode.ACC, Mode.LCACC))
+        ld_ok = in_range(inputs.ld, p, v_h, tau_s, s.mode == Mode.LCACC)
         if s.mode == Mode.ACC:
             lam = (1.0, 0.0)
         elif s.mode != Mode.LCACC:
@@ -424,7 +424,7 @@ class Controller:
         function, and the deceleration that stops at the standstill distance (see
         :meth:`_authority`)."""
         p, d = self.params, inputs.driver
-        lam_lo, lam_ld = self._lambdas(s, inputs, progress)
+        lam_lo, lam_ld = self._lambdas(s, inputs, progress, tau_s)
         v_set = min(d.set_speed_mps, p.modes.v_set_max_mps, s.cap_mps)
         m = s.manoeuvre
         # Once H's centre is across the line, Lo is beside H's path, not in it: it stops

@@ -196,9 +196,9 @@ def test_lcacc_weights_fall_back_to_the_radar_acc_switch_without_v2v() -> None:
     s = ModeState(mode=Mode.LCACC)
     lo = ObjectTrack(True, True, 0.0, 30.0, 0.0, 20.0)
     ld = ObjectTrack(True, True, 0.0, 40.0, 0.0, 20.0)
-    coop = ctrl._lambdas(s, Inputs(0.0, lo=lo, ld=ld), 0.3)
+    coop = ctrl._lambdas(s, Inputs(0.0, lo=lo, ld=ld), 0.3, 1.5)
     radar_ld = dataclasses.replace(ld, source=Source.RADAR)
-    fallback = ctrl._lambdas(s, Inputs(0.0, lo=lo, ld=radar_ld), 0.3)
+    fallback = ctrl._lambdas(s, Inputs(0.0, lo=lo, ld=radar_ld), 0.3, 1.5)
     assert fallback == acc_baseline_weights(0.3) == (1.0, 0.0)  # Lo until the line
     assert coop != fallback  # the fuzzy weights blend Ld in already
 
