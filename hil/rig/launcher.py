@@ -74,7 +74,8 @@ STOP_TIMEOUT_S = 2.5  # interrupted: SIGTERM -> SIGKILL for the nodes, every nod
 BUS_BELOW = 2
 DRAIN_MAX_S = 10.0  # after the nodes stopped: the bus logs catch up with the queued frames
 CAUGHT_UP_QUIET_S = 0.02  # ... and once every frame the nodes sent is logged, this long quiet
-SUPERVISE_S, SUPERVISE_POLL_S = 0.05, 0.01  # a run's supervision: progress, plant.json, exits
+SUPERVISE_RUN = (0.05, 0.05)  # a run's supervision (window, poll s): progress and node exits
+SUPERVISE_END = (0.01, 0.01)  # ... from the last sync on: plant.json, the nodes' exits
 FINISH_TIMEOUT_S = 15.0  # a completed run: the nodes' exit (stats written) on a loaded machine
 
 
@@ -599,21 +600,28 @@ def _supervise(cfg: RunConfig, ecu: Node | None, plant: Node, progress: _SyncPro
                    enabled=cfg.progress)
     nodes = [n for n in (ecu, plant) if n is not None]
     dead = None
+    last_sync = cfg.scenario.duration_s - 1.5 * cfg.scenario.step_s
     try:
         while True:
-            dead = wait_any(nodes, time.monotonic() + SUPERVISE_S, SUPERVISE_POLL_S, stop)
+            # while the loop runs, the launcher (it relays every frame: the embedded bus) wakes
+            # at 20 Hz, as wait_any always polled; from the last sync on, at 100 Hz with a
+            # look at plant.json (reading it at 20 Hz all run long slowed the loop)
+            end = progress.sim_time_s >= last_sync
+            window, poll = SUPERVISE_END if end else SUPERVISE_RUN
+            dead = wait_any(nodes, time.monotonic() + window, poll, stop)
             if stop.is_set():
                 return None
             bar.update(progress.sim_time_s, "simulated")
             if dead is not None:
                 break
-            if ecu in nodes and _read_json(plant_result).get("completed"):
+            if (cfg.hold or end) and _read_json(plant_result).get("completed"):
                 if cfg.hold:
                     return None
-                # the scenario is over and the plant is exiting: the ECU's shutdown (its
-                # stats, ~0.1 s) overlaps the plant's; its exit is no longer a failure
-                ecu.terminate()
-                nodes.remove(ecu)
+                if ecu in nodes:
+                    # the scenario is over and the plant is exiting: the ECU's shutdown (its
+                    # stats, ~0.1 s) overlaps the plant's; its exit is no longer a failure
+                    ecu.terminate()
+                    nodes.remove(ecu)
     finally:
         bar.close()
     if dead is plant and plant.returncode == 0:
