@@ -79,9 +79,8 @@ from lcacc_ecu.fsutil import BackgroundJson, write_json_atomic
 from lcacc_ecu.perception import Perception
 from lcacc_ecu.process import Stop
 from lcacc_ecu.rt import RtState
-from lcacc_ecu.stats import histogram_ms, percentiles
+from lcacc_ecu.stats import SAMPLES_KEPT, histogram_ms, percentiles
 
-SAMPLES_KEPT = 72_000  # timing samples kept per series: one hour at 20 Hz
 UNSYNCED_STEP = 0xFFFF  # ECU_CMD_STEP of a cycle that answers no HIL_SYNC
 STATS_FLUSH_S = 2.0  # wall seconds between periodic stats writes (--stats-out)
 RECONNECT_FIRST_S, RECONNECT_MAX_S = 0.1, 2.0  # backoff between attempts to reopen the bus

@@ -20,6 +20,8 @@ def percentiles(samples: Iterable[float], ndigits: int | None = None) -> dict[st
                                         if v is not None}
 
 
+SAMPLES_KEPT = 72_000  # timing samples kept per series (both nodes): one hour at 20 Hz
+
 #: Upper bounds (ms) of the lateness histogram's buckets; a last bucket holds the rest.
 LATENESS_BUCKETS_MS = (0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0)
 

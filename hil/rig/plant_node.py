@@ -48,10 +48,9 @@ from lcacc_ecu.can.supervision import Supervisor
 from lcacc_ecu.clock import RealTimeClock
 from lcacc_ecu.core.types import Role
 from lcacc_ecu.fsutil import BackgroundJson, write_json_atomic
-from lcacc_ecu.node import SAMPLES_KEPT
 from lcacc_ecu.process import Stop
 from lcacc_ecu.rt import RtState
-from lcacc_ecu.stats import histogram_ms, percentiles
+from lcacc_ecu.stats import SAMPLES_KEPT, histogram_ms, percentiles
 
 ECU_START_TIMEOUT_S = 20.0  # an ECU process needs ~2 s to import and join
 ECU_LOST_AFTER_S = 30.0  # lock-step: give up on an ECU silent this long (a restart takes ~3 s)
