@@ -306,6 +306,7 @@ def run_bench(solver: str = "osqp", steps: int = 2000, seed: int = 0, *,
         "steps": steps,
         "target": "Controller.step" if target == "controller" else "Mpc.solve",
         "step_us": _stats(step_ns),
+        "step_mean_us": sum(step_ns) / steps / 1000.0,
         "solver_us": _stats(solver_ns),
         "solver_share": float(sum(solver_us) * 1000.0 / max(sum(step_ns), 1)),
         "fallbacks": fallbacks,
@@ -373,23 +374,13 @@ def timed_parts(parts: Sequence[tuple[str, str | None, str, str]]) -> Iterator[d
 
 
 def step_breakdown(solver: str = "daqp", steps: int = 2000, seed: int = 0) -> dict:
-    """The benchmark's closed loop with each of :data:`STEP_PARTS` timed: the wrapped step's
-    mean and each part's mean per step (microseconds; parts that never ran are left out)."""
-    params = Params()
-    params = params.replace(solver=replace(params.solver, backend=solver))
-    world = World(params, seed)
-    ctrl = Controller(params, timer=time.perf_counter_ns)
-    total = 0.0
+    """:func:`run_bench`'s closed loop with each of :data:`STEP_PARTS` timed: the wrapped
+    step's mean and each part's mean per step (microseconds; parts that never ran are left
+    out)."""
     with timed_parts(STEP_PARTS) as spent:
-        for _ in range(steps):
-            view = world.view()
-            inputs = controller_inputs(world, view, params)
-            t0 = time.perf_counter()
-            out = ctrl.step(inputs)
-            total += time.perf_counter() - t0
-            world.advance(out.a_des_mps2)
+        res = run_bench(solver, steps, seed)
     order = [label for *_, label in STEP_PARTS]
-    return {"solver": solver, "steps": steps, "step_mean_us": 1e6 * total / steps,
+    return {"solver": solver, "steps": steps, "step_mean_us": res["step_mean_us"],
             "parts_us": {k: 1e6 * spent[k] / steps for k in order if k in spent}}
 
 

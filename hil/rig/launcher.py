@@ -614,7 +614,7 @@ def _supervise(cfg: RunConfig, ecu: Node | None, plant: Node, progress: _SyncPro
             bar.update(progress.sim_time_s, "simulated")
             if dead is not None:
                 break
-            if (cfg.hold or end) and _read_json(plant_result).get("completed"):
+            if end and _read_json(plant_result).get("completed"):  # held or not: at the end
                 if cfg.hold:
                     return None
                 if ecu in nodes:

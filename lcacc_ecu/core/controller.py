@@ -217,8 +217,7 @@ def rd_closing_inside(rd: ObjectTrack, v_h: float, p: Params) -> bool:
 
 
 def mode_conditions(
-    inputs: Inputs, assessment: LaneChangeAssessment, p: Params, tau_s: float,
-    previous: Mode = Mode.OFF,
+    inputs: Inputs, assessment: LaneChangeAssessment, p: Params, tau_s: float, previous: Mode
 ) -> ModeConditions:
     """The facts of this cycle the mode logic needs (validity, intent, leaders, safety).
     ``tau_s``: the effective time gap; ``previous``: last cycle's mode (the work range's
