@@ -462,7 +462,8 @@ def _close_rig(cfg: RunConfig, rig: _Rig, blf: _SafeListener, progress: _SyncPro
                stop: StopFlag, work: Path) -> dict[str, int]:
     """Stop the panel, the nodes (their exit codes), the logs and the bus, in that order."""
     if rig.panel is not None:
-        rig.panel.close()
+        steps = None if stop.is_set() else _read_json(work / "plant.json").get("steps")
+        rig.panel.close(steps if isinstance(steps, int) else None)  # one sample a step
         rig.panel.bus.shutdown()  # its own connection (start_panel)
     codes = stop_nodes([n for n in (rig.ecu, rig.plant) if n is not None and n.started],
                        STOP_TIMEOUT_S if stop.is_set() else FINISH_TIMEOUT_S)

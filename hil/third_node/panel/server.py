@@ -27,6 +27,7 @@ import hmac
 import json
 import secrets
 import threading
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -304,7 +305,13 @@ class Panel:
         """``folder/panel.url`` (0600): the page's address, secret included."""
         return write_private(folder / URL_FILE, self.url + "\n")
 
-    def close(self) -> None:
+    def close(self, samples: int | None = None) -> None:
+        """Stop serving. ``samples``: the rig's step count, when the run completed: the model
+        first reads its own bus connection (which can lag the run's end) until it has made
+        that many samples, for at most ``FINAL_DRAIN_S``, so the pages get the whole run."""
+        end = time.monotonic() + FINAL_DRAIN_S
+        while samples is not None and self.model.seq < samples and time.monotonic() < end:
+            time.sleep(0.01)
         self._dtc_stop.set()
         if self._loop is not None and self._stop is not None:
             self._loop.call_soon_threadsafe(self._stop.set)
