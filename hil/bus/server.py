@@ -59,6 +59,7 @@ import can_remote
 from can_remote.server import ClientRequestHandler, RemoteServerProtocol
 from can_remote.websocket import WebSocket, WebsocketClosed
 
+from hil.bus.lean_virtual import INTERFACE
 from lcacc_ecu.fsutil import write_private
 
 _counter = itertools.count()
@@ -407,7 +408,7 @@ class EmbeddedBus:
         self._token = secrets.token_urlsafe(TOKEN_BYTES)
         self._server = _HardenedServer(host, port, secret_path=f"/{self._token}",
                                        max_clients=max_clients, channel=self.channel,
-                                       interface="virtual")
+                                       interface=INTERFACE)
         self.host = host
         self.port: int = self._server.server_port
         self._thread = threading.Thread(  # short poll: close() returns in ~50 ms, not 0.5 s
@@ -430,7 +431,7 @@ class EmbeddedBus:
 
     def local_bus(self, **kwargs: object) -> can.BusABC:
         """A bus object in this process on the server's virtual channel."""
-        return can.Bus(interface="virtual", channel=self.channel, **kwargs)  # type: ignore[arg-type]
+        return can.Bus(interface=INTERFACE, channel=self.channel, **kwargs)  # type: ignore[arg-type]
 
     def start(self) -> EmbeddedBus:
         self._thread.start()

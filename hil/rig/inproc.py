@@ -1,7 +1,8 @@
-"""`lcacc run --inproc`: the plant and the ECU in one process on python-can's ``virtual`` bus.
+"""`lcacc run --inproc`: the plant and the ECU in one process on a virtual bus.
 
 The same :class:`~hil.rig.plant_node.PlantNode` and :class:`~lcacc_ecu.node.EcuNode` as the
-two-process run, each on its own end of a virtual bus (a channel name unique to the run) with
+two-process run, each on its own end of a virtual bus (python-can's, without its deepcopy per
+frame: :mod:`hil.bus.lean_virtual`; a channel name unique to the run) with
 the same receive filters, so every frame is still encoded, sent, received, supervised and
 decoded through the DBC contract. What replaces the second process is the scheduling: no
 threads, one deterministic order.
@@ -35,6 +36,7 @@ from pathlib import Path
 import can
 
 from hil.analysis.summary import RunSummary, clean_json
+from hil.bus.lean_virtual import INTERFACE
 from hil.progress import Progress, Watch
 from hil.rig.launcher import (
     RunConfig,
@@ -162,7 +164,7 @@ def run_inproc(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
     stop = stop or StopFlag()
     started = time.monotonic()
     work = preflight(cfg, bus_log=False).work  # no bus named: preflight opens none
-    cfg = replace(cfg, bus=BusOptions("virtual", f"lcacc-inproc-{uuid.uuid4().hex}", None))
+    cfg = replace(cfg, bus=BusOptions(INTERFACE, f"lcacc-inproc-{uuid.uuid4().hex}", None))
     ecu_params = load_ecu_params(cfg.params_file, cfg.controller, cfg.solver, cfg.profile)
     vt = VirtualTime()
     key = secrets.token_bytes(KEY_BYTES) if cfg.secoc else None  # each node its own verifier
