@@ -333,7 +333,7 @@ STEP_PARTS: tuple[tuple[str, str | None, str, str], ...] = (
     ("lcacc_ecu.core.mpc", "Mpc", "_approach", "  of which the approach bounds"),
     ("lcacc_ecu.core.mpc", "Mpc", "_manage", "  of which constraint management"),
     ("lcacc_ecu.core.qp", "DaqpBackend", "solve", "QP backend call, every plan (DAQP)"),
-    ("lcacc_ecu.core.qp", "OsqpBackend", "solve", "QP backend call, every plan (OSQP)"),
+    ("lcacc_ecu.core.qp_osqp", "OsqpBackend", "solve", "QP backend call, every plan (OSQP)"),
     ("lcacc_ecu.core.mpc", None, "clip_plan", "plan clipping, every plan"),
     ("lcacc_ecu.core.controller", None, "arbitrate", "plan arbitration"),
     ("lcacc_ecu.core.controller", "Controller", "_kinematic_floor", "kinematic floor"),

@@ -111,13 +111,13 @@ class DtcMemory:
         if failed:
             s.fdc = min(max(s.fdc, 0) + 1, d.fail_threshold)
             if s.fdc >= d.fail_threshold:
-                self._failed(s, snapshot)
+                self.failed(s, snapshot)
         else:
             s.fdc = max(min(s.fdc, 0) - 1, -d.pass_threshold)
             if s.fdc <= -d.pass_threshold:
                 self._passed(s)
 
-    def _failed(self, s: DtcState, snapshot: Callable[[], dict[str, Any]] | None) -> None:
+    def failed(self, s: DtcState, snapshot: Callable[[], dict[str, Any]] | None) -> None:
         old = s.status
         new = (old | Status.TEST_FAILED | Status.TEST_FAILED_THIS_OPERATION_CYCLE
                | Status.PENDING | Status.CONFIRMED | Status.TEST_FAILED_SINCE_LAST_CLEAR)

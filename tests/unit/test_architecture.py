@@ -13,7 +13,7 @@ import lcacc_ecu
 
 PACKAGE = Path(lcacc_ecu.__file__).parent
 ALGORITHM = ("params", "types", "warning", "lane", "weights", "hostmodel", "qpmaps", "mpc", "qp",
-             "modes", "inverse", "envelope", "aeb", "tracks", "fusion", "controller")
+             "qp_osqp", "modes", "inverse", "envelope", "aeb", "tracks", "fusion", "controller")
 #: Bus, processes, clocks and files: the shell's (the core measures no time and reads no file;
 #: clocks are injected, parameter files are read by lcacc_ecu.config).
 IMPURE = {"can", "cantools", "socket", "threading", "subprocess", "pathlib", "os", "lcacc_ecu.can",

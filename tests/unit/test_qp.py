@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from lcacc_ecu.core.params import Params
-from lcacc_ecu.core.qp import INF, DaqpBackend, OsqpBackend, kkt_residual, make_backend
+from lcacc_ecu.core.qp import INF, DaqpBackend, make_backend
+from lcacc_ecu.core.qp_osqp import OsqpBackend, kkt_residual
 
 SOLVER = Params().solver
 BACKENDS = ("osqp", "daqp")
