@@ -7,7 +7,8 @@
     python tools/ambiguity_study.py --study product ...      # the product features instead
 
 The paper does not say when its driver reacts, how long his lane change takes, how fast S1's
-Lo slows to 70 km/h or S2's Ld, Ro and Rd change speed, or how far its ACC follows a leader.
+Lo slows to 70 km/h or S2's Ld, Ro and Rd change speed, how far its ACC follows a leader, nor
+the values of eq. 6, 9 and 10 or Fig. 2's membership functions.
 Our scenarios choose a value for each (docs/scenarios.md). This study changes one of them at
 a time to other plausible readings, runs `lcacc compare`'s pair (LCACC and ACC, the paper
 profile, scripted rear traffic, in-process: the same traces as the processes) and judges the
@@ -46,22 +47,29 @@ SCENARIOS = ("s1", "s2")
 BASE = "our set-up"  # the label of the unchanged pair
 
 
+Reading = float | str | tuple[float, ...]  # a number, a switch's name, or breakpoints
+
+
 @dataclass(frozen=True)
 class Ambiguity:
     """One thing the paper leaves open: where our set-up holds it, our value, the others."""
 
     name: str
     where: tuple[str, ...]  # dotted paths into the scenario's TOML, or ("params:SECTION.FIELD",)
-    chosen: float | str
-    others: tuple[float | str, ...]
+    chosen: Reading
+    others: tuple[Reading, ...]
     unit: str
     paper: str  # what the paper says (or does not)
     scenarios: tuple[str, ...] = SCENARIOS
 
 
-def _value(v: float | str, unit: str = "") -> str:
-    """A reading as the tables print it: a number with its unit, or a switch's name."""
-    text = f"{v:g}" if isinstance(v, (int, float)) else str(v)
+def _value(v: Reading | list[float], unit: str = "") -> str:
+    """A reading as the tables print it: a number with its unit, a switch's name, or
+    breakpoints joined by slashes."""
+    if isinstance(v, (tuple, list)):
+        text = "/".join(f"{x:g}" for x in v)
+    else:
+        text = f"{v:g}" if isinstance(v, (int, float)) else str(v)
     return f"{text} {unit}" if unit else text
 
 
@@ -94,6 +102,20 @@ AMBIGUITIES = (
                                                     "params:tracking.S_VE"), 1.0,
               (0.5, 0.75, 1.5, 2.0), "", "eq. 10's desired range delta_min/S .. delta_max/S: "
               "no values given (ours: -10..15 m, -3..3 m/s at S = 1)"),
+    Ambiguity("distance-error weight w_dd (eq. 9)", ("params:tracking.w_dd",), 6.0, (3.0, 12.0),
+              "", "L_tra = lambda (w_dd dd^2 + w_dv dv^2): no weights given (ours: with w_a = 1, "
+              "the first-input gains of docs/algorithm.md)"),
+    Ambiguity("speed-error weight w_dv (eq. 9)", ("params:tracking.w_dv",), 4.0, (2.0, 8.0), "",
+              "as w_dd: not given"),
+    Ambiguity("lane-change phase sets (Fig. 2)", ("params:fuzzy.phase_points",),
+              (0.05, 0.3, 0.45, 0.55, 0.7, 0.95),
+              ((0.05, 0.2, 0.35, 0.65, 0.8, 0.95), (0.1, 0.4, 0.48, 0.52, 0.6, 0.9),
+               (0.02, 0.15, 0.3, 0.55, 0.65, 0.8)), "",
+              "start / before / after crossing / finish over the lane-change progress: Fig. 2 "
+              "is missing (breakpoints; ours overlap around the line at 0.5; also run: wider, "
+              "narrower, all earlier)"),
+    Ambiguity("Ld close to Lo (Fig. 2)", ("params:fuzzy.rel_close_m",), 10.0, (5.0, 20.0), "m",
+              "the 'close' set of Ld's position relative to Lo: Fig. 2 is missing"),
 )
 
 
