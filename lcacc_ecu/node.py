@@ -76,6 +76,7 @@ from lcacc_ecu.core.params import Params
 from lcacc_ecu.core.types import Inputs, Outputs, Role
 from lcacc_ecu.diag.link import DiagLink, Live
 from lcacc_ecu.fsutil import BackgroundJson, write_json_atomic
+from lcacc_ecu.fuzzy_map import load_map
 from lcacc_ecu.perception import Perception
 from lcacc_ecu.process import Stop
 from lcacc_ecu.rt import RtState
@@ -235,6 +236,7 @@ class EcuNode:
         self.bus: Any = self._wrap(GuardedBus(bus))
         self.clock = clock
         self.params = params
+        load_map()  # the shipped calibration's fuzzy table: no scikit-fuzzy at start-up
         self.controller = Controller(params, timer=time.perf_counter_ns)  # solver time
         self.contract = Contract()
         self.supervisor = Supervisor(ECU_CONSUMED)

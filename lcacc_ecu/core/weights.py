@@ -13,7 +13,9 @@ activations skfuzzy computes).
 skfuzzy (``skfuzzy.control``) is the reference (:meth:`FollowingWeights.direct`, milliseconds
 per call). For the 20 Hz loop the same rule base is compiled once into a table over a regular
 grid and interpolated trilinearly in plain Python (:meth:`FollowingWeights.weights`,
-microseconds per call).
+microseconds per call). The table of the shipped calibration is also a calibration map file
+(:mod:`lcacc_ecu.fuzzy_map`, installed with :func:`install_table`): an ECU with that
+calibration never imports skfuzzy, which is imported only to compile another one.
 
 Absent vehicles: an absent (or not followed) Lo counts as infinitely far ahead, i.e. gap "far"
 and Ld "behind" it; an absent Ld counts as infinitely far ahead of Lo ("ahead"). See
@@ -22,12 +24,13 @@ and Ld "behind" it; an absent Ld counts as infinitely far ahead of Lo ("ahead").
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 import warnings
 from typing import Any
 
 import numpy as np
-import skfuzzy as fuzz
 
 from lcacc_ecu.core.params import Fuzzy
 
@@ -159,7 +162,51 @@ def membership_sets(p: Fuzzy) -> dict[str, tuple[tuple[str, Trapezoid], ...]]:
     }
 
 
-_TABLES: dict[Fuzzy, tuple[Any, ...]] = {}  # compiled tables by their parameters
+OUTPUT_POINTS = 61  # the output universe [0, 1] of the seven grades' triangles
+_TABLES: dict[str, tuple[Any, ...]] = {}  # compiled (or installed) tables by table_key
+
+
+def input_ranges(p: Fuzzy) -> tuple[tuple[float, float], ...]:
+    """The universes of the three inputs: lane-change progress, Lo gap, s_ld - s_lo."""
+    return (0.0, 1.0), (0.0, p.gap_far_m), (-2.0 * p.rel_close_m, 2.0 * p.rel_close_m)
+
+
+def table_key(p: Fuzzy) -> str:
+    """What a compiled table depends on besides the code that compiles it: the membership
+    sets, the input universes and the grid, the rules and the grades (a sha256, hex)."""
+    spec = {"sets": membership_sets(p), "ranges": input_ranges(p),
+            "grid": [p.grid_phase, p.grid_gap, p.grid_rel], "rules": sorted(RULES.items()),
+            "grades": GRADES, "output_points": OUTPUT_POINTS}
+    return hashlib.sha256(json.dumps(spec, sort_keys=True).encode()).hexdigest()
+
+
+def install_table(p: Fuzzy, key: str, table_lo: np.ndarray, table_ld: np.ndarray) -> bool:
+    """Use ``table_lo``/``table_ld`` (a calibration map, :mod:`lcacc_ecu.fuzzy_map`) as the
+    compiled table of ``p``; True if taken. Refused, and compiled as before when needed, if
+    ``key`` is not :func:`table_key` of ``p`` (made for other sets or rules) or the arrays are
+    not the grid's shape of weights in [0, 1]."""
+    shape = (p.grid_phase, p.grid_gap, p.grid_rel)
+    tables = [np.asarray(t) for t in (table_lo, table_ld)]
+    if key != table_key(p) or any(
+            t.shape != shape or t.dtype != np.float64 or not np.isfinite(t).all()
+            or t.min() < 0.0 or t.max() > 1.0 for t in tables):
+        return False
+    _TABLES[key] = _finish_table(p, [t.copy() for t in tables])
+    return True
+
+
+def _finish_table(p: Fuzzy, tables: list[np.ndarray]) -> tuple[Any, ...]:
+    """(axes, table_lo, table_ld, flat lists, axis scales): what the interpolation reads."""
+    axes = tuple(np.linspace(lo, hi, n) for (lo, hi), n in
+                 zip(input_ranges(p), (p.grid_phase, p.grid_gap, p.grid_rel), strict=True))
+    for arr in (*axes, *tables):
+        arr.setflags(write=False)  # shared by every instance with these parameters
+    # Flat Python lists: scalar indexing of lists is several times faster than of ndarrays.
+    flat = (tables[0].ravel().tolist(), tables[1].ravel().tolist())
+    ax_scale = tuple(
+        (float(ax[0]), (len(ax) - 1) / float(ax[-1] - ax[0]), len(ax) - 1) for ax in axes
+    )
+    return axes, tables[0], tables[1], flat, ax_scale
 
 
 class FollowingWeights:
@@ -167,25 +214,26 @@ class FollowingWeights:
 
     def __init__(self, p: Fuzzy) -> None:
         self.p = p
-        self.gap_range = (0.0, p.gap_far_m)
-        self.rel_range = (-2.0 * p.rel_close_m, 2.0 * p.rel_close_m)
-        self._build_variables()
+        _, self.gap_range, self.rel_range = input_ranges(p)
+        self._inputs: tuple[Any, ...] | None = None  # the skfuzzy sets, built when needed
         self._build_table()
 
     # --- the skfuzzy system -------------------------------------------------------------
     def _build_variables(self) -> None:
         """Membership functions as skfuzzy arrays (skfuzzy.membership only: importing
-        skfuzzy.control pulls in matplotlib, ~1.2 s of ECU start-up the table does not need)."""
+        skfuzzy.control pulls in matplotlib, ~1.2 s of ECU start-up the table does not need).
+        Only compiling a table or :meth:`direct` needs them (and skfuzzy)."""
+        import skfuzzy as fuzz
+
         sets = membership_sets(self.p)
-        ranges = {"phase": (0.0, 1.0), "gap": self.gap_range, "rel": self.rel_range}
         inputs = []
-        for name, terms in sets.items():
+        for (name, terms), rng in zip(sets.items(), input_ranges(self.p), strict=True):
             points = tuple(x for _, pts in terms for x in pts)
-            universe = _universe(*ranges[name], points)
+            universe = _universe(*rng, points)
             mfs = {label: fuzz.trapmf(universe, list(pts)) for label, pts in terms}
             inputs.append((name, universe, mfs))
         step = 1.0 / (len(GRADES) - 1)
-        out_universe = np.linspace(0.0, 1.0, 61)
+        out_universe = np.linspace(0.0, 1.0, OUTPUT_POINTS)
         out_mfs = {
             g: fuzz.trimf(out_universe, [max(k * step - step, 0.0), k * step,
                                          min(k * step + step, 1.0)])
@@ -201,11 +249,13 @@ class FollowingWeights:
     def _simulation(self) -> Any:
         """The skfuzzy control system, built lazily: it costs ~0.3 s (plus the import of
         skfuzzy.control) and only direct() needs it."""
+        if self._inputs is None:
+            self._build_variables()
         if self._sim is None:
             from skfuzzy import control as ctrl
 
             variables = []
-            for name, universe, mfs in self._inputs:
+            for name, universe, mfs in self._inputs:  # type: ignore[union-attr]
                 var = ctrl.Antecedent(universe, name)
                 for label, mf in mfs.items():
                     var[label] = mf
@@ -253,23 +303,29 @@ class FollowingWeights:
 
     # --- the compiled table -------------------------------------------------------------
     def _build_table(self) -> None:
-        """The table for these parameters, compiled once per process (~35 ms): a sweep worker
-        builds a controller per variant, nearly always with the same fuzzy parameters."""
-        cached = _TABLES.get(self.p)
+        """The table for these parameters, compiled once per process (~35 ms; a sweep worker
+        builds a controller per variant, nearly always with the same fuzzy parameters), or
+        the installed calibration map's."""
+        key = table_key(self.p)
+        cached = _TABLES.get(key)
         if cached is None:
-            cached = _TABLES[self.p] = self._compile_table()
+            cached = _TABLES[key] = _finish_table(self.p, self.compile_table())
         self.axes, self.table_lo, self.table_ld, self._flat, self._ax = cached
 
-    def _compile_table(self) -> tuple[Any, ...]:
+    def compile_table(self) -> list[np.ndarray]:
+        """[table_lo, table_ld] of these parameters, compiled with skfuzzy's membership
+        functions: min inference and max accumulation over the grid, the grades' weighted
+        average (what :func:`install_table` may take from a calibration map instead)."""
+        if self._inputs is None:
+            self._build_variables()
+        import skfuzzy as fuzz
+
         p = self.p
-        axes = (
-            np.linspace(0.0, 1.0, p.grid_phase),
-            np.linspace(*self.gap_range, p.grid_gap),
-            np.linspace(*self.rel_range, p.grid_rel),
-        )
+        axes = tuple(np.linspace(lo, hi, n) for (lo, hi), n in
+                     zip(input_ranges(p), (p.grid_phase, p.grid_gap, p.grid_rel), strict=True))
         mu = [
             {t: fuzz.interp_membership(universe, mf, ax) for t, mf in mfs.items()}
-            for (_, universe, mfs), ax in zip(self._inputs, axes, strict=True)
+            for (_, universe, mfs), ax in zip(self._inputs, axes, strict=True)  # type: ignore[arg-type]
         ]
         shape = tuple(len(a) for a in axes)
         acc = [{g: np.zeros(shape) for g in GRADES} for _ in range(2)]
@@ -285,14 +341,7 @@ class FollowingWeights:
             num = sum(acc[k][g] * self._peaks[i] for i, g in enumerate(GRADES))
             den = sum(acc[k][g] for g in GRADES)
             tables.append(num / den)
-        for arr in (*axes, *tables):
-            arr.setflags(write=False)  # shared by every instance with these parameters
-        # Flat Python lists: scalar indexing of lists is several times faster than of ndarrays.
-        flat = (tables[0].ravel().tolist(), tables[1].ravel().tolist())
-        ax_scale = tuple(
-            (float(ax[0]), (len(ax) - 1) / float(ax[-1] - ax[0]), len(ax) - 1) for ax in axes
-        )
-        return axes, tables[0], tables[1], flat, ax_scale
+        return tables
 
     def weights(self, progress: float, gap_lo_m: float, rel_ld_lo_m: float) -> tuple[float, float]:
         """(lambda_lo, lambda_ld) by trilinear interpolation of the compiled table.
