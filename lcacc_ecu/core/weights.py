@@ -215,10 +215,16 @@ class FollowingWeights:
     def __init__(self, p: Fuzzy) -> None:
         self.p = p
         _, self.gap_range, self.rel_range = input_ranges(p)
-        self._inputs: tuple[Any, ...] | None = None  # the skfuzzy sets, built when needed
+        self._inputs: tuple[Any, ...] = ()  # the skfuzzy sets: built by _variables()
         self._build_table()
 
     # --- the skfuzzy system -------------------------------------------------------------
+    def _variables(self) -> tuple[Any, ...]:
+        """The input sets as skfuzzy arrays, built on first use."""
+        if not self._inputs:
+            self._build_variables()
+        return self._inputs
+
     def _build_variables(self) -> None:
         """Membership functions as skfuzzy arrays (skfuzzy.membership only: importing
         skfuzzy.control pulls in matplotlib, ~1.2 s of ECU start-up the table does not need).
@@ -249,13 +255,12 @@ class FollowingWeights:
     def _simulation(self) -> Any:
         """The skfuzzy control system, built lazily: it costs ~0.3 s (plus the import of
         skfuzzy.control) and only direct() needs it."""
-        if self._inputs is None:
-            self._build_variables()
+        inputs = self._variables()
         if self._sim is None:
             from skfuzzy import control as ctrl
 
             variables = []
-            for name, universe, mfs in self._inputs:  # type: ignore[union-attr]
+            for name, universe, mfs in inputs:
                 var = ctrl.Antecedent(universe, name)
                 for label, mf in mfs.items():
                     var[label] = mf
@@ -316,8 +321,7 @@ class FollowingWeights:
         """[table_lo, table_ld] of these parameters, compiled with skfuzzy's membership
         functions: min inference and max accumulation over the grid, the grades' weighted
         average (what :func:`install_table` may take from a calibration map instead)."""
-        if self._inputs is None:
-            self._build_variables()
+        inputs = self._variables()
         import skfuzzy as fuzz
 
         p = self.p
@@ -325,7 +329,7 @@ class FollowingWeights:
                      zip(input_ranges(p), (p.grid_phase, p.grid_gap, p.grid_rel), strict=True))
         mu = [
             {t: fuzz.interp_membership(universe, mf, ax) for t, mf in mfs.items()}
-            for (_, universe, mfs), ax in zip(self._inputs, axes, strict=True)  # type: ignore[arg-type]
+            for (_, universe, mfs), ax in zip(inputs, axes, strict=True)
         ]
         shape = tuple(len(a) for a in axes)
         acc = [{g: np.zeros(shape) for g in GRADES} for _ in range(2)]
