@@ -53,7 +53,7 @@ PARTS = (
     ("lcacc_ecu.core.controller", "Controller", "step", "  of which controller.step"),
     ("hil.plant.simulation", "Simulation", "advance", "plant simulation (substeps)"),
     ("hil.rig.plant_node", "PlantNode", "sensor_frames", "plant frame encoding"),
-    ("can.interfaces.virtual", "VirtualBus", "send", "python-can virtual bus send (both)"),
+    ("hil.bus.lean_virtual", "LeanVirtualBus", "send", "virtual bus send (both)"),
     ("hil.rig.plant_node", "PlantNode", "_write_row", "trace rows"),
     ("lcacc_ecu.node", "EcuNode", "__init__", "ECU construction"),
     ("hil.rig.plant_node", "PlantNode", "__init__", "plant construction"),

@@ -26,14 +26,11 @@ INTERFACE = "lcacc-virtual"
 
 
 def copy_frame(msg: can.Message) -> can.Message:
-    """``copy.deepcopy(msg)`` for a frame: a new Message with its own data."""
-    return can.Message(
-        timestamp=msg.timestamp, arbitration_id=msg.arbitration_id,
-        is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
-        is_error_frame=msg.is_error_frame, channel=msg.channel, dlc=msg.dlc,
-        data=bytearray(msg.data), is_fd=msg.is_fd, is_rx=msg.is_rx,
-        bitrate_switch=msg.bitrate_switch, error_state_indicator=msg.error_state_indicator,
-    )
+    """``copy.deepcopy(msg)`` for a frame: python-can's shallow copy (it shares ``data``)
+    with a data bytearray of its own."""
+    copy = msg.__copy__()
+    copy.data = bytearray(msg.data)
+    return copy
 
 
 class LeanVirtualBus(VirtualBus):

@@ -195,10 +195,15 @@ def install_table(p: Fuzzy, key: str, table_lo: np.ndarray, table_ld: np.ndarray
     return True
 
 
+def _grid_axes(p: Fuzzy) -> tuple[np.ndarray, ...]:
+    """The table's grid points along each input."""
+    return tuple(np.linspace(lo, hi, n) for (lo, hi), n in
+                 zip(input_ranges(p), (p.grid_phase, p.grid_gap, p.grid_rel), strict=True))
+
+
 def _finish_table(p: Fuzzy, tables: list[np.ndarray]) -> tuple[Any, ...]:
     """(axes, table_lo, table_ld, flat lists, axis scales): what the interpolation reads."""
-    axes = tuple(np.linspace(lo, hi, n) for (lo, hi), n in
-                 zip(input_ranges(p), (p.grid_phase, p.grid_gap, p.grid_rel), strict=True))
+    axes = _grid_axes(p)
     for arr in (*axes, *tables):
         arr.setflags(write=False)  # shared by every instance with these parameters
     # Flat Python lists: scalar indexing of lists is several times faster than of ndarrays.
@@ -324,9 +329,7 @@ class FollowingWeights:
         inputs = self._variables()
         import skfuzzy as fuzz
 
-        p = self.p
-        axes = tuple(np.linspace(lo, hi, n) for (lo, hi), n in
-                     zip(input_ranges(p), (p.grid_phase, p.grid_gap, p.grid_rel), strict=True))
+        axes = _grid_axes(self.p)
         mu = [
             {t: fuzz.interp_membership(universe, mf, ax) for t, mf in mfs.items()}
             for (_, universe, mfs), ax in zip(inputs, axes, strict=True)
