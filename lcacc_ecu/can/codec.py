@@ -35,6 +35,27 @@ from lcacc_ecu.can import e2e
 from lcacc_ecu.can.dbc import cycle_time_s, load_database
 from lcacc_ecu.can.names import field_name
 
+#: Distance from half-way between two raw steps, in steps, within which a value counts as a
+#: rounding tie (:func:`untied`): far above the last-bit differences between CPUs (~1e-13
+#: relative), far below any resolution that matters.
+TIE_WIDTH = 1e-6
+
+
+def untied(value: float, scale: float, offset: float = 0.0) -> float:
+    """``value``, or, when it lies within :data:`TIE_WIDTH` steps of half-way between two raw
+    steps (``raw * scale + offset``), the even one of them: what ``round`` gives an exact tie, now
+    whatever the value's last bits are. For values computed through BLAS (the MPC's
+    command), whose last bits differ per CPU: the jerk ramp lands on half-way points by
+    construction (4 steps of 0.11875 m/s^2 are 0.475, half of A_DES's 0.01 resolution),
+    and a bare round would put them one step apart on two machines."""
+    if not math.isfinite(value):
+        return value
+    steps = (value - offset) / scale
+    below = math.floor(steps)
+    if abs(steps - below - 0.5) >= TIE_WIDTH:
+        return value
+    return (below if below % 2 == 0 else below + 1) * scale + offset
+
 
 class EncodeError(ValueError):
     """A message could not be encoded; the text names the message and the offending signal."""

@@ -29,7 +29,7 @@ from enum import IntEnum
 import can
 
 from lcacc_ecu.can import e2e
-from lcacc_ecu.can.codec import Encoder, signals_of
+from lcacc_ecu.can.codec import Encoder, signals_of, untied
 from lcacc_ecu.can.dbc import load_database
 from lcacc_ecu.can.names import field_name
 from lcacc_ecu.can.supervision import KINDS, Received, Supervisor
@@ -253,6 +253,8 @@ class Contract:
                      if s.minimum is not None and s.maximum is not None}
             for m in db.messages
         }
+        cmd = db.get_message_by_name("ECU_CMD")
+        self._cmd_step = {s.name: (float(s.scale), float(s.offset)) for s in cmd.signals}
 
     def _sat(self, message: str, values: Mapping[str, float]) -> can.Message:
         """Saturate each value to its signal's DBC range, then encode (a NaN stays NaN and is
@@ -319,16 +321,21 @@ class Contract:
         """ECU_STATUS, ECU_WEIGHTS, ECU_AEB, then ECU_CMD (with the lock-step ``step`` echo, modulo
         2**16). The command closes the cycle: a lock-step master steps as soon as it has the
         echo, so this cycle's status must already be on the bus (sent after it, the trace's
-        mode and takeover columns were one cycle older than its a_des)."""
+        mode and takeover columns were one cycle older than its a_des).
+
+        The command's values come out of the MPC, through BLAS: they are :func:`untied` first,
+        so that no machine's last bits pick the raw step of a value half-way between two."""
         if out.solver_fallback:
             status = SolverStatus.FALLBACK
         elif out.solver_ok:
             status = SolverStatus.OK
         else:
             status = SolverStatus.FAILED
-        cmd = self._sat("ECU_CMD", dict(THROTTLE_ANGLE=out.throttle_deg,
-                                        BRAKE_PRESSURE=out.brake_pressure_pa,
-                                        A_DES=out.a_des_mps2, STEP=int(step) % 65536))
+        q = self._cmd_step
+        cmd = self._sat("ECU_CMD", dict(
+            THROTTLE_ANGLE=untied(out.throttle_deg, *q["THROTTLE_ANGLE"]),
+            BRAKE_PRESSURE=untied(out.brake_pressure_pa, *q["BRAKE_PRESSURE"]),
+            A_DES=untied(out.a_des_mps2, *q["A_DES"]), STEP=int(step) % 65536))
         st = self._sat("ECU_STATUS", dict(
             MODE=int(out.mode), WARNING=int(out.warning), WARNING_MASK=out.warning_mask & 0xF,
             SOLVER_STATUS=int(status), VALID=int(out.valid), LAMBDA_LO=out.lambda_lo,

@@ -17,6 +17,7 @@ from lcacc_ecu.can.codec import (
     message_specs,
     range_violation,
     to_physical,
+    untied,
 )
 from lcacc_ecu.can.dbc import load_database
 from lcacc_ecu.can.names import field_name, signal_name
@@ -214,3 +215,26 @@ def test_the_packer_leaves_a_value_that_does_not_fit_to_cantools_error() -> None
                                                    OBJECT_ID=1))
     with pytest.raises(EncodeError):  # a missing signal
         Encoder(DB).encode_in_range("OBJ_LO", dict(PRESENT=1, LANE=0, GAP=1.0, OBJECT_ID=1))
+
+
+@pytest.mark.parametrize(("near", "want"), [
+    (0.475, 0.48), (-0.475, -0.48),  # 47.5 steps: the even neighbour is 48
+    (0.465, 0.46), (-0.465, -0.46),  # 46.5 steps: 46
+    (1.425, 1.42), (0.005, 0.0), (-0.025, -0.02),
+])
+def test_a_value_half_way_between_two_steps_goes_to_the_even_one_whatever_its_last_bits(
+        near: float, want: float) -> None:
+    for rel in (0.0, 1e-13, -1e-13, 3e-12, -3e-12):
+        v = near * (1.0 + rel)
+        assert untied(v, 0.01) == pytest.approx(want, abs=1e-12), (near, rel)
+        assert round(untied(v, 0.01) / 0.01) == round(want / 0.01)
+
+
+def test_values_off_a_tie_pass_untouched_and_the_offset_counts() -> None:
+    for v in (0.0, 0.47, 0.4749, 0.4751, -3.3, 12.3456, 1e-9, math.inf, -math.inf):
+        assert untied(v, 0.01) == v  # the very same float: the encoder rounds as before
+    assert math.isnan(untied(math.nan, 0.01))
+    # half-way in raw steps of (value - offset) / scale: 2.5 steps of 0.5 above 1.0
+    assert untied(2.25 + 1e-14, 0.5, 1.0) == 2.0
+    assert untied(2.26, 0.5, 1.0) == 2.26
+    assert untied(22_500.0 * (1 - 1e-14), 5000.0) == 20_000.0  # 4.5 steps of 5 kPa: 4

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import pytest
@@ -194,6 +195,21 @@ def test_outputs_round_trip_to_the_plant() -> None:
     assert cmd.lambda_lo == pytest.approx(0.4) and cmd.lambda_ld == pytest.approx(0.6)
     assert cmd.lane_progress == pytest.approx(0.55)
     assert cmd.solver_status is SolverStatus.OK and cmd.inputs_valid
+
+
+def test_a_command_half_way_between_two_steps_is_sent_alike_whatever_its_last_bits() -> None:
+    """The jerk ramp puts a_des on 0.475 = 47.5 A_DES steps by construction; the MPC's last bits
+    (BLAS, per CPU) must not pick 0.47 or 0.48 (codec.untied)."""
+    frames = set()
+    for rel in (0.0, 2e-16, -2e-16, 1e-13, -1e-13):
+        out = dataclasses.replace(outputs(), a_des_mps2=0.475 * (1 + rel),
+                                  throttle_deg=11.0125 * (1 + rel), brake_pressure_pa=0.0)
+        sent = Contract().encode_outputs(out, step=1)
+        frames.add(bytes(sent[-1].data))
+        plant = Supervisor(PLANT_CONSUMED)
+        assert all(plant.feed(f, 1.0) for f in sent)
+        assert command_from(plant, 1.0).a_des_mps2 == pytest.approx(0.48)
+    assert len(frames) == 1
 
 
 def test_the_command_frame_closes_the_cycle() -> None:
