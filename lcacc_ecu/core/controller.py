@@ -90,6 +90,13 @@ from lcacc_ecu.core.weights import (
     neglect_lo,
 )
 
+#: How far below the ACC's lowest a_x_des last cycle's command must be to count as left there by
+#: the emergency function (and so return at its jerk): far above the last bits in which the
+#: MPC's output differs per CPU (BLAS), below any real excursion (one jerk step is ~0.1
+#: m/s^2). The MPC drives the command onto the bound itself; a bare comparison then picked the
+#: release jerk by rounding (signal_while_closing: the release a cycle apart, 125 kPa).
+BEYOND_AUTHORITY_MPS2 = 1e-6
+
 
 def _finite(*values: float) -> bool:
     return all(math.isfinite(v) for v in values)
@@ -403,7 +410,7 @@ class Controller:
                 and rd_closing_inside(inputs.rd, v, p):
             a_lo = max(a_lo, -e.rd_brake_mps2)
         jerk = min(p.comfort.j_max, lim.jerk_mps3)
-        if u_prev < -lim.decel_mps2 and not aeb.braking:
+        if u_prev < -lim.decel_mps2 - BEYOND_AUTHORITY_MPS2 and not aeb.braking:
             jerk = e.hard_jerk_mps3
         return a_lo, a_hi, jerk, takeover, aeb, need_stop
 

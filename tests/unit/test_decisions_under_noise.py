@@ -22,6 +22,8 @@ import pytest
 from hil.rig.inproc import run_inproc
 from hil.rig.launcher import RunConfig
 from hil.scenario.schema import load_scenario
+from lcacc_ecu.can.codec import decode
+from lcacc_ecu.can.contract import Contract
 from lcacc_ecu.core.controller import Controller, arbitrate
 from lcacc_ecu.core.mpc import Mpc, MpcResult
 from lcacc_ecu.core.params import Params
@@ -31,14 +33,29 @@ from lcacc_ecu.core.types import Inputs, Outputs, Plan
 #: the MSS warning and a refused change, an abort, a takeover request, a cut-in, and a lost
 #: leader coasted while braking (fault_lo_lost_braking: modes rule 5), stop and go.
 SCENARIOS = ("s1", "s2", "unsafe_lane_change", "aborted_lane_change", "lead_emergency_brake",
-             "cut_in", "fault_lo_lost_braking", "stop_and_go")
+             "cut_in", "fault_lo_lost_braking", "stop_and_go", "fault_lo_lost_long")
+#: Runs whose inputs sit exactly on a threshold of the inputs alone (signal_while_closing: H
+#: 18.00 m/s, Lo 17.00, against the MSS hold gap's 1.0 m/s closing): decided the same on every
+#: machine, since the inputs are the DBC's bits, but not under perturbed inputs. Here only the
+#: MPC's plans - the part that goes through BLAS - are perturbed.
+PLAN_NOISE_ONLY = ("signal_while_closing",)
 RELATIVE = 1e-12
+CONTRACT = Contract()
 
 
 def discrete(out: Outputs) -> tuple[Any, ...]:
-    """Everything the ECU decides rather than computes."""
+    """Everything the ECU decides rather than computes, and its command as the bus carries
+    it: quantised to the DBC's steps (codec.untied), a_des, throttle and brake are
+    decisions too."""
     return (out.mode, out.plan, out.warning, out.warning_mask, out.takeover, out.degraded,
-            out.valid, out.coop, out.solver_ok, out.solver_fallback, out.time_gap_s)
+            out.valid, out.coop, out.solver_ok, out.solver_fallback, out.time_gap_s,
+            command_steps(out))
+
+
+def command_steps(out: Outputs) -> tuple[object, ...]:
+    """THROTTLE_ANGLE, BRAKE_PRESSURE and A_DES as ECU_CMD carries them."""
+    _, sent = decode(CONTRACT.encode_outputs(out, step=0)[-1])
+    return sent["THROTTLE_ANGLE"], sent["BRAKE_PRESSURE"], sent["A_DES"]
 
 
 @pytest.fixture(scope="module")
@@ -60,7 +77,7 @@ def recorded(tmp_path_factory: pytest.TempPathFactory) -> dict[str, list[Inputs]
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(Controller, "step", spy_step)
         mp.setattr(Controller, "reset", spy_reset)
-        for name in SCENARIOS:
+        for name in SCENARIOS + PLAN_NOISE_ONLY:
             seen.clear()
             out = tmp_path_factory.mktemp(name)
             result = run_inproc(RunConfig(load_scenario(name), name, out_dir=out / "run"))
@@ -131,6 +148,21 @@ def test_discrete_outputs_do_not_hinge_on_rounding(recorded, name: str) -> None:
     plans = {d[1] for d in exact}
     if name in ("s1", "s2"):  # the arbitration was exercised, both ways
         assert {Plan.FOLLOWING, Plan.CRUISING} <= plans
+
+
+@pytest.mark.parametrize("name", PLAN_NOISE_ONLY)
+def test_the_command_does_not_hinge_on_the_last_bits_of_the_plans(recorded, name: str) -> None:
+    """A command the MPC drove onto the ISO lower bound is not "left beyond it" by the
+    emergency function (controller.BEYOND_AUTHORITY_MPS2): the release keeps the ACC's jerk."""
+    inputs = recorded[name]
+    exact = decisions(Controller(Params()), inputs)
+    for seed in range(2):
+        noisy = decisions(NoisyController(Params(), random.Random(f"{name}-{seed}")), inputs)
+        first = next((k for k, (a, b) in enumerate(zip(exact, noisy, strict=True)) if a != b),
+                     None)
+        assert first is None, (
+            f"{name}, seed {seed}: cycle {first} (t = {inputs[first].t_s:.2f} s) decided "
+            f"{noisy[first]} with the plans perturbed by 1e-12, {exact[first]} without")
 
 
 def test_arbitration_ties_are_decided_by_the_horizon_then_by_the_last_plan() -> None:
