@@ -374,8 +374,8 @@ class Controller:
             return neglect_lo(lam) if s.crossed and ld_ok else lam
         return (lam[0] if lo_ok else 0.0, lam[1] if ld_ok else 0.0)
 
-    def _authority(self, s: ModeState, inputs: Inputs, origin: bool, takeover: Takeover,
-                   aeb: Aeb, u_prev: float
+    def _authority(self, s: ModeState, inputs: Inputs, origin: bool, progress: float,
+                   takeover: Takeover, aeb: Aeb, u_prev: float
                    ) -> tuple[float, float, float, Takeover, Aeb, StopNeed]:
         """(lowest, highest a_x_des, jerk limit) of the ACC this cycle, the takeover request and
         the emergency-brake function updated from the in-path leaders' required deceleration
@@ -384,14 +384,16 @@ class Controller:
         inside ISO 15622 at the current speed whatever the situation (braking bounded in front
         of a closing Rd mid-manoeuvre, unless a takeover request stands); braking beyond it is
         the emergency function's (aeb.py), and a command it left beyond the ACC's limit returns
-        inside at its jerk (at the ACC's, the release over-braked for seconds)."""
+        inside at its jerk (at the ACC's, the release over-braked for seconds). Ld is in the
+        path from ``envelope.ld_in_path_progress`` of the lane change on, Lo while ``origin``."""
         p, v = self.params, inputs.host.speed_mps
         e = p.envelope
         if not e.iso_limits:  # the paper's bounds: comfort alone, nobody to hand over to
             return p.comfort.a_min, p.comfort.a_max, p.comfort.j_max, takeover, Aeb(), StopNeed()
         lim = command_limits(v, e)
         need, ttc, stop, standing = 0.0, math.inf, 0.0, False
-        for track, used in ((inputs.lo, origin), (inputs.ld, s.manoeuvre)):
+        ld_in_path = s.manoeuvre and progress >= e.ld_in_path_progress
+        for track, used in ((inputs.lo, origin), (inputs.ld, ld_in_path)):
             if used and track.usable:
                 need = max(need, required_decel(track.gap_m, v, track.speed_mps,
                                                 track.accel_mps2, e.min_gap_m))
@@ -438,8 +440,8 @@ class Controller:
         # for the whole manoeuvre: until the change is complete H can still return in front
         # of it (modes rule 7, aborted), the paper's reason for Ro's safety index.
         origin = not (m and s.crossed)
-        a_lo, a_hi, jerk, takeover, aeb, need_stop = self._authority(s, inputs, origin,
-                                                                     takeover, aeb, u_prev)
+        a_lo, a_hi, jerk, takeover, aeb, need_stop = self._authority(
+            s, inputs, origin, progress, takeover, aeb, u_prev)
         req = MpcRequest(
             v_h=v_est if v_est is not None else inputs.host.speed_mps,
             a_h=a_h,

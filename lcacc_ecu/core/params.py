@@ -451,6 +451,15 @@ class Envelope(_Section):
                                    "lead_emergency_brake ended in FULL braking 1.77 m behind the "
                                    "stopped car; on min_gap_m's need it stopped at 1.99 m, on "
                                    "d_safe's at 4.98 m", gt=0.0, le=1.0)
+    ld_in_path_progress: float = p(0.25, "chosen", "Ld is an in-path leader of the takeover "
+                                   "request and the emergency-brake function once H's "
+                                   "lane-change progress reaches this: ~0.9 m of lateral "
+                                   "offset in a 3.5 m lane, where a 1.8 m-wide car's side "
+                                   "reaches the line. Before it H is inside its own lane: an Rd "
+                                   "overtaking H while the driver waited out a refused change "
+                                   "became Ld at 0 m and drew 7 m/s^2 of emergency braking for "
+                                   "a car in the other lane (robustness_lane_change, seed "
+                                   "9001)", ge=0.0, le=1.0)
     aeb_on: float = p(1.0, "chosen", "emergency braking starts when the required deceleration "
                       "exceeds this x the ACC's ISO deceleration limit at the current speed: the "
                       "ACC alone can no longer keep min_gap_m (UN R152: braking only when the "

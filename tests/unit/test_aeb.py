@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from itertools import pairwise
 
@@ -17,7 +18,9 @@ from lcacc_ecu.core.types import (
     HostState,
     Inputs,
     LaneCamera,
+    Mode,
     ObjectTrack,
+    TurnSignal,
 )
 
 P = Params()
@@ -96,3 +99,35 @@ def test_the_paper_profile_has_no_emergency_function() -> None:
     ctrl = Controller(paper)
     outs = [ctrl.step(_inputs(0.05 * k, 40.0 - 1.25 * k, 25.0, 0.0)) for k in range(1, 10)]
     assert all(o.aeb == AebStage.OFF and not o.takeover for o in outs)
+
+
+def _manoeuvre_with_ld_alongside(offset_m: float) -> list:
+    """A left change starts with room (Ld 80 m ahead); then a car that drew level is Ld, 1 m
+    ahead and 1 m/s slower (H closing), while H is ``offset_m`` towards the line."""
+    ctrl = Controller(P)
+    v = 25.0
+    cam = LaneCamera(True, 0.0, 0.0, 3.5, 0)
+    drv = DriverInputs(True, 0.0, acc_main=True, set_speed_mps=30.0, time_gap_s=1.5,
+                       turn_signal=TurnSignal.LEFT)
+    host = HostState(True, 0.0, v, 0.0, 2000.0, 6)
+    lo = ObjectTrack(True, True, 0.0, 60.0, 0.0, v, 0.0)
+    far = ObjectTrack(True, True, 0.0, 80.0, 0.0, v, 0.0)
+    ctrl.step(Inputs(0.0, host, cam, dataclasses.replace(drv, turn_signal=TurnSignal.OFF), lo))
+    start = ctrl.step(Inputs(0.05, host, cam, drv, lo, far, far, far))
+    assert start.mode == Mode.LCACC and not start.warning
+    alongside = ObjectTrack(True, True, 0.0, 1.0, -1.0, v - 1.0, 0.0)
+    cam = dataclasses.replace(cam, lat_offset_m=offset_m)
+    return [ctrl.step(Inputs(0.05 * k, host, cam, drv, lo, alongside, far, far))
+            for k in range(2, 22)]
+
+
+def test_a_car_alongside_in_the_next_lane_is_not_in_the_path_until_h_moves_over() -> None:
+    """Waiting in its own lane (progress 0), an Ld 1 m ahead is beside H, not in its path: no
+    takeover request, no emergency braking. Once H is ld_in_path_progress over, it is."""
+    waiting = _manoeuvre_with_ld_alongside(0.0)
+    assert all(o.mode == Mode.LCACC for o in waiting)
+    assert all(o.aeb == AebStage.OFF and not o.takeover for o in waiting)
+    assert min(o.a_des_mps2 for o in waiting) >= -command_limits(25.0, E).decel_mps2 - 1e-9
+    moving = _manoeuvre_with_ld_alongside(E.ld_in_path_progress * 3.5 + 0.1)
+    assert moving[0].lane_progress >= E.ld_in_path_progress
+    assert any(o.aeb >= AebStage.PARTIAL for o in moving)
