@@ -10,7 +10,8 @@ whole text: docs/scenarios.md):
   ``EVENT_WINDOW_S``: a controller that hunts is judged wherever it hunts.
 - Steady window (:func:`steady_windows`): a stretch of rows where the situation is constant
   (CC or ACC engaged; no lane change in progress; the same Lo throughout, driving at constant
-  speed, or no Lo within the ACC range; set speed and time-gap setting unchanged; no takeover
+  speed and on one side of far (``FAR_BEYOND_GAP_M`` beyond the held gap), or no Lo within the
+  ACC range; set speed and time-gap setting unchanged; no takeover
   request, pedal, longitudinal Degraded flag or FAULT), taken from ``SETTLE_S`` after its start
   (the last change) and from the moment the host has settled (averaged over ``SETTLED_AVG_S``,
   its speed within ``SETTLED_DV_MPS`` of its reference - the slower of Lo and the set speed,
@@ -220,7 +221,9 @@ def _calm(r: Row, acc_range_m: float) -> bool:
 
 
 def _same_situation(prev: Row, r: Row, acc_range_m: float) -> bool:
-    """Nothing changed from ``prev`` to ``r``: mode, lane, settings and the Lo."""
+    """Nothing changed from ``prev`` to ``r``: mode, lane, settings and the Lo, including
+    whether it is far (:func:`_lo_far`): a Lo closed in on from far is an approach, and the
+    reference the host settles to changes from the set speed to Lo's speed."""
     if (str(prev["mode"]) != str(r["mode"])
             or _f(prev, "lane_index") != _f(r, "lane_index")
             or abs(_f(prev, "set_speed_mps") - _f(r, "set_speed_mps")) > 1e-6
@@ -233,6 +236,8 @@ def _same_situation(prev: Row, r: Row, acc_range_m: float) -> bool:
         dt = _f(r, "t_s") - _f(prev, "t_s")
         expected = (_f(r, "v_lo_mps") - _f(r, "v_host_mps")) * dt
         if abs(_f(r, "gap_lo_m") - _f(prev, "gap_lo_m") - expected) > LO_JUMP_M:
+            return False
+        if _lo_far(prev) != _lo_far(r):
             return False
     return True
 

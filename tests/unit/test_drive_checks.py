@@ -479,3 +479,27 @@ def test_a_host_cruising_at_its_set_speed_behind_a_far_slower_lo_is_settled() ->
     near = rows(300, dt=0.1, mode="ACC", v_host_mps=25.0, gap_lo_m=45.0, v_lo_mps=23.6,
                 a_lo_mps2=0.0)
     assert drive.steady_windows(near, 120.0) == []
+
+
+def test_a_far_lo_closed_in_on_ends_the_steady_window_the_approach_is_no_steady_state() -> None:
+    # a robustness_follow draw: cruising at v_set 25 m/s behind a slower Lo (22.5 m/s) 100 m
+    # ahead, the held gap 2.2 x 25 = 55 m: steady at the set speed while Lo is far; at 70 m
+    # (55 + 15, t = 12 s) the host brakes at 0.7 m/s^2 down to Lo's speed (t = 15.6 s). The
+    # window of the cruise ends there, so no steady window holds the approach (its a_des std
+    # was 0.24 m/s^2 in that draw: a transient judged as hunting)
+    def v(t: float) -> float:
+        return 25.0 if t < 12.0 else max(22.5, 25.0 - 0.7 * (t - 12.0))
+
+    def gap(t: float) -> float:  # integral of v_lo - v_host
+        if t < 12.0:
+            return 100.0 - 2.5 * t
+        u = min(t, 12.0 + 2.5 / 0.7) - 12.0
+        return 70.0 - 2.5 * u + 0.35 * u * u
+
+    a_des = lambda t: -0.7 if 12.0 <= t < 12.0 + 2.5 / 0.7 else 0.0  # noqa: E731
+    data = rows(300, dt=0.1, mode="ACC", v_host_mps=v, gap_lo_m=gap, v_lo_mps=22.5,
+                a_lo_mps2=0.0, time_gap_eff_s=2.2, a_des_mps2=a_des, a_host_mps2=a_des)
+    wins = drive.steady_windows(data, 120.0)
+    assert (wins[0][0]["t_s"], wins[0][-1]["t_s"]) == (5.0, pytest.approx(11.9))
+    assert all(r["a_des_mps2"] == 0.0 for w in wins for r in w)  # no approach in any window
+    assert parts("comfort", data)["a_des_std_steady_mps2"].value == 0.0
