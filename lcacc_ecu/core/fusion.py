@@ -18,7 +18,10 @@ latest V2V message (V2V_xx: the sender's speed, acceleration and GNSS gap, ``age
   field of view, e.g. beside the host, or beyond the radars' range): the GNSS gap
   extrapolated by the age with the mean relative speed over it, shortened by
   ``v2v_only_margin_m`` (a wider safety margin: every gap constraint and the MSS then hold
-  against a vehicle that much closer).
+  against a vehicle that much closer). A GNSS gap at the end of V2V_xx_GAP's range
+  (``fusion.gap_max_m``, 250 m) is saturated: the vehicle is that far or farther, and the role
+  is absent, as beyond the radars' range (its gap read constant while V2V said it pulled away:
+  the plausibility guard marked the leader lost, and the ECU slowed the car for it).
 - Radar invalid (timed out, faulty): the track is invalid, whatever V2V says (a failed sensor is
   a fault to report, not to bridge silently).
 - **Implausible**: a V2V-only vehicle claimed where the radar looks (``radar_looks``: the own
@@ -144,6 +147,8 @@ def fuse_role(prev: RoleMemory | None, r: RadarObject, w: V2VObject, v_host: flo
                                 v2v_age_s=w.age_s), prev)
         return ObjectTrack(present=False, valid=True, age_s=r.age_s), RoleMemory()
     age = w.age_s
+    if w.gap_m >= p.gap_max_m:  # V2V_xx_GAP saturated: the car is that far or farther
+        return ObjectTrack(present=False, valid=True, age_s=age), RoleMemory()
     speed = _speed(w.speed_mps + w.accel_mps2 * age, p)
     mean_rel = (w.speed_mps + 0.5 * w.accel_mps2 * age) - (v_host - 0.5 * a_host * age)
     sign = -1.0 if role in REAR else 1.0  # a leader's gap grows, a rear one's shrinks, by rel

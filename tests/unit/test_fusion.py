@@ -20,7 +20,11 @@ from lcacc_ecu.core.fusion import (
 )
 from lcacc_ecu.core.params import Mss, Params
 from lcacc_ecu.core.types import (
+    DriverInputs,
+    HostState,
+    Inputs,
     Lane,
+    LaneCamera,
     ObjectTrack,
     RadarObject,
     Role,
@@ -28,6 +32,7 @@ from lcacc_ecu.core.types import (
     V2VObject,
 )
 from lcacc_ecu.core.warning import assess_lane_change, mss_speed
+from lcacc_ecu.guard import Plausibility
 
 P = FusionParams()
 RADAR = RadarObject(True, True, 0.0, 30.0, -2.0, Lane.OWN, 7)
@@ -135,7 +140,7 @@ def test_fused_speeds_stay_inside_the_range_a_track_can_carry() -> None:
     by 15 m/s^2 over 0.3 s gave 69.454 m/s. Every source is clamped to [0, speed_max_mps]."""
     fast = V2VObject(True, 0.3, 69.45, 15.0, 31.0, 7)
     unseen = RadarObject(present=False, valid=True, age_s=0.0)
-    far = dataclasses.replace(fast, gap_m=250.0)  # V2V only: beyond the radar
+    far = dataclasses.replace(fast, gap_m=240.0)  # V2V only: beyond the radar
     assert fuse(radar=unseen, v2v=far)[0].speed_mps == P.speed_max_mps
     assert fuse(v2v=fast)[0].speed_mps == P.speed_max_mps  # radar + V2V
     closing = dataclasses.replace(RADAR, rel_speed_mps=60.0)  # host 20 + 60: radar only
@@ -235,3 +240,32 @@ def test_a_far_vehicle_whose_v2v_is_lost_is_absent_as_before() -> None:
     lost, _ = fuse_role(memory, BLIND, dataclasses.replace(far, valid=False), 22.0, 0.0, 10.3,
                         Role.RD, P)
     assert not lost.present and lost.valid
+
+
+def test_a_leader_pulling_away_beyond_the_v2v_gaps_range_is_absent_not_lost() -> None:
+    """robustness_lane_change: a Lo 4.8 m/s faster than H, V2V only (beyond the radar), went
+    past 250 m. V2V_LO_GAP saturates there, so the gap read constant while the speeds said it
+    pulled away: the plausibility guard found the gap rate implausible, marked Lo lost, and
+    the coasting cap braked the car from 97 towards 0 km/h on an empty road. A saturated
+    GNSS gap now means "that far or farther": the role is absent."""
+    nothing = RadarObject(present=False, valid=True, age_s=0.0)  # works, sees nothing there
+    v_h, v_lo = 27.0, 31.76
+    plaus = Plausibility()
+    seen = []
+    memory: RoleMemory | None = None
+    for k in range(200):  # 240 m -> 287 m over 10 s
+        t = 0.05 * k
+        gap = min(240.0 + (v_lo - v_h) * t, 250.0)  # what the frame carries
+        gap = round(gap / 0.0625) * 0.0625
+        w = V2VObject(True, 0.05, v_lo, 0.0, gap, 2)
+        lo, kept = fuse_role(memory, nothing, w, v_h, 0.0, t, Role.LO, P)
+        memory = kept
+        inputs = Inputs(t, HostState(True, 0.0, v_h, 0.0, 2000.0, 6), LaneCamera(), DriverInputs(),
+                        lo)
+        plaus.update(inputs, t, {Role.LO: True})
+        seen.append(plaus.apply(inputs).lo)
+    before = [tr for k, tr in enumerate(seen) if 240.0 + (v_lo - v_h) * 0.05 * k < 249.9]
+    assert before and all(tr.present and tr.valid and tr.source == Source.V2V for tr in before)
+    assert not seen[-1].present and seen[-1].valid  # absent: no Lo to follow, none lost
+    assert all(tr.valid for tr in seen)  # never lost on the way
+    assert plaus.events == {}
