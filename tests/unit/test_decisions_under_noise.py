@@ -130,6 +130,15 @@ def decisions(ctrl: Controller, inputs: list[Inputs],
     return [discrete(ctrl.step(transform(i))) for i in inputs]
 
 
+def assert_same(exact: list[tuple[Any, ...]], noisy: list[tuple[Any, ...]],
+                inputs: list[Inputs], run: str, how: str) -> None:
+    """Every cycle decided alike; else name the first one that was not."""
+    first = next((k for k, (a, b) in enumerate(zip(exact, noisy, strict=True)) if a != b), None)
+    assert first is None, (
+        f"{run}: cycle {first} (t = {inputs[first].t_s:.2f} s) decided {noisy[first]} {how}, "
+        f"{exact[first]} without")
+
+
 @pytest.mark.parametrize("name", SCENARIOS)
 def test_discrete_outputs_do_not_hinge_on_rounding(recorded, name: str) -> None:
     inputs = recorded[name]
@@ -140,11 +149,7 @@ def test_discrete_outputs_do_not_hinge_on_rounding(recorded, name: str) -> None:
     for seed in range(2):
         rng = random.Random(f"{name}-{seed}")
         noisy = decisions(NoisyController(Params(), rng), inputs, lambda i, r=rng: perturbed(i, r))
-        first = next((k for k, (a, b) in enumerate(zip(exact, noisy, strict=True)) if a != b),
-                     None)
-        assert first is None, (
-            f"{name}, seed {seed}: cycle {first} (t = {inputs[first].t_s:.2f} s) decided "
-            f"{noisy[first]} under 1e-12 noise, {exact[first]} without")
+        assert_same(exact, noisy, inputs, f"{name}, seed {seed}", "under 1e-12 noise")
     plans = {d[1] for d in exact}
     if name in ("s1", "s2"):  # the arbitration was exercised, both ways
         assert {Plan.FOLLOWING, Plan.CRUISING} <= plans
@@ -158,11 +163,8 @@ def test_the_command_does_not_hinge_on_the_last_bits_of_the_plans(recorded, name
     exact = decisions(Controller(Params()), inputs)
     for seed in range(2):
         noisy = decisions(NoisyController(Params(), random.Random(f"{name}-{seed}")), inputs)
-        first = next((k for k, (a, b) in enumerate(zip(exact, noisy, strict=True)) if a != b),
-                     None)
-        assert first is None, (
-            f"{name}, seed {seed}: cycle {first} (t = {inputs[first].t_s:.2f} s) decided "
-            f"{noisy[first]} with the plans perturbed by 1e-12, {exact[first]} without")
+        assert_same(exact, noisy, inputs, f"{name}, seed {seed}",
+                    "with the plans perturbed by 1e-12")
 
 
 def test_arbitration_ties_are_decided_by_the_horizon_then_by_the_last_plan() -> None:
