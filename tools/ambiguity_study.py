@@ -318,6 +318,7 @@ def render_ambiguities(study: Mapping[str, Any]) -> str:
                       f"{label} {'{} of {}'.format(*_counted(rows))}"
                       for label, rows in by_label.items() if label != BASE) + ".", "",
                   "| row | our set-up | holds under |", "| --- | --- | --- |"]
+        unexplained = []
         for i, row in enumerate(ours):
             if row["holds"] is True:
                 continue
@@ -326,6 +327,12 @@ def render_ambiguities(study: Mapping[str, Any]) -> str:
                      and rows[i]["decidable"]]
             lines.append(f"| {md_cell(row['claim'])} | {_verdict(row)} | "
                          f"{'; '.join(under) if under else 'none of the readings tried'} |")
+            if row["holds"] is False and row["decidable"] and not under:
+                unexplained.append(row["claim"])
+        lines += ["", f"{name.upper()}: {counted - len(unexplained)} of the {counted} counted "
+                  f"rows hold with our set-up or under one other reading ({held} and "
+                  f"{counted - held - len(unexplained)}); explained by none: "
+                  + ("; ".join(unexplained) if unexplained else "no row") + "."]
     return "\n".join(lines)
 
 

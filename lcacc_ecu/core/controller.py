@@ -114,22 +114,25 @@ def prediction(track: ObjectTrack) -> VehiclePrediction | None:
                              accel_mps2=track.accel_mps2)
 
 
-def in_range(track: ObjectTrack, p: Params, v_h: float, tau_s: float, followed: bool) -> bool:
+def in_range(track: ObjectTrack, p: Params, v_h: float, tau_s: float, followed_in: Mode) -> bool:
     """Measured (valid, present) and within the ACC work range: a leader the ACC may follow.
-    A coasted track (tracks.py) only constrains. With ``modes.work_range = "state"`` the range
-    is one in the state the MPC tracks: a leader more than ``tracking.dd_max / S_DE`` beyond
-    the held gap and pulling away (faster than H by more than
-    ``modes.work_range_hysteresis_mps`` while ``followed`` last cycle, at all otherwise) leaves
-    enough space to cruise."""
+    A coasted track (tracks.py) only constrains. ``followed_in``: the mode that followed this
+    leader last cycle (CC, OFF, FAULT: none). With ``modes.work_range = "state"`` the paper's
+    range of the LCACC process is one in the state the MPC tracks: a leader more than
+    ``tracking.dd_max / S_DE`` beyond the held gap and pulling away leaves enough space to
+    cruise - let go when followed in LCACC last cycle only if faster than H by more than
+    ``modes.work_range_hysteresis_mps``, not taken up (from CC) while faster at all. A leader
+    the ACC follows is kept within ``acc_range_m`` whatever its state: the paper's ACC keeps an
+    accelerating leader's errors within the desired range rather than let it go."""
     m = p.modes
     if not (track.present and track.valid and track.gap_m <= m.acc_range_m):
         return False
-    if m.work_range == "distance":
+    if m.work_range == "distance" or followed_in == Mode.ACC:
         return True
     t = p.tracking
     far = track.gap_m - hold_gap(tau_s, v_h, p) > t.dd_max / t.S_DE
-    opening = track.speed_mps - v_h > (m.work_range_hysteresis_mps if followed else 0.0)
-    return not (far and opening)
+    hysteresis = m.work_range_hysteresis_mps if followed_in == Mode.LCACC else 0.0
+    return not (far and track.speed_mps - v_h > hysteresis)
 
 
 def effective_time_gap(driver_gap_s: float, p: Params) -> float:
@@ -231,7 +234,7 @@ def mode_conditions(
     hysteresis, :func:`in_range`)."""
     h, d, c = inputs.host, inputs.driver, inputs.camera
     v_h = h.speed_mps if _finite(h.speed_mps) else 0.0
-    lo_followed, ld_followed = previous in (Mode.ACC, Mode.LCACC), previous == Mode.LCACC
+    ld_followed = previous if previous == Mode.LCACC else Mode.CC
     tracks = (inputs.lo, inputs.ld, inputs.ro, inputs.rd)
     return ModeConditions(
         host_ok=_fresh(h.valid, h.age_s, p) and _finite(h.speed_mps, h.accel_mps2),
@@ -244,7 +247,7 @@ def mode_conditions(
         turn_signal=d.turn_signal,
         lane_index=c.lane_index,
         lat_offset_m=c.lat_offset_m,
-        lo_in_range=in_range(inputs.lo, p, v_h, tau_s, lo_followed),
+        lo_in_range=in_range(inputs.lo, p, v_h, tau_s, previous),
         ld_in_range=in_range(inputs.ld, p, v_h, tau_s, ld_followed),
         lo_invalid=not inputs.lo.valid,
         ld_invalid=not inputs.ld.valid,
@@ -358,8 +361,8 @@ class Controller:
                  ) -> tuple[float, float]:
         p = self.params
         v_h = inputs.host.speed_mps if _finite(inputs.host.speed_mps) else 0.0
-        lo_ok = in_range(inputs.lo, p, v_h, tau_s, s.mode in (Mode.ACC, Mode.LCACC))
-        ld_ok = in_range(inputs.ld, p, v_h, tau_s, s.mode == Mode.LCACC)
+        lo_ok = in_range(inputs.lo, p, v_h, tau_s, s.mode)
+        ld_ok = in_range(inputs.ld, p, v_h, tau_s, s.mode if s.mode == Mode.LCACC else Mode.CC)
         if s.mode == Mode.ACC:
             lam = (1.0, 0.0)
         elif s.mode != Mode.LCACC:

@@ -582,11 +582,13 @@ class Modes(_Section):
                                     "flips in 3 s, a_des sawing by 0.25 m/s^2)", ge=0.0, le=5.0)
     acc_range_m: float = p(120.0, "chosen", "ACC work range: a leader beyond it is not followed "
                            "(typical radar follow range)", gt=0.0, le=250.0)
-    work_range: str = p("distance", "chosen", "'distance': a leader within acc_range_m is "
-                        "followed; 'state' (the paper profile): the paper's 'H-Ld state is "
-                        "beyond the ACC work range' read in the state the MPC tracks - a leader "
-                        "farther than d_des + tracking.dd_max/S_DE and pulling away is not "
-                        "followed either (enough space: CC)", choices=("distance", "state"))
+    work_range: str = p("distance", "chosen", "'distance' (both profiles): a leader within "
+                        "acc_range_m is followed; 'state' (an alternative reading of the "
+                        "paper): its 'H-Ld state is beyond the ACC work range' of the LCACC "
+                        "process read in the state the MPC tracks - a leader farther than "
+                        "d_des + tracking.dd_max/S_DE and pulling away is not followed in "
+                        "LCACC nor taken up from CC (enough space: CC); one the ACC follows "
+                        "is kept within acc_range_m", choices=("distance", "state"))
     work_range_hysteresis_mps: float = p(0.5, "chosen", "with work_range 'state': a followed "
                                          "leader is let go only when pulling away faster than "
                                          "this, a let-go one is followed again once H closes "

@@ -417,19 +417,23 @@ def test_warming_up_for_real_time_changes_no_decision_and_leaves_nothing_to_buil
 def test_work_range_in_the_state_lets_a_far_opening_leader_go_with_hysteresis() -> None:
     """``modes.work_range = "state"``: at 20 m/s and tau 1.5 s eq. 6 holds 1.5 * 20 + 5 =
     35 m; the desired range's upper limit is dd_max / S_DE = 15 m, so beyond 50 m a leader
-    pulling away leaves enough space (CC). Followed last cycle it must pull away by more than
-    the 0.5 m/s hysteresis; let go, it is followed again as soon as H is not slower."""
+    pulling away leaves enough space (CC). Followed in LCACC last cycle it must pull away by
+    more than the 0.5 m/s hysteresis; let go, it is taken up again as soon as H is not slower.
+    A leader the ACC follows is kept whatever its state, within acc_range_m."""
     from lcacc_ecu.core.controller import in_range
 
     state = P.replace(modes=dataclasses.replace(P.modes, work_range="state"),
                       following=dataclasses.replace(P.following, gap_model="eq6"))
-    v, tau = 20.0, 1.5
-    assert in_range(obj(50.0, 25.0), state, v, tau, followed=True)  # at the limit, not beyond
-    assert not in_range(obj(50.5, 25.0), state, v, tau, followed=True)  # 0.5 m beyond, 5 m/s
-    assert in_range(obj(60.0, 20.4), state, v, tau, followed=True)  # opening 0.4 < 0.5 m/s
-    assert not in_range(obj(60.0, 20.4), state, v, tau, followed=False)  # let go: stays so
-    assert in_range(obj(60.0, 20.0), state, v, tau, followed=False)  # H not slower: follow
-    assert in_range(obj(50.5, 10.0), state, v, tau, followed=False)  # closing: follow
-    assert not in_range(obj(121.0, 20.0), state, v, tau, followed=True)  # beyond acc_range_m
+    v, tau, lc, cc, acc = 20.0, 1.5, Mode.LCACC, Mode.CC, Mode.ACC
+    assert in_range(obj(50.0, 25.0), state, v, tau, lc)  # at the limit, not beyond
+    assert not in_range(obj(50.5, 25.0), state, v, tau, lc)  # 0.5 m beyond, 5 m/s
+    assert in_range(obj(60.0, 20.4), state, v, tau, lc)  # opening 0.4 < 0.5 m/s
+    assert not in_range(obj(60.0, 20.4), state, v, tau, cc)  # let go: stays so
+    assert in_range(obj(60.0, 20.0), state, v, tau, cc)  # H not slower: follow
+    assert in_range(obj(50.5, 10.0), state, v, tau, cc)  # closing: follow
+    assert in_range(obj(100.0, 30.0), state, v, tau, acc)  # followed in ACC: kept
+    assert not in_range(obj(121.0, 20.0), state, v, tau, acc)  # beyond acc_range_m
+    assert not in_range(obj(121.0, 20.0), state, v, tau, lc)
     # the product's range is the distance alone: the same far, opening leader is followed
-    assert in_range(obj(60.0, 30.0), P, v, tau, followed=True)
+    assert in_range(obj(60.0, 30.0), P, v, tau, lc)
+    assert in_range(obj(60.0, 30.0), P, v, tau, cc)
