@@ -19,18 +19,40 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import expm
+
+SERIES_BELOW = 1.0  # T / T_g under which the lag's integrals are summed as series
+
+
+def _lag_integrals(x: float) -> tuple[float, float]:
+    """phi2 = x - 1 + e^-x and phi3 = x^2/2 - x + 1 - e^-x: the first-order lag's response
+    integrated once and twice over a step of x time constants. Below :data:`SERIES_BELOW`
+    as their Taylor series (the closed forms lose digits to cancellation at 50 ms steps),
+    above it closed (the terms no longer nearly cancel)."""
+    if x >= SERIES_BELOW:
+        e = math.exp(-x)
+        return x - 1.0 + e, 0.5 * x * x - x + 1.0 - e
+    phi2 = phi3 = 0.0
+    term = x * x / 2.0  # (-1)^n x^n / n! from n = 2 on, alternating
+    for n in range(3, 40):
+        phi2 += term
+        term *= -x / n
+        phi3 -= term
+        if abs(term) < 1e-18 * phi3:
+            break
+    return phi2, phi3
 
 
 def discretise(K_g: float, T_g: float, T: float) -> tuple[np.ndarray, np.ndarray]:
-    """Zero-order-hold (Ad, Bd) of the host model of eq. 4-5, via the augmented expm."""
-    A = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, -1.0 / T_g]])
-    B = np.array([0.0, 0.0, K_g / T_g])
-    M = np.zeros((4, 4))
-    M[:3, :3] = A
-    M[:3, 3] = B
-    E = expm(M * T)
-    return E[:3, :3].copy(), E[:3, 3].copy()
+    """Zero-order-hold (Ad, Bd) of the host model of eq. 4-5, x = [s, v, a], in closed form
+    (the augmented matrix exponential worked out: no scipy.linalg, ~0.2 s of every ECU
+    start-up). With x = T / T_g and r = e^-x: a' = r a + K_g (1 - r) u,
+    v' = v + T_g (1 - r) a + K_g T_g phi2 u, s' = s + T v + T_g^2 phi2 a + K_g T_g^2 phi3 u."""
+    x = T / T_g
+    r, one_minus_r = math.exp(-x), -math.expm1(-x)
+    phi2, phi3 = _lag_integrals(x)
+    Ad = np.array([[1.0, T, T_g * T_g * phi2], [0.0, 1.0, T_g * one_minus_r], [0.0, 0.0, r]])
+    Bd = np.array([K_g * T_g * T_g * phi3, K_g * T_g * phi2, K_g * one_minus_r])
+    return Ad, Bd
 
 
 def condense(Ad: np.ndarray, Bd: np.ndarray, P: int) -> tuple[np.ndarray, np.ndarray]:

@@ -337,3 +337,17 @@ def test_bus_ranges_have_one_owner_the_dbc() -> None:
         quoted = (float(found.group(1)), float(found.group(2)))
         assert abs(quoted[0] - low) < 0.05 and abs(quoted[1] - high) < 0.05, (pattern, quoted,
                                                                               (low, high))
+
+
+def test_an_ecu_with_the_shipped_calibration_starts_without_scipy_or_solver_stacks():
+    """Issue 26: scipy.linalg (~0.2-0.4 s of every ECU start-up) was imported for one matrix
+    exponential of the lag model, now in closed form; scikit-fuzzy and OSQP only when a
+    calibration or a run asks for them."""
+    code = ("import sys, lcacc_ecu.node; from lcacc_ecu.fuzzy_map import load_map; "
+            "from lcacc_ecu.core.controller import Controller; "
+            "from lcacc_ecu.core.params import Params; assert load_map(); "
+            "Controller(Params()).prepare_for_real_time(); "
+            "print(','.join(m for m in ('scipy', 'skfuzzy', 'osqp') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.strip()
+    assert out == "", f"the ECU's controller loaded {out}"

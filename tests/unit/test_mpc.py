@@ -52,6 +52,25 @@ def test_discretisation_matches_expm_and_hand_values() -> None:
     assert Bd[1] == pytest.approx(K_g * (T - T_g * (1 - e)), rel=1e-10)
 
 
+def test_closed_form_discretisation_on_both_sides_of_the_series_switch() -> None:
+    """The lag's integrals are summed as series below T / T_g = 1 and closed above; both
+    agree with the matrix exponential there and pin hand values: T_g = 0.5 s, T = 0.05 s
+    (x = 0.1): phi2 = 0.1 - 1 + e^-0.1 = 0.00483742, phi3 = 0.005 - 0.1 + 1 - e^-0.1 =
+    0.00016258, so Bd = [0.25 phi3, 0.5 phi2, 1 - e^-0.1] = [4.06455e-5, 2.41871e-3,
+    0.0951626]."""
+    Ad, Bd = discretise(1.0, 0.5, 0.05)
+    np.testing.assert_allclose(Bd, [4.064549e-5, 2.418709e-3, 0.09516258], rtol=2e-6)
+    assert Ad[0, 2] == pytest.approx(0.25 * 0.004837418, rel=1e-6)
+    for T_g, dt in ((0.45, 0.45 * 0.999999), (0.45, 0.45), (0.45, 0.45 * 1.000001),
+                    (0.45, 1.5), (0.45, 1e-4)):
+        A = np.array([[0, 1, 0, 0], [0, 0, 1, 0], [0, 0, -1 / T_g, 1.3 / T_g], [0, 0, 0, 0]])
+        E = expm(A * dt)
+        Ad, Bd = discretise(1.3, T_g, dt)
+        # 1e-12: at 1.5 s scipy's expm itself is 1.2e-13 off e^-x (math.exp is exact there)
+        np.testing.assert_allclose(Ad, E[:3, :3], rtol=1e-12, atol=1e-17)
+        np.testing.assert_allclose(Bd, E[:3, 3], rtol=1e-12, atol=1e-17)
+
+
 def test_condensed_prediction_equals_step_by_step() -> None:
     rng = np.random.default_rng(3)
     Ad, Bd = discretise(1.0, 0.45, T)
