@@ -12,7 +12,9 @@ and scipy's least squares (soft-L1 loss: gear shifts and the brake's dead time a
 not signal) fits theta = (scale of the full-load torque curve, engine drag torque, brake gain,
 rolling-resistance coefficient, throttle progression exponent) with the vehicle's mass, ratios
 and CdA kept: the forces are only known relative to the mass. Samples at standstill (< 1 m/s)
-or across a gear change are left out. The result is a parameter file ``lcacc ecu --params``
+or across a gear change are left out. The fit's model is the drag model in every gear: first
+gear's creep line (``vehicle.creep_line``) is a measured table (tools/coastdown.py), written
+back as it was. The result is a parameter file ``lcacc ecu --params``
 reads (section ``vehicle``).
 """
 
@@ -252,21 +254,22 @@ def calibrate(s: Samples, params: Params) -> dict[str, Any]:
     every fitted one is identified. Returns the Vehicle to write, the per-parameter report
     and the one-step prediction errors before and after."""
     base = params.vehicle
+    model = dataclasses.replace(base, creep_line=False)  # what the fit's parameters shape
     lag = 1.0 - math.exp(-params.timing.T / params.powertrain.T_g)
     nominal = np.array([1.0, base.engine_drag_torque_nm, base.brake_gain_n_per_pa, base.f_roll,
                         base.throttle_exponent])
     free = list(range(len(FITTED)))
-    joint, joint_half = _fit(s, base, lag, nominal, free)
+    joint, joint_half = _fit(s, model, lag, nominal, free)
     value, half = joint, joint_half
     while free:
         ratio = half[free] / (MAX_RELATIVE_HALF_WIDTH * np.abs(nominal[free]))
         if ratio.max() <= 1.0:
             break
         free.pop(int(np.argmax(ratio)))
-        value, half = _fit(s, base, lag, nominal, free)
+        value, half = _fit(s, model, lag, nominal, free)
     fitted = vehicle_with(base, value)
-    before = predicted(base, s, lag) - s.accel_next_mps2
-    after = predicted(fitted, s, lag) - s.accel_next_mps2
+    before = predicted(model, s, lag) - s.accel_next_mps2
+    after = predicted(vehicle_with(model, value), s, lag) - s.accel_next_mps2
     evidence = excitation(s)
     lowest, highest = _LOWER * _SCALES, _UPPER * _SCALES  # an interval ends at a bound
     report = {}

@@ -41,6 +41,8 @@ class _Calibration:
         self.k_aero = 0.5 * p.air_density * p.cd_a_m2
         self.rpm_axis = [float(x) for x in p.engine_rpm]
         self.tmax_axis = [float(x) for x in p.engine_max_torque_nm]
+        self.creep_v = [float(x) for x in p.creep_speed_mps] if p.creep_line else []
+        self.creep_a = [float(x) for x in p.creep_accel_mps2]
 
     def gear(self, speed_mps: float, gear: int) -> int:
         """The reported gear if calibrated, else the estimate from speed."""
@@ -72,8 +74,30 @@ class _Calibration:
         return self.k_aero * speed_mps * speed_mps + self.f_roll
 
     def coast_accel(self, speed_mps: float, gear: int) -> float:
+        """Closed throttle, brakes off, flat road: first gear's creep line where calibrated,
+        else the engine's drag through the gearbox."""
+        if self.on_creep_line(gear):
+            return _interp(speed_mps, self.creep_v, self.creep_a)
         return (-self.p.engine_drag_torque_nm * self.ratio(gear) - self.resistance(speed_mps)) \
             / self.m_eff
+
+    def on_creep_line(self, gear: int) -> bool:
+        """First gear with a calibrated creep line: the throttle acts between that line and
+        full load (:meth:`creep_fraction`), not between the engine's drag and full load."""
+        return gear == 1 and bool(self.creep_v)
+
+    def full_accel(self, speed_mps: float, gear: int, engine_rpm: float) -> float:
+        """Full throttle, brakes off, flat road."""
+        return (self.torque_max(speed_mps, gear, engine_rpm) * self.ratio(gear)
+                - self.resistance(speed_mps)) / self.m_eff
+
+    def creep_fraction(self, a_des: float, speed_mps: float, gear: int, engine_rpm: float
+                       ) -> float:
+        """On the creep line: the torque fraction f with a_des = a_creep + f (a_full - a_creep),
+        clamped to 0..1."""
+        a0 = self.coast_accel(speed_mps, gear)
+        span = self.full_accel(speed_mps, gear, engine_rpm) - a0
+        return min(max((a_des - a0) / span, 0.0), 1.0) if span > 0.0 else 0.0
 
 
 def _interp(x: float, xs: list[float], ys: list[float]) -> float:
@@ -101,8 +125,11 @@ def forward_accel(
     g = cal.gear(v, gear)
     frac = float((min(max(throttle_deg, 0.0), p.throttle_max_deg) / p.throttle_max_deg)
                  ** p.throttle_exponent)
-    torque = frac * cal.torque_max(v, g, engine_rpm) - (1.0 - frac) * p.engine_drag_torque_nm
     brake = p.brake_gain_n_per_pa * min(max(brake_pa, 0.0), p.brake_max_pa)
+    if cal.on_creep_line(g):
+        a0 = cal.coast_accel(v, g)
+        return a0 + frac * (cal.full_accel(v, g, engine_rpm) - a0) - brake / cal.m_eff
+    torque = frac * cal.torque_max(v, g, engine_rpm) - (1.0 - frac) * p.engine_drag_torque_nm
     return (torque * cal.ratio(g) - brake - cal.resistance(v)) / cal.m_eff
 
 
@@ -167,8 +194,11 @@ class InverseModel:
         if not use_throttle:
             pressure = cal.m_eff * (a_coast - a_des) / p.brake_gain_n_per_pa
             return 0.0, min(max(pressure, 0.0), p.brake_max_pa), "brake"
-        torque = (cal.m_eff * a_des + cal.resistance(v)) / cal.ratio(g)
-        drag = p.engine_drag_torque_nm
-        frac = (torque + drag) / (cal.torque_max(v, g, engine_rpm) + drag)
-        frac = min(max(frac, 0.0), 1.0)
+        if cal.on_creep_line(g):
+            frac = cal.creep_fraction(a_des, v, g, engine_rpm)
+        else:  # the drag model, as the paper's inverse model writes it
+            torque = (cal.m_eff * a_des + cal.resistance(v)) / cal.ratio(g)
+            drag = p.engine_drag_torque_nm
+            frac = (torque + drag) / (cal.torque_max(v, g, engine_rpm) + drag)
+            frac = min(max(frac, 0.0), 1.0)
         return p.throttle_max_deg * frac ** (1.0 / p.throttle_exponent), 0.0, "throttle"

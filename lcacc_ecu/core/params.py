@@ -10,6 +10,7 @@ and the rule it broke.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 import operator
 from collections.abc import Iterator, Mapping
@@ -678,6 +679,21 @@ class Vehicle(_Section):
     brake_max_pa: float = p(1.5e7, "chosen", "150 bar line pressure limit", gt=0.0, le=2e+07)
     switch_hysteresis_mps2: float = p(0.15, "chosen", "throttle/brake switching band around "
                                       "the coast deceleration", ge=0.0, le=2.0)
+    creep_line: bool = p(True, "chosen", "first gear's closed-throttle line is the creep "
+                         "line below (the torque converter is open in 1st: the idle torque "
+                         "drives the car instead of the engine's drag); false (the paper "
+                         "profile): the paper's drag model in every gear")
+    creep_speed_mps: tuple[float, ...] = p(
+        (0.25, 0.75, 1.25, 1.75, 2.25, 2.75, 3.25, 3.75, 4.25), "chosen", "first gear's creep "
+        "line, speed axis", ge=0.0, le=30.0
+    )
+    creep_accel_mps2: tuple[float, ...] = p(
+        (0.42, 0.35, 0.01, -0.15, -0.36, -0.38, -0.41, -0.44, -0.46), "chosen", "first gear's "
+        "closed-throttle acceleration on the flat at creep_speed_mps (coast-down of the plant's "
+        "car, tools/coastdown.py: it creeps at 1.45 m/s; the drag model said -0.72 m/s^2 at "
+        "any speed, so a_des of -0.2..-0.5 while stopping got no brake for seconds)",
+        ge=-5.0, le=5.0
+    )
     gear_est_min_rpm: float = p(1500.0, "chosen", "gear unknown: assume the highest gear that "
                                 "keeps the engine above this (moderate shift schedule)", gt=0.0,
                                 le=10000.0)
@@ -691,6 +707,16 @@ class Vehicle(_Section):
         yield (
             list(self.engine_rpm) == sorted(self.engine_rpm),
             "engine_rpm",
+            "must be increasing",
+        )
+        yield (
+            len(self.creep_speed_mps) == len(self.creep_accel_mps2),
+            "creep_accel_mps2",
+            "must have as many points as vehicle.creep_speed_mps",
+        )
+        yield (
+            all(a < b for a, b in itertools.pairwise(self.creep_speed_mps)),
+            "creep_speed_mps",
             "must be increasing",
         )
 

@@ -27,9 +27,15 @@ from hil.logs.calibrate import (
     vehicle_with,
 )
 from lcacc_ecu.config import load_params
-from lcacc_ecu.core.params import Params
+from lcacc_ecu.core.params import Params, Vehicle
 
 GOLDEN = Path(__file__).resolve().parents[1] / "data" / "golden"
+
+
+def drag_model(base: Params) -> Vehicle:
+    """The model the fit shapes: the drag model in every gear (first gear's creep line is
+    measured, not fitted)."""
+    return dataclasses.replace(base.vehicle, creep_line=False)
 
 
 def synthetic_drive(truth, n: int = 600, seed: int = 1, coast: bool = True) -> Samples:
@@ -50,7 +56,7 @@ def synthetic_drive(truth, n: int = 600, seed: int = 1, coast: bool = True) -> S
 
 def test_the_fit_recovers_a_deviated_car():
     base = Params()
-    truth = vehicle_with(base.vehicle, np.array([0.75, 35.0, 1.1e-3, 0.016, 1.2]))
+    truth = vehicle_with(drag_model(base), np.array([0.75, 35.0, 1.1e-3, 0.016, 1.2]))
     result = calibrate(synthetic_drive(truth), base)
     fit = result["fitted"]
     assert fit["torque_scale"] == pytest.approx(0.75, rel=0.03)
@@ -70,7 +76,7 @@ def test_a_drive_without_braking_keeps_the_brake_gain():
     """No step brakes: the brake gain has no effect on any step, so its interval is the whole
     allowed range, it keeps its nominal value, and the warning asks for braking."""
     base = Params()
-    truth = vehicle_with(base.vehicle, np.array([0.75, 35.0, 1.1e-3, 0.016, 1.2]))
+    truth = vehicle_with(drag_model(base), np.array([0.75, 35.0, 1.1e-3, 0.016, 1.2]))
     lag = 1.0 - math.exp(-0.05 / base.powertrain.T_g)
     drive = dataclasses.replace(synthetic_drive(truth), brake_pa=np.zeros(600))
     drive = dataclasses.replace(drive, accel_next_mps2=predicted(truth, drive, lag))

@@ -1,5 +1,6 @@
 """Inverse longitudinal model: round trip, hysteresis, exclusivity, clamps, gear estimate."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -117,3 +118,29 @@ def test_actuate_is_command_without_memory() -> None:
     for prev in (None, "throttle", "brake"):
         assert pure.actuate(-0.7, 25.0, 6, 2100.0, prev) == \
             InverseModel(P).actuate(-0.7, 25.0, 6, 2100.0, prev)
+
+
+def test_first_gear_uses_the_creep_line_and_the_paper_profile_the_drag_model() -> None:
+    """Issue 26's stop that crawled: in 1st the torque converter is open and the car creeps
+    (tools/coastdown.py), so the closed-throttle line is the calibrated creep line, not the
+    engine's drag (-0.72 m/s^2 at any speed). At 2.0 m/s it is half-way between -0.15 (1.75)
+    and -0.36 (2.25): -0.255 m/s^2, so a_des = -0.3 needs 1680 * 0.045 / 1.6e-3 = 47,250 Pa of
+    brake, where the drag model coasted (and the car crept on at ~0 m/s^2)."""
+    inv = InverseModel(P)
+    assert inv.coast_accel(2.0, 1) == pytest.approx(-0.255)
+    assert inv.coast_accel(0.0, 1) == pytest.approx(0.42)  # flat below the axis: creeps
+    throttle, brake = inv.command(-0.3, 2.0, 1, 800.0)
+    assert throttle == 0.0 and brake == pytest.approx(1680 * 0.045 / 1.6e-3)
+    # the throttle acts between the creep line and full load: half the torque fraction at
+    # 1.0 m/s (creep 0.18 m/s^2) lands half-way to full throttle's acceleration
+    full = forward_accel(P, 90.0, 0.0, 1.0, 1, 900.0)
+    assert forward_accel(P, 90.0 * 0.5 ** (1 / 1.5), 0.0, 1.0, 1, 900.0) == pytest.approx(
+        0.18 + 0.5 * (full - 0.18))
+    drag = InverseModel(dataclasses.replace(P, creep_line=False))
+    # 2nd gear and above keep the drag model; so does the paper's calibration in 1st
+    assert inv.coast_accel(5.0, 2) == drag.coast_accel(5.0, 2)
+    assert drag.coast_accel(2.0, 1) == pytest.approx(
+        -(25 * 3.6 * 3.9 * 0.9 / 0.31 + 0.5 * 1.2 * 0.68 * 4.0 + 188.352) / 1680)
+    from lcacc_ecu.config import load_profile
+    assert not load_profile("paper").vehicle.creep_line
+    assert load_profile("product").vehicle.creep_line

@@ -40,6 +40,8 @@ PAPER_SWITCHES = {
     # the object filter the paper's figures were reproduced with (the product's is lower)
     "tracks.speed_gain": 0.08,
     "tracks.accel_gain": 0.15,
+    # the paper's inverse model: the engine's drag in every gear, no first-gear creep line
+    "vehicle.creep_line": False,
 }
 
 
