@@ -34,8 +34,11 @@ this order every cycle:
    signal).
 7. In a manoeuvre: the lane camera or the Ld track lost -> manoeuvre assistance ends: back to
    following (ACC on Lo, or CC), the signal is held off as in rule 6. Signal off (or reversed)
-   before the line is crossed -> cancel; lane change complete (``lane.complete``) -> end; back
-   in the origin lane after crossing -> end (aborted). Otherwise LCACC, or CC when Ld is beyond
+   before the line is crossed -> cancel; unsafe (eq. 1-2, or a track lost) before H has moved
+   ``modes.commit_offset_m`` towards the line -> not assisted: following Lo with the warning on,
+   as rule 6's unsafe request (re-assessed every cycle while the signal stays on); lane change
+   complete (``lane.complete``) -> end; back in the origin lane after crossing -> end
+   (aborted). Otherwise LCACC, or CC when Ld is beyond
    the ACC work range *and* Lo no longer needs following (line crossed, or no Lo in range) -
    the paper's "enough space in the destination lane -> CC", kept from ignoring an Lo that is
    still ahead in H's lane.
@@ -139,6 +142,9 @@ def _in_manoeuvre(s: ModeState, c: ModeConditions, p: Params) -> ModeState:
         return _follow(s, c, signal_hold=signal_on)
     if not crossed and not signal_on:  # cancel before the line
         return _follow(s, c, signal_hold=False)
+    if not crossed and not c.lc_safe \
+            and s.direction * c.lat_offset_m < p.modes.commit_offset_m:  # not begun: rule 6
+        return replace(_follow(s, c, signal_hold=False), warning=True)
     if lane.complete(c.lat_offset_m, c.lane_index, s.origin_lane, s.direction,
                      p.modes.lane_done_offset_m):
         return _follow(s, c, signal_hold=signal_on)

@@ -595,6 +595,14 @@ class Modes(_Section):
                                          "this, a let-go one is followed again once H closes "
                                          "on it (no mode flapping at equal speeds)", ge=0.0,
                                          le=10.0)
+    commit_offset_m: float = p(0.3, "chosen", "a lane change that turns unsafe before H has "
+                               "moved this far from its lane centre towards the line is no "
+                               "longer assisted: warning on and following Lo, as an unsafe "
+                               "request (the paper's 'the warning signal will switch on, and "
+                               "the system will keep following the vehicle Lo'); Rd's rear "
+                               "constraint had H ease its braking for Lo while Rd drew level "
+                               "beside a waiting H, then brake again once Rd was past",
+                               ge=0.0, le=2.0)
     lane_done_offset_m: float = p(0.3, "chosen", "lane change complete when within this of the "
                                   "destination lane centre", gt=0.0, le=2.0)
     min_speed_mps: float = p(mps(30), "chosen", "ACC engages above 30 km/h (ISO 15622 FSRA not "

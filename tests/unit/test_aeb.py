@@ -123,11 +123,16 @@ def _manoeuvre_with_ld_alongside(offset_m: float) -> list:
 
 def test_a_car_alongside_in_the_next_lane_is_not_in_the_path_until_h_moves_over() -> None:
     """Waiting in its own lane (progress 0), an Ld 1 m ahead is beside H, not in its path: no
-    takeover request, no emergency braking. Once H is ld_in_path_progress over, it is."""
+    takeover request, no emergency braking (and the change, unsafe before H moved, is not
+    assisted: ACC on Lo with the warning, modes rule 7). Once H is ld_in_path_progress over,
+    Ld is in the path."""
     waiting = _manoeuvre_with_ld_alongside(0.0)
-    assert all(o.mode == Mode.LCACC for o in waiting)
+    assert all(o.mode == Mode.ACC and o.warning for o in waiting)
     assert all(o.aeb == AebStage.OFF and not o.takeover for o in waiting)
-    assert min(o.a_des_mps2 for o in waiting) >= -command_limits(25.0, E).decel_mps2 - 1e-9
+    begun = _manoeuvre_with_ld_alongside(0.5)  # begun (past 0.3 m), progress 0.14 < 0.25
+    assert all(o.mode == Mode.LCACC for o in begun)
+    assert all(o.aeb == AebStage.OFF and not o.takeover for o in begun)
+    assert min(o.a_des_mps2 for o in begun) >= -command_limits(25.0, E).decel_mps2 - 1e-9
     moving = _manoeuvre_with_ld_alongside(E.ld_in_path_progress * 3.5 + 0.1)
     assert moving[0].lane_progress >= E.ld_in_path_progress
     assert any(o.aeb >= AebStage.PARTIAL for o in moving)
