@@ -62,6 +62,7 @@ BATTERY = (
     "lo_brakes_mid_change",
     "ld_brakes_as_h_crosses",
     "rd_accelerates_mid_change",
+    "rd_draws_level_while_waiting",
     "signal_flicker",
     "signal_while_closing",
     "fast_rd_at_130",
