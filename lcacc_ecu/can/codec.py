@@ -86,6 +86,7 @@ class MessageSpec:
     cycle_s: float | None  # None: event message (no timeout, no counter sequence check)
     signals: Mapping[str, SignalSpec]  # by DBC signal name, as cantools decodes
     data_id: int | None = None  # e2e.fixed_data_id: CRC from the ID alone (None: use message)
+    unpack: tuple[tuple[str, int, int, int], ...] | None = None  # :func:`_unpack_layout`
 
 
 def _signal_spec(message: Message, name: str) -> SignalSpec:
@@ -115,7 +116,22 @@ def spec_of(message: Message) -> MessageSpec:
         cycle_s=cycle_time_s(message),
         signals={s.name: _signal_spec(message, s.name) for s in message.signals},
         data_id=e2e.fixed_data_id(message),
+        unpack=_unpack_layout(message),
     )
+
+
+def _unpack_layout(message: Message) -> tuple[tuple[str, int, int, int], ...] | None:
+    """(DBC name, start bit, mask, sign bit or 0) per signal of a plain message (little-endian
+    integers, not multiplexed), in cantools' decode order; None: decoded by cantools."""
+    if message.is_multiplexed():
+        return None
+    out = []
+    for s in message.signals:
+        if s.byte_order != "little_endian" or s.conversion.is_float:
+            return None
+        out.append((s.name, s.start, (1 << s.length) - 1, 1 << (s.length - 1) if s.is_signed
+                    else 0))
+    return tuple(out)
 
 
 @functools.cache
@@ -140,9 +156,19 @@ def signals_of(message: Message, data: bytes | bytearray, **options: Any) -> dic
 
 
 def decode_raw(spec: MessageSpec, data: bytes | bytearray) -> dict[str, int]:
-    """Raw integer values by DBC signal name, of a frame of the right length (raises
-    cantools' DecodeError)."""
-    return spec.message.decode(data, decode_choices=False, scaling=False)  # type: ignore[return-value]
+    """Raw integer values by DBC signal name, of a frame of the right length: what cantools'
+    ``decode(decode_choices=False, scaling=False)`` gives (it is called for multiplexed or
+    big-endian messages, and raises its DecodeError). A plain message is unpacked here from
+    one little-endian integer: a third of the receive path's cost was cantools' decode."""
+    layout = spec.unpack
+    if layout is None:
+        return spec.message.decode(data, decode_choices=False, scaling=False)  # type: ignore[return-value]
+    word = int.from_bytes(data, "little")
+    out: dict[str, int] = {}
+    for name, start, mask, sign in layout:
+        raw = (word >> start) & mask
+        out[name] = raw - ((mask + 1) if raw & sign else 0)
+    return out
 
 
 def range_violation(spec: MessageSpec, raw: Mapping[str, int]) -> str | None:

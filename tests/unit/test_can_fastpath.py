@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import math
+import random
 
 import pytest
 from cantools.autosar import check_profile2_crc
@@ -17,6 +18,7 @@ from lcacc_ecu.can.codec import (
     decode_raw,
     message_specs,
     range_violation,
+    spec_of,
     to_physical,
 )
 from lcacc_ecu.can.dbc import load_database
@@ -124,3 +126,23 @@ def test_checked_physical_is_range_violation_then_to_physical(name: str) -> None
         if math.isfinite(s.raw_min):
             under = {**raw, sig: s.raw_min - 1}
             assert checked_physical(spec, under) is None
+
+
+@pytest.mark.parametrize("name", sorted(m.name for m in DB.messages))
+def test_decode_raw_gives_cantools_raw_values_for_any_payload(name: str) -> None:
+    """Issue 26: the receive path unpacks plain messages itself; for every message of the
+    contract and random payloads (every bit pattern, signed fields negative too) the raw
+    values, and their order, are cantools' decode(decode_choices=False, scaling=False)."""
+    m = DB.get_message_by_name(name)
+    spec = spec_of(m)
+    rng = random.Random(name)
+    for _ in range(300):
+        data = bytes(rng.getrandbits(8) for _ in range(m.length))
+        try:
+            want = m.decode(data, decode_choices=False, scaling=False)
+        except Exception:  # an undefined multiplexer page: cantools' path raises, as before
+            assert spec.unpack is None
+            continue
+        got = decode_raw(spec, data)
+        assert list(got.items()) == list(want.items())
+    assert spec.unpack is not None or m.is_multiplexed()
