@@ -86,7 +86,7 @@ class MessageSpec:
     cycle_s: float | None  # None: event message (no timeout, no counter sequence check)
     signals: Mapping[str, SignalSpec]  # by DBC signal name, as cantools decodes
     data_id: int | None = None  # e2e.fixed_data_id: CRC from the ID alone (None: use message)
-    unpack: tuple[tuple[str, int, int, int], ...] | None = None  # :func:`_unpack_layout`
+    unpack: tuple[_Bits, ...] | None = None  # plain message: :func:`_layout`, for decode_raw
 
 
 def _signal_spec(message: Message, name: str) -> SignalSpec:
@@ -116,22 +116,8 @@ def spec_of(message: Message) -> MessageSpec:
         cycle_s=cycle_time_s(message),
         signals={s.name: _signal_spec(message, s.name) for s in message.signals},
         data_id=e2e.fixed_data_id(message),
-        unpack=_unpack_layout(message),
+        unpack=_layout(message),
     )
-
-
-def _unpack_layout(message: Message) -> tuple[tuple[str, int, int, int], ...] | None:
-    """(DBC name, start bit, mask, sign bit or 0) per signal of a plain message (little-endian
-    integers, not multiplexed), in cantools' decode order; None: decoded by cantools."""
-    if message.is_multiplexed():
-        return None
-    out = []
-    for s in message.signals:
-        if s.byte_order != "little_endian" or s.conversion.is_float:
-            return None
-        out.append((s.name, s.start, (1 << s.length) - 1, 1 << (s.length - 1) if s.is_signed
-                    else 0))
-    return tuple(out)
 
 
 @functools.cache
@@ -165,9 +151,9 @@ def decode_raw(spec: MessageSpec, data: bytes | bytearray) -> dict[str, int]:
         return spec.message.decode(data, decode_choices=False, scaling=False)  # type: ignore[return-value]
     word = int.from_bytes(data, "little")
     out: dict[str, int] = {}
-    for name, start, mask, sign in layout:
-        raw = (word >> start) & mask
-        out[name] = raw - ((mask + 1) if raw & sign else 0)
+    for b in layout:
+        raw = (word >> b.start) & b.mask
+        out[b.name] = raw - (b.mask + 1) if raw > b.raw_max else raw  # sign bit set
     return out
 
 
@@ -258,7 +244,8 @@ class _Plan:
 
 
 def _layout(message: Message) -> tuple[_Bits, ...] | None:
-    """The bit placement of a plain message's signals, for :func:`_pack`."""
+    """The bit placement of a plain message's signals (little-endian integers, not
+    multiplexed; None otherwise), in cantools' order: for :func:`_pack` and :func:`decode_raw`."""
     if message.is_multiplexed():
         return None
     bits = []

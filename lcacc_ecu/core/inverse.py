@@ -91,13 +91,12 @@ class _Calibration:
         return (self.torque_max(speed_mps, gear, engine_rpm) * self.ratio(gear)
                 - self.resistance(speed_mps)) / self.m_eff
 
-    def creep_fraction(self, a_des: float, speed_mps: float, gear: int, engine_rpm: float
-                       ) -> float:
-        """On the creep line: the torque fraction f with a_des = a_creep + f (a_full - a_creep),
-        clamped to 0..1."""
-        a0 = self.coast_accel(speed_mps, gear)
-        span = self.full_accel(speed_mps, gear, engine_rpm) - a0
-        return min(max((a_des - a0) / span, 0.0), 1.0) if span > 0.0 else 0.0
+    def creep_fraction(self, a_des: float, a_creep: float, speed_mps: float, gear: int,
+                       engine_rpm: float) -> float:
+        """On the creep line (``a_creep``, :meth:`coast_accel`): the torque fraction f with
+        a_des = a_creep + f (a_full - a_creep), clamped to 0..1."""
+        span = self.full_accel(speed_mps, gear, engine_rpm) - a_creep
+        return min(max((a_des - a_creep) / span, 0.0), 1.0) if span > 0.0 else 0.0
 
 
 def _interp(x: float, xs: list[float], ys: list[float]) -> float:
@@ -195,7 +194,7 @@ class InverseModel:
             pressure = cal.m_eff * (a_coast - a_des) / p.brake_gain_n_per_pa
             return 0.0, min(max(pressure, 0.0), p.brake_max_pa), "brake"
         if cal.on_creep_line(g):
-            frac = cal.creep_fraction(a_des, v, g, engine_rpm)
+            frac = cal.creep_fraction(a_des, a_coast, v, g, engine_rpm)
         else:  # the drag model, as the paper's inverse model writes it
             torque = (cal.m_eff * a_des + cal.resistance(v)) / cal.ratio(g)
             drag = p.engine_drag_torque_nm
