@@ -80,6 +80,10 @@ class Implausible(IntFlag):
     STUCK = 8
 
 
+#: (bit, its value, fresh frames in a row that make it persistent), in Implausible's order
+_BITS = tuple((bit, int(bit), 1 if bit is Implausible.STUCK else PERSIST) for bit in Implausible)
+
+
 @dataclass
 class _RoleState:
     object_id: int | None = None
@@ -150,17 +154,16 @@ class Plausibility:
             if not fresh.get(role) or not math.isfinite(v_host):
                 continue
             s = self._roles[role]
-            now = self._check(role, _track(inputs, role), v_host, now_s)
-            for bit in Implausible:
-                s.bad_run[bit] = s.bad_run.get(bit, 0) + 1 if now & bit else 0
-            persistent = Implausible(0)
-            for bit in Implausible:
-                if s.bad_run[bit] >= (1 if bit is Implausible.STUCK else PERSIST):
-                    persistent |= bit
+            now = int(self._check(role, _track(inputs, role), v_host, now_s))
+            persistent = 0  # plain ints here: IntFlag arithmetic costs ~1 us an operation
+            for bit, value, frames in _BITS:
+                run = s.bad_run[bit] = s.bad_run.get(bit, 0) + 1 if now & value else 0
+                if run >= frames:
+                    persistent |= value
             if persistent:
                 if not s.flags:
-                    for bit in Implausible:
-                        if persistent & bit:
+                    for bit, value, _ in _BITS:
+                        if persistent & value:
                             key = f"{role.name}.{bit.name}"
                             self.events[key] = self.events.get(key, 0) + 1
                 s.flags |= persistent

@@ -4,10 +4,11 @@
     .venv/bin/python tools/bench_inproc.py s1 --profile 25          # + cProfile's top functions
     .venv/bin/python tools/bench_inproc.py s1 --breakdown           # + wall time per part
 
-"warm": :func:`hil.rig.inproc.run_inproc` called in this process (what a sweep worker pays per
-variant: set-up, loop, judging, result files); the first call also pays the lazy start-up (DBC,
-solver set-up). "cli": ``python -m hil run SCENARIO --inproc`` as a new process (interpreter and
-imports included). Minimum and median over ``--repeat`` runs; the machine's load moves them,
+"warm": :func:`hil.rig.inproc.run_inproc` called in this process as a sweep worker calls it
+(set-up, loop, judging, result files; no report.html); the first call also pays the lazy
+start-up (DBC, solver set-up). "report": the same with report.html drawn, as ``lcacc run`` does
+by default. "cli": ``python -m hil run SCENARIO --inproc`` as a new process (interpreter,
+imports and report included). Minimum and median over ``--repeat`` runs; the machine's load moves them,
 so the warm runs' process CPU time is printed too.
 """
 
@@ -32,10 +33,11 @@ from lcacc_ecu.bench import timed_parts
 CPU: list[float] = []  # process CPU seconds of each warm run (less moved by other processes)
 
 
-def _warm(name: str, out: Path) -> float:
+def _warm(name: str, out: Path, report: bool = False) -> float:
     started, cpu = time.perf_counter(), time.process_time()
-    run_inproc(RunConfig(load_scenario(name), name, out_dir=out, progress=False))
-    CPU.append(time.process_time() - cpu)
+    run_inproc(RunConfig(load_scenario(name), name, out_dir=out, progress=False, report=report))
+    if not report:
+        CPU.append(time.process_time() - cpu)
     return time.perf_counter() - started
 
 
@@ -81,14 +83,15 @@ def main(argv: list[str] | None = None) -> int:
         out = Path(tmp) / "out"
         first = _warm(args.scenario, out)
         warm = [_warm(args.scenario, out) for _ in range(args.repeat)]
+        report = [_warm(args.scenario, out, report=True) for _ in range(args.repeat)]
         cli = [_cli(args.scenario, out) for _ in range(args.repeat)]
-        for label, times in (("warm", warm), ("cli", cli)):
+        for label, times in (("warm", warm), ("report", report), ("cli", cli)):
             best, med = min(times), statistics.median(times)
-            print(f"{args.scenario} {label:<5} {sim_s:.0f} s simulated: min {best:.3f} s "
+            print(f"{args.scenario} {label:<6} {sim_s:.0f} s simulated: min {best:.3f} s "
                   f"({sim_s / best:.1f}x), median {med:.3f} s ({sim_s / med:.1f}x) "
                   f"over {len(times)} runs")
         cpu = min(CPU[1:])
-        print(f"{args.scenario} warm  CPU time: min {cpu:.3f} s ({sim_s / cpu:.1f}x real time "
+        print(f"{args.scenario} warm   CPU time: min {cpu:.3f} s ({sim_s / cpu:.1f}x real time "
               f"per CPU second); load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
         print(f"{args.scenario} first warm run in this process: {first:.3f} s")
         if args.breakdown:

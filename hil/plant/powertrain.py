@@ -6,6 +6,7 @@ Pure functions and small immutable objects; the state (engine speed, gear, timer
 
 from __future__ import annotations
 
+import functools
 import math
 from bisect import bisect_right
 from dataclasses import dataclass
@@ -103,6 +104,11 @@ class TorqueMap:
         i = bisect_right(axis, x) - 1
         return i, (x - axis[i]) / (axis[i + 1] - axis[i])
 
+    @functools.cached_property
+    def _closed(self) -> tuple[int, float]:
+        """Where the closed throttle (0 deg) lies on the throttle axis."""
+        return self._locate(self.throttle_deg, 0.0)
+
     def torque_nm(self, throttle_deg: float, rpm: float) -> float:
         """Net torque at the crank (negative = engine drag)."""
         i, u = self._locate(self.throttle_deg, throttle_deg)
@@ -121,7 +127,7 @@ class TorqueMap:
         r0, r1 = table[i], table[i + 1]
         lo = r0[j] + w * (r0[j + 1] - r0[j])
         hi = r1[j] + w * (r1[j + 1] - r1[j])
-        i0, u0 = self._locate(self.throttle_deg, 0.0)
+        i0, u0 = self._closed
         d0, d1 = table[i0], table[i0 + 1]
         lo0 = d0[j] + w * (d0[j + 1] - d0[j])
         hi0 = d1[j] + w * (d1[j + 1] - d1[j])

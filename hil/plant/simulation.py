@@ -174,7 +174,9 @@ class Simulation:
             self.traffic.advance(ts, dt, self._host_body(ts))
             self.host.advance(throttle, brake, dt, self._grade_rad)
             host = self._host_body(ts + dt)
-            if any(overlaps(host, v.body(ts + dt)) for v in self.traffic.vehicles):
+            # overlaps() of the bodies only where the lengths already overlap (the same test)
+            if any(abs(host.x_m - v.x_m) < (host.length_m + v.spec.length_m) / 2.0
+                   and overlaps(host, v.body(ts + dt)) for v in self.traffic.vehicles):
                 self.collision = True
         self._steps += 1
         self.t_s = self._steps * self.step_s

@@ -343,15 +343,27 @@ class LongitudinalVehicle:
         return 1
 
     def _update_gear(self, up_rpm: float, down_rpm: float) -> None:
-        """Shift map at the thresholds of the held throttle (ShiftSchedule.thresholds)."""
+        """Shift map at the thresholds of the held throttle (ShiftSchedule.next_gear_between,
+        with each gear's input rpm computed only when the map asks for it); no new shift
+        starts while one is under way."""
+        if self._shift_left > 0.0:
+            return
         p = self.params
+        ratios, gear = p.gear_ratios, self._gear
         base = self._v / p.wheel_radius_m
         fd = p.final_drive
-        rpm = [base * r * fd * RPM_PER_RAD_S for r in p.gear_ratios]
-        may_up = self._shift_left <= 0.0 and self._since_shift >= p.shift_dwell_s
-        new = self._schedule.next_gear_between(self._gear, rpm, up_rpm, down_rpm, may_up)
-        if new != self._gear and self._shift_left <= 0.0:
-            self._shift_from_ratio = p.gear_ratios[self._gear - 1] * p.final_drive
+        new = gear
+        if gear > 1 and base * ratios[gear - 1] * fd * RPM_PER_RAD_S < down_rpm:
+            new = 1
+            for g in range(gear - 1, 0, -1):
+                if base * ratios[g - 1] * fd * RPM_PER_RAD_S >= down_rpm:
+                    new = g
+                    break
+        elif (self._since_shift >= p.shift_dwell_s and gear < len(ratios)
+              and base * ratios[gear - 1] * fd * RPM_PER_RAD_S > up_rpm):
+            new = gear + 1
+        if new != gear:
+            self._shift_from_ratio = ratios[gear - 1] * fd
             self._gear = new
             self._shifts += 1
             self._since_shift = 0.0

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import can
-from cantools.database.can import Database, Message
+from cantools.database.can import Database, Message, Signal
 
 from lcacc_ecu.can import e2e
 from lcacc_ecu.can.dbc import cycle_time_s, load_database
@@ -87,6 +87,8 @@ class MessageSpec:
     signals: Mapping[str, SignalSpec]  # by DBC signal name, as cantools decodes
     data_id: int | None = None  # e2e.fixed_data_id: CRC from the ID alone (None: use message)
     unpack: tuple[_Bits, ...] | None = None  # plain message: :func:`_layout`, for decode_raw
+    # plain message: each signal's bits with its spec, for :func:`unpack_checked`
+    checked: tuple[tuple[_Bits, SignalSpec], ...] | None = None
 
 
 def _signal_spec(message: Message, name: str) -> SignalSpec:
@@ -107,6 +109,8 @@ def _signal_spec(message: Message, name: str) -> SignalSpec:
 
 def spec_of(message: Message) -> MessageSpec:
     """Precompute the :class:`MessageSpec` of a cantools message."""
+    signals = {s.name: _signal_spec(message, s.name) for s in message.signals}
+    unpack = _layout(message)
     return MessageSpec(
         message=message,
         name=message.name,
@@ -114,9 +118,10 @@ def spec_of(message: Message) -> MessageSpec:
         length=message.length,
         protected=e2e.is_protected(message),
         cycle_s=cycle_time_s(message),
-        signals={s.name: _signal_spec(message, s.name) for s in message.signals},
+        signals=signals,
         data_id=e2e.fixed_data_id(message),
-        unpack=_layout(message),
+        unpack=unpack,
+        checked=None if unpack is None else tuple((b, signals[b.name]) for b in unpack),
     )
 
 
@@ -154,6 +159,21 @@ def decode_raw(spec: MessageSpec, data: bytes | bytearray) -> dict[str, int]:
     for b in layout:
         raw = (word >> b.start) & b.mask
         out[b.name] = raw - (b.mask + 1) if raw > b.raw_max else raw  # sign bit set
+    return out
+
+
+def unpack_checked(spec: MessageSpec, data: bytes | bytearray) -> dict[str, float] | None:
+    """``checked_physical(spec, decode_raw(spec, data))`` of a plain message (``spec.checked``
+    set) in one pass over its signals: the receive path's per-frame decode."""
+    word = int.from_bytes(data, "little")
+    out: dict[str, float] = {}
+    for b, s in spec.checked:  # type: ignore[union-attr]
+        raw = (word >> b.start) & b.mask
+        if raw > b.raw_max:  # sign bit set
+            raw -= b.mask + 1
+        if raw < s.raw_min or raw > s.raw_max:
+            return None
+        out[s.field] = raw if s.identity else raw * s.scale + s.offset
     return out
 
 
@@ -240,23 +260,52 @@ class _Plan:
     protected: bool
     data_id: int | None  # e2e.fixed_data_id
     signal_of: Mapping[str, str]  # field name -> DBC signal name
-    layout: tuple[_Bits, ...] | None  # None: cantools packs (multiplexed, big-endian, float)
+    # the packer's bits by field name (None: cantools packs: big-endian or float signals); a
+    # multiplexed message has one per page, keyed by its selector's value
+    pack: tuple[_Bits, ...] | None
+    pages: Mapping[int, tuple[_Bits, ...]] | None = None
+    selector: str | None = None  # the field of a multiplexed message's page selector
+
+
+def _bits(s: Signal, name: str) -> _Bits | None:
+    """Where signal ``s`` goes, under ``name``; None for a big-endian or float signal."""
+    if s.byte_order != "little_endian" or s.conversion.is_float:
+        return None
+    mask = (1 << s.length) - 1
+    lo, hi = (-(1 << (s.length - 1)), (1 << (s.length - 1)) - 1) if s.is_signed else (0, mask)
+    return _Bits(name, s.conversion.numeric_scaled_to_raw, s.start, mask, lo, hi)
 
 
 def _layout(message: Message) -> tuple[_Bits, ...] | None:
-    """The bit placement of a plain message's signals (little-endian integers, not
-    multiplexed; None otherwise), in cantools' order: for :func:`_pack` and :func:`decode_raw`."""
+    """The bit placement of a plain message's signals by DBC name (little-endian integers, not
+    multiplexed; None otherwise), in cantools' order: for :func:`decode_raw`."""
     if message.is_multiplexed():
         return None
-    bits = []
+    bits = [_bits(s, s.name) for s in message.signals]
+    return None if None in bits else tuple(b for b in bits if b is not None)
+
+
+def _packing(message: Message) -> tuple[tuple[_Bits, ...] | None,
+                                          dict[int, tuple[_Bits, ...]] | None, str | None]:
+    """(bits, pages, selector) of :class:`_Plan`, keyed by field name. A multiplexed message
+    with one selector gets the bits of each page: the selector's and the other unmultiplexed
+    signals, then that page's (what cantools' encode packs for that selector value)."""
+    by_field = {s.name: _bits(s, field_name(message, s.name)) for s in message.signals}
+    if None in by_field.values():
+        return None, None, None
+    if not message.is_multiplexed():
+        return tuple(b for b in by_field.values() if b is not None), None, None
+    selectors = [s for s in message.signals if s.is_multiplexer]
+    if len(selectors) != 1 or any(s.multiplexer_signal not in (None, selectors[0].name)
+                                  for s in message.signals):
+        return None, None, None  # nested multiplexing: cantools packs
+    top = [by_field[s.name] for s in message.signals if s.multiplexer_ids is None]
+    pages: dict[int, list[_Bits | None]] = {}
     for s in message.signals:
-        if s.byte_order != "little_endian" or s.conversion.is_float:
-            return None
-        mask = (1 << s.length) - 1
-        lo, hi = (-(1 << (s.length - 1)), (1 << (s.length - 1)) - 1) if s.is_signed \
-            else (0, mask)
-        bits.append(_Bits(s.name, s.conversion.numeric_scaled_to_raw, s.start, mask, lo, hi))
-    return tuple(bits)
+        for page in s.multiplexer_ids or ():
+            pages.setdefault(page, list(top)).append(by_field[s.name])
+    return None, {k: tuple(b for b in v if b is not None) for k, v in pages.items()}, \
+        field_name(message, selectors[0].name)
 
 
 def _pack(layout: tuple[_Bits, ...], signals: Mapping[str, int | float], length: int
@@ -277,10 +326,11 @@ def _pack(layout: tuple[_Bits, ...], signals: Mapping[str, int | float], length:
 
 
 def _plan_of(message: Message) -> _Plan:
+    pack, pages, selector = _packing(message)
     return _Plan(message, message.frame_id, e2e.is_protected(message),
                  e2e.fixed_data_id(message),
                  {field_name(message, s.name): s.name for s in message.signals},
-                 _layout(message))
+                 pack, pages, selector)
 
 
 class Encoder:
@@ -340,18 +390,23 @@ class Encoder:
         if not signal_of.keys() >= data.keys():
             unknown = sorted(set(data) - set(signal_of))
             raise EncodeError(f"{name}: unknown signal(s) {', '.join(unknown)}")
-        signals = {signal_of[k]: v for k, v in data.items()}
         if plan.protected:
             for reserved in (e2e.CRC_SIGNAL, e2e.COUNTER_SIGNAL):
                 if reserved in data:
                     raise EncodeError(f"{name}.{reserved} is filled by the Encoder")
-            signals[signal_of[e2e.COUNTER_SIGNAL]] = counter
-            signals[signal_of[e2e.CRC_SIGNAL]] = 0
+            data = {**data, e2e.COUNTER_SIGNAL: counter, e2e.CRC_SIGNAL: 0}
         message = plan.message
         payload = None
-        if not strict and plan.layout is not None:  # the per-frame path: no cantools call
-            payload = _pack(plan.layout, signals, message.length)
+        if not strict:  # the per-frame path: no cantools call
+            layout = plan.pack
+            if plan.pages is not None:
+                page = data.get(plan.selector)  # type: ignore[arg-type]
+                layout = plan.pages.get(int(page)) if isinstance(page, (int, float)) \
+                    and page == page and abs(page) != math.inf else None
+            if layout is not None:
+                payload = _pack(layout, data, message.length)
         if payload is None:
+            signals = {signal_of[k]: v for k, v in data.items()}
             try:
                 payload = message.encode(signals, scaling=True, padding=False, strict=strict)
             except Exception as exc:  # cantools EncodeError and friends: name the message

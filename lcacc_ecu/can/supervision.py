@@ -55,7 +55,13 @@ import can
 from cantools.database.can import Database
 
 from lcacc_ecu.can import e2e
-from lcacc_ecu.can.codec import MessageSpec, checked_physical, decode_raw, message_specs
+from lcacc_ecu.can.codec import (
+    MessageSpec,
+    checked_physical,
+    decode_raw,
+    message_specs,
+    unpack_checked,
+)
 
 KINDS: tuple[str, ...] = ("crc", "counter", "dlc", "range", "timeout", "unknown")
 WINDOW_FRAMES = 10  # M: the E2E state machine's window (0.5 s at 50 ms), see the docstring
@@ -163,11 +169,14 @@ class Supervisor:
                 return self._reject(state, "crc")
             if spec.cycle_s is not None and not self._counter_ok(state, e2e.counter_of(data)):
                 return False
-        try:
-            raw = decode_raw(spec, data)
-        except Exception:  # an undefined multiplexer value: the frame carries nothing we know
-            return self._reject(state, "range")
-        physical = checked_physical(spec, raw)
+        if spec.checked is not None:  # a plain message: unpacked and checked in one pass
+            physical = unpack_checked(spec, data)
+        else:
+            try:
+                raw = decode_raw(spec, data)
+            except Exception:  # an undefined multiplexer value: the frame carries nothing
+                return self._reject(state, "range")
+            physical = checked_physical(spec, raw)
         if physical is None:
             return self._reject(state, "range")
         if spec.protected:

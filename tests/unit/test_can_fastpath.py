@@ -20,6 +20,7 @@ from lcacc_ecu.can.codec import (
     range_violation,
     spec_of,
     to_physical,
+    unpack_checked,
 )
 from lcacc_ecu.can.dbc import load_database
 from lcacc_ecu.can.names import field_name
@@ -145,4 +146,10 @@ def test_decode_raw_gives_cantools_raw_values_for_any_payload(name: str) -> None
             continue
         got = decode_raw(spec, data)
         assert list(got.items()) == list(want.items())
+        if spec.checked is not None:  # the receive path's one-pass decode and range check
+            physical = unpack_checked(spec, data)
+            expected = checked_physical(spec, got)
+            assert physical is None if expected is None else \
+                list(physical.items()) == list(expected.items())
     assert spec.unpack is not None or m.is_multiplexed()
+    assert (spec.checked is None) == (spec.unpack is None)

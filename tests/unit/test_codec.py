@@ -209,6 +209,35 @@ def test_the_per_frame_packer_gives_cantools_bytes_for_any_in_range_value(messag
         assert bytes(got.data) == bytes(want.data), (message.name, values)
 
 
+_MUXED = [m for m in DB.messages if m.is_multiplexed()]
+
+
+@pytest.mark.parametrize("message", _MUXED, ids=[m.name for m in _MUXED])
+def test_the_packer_gives_cantools_bytes_for_every_page_of_a_multiplexed_message(message) -> None:
+    """ECU_DIAG's five pages went through cantools' encode (~50 us a frame): the packer now
+    takes each page's bits; the bytes must be cantools' for every page and value, and a
+    selector without a page is still cantools' error."""
+    import random
+
+    rng = random.Random(message.frame_id)
+    selector = next(s for s in message.signals if s.is_multiplexer)
+    pages = sorted({i for s in message.signals for i in (s.multiplexer_ids or ())})
+    fast, slow = Encoder(DB), Encoder(DB)
+    for k in range(100 * len(pages)):
+        page = pages[k % len(pages)]
+        values: dict[str, float] = {field_name(message, selector.name): page}
+        for s in message.signals:
+            if page in (s.multiplexer_ids or ()):
+                lo, hi = s.minimum or 0.0, s.maximum or 0.0
+                pick = (lo, hi)[k // len(pages)] if k < 2 * len(pages) else rng.uniform(lo, hi)
+                values[field_name(message, s.name)] = pick
+        got = fast.encode_in_range(message.name, values)
+        want = slow.encode(message.name, values)  # cantools, strict
+        assert bytes(got.data) == bytes(want.data), (message.name, values)
+    with pytest.raises(EncodeError, match="multiplexer"):
+        fast.encode_in_range(message.name, {field_name(message, selector.name): 7})
+
+
 def test_the_packer_leaves_a_value_that_does_not_fit_to_cantools_error() -> None:
     with pytest.raises(EncodeError, match="OBJ_LO"):
         Encoder(DB).encode_in_range("OBJ_LO", dict(PRESENT=1, LANE=0, GAP=1e6, REL_SPEED=0.0,
