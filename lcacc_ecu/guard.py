@@ -36,6 +36,7 @@ import math
 from collections import deque
 from dataclasses import dataclass, field, replace
 from enum import IntFlag
+from operator import itemgetter
 
 from lcacc_ecu.can import e2e
 from lcacc_ecu.can.codec import MessageSpec
@@ -43,6 +44,7 @@ from lcacc_ecu.can.supervision import Supervisor
 from lcacc_ecu.core.envelope import command_limits, required_decel
 from lcacc_ecu.core.params import Params
 from lcacc_ecu.core.types import (
+    ROLES,
     AebStage,
     Degraded,
     Inputs,
@@ -80,6 +82,7 @@ class Implausible(IntFlag):
     STUCK = 8
 
 
+_REL, _ACC = itemgetter(2), itemgetter(4)  # a window sample's rel speed and V2V acceleration
 #: (bit, its value, fresh frames in a row that make it persistent), in Implausible's order
 _BITS = tuple((bit, int(bit), 1 if bit is Implausible.STUCK else PERSIST) for bit in Implausible)
 
@@ -133,8 +136,9 @@ class Plausibility:
             t0, g0, _, v0, _ = s.samples[0]
             dt = now_s - t0
             if dt > 0:
-                mean_rel = sum(x[2] for x in s.samples) / len(s.samples)
-                mean_acc = sum(x[4] for x in s.samples) / len(s.samples)
+                # map(itemgetter): the same sums in the same order, without a generator
+                mean_rel = sum(map(_REL, s.samples)) / len(s.samples)
+                mean_acc = sum(map(_ACC, s.samples)) / len(s.samples)
                 if abs((t.gap_m - g0) / dt - closing * mean_rel) > GAP_RATE_TOL_MPS:
                     found |= Implausible.GAP_RATE
                 if abs((t.speed_mps - v0) / dt - mean_acc) > ACCEL_TOL_MPS2 and t.speed_mps > 0.5:
@@ -150,7 +154,7 @@ class Plausibility:
     def update(self, inputs: Inputs, now_s: float, fresh: dict[Role, bool]) -> None:
         """Advance the checks with this cycle's tracks (only roles with a fresh frame)."""
         v_host = inputs.host.speed_mps if inputs.host.valid else math.nan
-        for role in Role:
+        for role in ROLES:
             if not fresh.get(role) or not math.isfinite(v_host):
                 continue
             s = self._roles[role]
@@ -178,12 +182,12 @@ class Plausibility:
 
     @property
     def mask(self) -> int:
-        return sum(int(self._roles[r].flags) << (4 * int(r)) for r in Role)
+        return sum(int(self._roles[r].flags) << (4 * int(r)) for r in ROLES)
 
     def apply(self, inputs: Inputs) -> Inputs:
         """``inputs`` with every implausible track marked invalid."""
         changes = {}
-        for role in Role:
+        for role in ROLES:
             if self._roles[role].flags:
                 name = role.name.lower()
                 changes[name] = replace(getattr(inputs, name), valid=False)

@@ -18,7 +18,7 @@ from lcacc_ecu.can.contract import sources_from
 from lcacc_ecu.can.supervision import Supervisor
 from lcacc_ecu.core.fusion import RoleMemory, V2VLossMeter, fuse_role
 from lcacc_ecu.core.params import Params
-from lcacc_ecu.core.types import ObjectTrack, Role
+from lcacc_ecu.core.types import ROLES, ObjectTrack, Role
 
 
 class Perception:
@@ -43,7 +43,7 @@ class Perception:
         v_h, a_h = host.values.get("SPEED", 0.0), host.values.get("ACCEL", 0.0)
         fp = self.params.fusion
         tracks, memory = [], []
-        for role, (radar, v2v), kept in zip(Role, sources_from(sup, now_s), self._memory,
+        for role, (radar, v2v), kept in zip(ROLES, sources_from(sup, now_s), self._memory,
                                             strict=True):
             track, new = fuse_role(kept, radar, v2v, v_h, a_h, now_s, role, fp)
             tracks.append(track)

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lcacc_ecu.core.types import Lane, RadarObject, Role
+from lcacc_ecu.core.types import ROLES, Lane, RadarObject, Role
 
 REAR_ROLES = (Role.RO, Role.RD)
 
@@ -95,6 +95,6 @@ class Radar:
         """This step's reports (None: the frame is dropped); call exactly once per step."""
         n = self._noise.standard_normal((len(Role), 2)).tolist()
         drops = self._drop.random(len(Role)).tolist()
-        self._line.append({r: self._report(r, truths.get(r), n[r]) for r in Role})
+        self._line.append({r: self._report(r, truths.get(r), n[r]) for r in ROLES})
         delayed = self._line[0]  # oldest: latency_steps old once the line has filled
-        return {r: (None if drops[r] < self.spec.dropout else delayed[r]) for r in Role}
+        return {r: (None if drops[r] < self.spec.dropout else delayed[r]) for r in ROLES}

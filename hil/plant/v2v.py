@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from lcacc_ecu.core.types import Role, V2VObject
+from lcacc_ecu.core.types import ROLES, Role, V2VObject
 
 
 @dataclass(frozen=True)
@@ -132,8 +132,8 @@ class V2VChannel:
                 ) -> dict[Role, V2VObject | None]:
         """This step's relayed messages per role (None: no frame); call once per step."""
         rate = self.spec.rate_hz
-        out: dict[Role, V2VObject | None] = dict.fromkeys(Role)
-        for role in Role:
+        out: dict[Role, V2VObject | None] = dict.fromkeys(ROLES)
+        for role in ROLES:
             t = truths.get(role)
             oid = t.object_id if t is not None and t.equipped else 0
             if self._relayed.get(role, 0) not in (0, oid):  # the role's sender changed

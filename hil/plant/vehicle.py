@@ -431,32 +431,43 @@ class LongitudinalVehicle:
             m_eff += p.engine_inertia_kgm2 * ratio * ratio / self._r2
         else:
             w_e = w_t if was_locked else self._w_e
-            w_e = self._w_e = max(w_e, self._w_e_min)
+            w_min = self._w_e_min
+            w_e = self._w_e = w_min if w_min > w_e else w_e  # max(): see below
             t_e = self._engine_torque(thr, w_e, shift_factor)
             t_imp, t_gearbox = self._converter.torques(w_e, w_t)
         eff = p.driveline_eff if t_gearbox >= 0.0 else self._eff_overrun
         f_drive = t_gearbox * ratio * eff / p.wheel_radius_m
         transfer = p.mass_kg * self._a * p.cg_height_m / p.wheelbase_m  # last step's accel
-        f_trac = p.tyre_mu * max(normal * p.driven_axle_share - transfer, 0.0)
-        f_drive = min(max(f_drive, -f_trac), f_trac)
-        f_brake = min(f_brake_raw, max(p.tyre_mu * normal - max(-f_drive, 0.0), 0.0))
+        # min() and max() written out, with their very results (max(a, b) is b only if b > a):
+        # six calls a step at 500 Hz were a sixth of the step's time
+        load = normal * p.driven_axle_share - transfer
+        f_trac = p.tyre_mu * (0.0 if load < 0.0 else load)
+        f_drive = -f_trac if -f_trac > f_drive else f_drive
+        f_drive = f_trac if f_trac < f_drive else f_drive
+        pushed = -f_drive
+        spare = p.tyre_mu * normal - (0.0 if pushed < 0.0 else pushed)
+        spare = 0.0 if spare < 0.0 else spare
+        f_brake = spare if spare < f_brake_raw else f_brake_raw
         f_roll = normal * (p.roll_f0 + p.roll_f2_s2pm2 * v * v)
         f_aero = self._k_aero * v * v
         f_active = f_drive - f_aero - f_grade  # forces with a direction of their own
         f_friction = f_roll + f_brake  # oppose motion; static up to this value at rest
         moving = v > 0.0 or f_active > f_friction  # else held at rest by friction
         a = (f_active - f_friction) / m_eff if moving else 0.0
-        v_new = max(v + a * dt, 0.0)
+        v_new = v + a * dt
+        v_new = 0.0 if v_new < 0.0 else v_new
         self._x += 0.5 * (v + v_new) * dt
         self._a = (v_new - v) / dt
         self._v = v_new
         if not self._locked:
             w_e = self._w_e + dt * (t_e - t_imp) / p.engine_inertia_kgm2
-            self._w_e = max(w_e, self._w_e_min)
+            w_min = self._w_e_min
+            self._w_e = w_min if w_min > w_e else w_e
         self._t_engine = t_e
         self._f_drive = f_drive
         self._f_brake = f_brake
         self._f_resist = f_aero + f_roll + f_grade
         self._steps += 1
         self._since_shift += dt
-        self._shift_left = max(self._shift_left - dt, 0.0)
+        left = self._shift_left - dt
+        self._shift_left = 0.0 if left < 0.0 else left

@@ -1,8 +1,8 @@
 """`lcacc run --inproc`: the plant and the ECU in one process on a virtual bus.
 
 The same :class:`~hil.rig.plant_node.PlantNode` and :class:`~lcacc_ecu.node.EcuNode` as the
-two-process run, each on its own end of a virtual bus (python-can's, without its deepcopy per
-frame: :mod:`hil.bus.lean_virtual`; a channel name unique to the run) with
+two-process run, each on its own end of a virtual bus (python-can's virtual bus for one
+thread: :mod:`hil.bus.inproc_bus`; a channel name unique to the run) with
 the same receive filters, so every frame is still encoded, sent, received, supervised and
 decoded through the DBC contract. What replaces the second process is the scheduling: no
 threads, one deterministic order.
@@ -36,7 +36,7 @@ from pathlib import Path
 import can
 
 from hil.analysis.summary import RunSummary, clean_json
-from hil.bus.lean_virtual import INTERFACE
+from hil.bus.inproc_bus import INTERFACE
 from hil.progress import Progress, Watch
 from hil.rig.launcher import (
     RunConfig,

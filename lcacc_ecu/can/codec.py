@@ -89,6 +89,8 @@ class MessageSpec:
     unpack: tuple[_Bits, ...] | None = None  # plain message: :func:`_layout`, for decode_raw
     # plain message: each signal's bits with its spec, for :func:`unpack_checked`
     checked: tuple[tuple[_Bits, SignalSpec], ...] | None = None
+    # multiplexed message: :func:`page_layouts` by DBC name, for decode_raw
+    pages: tuple[Pages, _Bits] | None = None
 
 
 def _signal_spec(message: Message, name: str) -> SignalSpec:
@@ -122,6 +124,7 @@ def spec_of(message: Message) -> MessageSpec:
         data_id=e2e.fixed_data_id(message),
         unpack=unpack,
         checked=None if unpack is None else tuple((b, signals[b.name]) for b in unpack),
+        pages=page_layouts(message, by_field=False),
     )
 
 
@@ -152,9 +155,12 @@ def decode_raw(spec: MessageSpec, data: bytes | bytearray) -> dict[str, int]:
     big-endian messages, and raises its DecodeError). A plain message is unpacked here from
     one little-endian integer: a third of the receive path's cost was cantools' decode."""
     layout = spec.unpack
+    word = int.from_bytes(data, "little")
+    if layout is None and spec.pages is not None:  # the page the selector names, if any
+        pages, sel = spec.pages
+        layout = pages.get((word >> sel.start) & sel.mask)
     if layout is None:
         return spec.message.decode(data, decode_choices=False, scaling=False)  # type: ignore[return-value]
-    word = int.from_bytes(data, "little")
     out: dict[str, int] = {}
     for b in layout:
         raw = (word >> b.start) & b.mask
@@ -285,27 +291,30 @@ def _layout(message: Message) -> tuple[_Bits, ...] | None:
     return None if None in bits else tuple(b for b in bits if b is not None)
 
 
-def _packing(message: Message) -> tuple[tuple[_Bits, ...] | None,
-                                          dict[int, tuple[_Bits, ...]] | None, str | None]:
-    """(bits, pages, selector) of :class:`_Plan`, keyed by field name. A multiplexed message
-    with one selector gets the bits of each page: the selector's and the other unmultiplexed
-    signals, then that page's (what cantools' encode packs for that selector value)."""
-    by_field = {s.name: _bits(s, field_name(message, s.name)) for s in message.signals}
-    if None in by_field.values():
-        return None, None, None
-    if not message.is_multiplexed():
-        return tuple(b for b in by_field.values() if b is not None), None, None
+Pages = dict[int, tuple[_Bits, ...]]
+
+
+def page_layouts(message: Message, by_field: bool) -> tuple[Pages, _Bits] | None:
+    """A multiplexed message's bits per page (keyed by field or by DBC name), and its
+    selector's: the unmultiplexed signals, then the page's, in cantools' order (its codec's:
+    what its encode packs and its decode returns for that selector value). None for a plain
+    message, nested multiplexing, or a big-endian or float signal (cantools does those)."""
     selectors = [s for s in message.signals if s.is_multiplexer]
     if len(selectors) != 1 or any(s.multiplexer_signal not in (None, selectors[0].name)
                                   for s in message.signals):
-        return None, None, None  # nested multiplexing: cantools packs
-    top = [by_field[s.name] for s in message.signals if s.multiplexer_ids is None]
+        return None
+    bits = {s.name: _bits(s, field_name(message, s.name) if by_field else s.name)
+            for s in message.signals}
+    if None in bits.values():
+        return None
+    top = [bits[s.name] for s in message.signals if s.multiplexer_signal is None]
     pages: dict[int, list[_Bits | None]] = {}
     for s in message.signals:
         for page in s.multiplexer_ids or ():
-            pages.setdefault(page, list(top)).append(by_field[s.name])
-    return None, {k: tuple(b for b in v if b is not None) for k, v in pages.items()}, \
-        field_name(message, selectors[0].name)
+            pages.setdefault(page, list(top)).append(bits[s.name])
+    selector = bits[selectors[0].name]
+    assert selector is not None
+    return {k: tuple(b for b in v if b is not None) for k, v in pages.items()}, selector
 
 
 def _pack(layout: tuple[_Bits, ...], signals: Mapping[str, int | float], length: int
@@ -326,11 +335,14 @@ def _pack(layout: tuple[_Bits, ...], signals: Mapping[str, int | float], length:
 
 
 def _plan_of(message: Message) -> _Plan:
-    pack, pages, selector = _packing(message)
+    muxed = page_layouts(message, by_field=True)
+    bits = [_bits(s, field_name(message, s.name)) for s in message.signals]
+    pack = None if message.is_multiplexed() or None in bits else \
+        tuple(b for b in bits if b is not None)
     return _Plan(message, message.frame_id, e2e.is_protected(message),
                  e2e.fixed_data_id(message),
                  {field_name(message, s.name): s.name for s in message.signals},
-                 pack, pages, selector)
+                 pack, *((muxed[0], muxed[1].name) if muxed else (None, None)))
 
 
 class Encoder:

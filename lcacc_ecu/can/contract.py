@@ -36,6 +36,7 @@ from lcacc_ecu.can.supervision import KINDS, Received, Supervisor
 from lcacc_ecu.core.fusion import FusionParams, fuse_role
 from lcacc_ecu.core.params import PROFILES
 from lcacc_ecu.core.types import (
+    ROLES,
     AebStage,
     DriverInputs,
     HostState,
@@ -366,7 +367,7 @@ class Contract:
                                               BUS_DISTURBED=int(d.bus_disturbed),
                                               E2E_TRIPS=d.e2e_trips, SYNC_IGNORED=d.sync_ignored))
         ages = {f"V2V_AGE_{r.name}": min(a, V2V_AGE_NONE_S)
-                for r, a in zip(Role, d.v2v_age_s, strict=True)}
+                for r, a in zip(ROLES, d.v2v_age_s, strict=True)}
         v2v = self._sat("ECU_DIAG", dict(PAGE=DiagPage.V2V, **ages, V2V_LOSS=100.0 * d.v2v_loss,
                                          SOURCES=d.sources & 0xFF))
         return [timing, rejects, validity, security, v2v]
@@ -426,7 +427,7 @@ def v2v_from(sup: Supervisor, role: Role, now_s: float) -> V2VObject:
 
 def sources_from(sup: Supervisor, now_s: float) -> tuple[tuple[RadarObject, V2VObject], ...]:
     """(radar, V2V) of every role, in Role order: the fusion's input."""
-    return tuple((radar_from(sup, r, now_s), v2v_from(sup, r, now_s)) for r in Role)
+    return tuple((radar_from(sup, r, now_s), v2v_from(sup, r, now_s)) for r in ROLES)
 
 
 def track_from(sup: Supervisor, role: Role, now_s: float) -> ObjectTrack:
@@ -458,7 +459,7 @@ def inputs_from(sup: Supervisor, now_s: float,
         acc_main=bool(v["ACC_MAIN"]), set_speed_mps=v["SET_SPEED"], time_gap_s=v["TIME_GAP"],
         style=v["STYLE"], brake_pedal=bool(v["BRAKE_PEDAL"]), gas_pedal=bool(v["GAS_PEDAL"]),
     ) if v else DriverInputs()
-    lo, ld, ro, rd = tracks if tracks is not None else (track_from(sup, r, now_s) for r in Role)
+    lo, ld, ro, rd = tracks if tracks is not None else (track_from(sup, r, now_s) for r in ROLES)
     return Inputs(t_s=now_s, host=host, camera=camera, driver=driver, lo=lo, ld=ld, ro=ro, rd=rd)
 
 
@@ -513,7 +514,7 @@ def diagnostics_from(sup: Supervisor, now_s: float) -> EcuDiagnostics:
         spoofed=int(v.get("SPOOFED", 0)), implausible_mask=int(v.get("IMPLAUSIBLE", 0)),
         foreign=bool(v.get("FOREIGN", 0)), bus_disturbed=bool(v.get("BUS_DISTURBED", 0)),
         e2e_trips=int(v.get("E2E_TRIPS", 0)), sync_ignored=int(v.get("SYNC_IGNORED", 0)),
-        v2v_age_s=tuple(_v2v_age(v.get(f"V2V_AGE_{role.name}")) for role in Role),
+        v2v_age_s=tuple(_v2v_age(v.get(f"V2V_AGE_{role.name}")) for role in ROLES),
         v2v_loss=v.get("V2V_LOSS", 0.0) / 100.0, sources=int(v.get("SOURCES", 0)),
         valid=r.valid, age_s=r.age_s,
     )

@@ -63,6 +63,10 @@ class Role(IntEnum):
     RD = 3  # rear, destination lane
 
 
+#: Role's members in order: iterating the enum class itself costs ~1 us a loop (per-cycle code)
+ROLES: tuple[Role, ...] = tuple(Role)
+
+
 class Source(IntFlag):
     """Which sensors a fused track's values come from (ECU_DIAG page V2V.SOURCES, 2 bits a role).
 

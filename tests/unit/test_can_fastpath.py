@@ -131,8 +131,8 @@ def test_checked_physical_is_range_violation_then_to_physical(name: str) -> None
 
 @pytest.mark.parametrize("name", sorted(m.name for m in DB.messages))
 def test_decode_raw_gives_cantools_raw_values_for_any_payload(name: str) -> None:
-    """Issue 26: the receive path unpacks plain messages itself; for every message of the
-    contract and random payloads (every bit pattern, signed fields negative too) the raw
+    """Issue 26: the receive path unpacks plain messages and the pages of multiplexed ones
+    itself; for every message of the contract and random payloads (every bit pattern, signed fields negative too) the raw
     values, and their order, are cantools' decode(decode_choices=False, scaling=False)."""
     m = DB.get_message_by_name(name)
     spec = spec_of(m)
@@ -151,5 +151,5 @@ def test_decode_raw_gives_cantools_raw_values_for_any_payload(name: str) -> None
             expected = checked_physical(spec, got)
             assert physical is None if expected is None else \
                 list(physical.items()) == list(expected.items())
-    assert spec.unpack is not None or m.is_multiplexed()
+    assert spec.unpack is not None or (m.is_multiplexed() and spec.pages is not None)
     assert (spec.checked is None) == (spec.unpack is None)

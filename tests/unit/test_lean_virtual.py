@@ -1,4 +1,5 @@
-"""The rig's virtual bus delivers what python-can's virtual bus delivers, without deepcopy."""
+"""The rig's virtual buses deliver what python-can's virtual bus delivers: the embedded bus's
+without deepcopy, the in-process run's without queues (one thread)."""
 
 from __future__ import annotations
 
@@ -7,6 +8,8 @@ import uuid
 import can
 import pytest
 
+from hil.bus import inproc_bus
+from hil.bus.inproc_bus import InprocBus
 from hil.bus.lean_virtual import INTERFACE, LeanVirtualBus, copy_frame
 
 FRAMES = (
@@ -45,10 +48,11 @@ def _fields(frames: list[can.Message]) -> list[tuple[object, ...]]:
     return [tuple(getattr(m, f) for f in FIELDS) for m in frames]
 
 
+@pytest.mark.parametrize("interface", [INTERFACE, inproc_bus.INTERFACE])
 @pytest.mark.parametrize("opts", [{}, {"receive_own_messages": True},
                                   {"preserve_timestamps": True}])
-def test_delivers_what_the_virtual_bus_delivers(opts: dict[str, object]) -> None:
-    lean, lean_own = _exchange(INTERFACE, **opts)
+def test_delivers_what_the_virtual_bus_delivers(opts: dict[str, object], interface: str) -> None:
+    lean, lean_own = _exchange(interface, **opts)
     plain, plain_own = _exchange("virtual", **opts)
     assert _fields(lean) == _fields(plain)
     assert _fields(lean_own) == _fields(plain_own)
@@ -69,9 +73,39 @@ def test_each_receiver_gets_its_own_data() -> None:
     assert msg.data[0] == 0x01
 
 
-def test_python_can_opens_it_by_name() -> None:
-    bus = can.Bus(interface=INTERFACE, channel=f"lean-{uuid.uuid4().hex}")
+@pytest.mark.parametrize(("interface", "kind"), [(INTERFACE, LeanVirtualBus),
+                                                (inproc_bus.INTERFACE, InprocBus)])
+def test_python_can_opens_it_by_name(interface: str, kind: type) -> None:
+    bus = can.Bus(interface=interface, channel=f"lean-{uuid.uuid4().hex}")
     try:
-        assert isinstance(bus, LeanVirtualBus)
+        assert isinstance(bus, kind)
     finally:
         bus.shutdown()
+
+
+def test_the_inproc_bus_filters_as_python_can_does_and_forgets_a_closed_end() -> None:
+    """Exact 11-bit filters by set look-up, others by python-can's scan; an 11-bit frame
+    whose ID has bits above 0x7FF matches as python-can's rule matches it (masked)."""
+    channel = f"lean-{uuid.uuid4().hex}"
+    exact = [{"can_id": 0x123, "can_mask": 0x7FF, "extended": False}]
+    buses = [can.Bus(interface=i, channel=channel if i == inproc_bus.INTERFACE else channel + "v",
+                     can_filters=f) for i in (inproc_bus.INTERFACE, "virtual")
+             for f in (exact, [{"can_id": 0, "can_mask": 0x1FFFFFFF, "extended": True}], None)]
+    tx = {i: can.Bus(interface=i, channel=channel if i == inproc_bus.INTERFACE
+                     else channel + "v") for i in (inproc_bus.INTERFACE, "virtual")}
+    frames = [can.Message(arbitration_id=a, is_extended_id=x, data=b"\x01")
+              for a, x in ((0x123, False), (0x923, False), (0x123, True), (0, True), (5, False))]
+    try:
+        for msg in frames:
+            for bus in tx.values():
+                bus.send(msg)
+        # a frame the virtual bus's filters drop ends one recv(0.0) with None
+        got = [[(m.arbitration_id, m.is_extended_id) for m in
+                (b.recv(0.0) for _ in range(2 * len(frames))) if m is not None] for b in buses]
+        assert got[:3] == got[3:]  # the in-process ends as python-can's virtual ones
+        assert got[0] == [(0x123, False), (0x923, False)] and got[1] == [(0, True)]
+        assert len(got[2]) == len(frames)
+    finally:
+        for bus in [*buses, *tx.values()]:
+            bus.shutdown()
+    assert channel not in InprocBus._channels
