@@ -223,23 +223,29 @@ class Traffic:
         return lane_span(b.y_m, b.width_m, self.lane_width_m, self.n_lanes)
 
     @staticmethod
-    def _leader_term(me: Body, mine: tuple[int, int], others: Sequence[Body],
-                     spans: Sequence[tuple[int, int]], idm: IdmParams) -> float:
-        """IDM interaction with the nearest body ahead sharing a lane (0 when none); ``mine``
-        and ``spans`` are the bodies' :func:`lane_span`, computed once per substep."""
-        lo, hi = mine
-        x = me.x_m
+    def _leader_term(me: int, bodies: Sequence[Body], spans: Sequence[tuple[int, int]],
+                     host: Body | None, host_span: tuple[int, int], idm: IdmParams) -> float:
+        """IDM interaction of ``bodies[me]`` with the nearest body ahead sharing a lane (0 when
+        none): the other bodies in order, then ``host`` (None: ignored); ``spans`` and
+        ``host_span`` are the bodies' :func:`lane_span`, computed once per substep."""
+        mine = bodies[me]
+        lo, hi = spans[me]
+        x = mine.x_m
         best: Body | None = None
-        for o, (o_lo, o_hi) in zip(others, spans, strict=True):
-            if o.x_m <= x:
+        for j, o in enumerate(bodies):
+            if j == me or o.x_m <= x:
                 continue
+            o_lo, o_hi = spans[j]
             if o_lo > hi or lo > o_hi:  # no lane in common
                 continue
             if best is None or o.x_m < best.x_m:
                 best = o
+        if host is not None and not (host.x_m <= x or host_span[0] > hi or lo > host_span[1]) \
+                and (best is None or host.x_m < best.x_m):
+            best = host
         if best is None:
             return 0.0
-        return idm_interaction(me.v_mps, gap_between(best, me), best.v_mps, idm)
+        return idm_interaction(mine.v_mps, gap_between(best, mine), best.v_mps, idm)
 
     def has_room(self, me: TrafficVehicle, lane: int, t_s: float,
                  host: Body | None = None) -> bool:
@@ -272,18 +278,14 @@ class Traffic:
                 v.fire_events(t_s, functools.partial(self.has_room, v, t_s=t_s, host=host))
         bodies = [v.body(t_s) for v in self.vehicles]
         spans = [self._span(b) for b in bodies]  # once per body, not once per pair
-        if host is not None:
-            host_span = self._span(host)
+        host_span = self._span(host) if host is not None else (0, 0)
         accels = []
         for i, v in enumerate(self.vehicles):
-            others = bodies[:i] + bodies[i + 1:]
-            other_spans = spans[:i] + spans[i + 1:]
-            if host is not None and v.spec.reacts_to_host:
-                others.append(host)
-                other_spans.append(host_span)
             a = v.free_accel(t_s, dt_s)
             if not v.spec.scripted:
-                a += self._leader_term(bodies[i], spans[i], others, other_spans, v.spec.idm)
+                a += self._leader_term(i, bodies, spans,
+                                       host if v.spec.reacts_to_host else None, host_span,
+                                       v.spec.idm)
             accels.append(max(a, -v.spec.idm.max_decel_mps2))
         for v, a in zip(self.vehicles, accels, strict=True):
             _integrate(v, a, dt_s)
