@@ -1,5 +1,6 @@
-"""Per-frame encode cost of the contract's fast path (``Encoder.encode_in_range``) against
-cantools' own strict encode (``Encoder.encode``), and what ``lcacc run --secoc`` adds per frame
+"""Per-frame encode cost of the contract's path (``Encoder.encode_saturated``: clamp and pack in
+one pass), of ``Encoder.encode_in_range`` (values already in range) and of cantools' own strict
+encode (``Encoder.encode``), and what ``lcacc run --secoc`` adds per frame
 (``SecOc.sign`` at the sender, ``SecOc.open`` at the receiver: AES-128-CMAC and the freshness
 check), best of 5 x 5000 frames.
 
@@ -19,6 +20,8 @@ FRAMES = {
                        LAMBDA_LO=0.6, LAMBDA_LD=0.4, LANE_PROGRESS=0.25, DEGRADED=0,
                        TAKEOVER=0, TIME_GAP=1.4),
     "OBJ_LO": dict(PRESENT=1, LANE=0, GAP=37.5, REL_SPEED=-1.25, OBJECT_ID=3),
+    # multiplexed: one of its five pages (the packer takes that page's bits)
+    "ECU_DIAG": dict(PAGE=0, COMPUTE_TIME=412.0, LATENESS=180.0, DEADLINE_MISSES=0),
 }
 
 
@@ -53,11 +56,13 @@ def secoc_us(frame, n: int = 5000, repeat: int = 5) -> tuple[float, float]:
 def main() -> None:
     enc = Encoder()
     for name, values in FRAMES.items():
+        saturated = best_us(enc.encode_saturated, name, values)
         fast = best_us(enc.encode_in_range, name, values)
         strict = best_us(enc.encode, name, values)
         sign, verify = secoc_us(enc.encode_in_range(name, values))
-        print(f"{name:11s} encode_in_range {fast:5.1f} us/frame, cantools strict {strict:5.1f}; "
-              f"SecOC sign {sign:4.1f}, verify {verify:4.1f}")
+        print(f"{name:11s} encode_saturated {saturated:5.1f} us/frame, encode_in_range "
+              f"{fast:5.1f}, cantools strict {strict:5.1f}; SecOC sign {sign:4.1f}, "
+              f"verify {verify:4.1f}")
 
 
 if __name__ == "__main__":

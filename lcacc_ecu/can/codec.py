@@ -22,6 +22,7 @@ as cantools decodes them; physical values (:func:`to_physical`, :func:`checked_p
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from collections.abc import Callable, Mapping
@@ -271,6 +272,11 @@ class _Plan:
     pack: tuple[_Bits, ...] | None
     pages: Mapping[int, tuple[_Bits, ...]] | None = None
     selector: str | None = None  # the field of a multiplexed message's page selector
+    # field -> its DBC (minimum, maximum), for :meth:`Encoder.encode_saturated`
+    bounds: Mapping[str, tuple[float, float]] = dataclasses.field(default_factory=dict)
+    # a plain message with a range for every caller field: (bits, lo, hi) of each, for the
+    # one-pass saturate-and-pack path (None: saturate, then encode_in_range)
+    saturate: tuple[tuple[_Bits, float, float], ...] | None = None
 
 
 def _bits(s: Signal, name: str) -> _Bits | None:
@@ -339,10 +345,18 @@ def _plan_of(message: Message) -> _Plan:
     bits = [_bits(s, field_name(message, s.name)) for s in message.signals]
     pack = None if message.is_multiplexed() or None in bits else \
         tuple(b for b in bits if b is not None)
-    return _Plan(message, message.frame_id, e2e.is_protected(message),
-                 e2e.fixed_data_id(message),
+    bounds = {field_name(message, s.name): (s.minimum, s.maximum) for s in message.signals
+              if s.minimum is not None and s.maximum is not None}
+    protected = e2e.is_protected(message)
+    data_id = e2e.fixed_data_id(message)
+    caller = [b for b in pack or () if b.name not in (e2e.CRC_SIGNAL, e2e.COUNTER_SIGNAL)]
+    saturate = tuple((b, *bounds[b.name]) for b in caller) \
+        if pack is not None and all(b.name in bounds for b in caller) \
+        and (not protected or data_id is not None) else None
+    return _Plan(message, message.frame_id, protected, data_id,
                  {field_name(message, s.name): s.name for s in message.signals},
-                 pack, *((muxed[0], muxed[1].name) if muxed else (None, None)))
+                 pack, *((muxed[0], muxed[1].name) if muxed else (None, None)),
+                 bounds=bounds, saturate=saturate)
 
 
 class Encoder:
@@ -392,6 +406,54 @@ class Encoder:
             if v != v:  # NaN: saturation passes it through, it must not reach the bus
                 raise EncodeError(f"{name}.{k}: value must be finite (got {v!r})")
         return self._encode(plan, name, values, strict=False)
+
+    def encode_saturated(self, name: str, values: Mapping[str, float]) -> can.Message:
+        """Encode ``values`` saturated to their signals' DBC ranges (``min(max(v, lo), hi)``;
+        a NaN stays NaN and is rejected): what a producer of physical values sends, clamped
+        rather than refused. A plain message is clamped and packed in one pass (the per-frame
+        path: every frame the rig and the ECU send); anything else, or anything that pass
+        cannot take (a missing signal, a raw value that does not fit), is saturated and
+        given to :meth:`encode_in_range`, with its errors. KeyError for a field without a
+        DBC range (or unknown)."""
+        plan = self._plan(name)
+        fields = plan.saturate
+        if fields is not None and len(values) == len(fields):
+            word = 0
+            for b, lo, hi in fields:
+                v = values.get(b.name)
+                if v is None:
+                    break
+                v = float(v)
+                v = lo if v < lo else (hi if v > hi else v)  # min/max calls cost more
+                if v != v:
+                    raise EncodeError(f"{name}.{b.name}: value must be finite (got {v!r})")
+                raw = b.to_raw(v)
+                if not b.raw_min <= raw <= b.raw_max:
+                    break
+                word |= (int(raw) & b.mask) << b.start
+            else:
+                return self._frame(plan, name, word)
+        bounds = plan.bounds
+        clamped: dict[str, float] = {}
+        for field, value in values.items():
+            lo, hi = bounds[field]
+            v = float(value)
+            clamped[field] = lo if v < lo else (hi if v > hi else v)
+        return self.encode_in_range(name, clamped)
+
+    def _frame(self, plan: _Plan, name: str, word: int) -> can.Message:
+        """The frame of a packed ``word`` (without COUNTER and CRC): the alive counter and the
+        data-ID CRC of a protected message added, as :meth:`_encode` adds them."""
+        if plan.protected:
+            counter = self._counters.get(name, 0)
+            word |= counter << e2e.COUNTER_START_BIT  # attach_e2e checked the layout
+            payload = e2e.protect_id(word.to_bytes(plan.message.length, "little"),
+                                     plan.data_id)  # type: ignore[arg-type]
+            self._counters[name] = (counter + 1) % e2e.COUNTER_MODULO
+        else:
+            payload = word.to_bytes(plan.message.length, "little")
+        return can.Message(arbitration_id=plan.frame_id, is_extended_id=False, data=payload,
+                           dlc=len(payload))
 
     def _encode(self, plan: _Plan, name: str, data: Mapping[str, int | float], *,
                 strict: bool) -> can.Message:

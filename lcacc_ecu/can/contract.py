@@ -31,7 +31,6 @@ import can
 from lcacc_ecu.can import e2e
 from lcacc_ecu.can.codec import Encoder, signals_of, untied
 from lcacc_ecu.can.dbc import load_database
-from lcacc_ecu.can.names import field_name
 from lcacc_ecu.can.supervision import KINDS, Received, Supervisor
 from lcacc_ecu.core.fusion import FusionParams, fuse_role
 from lcacc_ecu.core.params import PROFILES
@@ -247,27 +246,13 @@ class Contract:
 
     def __init__(self, encoder: Encoder | None = None) -> None:
         self.encoder = encoder or Encoder()
-        db = self.encoder.db
-        # message name -> field name -> (min, max): one dict lookup per message and signal.
-        self._bounds: dict[str, dict[str, tuple[float, float]]] = {
-            m.name: {field_name(m, s.name): (s.minimum, s.maximum) for s in m.signals
-                     if s.minimum is not None and s.maximum is not None}
-            for m in db.messages
-        }
-        cmd = db.get_message_by_name("ECU_CMD")
+        cmd = self.encoder.db.get_message_by_name("ECU_CMD")
         self._cmd_step = {s.name: (float(s.scale), float(s.offset)) for s in cmd.signals}
 
     def _sat(self, message: str, values: Mapping[str, float]) -> can.Message:
         """Saturate each value to its signal's DBC range, then encode (a NaN stays NaN and is
-        rejected by the encoder). Equal to ``min(max(v, lo), hi)``, written out because this
-        runs for every signal of every frame."""
-        bounds = self._bounds[message]
-        clamped: dict[str, float] = {}
-        for name, value in values.items():
-            lo, hi = bounds[name]
-            v = float(value)
-            clamped[name] = lo if v < lo else (hi if v > hi else v)
-        return self.encoder.encode_in_range(message, clamped)
+        rejected by the encoder): :meth:`Encoder.encode_saturated`."""
+        return self.encoder.encode_saturated(message, values)
 
     def encode_radar(self, role: Role, r: RadarObject) -> can.Message:
         """OBJ_xx: the radar's report of one role (absent: PRESENT 0, every other signal 0)."""

@@ -27,6 +27,7 @@ from lcacc_ecu.can.names import field_name, signal_name
 CRC_SIGNAL = "CRC"  # field names (lcacc_ecu.can.names)
 COUNTER_SIGNAL = "COUNTER"
 COUNTER_MODULO = 16  # profile 2 alive counter: 4 bits
+COUNTER_START_BIT = 8  # ... in the low nibble of byte 1, after the CRC in byte 0
 PROFILE_ATTRIBUTE = "E2EProfile"
 DATA_ID_ATTRIBUTE = "E2EDataID"
 PROFILE_2 = "Profile2"
@@ -92,7 +93,7 @@ def attach_e2e(db: Database) -> None:
         seen[data_id] = message.name
         crc = message.get_signal_by_name(signal_name(message, CRC_SIGNAL))
         counter = message.get_signal_by_name(signal_name(message, COUNTER_SIGNAL))
-        if (crc.start, crc.length, counter.start, counter.length) != (0, 8, 8, 4):
+        if (crc.start, crc.length, counter.start, counter.length) != (0, 8, COUNTER_START_BIT, 4):
             raise ValueError(f"{message.name}: profile 2 needs CRC at 0|8 and COUNTER at 8|4")
         props = AutosarEnd2EndProperties()
         props.category = PROFILE_2

@@ -209,6 +209,51 @@ def test_the_per_frame_packer_gives_cantools_bytes_for_any_in_range_value(messag
         assert bytes(got.data) == bytes(want.data), (message.name, values)
 
 
+@pytest.mark.parametrize("message", list(DB.messages), ids=[m.name for m in DB.messages])
+def test_encode_saturated_is_clamping_then_encode_in_range(message) -> None:
+    """The one-pass saturate-and-pack path (issue 26) gives the frames, alive counters and
+    errors of clamping each value to its DBC range and calling encode_in_range: values far
+    outside the ranges, on their bounds and inside, for every message of the contract."""
+    import random
+
+    rng = random.Random(message.name)
+    reserved = {e2e.CRC_SIGNAL, e2e.COUNTER_SIGNAL}
+    selector = next((s for s in message.signals if s.is_multiplexer), None)
+    fast, slow = Encoder(DB), Encoder(DB)
+    for k in range(60):
+        page = None if selector is None else k % 5
+        values: dict[str, float] = {} if selector is None else \
+            {field_name(message, selector.name): page}
+        for s in message.signals:
+            name = field_name(message, s.name)
+            if name in reserved or s.is_multiplexer or \
+                    (s.multiplexer_ids is not None and page not in s.multiplexer_ids):
+                continue
+            lo, hi = s.minimum or 0.0, s.maximum or 0.0
+            span = hi - lo
+            values[name] = (lo, hi, lo - 10.0 * span - 1.0, hi + 10.0 * span + 1.0)[k] \
+                if k < 4 else rng.uniform(lo - span, hi + span)
+        clamped = {f: min(max(float(v), lo), hi) for f, v in values.items()
+                   for lo, hi in [fast._plan(message.name).bounds[f]]}
+        got = fast.encode_saturated(message.name, values)
+        want = slow.encode_in_range(message.name, clamped)
+        assert bytes(got.data) == bytes(want.data), (message.name, values)
+        assert (got.arbitration_id, got.dlc) == (want.arbitration_id, want.dlc)
+    assert fast.counters == slow.counters
+    if message.name == "OBJ_LO":
+        with pytest.raises(EncodeError, match="finite"):
+            fast.encode_saturated("OBJ_LO", dict(PRESENT=1, LANE=0, GAP=math.nan,
+                                                 REL_SPEED=0.0, OBJECT_ID=1))
+        with pytest.raises(EncodeError):  # a missing signal: encode_in_range's error
+            fast.encode_saturated("OBJ_LO", dict(PRESENT=1, LANE=0, GAP=1.0, OBJECT_ID=1))
+        with pytest.raises(EncodeError, match="filled by the Encoder"):
+            fast.encode_saturated("OBJ_LO", dict(PRESENT=1, LANE=0, GAP=1.0, REL_SPEED=0.0,
+                                                 COUNTER=3))
+        with pytest.raises(KeyError):  # a field the message does not have
+            fast.encode_saturated("OBJ_LO", dict(PRESENT=1, LANE=0, GAP=1.0, REL_SPEED=0.0,
+                                                 NOPE=3))
+
+
 _MUXED = [m for m in DB.messages if m.is_multiplexed()]
 
 
