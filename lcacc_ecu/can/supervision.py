@@ -181,7 +181,9 @@ class Supervisor:
             return self._reject(state, "range")
         if spec.protected:
             self._window(state, False)
-        state.values.update(physical)  # update: pages of a multiplexed message
+        # a new dict, never one mutated: get() hands the last one out without a copy; a
+        # plain frame carries every signal, a page of a multiplexed one only its own
+        state.values = physical if spec.checked is not None else {**state.values, **physical}
         state.last_rx_s = now_s
         state.timed_out = False
         state.streak += 1
@@ -245,14 +247,15 @@ class Supervisor:
         """Latest accepted values of ``name`` with validity and age at ``now_s``.
 
         ``values`` is empty until a first good frame arrived; after a fault it keeps the last
-        good values (with ``valid`` False), so a consumer can still show them.
+        good values (with ``valid`` False), so a consumer can still show them. It is the
+        supervisor's own mapping, read-only: a later frame replaces it, never changes it.
         """
         state = self._by_name[name]
         self._check_timeout(state, now_s)
         if state.last_rx_s is None:
             return Received({}, False, math.inf)
         valid = not state.timed_out and state.streak >= state.needed and not state.tripped
-        return Received(dict(state.values), valid, max(0.0, now_s - state.last_rx_s))
+        return Received(state.values, valid, max(0.0, now_s - state.last_rx_s))
 
     def valid(self, name: str, now_s: float) -> bool:
         """Shorthand for ``get(name, now_s).valid``."""

@@ -232,3 +232,24 @@ def test_bench_feeds_only_good_frames(capsys: pytest.CaptureFixture[str]) -> Non
     assert result["frames"] == result["accepted"] == 500 and result["messages"] == 12
     assert main(["--frames", "300", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["accepted"] == 300
+
+
+def test_values_handed_out_are_a_snapshot_a_later_frame_does_not_change() -> None:
+    """get() hands out the supervisor's own mapping without a copy (issue 26): a later frame,
+    plain or another page of a multiplexed message, replaces it instead of changing it."""
+    sup, enc = Supervisor(CONSUMED), Encoder()
+    assert sup.feed(host(enc, 10.0), 0.0)
+    before = sup.get("HOST_STATE", 0.0).values
+    assert sup.feed(host(enc, 12.0), T)
+    assert before["SPEED"] == pytest.approx(10.0)
+    assert sup.get("HOST_STATE", T).values["SPEED"] == pytest.approx(12.0)
+    assert sup.feed(enc.encode("ECU_DIAG", {"PAGE": 0, "COMPUTE_TIME": 900, "LATENESS": 40,
+                                            "DEADLINE_MISSES": 2}), 0.0)
+    page0 = sup.get("ECU_DIAG", 0.0).values
+    assert sup.feed(enc.encode("ECU_DIAG", {"PAGE": 0, "COMPUTE_TIME": 500, "LATENESS": 40,
+                                            "DEADLINE_MISSES": 2}), 0.0)
+    assert sup.feed(enc.encode("ECU_DIAG", {"PAGE": 2, "INPUT_VALID": 0xFFF,
+                                            "LOST_FRAMES": 3, "SPOOFED": 0}), 0.0)
+    assert page0["COMPUTE_TIME"] == 900 and "INPUT_VALID" not in page0
+    merged = sup.get("ECU_DIAG", 0.0).values
+    assert merged["COMPUTE_TIME"] == 500 and merged["INPUT_VALID"] == 0xFFF
