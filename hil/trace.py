@@ -41,8 +41,12 @@ def _value(row: Row, column: str) -> Any:
 
 
 def number(row: Row, column: str) -> float:
-    """``row[column]`` as a float; :class:`MissingColumn` when the row lacks it."""
-    return float(_value(row, column))
+    """``row[column]`` as a float; :class:`MissingColumn` when the row lacks it (the judge's
+    per-row read, ~100,000 calls an s1 run: :func:`_value` only when the column is missing)."""
+    try:
+        return float(row[column])
+    except KeyError:
+        return float(_value(row, column))
 
 
 def text(row: Row, column: str) -> str:

@@ -8,8 +8,8 @@
 (set-up, loop, judging, result files; no report.html); the first call also pays the lazy
 start-up (DBC, solver set-up). "report": the same with report.html drawn, as ``lcacc run`` does
 by default. "cli": ``python -m hil run SCENARIO --inproc`` as a new process (interpreter,
-imports and report included). Minimum and median over ``--repeat`` runs; the machine's load moves them,
-so the warm runs' process CPU time is printed too.
+imports and report included). Minimum and median over ``--repeat`` runs; the machine's load
+moves them, so the warm runs' process CPU time is printed too.
 """
 
 from __future__ import annotations
@@ -55,7 +55,7 @@ PARTS = (
     ("lcacc_ecu.core.controller", "Controller", "step", "  of which controller.step"),
     ("hil.plant.simulation", "Simulation", "advance", "plant simulation (substeps)"),
     ("hil.rig.plant_node", "PlantNode", "sensor_frames", "plant frame encoding"),
-    ("hil.bus.lean_virtual", "LeanVirtualBus", "send", "virtual bus send (both)"),
+    ("hil.bus.inproc_bus", "InprocBus", "send", "in-process bus send (both)"),
     ("hil.rig.plant_node", "PlantNode", "_write_row", "trace rows"),
     ("lcacc_ecu.node", "EcuNode", "__init__", "ECU construction"),
     ("hil.rig.plant_node", "PlantNode", "__init__", "plant construction"),

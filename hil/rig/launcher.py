@@ -38,6 +38,7 @@ from typing import Any
 import can
 
 from hil.analysis.summary import RunSummary, clean_json, trace_metrics
+from hil.bus.inproc_bus import INTERFACE as INPROC_INTERFACE
 from hil.bus.lean_virtual import INTERFACE as VIRTUAL_INTERFACE
 from hil.bus.log import BusLog, LogFormatError, channel_name, log_format
 from hil.bus.server import URL_FILE, EmbeddedBus
@@ -251,7 +252,7 @@ def _open_given_bus(cfg: RunConfig) -> tuple[BusOptions, can.BusABC | None]:
     except BusError as exc:
         raise ConfigError(str(exc)) from exc
     iface = resolved.get("interface")
-    if iface in ("virtual", VIRTUAL_INTERFACE):
+    if iface in ("virtual", VIRTUAL_INTERFACE, INPROC_INTERFACE):
         raise ConfigError(f"interface {iface!r} is in-process only: the ECU and the plant run "
                           "as separate processes and would never see each other - omit -i "
                           "(the run embeds a bus) or use socketcan/remote")

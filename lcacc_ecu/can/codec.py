@@ -355,8 +355,8 @@ def _plan_of(message: Message) -> _Plan:
         and (not protected or data_id is not None) else None
     return _Plan(message, message.frame_id, protected, data_id,
                  {field_name(message, s.name): s.name for s in message.signals},
-                 pack, *((muxed[0], muxed[1].name) if muxed else (None, None)),
-                 bounds=bounds, saturate=saturate)
+                 pack, pages=muxed[0] if muxed else None,
+                 selector=muxed[1].name if muxed else None, bounds=bounds, saturate=saturate)
 
 
 class Encoder:

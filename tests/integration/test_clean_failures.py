@@ -44,6 +44,8 @@ CASES = [
     ("run-unknown-interface", ["run", "s1", "-i", "nosuchbus"], {}, {}, 2,
      "unknown CAN interface"),
     ("run-virtual", ["run", "s1", "-i", "virtual", "-c", "x"], {}, {}, 2, "in-process only"),
+    ("run-inproc-bus", ["run", "s1", "-i", "lcacc-inproc", "-c", "x"], {}, {}, 2,
+     "in-process only"),
     ("run-socketcan-no-device", ["run", "s1", "-i", "socketcan", "-c", "nosuchcan9"], {}, {},
      2, "cannot open the CAN bus"),
     ("run-remote-refused", ["run", "s1", "-i", "remote", "-c", REFUSED], {}, {}, 2,

@@ -132,8 +132,9 @@ def test_checked_physical_is_range_violation_then_to_physical(name: str) -> None
 @pytest.mark.parametrize("name", sorted(m.name for m in DB.messages))
 def test_decode_raw_gives_cantools_raw_values_for_any_payload(name: str) -> None:
     """Issue 26: the receive path unpacks plain messages and the pages of multiplexed ones
-    itself; for every message of the contract and random payloads (every bit pattern, signed fields negative too) the raw
-    values, and their order, are cantools' decode(decode_choices=False, scaling=False)."""
+    itself; for every message of the contract and random payloads (every bit pattern, signed
+    fields negative too) the raw values, and their order, are cantools'
+    decode(decode_choices=False, scaling=False)."""
     m = DB.get_message_by_name(name)
     spec = spec_of(m)
     rng = random.Random(name)
