@@ -83,9 +83,6 @@ class InprocBus(can.BusABC):
             raise can.CanOperationError("Cannot operate on a closed bus")
         return self._rx.popleft() if self._rx else None
 
-    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
-        return self.recv(timeout), True  # recv filters nothing: send did
-
     def shutdown(self) -> None:
         if self._open:
             self._open = False

@@ -9,6 +9,7 @@ from __future__ import annotations
 import functools
 import math
 from bisect import bisect_right
+from collections.abc import Sequence
 from dataclasses import dataclass
 from itertools import pairwise
 
@@ -188,6 +189,23 @@ class TorqueConverter:
         return t_imp, t_imp
 
 
+class InputRpm(Sequence[float]):
+    """Each gear's gearbox input rpm at one wheel speed, computed when read: the shift map
+    (:meth:`ShiftSchedule.next_gear_between`) reads one or two of the six at 500 Hz."""
+
+    __slots__ = ("_fd", "_ratios", "wheel_rad_s")
+
+    def __init__(self, ratios: tuple[float, ...], final_drive: float) -> None:
+        self._ratios, self._fd = ratios, final_drive
+        self.wheel_rad_s = 0.0  # set before each read
+
+    def __len__(self) -> int:
+        return len(self._ratios)
+
+    def __getitem__(self, i: int) -> float:  # type: ignore[override]  # no slices needed
+        return self.wheel_rad_s * self._ratios[i] * self._fd * RPM_PER_RAD_S
+
+
 @dataclass(frozen=True)
 class ShiftSchedule:
     """Rpm-based shift map with hysteresis: thresholds blend light -> full load with throttle^2.
@@ -219,10 +237,11 @@ class ShiftSchedule:
 
     @staticmethod
     def next_gear_between(
-        gear: int, rpm_per_gear: list[float], up: float, down: float, may_upshift: bool
+        gear: int, rpm_per_gear: Sequence[float], up: float, down: float, may_upshift: bool
     ) -> int:
         """:meth:`next_gear` with the :meth:`thresholds` already computed (``up``, ``down``):
-        the plant holds the throttle over many internal steps and computes them once."""
+        the plant holds the throttle over many internal steps and computes them once. Reads
+        ``rpm_per_gear`` only where it compares (:class:`InputRpm` computes on demand)."""
         if gear > 1 and rpm_per_gear[gear - 1] < down:
             for g in range(gear - 1, 0, -1):
                 if rpm_per_gear[g - 1] >= down:

@@ -29,6 +29,7 @@ from hil.plant.powertrain import (
     MAP_RPM,
     MAP_THROTTLE_DEG,
     RPM_PER_RAD_S,
+    InputRpm,
     ShiftSchedule,
     TorqueConverter,
     TorqueMap,
@@ -222,6 +223,7 @@ class LongitudinalVehicle:
                                     p.brake_gain_n_per_pa)
         self._converter = TorqueConverter(p.tc_capacity_nms2, p.tc_stall_ratio, p.tc_coupling_sr,
                                           p.tc_knee_sr)
+        self._input_rpm = InputRpm(p.gear_ratios, p.final_drive)
         self._schedule = ShiftSchedule(p.upshift_light_rpm, p.upshift_full_rpm,
                                        p.downshift_light_rpm, p.downshift_full_rpm)
         w_t = self._turbine_w()
@@ -343,27 +345,18 @@ class LongitudinalVehicle:
         return 1
 
     def _update_gear(self, up_rpm: float, down_rpm: float) -> None:
-        """Shift map at the thresholds of the held throttle (ShiftSchedule.next_gear_between,
-        with each gear's input rpm computed only when the map asks for it); no new shift
-        starts while one is under way."""
+        """Shift map at the thresholds of the held throttle (ShiftSchedule.next_gear_between);
+        no new shift starts while one is under way."""
         if self._shift_left > 0.0:
             return
         p = self.params
-        ratios, gear = p.gear_ratios, self._gear
-        base = self._v / p.wheel_radius_m
-        fd = p.final_drive
-        new = gear
-        if gear > 1 and base * ratios[gear - 1] * fd * RPM_PER_RAD_S < down_rpm:
-            new = 1
-            for g in range(gear - 1, 0, -1):
-                if base * ratios[g - 1] * fd * RPM_PER_RAD_S >= down_rpm:
-                    new = g
-                    break
-        elif (self._since_shift >= p.shift_dwell_s and gear < len(ratios)
-              and base * ratios[gear - 1] * fd * RPM_PER_RAD_S > up_rpm):
-            new = gear + 1
+        rpm = self._input_rpm
+        rpm.wheel_rad_s = self._v / p.wheel_radius_m
+        gear = self._gear
+        may_up = self._since_shift >= p.shift_dwell_s
+        new = self._schedule.next_gear_between(gear, rpm, up_rpm, down_rpm, may_up)
         if new != gear:
-            self._shift_from_ratio = ratios[gear - 1] * fd
+            self._shift_from_ratio = p.gear_ratios[gear - 1] * p.final_drive
             self._gear = new
             self._shifts += 1
             self._since_shift = 0.0

@@ -288,12 +288,14 @@ def _bits(s: Signal, name: str) -> _Bits | None:
     return _Bits(name, s.conversion.numeric_scaled_to_raw, s.start, mask, lo, hi)
 
 
-def _layout(message: Message) -> tuple[_Bits, ...] | None:
-    """The bit placement of a plain message's signals by DBC name (little-endian integers, not
-    multiplexed; None otherwise), in cantools' order: for :func:`decode_raw`."""
+def _layout(message: Message, by_field: bool = False) -> tuple[_Bits, ...] | None:
+    """The bit placement of a plain message's signals, keyed by DBC name (for
+    :func:`decode_raw`) or by field (for the packer), in cantools' order; None for a
+    multiplexed message or a big-endian or float signal."""
     if message.is_multiplexed():
         return None
-    bits = [_bits(s, s.name) for s in message.signals]
+    bits = [_bits(s, field_name(message, s.name) if by_field else s.name)
+            for s in message.signals]
     return None if None in bits else tuple(b for b in bits if b is not None)
 
 
@@ -342,9 +344,7 @@ def _pack(layout: tuple[_Bits, ...], signals: Mapping[str, int | float], length:
 
 def _plan_of(message: Message) -> _Plan:
     muxed = page_layouts(message, by_field=True)
-    bits = [_bits(s, field_name(message, s.name)) for s in message.signals]
-    pack = None if message.is_multiplexed() or None in bits else \
-        tuple(b for b in bits if b is not None)
+    pack = _layout(message, by_field=True)
     bounds = {field_name(message, s.name): (s.minimum, s.maximum) for s in message.signals
               if s.minimum is not None and s.maximum is not None}
     protected = e2e.is_protected(message)
@@ -442,16 +442,21 @@ class Encoder:
         return self.encode_in_range(name, clamped)
 
     def _frame(self, plan: _Plan, name: str, word: int) -> can.Message:
-        """The frame of a packed ``word`` (without COUNTER and CRC): the alive counter and the
-        data-ID CRC of a protected message added, as :meth:`_encode` adds them."""
+        """The frame of a packed ``word`` without COUNTER and CRC (:meth:`_finish` adds them)."""
+        counter = self._counters.get(name, 0)
         if plan.protected:
-            counter = self._counters.get(name, 0)
             word |= counter << e2e.COUNTER_START_BIT  # attach_e2e checked the layout
-            payload = e2e.protect_id(word.to_bytes(plan.message.length, "little"),
-                                     plan.data_id)  # type: ignore[arg-type]
+        return self._finish(plan, name, word.to_bytes(plan.message.length, "little"), counter)
+
+    def _finish(self, plan: _Plan, name: str, payload: bytes, counter: int) -> can.Message:
+        """The frame of ``payload`` (COUNTER already ``counter``, CRC 0 if protected): the
+        profile 2 CRC written and the alive counter advanced for a protected message."""
+        if plan.protected:
+            if plan.data_id is not None:
+                payload = e2e.protect_id(payload, plan.data_id)
+            else:
+                payload = e2e.protect(payload, plan.message)
             self._counters[name] = (counter + 1) % e2e.COUNTER_MODULO
-        else:
-            payload = word.to_bytes(plan.message.length, "little")
         return can.Message(arbitration_id=plan.frame_id, is_extended_id=False, data=payload,
                            dlc=len(payload))
 
@@ -485,18 +490,7 @@ class Encoder:
                 payload = message.encode(signals, scaling=True, padding=False, strict=strict)
             except Exception as exc:  # cantools EncodeError and friends: name the message
                 raise EncodeError(f"{name}: {exc}") from exc
-        if plan.protected:
-            if plan.data_id is not None:
-                payload = e2e.protect_id(payload, plan.data_id)
-            else:
-                payload = e2e.protect(payload, message)
-            self._counters[name] = (counter + 1) % e2e.COUNTER_MODULO
-        return can.Message(
-            arbitration_id=plan.frame_id,
-            is_extended_id=False,
-            data=payload,
-            dlc=len(payload),
-        )
+        return self._finish(plan, name, payload, counter)
 
     def decode(self, msg: can.Message, *, choices: bool = False) -> tuple[str, dict[str, object]]:
         """Unchecked decode with this encoder's database (see :func:`decode`)."""

@@ -9,6 +9,8 @@ from hil.plant.powertrain import (
     DEFAULT_TORQUE_MAP,
     MAP_RPM,
     MAP_THROTTLE_DEG,
+    RPM_PER_RAD_S,
+    InputRpm,
     ShiftSchedule,
     TorqueMap,
 )
@@ -70,3 +72,17 @@ def test_quintic_state_equals_the_numpy_evaluation_bit_for_bit() -> None:
         assert prof.state(t) == LateralState(float(y), float(vy), float(ay))
     assert prof.state(7.0) == prof.state(9.0) == LateralState(3.5)
     assert prof.state(1.0) is prof.start
+
+
+def test_input_rpm_reads_as_the_list_of_every_gear() -> None:
+    """The plant's shift map reads each gear's input rpm on demand (InputRpm): the very values
+    of the list it used to build, so the same gear every step."""
+    ratios, fd = (3.58, 2.09, 1.39, 1.03, 0.84, 0.69), 3.94
+    rpm = InputRpm(ratios, fd)
+    for v in (0.0, 3.3, 17.25, 41.0):
+        rpm.wheel_rad_s = v / 0.312
+        listed = [v / 0.312 * r * fd * RPM_PER_RAD_S for r in ratios]
+        assert len(rpm) == len(listed) and [rpm[i] for i in range(len(rpm))] == listed
+        for gear in range(1, 7):
+            assert ShiftSchedule.next_gear_between(gear, rpm, 2000.0, 1050.0, True) == \
+                ShiftSchedule.next_gear_between(gear, listed, 2000.0, 1050.0, True)
