@@ -321,12 +321,15 @@ class Controller:
 
     def mpc_pair(self, tau_s: float) -> tuple[Mpc, Mpc]:
         """The MPCs for a time gap (built on first use, ~7 ms each): one that follows the
-        leaders, one that cruises at the set speed under the same constraints. Public for
+        leaders, one that cruises at the set speed under the same constraints and, with the
+        arbitration on, copies the following one's weight-independent assembly. Public for
         test equipment (the benchmark records the QPs the following MPC solves)."""
         pair = self._mpcs.get(tau_s)
         if pair is None:
             p = leader_floor_params(self.params, tau_s)
             pair = self._mpcs[tau_s] = (Mpc(p, timer=self._timer), Mpc(p, timer=self._timer))
+            if self.params.modes.plan_arbitration:  # the cruising plan shares the request's
+                pair[1].share_from(pair[0])
         return pair
 
     def prepare_for_real_time(self) -> int:

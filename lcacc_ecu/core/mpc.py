@@ -42,7 +42,10 @@ the CC target ramps down to a lower v_set at ``safety.recovery_decel_mps2``.
 
 Per step only f, lower and upper change: two matrix-vector products into preallocated buffers
 plus a few index gathers (:class:`~lcacc_ecu.core.qpmaps.StepMaps`); H is rebuilt only when
-the effective weights change (exact comparison).
+the effective weights change (exact comparison). The ACC arbitration's cruising MPC copies,
+from the following one that just assembled the same request, what the weights do not change
+(:meth:`Mpc.share_from`): the second plan of a cycle costs its own cost terms, constraint
+management and gathers.
 
 The MPC measures no time itself: ``solve_time_us`` is measured by the ``timer`` it is given
 (a nanosecond counter such as ``time.perf_counter_ns``, passed by the node and the benchmark),
@@ -136,6 +139,16 @@ def tracking_weights(req: MpcRequest) -> tuple[float, float, float]:
     lam_lo = min(max(req.lambda_lo, 0.0), 1.0) if req.lo is not None else 0.0
     lam_ld = min(max(req.lambda_ld, 0.0), 1.0) if req.ld is not None else 0.0
     return lam_lo, lam_ld, max(0.0, 1.0 - lam_lo - lam_ld)
+
+
+def _same_but_weights(a: MpcRequest, b: MpcRequest) -> bool:
+    """``a`` and ``b`` hold the very same objects in every field but the weights (as
+    ``without_weights`` copies them): what any assembly reads from them is the same."""
+    return (a.v_h is b.v_h and a.a_h is b.a_h and a.u_prev is b.u_prev and a.v_set is b.v_set
+            and a.time_gap_s is b.time_gap_s and a.lo is b.lo and a.ld is b.ld
+            and a.ro is b.ro and a.rd is b.rd and a.safety is b.safety
+            and a.tracking_limits is b.tracking_limits and a.a_bounds is b.a_bounds
+            and a.jerk_mps3 is b.jerk_mps3 and a.gentle_recovery is b.gentle_recovery)
 
 
 @dataclass(frozen=True, slots=True)
@@ -282,13 +295,28 @@ class Mpc:
         self._limits(MpcRequest(0.0, 0.0, 0.0, 0.0, 1.0, None, None, None, None, 0.0, 0.0,
                                 False))
         m = N_FAMILIES * P
-        self._tmp = (np.empty(m), np.empty(m))
+        self._up_cands, self._lo_cands = np.empty((2, m)), np.empty((3, m))  # gathered
+        self._up_c, self._lo_c = tuple(self._up_cands), tuple(self._lo_cands)  # their rows
         self._f = np.zeros(n)
         self._f[P:] = sf.w_slack_lin * self._slack_scale
         self._lower0, self._upper0 = self._static_bounds()
         self._lower = self._lower0.copy()
         self._upper = self._upper0.copy()
         self._lower_rows, self._upper_rows = self._lower[n:], self._upper[n:]  # views
+        j = n + ROW_JERK * P
+        self._lower_u, self._upper_u = self._lower[:P], self._upper[:P]
+        self._lower_j, self._upper_j = self._lower[j:j + P], self._upper[j:j + P]
+        # The weight-independent part of the last assembly, for a cruising MPC that shares it
+        # (share_from): Y and e0 with the approach's shift, that shift, and u_0's upper bound
+        # before constraint management, valid for the request in _share_req.
+        self._params = params
+        self._source: Mpc | None = None
+        self._records = False
+        self._share_req: MpcRequest | None = None
+        self._share_y = np.empty(N_CAND + N_CAND * P)
+        self._share_shift = np.zeros((N_CAND, P))
+        self._share_shifted = False
+        self._share_u0 = 0.0
         self._key: tuple[float, float] | None = None
         self._H0 = self.hessian(0.0, 0.0)
         factory = backend_factory or (
@@ -341,6 +369,18 @@ class Mpc:
         lam_s = lam_lo + lam_ld
         lam_v = lam_s + max(0.0, 1.0 - lam_s)
         return self._H_c + lam_s * self._H_s + lam_v * self._H_v
+
+    def share_from(self, source: Mpc) -> None:
+        """Assemble a cruising request (no weights) of the very request ``source`` assembled
+        last from ``source``'s work (the ACC arbitration's pair, built from the same
+        parameters): the input and jerk bounds, the prediction's candidate bounds and the
+        approach's admissions do not depend on the weights, and copying them is what the
+        second plan's assembly cost most. The same numbers as assembling alone, to the bit:
+        they are the same operations' results."""
+        if source._params is not self._params or source is self:
+            raise ValueError("an MPC shares only with another one of the same parameters")
+        self._source = source
+        source._records = True
 
     # --- per-step ---------------------------------------------------------------------------
     def reset(self) -> None:
@@ -419,28 +459,42 @@ class Mpc:
         self._lo_outer, self._hi_outer = min(lo, self._a_min), max(hi, self._a_max)
         self._gentle = req.gentle_recovery
 
-    def _write_input_bounds(self, u_prev: float) -> None:
+    def _write_input_bounds(self, u_prev: float, src: Mpc | None) -> None:
         """a_lo <= u_k <= a_hi and |u_k - u_k-1| <= du; a u_prev outside the bounds (the
-        authority just shrank) may return to them at the jerk limit, no faster."""
-        du, ramp = self._du_step, self._ramp
-        lo, up = self._lower, self._upper
-        np.multiply(ramp, du, out=self._rbuf)
-        np.add(self._rbuf, u_prev, out=lo[:self.P])
-        np.minimum(lo[:self.P], self._a_lo, out=lo[:self.P])
-        np.subtract(u_prev, self._rbuf, out=up[:self.P])
-        np.maximum(up[:self.P], self._a_hi, out=up[:self.P])
+        authority just shrank) may return to them at the jerk limit, no faster. Sharing,
+        ``src``'s as it wrote them (its constraint management moves u_0's upper bound)."""
+        lo, up = self._lower_u, self._upper_u
+        if src is not None:
+            np.copyto(lo, src._lower_u)
+            np.copyto(up, src._upper_u)
+            up[0] = src._share_u0
+            return
+        np.multiply(self._ramp, self._du_step, out=self._rbuf)
+        np.add(self._rbuf, u_prev, out=lo)
+        np.minimum(lo, self._a_lo, out=lo)
+        np.subtract(u_prev, self._rbuf, out=up)
+        np.maximum(up, self._a_hi, out=up)
+        self._share_u0 = up[0]
 
-    def _write_jerk_rows(self, u_prev: float) -> None:
-        """|u_k - u_k-1| <= du with u_-1 = u_prev (this cycle's jerk limit)."""
-        du, j = self._du_step, self.n + ROW_JERK * self.P
-        np.multiply(self._steps, -du, out=self._lower[j:j + self.P])
-        np.multiply(self._steps, du, out=self._upper[j:j + self.P])
-        self._lower[j] += u_prev
-        self._upper[j] += u_prev
+    def _write_jerk_rows(self, u_prev: float, src: Mpc | None) -> None:
+        """|u_k - u_k-1| <= du with u_-1 = u_prev (this cycle's jerk limit); sharing,
+        ``src``'s."""
+        lo, up = self._lower_j, self._upper_j
+        if src is not None:
+            np.copyto(lo, src._lower_j)
+            np.copyto(up, src._upper_j)
+            return
+        du = self._du_step
+        np.multiply(self._steps, -du, out=lo)
+        np.multiply(self._steps, du, out=up)
+        lo[0] += u_prev
+        up[0] += u_prev
 
-    def _assemble(self, req: MpcRequest, u_prev: float) -> tuple[float, float]:
-        """Write f, lower, upper of this request into the step buffers; return the effective
-        weights (the key of H). Two matrix-vector products and a few gathers."""
+    def _data(self, req: MpcRequest, u_prev: float, lam_lo: float, lam_ld: float
+              ) -> tuple[list[float], bool, float, float]:
+        """The data vector d of ``req`` (:data:`N_D` floats), whether a vehicle stops within
+        the horizon (its prediction is then explicit), d_des before the tracking term's
+        shortfall cap, and the shortfall beyond the cap. ValueError when non-finite."""
         vehicles = (req.lo, req.ld, req.ro, req.rd)
         d = [max(req.v_h, 0.0), req.a_h]
         stops = False
@@ -454,8 +508,6 @@ class Mpc:
         v_h, a_h = d[0], req.a_h
         if not math.isfinite(sum(d) + req.v_h + req.lambda_lo + req.lambda_ld):
             raise ValueError("non-finite value")
-        lo_on, ld_on = req.lo is not None, req.ld is not None
-        lam_lo, lam_ld, lam_cc = tracking_weights(req)
         # eq. 6 with ISO 15622's time gap (clearance / speed); the shortfall the tracking term
         # sees is capped, so a short gap opens gradually instead of all at once
         d_des = desired_gap(req.time_gap_s, v_h + self._T * a_h, self._following)
@@ -475,7 +527,44 @@ class Mpc:
         d += (req.v_set, d_des, u_prev, 1.0)
         if not math.isfinite(d_des):
             raise ValueError("non-finite value")
-        self._write_input_bounds(u_prev)
+        return d, stops, d_full, beyond
+
+    def _sharing(self, req: MpcRequest, lam_lo: float, lam_ld: float, stops: bool
+                 ) -> Mpc | None:
+        """The MPC whose weight-independent work this assembly copies (:meth:`share_from`):
+        the source, when ``req`` is the cruising request of the request it assembled last -
+        the same data but d_des, which only the tracking rows read, and a plan that follows
+        nobody uses none of them - over the linear prediction."""
+        src = self._source
+        if src is None or lam_lo > 0.0 or lam_ld > 0.0 or stops or src._share_req is None:
+            return None
+        return src if _same_but_weights(req, src._share_req) else None
+
+    def _admissions(self, v_h: float, req: MpcRequest, lams: tuple[float, float],
+                    src: Mpc | None) -> bool:
+        """:meth:`_approach`'s admissions (the shift of its bounds; sharing, ``src``'s: they
+        are in the copied Y already); True when a bound moved."""
+        if src is not None:
+            if src._share_shifted:
+                np.copyto(self._shift, src._share_shift)
+            elif self._shifted:
+                self._shift.fill(0.0)
+            return src._share_shifted
+        if self._approach_b <= 0.0:
+            return False
+        if self._shifted:  # last step's admissions out of the way
+            self._shift.fill(0.0)
+        return self._approach(v_h, req.lo, req.ld, lams)
+
+    def _assemble(self, req: MpcRequest, u_prev: float) -> tuple[float, float]:
+        """Write f, lower, upper of this request into the step buffers; return the effective
+        weights (the key of H). Two matrix-vector products and a few gathers."""
+        self._share_req = None
+        lam_lo, lam_ld, lam_cc = tracking_weights(req)
+        d, stops, d_full, beyond = self._data(req, u_prev, lam_lo, lam_ld)
+        v_h, a_h, d_des = d[0], req.a_h, d[D_DDES]
+        src = self._sharing(req, lam_lo, lam_ld, stops)
+        self._write_input_bounds(u_prev, src)
         lam_s = lam_lo + lam_ld
         lam_v = lam_s + lam_cc
         maps, y, P = self._maps, self._y, self.P
@@ -487,7 +576,10 @@ class Mpc:
                            lam_lo * d[2], lam_lo * d[3], lam_lo * d[4],
                            lam_ld * d[5], lam_ld * d[6], lam_ld * d[7],
                            lam_s * d_des, lam_cc * req.v_set)
-            np.dot(maps.M_lin, self._d, out=self._ybig[:-2])
+            if src is None:
+                np.dot(maps.M_lin, self._d, out=self._ybig[:-2])
+            else:
+                np.copyto(self._ybig[:-2], src._share_y)
             np.dot(maps.K, self._dw, out=f_u)
         else:
             full = self._assemble_explicit(d, lam_lo, lam_ld, lam_s, lam_v, lam_cc)
@@ -499,33 +591,36 @@ class Mpc:
             np.maximum(rho, 0.0, out=rho)
             f_u -= lam_cc * (maps.gv_ref @ rho)
         safety, trk = req.safety, req.tracking_limits
-        iu1, iu2, jl1, jl2, jl3, used = maps.indices((
-            safety and lo_on, safety and ld_on, safety and req.ro is not None,
-            safety and req.rd is not None, trk and lam_lo > 0.0, trk and lam_ld > 0.0))
+        iu, jl, used = maps.indices((
+            safety and req.lo is not None, safety and req.ld is not None,
+            safety and req.ro is not None, safety and req.rd is not None,
+            trk and lam_lo > 0.0, trk and lam_ld > 0.0))
         # the bound sits above v_set: most where v_set is the target (CC), a little while
         # following (safety.set_speed_margin_acc_mps)
         margin = max(lam_cc * maps.vset_margin, maps.vset_margin_acc)
-        shifted = False
-        if self._approach_b > 0.0:
-            if self._shifted:  # last step's admissions out of the way
-                self._shift.fill(0.0)
-            shifted = self._approach(v_h, req.lo, req.ld, (lam_lo, lam_ld))
-            if trk:
-                shifted = self._admit_closing(req, lam_lo, lam_ld, d_full) or shifted
-            self._shifted = shifted
+        shifted = self._admissions(v_h, req, (lam_lo, lam_ld), src)
+        record = self._records and src is None and not stops
+        if record:  # what a cruising plan of this request shares: before the weighted rows
+            np.copyto(self._share_y, self._ybig[:-2])
+            if shifted:
+                np.copyto(self._share_shift, self._shift)
+            self._share_shifted = shifted
+        if self._approach_b > 0.0 and trk:
+            shifted = self._admit_closing(req, lam_lo, lam_ld, d_full) or shifted
+        self._shifted = shifted
         self._manage(used, full, u_prev, margin, shifted)
         if margin > 0.0:
             y[maps.vset_rows] += margin
-        t1, t2 = self._tmp
-        y.take(iu1, out=t1)  # ndarray methods: no Python-level dispatch wrapper
-        y.take(iu2, out=t2)
-        np.minimum(t1, t2, out=self._upper_rows)
-        y.take(jl1, out=t1)
-        y.take(jl2, out=t2)
-        np.maximum(t1, t2, out=t1)
-        y.take(jl3, out=t2)
-        np.maximum(t1, t2, out=self._lower_rows)
-        self._write_jerk_rows(u_prev)
+        y.take(iu, out=self._up_cands)  # ndarray methods: no Python-level dispatch wrapper
+        u1, u2 = self._up_c
+        np.minimum(u1, u2, out=self._upper_rows)
+        y.take(jl, out=self._lo_cands)
+        l1, l2, l3 = self._lo_c
+        np.maximum(l1, l2, out=l1)
+        np.maximum(l1, l3, out=self._lower_rows)
+        self._write_jerk_rows(u_prev, src)
+        if record:
+            self._share_req = req
         return (lam_lo, lam_ld)
 
     def _approach(self, v_h: float, lo: VehiclePrediction | None,

@@ -332,10 +332,11 @@ class StepMaps:
         return M, L, (f_uprev, f_one)
 
     def indices(self, key: tuple[bool, ...]) -> tuple[np.ndarray, ...]:
-        """Gather indices (upper: 2 candidates, lower: 3) into ``[Y, +INF, -INF]`` for a
-        pattern (Lo, Ld, Ro, Rd constrained; Lo, Ld followed with tracking limits), and the
-        mask of the candidates in use that constraint management may relax. They depend on
-        the horizon length only: shared by every MPC of that length, read-only."""
+        """Gather indices into ``[Y, +INF, -INF]`` for a pattern (Lo, Ld, Ro, Rd
+        constrained; Lo, Ld followed with tracking limits): the upper bounds' 2 candidates and
+        the lower bounds' 3, one row each, and the mask of the candidates in use that
+        constraint management may relax. They depend on the horizon length only: shared by
+        every MPC of that length, read-only."""
         return pattern_indices(self._P, *key)
 
 
@@ -381,7 +382,7 @@ def pattern_indices(P: int, c_lo: bool, c_ld: bool, c_ro: bool, c_rd: bool, f_lo
     used = np.zeros(N_CAND, dtype=bool)  # candidates in use, jerk excluded (never managed)
     for cands in (*up, *lo):
         used[[c for c in cands if c is not None and _CAND_FAMILY[c] is not None]] = True
-    out = (*gather(up, 2, pos_inf), *gather(lo, 3, neg_inf), used)
+    out = (np.stack(gather(up, 2, pos_inf)), np.stack(gather(lo, 3, neg_inf)), used)
     for a in out:  # shared by every MPC: nobody may write into them
         a.flags.writeable = False
     return out

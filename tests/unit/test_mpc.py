@@ -1080,3 +1080,66 @@ def test_tail_plans_the_stop_behind_a_stopped_car() -> None:
         assert np.min(gap - (long.Phi_s @ x0 + long.G_s @ U)) > d_safe - 1.0  # 4.5 .. 4.9 m
         U = np.array(short.solve(req).plan)
         assert (short.Phi_v @ x0 + short.G_v @ U)[-1] > v - 0.5
+
+
+def sharing_requests(rng: np.random.Generator) -> list[MpcRequest]:
+    """Requests across the assembly's branches: far, close (violated bounds), braking and
+    stopping leaders (the explicit prediction), rear vehicles, a narrowed authority with
+    u_prev outside it, its own jerk limit."""
+    out = []
+    for _ in range(120):
+        v_h = float(rng.uniform(0.0, 35.0))
+
+        def vehicle(gap_hi: float) -> VehiclePrediction | None:
+            if rng.random() < 0.3:
+                return None
+            return VehiclePrediction(float(rng.uniform(2.0, gap_hi)),
+                                     float(rng.uniform(0.0, 35.0)),
+                                     float(rng.choice([0.0, rng.uniform(-6.0, 2.0)])))
+
+        narrowed = rng.random() < 0.3
+        out.append(request(
+            v_h=v_h, a_h=float(rng.uniform(-3.0, 1.5)), u_prev=float(rng.uniform(-4.0, 2.0)),
+            v_set=float(rng.uniform(5.0, 35.0)), time_gap_s=float(rng.choice([1.0, 1.5, 2.2])),
+            lo=vehicle(150.0), ld=vehicle(150.0), ro=vehicle(60.0), rd=vehicle(60.0),
+            lambda_lo=float(rng.uniform(0.0, 1.0)), lambda_ld=float(rng.uniform(0.0, 1.0)),
+            safety=bool(rng.random() < 0.9), tracking_limits=bool(rng.random() < 0.8),
+            a_bounds=(-1.5, 1.0) if narrowed else None,
+            jerk_mps3=float(rng.uniform(1.0, 5.0)) if rng.random() < 0.3 else None,
+            gentle_recovery=bool(rng.random() < 0.7)))
+    return out
+
+
+@pytest.mark.parametrize("profile", ["product", "paper"])
+def test_a_cruising_plan_sharing_the_following_plans_work_poses_the_very_same_qp(
+        profile: str) -> None:
+    """The cruising MPC of the ACC arbitration copies, from the following MPC that just
+    assembled the same request with weights, what does not depend on them (input and jerk
+    bounds, the prediction's candidate bounds, the approach's admissions): its QP and its
+    solution are bit for bit those of an MPC that assembles the cruising request alone, on
+    every branch; a request its source did not assemble last, or one with weights, is
+    assembled alone."""
+    from lcacc_ecu.config import load_profile
+    from lcacc_ecu.core.controller import without_weights
+
+    p = load_profile(profile)
+    follow, cruise, alone = Mpc(p), Mpc(p), Mpc(p)
+    cruise.share_from(follow)
+    requests = sharing_requests(np.random.default_rng(7))
+    shared = 0
+    for k, req in enumerate(requests):
+        follow.solve(req)
+        shared += follow._share_req is req
+        # every 5th: the cruising request of another cycle than the one just assembled;
+        # every 7th: the request itself, weights and all (the tracking rows are its own)
+        creq = without_weights(requests[k - 1] if k % 5 == 4 else req)
+        creq = req if k % 7 == 6 else creq
+        a, b = cruise.problem(creq), alone.problem(creq)
+        for name in ("f", "lower", "upper"):
+            assert getattr(a, name).tobytes() == getattr(b, name).tobytes(), (k, name)
+        assert cruise.solve(creq) == dataclasses.replace(alone.solve(creq), solve_time_us=0.0)
+    assert shared > 80  # the linear prediction's share; stopping leaders are assembled alone
+    other = p.replace(tracking=dataclasses.replace(p.tracking, w_dd=2.0 * p.tracking.w_dd))
+    for source in (Mpc(other), cruise):
+        with pytest.raises(ValueError, match="same parameters"):
+            cruise.share_from(source)
