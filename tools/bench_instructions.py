@@ -22,7 +22,8 @@ Instructions are not time: a cache miss or a division costs more than an additio
 interpreter-bound loops here they track the time closely, and they say which way a change goes
 when the clock cannot. ``--tree DIR`` measures another checkout too (a git worktree of the
 commit before): the figures and their ratio to the first tree. valgrind runs the code ~50x
-slower: ~1 min a case and tree on 2 cores. Needs valgrind and setarch (Debian: ``apt-get
+slower: ~1 min for the controller, ~2.5 min for s1, a tree, on 2 cores. Needs valgrind
+and setarch (Debian: ``apt-get
 install valgrind util-linux``).
 """
 

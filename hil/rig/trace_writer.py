@@ -11,6 +11,7 @@ import contextlib
 import csv
 import io
 import math
+import operator
 import os
 import threading
 from collections import deque
@@ -75,7 +76,8 @@ class TraceWriter:
 
     def __init__(self, path: Path, background: bool = False) -> None:
         self._buf = io.StringIO()
-        self._writer = csv.DictWriter(self._buf, fieldnames=TRACE_COLUMNS, extrasaction="ignore")
+        self._writer = csv.writer(self._buf)
+        self._columns = operator.itemgetter(*TRACE_COLUMNS)  # a row's values in column order
         self._fd: int | None = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o666)
         self._size = 0
         self._cv = threading.Condition()
@@ -87,7 +89,7 @@ class TraceWriter:
             self._thread = threading.Thread(target=self._drain, name="trace-writer",
                                             daemon=True)
             self._thread.start()
-        self._writer.writeheader()
+        self._writer.writerow(TRACE_COLUMNS)
         self._emit()
 
     def _emit(self) -> None:
@@ -139,10 +141,11 @@ class TraceWriter:
 
     def write(self, truth: Mapping[str, Any], cmd: EcuCommand, diag: EcuDiagnostics,
               watchdog_tripped: bool, cmd_locked_out: bool = False) -> None:
-        """One row: the truth now and the ECU's command applied from now."""
-        self._writer.writerow({**truth, **ecu_columns(cmd), **diagnostics_columns(diag),
-                               "watchdog": int(watchdog_tripped),
-                               "cmd_lockout": int(cmd_locked_out)})
+        """One row: the truth now and the ECU's command applied from now (KeyError for a
+        column none of them gives: every row has every column)."""
+        self._writer.writerow(self._columns({
+            **truth, **ecu_columns(cmd), **diagnostics_columns(diag),
+            "watchdog": int(watchdog_tripped), "cmd_lockout": int(cmd_locked_out)}))
         self._emit()
 
     def close(self) -> None:

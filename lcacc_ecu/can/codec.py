@@ -258,6 +258,9 @@ class _Bits:
     raw_max: int
 
 
+_Saturate = tuple[tuple[_Bits, float, float], ...]
+
+
 @dataclass(frozen=True, slots=True)
 class _Plan:
     """What the encoder needs of one message, looked up once instead of on every frame."""
@@ -275,8 +278,10 @@ class _Plan:
     # field -> its DBC (minimum, maximum), for :meth:`Encoder.encode_saturated`
     bounds: Mapping[str, tuple[float, float]] = dataclasses.field(default_factory=dict)
     # a plain message with a range for every caller field: (bits, lo, hi) of each, for the
-    # one-pass saturate-and-pack path (None: saturate, then encode_in_range)
-    saturate: tuple[tuple[_Bits, float, float], ...] | None = None
+    # one-pass saturate-and-pack path (None: saturate, then encode_in_range); a multiplexed
+    # message has them per page, keyed by its selector's value
+    saturate: _Saturate | None = None
+    saturate_pages: Mapping[int, _Saturate] | None = None
 
 
 def _bits(s: Signal, name: str) -> _Bits | None:
@@ -349,14 +354,38 @@ def _plan_of(message: Message) -> _Plan:
               if s.minimum is not None and s.maximum is not None}
     protected = e2e.is_protected(message)
     data_id = e2e.fixed_data_id(message)
-    caller = [b for b in pack or () if b.name not in (e2e.CRC_SIGNAL, e2e.COUNTER_SIGNAL)]
-    saturate = tuple((b, *bounds[b.name]) for b in caller) \
-        if pack is not None and all(b.name in bounds for b in caller) \
-        and (not protected or data_id is not None) else None
+
+    def saturating(layout: tuple[_Bits, ...] | None) -> _Saturate | None:
+        """(bits, lo, hi) of each caller field of ``layout``, if each has a DBC range."""
+        caller = [b for b in layout or () if b.name not in (e2e.CRC_SIGNAL, e2e.COUNTER_SIGNAL)]
+        return tuple((b, *bounds[b.name]) for b in caller) \
+            if layout is not None and all(b.name in bounds for b in caller) \
+            and (not protected or data_id is not None) else None
+
+    pages = None
+    if muxed is not None:
+        pages = {k: fields for k, layout in muxed[0].items()
+                 if (fields := saturating(layout)) is not None}
     return _Plan(message, message.frame_id, protected, data_id,
                  {field_name(message, s.name): s.name for s in message.signals},
                  pack, pages=muxed[0] if muxed else None,
-                 selector=muxed[1].name if muxed else None, bounds=bounds, saturate=saturate)
+                 selector=muxed[1].name if muxed else None, bounds=bounds,
+                 saturate=saturating(pack), saturate_pages=pages)
+
+
+def _page_fields(plan: _Plan, values: Mapping[str, float]) -> _Saturate | None:
+    """The one-pass fields of the page ``values`` select, as :meth:`Encoder._encode` picks it
+    from the saturated selector; None where that path is not taken."""
+    assert plan.saturate_pages is not None and plan.selector is not None
+    page, bounds = values.get(plan.selector), plan.bounds.get(plan.selector)
+    if page is None or bounds is None:
+        return None
+    lo, hi = bounds
+    v = float(page)
+    v = lo if v < lo else (hi if v > hi else v)
+    if v != v or abs(v) == math.inf:
+        return None
+    return plan.saturate_pages.get(int(v))
 
 
 class Encoder:
@@ -416,7 +445,7 @@ class Encoder:
         given to :meth:`encode_in_range`, with its errors. KeyError for a field without a
         DBC range (or unknown)."""
         plan = self._plan(name)
-        fields = plan.saturate
+        fields = plan.saturate if plan.saturate_pages is None else _page_fields(plan, values)
         if fields is not None and len(values) == len(fields):
             word = 0
             for b, lo, hi in fields:

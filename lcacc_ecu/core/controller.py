@@ -60,6 +60,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import operator
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -195,9 +196,11 @@ def arbitrate(following: tuple[float, ...], cruising: tuple[float, ...], previou
     input's share of the horizon's time (None: equal steps)."""
     if weights is None:
         means = (sum(following) / len(following), sum(cruising) / len(cruising))
-    else:  # a horizon of unequal steps: the mean over time
-        means = (sum(w * u for w, u in zip(weights, following, strict=True)),
-                 sum(w * u for w, u in zip(weights, cruising, strict=True)))
+    else:  # a horizon of unequal steps: the mean over time (the same products, in order)
+        if not len(weights) == len(following) == len(cruising):
+            raise ValueError("a weight for each input of both plans")
+        means = (sum(map(operator.mul, weights, following)),
+                 sum(map(operator.mul, weights, cruising)))
     # leaving the plan applied last cycle takes the hysteresis on top of the tie
     leave = max(tie_mps2, hysteresis_mps2)
     to_cruise = leave if previous == Plan.FOLLOWING else tie_mps2

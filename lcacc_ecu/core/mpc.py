@@ -388,6 +388,7 @@ class Mpc:
         self._backend.reset()
         self._key = None
         self._plan = None
+        self._share_req = None
 
     def warm_up(self, requests: Iterable[MpcRequest]) -> None:
         """Solve ``requests`` once each and forget their plans: the gather patterns, H and the

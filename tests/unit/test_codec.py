@@ -252,6 +252,27 @@ def test_encode_saturated_is_clamping_then_encode_in_range(message) -> None:
         with pytest.raises(KeyError):  # a field the message does not have
             fast.encode_saturated("OBJ_LO", dict(PRESENT=1, LANE=0, GAP=1.0, REL_SPEED=0.0,
                                                  NOPE=3))
+    if message.name == "ECU_DIAG":  # the page's one pass, or the other path with its result
+        timing = dict(PAGE=0, COMPUTE_TIME=1.0, LATENESS=2.0, DEADLINE_MISSES=1)
+        odd = [{**timing, "LATENESS": math.nan}, {**timing, "SPOOFED": 2},
+               {k: v for k, v in timing.items() if k != "LATENESS"}, {**timing, "PAGE": 9},
+               {**timing, "PAGE": 0.4}, {**timing, "PAGE": math.nan},
+               {k: v for k, v in timing.items() if k != "PAGE"}]
+        for values in odd:
+            outcomes = []
+            for encoder in (fast, slow):
+                plan = encoder._plan(message.name)
+                try:
+                    if encoder is fast:
+                        frame = encoder.encode_saturated(message.name, values)
+                    else:
+                        frame = encoder.encode_in_range(message.name, {
+                            f: min(max(float(v), plan.bounds[f][0]), plan.bounds[f][1])
+                            for f, v in values.items()})
+                    outcomes.append(bytes(frame.data))
+                except EncodeError as exc:
+                    outcomes.append(str(exc))
+            assert outcomes[0] == outcomes[1], values
 
 
 _MUXED = [m for m in DB.messages if m.is_multiplexed()]
