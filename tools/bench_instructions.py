@@ -23,8 +23,7 @@ interpreter-bound loops here they track the time closely, and they say which way
 when the clock cannot. ``--tree DIR`` measures another checkout too (a git worktree of the
 commit before): the figures and their ratio to the first tree. valgrind runs the code ~50x
 slower: ~1 min for the controller, ~2.5 min for s1, a tree, on 2 cores. Needs valgrind
-and setarch (Debian: ``apt-get
-install valgrind util-linux``).
+and setarch (Debian: ``apt-get install valgrind util-linux``).
 """
 
 from __future__ import annotations
