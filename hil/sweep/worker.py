@@ -66,6 +66,11 @@ def run_variant(task: dict[str, Any]) -> dict[str, Any]:
                            "controller": task["controller"], "profile": profile,
                            **task["values"]}
     try:
+        from lcacc_ecu.can.lean_import import skip_mf4_support
+
+        # a variant writes no MF4 file: a fresh worker process imports python-can without
+        # asammdf and pandas (~0.9 s once per worker); no effect once python-can is loaded
+        skip_mf4_support(())
         from hil.rig.inproc import run_inproc
         from hil.rig.launcher import RunConfig
         from hil.scenario.schema import load_scenario

@@ -203,6 +203,19 @@ def test_a_node_process_imports_python_can_without_its_mf4_stack_unless_asked():
         assert run("run", "s1", "--log", "OUT.MF4") == ["False", "True", "True"]
 
 
+def test_a_sweep_worker_runs_its_variants_without_python_cans_mf4_stack():
+    """A Dask worker process imports the rig when its first variant arrives: without the
+    MF4 stack (asammdf, pandas; ~0.9 s once per worker), as the CLI's processes do."""
+    code = ("import sys; from hil.sweep.worker import run_variant; "
+            "row = run_variant({'key': 'k', 'variant': 'v', 'controller': 'lcacc', "
+            "'toml': 'duration_s = [', 'values': {}}); "
+            "print('can' in sys.modules, sys.modules.get('asammdf') is not None, "
+            "bool(row['error']))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.split()
+    assert out == ["True", "False", "True"]  # the rig loaded, asammdf not; the bad file's row
+
+
 def test_km_h_is_converted_in_one_place() -> None:
     """Issue 27: the km/h factor was a literal 3.6 in 18 places; lcacc_ecu.units owns it."""
     root = PACKAGE.parent
