@@ -33,11 +33,18 @@ def imported_modules(path: Path) -> set[str]:
     return names
 
 
+def fresh_python(code: str, *argv: str) -> str:
+    """What ``code`` prints in a fresh interpreter (nothing imported yet), ``argv`` its
+    arguments; CalledProcessError when it fails."""
+    return subprocess.run([sys.executable, "-c", code, *argv], capture_output=True, text=True,
+                          check=True).stdout
+
+
 def test_ecu_package_runs_without_the_rig():
     code = ("import sys, lcacc_ecu.node, lcacc_ecu.cli, lcacc_ecu.bench, lcacc_ecu.can.bench; "
             "bad = [m for m in sys.modules if m == 'hil' or m.startswith('hil.')]; "
             "assert not bad, bad")
-    subprocess.run([sys.executable, "-c", code], check=True)
+    subprocess.run([sys.executable, "-c", code], check=True)  # its error shows in the log
 
 
 def test_algorithm_modules_touch_no_bus_clock_or_files():
@@ -181,8 +188,7 @@ def test_the_command_line_loads_no_bus_dbc_or_solver_stack_until_a_command_runs(
     heavy = ("can", "cantools", "numpy", "udsoncan", "isotp", "osqp", "skfuzzy", "scipy")
     code = ("import sys, hil.cli, lcacc_ecu.cli; "
             f"print(','.join(m for m in {heavy!r} if m in sys.modules))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         check=True).stdout.strip()
+    out = fresh_python(code).strip()
     assert out == "", f"importing the CLI loaded {out}"
 
 
@@ -195,8 +201,7 @@ def test_a_node_process_imports_python_can_without_its_mf4_stack_unless_asked():
             "print(hidden, sys.modules.get('asammdf') is not None, 'canmatrix' in sys.modules)")
 
     def run(*argv: str) -> list[str]:
-        return subprocess.run([sys.executable, "-c", code, *argv], capture_output=True,
-                              text=True, check=True).stdout.split()
+        return fresh_python(code, *argv).split()
 
     assert run("run", "s1") == ["True", "False", "False"]
     if importlib.util.find_spec("asammdf") is not None:  # the [mf4] / [dev] extras
@@ -211,8 +216,7 @@ def test_a_sweep_worker_runs_its_variants_without_python_cans_mf4_stack():
             "'toml': 'duration_s = [', 'values': {}}); "
             "print('can' in sys.modules, sys.modules.get('asammdf') is not None, "
             "bool(row['error']))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         check=True).stdout.split()
+    out = fresh_python(code).split()
     assert out == ["True", "False", "True"]  # the rig loaded, asammdf not; the bad file's row
 
 
@@ -361,6 +365,5 @@ def test_an_ecu_with_the_shipped_calibration_starts_without_scipy_or_solver_stac
             "from lcacc_ecu.core.params import Params; assert load_map(); "
             "Controller(Params()).prepare_for_real_time(); "
             "print(','.join(m for m in ('scipy', 'skfuzzy', 'osqp') if m in sys.modules))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         check=True).stdout.strip()
+    out = fresh_python(code).strip()
     assert out == "", f"the ECU's controller loaded {out}"
