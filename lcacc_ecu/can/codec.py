@@ -27,7 +27,7 @@ import functools
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeVar
 
 import can
 from cantools.database.can import Database, Message, Signal
@@ -259,6 +259,7 @@ class _Bits:
 
 
 _Saturate = tuple[tuple[_Bits, float, float], ...]
+_T = TypeVar("_T")
 
 
 @dataclass(frozen=True, slots=True)
@@ -373,6 +374,14 @@ def _plan_of(message: Message) -> _Plan:
                  saturate=saturating(pack), saturate_pages=pages)
 
 
+def _page(pages: Mapping[int, _T], selector: object) -> _T | None:
+    """The entry of the page a selector value names (a finite number, truncated), else None."""
+    if isinstance(selector, (int, float)) and selector == selector \
+            and abs(selector) != math.inf:
+        return pages.get(int(selector))
+    return None
+
+
 def _page_fields(plan: _Plan, values: Mapping[str, float]) -> _Saturate | None:
     """The one-pass fields of the page ``values`` select, as :meth:`Encoder._encode` picks it
     from the saturated selector; None where that path is not taken."""
@@ -382,10 +391,7 @@ def _page_fields(plan: _Plan, values: Mapping[str, float]) -> _Saturate | None:
         return None
     lo, hi = bounds
     v = float(page)
-    v = lo if v < lo else (hi if v > hi else v)
-    if v != v or abs(v) == math.inf:
-        return None
-    return plan.saturate_pages.get(int(v))
+    return _page(plan.saturate_pages, lo if v < lo else (hi if v > hi else v))
 
 
 class Encoder:
@@ -508,9 +514,7 @@ class Encoder:
         if not strict:  # the per-frame path: no cantools call
             layout = plan.pack
             if plan.pages is not None:
-                page = data.get(plan.selector)  # type: ignore[arg-type]
-                layout = plan.pages.get(int(page)) if isinstance(page, (int, float)) \
-                    and page == page and abs(page) != math.inf else None
+                layout = _page(plan.pages, data.get(plan.selector))  # type: ignore[arg-type]
             if layout is not None:
                 payload = _pack(layout, data, message.length)
         if payload is None:
