@@ -106,7 +106,7 @@ class Plausibility:
         self._roles = {r: _RoleState() for r in Role}
         self.events: dict[str, int] = {}
 
-    def payload(self, role: Role, data: bytes) -> None:
+    def payload(self, role: Role, data: bytes | bytearray) -> None:
         """An accepted OBJ_xx frame: the signal bytes (without CRC and counter)."""
         s = self._roles[role]
         body = bytes(data[1:]) if len(data) > 1 else b""
@@ -212,7 +212,7 @@ class ForeignSender:
     def latched(self) -> bool:
         return self.latched_at_s is not None
 
-    def frame(self, arbitration_id: int, data: bytes, now_s: float) -> None:
+    def frame(self, arbitration_id: int, data: bytes | bytearray, now_s: float) -> None:
         spec = self._specs.get(arbitration_id)
         ok = (spec is not None and len(data) == spec.length and spec.data_id is not None
               and e2e.crc_ok_id(bytes(data), spec.data_id))

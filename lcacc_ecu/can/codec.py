@@ -161,7 +161,7 @@ def decode_raw(spec: MessageSpec, data: bytes | bytearray) -> dict[str, int]:
         pages, sel = spec.pages
         layout = pages.get((word >> sel.start) & sel.mask)
     if layout is None:
-        return spec.message.decode(data, decode_choices=False, scaling=False)  # type: ignore[return-value]
+        return spec.message.decode(data, decode_choices=False, scaling=False)  # type: ignore[return-value, arg-type]
     out: dict[str, int] = {}
     for b in layout:
         raw = (word >> b.start) & b.mask
