@@ -4,7 +4,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup demo test lint bench clean
+.PHONY: setup bytecode demo test lint bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -14,10 +14,15 @@ $(STAMP): pyproject.toml
 
 setup: $(STAMP)
 
-demo: $(STAMP)  ## set up, then run scenario s1 on the embedded bus (results in out/s1)
+# the nodes' cached bytecode, as pip writes it for an installed copy: where PYTHONDONTWRITEBYTECODE
+# is set, every node the suite or a run spawns would compile its ~55 modules again (~0.1 s)
+bytecode: $(STAMP)
+	$(BIN)/python tools/warm_bytecode.py
+
+demo: bytecode  ## set up, then run scenario s1 on the embedded bus (results in out/s1)
 	$(BIN)/lcacc run s1 --out out/s1
 
-test: $(STAMP)  ## set up, then lint, type-check and run the whole suite (SocketCAN part on a real vcan0)
+test: bytecode  ## set up, then lint, type-check and run the whole suite (SocketCAN part on a real vcan0)
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -q -p no:cacheprovider --ignore=tests/vcan -m "not serial" -n 2 --dist loadfile
 	$(BIN)/python -m pytest -q -p no:cacheprovider --ignore=tests/vcan -m serial
@@ -31,7 +36,7 @@ lint: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/mypy
 
-bench: $(STAMP)  ## the benchmarks whose figures the README reports
+bench: bytecode  ## the benchmarks whose figures the README reports
 	$(BIN)/lcacc bench --solver osqp
 	$(BIN)/lcacc bench --solver daqp
 	$(BIN)/lcacc bench-can

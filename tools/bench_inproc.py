@@ -25,6 +25,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from warm_bytecode import compile_sources
+
 from hil.rig.inproc import run_inproc
 from hil.rig.launcher import RunConfig
 from hil.scenario.schema import load_scenario
@@ -78,6 +80,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--profile", type=int, default=0, metavar="N",
                     help="also profile one warm run and print its top N functions")
     args = ap.parse_args(argv)
+    compile_sources()  # spawned interpreters start as an installed copy would
     sim_s = load_scenario(args.scenario).duration_s
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "out"

@@ -28,6 +28,8 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+from warm_bytecode import compile_sources
+
 from hil.rig.launcher import RunConfig, run
 from hil.scenario import schema
 from hil.scenario.schema import builtin_names, load_scenario
@@ -168,6 +170,7 @@ def main(argv: list[str] | None = None) -> int:
                     help=f"comma list of {', '.join(REALTIME_CASES)} (default all four)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
+    compile_sources()  # spawned interpreters start as an installed copy would
     cases = [tuple(c.split(":", 1)) for c in args.case] if args.case else CASES
     realtime = [c for c in args.realtime_cases.split(",") if c]
     bad = sorted(set(realtime) - set(REALTIME_CASES))

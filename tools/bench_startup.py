@@ -23,6 +23,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from warm_bytecode import compile_sources  # noqa: E402
+
 from hil.bus.server import URL_FILE, EmbeddedBus  # noqa: E402
 from hil.rig.processes import child_env  # noqa: E402
 from lcacc_ecu.can.contract import message_id  # noqa: E402
@@ -60,6 +62,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=5)
     args = ap.parse_args(argv)
+    compile_sources()  # spawned interpreters start as an installed copy would
     times = []
     for _ in range(max(1, args.repeat)):
         with tempfile.TemporaryDirectory() as tmp:

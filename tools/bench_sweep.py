@@ -30,6 +30,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from warm_bytecode import compile_sources
+
 from hil.sweep.engine import tasks_for
 from hil.sweep.spec import load_spec
 from hil.sweep.worker import run_variant
@@ -120,6 +122,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scheduler-tasks", type=int, default=0, metavar="N",
                     help="measure the engine's per-result cost with N instant tasks instead")
     args = ap.parse_args(argv)
+    compile_sources()  # spawned interpreters start as an installed copy would
     if args.scheduler_tasks:
         cost = scheduler_cost(max(args.scheduler_tasks, 100))
         load = os.getloadavg()
