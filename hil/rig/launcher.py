@@ -33,7 +33,7 @@ import sys
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import can
 
@@ -41,14 +41,12 @@ from hil.analysis.summary import RunSummary, clean_json, trace_metrics
 from hil.bus.inproc_bus import INTERFACE as INPROC_INTERFACE
 from hil.bus.lean_virtual import INTERFACE as VIRTUAL_INTERFACE
 from hil.bus.log import BusLog, LogFormatError, channel_name, log_format
-from hil.bus.server import URL_FILE, EmbeddedBus
 from hil.judge.device import device_checks
 from hil.judge.expectations import judge, measure
 from hil.progress import Progress
 from hil.rig.processes import Node, child_env, describe_exit, python_module_argv, wait_any
 from hil.rig.run_params import run_params
 from hil.scenario.schema import Scenario
-from hil.third_node.identify import identify
 from hil.trace import read_trace
 from lcacc_ecu import rt
 from lcacc_ecu.can.bus import BusError, BusOptions, open_bus, resolve_config
@@ -61,6 +59,9 @@ from lcacc_ecu.fsutil import write_json_atomic, write_private
 from lcacc_ecu.process import StopFlag, stop_on_signals
 from lcacc_ecu.rt import RtRequest
 from lcacc_ecu.stats import percentiles
+
+if TYPE_CHECKING:  # the embedded bus (python-can-remote, ~45 ms) only for a run that makes one
+    from hil.bus.server import EmbeddedBus
 
 #: Every file a run writes into its results folder; summary.json is moved into place last.
 RESULT_FILES = ("trace.csv", "ecu_stats.json", "plant.json", "bus.blf", "ecu.log",
@@ -376,6 +377,8 @@ def _embed_bus(cfg: RunConfig, rig: _Rig, work: Path) -> None:
     if cfg.rt.rt:  # the relay is the wire between the nodes: real time as they are
         rig.bus_rt = rt.apply(replace(cfg.rt, priority=cfg.rt.priority - BUS_BELOW),
                               lambda _text: None)  # the command line says it once
+    from hil.bus.server import EmbeddedBus
+
     rig.embedded = EmbeddedBus().start()
     rig.bus_opts = replace(cfg.bus, interface="remote", channel=rig.embedded.url)
     rig.log_bus = rig.embedded.local_bus()
@@ -425,7 +428,11 @@ def _drive(cfg: RunConfig, rig: _Rig, work: Path, progress: _SyncProgress, stop:
         assert rig.ecu is not None  # --hold is for our ECU (the CLI refuses it otherwise)
         held = _hold(cfg, bus_opts, work, started, progress, rig.ecu, rig.plant, stop,
                      rig.embedded)
-    identity = identify(bus_opts) if cfg.ecu == "external" and not stop.is_set() else None
+    identity = None
+    if cfg.ecu == "external" and not stop.is_set():  # the UDS client (udsoncan, ~30 ms) for it
+        from hil.third_node.identify import identify
+
+        identity = identify(bus_opts)
     return error, held, identity
 
 
@@ -669,6 +676,8 @@ def _join_options(bus_opts: BusOptions, work: Path, embedded: bool) -> str:
     """The bus options a third tool joins this run with: the embedded bus by its URL file
     (the secret URL stays off the screen and out of argv), any other bus as named."""
     if embedded:
+        from hil.bus.server import URL_FILE
+
         return f"-i remote --channel-file {work / URL_FILE}"
     if bus_opts.interface == "remote":  # the URL is a secret: never printed
         return "-i remote --channel-file <the URL file this run was given>"

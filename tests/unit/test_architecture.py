@@ -367,3 +367,21 @@ def test_an_ecu_with_the_shipped_calibration_starts_without_scipy_or_solver_stac
             "print(','.join(m for m in ('scipy', 'skfuzzy', 'osqp') if m in sys.modules))")
     out = fresh_python(code).strip()
     assert out == "", f"the ECU's controller loaded {out}"
+
+
+def test_an_in_process_run_loads_neither_the_embedded_bus_nor_the_uds_client(
+        tmp_path: Path) -> None:
+    """Issue 26: the launcher imported the embedded bus for every run, and with it
+    python-can-remote, whose import makes a default SSL context (~45 ms of `lcacc run
+    --inproc`'s start), and the UDS client (udsoncan, ~30 ms) that identifies an external
+    ECU. An in-process run has no bus to embed and no external ECU: each is imported where
+    a run uses it."""
+    code = ("import sys\nfrom hil.cli import entry\n"  # the `lcacc` program's own path
+            "sys.argv = ['lcacc', 'run', 'cruise', '--inproc', '-q', '--no-report', '--out', "
+            "sys.argv[1]]\ntry:\n    entry()\n"
+            "except SystemExit as done:\n    assert done.code == 0, done.code\n"
+            "print('hil.rig.launcher' in sys.modules, 'can_remote' in sys.modules, "
+            "'udsoncan' in sys.modules)")
+    out = fresh_python(code, str(tmp_path / "out")).split()
+    assert out[-3:] == ["True", "False", "False"]
+    assert (tmp_path / "out" / "summary.json").is_file()
