@@ -84,17 +84,19 @@ def test_the_panel_shows_the_drive_and_its_turn_signal_button_changes_lane(tmp_p
     out = tmp_path / "out"
     artefacts = Path(os.environ.get("LCACC_TEST_ARTEFACTS") or tmp_path)
     artefacts.mkdir(parents=True, exist_ok=True)
-    proc = subprocess.Popen([sys.executable, "-m", "hil", "run", str(scenario), "--clock",
-                             "realtime", "--panel", "--quiet", "--out", str(out)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        url = _panel_url(proc)
-        with sync_playwright() as pw:
-            browser = pw.chromium.launch(executable_path=chromium, args=["--no-sandbox"])
-            page = browser.new_page(viewport={"width": 1400, "height": 1400})
-            errors: list[str] = []
-            page.on("pageerror", lambda e: errors.append(str(e)))
-            page.goto(url)
+    with sync_playwright() as pw:
+        # the browser first: Chromium's start-up (seconds on a loaded machine) must not eat the
+        # real-time run, or the click comes too late for the lane change to finish (seen: a
+        # click at 16.5 s of 20 when the browser was started after the run)
+        browser = pw.chromium.launch(executable_path=chromium, args=["--no-sandbox"])
+        page = browser.new_page(viewport={"width": 1400, "height": 1400})
+        errors: list[str] = []
+        page.on("pageerror", lambda e: errors.append(str(e)))
+        proc = subprocess.Popen([sys.executable, "-m", "hil", "run", str(scenario), "--clock",
+                                 "realtime", "--panel", "--quiet", "--out", str(out)],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            page.goto(_panel_url(proc))
             page.wait_for_function("window.panelStats && window.panelStats.received > 20",
                                    timeout=20_000)
             before = page.inner_text("#now")
@@ -113,12 +115,12 @@ def test_the_panel_shows_the_drive_and_its_turn_signal_button_changes_lane(tmp_p
             page.wait_for_function("document.getElementById('status').textContent"
                                    ".startsWith('disconnected')", timeout=10_000)
             stats = page.evaluate("window.panelStats")
-            browser.close()
-        assert not errors, errors
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-        proc.wait()
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+            proc.wait()
+        browser.close()
+    assert not errors, errors
     assert proc.returncode == 0, proc.stderr.read()
     rows = list(csv.DictReader((out / "trace.csv").open()))
     # every sample of the run reached the page, in order, none missing
@@ -128,5 +130,7 @@ def test_the_panel_shows_the_drive_and_its_turn_signal_button_changes_lane(tmp_p
     signal_at = next(float(r["t_s"]) for r in rows if r["turn_signal"] != "0.0")
     assert signal_at > 1.0  # pressed in the page, not by the scenario
     assert any(r["mode"] == "LCACC" for r in rows if float(r["t_s"]) >= signal_at)
-    assert rows[-1]["lane_index"] == "1.0" and "done" in {r["lc_phase"] for r in rows}
+    assert rows[-1]["lane_index"] == "1.0" and "done" in {r["lc_phase"] for r in rows}, (
+        f"the lane change did not finish: the click reached the run at {signal_at} s "
+        f"of {rows[-1]['t_s']}")
     assert (artefacts / "panel.png").stat().st_size > 10_000
