@@ -374,11 +374,11 @@ def run(cfg: RunConfig, stop: StopFlag | None = None) -> RunResult:
 
 def _embed_bus(cfg: RunConfig, rig: _Rig, work: Path) -> None:
     """The run's own bus (no -i given): the embedded server, its URL (0600) in ``work``."""
+    from hil.bus.server import EmbeddedBus  # before SCHED_FIFO: an import is no real-time work
+
     if cfg.rt.rt:  # the relay is the wire between the nodes: real time as they are
         rig.bus_rt = rt.apply(replace(cfg.rt, priority=cfg.rt.priority - BUS_BELOW),
                               lambda _text: None)  # the command line says it once
-    from hil.bus.server import EmbeddedBus
-
     rig.embedded = EmbeddedBus().start()
     rig.bus_opts = replace(cfg.bus, interface="remote", channel=rig.embedded.url)
     rig.log_bus = rig.embedded.local_bus()
