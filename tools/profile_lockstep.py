@@ -21,8 +21,9 @@ import subprocess
 import sys
 import tempfile
 import threading
-import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from hil.bus.server import EmbeddedBus
 from hil.rig.plant_node import PlantNode
@@ -40,6 +41,15 @@ def _ecu_argv(url: str, stats: Path, profile_out: Path | None) -> list[str]:
         prefix += ["-m", "cProfile", "-o", str(profile_out)]
     return [*prefix, "-m", "lcacc_ecu", "ecu", "--interface", "remote", "--channel", url,
             "--clock", "lockstep", "--stats-out", str(stats)]
+
+
+def _then_enable(wait: Callable[..., None], profiler: cProfile.Profile) -> Callable[..., None]:
+    """``wait`` (the plant's wait for the ECU), then ``profiler`` on: the profile starts with
+    the loop's first step, whichever frame the plant waits for."""
+    def waited(*args: Any, **kwargs: Any) -> None:
+        wait(*args, **kwargs)
+        profiler.enable()
+    return waited
 
 
 def _top(stats: pstats.Stats, sort: str, n: int) -> str:
@@ -73,15 +83,13 @@ def main(argv: list[str] | None = None) -> int:
         try:
             node = PlantNode(bus, scenario, run_params(None).modes.lane_done_offset_m,
                              clock="lockstep", trace_path=args.trace)
-            node._wait_for_ecu(threading.Event())  # start-up is not what we measure
             profiler = None if args.no_profile else cProfile.Profile()
-            started = time.perf_counter()
-            if profiler is not None:
-                profiler.enable()
+            if profiler is not None:  # from the loop's first step: start-up is not measured
+                node._wait_for_ecu = _then_enable(node._wait_for_ecu, profiler)  # type: ignore[method-assign]
             node.run(threading.Event())
             if profiler is not None:
                 profiler.disable()
-            loop_s = time.perf_counter() - started
+            loop_s = node.stats.loop_s  # the stepping loop alone, as summary.json has it
             node.close(None)
         finally:
             bus.shutdown()
